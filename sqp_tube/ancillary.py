@@ -1,0 +1,220 @@
+"""Problem 2 — the ancillary tube MPC (SPEC §9, paper eqs. 29–39) as RTI-SQP.
+
+Augmented state ``[X_k, S_k]``, input ``[U_k, γ_k]``, ``E_k = [S_k, γ_k]``:
+
+    min   Σ_{k<N2} δ ((X_k − Z̄_k)ᵀ Q' (X_k − Z̄_k) + U_kᵀ R' U_k + E_kᵀ P' E_k) + slack penalties
+    s.t.  X_0 = X̃_e(t0),  S_0 = S(t0)
+          X_{k+1} = Φ_k(X_k, U_k),   S_{k+1} = S_k + δ γ_k
+          0 ≤ S_k ≤ S̄,  γ_k ≤ γ̄
+          ‖X_k − Z̄_k‖_Q̄ ≤ S_k − μ_k + s_k          (tightened tube, soft)
+          ‖X_k − Z̄_{N2}‖_Q̄ ≤ c + s'_k               (set 𝕏_e, soft)
+          |X_{N2} − Z̄_{N2}| ≤ s_f                    (terminal equality, soft)
+          F_min ≤ F0(X_k, t_k) + M U_k ≤ F_max       (hard: actuator limits)
+
+Only the initial state depends on the measurement: the preparation phase
+linearises at the shifted plan and sends everything; the feedback phase
+writes ``X_0``, makes the stage-0 thrust row exact at the measured state and
+solves one QP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.discretization import rk4_error_input
+from sqp_tube.model import thrust_offset, thrust_offset_jacobian
+from sqp_tube.ocp.norms import NormMode, SoftNormConstraints
+from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
+from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
+from sqp_tube.params import AUVParams
+from sqp_tube.steptime import HorizonReference
+
+__all__ = ["AncillaryProblem"]
+
+
+class AncillaryProblem(ShootingProblem):
+    """Problem 2 on a fixed-structure QP."""
+
+    def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
+        self.params, self.cfg = params, config
+        self.N = config.n2
+        self.m_inv = 1.0 / params.mass_matrix_diag
+        self.f_min, self.f_max = params.tau_min, params.tau_max
+        self.mu = config.tightening()
+        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
+        self.ref: HorizonReference | None = None
+        self.x0 = np.zeros(6)
+        self.s0 = 0.0
+        self.z_bar = np.zeros((self.N + 1, 6))
+        self.v_bar = np.zeros((self.N, 3))
+
+    def _layout(self) -> None:
+        b, N, cfg = self.builder, self.N, self.cfg
+        self.X = self.staged(b.variables("X", (N + 1, 6)), "var")
+        self.U = self.staged(b.variables("U", (N, 3)), "var")
+        self.S = self.staged(b.variables("S", N + 1), "var")
+        self.gamma = self.staged(b.variables("gamma", N), "var")
+        self.s_tube = self.staged(b.variables("s_tube", N + 1), "var")
+        self.s_set = self.staged(b.variables("s_set", N + 1), "var")
+        self.s_term = b.variables("s_term", 6)
+        self.slacks = np.concatenate([self.s_tube, self.s_set, self.s_term])
+        # cost
+        self.h_Q, self.v_Q = quadratic_entries(b, self.X[:N], cfg.Q2)
+        self.h_R, self.v_R = quadratic_entries(b, self.U, cfg.R2)
+        self.h_E, self.v_E = quadratic_entries(b, np.stack([self.S[:N], self.gamma], axis=1), cfg.P_tube)
+        self.h_s2 = b.p_entries(self.slacks, self.slacks)
+        # rows
+        self.init_rows = b.rows("init", 7)
+        self.h_init = b.a_entries(self.init_rows, np.concatenate([self.X[0], self.S[:1]]))
+        self.dyn = ShootingDynamics(b, "dyn", self.X, self.U)
+        self.staged(self.dyn.rows, "row")
+        self.sdyn_rows = self.staged(b.rows("tube_dyn", N), "row")
+        self.h_sdyn = b.a_entries(self.sdyn_rows[:, None], np.stack([self.S[1:], self.S[:-1], self.gamma], axis=1))
+        self.sbound_rows = self.staged(b.rows("S_bounds", N + 1), "row")
+        self.h_sbound = b.a_entries(self.sbound_rows, self.S)
+        self.gbound_rows = self.staged(b.rows("gamma_max", N), "row")
+        self.h_gbound = b.a_entries(self.gbound_rows, self.gamma)
+        self.thrust = ThrustRows(b, "thrust", self.X, self.U)
+        self.staged(self.thrust.rows, "row")
+        mode = NormMode(cfg.norm_mode)
+        self.tube = SoftNormConstraints(
+            b, "tube", self.X, np.stack([self.S, self.s_tube], axis=1), np.ones(2), cfg.Qbar, mode
+        )
+        self.xset = SoftNormConstraints(b, "set", self.X, self.s_set[:, None], np.ones(1), cfg.Qbar, mode)
+        if mode is NormMode.LINEARIZED:
+            for nc in (self.tube, self.xset):
+                self.staged(nc.cut_rows, "row")
+                self.staged(nc.box_rows, "row")
+        self.term_rows = b.rows("terminal", (2, 6))
+        self.h_term_x = b.a_entries(self.term_rows, self.X[N][None, :])
+        self.h_term_s = b.a_entries(self.term_rows, self.s_term[None, :])
+        self.slack_rows = b.rows("slack>=0", self.slacks.size)
+        self.h_slack = b.a_entries(self.slack_rows, self.slacks)
+
+    def _write_constant(self) -> None:
+        ws, s, cfg, N = self.ws, self.slot, self.cfg, self.N
+        ws.P_data[s(self.h_Q).index] = cfg.dt * self.v_Q
+        ws.P_data[s(self.h_R).index] = cfg.dt * self.v_R
+        ws.P_data[s(self.h_E).index] = cfg.dt * self.v_E
+        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2
+        ws.q[self.slacks] = cfg.slack_l1
+        ws.A_data[s(self.h_init).index] = 1.0
+        ws.A_data[s(self.h_sdyn).index] = np.array([1.0, -1.0, -cfg.dt])
+        ws.l[self.sdyn_rows] = ws.u[self.sdyn_rows] = 0.0
+        ws.A_data[s(self.h_sbound).index] = 1.0
+        ws.l[self.sbound_rows], ws.u[self.sbound_rows] = 0.0, cfg.S_max
+        ws.A_data[s(self.h_gbound).index] = 1.0
+        ws.l[self.gbound_rows], ws.u[self.gbound_rows] = -np.inf, cfg.gamma_max
+        ws.A_data[s(self.h_term_x).index] = np.array([[1.0], [-1.0]])
+        ws.A_data[s(self.h_term_s).index] = -1.0
+        ws.l[self.term_rows] = -np.inf
+        ws.A_data[s(self.h_slack).index] = 1.0
+        ws.l[self.slack_rows], ws.u[self.slack_rows] = 0.0, np.inf
+        self.dyn.write_constant(self.slots, ws.A_data)
+        self.thrust.write_constant(self.slots, ws.A_data)
+        self.tube.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
+        self.xset.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
+        self._beta_tube = -self.mu
+        self._beta_set = np.full(N + 1, cfg.c)
+
+    def setup(self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float) -> None:
+        """Set up the back-end with data linearised along the nominal plan."""
+        self.ref = ref
+        self.set_nominal(z_bar, v_bar)
+        self.x0, self.s0 = z_bar[0].copy(), s0
+        self._linearize(self.cold_guess(s0))
+        self.ws.setup()
+
+    def set_nominal(self, z_bar: np.ndarray, v_bar: np.ndarray) -> None:
+        """Take Problem 1's plan ``Z̄_k`` (k ≤ N2) and ``V̄_k`` (k < N2) as the reference."""
+        self.z_bar[:] = z_bar[: self.N + 1]
+        self.v_bar[:] = v_bar[: self.N]
+
+    def cold_guess(self, s0: float) -> np.ndarray:
+        """``X = Z̄``, ``U = V̄``, ``S = S(t0)``, ``γ = 0`` (SPEC §9)."""
+        w = np.zeros(self.n)
+        w[self.X], w[self.U], w[self.S] = self.z_bar, self.v_bar, s0
+        return w
+
+    def shifted_guess(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Previous solution shifted one stage; ``X_N := Z̄_N``, ``U_{N−1} := V̄_{N−1}``, ``γ := 0``."""
+        w = self.z[self.var_shift]
+        y = None if self.y is None else self.y[self.row_shift]
+        N = self.N
+        w[self.X[N]] = self.z_bar[N]
+        w[self.U[N - 1]] = self.v_bar[N - 1]
+        w[self.gamma[N - 1]] = 0.0
+        return w, y
+
+    def _linearize(self, w: np.ndarray) -> None:
+        ws, N, cfg = self.ws, self.N, self.cfg
+        Xh, Uh = w[self.X], w[self.U]
+        r_half, grid = self.ref.stages(N)
+        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, r_half, cfg.dt)
+        self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
+        F0 = thrust_offset(Xh[:N], grid, self.params)
+        J = thrust_offset_jacobian(Xh[:N], grid, self.params)
+        self.thrust.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max)
+        self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh, self.z_bar, self._beta_tube)
+        center_set = np.broadcast_to(self.z_bar[N], (N + 1, 6))
+        self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh, center_set, self._beta_set)
+        ws.u[self.term_rows[0]] = self.z_bar[N]
+        ws.u[self.term_rows[1]] = -self.z_bar[N]
+        ws.q[self.X[:N]] = -cfg.dt * (self.z_bar[:N] @ (cfg.Q2 + cfg.Q2.T))
+        self._write_initial()
+
+    def _write_initial(self) -> None:
+        ws = self.ws
+        ws.l[self.init_rows[:6]] = ws.u[self.init_rows[:6]] = self.x0
+        ws.l[self.init_rows[6]] = ws.u[self.init_rows[6]] = self.s0
+
+    def _nlp_rows(self, w: np.ndarray):
+        ws, N, cfg = self.ws, self.N, self.cfg
+        c = self.matvec_A(w)
+        lo, hi = ws.l.copy(), ws.u.copy()
+        X, U = w[self.X], w[self.U]
+        r_half, grid = self.ref.stages(N)
+        Xn = rk4_error_input(X[:N], U, r_half, cfg.dt, False)[0]
+        c[self.dyn.rows] = X[1:] - Xn
+        lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
+        c[self.thrust.rows] = thrust_offset(X[:N], grid, self.params) * self.m_inv + U
+        lo[self.thrust.rows] = self.f_min * self.m_inv
+        hi[self.thrust.rows] = self.f_max * self.m_inv
+        if self.tube.mode is NormMode.LINEARIZED:
+            L = self.tube.L
+            c[self.tube.cut_rows] = np.linalg.norm((X - self.z_bar) @ L.T, axis=1) - w[self.S] - w[self.s_tube]
+            hi[self.tube.cut_rows] = self._beta_tube
+            c[self.xset.cut_rows] = np.linalg.norm((X - self.z_bar[N]) @ L.T, axis=1) - w[self.s_set]
+            hi[self.xset.cut_rows] = self._beta_set
+        return c, lo, hi
+
+    # -- per step ----------------------------------------------------------------------
+    def prepare(
+        self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float, cold: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Preparation: shift (or cold-start) along the new nominal plan, linearise, send."""
+        self.ref = ref
+        self.set_nominal(z_bar, v_bar)
+        self.s0 = s0
+        if cold or self.z is None:
+            w, y = self.cold_guess(s0), None
+        else:
+            w, y = self.shifted_guess()
+        w[self.S[0]] = s0
+        self._linearize(w)
+        self.ws.push()
+        return w, y
+
+    def insert_measurement(self, w: np.ndarray, x0: np.ndarray, F0_x0: np.ndarray) -> None:
+        """Feedback: fix ``X_0`` to the measured error state; exact stage-0 thrust row."""
+        self.x0 = x0
+        self._write_initial()
+        ws = self.ws
+        self.thrust.set_first_exact(ws.l, ws.u, x0, F0_x0, ws.A_data, self.slots, self.m_inv, self.f_min, self.f_max)
+        ws.push_bounds()
+        w[self.X[0]] = x0
+
+    def tube_slacks(self, w: np.ndarray) -> np.ndarray:
+        """Slacks of the tube constraint per stage, shape (N+1,)."""
+        return w[self.s_tube]

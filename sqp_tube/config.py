@@ -1,0 +1,182 @@
+"""Configuration of the tube MPC (SPEC §7–10): every default in one dataclass."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+from typing import Literal
+
+import numpy as np
+
+__all__ = ["TubeMPCConfig"]
+
+
+def _diag(*values: float):
+    return field(default_factory=lambda: np.diag(np.array(values, dtype=float)))
+
+
+def _local_gain() -> np.ndarray:
+    return np.hstack([0.5 * np.eye(3), -np.eye(3)])
+
+
+@dataclass(frozen=True)
+class TubeMPCConfig:
+    """Settings of :class:`sqp_tube.TubeMPC`; defaults are SPEC §8–9 (the paper's §V-A).
+
+    Matrices may be given as arrays or nested lists; they are converted to
+    float arrays and validated at construction (``ValueError`` naming the field).
+    """
+
+    dt: float = 0.1
+    """Sampling interval δ (s)."""
+    n1: int = 7
+    """Horizon N1 of Problem 1 (nominal MPC)."""
+    n2: int = 7
+    """Horizon N2 of Problem 2 (ancillary tube MPC); N2 ≤ N1."""
+    Q: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
+    """Stage weight on the nominal error state Z (6×6, positive definite)."""
+    R: np.ndarray = _diag(0.1, 0.1, 0.1)
+    """Stage weight on the nominal error input V (3×3, positive semidefinite)."""
+    terminal_weight: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
+    """Q_f of Problem 1's terminal cost ``½ Z_Nᵀ Q_f Z_N`` (not multiplied by δ)."""
+    sigma: float = 0.33
+    """Radius σ of the terminal set ``‖Z_N‖ ≤ σ``."""
+    varsigma: float = 5.0
+    """Radius ς of the state set ``‖Z_k‖ ≤ ς``."""
+    alpha: float = 0.95
+    """Scaling α ∈ (0, 1] of the nominal thrust limits (Remark 1: 𝕍_e = α 𝕌_e)."""
+    local_gain: np.ndarray = field(default_factory=_local_gain)
+    """Local controller ``V^L = K Z`` (3×6), ``K = [0.5 I3, −I3]``; extends the plan."""
+    Q2: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
+    """Q' of Problem 2: weight on ``X_k − Z̄_k`` (6×6, positive definite)."""
+    R2: np.ndarray = _diag(0.1, 0.1, 0.1)
+    """R' of Problem 2: weight on U (3×3, positive semidefinite)."""
+    P_tube: np.ndarray = _diag(0.8, 0.2)
+    """P' of Problem 2: weight on ``E_k = [S_k, γ_k]`` (2×2, positive definite)."""
+    Qbar: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
+    """Shape Q̄ of the tube ``‖X − Z̄‖_Q̄ ≤ S`` and of 𝕏_e (6×6, positive definite)."""
+    L_x: float = 1.8
+    """Lipschitz constant L_x of Assumption 1."""
+    L_omega: float = 0.001
+    """Lipschitz constant L_ω of Assumption 1 (per unit of force)."""
+    omega_bar: np.ndarray = field(default_factory=lambda: np.array([90.0, 250.0, 10.0]))
+    """Declared disturbance bound ω̄ per axis (N, N, N m); default ω̄1."""
+    S_max: float = 2.0
+    """Upper bound S̄ of the tube size."""
+    gamma_max: float = 0.1
+    """Upper bound γ̄ of the tube growth rate γ = Ṡ (γ has no lower bound)."""
+    c: float = 5.0
+    """Radius c of the set 𝕏_e = {‖X − Z̄_{N2}‖_Q̄ ≤ c}."""
+    initial_tube_size: float | Literal["auto"] = "auto"
+    """S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (SPEC §9), or a number (0 = paper)."""
+    prediction_hold: Literal["error_input", "thrust"] = "error_input"
+    """What the prediction holds over an interval: the paper's error input V, or
+    the thrust τ as the vehicle does (SPEC §7)."""
+    slack_l1: float = 1e4
+    """Exact L1 penalty weight of soft-constraint slacks."""
+    slack_l2: float = 1.0
+    """L2 penalty weight of soft-constraint slacks."""
+    norm_mode: Literal["linearized", "soc"] = "linearized"
+    """Norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel)."""
+    sqp_iterations: int = 1
+    """1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies)."""
+    sqp_tol: float = 1e-8
+    """Step-size tolerance that ends a full SQP early."""
+    qp_eps_abs: float = 1e-5
+    """Absolute QP tolerance."""
+    qp_eps_rel: float = 1e-5
+    """Relative QP tolerance."""
+    qp_max_iter: int = 4000
+    """Iteration cap of each QP solve."""
+    qp_time_limit: float | None = 0.05
+    """Time limit (s) of each QP solve, or ``None``; bounds the step latency."""
+    qp_options: dict = field(default_factory=dict)
+    """Extra back-end options (passed through to the solver)."""
+    on_bad_measurement: Literal["raise", "hold"] = "raise"
+    """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
+    history_size: int = 10_000
+    """Capacity of ``controller.history`` (a ring buffer of step records)."""
+
+    def __post_init__(self) -> None:
+        mats = {
+            "Q": (6, 6, "pd"), "R": (3, 3, "psd"), "terminal_weight": (6, 6, "psd"),
+            "local_gain": (3, 6, None), "Q2": (6, 6, "pd"), "R2": (3, 3, "psd"),
+            "P_tube": (2, 2, "pd"), "Qbar": (6, 6, "pd"),
+        }
+        for name, (r, c, kind) in mats.items():
+            arr = np.array(getattr(self, name), dtype=float)
+            if arr.shape != (r, c) or not np.all(np.isfinite(arr)):
+                raise ValueError(f"TubeMPCConfig.{name} must be a finite {r}x{c} matrix, got shape {arr.shape}")
+            if kind is not None:
+                if not np.allclose(arr, arr.T):
+                    raise ValueError(f"TubeMPCConfig.{name} must be symmetric")
+                lo = float(np.min(np.linalg.eigvalsh(arr)))
+                if (kind == "pd" and lo <= 0.0) or (kind == "psd" and lo < -1e-12):
+                    what = "positive definite" if kind == "pd" else "positive semidefinite"
+                    raise ValueError(f"TubeMPCConfig.{name} must be {what} (smallest eigenvalue {lo:.3g})")
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        wb = np.array(self.omega_bar, dtype=float)
+        if wb.shape != (3,) or not np.all(np.isfinite(wb)) or np.any(wb < 0):
+            raise ValueError(f"TubeMPCConfig.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}")
+        wb.setflags(write=False)
+        object.__setattr__(self, "omega_bar", wb)
+        for name in ("n1", "n2", "sqp_iterations", "qp_max_iter", "history_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
+        if self.n2 > self.n1:
+            raise ValueError(f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)")
+        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v <= 0.0:
+                raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {getattr(self, name)!r}")
+        for name in ("L_x", "L_omega", "slack_l2", "qp_eps_rel", "sqp_tol"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"TubeMPCConfig.{name} must be non-negative and finite, got {getattr(self, name)!r}")
+        if not (0.0 < float(self.alpha) <= 1.0):
+            raise ValueError(f"TubeMPCConfig.alpha must lie in (0, 1], got {self.alpha!r}")
+        if self.sigma >= self.varsigma:
+            raise ValueError(f"TubeMPCConfig.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})")
+        if self.initial_tube_size != "auto":
+            s0 = float(self.initial_tube_size)
+            if not (0.0 <= s0 <= self.S_max):
+                raise ValueError(f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}")
+        if self.prediction_hold not in ("error_input", "thrust"):
+            raise ValueError(f"TubeMPCConfig.prediction_hold must be 'error_input' or 'thrust', got {self.prediction_hold!r}")
+        if self.norm_mode not in ("linearized", "soc"):
+            raise ValueError(f"TubeMPCConfig.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}")
+        if self.on_bad_measurement not in ("raise", "hold"):
+            raise ValueError(f"TubeMPCConfig.on_bad_measurement must be 'raise' or 'hold', got {self.on_bad_measurement!r}")
+        if self.qp_time_limit is not None and not (float(self.qp_time_limit) > 0.0):
+            raise ValueError(f"TubeMPCConfig.qp_time_limit must be positive or None, got {self.qp_time_limit!r}")
+
+    # -- derived ------------------------------------------------------------------------
+    def tightening(self) -> np.ndarray:
+        """``μ_k = L_ω ‖ω̄‖₂ (kδ) e^{L_x kδ}``, k = 0 … N2 (SPEC §9)."""
+        tk = self.dt * np.arange(self.n2 + 1)
+        return self.L_omega * float(np.linalg.norm(self.omega_bar)) * tk * np.exp(self.L_x * tk)
+
+    def initial_tube(self) -> float:
+        """S(0) from ``initial_tube_size``."""
+        if self.initial_tube_size == "auto":
+            mu_n = float(self.tightening()[-1])
+            return float(np.clip(mu_n - self.n2 * self.dt * self.gamma_max, 0.0, self.S_max))
+        return float(self.initial_tube_size)
+
+    def qp_settings(self) -> dict:
+        """Settings for :func:`solvers.get`."""
+        return {
+            "eps_abs": self.qp_eps_abs,
+            "eps_rel": self.qp_eps_rel,
+            "max_iter": self.qp_max_iter,
+            "time_limit": self.qp_time_limit,
+            "options": dict(self.qp_options),
+        }
+
+    def replace(self, **changes) -> TubeMPCConfig:
+        """A copy with some fields changed (validated)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return TubeMPCConfig(**values)

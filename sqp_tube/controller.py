@@ -1,0 +1,357 @@
+"""The improved tube-based NMPC (paper Algorithm 1) as an embedded-style controller.
+
+:class:`TubeMPC` runs, at every sampling instant, Problem 1 (the nominal MPC,
+:mod:`sqp_tube.nominal`) and Problem 2 (the ancillary tube MPC,
+:mod:`sqp_tube.ancillary`), each as one real-time iteration of SQP, and returns
+the thrust ``τ = F0(X̃_e, t0) + M U_0`` (eq. 10) to hold for one interval δ.
+
+The real-time iteration is split in two phases (SPEC §10):
+
+* :meth:`TubeMPC.prepare` — before the measurement: all of Problem 1 (its
+  initial state is the nominal state, which never sees a measurement) and the
+  preparation of Problem 2 (shift, linearise, send the QP data);
+* :meth:`TubeMPC.feedback` — measurement → thrust: the error state, one warm
+  started QP of Problem 2, the thrust map and saturation.
+
+:meth:`TubeMPC.step` does both. A failing QP never stops the controller: the
+shifted previous plan is applied (re-saturated), the step is flagged and the
+warm start is reset. The thrust that leaves the controller is always finite
+and inside the actuator limits.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from sqp_tube.ancillary import AncillaryProblem
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.discretization import rk4_error_input
+from sqp_tube.model import check_state, error_state, thrust_offset
+from sqp_tube.ocp.norms import NormMode
+from sqp_tube.nominal import NominalProblem
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.records import History, StepRecord
+from sqp_tube.steptime import HorizonReference
+
+__all__ = ["TubeMPC", "BackendSpec", "make_backends"]
+
+BackendSpec = str | Callable[[], object] | Sequence[object]
+
+
+def make_backends(backend: BackendSpec, count: int) -> list:
+    """Resolve ``backend`` into ``count`` independent back-end specs.
+
+    A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:proxqp"``) is used for
+    every problem; a callable is called once per problem (a factory, e.g. a
+    fault-injecting wrapper); a sequence gives one back-end instance per problem.
+    """
+    if isinstance(backend, str):
+        return [backend] * count
+    if callable(backend):
+        return [backend() for _ in range(count)]
+    items = list(backend)
+    if len(items) != count:
+        raise ValueError(f"backend: expected {count} back-end instances (one per problem), got {len(items)}")
+    return items
+
+
+def _name_of(spec) -> str:
+    return spec if isinstance(spec, str) else getattr(spec, "name", type(spec).__name__)
+
+
+class TubeMPC:
+    """Improved tube-based nonlinear MPC for AUV trajectory tracking.
+
+    Parameters
+    ----------
+    path : sqp_tube.paths.Path
+        The path to track (``p_m(t)``, three times differentiable).
+    params : AUVParams, optional
+        Vehicle model (Falcon defaults).
+    config : TubeMPCConfig, optional
+        Horizons, weights, tube parameters, QP settings (SPEC §8–9 defaults).
+    backend : str, callable or pair of back-ends
+        QP back-end: a :func:`solvers.get` name, a factory called once per
+        problem, or two instances (Problem 1, Problem 2).
+
+    Attributes
+    ----------
+    last : StepRecord
+        Record of the latest step (timings, QP statuses, tube size, plans, fallback).
+    history : History
+        Ring buffer of the scalar fields of the last ``config.history_size`` records.
+
+    Examples
+    --------
+    >>> from sqp_tube import TubeMPC, paths
+    >>> from sqp_tube.scenarios import paper_w1
+    >>> ctrl = TubeMPC(paths.Sinusoid())
+    >>> tau = ctrl.step(0.0, paper_w1().initial_state())
+    >>> tau.shape
+    (3,)
+    """
+
+    name = "tube"
+
+    def __init__(
+        self,
+        path: Path,
+        params: AUVParams | None = None,
+        config: TubeMPCConfig | None = None,
+        backend: BackendSpec = "osqp",
+    ) -> None:
+        if not isinstance(path, Path):
+            raise TypeError(f"path must be a sqp_tube.paths.Path, got {type(path).__name__}")
+        params = AUVParams() if params is None else params
+        config = TubeMPCConfig() if config is None else config
+        if not isinstance(params, AUVParams):
+            raise TypeError(f"params must be AUVParams, got {type(params).__name__}")
+        if not isinstance(config, TubeMPCConfig):
+            raise TypeError(f"config must be TubeMPCConfig, got {type(config).__name__}")
+        if config.prediction_hold != "error_input":
+            raise NotImplementedError("prediction_hold='thrust' is not available yet")
+        self.path, self.params, self.config = path, params, config
+        check_feedforward(path, params, config.alpha)
+        b1, b2 = make_backends(backend, 2)
+        self.backend_name = _name_of(b1)
+        if config.norm_mode == NormMode.SOC.value:
+            self.backend_name += "+soc"
+        self.p1 = NominalProblem(params, config, b1)
+        self.p2 = AncillaryProblem(params, config, b2)
+        self._mass = params.mass_matrix_diag
+        self._tau_min, self._tau_max = params.tau_min, params.tau_max
+        self._chol_qbar = np.linalg.cholesky(config.Qbar).T
+        ref0 = HorizonReference.evaluate(path, 0.0, config.dt, config.n1)
+        self.p1.setup(ref0)
+        z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
+        self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
+        self.history = History(config.history_size)
+        self.reset()
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the run: nominal state, tube size, warm starts, history."""
+        self.nominal_state: np.ndarray | None = None
+        self.tube_size = self.config.initial_tube()
+        self.last = StepRecord()
+        self.history.clear()
+        self._t_last: float | None = None
+        self._tau_safe = np.zeros(3)
+        self._prepared_t: float | None = None
+        self._cold1 = self._cold2 = True
+        self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
+        self._rec = StepRecord()
+
+    @property
+    def expected_time(self) -> float | None:
+        """The next sampling instant the controller expects (last t + δ)."""
+        return None if self._t_last is None else self._t_last + self.config.dt
+
+    # -- validation --------------------------------------------------------------------
+    def _check_time(self, t) -> float:
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
+            raise ValueError(f"t must be a real number (s), got {t!r}")
+        t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"t must be finite, got {t}")
+        if self._t_last is not None and t <= self._t_last:
+            raise ValueError(f"t must increase from step to step: got t={t} after t={self._t_last}")
+        return t
+
+    # -- phases ------------------------------------------------------------------------
+    def prepare(self, t: float | None = None) -> None:
+        """Preparation phase for the sampling instant ``t`` (default: last t + δ).
+
+        Solves Problem 1 and prepares Problem 2. Before the first measurement
+        there is no nominal state yet; the first :meth:`feedback` then prepares
+        itself.
+        """
+        t = self.expected_time if t is None else self._check_time(t)
+        if t is None or self.nominal_state is None:
+            self._prepared_t = None
+            return
+        self._prepare(t, self._rec)
+
+    def _prepare(self, t: float, rec: StepRecord) -> None:
+        t_start = time.perf_counter_ns()
+        cfg = self.config
+        self._ref = ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
+        # Problem 1: preparation ...
+        t1 = time.perf_counter_ns()
+        w1, y1 = self.p1.prepare(ref, self.nominal_state, self._cold1)
+        t2 = time.perf_counter_ns()
+        # ... and feedback (its initial state is the nominal state: known already)
+        self.p1.solve_from(w1, y1, linearized=True)
+        timing1 = self.p1.timing
+        if timing1.usable:
+            self._cold1 = False
+            rec.p1_fallback = False
+        else:  # keep the shifted plan, reset the warm start
+            self.p1.z, self.p1.y = w1, None
+            self._cold1 = False
+            rec.p1_fallback = True
+        z_bar, v_bar = self.p1.unpack(self.p1.z)
+        t3 = time.perf_counter_ns()
+        rec.p1_preparation_s = (t2 - t1) * 1e-9
+        rec.p1_feedback_s = (t3 - t2) * 1e-9
+        rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing1.qp_wall_s, timing1.qp_solver_s
+        rec.p1_status, rec.p1_iterations = timing1.status, timing1.iterations
+        rec.p1_sqp_iterations = timing1.sqp_iterations
+        # Problem 2: preparation
+        self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
+        t4 = time.perf_counter_ns()
+        rec.p2_preparation_s = (t4 - t3) * 1e-9
+        rec.preparation_s = (t4 - t_start) * 1e-9
+        self._prepared_t = t
+
+    def feedback(self, t: float, x) -> np.ndarray:
+        """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
+
+        ``x = [x, y, ψ, u, v, r]`` with ψ as the vehicle reports it (wrapped or
+        not). If :meth:`prepare` was not called for ``t``, it is run first (its
+        time is then part of this step's preparation time).
+        """
+        t_start = time.perf_counter_ns()
+        rec = self._rec
+        try:
+            t = self._check_time(t)
+            x = check_state(x, "x")
+            if x.shape != (6,):
+                raise ValueError(f"x must have shape (6,), got {x.shape}")
+            prepared_here = False
+            if self.nominal_state is None or self._prepared_t is None or abs(self._prepared_t - t) > 1e-9:
+                self._start_if_needed(t, x)
+                self._prepare(t, rec)
+                prepared_here = True
+        except ValueError as exc:
+            if self.config.on_bad_measurement == "hold":
+                return self._hold(t, str(exc), t_start)
+            raise
+        return self._feedback(t, x, rec, t_start, prepared_here)
+
+    def step(self, t: float, x) -> np.ndarray:
+        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust."""
+        return self.feedback(t, x)
+
+    # -- internals ---------------------------------------------------------------------
+    def _start_if_needed(self, t: float, x: np.ndarray) -> None:
+        if self.nominal_state is None:
+            ref0 = self.path.reference(t)
+            self.nominal_state = error_state(x, ref0)  # Z_nom(0) = X̃_e(0)
+            self.tube_size = self.config.initial_tube()
+
+    def _feedback(
+        self, t: float, x: np.ndarray, rec: StepRecord, t_start: int, prepared_here: bool
+    ) -> np.ndarray:
+        cfg, p1, p2 = self.config, self.p1, self.p2
+        t0 = time.perf_counter_ns()
+        ref = self._ref
+        ref0 = ref.grid.at(0)
+        x_err = error_state(x, ref0)
+        F0 = thrust_offset(x_err, ref0, self.params)
+        w2, y2 = self._w2, self._y2
+        p2.insert_measurement(w2, x_err, F0)
+        t1 = time.perf_counter_ns()
+        p2.solve_from(w2, y2, linearized=True)
+        timing2 = p2.timing
+        if timing2.usable:
+            z2 = p2.z
+            u0 = z2[p2.U[0]]
+            s_next = float(np.clip(z2[p2.S[1]], 0.0, cfg.S_max))
+            rec.p2_fallback = False
+            self._cold2 = False
+        else:  # shifted previous plan, re-saturated; warm start reset
+            u0 = w2[p2.U[0]]
+            s_next = self.tube_size
+            p2.z, p2.y = w2, None
+            rec.p2_fallback = True
+        tau = F0 + self._mass * u0
+        tau_sat = np.clip(tau, self._tau_min, self._tau_max)
+        if not np.all(np.isfinite(tau_sat)):
+            tau_sat = np.clip(np.nan_to_num(self._tau_safe), self._tau_min, self._tau_max)
+            rec.p2_fallback = True
+        t2 = time.perf_counter_ns()
+        rec.saturated = bool(np.any(np.abs(tau_sat - tau) > 1e-6 * (1.0 + np.abs(tau))))
+        # bookkeeping for the next instant (not part of the feedback latency)
+        z_nom = self.nominal_state
+        z_bar, v_bar = p1.unpack(p1.z)
+        d = (x_err - z_nom) @ self._chol_qbar.T
+        rec.t, rec.tau = t, tau_sat.copy()
+        rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
+        rec.fallback_reason = (
+            ("P1 " + p1.timing.status + " " if rec.p1_fallback else "")
+            + ("P2 " + timing2.status if rec.p2_fallback else "")
+        ).strip()
+        rec.bad_measurement = False
+        rec.p2_feedback_s = (t2 - t1) * 1e-9 + (t1 - t0) * 1e-9
+        rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
+        rec.p2_status, rec.p2_iterations = timing2.status, timing2.iterations
+        rec.p2_sqp_iterations = timing2.sqp_iterations
+        rec.feedback_s = (t2 - t0) * 1e-9
+        rec.tube_size, rec.tube_size_next = self.tube_size, s_next
+        rec.tube_distance = float(np.sqrt(d @ d))
+        rec.tube_violation = rec.tube_distance - self.tube_size
+        w = p2.z
+        s1, s2 = p1.z[p1.slacks], w[p2.slacks]
+        rec.max_slack = float(max(np.max(s1), np.max(s2), 0.0))
+        rec.max_slack_excl0 = float(
+            max(np.max(p1.z[p1.s_state[1:]]), np.max(p1.z[p1.s_term]), np.max(w[p2.s_tube[1:]]),
+                np.max(w[p2.s_set[1:]]), np.max(w[p2.s_term]), 0.0)
+        )
+        rec.nominal_cost = p1.cost(p1.z)
+        rec.error_state, rec.nominal_state = x_err, z_nom.copy()
+        rec.nominal_plan, rec.nominal_inputs = z_bar.copy(), v_bar.copy()
+        rec.ancillary_plan, rec.ancillary_inputs = w[p2.X].copy(), w[p2.U].copy()
+        rec.tube_plan = w[p2.S].copy()
+        # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
+        r_half = ref.half.r_m[:3]
+        self.nominal_state = rk4_error_input(z_nom[None], v_bar[:1], r_half, cfg.dt, False)[0][0]
+        self.tube_size = s_next
+        self._t_last = t
+        self._tau_safe = tau_sat
+        self._prepared_t = None
+        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        self._finish(rec)
+        return tau_sat
+
+    def _finish(self, rec: StepRecord) -> None:
+        self.last = rec
+        self.history.append(rec)
+        self._rec = StepRecord()
+
+    def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
+        rec = self._rec
+        rec.t = float(t) if isinstance(t, (int, float)) and math.isfinite(float(t)) else float("nan")
+        rec.tau = self._tau_safe.copy()
+        rec.bad_measurement = True
+        rec.fallback = True
+        rec.fallback_reason = f"bad measurement: {reason}"
+        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
+        self._finish(rec)
+        return self._tau_safe.copy()
+
+
+def check_feedforward(path: Path, params: AUVParams, alpha: float, horizon: float = 60.0, n: int = 601) -> None:
+    """Reject thrust limits that cannot hold the path's own feed-forward thrust.
+
+    ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;
+    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]``, Problem 1
+    cannot track the path.
+    """
+    times = np.linspace(0.0, horizon, n)
+    ref = path.reference(times)
+    F = thrust_offset(np.zeros((n, 6)), ref, params)
+    lo, hi = alpha * params.tau_min, alpha * params.tau_max
+    bad = (F < lo) | (F > hi)
+    if np.any(bad):
+        k, axis = np.argwhere(bad)[0]
+        raise ValueError(
+            f"thrust limits cannot hold the path's own feed-forward thrust: "
+            f"F0[{'uvr'[axis]}] = {F[k, axis]:.1f} at t = {times[k]:.2f} s is outside "
+            f"alpha*[F_min, F_max] = [{lo[axis]:.1f}, {hi[axis]:.1f}] (alpha = {alpha})"
+        )

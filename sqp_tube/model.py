@@ -1,0 +1,332 @@
+"""The AUV model, the error coordinates, the error dynamics and the thrust map.
+
+Every function here is a closed-form expression of SPEC §1, §3–5 (paper eqs. 1–18
+with the errata of the SPEC), and every Jacobian is derived by hand and coded
+explicitly. Functions broadcast over leading axes: a state of shape (..., 6)
+with reference fields of shape (...) gives results of shape (..., k) and
+Jacobians of shape (..., k, j). This is how the discretisation evaluates all
+stages of a horizon in one call.
+
+Symbols: vehicle state ``x = [x, y, ψ, u, v, r]``, thrust ``τ = [F_u, F_v, F_r]``,
+disturbance ``ω``; error state ``Z = [x_e, y_e, ψ_e, u_e, v_e, r_e]``, error input
+``V = [V_u, V_v, V_r]``; ``M = diag(M_x, M_y, M_ψ)``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Reference
+
+__all__ = [
+    "wrap_angle",
+    "vehicle_rhs",
+    "vehicle_jacobians",
+    "error_state",
+    "vehicle_state",
+    "error_rhs",
+    "error_jacobians",
+    "thrust_offset",
+    "thrust",
+    "thrust_offset_jacobian",
+    "check_state",
+]
+
+TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a: ArrayLike) -> np.ndarray:
+    """Wrap angle(s) into (−π, π]."""
+    a = np.asarray(a, dtype=float)
+    return np.pi - np.mod(np.pi - a, TWO_PI)
+
+
+def check_state(x: ArrayLike, name: str = "x", size: int = 6) -> np.ndarray:
+    """Return ``x`` as a float array of shape (..., size), or raise a ``ValueError``
+    naming ``name`` (wrong shape, non-numeric, NaN or inf)."""
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array of shape ({size},), got {x!r}") from exc
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        raise ValueError(f"{name} must have shape ({size},) (or (..., {size})), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+# ----------------------------------------------------------------------------- vehicle
+def vehicle_rhs(
+    x: ArrayLike, tau: ArrayLike, omega: ArrayLike | None = None, params: AUVParams | None = None
+) -> np.ndarray:
+    """Right-hand side ``ẋ = f(x, τ, ω)`` of the disturbed vehicle (SPEC §1, paper eq. 15).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 6)
+        Vehicle state ``[x, y, ψ, u, v, r]``.
+    tau : array_like, shape (..., 3)
+        Thrust ``[F_u, F_v, F_r]``.
+    omega : array_like, shape (..., 3), optional
+        Additive disturbance (N, N, N m); zero if omitted.
+    params : AUVParams, optional
+        Vehicle parameters (Falcon defaults if omitted).
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+    """
+    p = params or _DEFAULT
+    x = np.asarray(x, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    f = tau if omega is None else tau + np.asarray(omega, dtype=float)
+    psi, u, v, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    c, s = np.cos(psi), np.sin(psi)
+    out = np.empty(np.broadcast_shapes(x.shape, f.shape[:-1] + (6,)))
+    out[..., 0] = u * c - v * s
+    out[..., 1] = u * s + v * c
+    out[..., 2] = r
+    out[..., 3] = (f[..., 0] + p.m_y * v * r - (p.x_u + p.d_u * np.abs(u)) * u) / p.m_x
+    out[..., 4] = (f[..., 1] - p.m_x * u * r - (p.y_v + p.d_v * np.abs(v)) * v) / p.m_y
+    out[..., 5] = (f[..., 2] + (p.m_x - p.m_y) * u * v - (p.n_r + p.d_r * np.abs(r)) * r) / p.m_psi
+    return out
+
+
+def vehicle_jacobians(x: ArrayLike, params: AUVParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians ``∂f/∂x`` (…, 6, 6) and ``∂f/∂τ`` (6, 3) of :func:`vehicle_rhs`.
+
+    The additive disturbance does not enter ``∂f/∂x`` (it is an input). The
+    damping terms use ``d(s|s|)/ds = 2|s|``.
+    """
+    p = params or _DEFAULT
+    x = np.asarray(x, dtype=float)
+    psi, u, v, r = x[..., 2], x[..., 3], x[..., 4], x[..., 5]
+    c, s = np.cos(psi), np.sin(psi)
+    A = np.zeros(x.shape[:-1] + (6, 6))
+    A[..., 0, 2] = -u * s - v * c
+    A[..., 0, 3] = c
+    A[..., 0, 4] = -s
+    A[..., 1, 2] = u * c - v * s
+    A[..., 1, 3] = s
+    A[..., 1, 4] = c
+    A[..., 2, 5] = 1.0
+    A[..., 3, 3] = -(p.x_u + 2.0 * p.d_u * np.abs(u)) / p.m_x
+    A[..., 3, 4] = p.m_y * r / p.m_x
+    A[..., 3, 5] = p.m_y * v / p.m_x
+    A[..., 4, 3] = -p.m_x * r / p.m_y
+    A[..., 4, 4] = -(p.y_v + 2.0 * p.d_v * np.abs(v)) / p.m_y
+    A[..., 4, 5] = -p.m_x * u / p.m_y
+    A[..., 5, 3] = (p.m_x - p.m_y) * v / p.m_psi
+    A[..., 5, 4] = (p.m_x - p.m_y) * u / p.m_psi
+    A[..., 5, 5] = -(p.n_r + 2.0 * p.d_r * np.abs(r)) / p.m_psi
+    B = np.zeros((6, 3))
+    B[3, 0], B[4, 1], B[5, 2] = 1.0 / p.m_x, 1.0 / p.m_y, 1.0 / p.m_psi
+    return A, B
+
+
+# ------------------------------------------------------------------ error coordinates
+def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
+    """Error state ``Z`` of vehicle state ``x`` against ``ref`` (SPEC §3, paper eqs. 5, 7).
+
+    ``ψ_e = wrap(ψ_m − ψ)`` lies in (−π, π], whatever branch ``ψ`` is reported on.
+    """
+    x = np.asarray(x, dtype=float)
+    psi = x[..., 2]
+    c, s = np.cos(psi), np.sin(psi)
+    dx, dy = ref.x_m - x[..., 0], ref.y_m - x[..., 1]
+    psi_e = wrap_angle(ref.psi_m - psi)
+    ce, se = np.cos(psi_e), np.sin(psi_e)
+    Z = np.empty(np.broadcast_shapes(x.shape, np.shape(ref.u_m) + (6,)))
+    Z[..., 0] = c * dx + s * dy
+    Z[..., 1] = -s * dx + c * dy
+    Z[..., 2] = psi_e
+    Z[..., 3] = x[..., 3] - ref.u_m * ce + ref.v_m * se
+    Z[..., 4] = x[..., 4] - ref.u_m * se - ref.v_m * ce
+    Z[..., 5] = x[..., 5] - ref.r_m
+    return Z
+
+
+def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
+    """Vehicle state from error state ``Z`` and ``ref``: the inverse of :func:`error_state`.
+
+    The heading is returned as ``ψ = ψ_m − ψ_e``, i.e. on the branch nearest the
+    (continuous) reference heading; the round trip is exact, with ``ψ`` equal
+    modulo 2π.
+    """
+    Z = np.asarray(Z, dtype=float)
+    psi = ref.psi_m - Z[..., 2]
+    c, s = np.cos(psi), np.sin(psi)
+    ce, se = np.cos(Z[..., 2]), np.sin(Z[..., 2])
+    xe, ye = Z[..., 0], Z[..., 1]
+    x = np.empty(np.broadcast_shapes(Z.shape, np.shape(ref.u_m) + (6,)))
+    x[..., 0] = ref.x_m - (c * xe - s * ye)
+    x[..., 1] = ref.y_m - (s * xe + c * ye)
+    x[..., 2] = psi
+    x[..., 3] = Z[..., 3] + ref.u_m * ce - ref.v_m * se
+    x[..., 4] = Z[..., 4] + ref.u_m * se + ref.v_m * ce
+    x[..., 5] = Z[..., 5] + ref.r_m
+    return x
+
+
+# ------------------------------------------------------------------- error dynamics
+def error_rhs(
+    Z: ArrayLike,
+    V: ArrayLike,
+    ref: Reference | None = None,
+    *,
+    r_m: ArrayLike | None = None,
+    omega: ArrayLike | None = None,
+    params: AUVParams | None = None,
+) -> np.ndarray:
+    """Error dynamics ``Ż = f_e(Z, V)`` (SPEC §4, paper eqs. 11, 16).
+
+    ``ẋ_e = −u_e + y_e (r_e + r_m)``, ``ẏ_e = −v_e − x_e (r_e + r_m)``, ``ψ̇_e = −r_e``,
+    ``[u̇_e, v̇_e, ṙ_e] = V (+ M⁻¹ ω)``.
+
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+    V : array_like, shape (..., 3)
+    ref : Reference, optional
+        Supplies ``r_m``; or pass ``r_m`` directly (the only reference quantity used).
+    omega : array_like, shape (..., 3), optional
+        Disturbance in force units; requires ``params`` for ``M`` (defaults otherwise).
+    """
+    Z = np.asarray(Z, dtype=float)
+    V = np.asarray(V, dtype=float)
+    rm = ref.r_m if r_m is None else r_m
+    r_bar = Z[..., 5] + rm
+    out = np.empty(np.broadcast_shapes(Z.shape, V.shape[:-1] + (6,), np.shape(rm) + (6,)))
+    out[..., 0] = -Z[..., 3] + Z[..., 1] * r_bar
+    out[..., 1] = -Z[..., 4] - Z[..., 0] * r_bar
+    out[..., 2] = -Z[..., 5]
+    out[..., 3:] = V
+    if omega is not None:
+        p = params or _DEFAULT
+        out[..., 3:] += np.asarray(omega, dtype=float) / p.mass_matrix_diag
+    return out
+
+
+def error_jacobians(
+    Z: ArrayLike, ref: Reference | None = None, *, r_m: ArrayLike | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hand-derived Jacobians ``A = ∂f_e/∂Z`` (…, 6, 6) and ``B = ∂f_e/∂V`` (6, 3).
+
+    Nonzeros of ``A``: ``A[0,1] = r_e + r_m``, ``A[0,3] = −1``, ``A[0,5] = y_e``,
+    ``A[1,0] = −(r_e + r_m)``, ``A[1,4] = −1``, ``A[1,5] = −x_e``, ``A[2,5] = −1``;
+    ``B = [0; I3]``.
+    """
+    Z = np.asarray(Z, dtype=float)
+    rm = ref.r_m if r_m is None else r_m
+    r_bar = Z[..., 5] + rm
+    A = np.zeros(np.broadcast_shapes(Z.shape[:-1], np.shape(rm)) + (6, 6))
+    A[..., 0, 1] = r_bar
+    A[..., 0, 3] = -1.0
+    A[..., 0, 5] = Z[..., 1]
+    A[..., 1, 0] = -r_bar
+    A[..., 1, 4] = -1.0
+    A[..., 1, 5] = -Z[..., 0]
+    A[..., 2, 5] = -1.0
+    return A, ERROR_INPUT_MATRIX.copy()
+
+
+ERROR_INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])
+ERROR_INPUT_MATRIX.setflags(write=False)
+
+
+# ------------------------------------------------------------------------ thrust map
+def _vehicle_velocity(Z: np.ndarray, ref: Reference):
+    ce, se = np.cos(Z[..., 2]), np.sin(Z[..., 2])
+    u_bar = Z[..., 3] + ref.u_m * ce - ref.v_m * se
+    v_bar = Z[..., 4] + ref.u_m * se + ref.v_m * ce
+    r_bar = Z[..., 5] + ref.r_m
+    return ce, se, u_bar, v_bar, r_bar
+
+
+def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
+    """``F0(Z, t)``: the thrust that makes the error accelerations zero (SPEC §5, eq. 10).
+
+    ``F(Z, t, V) = F0(Z, t) + M V`` makes the undisturbed plant's error
+    accelerations equal ``V``. With ``ū, v̄, r̄`` the vehicle's own velocities::
+
+        F0_u = −M_y v̄ r̄ + (X_u + D_u|ū|) ū + M_x (u̇_m cψ_e + u_m sψ_e r_e − v̇_m sψ_e + v_m cψ_e r_e)
+        F0_v =  M_x ū r̄ + (Y_v + D_v|v̄|) v̄ + M_y (u̇_m sψ_e − u_m cψ_e r_e + v̇_m cψ_e + v_m sψ_e r_e)
+        F0_r = −(M_x − M_y) ū v̄ + (N_r + D_r|r̄|) r̄ + M_ψ ṙ_m
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    p = params or _DEFAULT
+    Z = np.asarray(Z, dtype=float)
+    ce, se, ub, vb, rb = _vehicle_velocity(Z, ref)
+    re = Z[..., 5]
+    out = np.empty(np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m)) + (3,))
+    out[..., 0] = (
+        -p.m_y * vb * rb
+        + (p.x_u + p.d_u * np.abs(ub)) * ub
+        + p.m_x * (ref.du_m * ce + ref.u_m * se * re - ref.dv_m * se + ref.v_m * ce * re)
+    )
+    out[..., 1] = (
+        p.m_x * ub * rb
+        + (p.y_v + p.d_v * np.abs(vb)) * vb
+        + p.m_y * (ref.du_m * se - ref.u_m * ce * re + ref.dv_m * ce + ref.v_m * se * re)
+    )
+    out[..., 2] = -(p.m_x - p.m_y) * ub * vb + (p.n_r + p.d_r * np.abs(rb)) * rb + p.m_psi * ref.dr_m
+    return out
+
+
+def thrust(Z: ArrayLike, V: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
+    """Thrust ``F(Z, t, V) = F0(Z, t) + M V`` (paper eq. 10), shape (..., 3)."""
+    p = params or _DEFAULT
+    return thrust_offset(Z, ref, p) + p.mass_matrix_diag * np.asarray(V, dtype=float)
+
+
+def thrust_offset_jacobian(Z: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
+    """Hand-derived ``∂F0/∂Z``, shape (..., 3, 6); columns ``x_e, y_e`` are zero.
+
+    With ``∂ū/∂ψ_e = −u_m sψ_e − v_m cψ_e``, ``∂v̄/∂ψ_e = u_m cψ_e − v_m sψ_e`` and
+    ``d(s|s|)/ds = 2|s|``.
+    """
+    p = params or _DEFAULT
+    Z = np.asarray(Z, dtype=float)
+    ce, se, ub, vb, rb = _vehicle_velocity(Z, ref)
+    re = Z[..., 5]
+    dub = -ref.u_m * se - ref.v_m * ce  # ∂ū/∂ψ_e
+    dvb = ref.u_m * ce - ref.v_m * se  # ∂v̄/∂ψ_e
+    du_lin = p.x_u + 2.0 * p.d_u * np.abs(ub)  # ∂[(X_u + D_u|ū|)ū]/∂ū
+    dv_lin = p.y_v + 2.0 * p.d_v * np.abs(vb)
+    dr_lin = p.n_r + 2.0 * p.d_r * np.abs(rb)
+    mxy = p.m_x - p.m_y
+    J = np.zeros(np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m)) + (3, 6))
+    # F0_u
+    J[..., 0, 2] = (
+        -p.m_y * rb * dvb
+        + du_lin * dub
+        + p.m_x * (-ref.du_m * se + ref.u_m * ce * re - ref.dv_m * ce - ref.v_m * se * re)
+    )
+    J[..., 0, 3] = du_lin
+    J[..., 0, 4] = -p.m_y * rb
+    J[..., 0, 5] = -p.m_y * vb + p.m_x * (ref.u_m * se + ref.v_m * ce)
+    # F0_v
+    J[..., 1, 2] = (
+        p.m_x * rb * dub
+        + dv_lin * dvb
+        + p.m_y * (ref.du_m * ce + ref.u_m * se * re - ref.dv_m * se + ref.v_m * ce * re)
+    )
+    J[..., 1, 3] = p.m_x * rb
+    J[..., 1, 4] = dv_lin
+    J[..., 1, 5] = p.m_x * ub + p.m_y * (-ref.u_m * ce + ref.v_m * se)
+    # F0_r
+    J[..., 2, 2] = -mxy * (dub * vb + ub * dvb)
+    J[..., 2, 3] = -mxy * vb
+    J[..., 2, 4] = -mxy * ub
+    J[..., 2, 5] = dr_lin
+    return J
+
+
+_DEFAULT = AUVParams()

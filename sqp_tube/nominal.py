@@ -1,0 +1,187 @@
+"""Problem 1 — the nominal MPC (SPEC §8, paper eqs. 19–24) as RTI-SQP.
+
+    min   Σ_{k<N1} δ (Z_kᵀ Q Z_k + V_kᵀ R V_k) + ½ Z_{N1}ᵀ Q_f Z_{N1} + slack penalties
+    s.t.  Z_0 = Z_nom(t0),  Z_{k+1} = Φ_k(Z_k, V_k)
+          ‖Z_k‖ ≤ ς + s_k          k = 0 … N1         (state set, soft)
+          ‖Z_{N1}‖ ≤ σ + s_f                           (terminal set, soft)
+          α F_min ≤ F0(Z_k, t_k) + M V_k ≤ α F_max     k < N1 (hard)
+
+The nominal state never sees a measurement: the whole problem can be solved
+in the preparation phase, before the measurement arrives.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.discretization import rk4_error_input
+from sqp_tube.model import thrust_offset, thrust_offset_jacobian
+from sqp_tube.ocp.norms import NormMode, SoftNormConstraints
+from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
+from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
+from sqp_tube.params import AUVParams
+from sqp_tube.steptime import HorizonReference
+
+__all__ = ["NominalProblem"]
+
+
+class NominalProblem(ShootingProblem):
+    """Problem 1 on a fixed-structure QP.
+
+    Parameters
+    ----------
+    params : AUVParams
+    config : TubeMPCConfig
+    backend : str or solvers.QPBackend
+    """
+
+    def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
+        self.params, self.cfg = params, config
+        self.N = config.n1
+        self.m_inv = 1.0 / params.mass_matrix_diag
+        self.f_min = config.alpha * params.tau_min
+        self.f_max = config.alpha * params.tau_max
+        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
+        self.ref: HorizonReference | None = None
+        self.z_nom0 = np.zeros(6)
+
+    # -- layout (once) ---------------------------------------------------------------
+    def _layout(self) -> None:
+        b, N, cfg = self.builder, self.N, self.cfg
+        self.Z = self.staged(b.variables("Z", (N + 1, 6)), "var")
+        self.V = self.staged(b.variables("V", (N, 3)), "var")
+        self.s_state = self.staged(b.variables("s_state", N + 1), "var")
+        self.s_term = b.variables("s_term", 1)
+        slacks = np.concatenate([self.s_state, self.s_term])
+        self.slacks = slacks
+        # cost
+        self.h_Q, self.v_Q = quadratic_entries(b, self.Z[:N], cfg.Q)
+        self.h_Qf, self.v_Qf = quadratic_entries(b, self.Z[N:], cfg.terminal_weight)
+        self.h_R, self.v_R = quadratic_entries(b, self.V, cfg.R)
+        self.h_s2 = b.p_entries(slacks, slacks)
+        # rows
+        self.init_rows = b.rows("init", 6)
+        self.h_init = b.a_entries(self.init_rows, self.Z[0])
+        self.dyn = ShootingDynamics(b, "dyn", self.Z, self.V)
+        self.staged(self.dyn.rows, "row")
+        self.thrust = ThrustRows(b, "thrust", self.Z, self.V)
+        self.staged(self.thrust.rows, "row")
+        mode = NormMode(cfg.norm_mode)
+        eye = np.eye(6)
+        one = np.ones(1)
+        self.state_set = SoftNormConstraints(b, "state", self.Z, self.s_state[:, None], one, eye, mode)
+        self.terminal = SoftNormConstraints(b, "terminal", self.Z[N:], self.s_term[:, None], one, eye, mode)
+        if mode is NormMode.LINEARIZED:
+            self.staged(self.state_set.cut_rows, "row")
+            self.staged(self.state_set.box_rows, "row")
+        self.slack_rows = b.rows("slack>=0", slacks.size)
+        self.h_slack = b.a_entries(self.slack_rows, slacks)
+
+    def _write_constant(self) -> None:
+        ws, s, cfg, N = self.ws, self.slot, self.cfg, self.N
+        ws.P_data[s(self.h_Q).index] = cfg.dt * self.v_Q
+        ws.P_data[s(self.h_Qf).index] = 0.5 * self.v_Qf  # ½ Z_Nᵀ Q_f Z_N, no δ
+        ws.P_data[s(self.h_R).index] = cfg.dt * self.v_R
+        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2
+        ws.q[self.slacks] = cfg.slack_l1
+        ws.A_data[s(self.h_init).index] = 1.0
+        ws.A_data[s(self.h_slack).index] = 1.0
+        ws.l[self.slack_rows], ws.u[self.slack_rows] = 0.0, np.inf
+        self.dyn.write_constant(self.slots, ws.A_data)
+        self.thrust.write_constant(self.slots, ws.A_data)
+        self.state_set.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
+        self.terminal.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
+        self._beta_state = np.full(N + 1, cfg.varsigma)
+        self._beta_term = np.array([cfg.sigma])
+        self._zero_center = np.zeros((N + 1, 6))
+        # A neutral linearisation so that the back-end can be set up at construction.
+        self.ref = None
+
+    def setup(self, ref: HorizonReference) -> None:
+        """Set up the back-end with data linearised along the local-controller roll-out."""
+        self.ref = ref
+        w = self.cold_guess(self.z_nom0)
+        self._linearize(w)
+        self.ws.setup()
+
+    # -- per step ----------------------------------------------------------------------
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Z̄ (N+1, 6), V̄ (N, 3))`` of a primal vector."""
+        return w[self.Z], w[self.V]
+
+    def cold_guess(self, z0: np.ndarray) -> np.ndarray:
+        """Roll-out of the local controller ``V^L = K Z`` from ``z0`` (SPEC §8)."""
+        r_half, _ = self.ref.stages(self.N)
+        w = np.zeros(self.n)
+        Z = np.empty((self.N + 1, 6))
+        V = np.empty((self.N, 3))
+        Z[0] = z0
+        K = self.cfg.local_gain
+        for k in range(self.N):
+            V[k] = K @ Z[k]
+            Z[k + 1] = rk4_error_input(Z[k : k + 1], V[k : k + 1], r_half[2 * k : 2 * k + 3], self.cfg.dt, False)[0][0]
+        w[self.Z], w[self.V] = Z, V
+        return w
+
+    def shifted_guess(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Previous solution shifted one stage, the last stage extended by ``V^L``."""
+        w = self.z[self.var_shift]
+        y = None if self.y is None else self.y[self.row_shift]
+        N, K = self.N, self.cfg.local_gain
+        z_end = self.z[self.Z[N]]
+        v_end = K @ z_end
+        r_half = self.ref.half.r_m[2 * N - 2 : 2 * N + 1]
+        w[self.V[N - 1]] = v_end
+        w[self.Z[N]] = rk4_error_input(z_end[None], v_end[None], r_half, self.cfg.dt, False)[0][0]
+        return w, y
+
+    def _linearize(self, w: np.ndarray) -> None:
+        ws, N, cfg = self.ws, self.N, self.cfg
+        Zh, Vh = w[self.Z], w[self.V]
+        r_half, grid = self.ref.stages(N)
+        Zn, Ad, Bd = rk4_error_input(Zh[:N], Vh, r_half, cfg.dt)
+        self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Zh[:N], Vh, Zn, Ad, Bd)
+        F0 = thrust_offset(Zh[:N], grid, self.params)
+        J = thrust_offset_jacobian(Zh[:N], grid, self.params)
+        self.thrust.write(self.slots, ws.A_data, ws.l, ws.u, Zh[:N], F0, J, self.m_inv, self.f_min, self.f_max)
+        self.state_set.write(self.slots, ws.A_data, ws.u, ws.g, Zh, self._zero_center, self._beta_state)
+        self.terminal.write(self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term)
+        ws.l[self.init_rows] = ws.u[self.init_rows] = self.z_nom0
+
+    def _nlp_rows(self, w: np.ndarray):
+        ws, N, cfg = self.ws, self.N, self.cfg
+        c = self.matvec_A(w)
+        lo, hi = ws.l.copy(), ws.u.copy()
+        Z, V = w[self.Z], w[self.V]
+        r_half, grid = self.ref.stages(N)
+        Zn = rk4_error_input(Z[:N], V, r_half, cfg.dt, False)[0]
+        c[self.dyn.rows] = Z[1:] - Zn
+        lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
+        c[self.thrust.rows] = thrust_offset(Z[:N], grid, self.params) * self.m_inv + V
+        lo[self.thrust.rows] = self.f_min * self.m_inv
+        hi[self.thrust.rows] = self.f_max * self.m_inv
+        if self.state_set.mode is NormMode.LINEARIZED:
+            for nc, x, s, beta in (
+                (self.state_set, Z, w[self.s_state], self._beta_state),
+                (self.terminal, Z[N:], w[self.s_term], self._beta_term),
+            ):
+                c[nc.cut_rows] = np.linalg.norm(x, axis=1) - s
+                hi[nc.cut_rows] = beta
+        return c, lo, hi
+
+    def prepare(self, ref: HorizonReference, z_nom0: np.ndarray, cold: bool) -> tuple[np.ndarray, np.ndarray | None]:
+        """Preparation: shift (or cold-start), linearise, write and send the QP data."""
+        self.ref = ref
+        self.z_nom0 = z_nom0
+        if cold or self.z is None:
+            w, y = self.cold_guess(z_nom0), None
+        else:
+            w, y = self.shifted_guess()
+        w[self.Z[0]] = z_nom0
+        self._linearize(w)
+        self.ws.push()
+        return w, y
+
+    def state_slacks(self, w: np.ndarray) -> np.ndarray:
+        return w[self.slacks]

@@ -1,0 +1,138 @@
+"""Soft norm constraints ``‖x_k − c_k‖_Q̄ ≤ Σ_j a_j v_kj + β_k`` (SPEC §9).
+
+Used for Problem 1's state and terminal sets and Problem 2's tube and 𝕏_e sets.
+``x_k`` is a block of 6 state variables, ``c_k`` a data vector (the set's
+centre), ``v_kj`` variables on the right-hand side (a slack; the tube size
+``S_k``) with constant coefficients ``a_j``, and ``β_k`` data (``ς``, ``σ``,
+``c`` or ``−μ_k``).
+
+Two treatments (:class:`NormMode`):
+
+*linearized* — any QP back-end. A first-order cut along the iterate's
+direction, ``n̂ᵀ(x − c) ≤ rhs`` with ``n̂ = Q̄ d̂ / ‖d̂‖_Q̄`` and ``d̂ = x̂ − c``
+(exact where ``x = x̂``: ``n̂ᵀd̂ = ‖d̂‖_Q̄``; an outer approximation elsewhere),
+plus a box ``|(x − c)_i| ≤ w_i rhs`` with ``w_i = sqrt((Q̄⁻¹)_ii)`` (``w_i = 1``
+for ``Q̄ = I``), implied by the norm constraint, so that it still bites where
+``d̂ ≈ 0`` and the cut vanishes.
+
+*soc* — the exact second-order cone ``w = [rhs; L(x − c)]``, ``w₀ ≥ ‖w₁:‖``
+with ``Q̄ = LᵀL`` (Clarabel).
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+
+from sqp_tube.ocp.structure import SparsityBuilder
+
+__all__ = ["NormMode", "SoftNormConstraints"]
+
+_TINY = 1e-12
+
+
+class NormMode(str, Enum):
+    """How norm constraints enter the QP."""
+
+    LINEARIZED = "linearized"
+    SOC = "soc"
+
+
+class SoftNormConstraints:
+    """A family of K norm constraints laid out in a :class:`SparsityBuilder`.
+
+    Parameters
+    ----------
+    builder : SparsityBuilder
+    name : str
+        Prefix of the row block names.
+    x : ndarray of int, shape (K, 6)
+        Variable indices of the constrained state blocks.
+    rhs_vars : ndarray of int, shape (K, r)
+        Variables on the right-hand side (for example ``[S_k, s_k]``).
+    rhs_coef : ndarray, shape (r,)
+        Their constant coefficients ``a``.
+    shape : ndarray, shape (6, 6)
+        Symmetric positive-definite ``Q̄``.
+    mode : NormMode
+    """
+
+    def __init__(
+        self,
+        builder: SparsityBuilder,
+        name: str,
+        x: np.ndarray,
+        rhs_vars: np.ndarray,
+        rhs_coef: np.ndarray,
+        shape: np.ndarray,
+        mode: NormMode,
+    ) -> None:
+        self.mode = NormMode(mode)
+        self.K, dim = x.shape
+        self.rhs_coef = np.asarray(rhs_coef, dtype=float)
+        self.Qbar = np.asarray(shape, dtype=float)
+        self.L = np.linalg.cholesky(self.Qbar).T  # Q̄ = LᵀL, L upper triangular
+        self.box_w = np.sqrt(np.diag(np.linalg.inv(self.Qbar)))
+        self.x_idx, self.v_idx = x, rhs_vars
+        r = rhs_vars.shape[1]
+        if self.mode is NormMode.LINEARIZED:
+            self.cut_rows = builder.rows(f"{name}.cut", self.K)
+            self.box_rows = builder.rows(f"{name}.box", (self.K, 2, dim))  # [+, −] × components
+            self.h_cut_x = builder.a_entries(self.cut_rows[:, None], x)
+            self.h_cut_v = builder.a_entries(self.cut_rows[:, None], rhs_vars)
+            self.h_box_x = builder.a_entries(self.box_rows, x[:, None, :])
+            self.h_box_v = builder.a_entries(self.box_rows[..., None], rhs_vars[:, None, None, :])
+        else:
+            rows_L, cols_L = np.nonzero(np.abs(self.L) > 0.0)
+            self._L_vals = self.L[rows_L, cols_L]
+            self.cone_rows = np.stack([builder.cone_block(1 + dim) for _ in range(self.K)])
+            self.h_soc_v = builder.g_entries(self.cone_rows[:, :1], rhs_vars)
+            self.h_soc_x = builder.g_entries(self.cone_rows[:, 1 + rows_L], x[:, cols_L])
+        self._dim, self._r = dim, r
+
+    def write_constant(self, slots, A_data: np.ndarray, l: np.ndarray, G_data: np.ndarray | None) -> None:
+        """Write the coefficients that never change (once, at construction)."""
+        a = self.rhs_coef
+        if self.mode is NormMode.LINEARIZED:
+            A_data[slots[self.h_cut_v].index] = -a
+            sign = np.array([1.0, -1.0])[None, :, None]
+            A_data[slots[self.h_box_x].index] = np.broadcast_to(sign, (self.K, 2, self._dim))
+            A_data[slots[self.h_box_v].index] = -(self.box_w[None, None, :, None] * a[None, None, None, :])
+            l[self.cut_rows] = -np.inf
+            l[self.box_rows] = -np.inf
+        else:
+            G_data[slots[self.h_soc_v].index] = a
+            G_data[slots[self.h_soc_x].index] = self._L_vals
+
+    def write(
+        self,
+        slots,
+        A_data: np.ndarray,
+        u: np.ndarray,
+        g: np.ndarray | None,
+        x_hat: np.ndarray,
+        center: np.ndarray,
+        beta: np.ndarray,
+    ) -> None:
+        """Write this step's data: linearisation point ``x_hat`` (K, 6), centres (K, 6),
+        constants ``beta`` (K,)."""
+        if self.mode is NormMode.LINEARIZED:
+            d = x_hat - center
+            Qd = d @ self.Qbar
+            nrm = np.sqrt(np.maximum(np.einsum("ki,ki->k", d, Qd), 0.0))
+            scale = np.where(nrm > _TINY, 1.0 / np.maximum(nrm, _TINY), 0.0)
+            n_hat = Qd * scale[:, None]
+            A_data[slots[self.h_cut_x].index] = n_hat
+            u[self.cut_rows] = beta + np.einsum("ki,ki->k", n_hat, center)
+            wb = self.box_w[None, :] * beta[:, None]
+            u[self.box_rows[:, 0, :]] = center + wb
+            u[self.box_rows[:, 1, :]] = wb - center
+        else:
+            g[self.cone_rows[:, 0]] = beta
+            g[self.cone_rows[:, 1:]] = -(center @ self.L.T)
+
+    def violation(self, x: np.ndarray, v: np.ndarray, center: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """Nonlinear violation ``‖x − c‖_Q̄ − (a·v + β)`` per constraint, shape (K,)."""
+        d = (x - center) @ self.L.T
+        return np.sqrt(np.einsum("ki,ki->k", d, d)) - (v @ self.rhs_coef + beta)

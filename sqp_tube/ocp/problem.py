@@ -1,0 +1,210 @@
+"""Base of a multiple-shooting problem solved by RTI-SQP on a fixed-structure QP.
+
+A subclass lays out its variables, rows and cost in ``_layout`` (once), and
+implements ``_linearize(w)`` (write this step's data at iterate ``w``),
+``_nlp_rows(w)`` (the nonlinear constraint functions in the QP's row layout,
+for the merit function and KKT checks) and a guess. The base class provides
+the shift maps for warm starts, the cost helpers, the QP call with timing,
+and the optional full SQP with a merit-function line search
+(``sqp_iterations > 1``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
+from sqp_tube.ocp.structure import Slot, SparsityBuilder
+
+__all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries"]
+
+
+@dataclass(slots=True)
+class PhaseTiming:
+    """Per-problem timings of one sampling instant, in seconds, and the QP outcome."""
+
+    preparation_s: float = 0.0
+    feedback_s: float = 0.0
+    qp_wall_s: float = 0.0
+    qp_solver_s: float = 0.0
+    status: str = "unsolved"
+    iterations: int = 0
+    sqp_iterations: int = 0
+    usable: bool = False
+    error: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def quadratic_entries(builder: SparsityBuilder, idx: np.ndarray, W: np.ndarray) -> tuple[int, np.ndarray]:
+    """Register the cost ``Σ_k x_kᵀ W x_k`` for variable blocks ``idx`` (K, d).
+
+    Returns the handle and the per-block values ``2 W_ij`` of the upper-triangle
+    entries (the ``½ zᵀPz`` convention), to be scaled per block by the caller.
+    """
+    W = np.asarray(W, dtype=float)
+    i, j = np.nonzero(np.triu(np.abs(W) > 0.0) | np.eye(W.shape[0], dtype=bool))
+    handle = builder.p_entries(idx[:, i], idx[:, j])
+    return handle, 2.0 * W[i, j]
+
+
+class ShootingProblem:
+    """Common machinery of Problem 1, Problem 2 and the comparison controllers."""
+
+    def __init__(self, backend, settings: dict, sqp_iterations: int = 1, sqp_tol: float = 1e-8):
+        self.sqp_iterations = int(sqp_iterations)
+        self.sqp_tol = float(sqp_tol)
+        self.builder = SparsityBuilder()
+        self._staged_vars: list[np.ndarray] = []
+        self._staged_rows: list[np.ndarray] = []
+        self._layout()
+        b = self.builder
+        P, A, G, self.slots = b.build()
+        self.n, self.m = b.n, b.m
+        self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
+        self._write_constant()
+        self.var_shift = self._shift_map(self.n, self._staged_vars)
+        self.row_shift = self._shift_map(self.m, self._staged_rows)
+        # nnz -> (row, col) of A and P, for matrix-vector products without sparse matrices
+        self._a_rows = A.indices.astype(np.int64)
+        self._a_cols = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
+        self._p_rows = P.indices.astype(np.int64)
+        self._p_cols = np.repeat(np.arange(P.shape[1]), np.diff(P.indptr))
+        self._p_offdiag = (self._p_rows != self._p_cols).astype(float)
+        self.z: np.ndarray | None = None  # last accepted primal solution
+        self.y: np.ndarray | None = None  # last accepted dual solution
+        self.timing = PhaseTiming()
+        self._merit_nu = 1.0
+
+    # -- to implement --------------------------------------------------------------
+    def _layout(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _write_constant(self) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _linearize(self, w: np.ndarray) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _nlp_rows(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+        """Nonlinear constraint values and their bounds ``(c(w), l_nlp, u_nlp)``."""
+        raise NotImplementedError
+
+    # -- helpers for subclasses --------------------------------------------------------
+    def staged(self, idx: np.ndarray, kind: str) -> np.ndarray:
+        """Declare a block whose first axis is the stage, for the warm-start shift."""
+        (self._staged_vars if kind == "var" else self._staged_rows).append(idx)
+        return idx
+
+    @staticmethod
+    def _shift_map(size: int, blocks: list[np.ndarray]) -> np.ndarray:
+        shift = np.arange(size)
+        for blk in blocks:
+            if blk.shape[0] > 1:
+                shift[blk[:-1].ravel()] = blk[1:].ravel()
+        return shift
+
+    def slot(self, handle: int) -> Slot:
+        return self.slots[handle]
+
+    def matvec_A(self, w: np.ndarray) -> np.ndarray:
+        """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
+        return np.bincount(self._a_rows, weights=self.ws.A_data * w[self._a_cols], minlength=self.m)
+
+    def cost(self, w: np.ndarray) -> float:
+        """QP objective ``½ wᵀPw + qᵀw`` (the exact NLP cost: the costs are quadratic)."""
+        pw = self.ws.P_data * w[self._p_rows] * w[self._p_cols] * (1.0 + self._p_offdiag)
+        return 0.5 * float(np.sum(pw)) + float(self.ws.q @ w)
+
+    def cost_gradient(self, w: np.ndarray) -> np.ndarray:
+        d = self.ws.P_data
+        g = np.bincount(self._p_rows, weights=d * w[self._p_cols], minlength=self.n)
+        g += np.bincount(self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n)
+        return g + self.ws.q
+
+    def constraint_violation(self, w: np.ndarray) -> float:
+        c, lo, hi = self._nlp_rows(w)
+        return float(np.sum(np.maximum(c - hi, 0.0)) + np.sum(np.maximum(lo - c, 0.0)))
+
+    # -- solve ------------------------------------------------------------------------
+    def solve_from(self, w: np.ndarray, y: np.ndarray | None, *, linearized: bool = False) -> SolveInfo:
+        """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
+
+        Returns the QP outcome; on success ``self.z`` / ``self.y`` hold the new
+        iterate (full step for RTI; line-searched steps for full SQP).
+        """
+        t_qp_wall = 0.0
+        t_qp_solver = 0.0
+        iters = 0
+        info = None
+        for it in range(max(1, self.sqp_iterations)):
+            if it > 0 or not linearized:
+                self._linearize(w)
+                self.ws.push()
+            self.ws.warm_start(w, y)
+            info = self.ws.solve()
+            t_qp_wall += info.wall_time_s
+            t_qp_solver += info.solver_time_s
+            iters += info.iterations
+            if not info.usable:
+                break
+            dw = info.z - w
+            if self.sqp_iterations <= 1:
+                w, y = info.z, info.y
+                break
+            step = self._line_search(w, dw, info.y)
+            y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
+            w = w + step * dw
+            y = y_new
+            self.timing.sqp_iterations = it + 1
+            if step * float(np.max(np.abs(dw))) < self.sqp_tol:
+                break
+        if info is not None and info.usable:
+            self.z, self.y = w, y
+        self.timing.qp_wall_s = t_qp_wall
+        self.timing.qp_solver_s = t_qp_solver
+        self.timing.iterations = iters
+        self.timing.status = info.status if info is not None else "unsolved"
+        self.timing.usable = bool(info is not None and info.usable)
+        self.timing.error = info.error if info is not None else ""
+        return info
+
+    def _line_search(self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None) -> float:
+        """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3)."""
+        if y_qp is not None:
+            self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_qp))))
+        nu = self._merit_nu
+        viol0 = self.constraint_violation(w)
+        phi0 = self.cost(w) + nu * viol0
+        slope = float(self.cost_gradient(w) @ dw) - nu * viol0
+        step = 1.0
+        for _ in range(30):
+            trial = w + step * dw
+            if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(slope, 0.0):
+                return step
+            step *= 0.5
+        return step
+
+    def kkt_residuals(self, w: np.ndarray, y: np.ndarray, jac: np.ndarray) -> dict[str, float]:
+        """KKT residuals of the NLP at ``(w, y)`` given the constraint Jacobian ``jac``
+        (m, n) (the caller computes it, e.g. by finite differences, for an
+        independent check). Returns stationarity, primal feasibility and
+        complementarity (inf-norms)."""
+        c, lo, hi = self._nlp_rows(w)
+        stat = self.cost_gradient(w) + jac.T @ y
+        feas = np.maximum(np.maximum(c - hi, lo - c), 0.0)
+        y_up, y_lo = np.maximum(y, 0.0), np.maximum(-y, 0.0)
+        gap_up = np.where(np.isfinite(hi), hi - c, 0.0)
+        gap_lo = np.where(np.isfinite(lo), c - lo, 0.0)
+        comp = np.maximum(np.abs(y_up * gap_up), np.abs(y_lo * gap_lo))
+        return {
+            "stationarity": float(np.max(np.abs(stat))),
+            "primal": float(np.max(feas)) if feas.size else 0.0,
+            "complementarity": float(np.max(comp)) if comp.size else 0.0,
+        }
+
+    @staticmethod
+    def now() -> int:
+        return time.perf_counter_ns()

@@ -1,0 +1,170 @@
+"""The QP data of one shooting problem and its calls into a back-end.
+
+A :class:`QPWorkspace` owns the frozen sparsity (from
+:class:`~sqp_tube.ocp.structure.SparsityBuilder`), the value arrays written in
+place each step (``P_data``, ``A_data``, ``q``, ``l``, ``u`` and the cone data),
+and one :class:`solvers.QPBackend`. It hands the numbers to the back-end in two
+calls that match the RTI phases — :meth:`push` (everything, in the preparation
+phase) and :meth:`push_bounds` (only ``l``/``u``, after the measurement) — and
+wraps :meth:`solve` so that a failing back-end never raises and never yields a
+non-finite solution marked usable.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+import solvers
+from solvers import QPBackend, QPStatus, SOCBlocks
+
+__all__ = ["QPWorkspace", "SolveInfo", "INF"]
+
+INF = np.inf
+
+
+@dataclass(slots=True)
+class SolveInfo:
+    """Outcome of one QP solve.
+
+    Attributes
+    ----------
+    usable : bool
+        Status solved / solved_inaccurate and a finite primal solution.
+    status : str
+        Normalised :class:`solvers.QPStatus` value, or ``"exception"``.
+    iterations : int
+    solver_time_s : float
+        Solve time reported by the solver.
+    wall_time_s : float
+        Wall time of the back-end call, measured here with ``perf_counter_ns``.
+    z, y : ndarray
+        Primal and row-dual solution (copies owned by the workspace).
+    """
+
+    usable: bool = False
+    status: str = "unsolved"
+    iterations: int = 0
+    solver_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    z: np.ndarray | None = None
+    y: np.ndarray | None = None
+    y_cone: np.ndarray | None = None
+    error: str = ""
+
+
+class QPWorkspace:
+    """QP data arrays of fixed structure plus one back-end.
+
+    Parameters
+    ----------
+    P, A : scipy.sparse.csc_matrix
+        Frozen patterns (P upper triangle); their values are ignored — write
+        ``P_data`` / ``A_data`` before :meth:`setup`.
+    G : scipy.sparse.csc_matrix or None
+        Pattern of the second-order-cone rows, with ``cone_sizes``.
+    backend : str or solvers.QPBackend
+        A registry name for :func:`solvers.get` or a back-end instance.
+    settings : dict
+        Settings passed to :func:`solvers.get` when ``backend`` is a name.
+    """
+
+    def __init__(
+        self,
+        P: sp.csc_matrix,
+        A: sp.csc_matrix,
+        backend: str | QPBackend,
+        G: sp.csc_matrix | None = None,
+        cone_sizes: tuple[int, ...] = (),
+        settings: dict | None = None,
+    ) -> None:
+        self.P_pattern, self.A_pattern, self.G_pattern = P, A, G
+        self.cone_sizes = tuple(cone_sizes)
+        self.n, self.m = A.shape[1], A.shape[0]
+        self.P_data = np.zeros(P.nnz)
+        self.A_data = np.zeros(A.nnz)
+        self.q = np.zeros(self.n)
+        self.l = np.full(self.m, -INF)
+        self.u = np.full(self.m, INF)
+        self.G_data = np.zeros(G.nnz) if G is not None else None
+        self.g = np.zeros(G.shape[0]) if G is not None else None
+        self.backend = solvers.get(backend, **(settings or {})) if isinstance(backend, str) else backend
+        if G is not None and not self.backend.supports_cones:
+            raise ValueError(
+                f"back-end {self.backend.name!r} cannot take second-order cones; "
+                "use norm_mode='linearized' or backend='clarabel'"
+            )
+        self.is_setup = False
+        self.last = SolveInfo()
+
+    def _matrix(self, pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((data.copy(), pattern.indices, pattern.indptr), shape=pattern.shape)
+
+    def setup(self) -> None:
+        """Hand structure and current values to the back-end (once, at construction)."""
+        cones = None
+        if self.G_pattern is not None:
+            cones = SOCBlocks(self._matrix(self.G_pattern, self.G_data), self.g.copy(), self.cone_sizes)
+        self.backend.setup(
+            self._matrix(self.P_pattern, self.P_data),
+            self.q.copy(),
+            self._matrix(self.A_pattern, self.A_data),
+            self.l.copy(),
+            self.u.copy(),
+            cones=cones,
+        )
+        self.is_setup = True
+
+    def push(self) -> None:
+        """Send all time-varying values (``q``, ``l``, ``u``, ``A_data``, cone data)."""
+        if self.G_pattern is not None:
+            self.backend.update(
+                q=self.q, l=self.l, u=self.u, A_data=self.A_data, cone_data=self.G_data, cone_offset=self.g
+            )
+        else:
+            self.backend.update(q=self.q, l=self.l, u=self.u, A_data=self.A_data)
+
+    def push_bounds(self) -> None:
+        """Send only the bounds (and cone offsets): the feedback phase's update."""
+        if self.G_pattern is not None:
+            self.backend.update(l=self.l, u=self.u, cone_offset=self.g)
+        else:
+            self.backend.update(l=self.l, u=self.u)
+
+    def warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
+        """Warm-start the back-end (a no-op where the solver cannot)."""
+        self.backend.warm_start(z=z, y=y)
+
+    def solve(self) -> SolveInfo:
+        """Solve; never raises for a solver failure. The result is ``self.last``."""
+        info = self.last
+        t0 = time.perf_counter_ns()
+        try:
+            res = self.backend.solve()
+        except Exception as exc:  # a back-end fault must not take the controller down
+            info.usable, info.status, info.iterations = False, "exception", 0
+            info.solver_time_s = 0.0
+            info.wall_time_s = (time.perf_counter_ns() - t0) * 1e-9
+            info.error = f"{type(exc).__name__}: {exc}"
+            return info
+        info.wall_time_s = (time.perf_counter_ns() - t0) * 1e-9
+        status = res.status
+        info.status = status.value if isinstance(status, QPStatus) else str(status)
+        info.iterations = int(res.iterations)
+        info.solver_time_s = float(res.solve_time_s)
+        info.error = ""
+        z = res.z
+        finite = z is not None and z.shape == (self.n,) and bool(np.all(np.isfinite(z)))
+        info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
+        info.z = np.array(z, dtype=float) if finite else None
+        if res.y is not None and np.all(np.isfinite(res.y)):
+            info.y = np.array(res.y, dtype=float)
+        else:
+            info.y = None
+        info.y_cone = None if res.y_cone is None else np.array(res.y_cone, dtype=float)
+        if not finite and info.usable is False and info.status == QPStatus.SOLVED.value:
+            info.status = QPStatus.NUMERICAL_ERROR.value
+        return info

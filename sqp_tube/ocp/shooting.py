@@ -1,0 +1,121 @@
+"""Multiple-shooting dynamics rows and linearised thrust rows (SPEC §5, §7).
+
+*Dynamics*: ``X_{k+1} = Φ_k(X_k, U_k)`` linearised at the iterate
+``(X̂_k, Û_k)`` in full-variable form,
+
+    X_{k+1} − Ad_k X_k − Bd_k U_k = Φ_k(X̂_k, Û_k) − Ad_k X̂_k − Bd_k Û_k.
+
+*Thrust*: ``F_min ≤ F0(X_k, t_k) + M U_k ≤ F_max`` linearised at ``X̂_k`` and
+scaled by ``M⁻¹`` (rows in units of acceleration, so that the ``U`` columns are
+the identity and the QP stays well conditioned):
+
+    M⁻¹J_k X_k + U_k ∈ [M⁻¹(F_min − F0_k) + M⁻¹J_k X̂_k, M⁻¹(F_max − F0_k) + M⁻¹J_k X̂_k]
+
+with ``J_k = ∂F0/∂X`` at ``X̂_k``; its ``x_e, y_e`` columns are zero and not stored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sqp_tube.ocp.structure import SparsityBuilder
+
+__all__ = ["ShootingDynamics", "ThrustRows"]
+
+
+class ShootingDynamics:
+    """Equality rows of the discrete dynamics for N stages.
+
+    Parameters
+    ----------
+    builder : SparsityBuilder
+    x : ndarray of int, shape (N+1, nx)
+    u : ndarray of int, shape (N, nu)
+    """
+
+    def __init__(self, builder: SparsityBuilder, name: str, x: np.ndarray, u: np.ndarray) -> None:
+        self.N, nx = x.shape[0] - 1, x.shape[1]
+        self.rows = builder.rows(name, (self.N, nx))
+        self.h_next = builder.a_entries(self.rows, x[1:])
+        self.h_x = builder.a_entries(self.rows[:, :, None], x[:-1, None, :])
+        self.h_u = builder.a_entries(self.rows[:, :, None], u[:, None, :])
+
+    def write_constant(self, slots, A_data: np.ndarray) -> None:
+        A_data[slots[self.h_next].index] = 1.0
+
+    def write(
+        self,
+        slots,
+        A_data: np.ndarray,
+        l: np.ndarray,
+        u: np.ndarray,
+        x_hat: np.ndarray,
+        u_hat: np.ndarray,
+        x_next: np.ndarray,
+        Ad: np.ndarray,
+        Bd: np.ndarray,
+    ) -> None:
+        """Write ``−Ad``, ``−Bd`` and the right-hand side for linearisation point
+        ``x_hat`` (N, nx), ``u_hat`` (N, nu) with ``x_next = Φ(x_hat, u_hat)``."""
+        A_data[slots[self.h_x].index] = -Ad
+        A_data[slots[self.h_u].index] = -Bd
+        rhs = x_next - np.einsum("kij,kj->ki", Ad, x_hat) - np.einsum("kij,kj->ki", Bd, u_hat)
+        l[self.rows] = rhs
+        u[self.rows] = rhs
+
+    def defect(self, x: np.ndarray, x_next_of_x: np.ndarray) -> np.ndarray:
+        """Nonlinear defect ``Φ(X_k, U_k) − X_{k+1}`` given ``x`` (N+1, nx)."""
+        return x_next_of_x - x[1:]
+
+
+class ThrustRows:
+    """Linearised, ``M⁻¹``-scaled thrust constraint rows for N stages.
+
+    Parameters
+    ----------
+    x : ndarray of int, shape (N(+1), 6)
+        State variables (only the first N stages are constrained).
+    u : ndarray of int, shape (N, 3)
+    """
+
+    #: Columns of ``∂F0/∂X`` that can be nonzero (ψ_e, u_e, v_e, r_e).
+    COLS = np.array([2, 3, 4, 5])
+
+    def __init__(self, builder: SparsityBuilder, name: str, x: np.ndarray, u: np.ndarray) -> None:
+        self.N = u.shape[0]
+        self.rows = builder.rows(name, (self.N, 3))
+        self.h_x = builder.a_entries(self.rows[:, :, None], x[: self.N, None, self.COLS])
+        self.h_u = builder.a_entries(self.rows, u)
+
+    def write_constant(self, slots, A_data: np.ndarray) -> None:
+        A_data[slots[self.h_u].index] = 1.0
+
+    def write(
+        self,
+        slots,
+        A_data: np.ndarray,
+        l: np.ndarray,
+        u: np.ndarray,
+        x_hat: np.ndarray,
+        F0: np.ndarray,
+        J: np.ndarray,
+        m_inv: np.ndarray,
+        f_min: np.ndarray,
+        f_max: np.ndarray,
+    ) -> None:
+        """Write rows for linearisation points ``x_hat`` (N, 6), ``F0`` (N, 3), ``J`` (N, 3, 6)."""
+        Js = J[:, :, self.COLS] * m_inv[None, :, None]
+        A_data[slots[self.h_x].index] = Js
+        offset = np.einsum("kij,kj->ki", Js, x_hat[:, self.COLS]) - F0 * m_inv
+        l[self.rows] = f_min * m_inv + offset
+        u[self.rows] = f_max * m_inv + offset
+
+    def set_first_exact(self, l: np.ndarray, u: np.ndarray, x0: np.ndarray, F0_x0: np.ndarray,
+                        A_data: np.ndarray, slots, m_inv: np.ndarray, f_min: np.ndarray,
+                        f_max: np.ndarray) -> None:
+        """Make stage 0 exact for a fixed initial state ``x0`` with ``F0(x0) = F0_x0``:
+        with ``X_0 = x0`` the row reduces to ``U_0 ∈ M⁻¹([F_min, F_max] − F0(x0))``."""
+        Js0 = A_data[slots[self.h_x].index[0]]
+        offset = Js0 @ x0[self.COLS] - F0_x0 * m_inv
+        l[self.rows[0]] = f_min * m_inv + offset
+        u[self.rows[0]] = f_max * m_inv + offset

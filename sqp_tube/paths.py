@@ -1,0 +1,441 @@
+"""Reference trajectories from planar paths (SPEC §2, paper §II-B).
+
+A path gives ``p_m(t) = [x_m, y_m]`` and its first three time derivatives; the
+:class:`Reference` of the vehicle follows from them:
+
+    ψ_m = atan2(ẏ_m, ẋ_m)     u_m = ‖ṗ_m‖     v_m = 0
+    r_m = (ẋ_m ÿ_m − ẏ_m ẍ_m) / u_m²
+    u̇_m = (ẋ_m ẍ_m + ẏ_m ÿ_m) / u_m
+    ṙ_m = (ẋ_m y⃛_m − ẏ_m x⃛_m) / u_m² − 2 r_m u̇_m / u_m      v̇_m = 0
+
+Every path is vectorised: ``reference(t)`` takes a float or a 1-D array of times.
+The heading ``ψ_m`` is continuous in time (unwrapped), also on paths that turn
+through ±π many times (a circle), so that the vehicle heading reconstructed by
+:func:`sqp_tube.model.vehicle_state` does not jump.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "Reference",
+    "Path",
+    "FromFunction",
+    "Sinusoid",
+    "Circle",
+    "Lemniscate",
+    "Line",
+    "Waypoints",
+]
+
+Derivatives = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+#: Paths whose speed falls below this (m/s) are rejected: ψ_m and r_m are undefined.
+MIN_SPEED = 1e-6
+#: Finest heading-branch grid (s); a heading that still jumps on it has a cusp.
+_MIN_BRANCH_DT = 1e-4
+
+
+@dataclass(frozen=True, slots=True)
+class Reference:
+    """The reference vehicle state along a path at one time or an array of times.
+
+    Each field is a float (scalar time) or an array of shape (n,) (n times).
+
+    Attributes
+    ----------
+    x_m, y_m : position of the reference point (m).
+    psi_m : reference heading ψ_m (rad), continuous (unwrapped) in time.
+    u_m, v_m : reference surge and sway speed (m/s); ``v_m = 0`` by construction.
+    r_m : reference yaw rate (rad/s).
+    du_m, dv_m, dr_m : time derivatives u̇_m, v̇_m (= 0), ṙ_m.
+    """
+
+    x_m: np.ndarray | float
+    y_m: np.ndarray | float
+    psi_m: np.ndarray | float
+    u_m: np.ndarray | float
+    v_m: np.ndarray | float
+    r_m: np.ndarray | float
+    du_m: np.ndarray | float
+    dv_m: np.ndarray | float
+    dr_m: np.ndarray | float
+
+    def at(self, i: int) -> Reference:
+        """The scalar reference at index ``i`` of an array-valued reference."""
+        return Reference(*(float(np.asarray(getattr(self, f))[i]) for f in _REF_FIELDS))
+
+    def velocity(self) -> np.ndarray:
+        """``[u_m, v_m, r_m]``, shape (3,) or (3, n)."""
+        return np.array([self.u_m, self.v_m, self.r_m], dtype=float)
+
+
+_REF_FIELDS = ("x_m", "y_m", "psi_m", "u_m", "v_m", "r_m", "du_m", "dv_m", "dr_m")
+
+
+def _as_times(t: ArrayLike, name: str = "t") -> tuple[np.ndarray, bool]:
+    arr = np.asarray(t, dtype=float)
+    if arr.ndim > 1:
+        raise ValueError(f"{name} must be a float or a 1-D array of times, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {t!r}")
+    return np.atleast_1d(arr), arr.ndim == 0
+
+
+def reference_from_derivatives(
+    p: np.ndarray, dp: np.ndarray, ddp: np.ndarray, dddp: np.ndarray, psi: np.ndarray | None = None
+) -> Reference:
+    """Build the (array-valued) reference from path derivatives of shape (2, n).
+
+    Parameters
+    ----------
+    p, dp, ddp, dddp : ndarray, shape (2, n)
+        ``p_m`` and its first three time derivatives at n times.
+    psi : ndarray, shape (n,), optional
+        Heading to use instead of ``atan2(ẏ_m, ẋ_m)`` (an unwrapped heading).
+
+    Raises
+    ------
+    ValueError
+        If a derivative is not finite or the path speed ``u_m`` vanishes.
+    """
+    for name, arr in (("p", p), ("p_dot", dp), ("p_ddot", ddp), ("p_dddot", dddp)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"path returned non-finite values for {name}")
+    xd, yd = dp
+    xdd, ydd = ddp
+    xddd, yddd = dddp
+    speed_sq = xd * xd + yd * yd
+    u_m = np.sqrt(speed_sq)
+    if np.any(u_m < MIN_SPEED):
+        raise ValueError(
+            f"path speed vanishes (u_m = {float(np.min(u_m)):.3g} m/s < {MIN_SPEED}): "
+            "heading and yaw rate of the reference are undefined there"
+        )
+    r_m = (xd * ydd - yd * xdd) / speed_sq
+    du_m = (xd * xdd + yd * ydd) / u_m
+    dr_m = (xd * yddd - yd * xddd) / speed_sq - 2.0 * r_m * du_m / u_m
+    if psi is None:
+        psi = np.arctan2(yd, xd)
+    zeros = np.zeros_like(u_m)
+    return Reference(p[0], p[1], psi, u_m, zeros, r_m, du_m, zeros.copy(), dr_m)
+
+
+def _squeeze(ref: Reference) -> Reference:
+    return Reference(*(float(getattr(ref, f)[0]) for f in _REF_FIELDS))
+
+
+class Path(ABC):
+    """A planar path ``p_m(t)``, at least three times differentiable in time.
+
+    Subclasses implement :meth:`derivatives`. The base class derives the
+    :class:`Reference` and keeps the heading continuous: ``atan2`` gives ψ_m
+    only modulo 2π, so the branch is chosen from an unwrapped heading table
+    (built once per time span and extended on demand), then snapped exactly
+    onto the ``atan2`` value.
+    """
+
+    #: Spacing of the heading-branch table (s); subclasses with fast turns may lower it.
+    _branch_dt: float = 0.02
+    _branch_span: float = 200.0
+
+    def __init__(self) -> None:
+        self._branch_t0 = 0.0
+        self._branch_times: np.ndarray | None = None
+        self._branch_psi: np.ndarray | None = None
+
+    @abstractmethod
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        """``p, ṗ, p̈, p⃛`` at times ``t`` (shape (n,)), each of shape (2, n)."""
+
+    # -- heading branch ---------------------------------------------------------------
+    def _heading_table(self, t_lo: float, t_hi: float) -> None:
+        lo = min(t_lo, 0.0)
+        hi = max(t_hi, self._branch_span)
+        if self._branch_times is not None and lo >= self._branch_times[0] and hi <= self._branch_times[-1]:
+            return
+        if self._branch_times is not None:
+            lo = min(lo, self._branch_times[0])
+            hi = max(hi, 2.0 * self._branch_times[-1] - self._branch_times[0])
+        n = int(math.ceil((hi - lo) / self._branch_dt)) + 1
+        times = np.linspace(lo, hi, n)
+        _, dp, _, _ = self.derivatives(times)
+        raw = np.arctan2(dp[1], dp[0])
+        steps = np.abs(np.diff(np.unwrap(raw)))
+        if steps.size and np.max(steps) > math.pi / 4:
+            # The path turns too fast for this grid: refine once by the needed factor.
+            new_dt = self._branch_dt / math.ceil(np.max(steps) / (math.pi / 8))
+            if new_dt < _MIN_BRANCH_DT:
+                # A heading jump that no grid resolves: the speed vanishes (a reversal
+                # or cusp), where refining would never terminate.
+                i = int(np.argmax(steps))
+                raise ValueError(
+                    f"path heading jumps by {steps[i]:.3g} rad near t = {times[i]:.6g} s: "
+                    "its speed vanishes there (reversal or cusp), so ψ_m is undefined"
+                )
+            self._branch_dt = new_dt
+            self._branch_times = None
+            self._heading_table(t_lo, t_hi)
+            return
+        psi = np.unwrap(raw)
+        # Anchor the branch so that ψ_m(0) = atan2 value at t = 0.
+        i0 = int(np.argmin(np.abs(times)))
+        psi -= 2.0 * math.pi * round((psi[i0] - raw[i0]) / (2.0 * math.pi))
+        self._branch_times, self._branch_psi = times, psi
+
+    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        """Continuous heading at times ``t`` given its wrapped value ``raw``."""
+        self._heading_table(float(np.min(t)), float(np.max(t)))
+        approx = np.interp(t, self._branch_times, self._branch_psi)
+        return raw + 2.0 * math.pi * np.round((approx - raw) / (2.0 * math.pi))
+
+    # -- public -------------------------------------------------------------------------
+    def reference(self, t: ArrayLike) -> Reference:
+        """The reference at time(s) ``t``.
+
+        Parameters
+        ----------
+        t : float or array_like, shape (n,)
+            Time(s) in seconds.
+
+        Returns
+        -------
+        Reference
+            Float fields for a scalar ``t``, arrays of shape (n,) otherwise.
+
+        Raises
+        ------
+        ValueError
+            If ``t`` is not finite, the path returns non-finite values, or its
+            speed vanishes.
+        """
+        times, scalar = _as_times(t)
+        p, dp, ddp, dddp = self._checked_derivatives(times)
+        psi = self.heading(times, np.arctan2(dp[1], dp[0]))
+        ref = reference_from_derivatives(p, dp, ddp, dddp, psi)
+        return _squeeze(ref) if scalar else ref
+
+    def _checked_derivatives(self, times: np.ndarray) -> Derivatives:
+        out = self.derivatives(times)
+        if not isinstance(out, tuple | list) or len(out) != 4:
+            raise ValueError("path derivatives must be a tuple (p, p_dot, p_ddot, p_dddot)")
+        n = times.shape[0]
+        arrs = []
+        for name, a in zip(("p", "p_dot", "p_ddot", "p_dddot"), out, strict=True):
+            a = np.asarray(a, dtype=float)
+            if a.shape == (2,) and n == 1:
+                a = a.reshape(2, 1)
+            if a.shape != (2, n):
+                raise ValueError(f"path returned {name} of shape {a.shape}, expected (2, {n})")
+            arrs.append(a)
+        return arrs[0], arrs[1], arrs[2], arrs[3]
+
+    def position(self, t: ArrayLike) -> np.ndarray:
+        """``p_m(t)``, shape (2,) or (2, n)."""
+        times, scalar = _as_times(t)
+        p = self._checked_derivatives(times)[0]
+        return p[:, 0] if scalar else p
+
+
+class FromFunction(Path):
+    """A user path from a function ``fn(t) -> (p, ṗ, p̈, p⃛)``.
+
+    Parameters
+    ----------
+    fn : callable
+        Called with a float or with an array of shape (n,); returns four arrays
+        of shape (2,) (scalar time) or (2, n). If ``fn`` does not accept arrays
+        it is called once per time (slower).
+    name : str, optional
+        Label used in reports.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> spiral = FromFunction(lambda t: (np.array([t, 0.1 * t**2]), np.array([1.0, 0.2 * t]),
+    ...                                  np.array([0.0, 0.2]), np.array([0.0, 0.0])))
+    >>> round(spiral.reference(0.0).u_m, 6)
+    1.0
+    """
+
+    def __init__(self, fn: Callable[[np.ndarray | float], Sequence[ArrayLike]], name: str = "custom"):
+        if not callable(fn):
+            raise TypeError(f"fn must be callable, got {type(fn).__name__}")
+        super().__init__()
+        self._fn = fn
+        self.name = name
+        self._vectorised: bool | None = None
+
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        n = t.shape[0]
+        if n == 1:
+            return self._call(float(t[0]), 1)
+        if self._vectorised is not False:
+            try:
+                out = self._call(t, n)
+            except (TypeError, ValueError, IndexError):
+                if self._vectorised:
+                    raise
+                self._vectorised = False
+            else:
+                self._vectorised = True
+                return out
+        cols = [self._call(float(ti), 1) for ti in t]
+        return tuple(np.concatenate([c[i] for c in cols], axis=1) for i in range(4))  # type: ignore[return-value]
+
+    def _call(self, t: np.ndarray | float, n: int) -> Derivatives:
+        out = self._fn(t)
+        if not isinstance(out, tuple | list) or len(out) != 4:
+            raise ValueError("fn(t) must return a tuple (p, p_dot, p_ddot, p_dddot)")
+        arrs = []
+        for name, a in zip(("p", "p_dot", "p_ddot", "p_dddot"), out, strict=True):
+            a = np.asarray(a, dtype=float)
+            if n == 1 and a.shape == (2,):
+                a = a.reshape(2, 1)
+            if a.shape != (2, n):
+                raise ValueError(f"fn(t) returned {name} of shape {a.shape}, expected (2,) or (2, n)")
+            arrs.append(a)
+        return arrs[0], arrs[1], arrs[2], arrs[3]
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be positive and finite, got {value}")
+    return value
+
+
+def _finite_vec(name: str, value: ArrayLike, size: int = 2) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite array of shape ({size},), got {value!r}")
+    return arr
+
+
+class Sinusoid(Path):
+    """The paper's path ``x_m = speed·t``, ``y_m = amplitude·sin(frequency·t)``.
+
+    Defaults give the paper's ``x_m = t, y_m = sin t`` (SPEC §11).
+    """
+
+    name = "sinusoid"
+
+    def __init__(self, amplitude: float = 1.0, frequency: float = 1.0, speed: float = 1.0):
+        super().__init__()
+        self.amplitude = float(amplitude)
+        if not math.isfinite(self.amplitude):
+            raise ValueError(f"amplitude must be finite, got {amplitude}")
+        self.frequency = _positive("frequency", frequency)
+        self.speed = _positive("speed", speed)
+
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        a, w, s = self.amplitude, self.frequency, self.speed
+        sn, cs = np.sin(w * t), np.cos(w * t)
+        zero = np.zeros_like(t)
+        return (
+            np.stack([s * t, a * sn]),
+            np.stack([np.full_like(t, s), a * w * cs]),
+            np.stack([zero, -a * w * w * sn]),
+            np.stack([zero, -a * w**3 * cs]),
+        )
+
+    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        return raw  # ẋ_m > 0: ψ_m ∈ (−π/2, π/2), never wraps
+
+
+class Circle(Path):
+    """A circle of ``radius`` about ``center``, travelled at ``speed`` (counter-clockwise
+    for positive speed, clockwise for negative), starting at angle ``phase``."""
+
+    name = "circle"
+
+    def __init__(
+        self,
+        radius: float = 10.0,
+        speed: float = 1.0,
+        center: ArrayLike = (0.0, 0.0),
+        phase: float = -math.pi / 2,
+    ):
+        super().__init__()
+        self.radius = _positive("radius", radius)
+        speed = float(speed)
+        if not math.isfinite(speed) or abs(speed) < MIN_SPEED:
+            raise ValueError(f"speed must be finite and non-zero, got {speed}")
+        self.speed = speed
+        self.center = _finite_vec("center", center)
+        self.phase = float(phase)
+
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        R, w = self.radius, self.speed / self.radius
+        th = self.phase + w * t
+        c, s = np.cos(th), np.sin(th)
+        return (
+            np.stack([self.center[0] + R * c, self.center[1] + R * s]),
+            np.stack([-R * w * s, R * w * c]),
+            np.stack([-R * w**2 * c, -R * w**2 * s]),
+            np.stack([R * w**3 * s, -R * w**3 * c]),
+        )
+
+    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        w = self.speed / self.radius
+        psi0 = self.phase + math.copysign(math.pi / 2, w)
+        exact = psi0 + w * t  # closed form, continuous
+        return raw + 2.0 * math.pi * np.round((exact - raw) / (2.0 * math.pi))
+
+
+class Lemniscate(Path):
+    """A figure eight (lemniscate of Gerono): ``x = a sin(ωt)``, ``y = (a/2) sin(2ωt)``
+    about ``center``, with ``ω = frequency``. Its speed never vanishes."""
+
+    name = "lemniscate"
+
+    def __init__(self, size: float = 10.0, frequency: float = 0.1, center: ArrayLike = (0.0, 0.0)):
+        super().__init__()
+        self.size = _positive("size", size)
+        self.frequency = _positive("frequency", frequency)
+        self.center = _finite_vec("center", center)
+
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        a, w = self.size, self.frequency
+        s1, c1 = np.sin(w * t), np.cos(w * t)
+        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
+        h = a / 2.0
+        return (
+            np.stack([self.center[0] + a * s1, self.center[1] + h * s2]),
+            np.stack([a * w * c1, 2 * h * w * c2]),
+            np.stack([-a * w**2 * s1, -4 * h * w**2 * s2]),
+            np.stack([-a * w**3 * c1, -8 * h * w**3 * c2]),
+        )
+
+
+class Line(Path):
+    """A straight line from ``start`` along ``heading`` (rad) at ``speed``."""
+
+    name = "line"
+
+    def __init__(self, start: ArrayLike = (0.0, 0.0), heading: float = 0.0, speed: float = 1.0):
+        super().__init__()
+        self.start = _finite_vec("start", start)
+        self.heading_angle = float(heading)
+        if not math.isfinite(self.heading_angle):
+            raise ValueError(f"heading must be finite, got {heading}")
+        self.speed = _positive("speed", speed)
+        self._dir = np.array([math.cos(self.heading_angle), math.sin(self.heading_angle)])
+
+    def derivatives(self, t: np.ndarray) -> Derivatives:
+        v = self.speed * self._dir[:, None]
+        zero = np.zeros((2, t.shape[0]))
+        return self.start[:, None] + v * t, np.repeat(v, t.shape[0], axis=1), zero, zero.copy()
+
+    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
+        return np.full_like(t, self.heading_angle)
+
+
+from sqp_tube._waypoints import Waypoints  # noqa: E402  (defined in its own module)
