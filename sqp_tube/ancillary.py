@@ -169,6 +169,12 @@ class AncillaryProblem(ShootingProblem):
         ws.l[self.init_rows[:6]] = ws.u[self.init_rows[:6]] = self.x0
         ws.l[self.init_rows[6]] = ws.u[self.init_rows[6]] = self.s0
 
+    def _nonlinear_row_blocks(self):
+        blocks = [self.dyn.rows, self.thrust.rows]
+        if self.tube.mode is NormMode.LINEARIZED:
+            blocks += [self.tube.cut_rows, self.xset.cut_rows]
+        return blocks
+
     def _nlp_rows(self, w: np.ndarray):
         ws, N, cfg = self.ws, self.N, self.cfg
         c = self.matvec_A(w)

@@ -149,6 +149,12 @@ class NominalProblem(ShootingProblem):
         self.terminal.write(self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term)
         ws.l[self.init_rows] = ws.u[self.init_rows] = self.z_nom0
 
+    def _nonlinear_row_blocks(self):
+        blocks = [self.dyn.rows, self.thrust.rows]
+        if self.state_set.mode is NormMode.LINEARIZED:
+            blocks += [self.state_set.cut_rows, self.terminal.cut_rows]
+        return blocks
+
     def _nlp_rows(self, w: np.ndarray):
         ws, N, cfg = self.ws, self.N, self.cfg
         c = self.matvec_A(w)

@@ -77,6 +77,7 @@ class ShootingProblem:
         self.y: np.ndarray | None = None  # last accepted dual solution
         self.timing = PhaseTiming()
         self._merit_nu = 1.0
+        self.nonlinear_rows = np.concatenate([np.ravel(r) for r in self._nonlinear_row_blocks()])
 
     # -- to implement --------------------------------------------------------------
     def _layout(self) -> None:  # pragma: no cover - abstract
@@ -86,6 +87,10 @@ class ShootingProblem:
         raise NotImplementedError
 
     def _linearize(self, w: np.ndarray) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _nonlinear_row_blocks(self) -> list[np.ndarray]:  # pragma: no cover - abstract
+        """Row blocks whose NLP constraint function is nonlinear (for the merit penalty)."""
         raise NotImplementedError
 
     def _nlp_rows(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
@@ -151,8 +156,9 @@ class ShootingProblem:
             if not info.usable:
                 break
             dw = info.z - w
-            if self.sqp_iterations <= 1:
+            if self.sqp_iterations <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
                 w, y = info.z, info.y
+                self.timing.sqp_iterations = it + 1
                 break
             step = self._line_search(w, dw, info.y)
             y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
@@ -173,8 +179,9 @@ class ShootingProblem:
 
     def _line_search(self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None) -> float:
         """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3)."""
-        if y_qp is not None:
-            self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_qp))))
+        if y_qp is not None and self.nonlinear_rows.size:
+            # only rows that iterates can violate count (linear rows hold along the step)
+            self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_qp[self.nonlinear_rows]))))
         nu = self._merit_nu
         viol0 = self.constraint_violation(w)
         phi0 = self.cost(w) + nu * viol0

@@ -1,0 +1,258 @@
+"""Clarabel back-end: interior point, exact second-order cones, in-place updates.
+
+The QP is put in Clarabel's conic form ``A_c z + s = b``, ``s in K`` once at
+setup (:class:`solvers._layout.ConeForm`): equality rows in a ZeroCone,
+one-sided rows as one nonnegative row, two-sided rows as a pair of
+nonnegative rows, free rows dropped (so ``b`` has no infinite entry), then the
+SOC blocks with ``A_c = -G``, ``b = g``.  Updates go through
+``DefaultSolver.update(q=, P=, A=, b=)`` with full data vectors in the frozen
+CSC order; this needs ``presolve_enable=False`` and
+``input_sparse_dropzeros=False`` (and no chordal decomposition), which this
+back-end forces.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import tempfile
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers._layout import ConeForm
+from solvers.base import QPBackend, QPResult, QPStatus, SOCBlocks
+
+__all__ = ["ClarabelBackend", "clarabel_status"]
+
+#: Settings forced so that in-place data updates stay allowed.
+UPDATE_SAFE: dict[str, Any] = {
+    "presolve_enable": False,
+    "chordal_decomposition_enable": False,
+    "input_sparse_dropzeros": False,
+}
+
+_STATUS_NAMES: dict[str, QPStatus] = {
+    "Solved": QPStatus.SOLVED,
+    "AlmostSolved": QPStatus.SOLVED_INACCURATE,
+    "PrimalInfeasible": QPStatus.PRIMAL_INFEASIBLE,
+    "AlmostPrimalInfeasible": QPStatus.PRIMAL_INFEASIBLE,
+    "DualInfeasible": QPStatus.DUAL_INFEASIBLE,
+    "AlmostDualInfeasible": QPStatus.DUAL_INFEASIBLE,
+    "MaxIterations": QPStatus.MAX_ITER,
+    "MaxTime": QPStatus.TIME_LIMIT,
+    "NumericalError": QPStatus.NUMERICAL_ERROR,
+    "InsufficientProgress": QPStatus.NUMERICAL_ERROR,
+    "Unsolved": QPStatus.NUMERICAL_ERROR,
+    "CallbackTerminated": QPStatus.NUMERICAL_ERROR,
+}
+_STATUS: dict[Any, QPStatus] = {}
+
+
+def clarabel_status(status: Any) -> QPStatus:
+    """Map a ``clarabel.SolverStatus`` to :class:`QPStatus` (unknown -> NUMERICAL_ERROR)."""
+    if not _STATUS:
+        import clarabel
+
+        for name, mapped in _STATUS_NAMES.items():
+            member = getattr(clarabel.SolverStatus, name, None)
+            if member is not None:
+                _STATUS[member] = mapped
+    found = _STATUS.get(status)
+    if found is None:
+        found = _STATUS_NAMES.get(str(status), QPStatus.NUMERICAL_ERROR)
+    return found
+
+
+_TIMER_LINE = re.compile(r"^setup\s*:\s*([0-9.eE+-]+)\s*(ns|µs|us|ms|s)\s*$", re.MULTILINE)
+_UNIT = {"ns": 1e-9, "µs": 1e-6, "us": 1e-6, "ms": 1e-3, "s": 1.0}
+
+
+def setup_seconds(solver: Any) -> float | None:
+    """Clarabel's own "setup" timer of ``solver`` in seconds, or None if unreadable.
+
+    Clarabel 0.11's ``solve_time`` is the total of its timers, so it includes
+    the one-off setup time on every solve.  The timers are only printed (to the
+    process's stdout, not to ``print_to_buffer``), so this captures file
+    descriptor 1 once, at setup, and parses the ``setup : ...`` line.
+    """
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        with tempfile.TemporaryFile(mode="w+b") as tmp:
+            try:
+                os.dup2(tmp.fileno(), 1)
+                solver.print_timers()
+                sys.stdout.flush()
+            finally:
+                os.dup2(saved, 1)
+                os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode("utf-8", errors="replace")
+    except (OSError, AttributeError, ValueError):
+        return None
+    match = _TIMER_LINE.search(text)
+    if match is None:
+        return None
+    return float(match.group(1)) * _UNIT[match.group(2)]
+
+
+class ClarabelBackend(QPBackend):
+    """Clarabel back-end (interior point; exact SOC; no warm start).
+
+    Settings map: ``eps_abs`` -> ``tol_gap_abs`` and ``tol_feas``, ``eps_rel``
+    -> ``tol_gap_rel``, ``max_iter``, ``time_limit`` (``None`` -> inf),
+    ``verbose``; ``options`` set any other Clarabel setting by name, except
+    the three update-safety settings, which are forced.
+
+    ``solve_time_s``: Clarabel 0.11's reported ``solve_time`` is the sum of
+    its timers and so includes the one-off setup time in every solve; this
+    back-end reads the setup timer once at setup (:func:`setup_seconds`) and
+    reports ``solve_time - setup``, the time of this solve alone (checked by
+    the tests against the wall time).  If the timer cannot be read,
+    ``solve_time_offset_s`` is None and the raw value is reported.
+
+    ``warm_start`` is a no-op: Clarabel has no warm start (interior point).
+    """
+
+    name = "clarabel"
+    supports_cones = True
+    stateful = True
+
+    def _settings(self) -> Any:
+        import clarabel
+
+        s = self.settings
+        st = clarabel.DefaultSettings()
+        values: dict[str, Any] = {
+            "verbose": bool(s.verbose),
+            "max_iter": int(s.max_iter),
+            "time_limit": float("inf") if s.time_limit is None else float(s.time_limit),
+            "tol_gap_abs": s.eps_abs,
+            "tol_gap_rel": s.eps_rel,
+            "tol_feas": s.eps_abs,
+        }
+        values.update(s.options)
+        values.update(UPDATE_SAFE)
+        for key, value in values.items():
+            if not hasattr(st, key):
+                raise ValueError(f"unknown Clarabel setting {key!r} in options")
+            setattr(st, key, value)
+        return st
+
+    def _setup(
+        self,
+        P: sp.csc_matrix | sp.csc_array,
+        q: np.ndarray,
+        A: sp.csc_matrix | sp.csc_array,
+        cones: SOCBlocks | None,
+    ) -> None:
+        import clarabel
+
+        G = None if cones is None else cones.G
+        form = ConeForm(self._layout, A, G)
+        self._form = form
+        self._q = np.array(q, dtype=float)
+        self._P_data = np.array(P.data, dtype=float)
+        # concatenated source data of the stacked matrix: [A.data, G.data]
+        self._src = np.zeros(A.nnz + self._G_nnz)
+        self._src[: A.nnz] = A.data
+        if cones is not None:
+            self._src[A.nnz :] = cones.G.data
+        self._Ac_data = form.stack.fill(self._src, np.empty(form.stack.nnz))
+        # concatenated bound sources: [l, u, g]
+        self._lug = np.zeros(2 * self._m + self._k)
+        self._b = np.empty(form.rows)
+        self._write_lug_bounds()
+        if cones is not None:
+            self._lug[2 * self._m :] = cones.g
+        form.fill_b(self._lug, self._b)
+        cone_list = []
+        if form.n_zero:
+            cone_list.append(clarabel.ZeroConeT(form.n_zero))
+        if form.n_nonneg:
+            cone_list.append(clarabel.NonnegativeConeT(form.n_nonneg))
+        if cones is not None:
+            cone_list.extend(clarabel.SecondOrderConeT(s) for s in cones.sizes)
+        P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
+        A_own = form.stack.matrix(self._Ac_data.copy())
+        try:
+            self._solver = clarabel.DefaultSolver(
+                P_own, self._q, A_own, self._b, cone_list, self._settings()
+            )
+        except ValueError:
+            raise
+        except BaseException as exc:  # pyo3 panics are BaseException
+            raise ValueError(f"Clarabel setup failed: {exc!r}") from exc
+        if not self._solver.is_data_update_allowed():
+            raise RuntimeError("Clarabel refuses data updates with these settings")
+        self.solve_time_offset_s = setup_seconds(self._solver)
+        self._offset = self.solve_time_offset_s or 0.0
+
+    def _write_lug_bounds(self) -> None:
+        m = self._m
+        self._lug[:m] = self._l
+        self._lug[m : 2 * m] = self._u
+
+    def _update(
+        self,
+        q: np.ndarray | None,
+        bounds: bool,
+        P_data: np.ndarray | None,
+        A_data: np.ndarray | None,
+        cone_data: np.ndarray | None,
+        cone_offset: np.ndarray | None,
+    ) -> None:
+        kwargs: dict[str, np.ndarray] = {}
+        if q is not None:
+            np.copyto(self._q, q)
+            kwargs["q"] = self._q
+        if P_data is not None:
+            np.copyto(self._P_data, P_data)
+            kwargs["P"] = self._P_data
+        if A_data is not None or cone_data is not None:
+            if A_data is not None:
+                self._src[: self._A_nnz] = A_data
+            if cone_data is not None:
+                self._src[self._A_nnz :] = cone_data
+            self._form.stack.fill(self._src, self._Ac_data)
+            kwargs["A"] = self._Ac_data
+        if bounds or cone_offset is not None:
+            if bounds:
+                self._write_lug_bounds()
+            if cone_offset is not None:
+                self._lug[2 * self._m :] = cone_offset
+            self._form.fill_b(self._lug, self._b)
+            kwargs["b"] = self._b
+        if kwargs:
+            self._solver.update(**kwargs)
+
+    def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
+        """No-op: Clarabel cannot warm start."""
+
+    def _solve(self) -> QPResult:
+        t0 = self._clock()
+        try:
+            sol = self._solver.solve()
+        except BaseException as exc:  # pyo3 panics derive from BaseException
+            if isinstance(exc, KeyboardInterrupt | SystemExit):
+                raise
+            wall = self._clock() - t0
+            return self._result(
+                np.full(self._n, np.nan), np.full(self._m, np.nan),
+                None if self._k == 0 else np.full(self._k, np.nan),
+                QPStatus.NUMERICAL_ERROR, 0, 0.0, wall, np.nan,
+            )
+        wall = self._clock() - t0
+        form = self._form
+        z = np.asarray(sol.x, dtype=float)
+        d = np.asarray(sol.z, dtype=float)
+        y = form.row_duals(d[: form.n_linear])
+        y_cone = d[form.n_linear :].copy() if self._k else None
+        return self._result(
+            z, y, y_cone, clarabel_status(sol.status), sol.iterations,
+            max(sol.solve_time - self._offset, 0.0), wall,
+            sol.obj_val,
+        )

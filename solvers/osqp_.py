@@ -1,0 +1,172 @@
+"""OSQP (>= 1.0) back-end: native stateful API, warm-started ADMM.
+
+One ``osqp.OSQP`` workspace per back-end, built at :meth:`~QPBackend.setup`;
+each step pushes numbers with ``OSQP.update(q=, l=, u=, Px=, Ax=)`` and solves
+with ``solve(raise_error=False)``.  No re-setup per step.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from solvers.base import QPBackend, QPResult, QPStatus, SOCBlocks
+
+__all__ = ["OSQPBackend", "osqp_status"]
+
+#: Deterministic MPC defaults (overridable through ``QPSettings.options``).
+MPC_DEFAULTS: dict[str, Any] = {
+    "adaptive_rho_interval": 25,
+    "check_termination": 5,
+    "polishing": False,
+    "warm_starting": True,
+}
+
+
+def _status_table() -> dict[int, QPStatus]:
+    from osqp import SolverStatus as S
+
+    return {
+        S.OSQP_SOLVED: QPStatus.SOLVED,
+        S.OSQP_SOLVED_INACCURATE: QPStatus.SOLVED_INACCURATE,
+        S.OSQP_PRIMAL_INFEASIBLE: QPStatus.PRIMAL_INFEASIBLE,
+        S.OSQP_PRIMAL_INFEASIBLE_INACCURATE: QPStatus.PRIMAL_INFEASIBLE,
+        S.OSQP_DUAL_INFEASIBLE: QPStatus.DUAL_INFEASIBLE,
+        S.OSQP_DUAL_INFEASIBLE_INACCURATE: QPStatus.DUAL_INFEASIBLE,
+        S.OSQP_MAX_ITER_REACHED: QPStatus.MAX_ITER,
+        S.OSQP_TIME_LIMIT_REACHED: QPStatus.TIME_LIMIT,
+        S.OSQP_NON_CVX: QPStatus.NUMERICAL_ERROR,  # P not PSD: no usable answer
+        S.OSQP_SIGINT: QPStatus.NUMERICAL_ERROR,  # interrupted
+        S.OSQP_UNSOLVED: QPStatus.NUMERICAL_ERROR,
+    }
+
+
+_STATUS: dict[int, QPStatus] = {}
+
+
+def osqp_status(status_val: int) -> QPStatus:
+    """Map an OSQP 1.x ``info.status_val`` to :class:`QPStatus`.
+
+    The inaccurate infeasibility certificates map to the plain infeasible
+    statuses, non-convex / interrupted / unsolved to NUMERICAL_ERROR.
+    """
+    if not _STATUS:
+        _STATUS.update(_status_table())
+    return _STATUS.get(int(status_val), QPStatus.NUMERICAL_ERROR)
+
+
+class OSQPBackend(QPBackend):
+    """OSQP 1.x back-end (ADMM; warm starts; no cones).
+
+    Settings map: ``eps_abs``, ``eps_rel``, ``max_iter``, ``verbose`` as is;
+    ``time_limit`` to OSQP's ``time_limit`` (``None`` leaves OSQP's default 1e10 s:
+    OSQP 1.x rejects 0 at setup, unlike 0.6 where 0 meant "no limit").
+    Defaults for MPC determinism: ``adaptive_rho_interval=25``,
+    ``check_termination=5``, ``polishing=False``, ``warm_starting=True``;
+    ``options`` override them (any OSQP setting name).
+
+    ``solve_time_s`` is OSQP's ``info.solve_time`` (+ ``polish_time``), the
+    time of this solve only (setup/update times excluded).  Note that OSQP's
+    time limit counts the setup (first solve) or update time as well.
+
+    ``warm_start(z, y)`` passes both to OSQP; with ``warm_starting=True`` OSQP
+    also starts each solve from the previous solution by itself.
+    """
+
+    name = "osqp"
+    supports_cones = False
+    stateful = True
+
+    def _solver_settings(self) -> dict[str, Any]:
+        s = self.settings
+        opts: dict[str, Any] = dict(MPC_DEFAULTS)
+        opts.update(
+            eps_abs=s.eps_abs,
+            eps_rel=s.eps_rel,
+            max_iter=int(s.max_iter),
+            verbose=bool(s.verbose),
+        )
+        if s.time_limit is not None:
+            opts["time_limit"] = float(s.time_limit)
+        opts.update(s.options)
+        return opts
+
+    def _setup(
+        self,
+        P: sp.csc_matrix | sp.csc_array,
+        q: np.ndarray,
+        A: sp.csc_matrix | sp.csc_array,
+        cones: SOCBlocks | None,
+    ) -> None:
+        import osqp
+
+        # Private copies: OSQP's wrapper caches P/A and rebinds their ``.data``
+        # to the arrays passed on update, which must not be the caller's.
+        self._Px = np.array(P.data, dtype=float)
+        self._Ax = np.array(A.data, dtype=float)
+        self._q = np.array(q, dtype=float)
+        P_own = sp.csc_matrix((self._Px.copy(), P.indices.copy(), P.indptr.copy()), shape=P.shape)
+        A_own = sp.csc_matrix((self._Ax.copy(), A.indices.copy(), A.indptr.copy()), shape=A.shape)
+        self._solver = osqp.OSQP()
+        try:
+            self._solver.setup(P_own, self._q, A_own, self._l, self._u, **self._solver_settings())
+        except (ValueError, osqp.OSQPException) as exc:
+            raise ValueError(f"OSQP setup failed: {exc!r}") from exc
+        self._y_empty = np.zeros(0)
+
+    def _update(
+        self,
+        q: np.ndarray | None,
+        bounds: bool,
+        P_data: np.ndarray | None,
+        A_data: np.ndarray | None,
+        cone_data: np.ndarray | None,
+        cone_offset: np.ndarray | None,
+    ) -> None:
+        kwargs: dict[str, np.ndarray] = {}
+        if q is not None:
+            np.copyto(self._q, q)
+            kwargs["q"] = self._q
+        if bounds:
+            kwargs["l"] = self._l
+            kwargs["u"] = self._u
+        if P_data is not None:
+            np.copyto(self._Px, P_data)
+            kwargs["Px"] = self._Px
+        if A_data is not None:
+            np.copyto(self._Ax, A_data)
+            kwargs["Ax"] = self._Ax
+        if kwargs:
+            self._solver.update(**kwargs)
+
+    def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
+        self._solver.warm_start(x=z, y=y)
+
+    def _solve(self) -> QPResult:
+        t0 = self._clock()
+        try:
+            res = self._solver.solve(raise_error=False)
+        except Exception:  # solver failure must not escape the hot path
+            wall = self._clock() - t0
+            nan_z = np.full(self._n, np.nan)
+            return self._result(
+                nan_z, np.full(self._m, np.nan), None, QPStatus.NUMERICAL_ERROR, 0, 0.0, wall,
+                np.nan,
+            )
+        wall = self._clock() - t0
+        info = res.info
+        # the solution arrays alias OSQP's workspace: copy before the next solve
+        z = np.array(res.x, dtype=float)
+        y = np.array(res.y, dtype=float)
+        return self._result(
+            z,
+            y,
+            None,
+            osqp_status(info.status_val),
+            info.iter,
+            info.solve_time + info.polish_time,
+            wall,
+            info.obj_val,
+        )

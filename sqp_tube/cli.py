@@ -1,0 +1,292 @@
+"""Command line: ``sqp-tube simulate | reproduce | bench`` (also ``python -m sqp_tube``).
+
+``sqp-tube simulate --scenario paper-w1 --backend osqp --out DIR [--plot]``
+    one closed-loop run: ``DIR/result.npz``, ``DIR/metrics.json`` (and with
+    ``--plot`` the figures and ``DIR/report.md``);
+``sqp-tube reproduce --out DIR [--backend osqp] [--quick]``
+    the paper's two scenarios (§V, Figs. 3–10) with the tube MPC: every figure
+    and ``DIR/report.md``;
+``sqp-tube bench …``
+    benchmarks, provided by :mod:`sqp_tube.bench_cli` when it is installed.
+
+Controllers are created through :data:`CONTROLLERS`, a registry of factories
+``factory(path, params, config, backend) -> controller`` (``config`` is the
+scenario's :class:`~sqp_tube.config.TubeMPCConfig` with the command-line
+options applied); a comparison controller becomes available to ``--controller``
+by :func:`register_controller`. Bad names of scenarios, back-ends or controllers
+print the valid ones and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path as FilePath
+from typing import Any
+
+from sqp_tube import scenarios
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.simulation import SimResult, simulate
+
+__all__ = ["CONTROLLERS", "ControllerFactory", "register_controller", "build_parser", "main"]
+
+#: ``factory(path, params, config, backend) -> controller`` with the TubeMPC interface.
+ControllerFactory = Callable[[Path, AUVParams, TubeMPCConfig, str], Any]
+
+#: Duration (s) of ``reproduce --quick``.
+QUICK_DURATION = 5.0
+#: The paper's scenarios and their figure numbers (tracking errors, tube, terminal, thrust).
+PAPER_FIGURES = {"paper-w1": (3, 4, 5, 6), "paper-w2": (7, 8, 9, 10)}
+
+
+def _tube_factory(path: Path, params: AUVParams, config: TubeMPCConfig, backend: str):
+    from sqp_tube.controller import TubeMPC
+
+    return TubeMPC(path, params=params, config=config, backend=backend)
+
+
+#: Registry of controllers selectable with ``--controller`` / ``--controllers``.
+CONTROLLERS: dict[str, ControllerFactory] = {"tube": _tube_factory}
+
+
+def register_controller(name: str, factory: ControllerFactory) -> None:
+    """Make ``factory`` available as ``--controller name`` (e.g. ``"mpc1"``)."""
+    if not isinstance(name, str) or not name or "," in name:
+        raise ValueError(f"controller name must be a non-empty str without commas, got {name!r}")
+    if not callable(factory):
+        raise TypeError(f"factory must be callable, got {type(factory).__name__}")
+    CONTROLLERS[name] = factory
+
+
+class UsageError(Exception):
+    """A bad name or option: reported on stderr, exit code 2."""
+
+
+# --------------------------------------------------------------------------- checks
+def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
+    try:
+        sc = scenarios.get(name)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if duration is not None:
+        if not duration > 0.0:
+            raise UsageError(f"--duration must be positive, got {duration}")
+        sc = sc.replace(duration=duration)
+    return sc
+
+
+#: Native back-ends and the package each needs (checked without importing qpsolvers, which is slow).
+_NATIVE_BACKENDS = {"osqp": "osqp", "clarabel": "clarabel"}
+
+
+def _backend(name: str) -> str:
+    if name in _NATIVE_BACKENDS and importlib.util.find_spec(_NATIVE_BACKENDS[name]) is not None:
+        return name
+    import solvers
+
+    valid = solvers.available()
+    if name not in valid:
+        raise UsageError(f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}")
+    return name
+
+
+def _controllers(names: Sequence[str]) -> list[str]:
+    for name in names:
+        if name not in CONTROLLERS:
+            raise UsageError(f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}")
+    return list(names)
+
+
+def _safe(name: str) -> str:
+    return name.replace(":", "-").replace("/", "-").replace("+", "-")
+
+
+# -------------------------------------------------------------------------- running
+def _run(
+    sc: scenarios.Scenario, controller: str, backend: str, args: argparse.Namespace, label: str = ""
+) -> SimResult:
+    params = AUVParams()
+    config = sc.controller_config(TubeMPCConfig(norm_mode=args.norm_mode, prediction_hold=args.prediction_hold))
+    try:
+        ctrl = CONTROLLERS[controller](sc.path, params, config, backend)
+    except (ValueError, TypeError, NotImplementedError) as exc:
+        raise UsageError(f"cannot build controller {controller!r} with back-end {backend!r}: {exc}") from None
+    if not args.quiet:
+        print(f"{label}running {sc.name} with {controller} on {getattr(ctrl, 'backend_name', backend)} "
+              f"({sc.n_steps} steps)", file=sys.stderr)
+    return simulate(ctrl, sc, progress=not args.quiet)
+
+
+def _summary(result: SimResult) -> str:
+    m = result.metrics()
+    share = m["tube_containment_share"]
+    lat = m.get("latency_total_ms") or {}
+    return (
+        f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = "
+        f"({m['rms_x_e_after_2s']:.4f}, {m['rms_y_e_after_2s']:.4f}, {m['rms_psi_e_after_2s']:.4f}); "
+        f"tube containment {'n/a' if share is None else f'{100 * share:.1f} %'}; "
+        f"fallbacks {m['fallbacks']}; thrust within limits {m['thrust_within_limits']}; "
+        f"step time median {lat.get('median') or float('nan'):.2f} ms, max {lat.get('max') or float('nan'):.2f} ms"
+    )
+
+
+def _figures(results: list[SimResult], out: FilePath, params: AUVParams) -> list[FilePath]:
+    """All figures of one scenario's runs (paper figure numbers for the paper scenarios)."""
+    from sqp_tube import plotting
+
+    name = results[0].scenario
+    nums = PAPER_FIGURES.get(name)
+
+    def fname(i: int, kind: str) -> FilePath:
+        prefix = f"fig{nums[i]:02d}_" if nums else ""
+        return out / f"{prefix}{name}_{kind}.png"
+
+    figs = [plotting.plot_tracking_errors(results, fname(0, "tracking_errors"))]
+    for r in results:
+        tag = "" if len(results) == 1 else f"_{_safe(r.controller)}"
+        if r.has_tube:
+            figs.append(plotting.plot_tube(r, fname(1, f"tube{tag}")))
+        figs.append(plotting.plot_terminal_approach(r, fname(2, f"terminal_approach{tag}")))
+    figs.append(plotting.plot_thrust(results, params, fname(3, "thrust")))
+    for r in results:
+        figs.append(plotting.plot_latency(r, out / f"{name}_latency_{_safe(r.controller)}_{_safe(r.backend)}.png"))
+    return figs
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """``simulate``: one run, saved; figures and a report with ``--plot``."""
+    sc = _scenario(args.scenario, args.duration)
+    backend = _backend(args.backend)
+    (controller,) = _controllers([args.controller])
+    out = FilePath(args.out)
+    result = _run(sc, controller, backend, args)
+    result.save(out)
+    print(_summary(result))
+    if args.plot:
+        from sqp_tube.report import write_report
+
+        figs = _figures([result], out, AUVParams())
+        report = write_report(out, [result], figs)
+        print(f"report: {report}")
+    print(f"results: {out / 'result.npz'}, {out / 'metrics.json'}")
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    """``reproduce``: both paper scenarios, all figures, ``report.md``."""
+    from sqp_tube.report import write_report
+
+    duration = QUICK_DURATION if args.quick else None
+    scens = [_scenario(name, duration) for name in PAPER_FIGURES]
+    backend = _backend(args.backend)
+    controllers = _controllers([c.strip() for c in args.controllers.split(",") if c.strip()])
+    if not controllers:
+        raise UsageError("--controllers lists no controller")
+    out = FilePath(args.out)
+    figdir = out / "figures"
+    results: list[SimResult] = []
+    figures: list[FilePath] = []
+    total = len(scens) * len(controllers)
+    i = 0
+    for sc in scens:
+        runs = []
+        for c in controllers:
+            i += 1
+            r = _run(sc, c, backend, args, label=f"[{i}/{total}] ")
+            r.save(out / f"{sc.name}_{_safe(c)}_{_safe(r.backend)}")
+            print(_summary(r))
+            runs.append(r)
+        results += runs
+        figures += _figures(runs, figdir, AUVParams())
+    notes = [
+        "## Notes\n\n"
+        + ("Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n" if args.quick else "")
+        + f"Options: back-end `{backend}`, norm constraints `{args.norm_mode}`, "
+        f"prediction hold `{args.prediction_hold}`, controllers {', '.join(f'`{c}`' for c in controllers)}. "
+        "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
+        "(`result.npz`, `metrics.json`)."
+    ]
+    report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
+    print(f"report: {report}")
+    return 0
+
+
+def _bench_missing(args: argparse.Namespace) -> int:
+    print("sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
+          file=sys.stderr)
+    return 2
+
+
+# --------------------------------------------------------------------------- parser
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--backend", default="osqp",
+                   help="QP back-end: osqp, clarabel or qpsolvers:<solver> (default: osqp)")
+    p.add_argument("--norm-mode", choices=("linearized", "soc"), default="linearized",
+                   help="norm constraints as cut + box (any back-end) or exact cones (clarabel)")
+    p.add_argument("--prediction-hold", choices=("error_input", "thrust"), default="error_input",
+                   help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)")
+    p.add_argument("--out", required=True, help="output directory (created if needed)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_bench(subparsers: Any) -> None:
+    """The ``bench`` group: :func:`sqp_tube.bench_cli.add_bench_parser` if that module
+    exists (it adds ``bench latency|backends|horizon|soak``, each setting ``func``
+    through ``set_defaults(func=callable(args) -> int)``), else a placeholder."""
+    if importlib.util.find_spec("sqp_tube.bench_cli") is not None:
+        from sqp_tube.bench_cli import add_bench_parser
+
+        add_bench_parser(subparsers)
+        return
+    p = subparsers.add_parser("bench", help="benchmarks (not installed in this build)")
+    p.set_defaults(func=_bench_missing)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``sqp-tube`` argument parser."""
+    parser = argparse.ArgumentParser(
+        prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
+    )
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench}")
+
+    p = sub.add_parser("simulate", help="run one scenario in closed loop")
+    p.add_argument("--scenario", default="paper-w1",
+                   help=f"scenario name (default: paper-w1); one of: {', '.join(scenarios.names())}")
+    p.add_argument("--controller", default="tube", help="controller (default: tube); registered: "
+                   + ", ".join(CONTROLLERS))
+    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
+    p.add_argument("--plot", action="store_true", help="also write the figures and report.md")
+    _add_common(p)
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("reproduce", help="the paper's §V: both scenarios, all figures, report.md")
+    p.add_argument("--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s")
+    p.add_argument("--controllers", default="tube",
+                   help="comma-separated controllers to compare (default: tube)")
+    _add_common(p)
+    p.set_defaults(func=cmd_reproduce)
+
+    _add_bench(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sqp-tube``; returns the exit code (2 for usage errors)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return exc.code if isinstance(exc.code, int) else 2
+    func = getattr(args, "func", None)
+    if func is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(func(args))
+    except UsageError as exc:
+        print(f"sqp-tube: error: {exc}", file=sys.stderr)
+        return 2

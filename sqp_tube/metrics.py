@@ -1,0 +1,362 @@
+"""Closed-loop performance metrics of a simulation, one function per metric.
+
+Every function takes plain arrays (no controller, no simulation object), so
+each can be checked on synthetic data with a known answer. :func:`summarize`
+gathers them into the flat dictionary that :meth:`SimResult.metrics
+<sqp_tube.simulation.SimResult.metrics>` returns and ``metrics.json`` holds.
+
+Conventions: ``times`` are the sampling instants (s); an error state is
+``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]`` (SPEC §3); latency inputs are seconds
+and outputs milliseconds; a metric that does not apply (e.g. tube containment
+for a controller without a tube) is ``None``.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from sqp_tube.model import thrust_offset
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Reference
+
+__all__ = [
+    "TRACKED_AXES",
+    "THRUST_AXES",
+    "LATENCY_FIELDS",
+    "rms",
+    "max_abs",
+    "tracking_errors",
+    "thrust_peaks",
+    "weighted_norm",
+    "tube_containment",
+    "terminal_entry",
+    "applied_error_input",
+    "closed_loop_cost",
+    "latency_percentiles",
+    "largest_slack",
+    "status_counts",
+    "summarize",
+]
+
+#: Error-state components whose tracking errors are reported (indices 0, 1, 2 of X̃_e).
+TRACKED_AXES = ("x_e", "y_e", "psi_e")
+#: Thrust components ``τ = [F_u, F_v, F_r]``.
+THRUST_AXES = ("F_u", "F_v", "F_r")
+#: Step-record timing fields whose percentiles are reported.
+LATENCY_FIELDS = ("total_s", "preparation_s", "feedback_s", "p1_qp_wall_s", "p2_qp_wall_s")
+#: Percentiles reported by :func:`latency_percentiles`: key -> percentile.
+LATENCY_PERCENTILES = {"median": 50.0, "p90": 90.0, "p99": 99.0, "p99.9": 99.9, "max": 100.0}
+
+
+def _none_if_nan(v: float) -> float | None:
+    return None if not np.isfinite(v) else float(v)
+
+
+# ---------------------------------------------------------------------- tracking
+def rms(signal: ArrayLike) -> np.ndarray:
+    """Root mean square over the first axis: ``sqrt(mean(s², axis=0))``.
+
+    >>> rms([[3.0], [-3.0], [3.0]]).tolist()
+    [3.0]
+    """
+    s = np.asarray(signal, dtype=float)
+    if s.shape[0] == 0:
+        return np.full(s.shape[1:], np.nan)
+    return np.sqrt(np.mean(s * s, axis=0))
+
+
+def max_abs(signal: ArrayLike) -> np.ndarray:
+    """Largest absolute value over the first axis (NaN for an empty signal)."""
+    s = np.asarray(signal, dtype=float)
+    if s.shape[0] == 0:
+        return np.full(s.shape[1:], np.nan)
+    return np.max(np.abs(s), axis=0)
+
+
+def tracking_errors(times: ArrayLike, error_states: ArrayLike, after: float = 2.0) -> dict[str, float]:
+    """RMS and largest ``|·|`` of ``x_e``, ``y_e``, ``ψ_e``, overall and from ``t ≥ after``.
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Instants of the error states (s).
+    error_states : array_like, shape (n, 6)
+        ``X̃_e`` at those instants.
+    after : float
+        Start (s) of the "after" window, i.e. after the approach stage (the paper's
+        2 s); instants ``t ≥ after − 1e-9`` count.
+
+    Returns
+    -------
+    dict
+        ``rms_x_e``, ``max_abs_x_e`` (and y_e, psi_e), then the same with the suffix
+        ``_after_<after>s`` (e.g. ``rms_x_e_after_2s``); values in m and rad.
+    """
+    t = np.asarray(times, dtype=float)
+    X = np.asarray(error_states, dtype=float)[:, :3]
+    if t.shape[0] != X.shape[0]:
+        raise ValueError(f"times ({t.shape[0]}) and error_states ({X.shape[0]}) differ in length")
+    late = X[t >= after - 1e-9]
+    out: dict[str, float] = {}
+    suffix = f"_after_{after:g}s"
+    for window, data in (("", X), (suffix, late)):
+        r, m = rms(data), max_abs(data)
+        for i, axis in enumerate(TRACKED_AXES):
+            out[f"rms_{axis}{window}"] = _none_if_nan(r[i])
+        for i, axis in enumerate(TRACKED_AXES):
+            out[f"max_abs_{axis}{window}"] = _none_if_nan(m[i])
+    return out
+
+
+# ------------------------------------------------------------------------ thrust
+def thrust_peaks(
+    thrust: ArrayLike, tau_min: ArrayLike, tau_max: ArrayLike, rtol: float = 1e-9
+) -> dict[str, float | bool]:
+    """Largest ``|F|`` per axis and whether every thrust lies in ``[F_min, F_max]``.
+
+    Parameters
+    ----------
+    thrust : array_like, shape (n, 3)
+        Applied thrust ``[F_u, F_v, F_r]`` (N, N, N m).
+    tau_min, tau_max : array_like, shape (3,)
+        Actuator limits.
+    rtol : float
+        Tolerance relative to ``max(|limit|, 1)`` (rounding only).
+
+    Returns
+    -------
+    dict
+        ``max_abs_F_u``, ``max_abs_F_v``, ``max_abs_F_r`` and ``thrust_within_limits``.
+    """
+    F = np.asarray(thrust, dtype=float).reshape(-1, 3)
+    lo, hi = np.asarray(tau_min, dtype=float), np.asarray(tau_max, dtype=float)
+    tol_lo, tol_hi = rtol * np.maximum(np.abs(lo), 1.0), rtol * np.maximum(np.abs(hi), 1.0)
+    peaks = max_abs(F)
+    out: dict[str, float | bool] = {f"max_abs_{a}": _none_if_nan(peaks[i]) for i, a in enumerate(THRUST_AXES)}
+    out["thrust_within_limits"] = bool(
+        np.all(np.isfinite(F)) and np.all(F >= lo - tol_lo) and np.all(F <= hi + tol_hi)
+    )
+    return out
+
+
+# -------------------------------------------------------------------------- tube
+def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
+    """``‖d‖_W = sqrt(dᵀ W d)`` along the last axis (``W = I`` if omitted)."""
+    d = np.asarray(d, dtype=float)
+    if W is None:
+        return np.sqrt(np.sum(d * d, axis=-1))
+    Wd = d @ np.asarray(W, dtype=float).T
+    return np.sqrt(np.maximum(np.sum(d * Wd, axis=-1), 0.0))
+
+
+def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9) -> dict[str, float | int | None]:
+    """Share of instants with the real error state inside the tube (SPEC §9).
+
+    Holds at instant ``k`` when ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄ ≤ S(t_k) + tol``.
+
+    Parameters
+    ----------
+    distances : array_like, shape (n,)
+        ``‖X̃_e − Z_nom‖_Q̄`` at the sampling instants.
+    tube_sizes : array_like, shape (n,)
+        ``S(t_k)``; NaN marks a controller without a tube (then all results are None).
+
+    Returns
+    -------
+    dict
+        ``tube_containment_share`` ∈ [0, 1], ``tube_violations`` (count),
+        ``tube_largest_violation`` = ``max(0, max_k (distance_k − S_k))``,
+        ``tube_size_max``, ``tube_size_final``.
+    """
+    d = np.asarray(distances, dtype=float)
+    S = np.asarray(tube_sizes, dtype=float)
+    if d.shape != S.shape:
+        raise ValueError(f"distances {d.shape} and tube_sizes {S.shape} differ in shape")
+    keys = ("tube_containment_share", "tube_violations", "tube_largest_violation", "tube_size_max", "tube_size_final")
+    if d.size == 0 or np.all(np.isnan(S)) or np.all(np.isnan(d)):
+        return dict.fromkeys(keys)
+    inside = d <= S + tol
+    excess = d - S
+    return {
+        "tube_containment_share": float(np.mean(inside)),
+        "tube_violations": int(np.sum(~inside)),
+        "tube_largest_violation": float(max(0.0, np.nanmax(excess))),
+        "tube_size_max": float(np.nanmax(S)),
+        "tube_size_final": float(S[-1]),
+    }
+
+
+def terminal_entry(times: ArrayLike, nominal_states: ArrayLike, sigma: float) -> dict[str, float | None]:
+    """When the nominal state enters the terminal set ``‖Z_nom‖ ≤ σ`` (paper Figs. 5, 9).
+
+    Returns
+    -------
+    dict
+        ``terminal_first_entry_s``: first instant inside (None if never);
+        ``terminal_stays_after_s``: first instant from which it stays inside up to
+        the end of the run (None if the last instant is outside, or no nominal).
+    """
+    t = np.asarray(times, dtype=float)
+    Z = np.asarray(nominal_states, dtype=float)
+    empty = {"terminal_first_entry_s": None, "terminal_stays_after_s": None}
+    if t.size == 0 or np.all(np.isnan(Z)):
+        return empty
+    inside = weighted_norm(Z) <= sigma
+    if not np.any(inside):
+        return empty
+    first = float(t[int(np.argmax(inside))])
+    if not inside[-1]:
+        return {"terminal_first_entry_s": first, "terminal_stays_after_s": None}
+    outside = np.flatnonzero(~inside)
+    stays = float(t[0] if outside.size == 0 else t[outside[-1] + 1])
+    return {"terminal_first_entry_s": first, "terminal_stays_after_s": stays}
+
+
+# -------------------------------------------------------------------------- cost
+def applied_error_input(
+    error_states: ArrayLike, thrust: ArrayLike, reference: Reference, params: AUVParams
+) -> np.ndarray:
+    """The error input the applied thrust amounts to, ``U_k = M⁻¹ (τ_k − F0(X̃_k, t_k))``.
+
+    Parameters
+    ----------
+    error_states : array_like, shape (n, 6)
+        ``X̃_e(t_k)``.
+    thrust : array_like, shape (n, 3)
+        ``τ_k``.
+    reference : Reference
+        The reference at the ``t_k`` (fields of shape (n,)).
+    params : AUVParams
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+    """
+    X = np.asarray(error_states, dtype=float)
+    F = np.asarray(thrust, dtype=float)
+    return (F - thrust_offset(X, reference, params)) / params.mass_matrix_diag
+
+
+def closed_loop_cost(
+    error_states: ArrayLike, error_inputs: ArrayLike, Q: ArrayLike, R: ArrayLike, dt: float
+) -> float:
+    """``J = Σ_k δ (X̃_kᵀ Q X̃_k + U_kᵀ R U_k)`` over the applied steps.
+
+    Parameters
+    ----------
+    error_states : array_like, shape (n, 6)
+        ``X̃_k`` at the sampling instants of the n applied inputs.
+    error_inputs : array_like, shape (n, 3)
+        ``U_k`` (see :func:`applied_error_input`).
+    Q, R : array_like, (6, 6), (3, 3)
+        Weights (the controller's stage weights).
+    dt : float
+        δ (s).
+    """
+    X = np.asarray(error_states, dtype=float)
+    U = np.asarray(error_inputs, dtype=float)
+    if X.shape[0] != U.shape[0]:
+        raise ValueError(f"error_states ({X.shape[0]}) and error_inputs ({U.shape[0]}) differ in length")
+    sx = np.einsum("ki,ij,kj->k", X, np.asarray(Q, dtype=float), X)
+    su = np.einsum("ki,ij,kj->k", U, np.asarray(R, dtype=float), U)
+    return float(dt * np.sum(sx + su))
+
+
+# ----------------------------------------------------------------------- latency
+def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, float | int | None]:
+    """Percentiles (median, p90, p99, p99.9, max) of a step timing, in milliseconds.
+
+    The first ``skip_first`` steps are excluded: the first step builds the cold
+    start (first linearisation, solver factorisation) and is not representative
+    of the real-time loop. ``n`` is the number of steps used, ``excluded_first``
+    the number left out.
+    """
+    s = np.asarray(seconds, dtype=float)[skip_first:]
+    s = s[np.isfinite(s)]
+    out: dict[str, float | int | None] = {}
+    for key, q in LATENCY_PERCENTILES.items():
+        out[key] = float(np.percentile(s, q) * 1e3) if s.size else None
+    out["n"] = int(s.size)
+    out["excluded_first"] = int(skip_first)
+    return out
+
+
+# ------------------------------------------------------------------ slack, status
+def largest_slack(max_slack: ArrayLike, max_slack_excl0: ArrayLike) -> dict[str, float | None]:
+    """Largest soft-constraint slack over the run: all stages, and stages k ≥ 1 only
+    (the k = 0 tube/set slack is fixed by the measurement, not chosen)."""
+    a, b = np.asarray(max_slack, dtype=float), np.asarray(max_slack_excl0, dtype=float)
+    return {
+        "max_slack": float(np.max(a)) if a.size else None,
+        "max_slack_excl0": float(np.max(b)) if b.size else None,
+    }
+
+
+def status_counts(statuses: Sequence[str]) -> dict[str, int]:
+    """How often each QP status occurred (empty statuses, i.e. no such QP, are skipped)."""
+    return dict(Counter(str(s) for s in statuses if str(s)))
+
+
+# --------------------------------------------------------------------- summarize
+def summarize(
+    *,
+    times: ArrayLike,
+    error_states: ArrayLike,
+    thrust: ArrayLike,
+    error_inputs: ArrayLike,
+    nominal_states: ArrayLike,
+    tube_sizes: ArrayLike,
+    tube_distances: ArrayLike,
+    columns: Mapping[str, np.ndarray],
+    tau_min: ArrayLike,
+    tau_max: ArrayLike,
+    Q: ArrayLike,
+    R: ArrayLike,
+    sigma: float,
+    dt: float,
+    approach_time: float = 2.0,
+) -> dict:
+    """All metrics of one run as one flat dictionary (JSON-ready).
+
+    Parameters
+    ----------
+    times : array_like, shape (n + 1,)
+        The sampling instants ``t_k = kδ``, k = 0 … n (the last is the final state).
+    error_states : array_like, shape (n + 1, 6)
+        ``X̃_e(t_k)``.
+    thrust, error_inputs : array_like, shape (n, 3)
+        Applied ``τ_k`` and ``U_k``.
+    nominal_states : array_like, shape (n, 6)
+        ``Z_nom(t_k)`` (NaN without a nominal system).
+    tube_sizes, tube_distances : array_like, shape (n,)
+        ``S(t_k)`` (NaN without a tube) and ``‖X̃_e − Z_nom‖_Q̄``.
+    columns : mapping
+        Step-record columns (``fallback``, ``saturated``, ``max_slack``,
+        ``max_slack_excl0``, ``p1_status``, ``p2_status`` and the timings).
+    tau_min, tau_max, Q, R, sigma, dt
+        Limits, cost weights, terminal radius σ and δ.
+    approach_time : float
+        End of the approach stage (s) for the "after" tracking errors.
+    """
+    t = np.asarray(times, dtype=float)
+    X = np.asarray(error_states, dtype=float)
+    n = np.asarray(thrust).shape[0]
+    out: dict = {"steps": int(n)}
+    out.update(tracking_errors(t, X, after=approach_time))
+    out.update(thrust_peaks(thrust, tau_min, tau_max))
+    out.update(tube_containment(tube_distances, tube_sizes))
+    out.update(terminal_entry(t[:n], nominal_states, sigma))
+    out["closed_loop_cost"] = closed_loop_cost(X[:n], error_inputs, Q, R, dt)
+    out["fallbacks"] = int(np.sum(np.asarray(columns.get("fallback", []), dtype=bool)))
+    out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
+    out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
+    out["p1_status_counts"] = status_counts(columns.get("p1_status", []))
+    out["p2_status_counts"] = status_counts(columns.get("p2_status", []))
+    for name in LATENCY_FIELDS:
+        if name in columns:
+            out[f"latency_{name[:-2]}_ms"] = latency_percentiles(columns[name])
+    return out

@@ -1,0 +1,199 @@
+"""A Markdown report of closed-loop runs: metrics tables, figures, provenance.
+
+:func:`write_report` writes ``report.md`` with, per scenario, a table of the
+metrics of every run on it (one column per controller/back-end), the latency
+percentiles, the figures of that scenario, any extra sections, and the
+machine, library versions, git commit and date (:mod:`sqp_tube.provenance`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path as FilePath
+from typing import Any
+
+from sqp_tube import provenance
+from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
+from sqp_tube.simulation import SimResult
+
+__all__ = ["METRIC_ROWS", "metrics_table", "latency_table", "write_report"]
+
+
+def _num(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "**no**"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def _pct(v: Any) -> str:
+    return "—" if v is None else f"{100.0 * v:.1f} %"
+
+
+def _counts(v: Any) -> str:
+    if not v:
+        return "—"
+    return ", ".join(f"{k} {n}" for k, n in sorted(v.items(), key=lambda kv: -kv[1]))
+
+
+#: Rows of the metrics table: (label, metric key, formatter).
+METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
+    ("RMS x_e (m)", "rms_x_e", _num),
+    ("RMS y_e (m)", "rms_y_e", _num),
+    ("RMS ψ_e (rad)", "rms_psi_e", _num),
+    ("RMS x_e, t ≥ 2 s (m)", "rms_x_e_after_2s", _num),
+    ("RMS y_e, t ≥ 2 s (m)", "rms_y_e_after_2s", _num),
+    ("RMS ψ_e, t ≥ 2 s (rad)", "rms_psi_e_after_2s", _num),
+    ("max \\|x_e\\|, t ≥ 2 s (m)", "max_abs_x_e_after_2s", _num),
+    ("max \\|y_e\\|, t ≥ 2 s (m)", "max_abs_y_e_after_2s", _num),
+    ("max \\|ψ_e\\|, t ≥ 2 s (rad)", "max_abs_psi_e_after_2s", _num),
+    ("max \\|F_u\\| (N)", "max_abs_F_u", _num),
+    ("max \\|F_v\\| (N)", "max_abs_F_v", _num),
+    ("max \\|F_r\\| (N m)", "max_abs_F_r", _num),
+    ("thrust within limits", "thrust_within_limits", _num),
+    ("tube containment (share of instants)", "tube_containment_share", _pct),
+    ("instants outside the tube", "tube_violations", _num),
+    ("largest tube violation", "tube_largest_violation", _num),
+    ("largest tube size S", "tube_size_max", _num),
+    ("final tube size S", "tube_size_final", _num),
+    ("nominal first in ‖Z‖ ≤ σ (s)", "terminal_first_entry_s", _num),
+    ("nominal stays in ‖Z‖ ≤ σ from (s)", "terminal_stays_after_s", _num),
+    ("closed-loop cost Σ δ(XᵀQX + UᵀRU)", "closed_loop_cost", _num),
+    ("fallback steps", "fallbacks", _num),
+    ("saturated steps", "saturated_steps", _num),
+    ("largest slack", "max_slack", _num),
+    ("largest slack, k ≥ 1", "max_slack_excl0", _num),
+    ("Problem 1 QP statuses", "p1_status_counts", _counts),
+    ("Problem 2 QP statuses", "p2_status_counts", _counts),
+    ("steps", "steps", _num),
+    ("simulation wall time (s)", "wall_time_s", lambda v: _num(v, 3)),
+)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _column_labels(results: Sequence[SimResult]) -> list[str]:
+    return [f"{r.controller} ({r.backend})" for r in results]
+
+
+def metrics_table(results: Sequence[SimResult], metrics: Sequence[dict] | None = None) -> str:
+    """The Markdown metrics table of runs (one column each), rows :data:`METRIC_ROWS`."""
+    ms = [r.metrics() for r in results] if metrics is None else list(metrics)
+    rows = [[label, *(fmt(m.get(key)) for m in ms)] for label, key, fmt in METRIC_ROWS]
+    return _table(["metric", *_column_labels(results)], rows)
+
+
+def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None = None) -> str:
+    """Latency percentiles (ms) of each timing field and run, first step excluded."""
+    ms = [r.metrics() for r in results] if metrics is None else list(metrics)
+    keys = list(LATENCY_PERCENTILES)
+    rows = []
+    for r, m in zip(results, ms, strict=True):
+        for name in LATENCY_FIELDS:
+            lat = m.get(f"latency_{name[:-2]}_ms")
+            if lat:
+                rows.append([f"{r.controller} ({r.backend})", name[:-2], *(_num(lat.get(k), 3) for k in keys)])
+    return _table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
+
+
+def _scenario_description(name: str) -> str:
+    from sqp_tube import scenarios
+
+    try:
+        return scenarios.get(name).description
+    except ValueError:
+        return ""
+
+
+def _figure_groups(figures: Sequence[str | FilePath], scenario_names: Sequence[str]) -> tuple[dict, list]:
+    """Figures per scenario (the scenario's name in the file name; longest name wins)."""
+    groups: dict[str, list[FilePath]] = {s: [] for s in scenario_names}
+    rest: list[FilePath] = []
+    by_length = sorted(scenario_names, key=len, reverse=True)
+    for f in figures:
+        f = FilePath(f)
+        owner = next((s for s in by_length if s in f.name), None)
+        (groups[owner] if owner is not None else rest).append(f)
+    return groups, rest
+
+
+def _embed(fig: FilePath, out_dir: FilePath) -> str:
+    try:
+        rel = os.path.relpath(fig.resolve(), out_dir.resolve())
+    except ValueError:  # another drive (Windows)
+        rel = str(fig.resolve())
+    caption = fig.stem.replace("_", " ")
+    return f"![{caption}]({FilePath(rel).as_posix()})"
+
+
+def write_report(
+    out_dir: str | FilePath,
+    results: Sequence[SimResult],
+    figures: Sequence[str | FilePath],
+    extra_sections: Sequence[str] = (),
+    title: str = "sqp_tube closed-loop report",
+) -> FilePath:
+    """Write ``out_dir/report.md`` and return its path.
+
+    Parameters
+    ----------
+    out_dir : path
+        Directory of the report (created if needed); figures are linked relative to it.
+    results : sequence of SimResult
+        The runs; grouped by scenario, one table column per run.
+    figures : sequence of paths
+        PNG files to embed; a figure whose file name contains a scenario's name
+        is placed under that scenario, the others in a final "Figures" section.
+    extra_sections : sequence of str
+        Markdown blocks appended before the provenance (e.g. notes, benchmarks).
+    title : str
+        The top heading.
+    """
+    results = list(results)
+    if not results:
+        raise ValueError("write_report needs at least one SimResult")
+    out = FilePath(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    info = provenance.gather()
+    scen_names = list(dict.fromkeys(r.scenario for r in results))
+    groups, rest = _figure_groups(figures, scen_names)
+    parts = [
+        f"# {title}",
+        f"Generated {info['date']} by sqp_tube {info['libraries'].get('sqp_tube') or ''}"
+        f" (git {info['git_commit'] or 'unknown'}).",
+        "Tube containment is measured at each sampling instant as "
+        "‖X̃_e(t) − Z_nom(t)‖_Q̄ ≤ S(t) + 1e-9 (SPEC §9); the closed-loop cost uses the "
+        "applied error input U_k = M⁻¹(τ_k − F0(X̃_k, t_k)); latencies exclude the first "
+        "step (cold start).",
+    ]
+    for name in scen_names:
+        runs = [r for r in results if r.scenario == name]
+        ms = [r.metrics() for r in runs]
+        parts.append(f"## Scenario `{name}`")
+        desc = _scenario_description(name)
+        first = runs[0]
+        parts.append(
+            (f"{desc}. " if desc else "")
+            + f"{first.n_steps} steps of δ = {first.dt:g} s ({first.duration:g} s)."
+        )
+        parts.append("### Metrics\n\n" + metrics_table(runs, ms))
+        parts.append("### Step latency (ms, first step excluded)\n\n" + latency_table(runs, ms))
+        if groups[name]:
+            parts.append("### Figures\n\n" + "\n\n".join(_embed(f, out) for f in groups[name]))
+    if rest:
+        parts.append("## Figures\n\n" + "\n\n".join(_embed(f, out) for f in rest))
+    parts.extend(s.strip() for s in extra_sections if s and s.strip())
+    parts.append("## Provenance\n\n" + provenance.to_markdown(info))
+    path = out / "report.md"
+    path.write_text("\n\n".join(parts) + "\n", encoding="utf-8")
+    return path

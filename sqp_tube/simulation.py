@@ -1,0 +1,398 @@
+"""Closed-loop simulation: a controller, a scenario's plant, and everything recorded.
+
+:func:`simulate` runs the loop of SPEC §11: from ``x0 = scenario.initial_state()``,
+for ``k = 0 … n−1`` with ``t = kδ``: ``τ = controller.step(t, x)``, record, and
+``x ← plant.step(x, τ, t, δ)`` (thrust held over the interval). The result holds
+the trajectories as arrays (one row per sampling instant), copies of the step
+records and the step-record columns, and computes its metrics
+(:mod:`sqp_tube.metrics`).
+
+Any controller with the ``TubeMPC`` interface works: ``reset()``,
+``step(t, x) -> τ``, ``last`` (a :class:`~sqp_tube.records.StepRecord`),
+``config``, ``params``, ``path``, ``name``, ``backend_name``. Fields a controller
+does not fill stay at their defaults: no ``nominal_state`` gives NaN nominal
+states, no ``tube_plan`` gives NaN tube sizes (and no containment metric).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+from typing import Any, TextIO
+
+import numpy as np
+
+from sqp_tube import metrics as _metrics
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.model import error_state
+from sqp_tube.plant import Plant
+from sqp_tube.records import SCALAR_FIELDS, STATUS_FIELDS, StepRecord
+from sqp_tube.scenarios import Scenario
+
+__all__ = ["SimResult", "simulate", "ProgressBar"]
+
+_ARRAYS = (
+    "times", "states", "error_states", "thrust", "disturbance", "error_inputs",
+    "nominal_states", "tube_sizes", "tube_distances",
+)
+_SETTINGS = ("tau_min", "tau_max", "cost_Q", "cost_R", "Qbar")
+
+
+@dataclass
+class SimResult:
+    """A closed-loop run. ``n`` steps; index ``k`` is the instant ``t_k = kδ``.
+
+    Attributes
+    ----------
+    scenario, controller, backend : str
+        Names of the scenario, the controller (``"tube"``) and its QP back-end.
+    dt, duration : float
+        δ and the simulated time ``n δ`` (s).
+    times : ndarray, shape (n,)
+        Sampling instants ``t_k`` at which the controller was called.
+    states : ndarray, shape (n + 1, 6)
+        Vehicle states ``x(t_k)``, k = 0 … n (the last is the final state).
+    error_states : ndarray, shape (n + 1, 6)
+        ``X̃_e(t_k)`` = :func:`sqp_tube.model.error_state` of ``states`` against the path.
+    thrust : ndarray, shape (n, 3)
+        Applied thrust ``τ_k``, held over ``[t_k, t_k + δ)``.
+    disturbance : ndarray, shape (n, 3)
+        ``ω(t_k, x(t_k))`` at the sampling instants (the plant evaluates it at every
+        RK4 stage in between).
+    error_inputs : ndarray, shape (n, 3)
+        Applied error input ``U_k = M⁻¹ (τ_k − F0(X̃_k, t_k))``.
+    nominal_states : ndarray, shape (n, 6)
+        ``Z_nom(t_k)`` (NaN if the controller has no nominal system).
+    tube_sizes : ndarray, shape (n,)
+        Tube size ``S(t_k)`` (NaN if the controller has no tube).
+    tube_distances : ndarray, shape (n,)
+        ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄`` as the controller recorded it.
+    columns : dict of str to ndarray, each shape (n,)
+        The scalar and status fields of the step records (timings, statuses, slacks…).
+    records : list of StepRecord
+        Copies of the step records (empty for a result read back by :meth:`load`).
+    tau_min, tau_max : ndarray, shape (3,)
+        Actuator limits of the controller's model.
+    cost_Q, cost_R, Qbar : ndarray
+        Stage weights ``Q``, ``R`` of the closed-loop cost and the tube shape ``Q̄``.
+    sigma : float
+        Terminal-set radius σ.
+    wall_time_s : float
+        Wall time of the whole loop (controller and plant).
+    """
+
+    scenario: str
+    controller: str
+    backend: str
+    dt: float
+    times: np.ndarray
+    states: np.ndarray
+    error_states: np.ndarray
+    thrust: np.ndarray
+    disturbance: np.ndarray
+    error_inputs: np.ndarray
+    nominal_states: np.ndarray
+    tube_sizes: np.ndarray
+    tube_distances: np.ndarray
+    columns: dict[str, np.ndarray]
+    tau_min: np.ndarray
+    tau_max: np.ndarray
+    cost_Q: np.ndarray
+    cost_R: np.ndarray
+    Qbar: np.ndarray
+    sigma: float
+    wall_time_s: float = 0.0
+    records: list[StepRecord] = field(default_factory=list, repr=False)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.times.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return self.n_steps * self.dt
+
+    @property
+    def all_times(self) -> np.ndarray:
+        """``t_k``, k = 0 … n (the instants of ``states`` and ``error_states``)."""
+        return np.arange(self.n_steps + 1) * self.dt
+
+    @property
+    def fallbacks(self) -> int:
+        """Number of steps on which the controller used its fallback."""
+        return int(np.sum(self.columns.get("fallback", np.zeros(0)) != 0))
+
+    @property
+    def has_tube(self) -> bool:
+        return bool(np.any(np.isfinite(self.tube_sizes)))
+
+    @property
+    def label(self) -> str:
+        """``controller (backend)``, for legends and tables."""
+        return f"{self.controller} ({self.backend})"
+
+    def metrics(self, approach_time: float = 2.0) -> dict:
+        """All metrics of :func:`sqp_tube.metrics.summarize` for this run, with the
+        scenario, controller and back-end names first."""
+        out: dict[str, Any] = {
+            "scenario": self.scenario, "controller": self.controller, "backend": self.backend,
+            "dt": self.dt, "duration_s": self.duration, "wall_time_s": self.wall_time_s,
+        }
+        out.update(_metrics.summarize(
+            times=self.all_times, error_states=self.error_states, thrust=self.thrust,
+            error_inputs=self.error_inputs, nominal_states=self.nominal_states,
+            tube_sizes=self.tube_sizes, tube_distances=self.tube_distances, columns=self.columns,
+            tau_min=self.tau_min, tau_max=self.tau_max, Q=self.cost_Q, R=self.cost_R,
+            sigma=self.sigma, dt=self.dt, approach_time=approach_time,
+        ))
+        return out
+
+    # -- persistence -------------------------------------------------------------------
+    def save(self, directory: str | FilePath) -> FilePath:
+        """Write ``result.npz`` (all arrays and columns) and ``metrics.json`` into
+        ``directory`` (created if needed); returns the directory."""
+        d = FilePath(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        arrays = {name: getattr(self, name) for name in (*_ARRAYS, *_SETTINGS)}
+        arrays.update({f"col_{k}": _storable(v) for k, v in self.columns.items()})
+        meta = {
+            "scenario": self.scenario, "controller": self.controller, "backend": self.backend,
+            "dt": self.dt, "sigma": self.sigma, "wall_time_s": self.wall_time_s,
+        }
+        arrays["meta"] = np.array(json.dumps(meta))
+        np.savez_compressed(d / "result.npz", **arrays)
+        with open(d / "metrics.json", "w", encoding="utf-8") as fh:
+            json.dump(json_ready(self.metrics()), fh, indent=2)
+            fh.write("\n")
+        return d
+
+    @classmethod
+    def load(cls, directory: str | FilePath) -> SimResult:
+        """Read a result written by :meth:`save` (without the step-record objects)."""
+        with np.load(FilePath(directory) / "result.npz", allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            kw = {name: np.array(z[name]) for name in (*_ARRAYS, *_SETTINGS)}
+            columns = {k[4:]: np.array(z[k]) for k in z.files if k.startswith("col_")}
+        return cls(columns=columns, **meta, **kw)
+
+
+def _storable(v: np.ndarray) -> np.ndarray:
+    return v.astype(str) if v.dtype == object else v
+
+
+def json_ready(obj: Any) -> Any:
+    """``obj`` with numpy scalars/arrays as Python values and NaN/inf as ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_ready(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_ready(obj.tolist())
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return float(obj) if math.isfinite(float(obj)) else None
+    return obj
+
+
+# ------------------------------------------------------------------------- progress
+class ProgressBar:
+    """A tiny text progress bar on a stream (stderr by default), redrawn in place.
+
+    >>> import io
+    >>> bar = ProgressBar(4, "demo", stream=io.StringIO(), width=4)
+    >>> for _ in range(4):
+    ...     bar.update()
+    >>> bar.close()
+    """
+
+    def __init__(self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30) -> None:
+        self.total, self.label, self.width = max(int(total), 1), label, width
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        #: On a terminal the bar is redrawn in place; elsewhere (logs) a line per quarter.
+        self.interactive = bool(isatty()) if callable(isatty) else False
+        self.count = 0
+        self._t0 = time.perf_counter()
+        self._last_draw = -1.0
+        self._drawn_count = -1
+        self._closed = False
+
+    def update(self, n: int = 1) -> None:
+        """Advance by ``n`` steps (redraws at most every 0.1 s on a terminal)."""
+        self.count = min(self.count + n, self.total)
+        now = time.perf_counter()
+        if self.interactive:
+            if self.count == self.total or now - self._last_draw > 0.1:
+                self._draw(now)
+        elif self.count * 4 // self.total > max(self._drawn_count, 0) * 4 // self.total:
+            self._draw(now)
+
+    def _draw(self, now: float) -> None:
+        self._last_draw, self._drawn_count = now, self.count
+        frac = self.count / self.total
+        filled = int(round(self.width * frac))
+        elapsed = now - self._t0
+        eta = elapsed / frac - elapsed if frac > 0 else 0.0
+        bar = "#" * filled + "-" * (self.width - filled)
+        text = f"{self.label} [{bar}] {self.count}/{self.total} {elapsed:5.1f}s (eta {eta:4.1f}s)"
+        self.stream.write(("\r" + text) if self.interactive else (text + "\n"))
+        self.stream.flush()
+
+    def close(self) -> None:
+        """Draw the final state (if not drawn yet) and end the line."""
+        if self._closed:
+            return
+        if self._drawn_count != self.count:
+            self._draw(time.perf_counter())
+        if self.interactive:
+            self.stream.write("\n")
+        self.stream.flush()
+        self._closed = True
+
+
+# ------------------------------------------------------------------------- simulate
+def _copy_record(rec: StepRecord) -> StepRecord:
+    out = copy.copy(rec)
+    for name in StepRecord.__slots__:
+        v = getattr(out, name)
+        if isinstance(v, np.ndarray):
+            setattr(out, name, v.copy())
+    return out
+
+
+def _settings(controller) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``Q``, ``R`` (closed-loop cost), ``Q̄`` and σ from the controller's config.
+
+    A controller configured by something other than a :class:`TubeMPCConfig`
+    (e.g. LMPC, whose weights live in inertial coordinates) is scored with the
+    paper's error-model weights, so that costs compare across controllers.
+    """
+    cfg = getattr(controller, "config", None)
+    if not isinstance(cfg, TubeMPCConfig):
+        cfg = TubeMPCConfig()
+    return np.array(cfg.Q), np.array(cfg.R), np.array(cfg.Qbar), float(cfg.sigma)
+
+
+def simulate(
+    controller,
+    scenario: Scenario,
+    *,
+    progress: bool | Callable[[int, int], None] = False,
+    plant: Plant | None = None,
+) -> SimResult:
+    """Run ``controller`` in closed loop on ``scenario``.
+
+    Parameters
+    ----------
+    controller
+        A controller with the ``TubeMPC`` interface (reset at the start).
+    scenario : Scenario
+        Path, disturbance, initial error, duration and δ. The controller should
+        have been built for the same path and δ (checked).
+    progress : bool or callable, optional
+        ``True``: a progress bar on stderr; a callable ``f(k, n)`` is called after
+        each step instead.
+    plant : Plant, optional
+        The simulated vehicle; default ``Plant(controller.params,
+        scenario.disturbance, scenario.plant_substeps)``.
+
+    Returns
+    -------
+    SimResult
+
+    Raises
+    ------
+    ValueError
+        If the controller's path or δ differs from the scenario's.
+    """
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    if getattr(controller, "path", scenario.path) is not scenario.path:
+        raise ValueError("controller.path is not scenario.path: build the controller on the scenario's path")
+    dt = scenario.dt
+    cfg_dt = getattr(getattr(controller, "config", None), "dt", dt)
+    if abs(float(cfg_dt) - dt) > 1e-12:
+        raise ValueError(f"controller.config.dt ({cfg_dt}) differs from scenario.dt ({dt})")
+    params = controller.params
+    if plant is None:
+        plant = Plant(params, scenario.disturbance, scenario.plant_substeps)
+    n = scenario.n_steps
+    times = np.arange(n) * dt
+    states = np.empty((n + 1, 6))
+    thrust = np.empty((n, 3))
+    omega = np.empty((n, 3))
+    records: list[StepRecord] = []
+    bar = ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}") if progress is True else None
+    callback = progress if callable(progress) else None
+
+    controller.reset()
+    x = scenario.initial_state()
+    t_wall = time.perf_counter()
+    try:
+        for k in range(n):
+            t = float(times[k])
+            states[k] = x
+            tau = np.asarray(controller.step(t, x), dtype=float)
+            thrust[k] = tau
+            omega[k] = plant.disturbance_at(t, x)
+            records.append(_copy_record(controller.last))
+            x = plant.step(x, tau, t, dt)
+            if bar is not None:
+                bar.update()
+            elif callback is not None:
+                callback(k + 1, n)
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t_wall
+    states[n] = x
+
+    ref_all = scenario.path.reference(np.arange(n + 1) * dt)
+    err = error_state(states, ref_all)
+    ref_steps = scenario.path.reference(times)
+    Q, R, Qbar, sigma = _settings(controller)
+    nominal = np.full((n, 6), np.nan)
+    sizes = np.full(n, np.nan)
+    dists = np.full(n, np.nan)
+    for k, rec in enumerate(records):
+        if rec.nominal_state is not None:
+            nominal[k] = rec.nominal_state
+            dists[k] = rec.tube_distance
+        if rec.tube_plan is not None:
+            sizes[k] = rec.tube_size
+    columns = {name: np.array([getattr(r, name) for r in records], dtype=float) for name in SCALAR_FIELDS}
+    for name in STATUS_FIELDS:
+        columns[name] = np.array([str(getattr(r, name)) for r in records], dtype=str)
+    return SimResult(
+        scenario=scenario.name,
+        controller=str(getattr(controller, "name", type(controller).__name__)),
+        backend=str(getattr(controller, "backend_name", "")),
+        dt=dt,
+        times=times,
+        states=states,
+        error_states=err,
+        thrust=thrust,
+        disturbance=omega,
+        error_inputs=_metrics.applied_error_input(err[:n], thrust, ref_steps, params),
+        nominal_states=nominal,
+        tube_sizes=sizes,
+        tube_distances=dists,
+        columns=columns,
+        tau_min=params.tau_min,
+        tau_max=params.tau_max,
+        cost_Q=Q,
+        cost_R=R,
+        Qbar=Qbar,
+        sigma=sigma,
+        wall_time_s=wall,
+        records=records,
+    )

@@ -1,0 +1,53 @@
+"""Full SQP (sqp_iterations > 1) converges to a KKT point of the NLP.
+
+The constraint Jacobian is taken by central finite differences of the
+nonlinear constraint functions — independent of the hand-derived Jacobians
+that build the QPs — so this checks the whole linearisation chain.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sqp_tube import AUVParams, model, paths
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.controller import TubeMPC
+from sqp_tube.disturbances import Omega1
+from sqp_tube.plant import Plant
+
+
+def fd_jacobian(fun, w, h=1e-6):
+    c0 = fun(w)
+    J = np.empty((c0.size, w.size))
+    for i in range(w.size):
+        e = np.zeros_like(w)
+        e[i] = h
+        J[:, i] = (fun(w + e) - fun(w - e)) / (2 * h)
+    return J
+
+
+@pytest.fixture(scope="module")
+def converged_controller():
+    cfg = TubeMPCConfig(sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10,
+                        qp_time_limit=None)
+    path = paths.Sinusoid()
+    ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
+    plant = Plant(AUVParams(), Omega1(), substeps=10)
+    x = model.vehicle_state(np.array([0.8, 0.8, 0.0, 0.0, 0.0, 0.0]), path.reference(0.0))
+    for k in range(6):
+        tau = ctrl.step(0.1 * k, x)
+        x = plant.step(x, tau, 0.1 * k, 0.1)
+    return ctrl
+
+
+@pytest.mark.parametrize("problem", ["p1", "p2"])
+def test_converged_sqp_satisfies_nlp_kkt(converged_controller, problem):
+    prob = getattr(converged_controller, problem)
+    assert prob.timing.usable and prob.timing.sqp_iterations > 1
+    w, y = prob.z, prob.y
+    jac = fd_jacobian(lambda v: prob._nlp_rows(v)[0], w)
+    res = prob.kkt_residuals(w, y, jac)
+    assert res["stationarity"] < 1e-6, res
+    assert res["primal"] < 1e-6, res
+    assert res["complementarity"] < 1e-6, res

@@ -1,0 +1,176 @@
+"""TubeMPC: Remark 4, fixed structure (no sparse matrices per step), timing fields,
+fallback on failing QPs, warm-start shifts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import solvers
+from solvers.faults import FaultInjectingBackend
+from sqp_tube import AUVParams, model, paths
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.controller import TubeMPC
+from sqp_tube.disturbances import Omega1
+from sqp_tube.plant import Plant
+
+PARAMS = AUVParams()
+X0_ERR = np.array([0.8, 0.8, 0.0, 0.0, 0.0, 0.0])
+
+
+def closed_loop(ctrl, steps, disturbance=None, x_err0=X0_ERR, dt=0.1, on_step=None):
+    path = ctrl.path
+    plant = Plant(PARAMS, disturbance or Omega1(), substeps=10)
+    x = model.vehicle_state(x_err0, path.reference(0.0))
+    taus, recs = [], []
+    for k in range(steps):
+        if on_step is not None:
+            on_step(k, ctrl)
+        t = k * dt
+        tau = ctrl.step(t, x)
+        taus.append(tau.copy())
+        recs.append(ctrl.last)
+        x = plant.step(x, tau, t, dt)
+    return np.array(taus), recs
+
+
+def test_remark4_problem1_costs_nothing_at_origin():
+    """Remark 4: with the nominal and its plan at the origin, Problem 1 costs ~0."""
+    path = paths.Sinusoid()
+    ctrl = TubeMPC(path, PARAMS, TubeMPCConfig(), backend="clarabel")
+    x = model.vehicle_state(np.zeros(6), path.reference(0.0))
+    plant = Plant(PARAMS, None, substeps=10)
+    for k in range(5):
+        tau = ctrl.step(0.1 * k, x)
+        x = plant.step(x, tau, 0.1 * k, 0.1)
+        rec = ctrl.last
+        assert rec.nominal_cost < 1e-6  # vs ~7 at the paper's initial error
+        assert np.max(np.abs(rec.nominal_inputs)) < 1e-5
+        assert np.max(np.abs(rec.nominal_plan)) < 1e-5
+    # the vehicle stays near the path; not exactly, since it holds the thrust while the
+    # prediction holds the error input (SPEC §7: prediction_hold="error_input")
+    assert np.max(np.abs(ctrl.last.error_state)) < 0.05
+
+
+SPARSE_CONSTRUCTORS = [
+    "csc_matrix", "csr_matrix", "coo_matrix", "lil_matrix", "dok_matrix", "bsr_matrix", "dia_matrix",
+    "csc_array", "csr_array", "coo_array", "lil_array", "dok_array", "bsr_array", "dia_array",
+]
+
+
+@pytest.mark.parametrize("backend", ["osqp", "clarabel"])
+def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backend):
+    ctrl = TubeMPC(paths.Sinusoid(), PARAMS, TubeMPCConfig(), backend=backend)
+    calls = []
+
+    def forbid(name):
+        def _raise(*a, **k):
+            calls.append(name)
+            raise AssertionError(f"scipy.sparse.{name} called in a controller step")
+        return _raise
+
+    import scipy.sparse._compressed as _c  # noqa: F401  (constructors live on the classes)
+
+    for name in SPARSE_CONSTRUCTORS:
+        if hasattr(sp, name):
+            cls = getattr(sp, name)
+            monkeypatch.setattr(cls, "__init__", forbid(name))
+    for prob in (ctrl.p1, ctrl.p2):
+        monkeypatch.setattr(prob.ws.backend, "setup", forbid("backend.setup"))
+    closed_loop(ctrl, 10)
+    assert calls == []
+    rec = ctrl.last
+    for field in ("preparation_s", "feedback_s", "total_s", "p1_preparation_s", "p1_feedback_s",
+                  "p1_qp_wall_s", "p1_qp_solver_s", "p2_preparation_s", "p2_feedback_s",
+                  "p2_qp_wall_s", "p2_qp_solver_s"):
+        assert getattr(rec, field) > 0.0, field
+    assert rec.total_s >= rec.feedback_s
+    assert rec.p2_qp_wall_s <= rec.p2_feedback_s
+
+
+def test_fallback_flags_step_keeps_thrust_safe_and_recovers():
+    made = []
+
+    def factory():
+        b = FaultInjectingBackend(solvers.get("clarabel"), rate=1.0, seed=len(made))
+        b.enabled = False
+        made.append(b)
+        return b
+
+    ctrl = TubeMPC(paths.Sinusoid(), PARAMS, TubeMPCConfig(), backend=factory)
+
+    def schedule(k, _ctrl):
+        for b in made:
+            b.enabled = 30 <= k < 45
+
+    taus, recs = closed_loop(ctrl, 150, on_step=schedule)
+    flags = np.array([r.fallback for r in recs])
+    assert flags[30:45].all() and not flags[:30].any() and not flags[46:].any()
+    assert np.all(np.isfinite(taus))
+    assert np.all(taus <= PARAMS.tau_max + 1e-9) and np.all(taus >= PARAMS.tau_min - 1e-9)
+    assert sum(b.faults for b in made) >= 15
+    err = np.array([r.error_state for r in recs])
+    assert np.max(np.abs(err[120:, :3])) < 0.3  # tracking recovered after the faults
+    assert recs[31].fallback_reason  # the record says why
+
+
+def test_bad_input_raises_named_errors():
+    ctrl = TubeMPC(paths.Sinusoid(), PARAMS, TubeMPCConfig(), backend="clarabel")
+    x = model.vehicle_state(X0_ERR, paths.Sinusoid().reference(0.0))
+    with pytest.raises(ValueError, match="x"):
+        ctrl.step(0.0, x[:5])
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.step(0.0, np.r_[x[:5], np.nan])
+    ctrl.step(0.0, x)
+    with pytest.raises(ValueError, match="t must increase"):
+        ctrl.step(0.0, x)
+
+
+def test_hold_mode_returns_last_safe_thrust():
+    cfg = TubeMPCConfig(on_bad_measurement="hold")
+    ctrl = TubeMPC(paths.Sinusoid(), PARAMS, cfg, backend="clarabel")
+    x = model.vehicle_state(X0_ERR, paths.Sinusoid().reference(0.0))
+    tau0 = ctrl.step(0.0, x)
+    tau1 = ctrl.step(0.1, np.full(6, np.nan))
+    assert np.array_equal(tau0, tau1)
+    assert ctrl.last.bad_measurement and ctrl.last.fallback
+
+
+def test_config_rejects_inconsistent_settings():
+    with pytest.raises(ValueError, match="N2"):
+        TubeMPCConfig(n1=5, n2=7)
+    with pytest.raises(ValueError, match="positive definite"):
+        TubeMPCConfig(Q=-np.eye(6))
+    with pytest.raises(ValueError, match="sigma"):
+        TubeMPCConfig(sigma=0.0)
+    with pytest.raises(ValueError, match="alpha"):
+        TubeMPCConfig(alpha=1.5)
+    weak = AUVParams(f_u_max=10.0)
+    with pytest.raises(ValueError, match="feed-forward"):
+        TubeMPC(paths.Sinusoid(), weak, TubeMPCConfig())
+
+
+def test_initial_tube_auto_matches_spec():
+    assert TubeMPCConfig().initial_tube() == pytest.approx(0.586, abs=5e-3)
+    cfg2 = TubeMPCConfig(alpha=0.8, omega_bar=[180.0, 700.0, 40.0])
+    assert cfg2.initial_tube() == pytest.approx(1.716, abs=5e-3)
+    assert TubeMPCConfig(initial_tube_size=0.0).initial_tube() == 0.0
+
+
+def test_prepare_feedback_split_equals_step():
+    """Calling prepare() then feedback() gives the same thrust as step()."""
+    path = paths.Sinusoid()
+    a = TubeMPC(path, PARAMS, TubeMPCConfig(), backend="clarabel")
+    b = TubeMPC(path, PARAMS, TubeMPCConfig(), backend="clarabel")
+    plant = Plant(PARAMS, Omega1(), substeps=10)
+    x = model.vehicle_state(X0_ERR, path.reference(0.0))
+    for k in range(15):
+        t = 0.1 * k
+        ta = a.step(t, x)
+        if k > 0:
+            b.prepare()
+        tb = b.feedback(t, x)
+        np.testing.assert_allclose(ta, tb, rtol=1e-7, atol=1e-6)
+        x = plant.step(x, ta, t, 0.1)
+    assert b.last.preparation_s > 0 and b.last.feedback_s > 0
