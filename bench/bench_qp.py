@@ -11,7 +11,8 @@ cycles in which q, l/u (the initial state) and the dynamics' entries of A are
 perturbed slightly, as in an MPC loop (warm-started where the back-end can).
 Prints median, p90, p99, p99.9 and max of the wall time per cycle, deadline
 misses, and the share of wall time spent inside the solver (solver-reported
-solve time / cycle wall time).  Records library versions and the CPU; with
+solve time / cycle wall time; for Clarabel the "solver time" is measured
+around its solve call, see ``ClarabelBackend``).  Records library versions and the CPU; with
 ``--out`` writes ``bench_qp.json`` and ``bench_qp.md``.
 """
 
@@ -110,6 +111,7 @@ def run_backend(name: str, case, cycles: list[dict], warmup: int, deadline_s: fl
         "deadline_misses": int(np.sum(w > deadline_s)),
         "solver_share": float(np.sum(solver_times) / np.sum(w)),
         "median_iterations": float(np.median(iterations)),
+        "max_iterations": int(np.max(iterations)),
         "statuses": statuses,
     }
 
@@ -118,7 +120,7 @@ def markdown(results: list[dict], env: dict, deadline_ms: float) -> str:
     """Results as a Markdown table plus the environment."""
     lines = [
         f"| back-end | median ms | p90 ms | p99 ms | p99.9 ms | max ms | > {deadline_ms:g} ms "
-        "| solver share | median iters | statuses |",
+        "| solver share | iters median / max | statuses |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
@@ -126,7 +128,8 @@ def markdown(results: list[dict], env: dict, deadline_ms: float) -> str:
         lines.append(
             f"| {r['backend']} | {r['median_ms']:.3f} | {r['p90_ms']:.3f} | {r['p99_ms']:.3f} "
             f"| {r['p99_9_ms']:.3f} | {r['max_ms']:.3f} | {r['deadline_misses']} "
-            f"| {100 * r['solver_share']:.0f} % | {r['median_iterations']:.0f} | {st} |"
+            f"| {100 * r['solver_share']:.0f} % "
+            f"| {r['median_iterations']:.0f} / {r['max_iterations']} | {st} |"
         )
     versions = ", ".join(f"{k} {v}" for k, v in env["versions"].items())
     lines += ["", f"CPU: {env['cpu']}; {env['platform']}; Python {env['python']}",

@@ -13,10 +13,6 @@ back-end forces.
 
 from __future__ import annotations
 
-import os
-import re
-import sys
-import tempfile
 from typing import Any
 
 import numpy as np
@@ -66,39 +62,6 @@ def clarabel_status(status: Any) -> QPStatus:
     return found
 
 
-_TIMER_LINE = re.compile(r"^setup\s*:\s*([0-9.eE+-]+)\s*(ns|µs|us|ms|s)\s*$", re.MULTILINE)
-_UNIT = {"ns": 1e-9, "µs": 1e-6, "us": 1e-6, "ms": 1e-3, "s": 1.0}
-
-
-def setup_seconds(solver: Any) -> float | None:
-    """Clarabel's own "setup" timer of ``solver`` in seconds, or None if unreadable.
-
-    Clarabel 0.11's ``solve_time`` is the total of its timers, so it includes
-    the one-off setup time on every solve.  The timers are only printed (to the
-    process's stdout, not to ``print_to_buffer``), so this captures file
-    descriptor 1 once, at setup, and parses the ``setup : ...`` line.
-    """
-    try:
-        sys.stdout.flush()
-        saved = os.dup(1)
-        with tempfile.TemporaryFile(mode="w+b") as tmp:
-            try:
-                os.dup2(tmp.fileno(), 1)
-                solver.print_timers()
-                sys.stdout.flush()
-            finally:
-                os.dup2(saved, 1)
-                os.close(saved)
-            tmp.seek(0)
-            text = tmp.read().decode("utf-8", errors="replace")
-    except (OSError, AttributeError, ValueError):
-        return None
-    match = _TIMER_LINE.search(text)
-    if match is None:
-        return None
-    return float(match.group(1)) * _UNIT[match.group(2)]
-
-
 class ClarabelBackend(QPBackend):
     """Clarabel back-end (interior point; exact SOC; no warm start).
 
@@ -107,12 +70,14 @@ class ClarabelBackend(QPBackend):
     ``verbose``; ``options`` set any other Clarabel setting by name, except
     the three update-safety settings, which are forced.
 
-    ``solve_time_s``: Clarabel 0.11's reported ``solve_time`` is the sum of
-    its timers and so includes the one-off setup time in every solve; this
-    back-end reads the setup timer once at setup (:func:`setup_seconds`) and
-    reports ``solve_time - setup``, the time of this solve alone (checked by
-    the tests against the wall time).  If the timer cannot be read,
-    ``solve_time_offset_s`` is None and the raw value is reported.
+    ``solve_time_s`` is **measured here**, not taken from Clarabel:
+    ``perf_counter_ns`` around the ``DefaultSolver.solve()`` call (so it equals
+    ``wall_time_s``; the bench's "solver share" then shows the overhead of
+    update and result mapping).  Clarabel 0.11's own ``solve_time`` is the
+    total of its timers: the one-off setup time plus a "post-process" timer
+    that accumulates over all solves plus this solve, so it exceeds the time
+    of the solve and drifts upwards over a run.  The raw value is kept in
+    :attr:`reported_solve_time_s` for comparison.
 
     ``warm_start`` is a no-op: Clarabel has no warm start (interior point).
     """
@@ -178,18 +143,18 @@ class ClarabelBackend(QPBackend):
             cone_list.extend(clarabel.SecondOrderConeT(s) for s in cones.sizes)
         P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
         A_own = form.stack.matrix(self._Ac_data.copy())
+        settings = self._settings()
         try:
             self._solver = clarabel.DefaultSolver(
-                P_own, self._q, A_own, self._b, cone_list, self._settings()
+                P_own, self._q, A_own, self._b, cone_list, settings
             )
-        except ValueError:
+        except (KeyboardInterrupt, SystemExit):
             raise
-        except BaseException as exc:  # pyo3 panics are BaseException
+        except BaseException as exc:  # pyo3 panics derive from BaseException
             raise ValueError(f"Clarabel setup failed: {exc!r}") from exc
         if not self._solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings")
-        self.solve_time_offset_s = setup_seconds(self._solver)
-        self._offset = self.solve_time_offset_s or 0.0
+        self.reported_solve_time_s = float("nan")
 
     def _write_lug_bounds(self) -> None:
         m = self._m
@@ -246,6 +211,7 @@ class ClarabelBackend(QPBackend):
                 QPStatus.NUMERICAL_ERROR, 0, 0.0, wall, np.nan,
             )
         wall = self._clock() - t0
+        self.reported_solve_time_s = float(sol.solve_time)
         form = self._form
         z = np.asarray(sol.x, dtype=float)
         d = np.asarray(sol.z, dtype=float)
@@ -253,6 +219,6 @@ class ClarabelBackend(QPBackend):
         y_cone = d[form.n_linear :].copy() if self._k else None
         return self._result(
             z, y, y_cone, clarabel_status(sol.status), sol.iterations,
-            max(sol.solve_time - self._offset, 0.0), wall,
+            wall * 1e-9, wall,
             sol.obj_val,
         )

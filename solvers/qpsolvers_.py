@@ -257,16 +257,13 @@ class QpsolversBackend(QPBackend):
         data = form.stack.fill(self._A_data, np.empty(form.stack.nnz))
         if self.sparse:
             P = self._sym.matrix(self._P_data)
-            C = form.stack.matrix(data).tocsr()
+            C = form.stack.matrix(data)
         else:
             P = self._sym.dense(self._P_data)
             C = form.stack.dense(data)
         e = form.n_zero
         A_eq = C[:e] if e else None
         G = C[e:] if form.n_nonneg else None
-        if self.sparse:
-            A_eq = None if A_eq is None else sp.csc_matrix(A_eq)
-            G = None if G is None else sp.csc_matrix(G)
         return P, A_eq, (b[:e] if e else None), G, (b[e:] if form.n_nonneg else None)
 
     def _solve(self) -> QPResult:

@@ -98,7 +98,7 @@ class Waypoints(Path):
             )
         psi = np.unwrap(np.arctan2(dp[1], dp[0]))
         steps = np.abs(np.diff(psi))
-        if steps.size and np.max(steps) > math.pi / 4:  # unreachable unless nearly stopping
+        if steps.size and np.max(steps) > math.pi / 4:  # a near-stop between samples
             raise ValueError("points: the spline turns too sharply to track its heading")
         self._heading_times, self._heading_psi = times, psi
 

@@ -42,6 +42,7 @@ class AncillaryProblem(ShootingProblem):
         self.m_inv = 1.0 / params.mass_matrix_diag
         self.f_min, self.f_max = params.tau_min, params.tau_max
         self.mu = config.tightening()
+        self.kappa = float(config.slack_l1)  # scaled slacks, see NominalProblem
         super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)
@@ -62,7 +63,9 @@ class AncillaryProblem(ShootingProblem):
         # cost
         self.h_Q, self.v_Q = quadratic_entries(b, self.X[:N], cfg.Q2)
         self.h_R, self.v_R = quadratic_entries(b, self.U, cfg.R2)
-        self.h_E, self.v_E = quadratic_entries(b, np.stack([self.S[:N], self.gamma], axis=1), cfg.P_tube)
+        self.h_E, self.v_E = quadratic_entries(
+            b, np.stack([self.S[:N], self.gamma], axis=1), cfg.P_tube
+        )
         self.h_s2 = b.p_entries(self.slacks, self.slacks)
         # rows
         self.init_rows = b.rows("init", 7)
@@ -70,7 +73,9 @@ class AncillaryProblem(ShootingProblem):
         self.dyn = ShootingDynamics(b, "dyn", self.X, self.U)
         self.staged(self.dyn.rows, "row")
         self.sdyn_rows = self.staged(b.rows("tube_dyn", N), "row")
-        self.h_sdyn = b.a_entries(self.sdyn_rows[:, None], np.stack([self.S[1:], self.S[:-1], self.gamma], axis=1))
+        self.h_sdyn = b.a_entries(
+            self.sdyn_rows[:, None], np.stack([self.S[1:], self.S[:-1], self.gamma], axis=1)
+        )
         self.sbound_rows = self.staged(b.rows("S_bounds", N + 1), "row")
         self.h_sbound = b.a_entries(self.sbound_rows, self.S)
         self.gbound_rows = self.staged(b.rows("gamma_max", N), "row")
@@ -79,9 +84,17 @@ class AncillaryProblem(ShootingProblem):
         self.staged(self.thrust.rows, "row")
         mode = NormMode(cfg.norm_mode)
         self.tube = SoftNormConstraints(
-            b, "tube", self.X, np.stack([self.S, self.s_tube], axis=1), np.ones(2), cfg.Qbar, mode
+            b,
+            "tube",
+            self.X,
+            np.stack([self.S, self.s_tube], axis=1),
+            np.array([1.0, 1.0 / self.kappa]),
+            cfg.Qbar,
+            mode,
         )
-        self.xset = SoftNormConstraints(b, "set", self.X, self.s_set[:, None], np.ones(1), cfg.Qbar, mode)
+        self.xset = SoftNormConstraints(
+            b, "set", self.X, self.s_set[:, None], np.array([1.0 / self.kappa]), cfg.Qbar, mode
+        )
         if mode is NormMode.LINEARIZED:
             for nc in (self.tube, self.xset):
                 self.staged(nc.cut_rows, "row")
@@ -97,8 +110,8 @@ class AncillaryProblem(ShootingProblem):
         ws.P_data[s(self.h_Q).index] = cfg.dt * self.v_Q
         ws.P_data[s(self.h_R).index] = cfg.dt * self.v_R
         ws.P_data[s(self.h_E).index] = cfg.dt * self.v_E
-        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2
-        ws.q[self.slacks] = cfg.slack_l1
+        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2 / self.kappa**2
+        ws.q[self.slacks] = cfg.slack_l1 / self.kappa
         ws.A_data[s(self.h_init).index] = 1.0
         ws.A_data[s(self.h_sdyn).index] = np.array([1.0, -1.0, -cfg.dt])
         ws.l[self.sdyn_rows] = ws.u[self.sdyn_rows] = 0.0
@@ -107,7 +120,7 @@ class AncillaryProblem(ShootingProblem):
         ws.A_data[s(self.h_gbound).index] = 1.0
         ws.l[self.gbound_rows], ws.u[self.gbound_rows] = -np.inf, cfg.gamma_max
         ws.A_data[s(self.h_term_x).index] = np.array([[1.0], [-1.0]])
-        ws.A_data[s(self.h_term_s).index] = -1.0
+        ws.A_data[s(self.h_term_s).index] = -1.0 / self.kappa
         ws.l[self.term_rows] = -np.inf
         ws.A_data[s(self.h_slack).index] = 1.0
         ws.l[self.slack_rows], ws.u[self.slack_rows] = 0.0, np.inf
@@ -155,7 +168,9 @@ class AncillaryProblem(ShootingProblem):
         self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
         F0 = thrust_offset(Xh[:N], grid, self.params)
         J = thrust_offset_jacobian(Xh[:N], grid, self.params)
-        self.thrust.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max)
+        self.thrust.write(
+            self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max
+        )
         self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh, self.z_bar, self._beta_tube)
         center_set = np.broadcast_to(self.z_bar[N], (N + 1, 6))
         self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh, center_set, self._beta_set)
@@ -189,9 +204,15 @@ class AncillaryProblem(ShootingProblem):
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.tube.mode is NormMode.LINEARIZED:
             L = self.tube.L
-            c[self.tube.cut_rows] = np.linalg.norm((X - self.z_bar) @ L.T, axis=1) - w[self.S] - w[self.s_tube]
+            c[self.tube.cut_rows] = (
+                np.linalg.norm((X - self.z_bar) @ L.T, axis=1)
+                - w[self.S]
+                - w[self.s_tube] / self.kappa
+            )
             hi[self.tube.cut_rows] = self._beta_tube
-            c[self.xset.cut_rows] = np.linalg.norm((X - self.z_bar[N]) @ L.T, axis=1) - w[self.s_set]
+            c[self.xset.cut_rows] = (
+                np.linalg.norm((X - self.z_bar[N]) @ L.T, axis=1) - w[self.s_set] / self.kappa
+            )
             hi[self.xset.cut_rows] = self._beta_set
         return c, lo, hi
 
@@ -217,10 +238,12 @@ class AncillaryProblem(ShootingProblem):
         self.x0 = x0
         self._write_initial()
         ws = self.ws
-        self.thrust.set_first_exact(ws.l, ws.u, x0, F0_x0, ws.A_data, self.slots, self.m_inv, self.f_min, self.f_max)
+        self.thrust.set_first_exact(
+            ws.l, ws.u, x0, F0_x0, ws.A_data, self.slots, self.m_inv, self.f_min, self.f_max
+        )
         ws.push_bounds()
         w[self.X[0]] = x0
 
-    def tube_slacks(self, w: np.ndarray) -> np.ndarray:
-        """Slacks of the tube constraint per stage, shape (N+1,)."""
-        return w[self.s_tube]
+    def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """Unscaled slack values (all of them, or the variables ``which``)."""
+        return w[self.slacks if which is None else which] / self.kappa

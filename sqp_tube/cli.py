@@ -1,9 +1,9 @@
 """Command line: ``sqp-tube simulate | reproduce | bench`` (also ``python -m sqp_tube``).
 
-``sqp-tube simulate --scenario paper-w1 --backend osqp --out DIR [--plot]``
+``sqp-tube simulate --scenario paper-w1 [--backend clarabel] --out DIR [--plot]``
     one closed-loop run: ``DIR/result.npz``, ``DIR/metrics.json`` (and with
     ``--plot`` the figures and ``DIR/report.md``);
-``sqp-tube reproduce --out DIR [--backend osqp] [--quick]``
+``sqp-tube reproduce --out DIR [--backend clarabel] [--quick]``
     the paper's two scenarios (§V, Figs. 3–10) with the tube MPC: every figure
     and ``DIR/report.md``;
 ``sqp-tube bench …``
@@ -83,21 +83,33 @@ def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
 _NATIVE_BACKENDS = {"osqp": "osqp", "clarabel": "clarabel"}
 
 
-def _backend(name: str) -> str:
+def _default_backend() -> str:
+    from sqp_tube import controller
+
+    return str(getattr(controller, "DEFAULT_BACKEND", "osqp"))
+
+
+def _backend(name: str | None) -> str:
+    if name is None:
+        name = _default_backend()
     if name in _NATIVE_BACKENDS and importlib.util.find_spec(_NATIVE_BACKENDS[name]) is not None:
         return name
     import solvers
 
     valid = solvers.available()
     if name not in valid:
-        raise UsageError(f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}")
+        raise UsageError(
+            f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}"
+        )
     return name
 
 
 def _controllers(names: Sequence[str]) -> list[str]:
     for name in names:
         if name not in CONTROLLERS:
-            raise UsageError(f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}")
+            raise UsageError(
+                f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}"
+            )
     return list(names)
 
 
@@ -110,27 +122,40 @@ def _run(
     sc: scenarios.Scenario, controller: str, backend: str, args: argparse.Namespace, label: str = ""
 ) -> SimResult:
     params = AUVParams()
-    config = sc.controller_config(TubeMPCConfig(norm_mode=args.norm_mode, prediction_hold=args.prediction_hold))
+    config = sc.controller_config(
+        TubeMPCConfig(norm_mode=args.norm_mode, prediction_hold=args.prediction_hold)
+    )
     try:
         ctrl = CONTROLLERS[controller](sc.path, params, config, backend)
     except (ValueError, TypeError, NotImplementedError) as exc:
-        raise UsageError(f"cannot build controller {controller!r} with back-end {backend!r}: {exc}") from None
+        raise UsageError(
+            f"cannot build controller {controller!r} with back-end {backend!r}: {exc}"
+        ) from None
     if not args.quiet:
-        print(f"{label}running {sc.name} with {controller} on {getattr(ctrl, 'backend_name', backend)} "
-              f"({sc.n_steps} steps)", file=sys.stderr)
+        print(
+            f"{label}running {sc.name} with {controller} on "
+            f"{getattr(ctrl, 'backend_name', backend)} "
+            f"({sc.n_steps} steps)",
+            file=sys.stderr,
+        )
     return simulate(ctrl, sc, progress=not args.quiet)
+
+
+def _fmt(v: float | None, spec: str = ".4f") -> str:
+    return "n/a" if v is None else format(v, spec)
 
 
 def _summary(result: SimResult) -> str:
     m = result.metrics()
     share = m["tube_containment_share"]
     lat = m.get("latency_total_ms") or {}
+    rms = ", ".join(_fmt(m[f"rms_{a}_after_2s"]) for a in ("x_e", "y_e", "psi_e"))
     return (
-        f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = "
-        f"({m['rms_x_e_after_2s']:.4f}, {m['rms_y_e_after_2s']:.4f}, {m['rms_psi_e_after_2s']:.4f}); "
+        f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
         f"tube containment {'n/a' if share is None else f'{100 * share:.1f} %'}; "
         f"fallbacks {m['fallbacks']}; thrust within limits {m['thrust_within_limits']}; "
-        f"step time median {lat.get('median') or float('nan'):.2f} ms, max {lat.get('max') or float('nan'):.2f} ms"
+        f"step time median {_fmt(lat.get('median'), '.2f')} ms, "
+        f"max {_fmt(lat.get('max'), '.2f')} ms"
     )
 
 
@@ -153,7 +178,11 @@ def _figures(results: list[SimResult], out: FilePath, params: AUVParams) -> list
         figs.append(plotting.plot_terminal_approach(r, fname(2, f"terminal_approach{tag}")))
     figs.append(plotting.plot_thrust(results, params, fname(3, "thrust")))
     for r in results:
-        figs.append(plotting.plot_latency(r, out / f"{name}_latency_{_safe(r.controller)}_{_safe(r.backend)}.png"))
+        figs.append(
+            plotting.plot_latency(
+                r, out / f"{name}_latency_{_safe(r.controller)}_{_safe(r.backend)}.png"
+            )
+        )
     return figs
 
 
@@ -204,31 +233,54 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         figures += _figures(runs, figdir, AUVParams())
     notes = [
         "## Notes\n\n"
-        + ("Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n" if args.quick else "")
+        + (
+            "Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n"
+            if args.quick
+            else ""
+        )
         + f"Options: back-end `{backend}`, norm constraints `{args.norm_mode}`, "
-        f"prediction hold `{args.prediction_hold}`, controllers {', '.join(f'`{c}`' for c in controllers)}. "
+        f"prediction hold `{args.prediction_hold}`, "
+        f"controllers {', '.join(f'`{c}`' for c in controllers)}. "
         "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
         "(`result.npz`, `metrics.json`)."
     ]
-    report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
+    report = write_report(
+        out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V"
+    )
     print(f"report: {report}")
     return 0
 
 
 def _bench_missing(args: argparse.Namespace) -> int:
-    print("sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
-          file=sys.stderr)
+    print(
+        "sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) "
+        "are not installed in this build",
+        file=sys.stderr,
+    )
     return 2
 
 
 # --------------------------------------------------------------------------- parser
 def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", default="osqp",
-                   help="QP back-end: osqp, clarabel or qpsolvers:<solver> (default: osqp)")
-    p.add_argument("--norm-mode", choices=("linearized", "soc"), default="linearized",
-                   help="norm constraints as cut + box (any back-end) or exact cones (clarabel)")
-    p.add_argument("--prediction-hold", choices=("error_input", "thrust"), default="error_input",
-                   help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)")
+    p.add_argument(
+        "--backend",
+        default=None,
+        help="QP back-end: osqp, clarabel or qpsolvers:<solver> "
+        "(default: the controller's default, sqp_tube.controller.DEFAULT_BACKEND)",
+    )
+    p.add_argument(
+        "--norm-mode",
+        choices=("linearized", "soc"),
+        default="linearized",
+        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+    )
+    p.add_argument(
+        "--prediction-hold",
+        choices=("error_input", "thrust"),
+        default="error_input",
+        help="what the prediction holds over an interval "
+        "(SPEC §7; default: the paper's error input)",
+    )
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -254,19 +306,32 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
-    p.add_argument("--scenario", default="paper-w1",
-                   help=f"scenario name (default: paper-w1); one of: {', '.join(scenarios.names())}")
-    p.add_argument("--controller", default="tube", help="controller (default: tube); registered: "
-                   + ", ".join(CONTROLLERS))
-    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
+    p.add_argument(
+        "--scenario",
+        default="paper-w1",
+        help=f"scenario name (default: paper-w1); one of: {', '.join(scenarios.names())}",
+    )
+    p.add_argument(
+        "--controller",
+        default="tube",
+        help="controller (default: tube); registered: " + ", ".join(CONTROLLERS),
+    )
+    p.add_argument(
+        "--duration", type=float, default=None, help="override the scenario's duration (s)"
+    )
     p.add_argument("--plot", action="store_true", help="also write the figures and report.md")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's §V: both scenarios, all figures, report.md")
-    p.add_argument("--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s")
-    p.add_argument("--controllers", default="tube",
-                   help="comma-separated controllers to compare (default: tube)")
+    p.add_argument(
+        "--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s"
+    )
+    p.add_argument(
+        "--controllers",
+        default="tube",
+        help="comma-separated controllers to compare (default: tube)",
+    )
     _add_common(p)
     p.set_defaults(func=cmd_reproduce)
 

@@ -99,26 +99,37 @@ class TubeMPCConfig:
 
     def __post_init__(self) -> None:
         mats = {
-            "Q": (6, 6, "pd"), "R": (3, 3, "psd"), "terminal_weight": (6, 6, "psd"),
-            "local_gain": (3, 6, None), "Q2": (6, 6, "pd"), "R2": (3, 3, "psd"),
-            "P_tube": (2, 2, "pd"), "Qbar": (6, 6, "pd"),
+            "Q": (6, 6, "pd"),
+            "R": (3, 3, "psd"),
+            "terminal_weight": (6, 6, "psd"),
+            "local_gain": (3, 6, None),
+            "Q2": (6, 6, "pd"),
+            "R2": (3, 3, "psd"),
+            "P_tube": (2, 2, "pd"),
+            "Qbar": (6, 6, "pd"),
         }
         for name, (r, c, kind) in mats.items():
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != (r, c) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"TubeMPCConfig.{name} must be a finite {r}x{c} matrix, got shape {arr.shape}")
+                raise ValueError(
+                    f"TubeMPCConfig.{name} must be a finite {r}x{c} matrix, got shape {arr.shape}"
+                )
             if kind is not None:
                 if not np.allclose(arr, arr.T):
                     raise ValueError(f"TubeMPCConfig.{name} must be symmetric")
                 lo = float(np.min(np.linalg.eigvalsh(arr)))
                 if (kind == "pd" and lo <= 0.0) or (kind == "psd" and lo < -1e-12):
                     what = "positive definite" if kind == "pd" else "positive semidefinite"
-                    raise ValueError(f"TubeMPCConfig.{name} must be {what} (smallest eigenvalue {lo:.3g})")
+                    raise ValueError(
+                        f"TubeMPCConfig.{name} must be {what} (smallest eigenvalue {lo:.3g})"
+                    )
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         wb = np.array(self.omega_bar, dtype=float)
         if wb.shape != (3,) or not np.all(np.isfinite(wb)) or np.any(wb < 0):
-            raise ValueError(f"TubeMPCConfig.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}")
+            raise ValueError(
+                f"TubeMPCConfig.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}"
+            )
         wb.setflags(write=False)
         object.__setattr__(self, "omega_bar", wb)
         for name in ("n1", "n2", "sqp_iterations", "qp_max_iter", "history_size"):
@@ -126,31 +137,58 @@ class TubeMPCConfig:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
         if self.n2 > self.n1:
-            raise ValueError(f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)")
-        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1"):
+            raise ValueError(
+                f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)"
+            )
+        for name in (
+            "dt",
+            "sigma",
+            "varsigma",
+            "S_max",
+            "c",
+            "gamma_max",
+            "qp_eps_abs",
+            "slack_l1",
+        ):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v <= 0.0:
-                raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"TubeMPCConfig.{name} must be positive and finite, got {getattr(self, name)!r}"
+                )
         for name in ("L_x", "L_omega", "slack_l2", "qp_eps_rel", "sqp_tol"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0.0:
-                raise ValueError(f"TubeMPCConfig.{name} must be non-negative and finite, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"TubeMPCConfig.{name} must be non-negative and finite, got {getattr(self, name)!r}"
+                )
         if not (0.0 < float(self.alpha) <= 1.0):
             raise ValueError(f"TubeMPCConfig.alpha must lie in (0, 1], got {self.alpha!r}")
         if self.sigma >= self.varsigma:
-            raise ValueError(f"TubeMPCConfig.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})")
+            raise ValueError(
+                f"TubeMPCConfig.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})"
+            )
         if self.initial_tube_size != "auto":
             s0 = float(self.initial_tube_size)
             if not (0.0 <= s0 <= self.S_max):
-                raise ValueError(f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}")
+                raise ValueError(
+                    f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}"
+                )
         if self.prediction_hold not in ("error_input", "thrust"):
-            raise ValueError(f"TubeMPCConfig.prediction_hold must be 'error_input' or 'thrust', got {self.prediction_hold!r}")
+            raise ValueError(
+                f"TubeMPCConfig.prediction_hold must be 'error_input' or 'thrust', got {self.prediction_hold!r}"
+            )
         if self.norm_mode not in ("linearized", "soc"):
-            raise ValueError(f"TubeMPCConfig.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}")
+            raise ValueError(
+                f"TubeMPCConfig.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}"
+            )
         if self.on_bad_measurement not in ("raise", "hold"):
-            raise ValueError(f"TubeMPCConfig.on_bad_measurement must be 'raise' or 'hold', got {self.on_bad_measurement!r}")
+            raise ValueError(
+                f"TubeMPCConfig.on_bad_measurement must be 'raise' or 'hold', got {self.on_bad_measurement!r}"
+            )
         if self.qp_time_limit is not None and not (float(self.qp_time_limit) > 0.0):
-            raise ValueError(f"TubeMPCConfig.qp_time_limit must be positive or None, got {self.qp_time_limit!r}")
+            raise ValueError(
+                f"TubeMPCConfig.qp_time_limit must be positive or None, got {self.qp_time_limit!r}"
+            )
 
     # -- derived ------------------------------------------------------------------------
     def tightening(self) -> np.ndarray:

@@ -31,16 +31,22 @@ from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.model import check_state, error_state, thrust_offset
-from sqp_tube.ocp.norms import NormMode
 from sqp_tube.nominal import NominalProblem
+from sqp_tube.ocp.norms import NormMode
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.records import History, StepRecord
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["TubeMPC", "BackendSpec", "make_backends"]
+__all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends"]
 
 BackendSpec = str | Callable[[], object] | Sequence[object]
+
+#: The default QP back-end. Clarabel (interior point) solves every QP of the paper's
+#: scenarios in 10–30 iterations. OSQP (ADMM) is available but, with the SPEC's
+#: exact-penalty slacks, needs thousands of iterations on the cold first step and
+#: on some warm steps (see the README's back-end notes), so it is not the default.
+DEFAULT_BACKEND = "clarabel"
 
 
 def make_backends(backend: BackendSpec, count: int) -> list:
@@ -56,7 +62,9 @@ def make_backends(backend: BackendSpec, count: int) -> list:
         return [backend() for _ in range(count)]
     items = list(backend)
     if len(items) != count:
-        raise ValueError(f"backend: expected {count} back-end instances (one per problem), got {len(items)}")
+        raise ValueError(
+            f"backend: expected {count} back-end instances (one per problem), got {len(items)}"
+        )
     return items
 
 
@@ -76,8 +84,9 @@ class TubeMPC:
     config : TubeMPCConfig, optional
         Horizons, weights, tube parameters, QP settings (SPEC §8–9 defaults).
     backend : str, callable or pair of back-ends
-        QP back-end: a :func:`solvers.get` name, a factory called once per
-        problem, or two instances (Problem 1, Problem 2).
+        QP back-end: a :func:`solvers.get` name (default :data:`DEFAULT_BACKEND`,
+        ``"clarabel"``), a factory called once per problem, or two instances
+        (Problem 1, Problem 2).
 
     Attributes
     ----------
@@ -103,7 +112,7 @@ class TubeMPC:
         path: Path,
         params: AUVParams | None = None,
         config: TubeMPCConfig | None = None,
-        backend: BackendSpec = "osqp",
+        backend: BackendSpec = DEFAULT_BACKEND,
     ) -> None:
         if not isinstance(path, Path):
             raise TypeError(f"path must be a sqp_tube.paths.Path, got {type(path).__name__}")
@@ -224,7 +233,11 @@ class TubeMPC:
             if x.shape != (6,):
                 raise ValueError(f"x must have shape (6,), got {x.shape}")
             prepared_here = False
-            if self.nominal_state is None or self._prepared_t is None or abs(self._prepared_t - t) > 1e-9:
+            if (
+                self.nominal_state is None
+                or self._prepared_t is None
+                or abs(self._prepared_t - t) > 1e-9
+            ):
                 self._start_if_needed(t, x)
                 self._prepare(t, rec)
                 prepared_here = True
@@ -297,11 +310,17 @@ class TubeMPC:
         rec.tube_distance = float(np.sqrt(d @ d))
         rec.tube_violation = rec.tube_distance - self.tube_size
         w = p2.z
-        s1, s2 = p1.z[p1.slacks], w[p2.slacks]
+        s1, s2 = p1.slack_values(p1.z), p2.slack_values(w)
         rec.max_slack = float(max(np.max(s1), np.max(s2), 0.0))
         rec.max_slack_excl0 = float(
-            max(np.max(p1.z[p1.s_state[1:]]), np.max(p1.z[p1.s_term]), np.max(w[p2.s_tube[1:]]),
-                np.max(w[p2.s_set[1:]]), np.max(w[p2.s_term]), 0.0)
+            max(
+                np.max(p1.slack_values(p1.z, p1.s_state[1:])),
+                np.max(p1.slack_values(p1.z, p1.s_term)),
+                np.max(p2.slack_values(w, p2.s_tube[1:])),
+                np.max(p2.slack_values(w, p2.s_set[1:])),
+                np.max(p2.slack_values(w, p2.s_term)),
+                0.0,
+            )
         )
         rec.nominal_cost = p1.cost(p1.z)
         rec.error_state, rec.nominal_state = x_err, z_nom.copy()
@@ -315,7 +334,9 @@ class TubeMPC:
         self._t_last = t
         self._tau_safe = tau_sat
         self._prepared_t = None
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (
+            0.0 if prepared_here else rec.preparation_s
+        )
         self._finish(rec)
         return tau_sat
 
@@ -326,7 +347,9 @@ class TubeMPC:
 
     def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
         rec = self._rec
-        rec.t = float(t) if isinstance(t, (int, float)) and math.isfinite(float(t)) else float("nan")
+        rec.t = (
+            float(t) if isinstance(t, (int, float)) and math.isfinite(float(t)) else float("nan")
+        )
         rec.tau = self._tau_safe.copy()
         rec.bad_measurement = True
         rec.fallback = True
@@ -336,7 +359,9 @@ class TubeMPC:
         return self._tau_safe.copy()
 
 
-def check_feedforward(path: Path, params: AUVParams, alpha: float, horizon: float = 60.0, n: int = 601) -> None:
+def check_feedforward(
+    path: Path, params: AUVParams, alpha: float, horizon: float = 60.0, n: int = 601
+) -> None:
     """Reject thrust limits that cannot hold the path's own feed-forward thrust.
 
     ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;

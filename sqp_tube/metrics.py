@@ -37,6 +37,7 @@ __all__ = [
     "applied_error_input",
     "closed_loop_cost",
     "latency_percentiles",
+    "deadline_misses",
     "largest_slack",
     "status_counts",
     "summarize",
@@ -77,7 +78,9 @@ def max_abs(signal: ArrayLike) -> np.ndarray:
     return np.max(np.abs(s), axis=0)
 
 
-def tracking_errors(times: ArrayLike, error_states: ArrayLike, after: float = 2.0) -> dict[str, float]:
+def tracking_errors(
+    times: ArrayLike, error_states: ArrayLike, after: float = 2.0
+) -> dict[str, float]:
     """RMS and largest ``|·|`` of ``x_e``, ``y_e``, ``ψ_e``, overall and from ``t ≥ after``.
 
     Parameters
@@ -136,7 +139,9 @@ def thrust_peaks(
     lo, hi = np.asarray(tau_min, dtype=float), np.asarray(tau_max, dtype=float)
     tol_lo, tol_hi = rtol * np.maximum(np.abs(lo), 1.0), rtol * np.maximum(np.abs(hi), 1.0)
     peaks = max_abs(F)
-    out: dict[str, float | bool] = {f"max_abs_{a}": _none_if_nan(peaks[i]) for i, a in enumerate(THRUST_AXES)}
+    out: dict[str, float | bool] = {
+        f"max_abs_{a}": _none_if_nan(peaks[i]) for i, a in enumerate(THRUST_AXES)
+    }
     out["thrust_within_limits"] = bool(
         np.all(np.isfinite(F)) and np.all(F >= lo - tol_lo) and np.all(F <= hi + tol_hi)
     )
@@ -153,7 +158,9 @@ def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
     return np.sqrt(np.maximum(np.sum(d * Wd, axis=-1), 0.0))
 
 
-def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9) -> dict[str, float | int | None]:
+def tube_containment(
+    distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9
+) -> dict[str, float | int | None]:
     """Share of instants with the real error state inside the tube (SPEC §9).
 
     Holds at instant ``k`` when ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄ ≤ S(t_k) + tol``.
@@ -176,7 +183,13 @@ def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1
     S = np.asarray(tube_sizes, dtype=float)
     if d.shape != S.shape:
         raise ValueError(f"distances {d.shape} and tube_sizes {S.shape} differ in shape")
-    keys = ("tube_containment_share", "tube_violations", "tube_largest_violation", "tube_size_max", "tube_size_final")
+    keys = (
+        "tube_containment_share",
+        "tube_violations",
+        "tube_largest_violation",
+        "tube_size_max",
+        "tube_size_final",
+    )
     if d.size == 0 or np.all(np.isnan(S)) or np.all(np.isnan(d)):
         return dict.fromkeys(keys)
     inside = d <= S + tol
@@ -190,7 +203,9 @@ def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1
     }
 
 
-def terminal_entry(times: ArrayLike, nominal_states: ArrayLike, sigma: float) -> dict[str, float | None]:
+def terminal_entry(
+    times: ArrayLike, nominal_states: ArrayLike, sigma: float
+) -> dict[str, float | None]:
     """When the nominal state enters the terminal set ``‖Z_nom‖ ≤ σ`` (paper Figs. 5, 9).
 
     Returns
@@ -260,7 +275,9 @@ def closed_loop_cost(
     X = np.asarray(error_states, dtype=float)
     U = np.asarray(error_inputs, dtype=float)
     if X.shape[0] != U.shape[0]:
-        raise ValueError(f"error_states ({X.shape[0]}) and error_inputs ({U.shape[0]}) differ in length")
+        raise ValueError(
+            f"error_states ({X.shape[0]}) and error_inputs ({U.shape[0]}) differ in length"
+        )
     sx = np.einsum("ki,ij,kj->k", X, np.asarray(Q, dtype=float), X)
     su = np.einsum("ki,ij,kj->k", U, np.asarray(R, dtype=float), U)
     return float(dt * np.sum(sx + su))
@@ -283,6 +300,13 @@ def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, fl
     out["n"] = int(s.size)
     out["excluded_first"] = int(skip_first)
     return out
+
+
+def deadline_misses(seconds: ArrayLike, deadline: float, skip_first: int = 1) -> int:
+    """Number of steps whose time exceeds ``deadline`` (s), the first ``skip_first``
+    (cold start) excluded. For the total step time the deadline is δ."""
+    s = np.asarray(seconds, dtype=float)[skip_first:]
+    return int(np.sum(s > deadline))
 
 
 # ------------------------------------------------------------------ slack, status
@@ -356,6 +380,8 @@ def summarize(
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))
     out["p2_status_counts"] = status_counts(columns.get("p2_status", []))
+    if "total_s" in columns:
+        out["deadline_misses"] = deadline_misses(columns["total_s"], dt)
     for name in LATENCY_FIELDS:
         if name in columns:
             out[f"latency_{name[:-2]}_ms"] = latency_percentiles(columns[name])

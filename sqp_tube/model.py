@@ -53,7 +53,9 @@ def check_state(x: ArrayLike, name: str = "x", size: int = 6) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be a numeric array of shape ({size},), got {x!r}") from exc
     if arr.ndim == 0 or arr.shape[-1] != size:
-        raise ValueError(f"{name} must have shape ({size},) (or (..., {size})), got shape {arr.shape}")
+        raise ValueError(
+            f"{name} must have shape ({size},) (or (..., {size})), got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr}")
     return arr
@@ -96,7 +98,9 @@ def vehicle_rhs(
     return out
 
 
-def vehicle_jacobians(x: ArrayLike, params: AUVParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+def vehicle_jacobians(
+    x: ArrayLike, params: AUVParams | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Jacobians ``∂f/∂x`` (…, 6, 6) and ``∂f/∂τ`` (6, 3) of :func:`vehicle_rhs`.
 
     The additive disturbance does not enter ``∂f/∂x`` (it is an input). The
@@ -276,17 +280,23 @@ def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None)
         + (p.y_v + p.d_v * np.abs(vb)) * vb
         + p.m_y * (ref.du_m * se - ref.u_m * ce * re + ref.dv_m * ce + ref.v_m * se * re)
     )
-    out[..., 2] = -(p.m_x - p.m_y) * ub * vb + (p.n_r + p.d_r * np.abs(rb)) * rb + p.m_psi * ref.dr_m
+    out[..., 2] = (
+        -(p.m_x - p.m_y) * ub * vb + (p.n_r + p.d_r * np.abs(rb)) * rb + p.m_psi * ref.dr_m
+    )
     return out
 
 
-def thrust(Z: ArrayLike, V: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
+def thrust(
+    Z: ArrayLike, V: ArrayLike, ref: Reference, params: AUVParams | None = None
+) -> np.ndarray:
     """Thrust ``F(Z, t, V) = F0(Z, t) + M V`` (paper eq. 10), shape (..., 3)."""
     p = params or _DEFAULT
     return thrust_offset(Z, ref, p) + p.mass_matrix_diag * np.asarray(V, dtype=float)
 
 
-def thrust_offset_jacobian(Z: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
+def thrust_offset_jacobian(
+    Z: ArrayLike, ref: Reference, params: AUVParams | None = None
+) -> np.ndarray:
     """Hand-derived ``∂F0/∂Z``, shape (..., 3, 6); columns ``x_e, y_e`` are zero.
 
     With ``∂ū/∂ψ_e = −u_m sψ_e − v_m cψ_e``, ``∂v̄/∂ψ_e = u_m cψ_e − v_m sψ_e`` and

@@ -42,6 +42,9 @@ class NominalProblem(ShootingProblem):
         self.m_inv = 1.0 / params.mass_matrix_diag
         self.f_min = config.alpha * params.tau_min
         self.f_max = config.alpha * params.tau_max
+        # Slack variables are stored scaled, s' = κ s with κ = the L1 weight, so that their
+        # linear cost is 1: an L1 weight of 1e4 on the raw slacks wrecks OSQP's cost scaling.
+        self.kappa = float(config.slack_l1)
         super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
@@ -69,9 +72,13 @@ class NominalProblem(ShootingProblem):
         self.staged(self.thrust.rows, "row")
         mode = NormMode(cfg.norm_mode)
         eye = np.eye(6)
-        one = np.ones(1)
-        self.state_set = SoftNormConstraints(b, "state", self.Z, self.s_state[:, None], one, eye, mode)
-        self.terminal = SoftNormConstraints(b, "terminal", self.Z[N:], self.s_term[:, None], one, eye, mode)
+        one = np.array([1.0 / self.kappa])
+        self.state_set = SoftNormConstraints(
+            b, "state", self.Z, self.s_state[:, None], one, eye, mode
+        )
+        self.terminal = SoftNormConstraints(
+            b, "terminal", self.Z[N:], self.s_term[:, None], one, eye, mode
+        )
         if mode is NormMode.LINEARIZED:
             self.staged(self.state_set.cut_rows, "row")
             self.staged(self.state_set.box_rows, "row")
@@ -83,8 +90,8 @@ class NominalProblem(ShootingProblem):
         ws.P_data[s(self.h_Q).index] = cfg.dt * self.v_Q
         ws.P_data[s(self.h_Qf).index] = 0.5 * self.v_Qf  # ½ Z_Nᵀ Q_f Z_N, no δ
         ws.P_data[s(self.h_R).index] = cfg.dt * self.v_R
-        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2
-        ws.q[self.slacks] = cfg.slack_l1
+        ws.P_data[s(self.h_s2).index] = 2.0 * cfg.slack_l2 / self.kappa**2
+        ws.q[self.slacks] = cfg.slack_l1 / self.kappa
         ws.A_data[s(self.h_init).index] = 1.0
         ws.A_data[s(self.h_slack).index] = 1.0
         ws.l[self.slack_rows], ws.u[self.slack_rows] = 0.0, np.inf
@@ -120,7 +127,9 @@ class NominalProblem(ShootingProblem):
         K = self.cfg.local_gain
         for k in range(self.N):
             V[k] = K @ Z[k]
-            Z[k + 1] = rk4_error_input(Z[k : k + 1], V[k : k + 1], r_half[2 * k : 2 * k + 3], self.cfg.dt, False)[0][0]
+            Z[k + 1] = rk4_error_input(
+                Z[k : k + 1], V[k : k + 1], r_half[2 * k : 2 * k + 3], self.cfg.dt, False
+            )[0][0]
         w[self.Z], w[self.V] = Z, V
         return w
 
@@ -144,9 +153,15 @@ class NominalProblem(ShootingProblem):
         self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Zh[:N], Vh, Zn, Ad, Bd)
         F0 = thrust_offset(Zh[:N], grid, self.params)
         J = thrust_offset_jacobian(Zh[:N], grid, self.params)
-        self.thrust.write(self.slots, ws.A_data, ws.l, ws.u, Zh[:N], F0, J, self.m_inv, self.f_min, self.f_max)
-        self.state_set.write(self.slots, ws.A_data, ws.u, ws.g, Zh, self._zero_center, self._beta_state)
-        self.terminal.write(self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term)
+        self.thrust.write(
+            self.slots, ws.A_data, ws.l, ws.u, Zh[:N], F0, J, self.m_inv, self.f_min, self.f_max
+        )
+        self.state_set.write(
+            self.slots, ws.A_data, ws.u, ws.g, Zh, self._zero_center, self._beta_state
+        )
+        self.terminal.write(
+            self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term
+        )
         ws.l[self.init_rows] = ws.u[self.init_rows] = self.z_nom0
 
     def _nonlinear_row_blocks(self):
@@ -169,14 +184,16 @@ class NominalProblem(ShootingProblem):
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.state_set.mode is NormMode.LINEARIZED:
             for nc, x, s, beta in (
-                (self.state_set, Z, w[self.s_state], self._beta_state),
-                (self.terminal, Z[N:], w[self.s_term], self._beta_term),
+                (self.state_set, Z, w[self.s_state] / self.kappa, self._beta_state),
+                (self.terminal, Z[N:], w[self.s_term] / self.kappa, self._beta_term),
             ):
                 c[nc.cut_rows] = np.linalg.norm(x, axis=1) - s
                 hi[nc.cut_rows] = beta
         return c, lo, hi
 
-    def prepare(self, ref: HorizonReference, z_nom0: np.ndarray, cold: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    def prepare(
+        self, ref: HorizonReference, z_nom0: np.ndarray, cold: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Preparation: shift (or cold-start), linearise, write and send the QP data."""
         self.ref = ref
         self.z_nom0 = z_nom0
@@ -189,5 +206,6 @@ class NominalProblem(ShootingProblem):
         self.ws.push()
         return w, y
 
-    def state_slacks(self, w: np.ndarray) -> np.ndarray:
-        return w[self.slacks]
+    def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
+        """Unscaled slack values (all of them, or the variables ``which``)."""
+        return w[self.slacks if which is None else which] / self.kappa

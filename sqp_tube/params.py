@@ -59,22 +59,30 @@ class AUVParams:
             value = getattr(self, f.name)
             if value is None:
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
                 raise TypeError(f"AUVParams.{f.name} must be a real number, got {value!r}")
             if not math.isfinite(float(value)):
                 raise ValueError(f"AUVParams.{f.name} must be finite, got {value!r}")
             object.__setattr__(self, f.name, float(value))
         for name in ("m_x", "m_y", "m_psi"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"AUVParams.{name} (inertia) must be positive, got {getattr(self, name)}")
+                raise ValueError(
+                    f"AUVParams.{name} (inertia) must be positive, got {getattr(self, name)}"
+                )
         for name in ("x_u", "y_v", "n_r", "d_u", "d_v", "d_r"):
             if getattr(self, name) < 0.0:
-                raise ValueError(f"AUVParams.{name} (damping) must be non-negative, got {getattr(self, name)}")
+                raise ValueError(
+                    f"AUVParams.{name} (damping) must be non-negative, got {getattr(self, name)}"
+                )
         for axis in ("u", "v", "r"):
             hi = getattr(self, f"f_{axis}_max")
             lo = getattr(self, f"f_{axis}_min")
             if hi <= 0.0:
-                raise ValueError(f"AUVParams.f_{axis}_max (thrust limit) must be positive, got {hi}")
+                raise ValueError(
+                    f"AUVParams.f_{axis}_max (thrust limit) must be positive, got {hi}"
+                )
             if lo is None:
                 object.__setattr__(self, f"f_{axis}_min", -hi)
             elif lo >= 0.0:

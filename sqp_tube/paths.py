@@ -159,7 +159,8 @@ class Path(ABC):
     def _heading_table(self, t_lo: float, t_hi: float) -> None:
         lo = min(t_lo, 0.0)
         hi = max(t_hi, self._branch_span)
-        if self._branch_times is not None and lo >= self._branch_times[0] and hi <= self._branch_times[-1]:
+        table = self._branch_times
+        if table is not None and lo >= table[0] and hi <= table[-1]:
             return
         if self._branch_times is not None:
             lo = min(lo, self._branch_times[0])
@@ -265,7 +266,9 @@ class FromFunction(Path):
     1.0
     """
 
-    def __init__(self, fn: Callable[[np.ndarray | float], Sequence[ArrayLike]], name: str = "custom"):
+    def __init__(
+        self, fn: Callable[[np.ndarray | float], Sequence[ArrayLike]], name: str = "custom"
+    ):
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {type(fn).__name__}")
         super().__init__()
@@ -300,7 +303,9 @@ class FromFunction(Path):
             if n == 1 and a.shape == (2,):
                 a = a.reshape(2, 1)
             if a.shape != (2, n):
-                raise ValueError(f"fn(t) returned {name} of shape {a.shape}, expected (2,) or (2, n)")
+                raise ValueError(
+                    f"fn(t) returned {name} of shape {a.shape}, expected (2,) or (2, n)"
+                )
             arrs.append(a)
         return arrs[0], arrs[1], arrs[2], arrs[3]
 

@@ -38,7 +38,14 @@ DPI = 130
 #: End of the paper's approach stage (s), marked on the time plots.
 APPROACH_END = 2.0
 
-_ERROR_LABELS = ("$x_e$ (m)", "$y_e$ (m)", r"$\psi_e$ (rad)", "$u_e$ (m/s)", "$v_e$ (m/s)", "$r_e$ (rad/s)")
+_ERROR_LABELS = (
+    "$x_e$ (m)",
+    "$y_e$ (m)",
+    r"$\psi_e$ (rad)",
+    "$u_e$ (m/s)",
+    "$v_e$ (m/s)",
+    "$r_e$ (rad/s)",
+)
 _THRUST_LABELS = ("$F_u$ (N)", "$F_v$ (N)", "$F_r$ (N m)")
 
 
@@ -86,13 +93,34 @@ def _scenario_title(results: list[SimResult]) -> str:
     return ", ".join(names)
 
 
+def _figure_legend(fig: Any, ax: Any) -> None:
+    """One legend for the figure, below the panels (it never hides a curve)."""
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 5), fontsize=9)
+
+
+def _legend_below(ax: Any, ncols: int = 2) -> None:
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncols=ncols, fontsize=8)
+
+
+def _plain_log_ticks(axis: Any) -> None:
+    """Tick labels ``20``, ``50``, ``0.1`` instead of ``2×10¹`` on a log axis."""
+    from matplotlib.ticker import FuncFormatter
+
+    fmt = FuncFormatter(lambda v, _pos: f"{v:g}")
+    axis.set_major_formatter(fmt)
+    axis.set_minor_formatter(FuncFormatter(lambda v, _pos: f"{v:g}" if f"{v:g}"[0] in "25" else ""))
+
+
 def _mark_approach(ax: Any, t_end: float) -> None:
     if t_end > APPROACH_END:
         ax.axvline(APPROACH_END, color="0.5", lw=0.8, ls=":")
 
 
 # ------------------------------------------------------------------ Figs. 3 and 7
-def plot_tracking_errors(results: SimResult | Sequence[SimResult], path: str | FilePath) -> FilePath:
+def plot_tracking_errors(
+    results: SimResult | Sequence[SimResult], path: str | FilePath
+) -> FilePath:
     """Tracking errors ``x_e``, ``y_e``, ``ψ_e`` against time, one line per run
     (paper Figs. 3 and 7). The dotted line marks the end of the approach stage (2 s)."""
     items = _as_list(results)
@@ -110,7 +138,7 @@ def plot_tracking_errors(results: SimResult | Sequence[SimResult], path: str | F
         ax.grid(True, alpha=0.4)
     axes[-1].set_xlabel("time $t$ (s)")
     axes[-1].set_xlim(0.0, t_end)
-    axes[0].legend(loc="upper right")
+    _figure_legend(fig, axes[0])
     fig.suptitle(f"Tracking errors — {_scenario_title(items)}")
     return _save(fig, path)
 
@@ -147,8 +175,15 @@ def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
     grid = fig.add_gridspec(4, 2, height_ratios=(1, 1, 1, 1.2))
     for i in range(6):
         ax = fig.add_subplot(grid[i // 2, i % 2])
-        ax.fill_between(t, Z[:, i] - half, Z[:, i] + half, color="tab:blue", alpha=0.18,
-                        lw=0, label="tube $Z_{nom,i} \\pm S$")
+        ax.fill_between(
+            t,
+            Z[:, i] - half,
+            Z[:, i] + half,
+            color="tab:blue",
+            alpha=0.18,
+            lw=0,
+            label="tube $Z_{nom,i} \\pm S$",
+        )
         ax.plot(t, Z[:, i], color="tab:blue", lw=1.2, ls="--", label="nominal $Z_{nom,i}$")
         ax.plot(t, X[:, i], color="tab:red", lw=1.3, label=r"real $\tilde X_{e,i}$")
         ax.set_ylabel(_ERROR_LABELS[i])
@@ -174,7 +209,9 @@ def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.4)
     ax.legend(loc="best", fontsize=8)
-    fig.suptitle(f"Real error state and tube around the nominal — {result.scenario}, {result.label}")
+    fig.suptitle(
+        f"Real error state and tube around the nominal — {result.scenario}, {result.label}"
+    )
     return _save(fig, path)
 
 
@@ -192,30 +229,47 @@ def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
     Z = result.nominal_states
     sigma = result.sigma
     has_nominal = bool(np.any(np.isfinite(Z)))
-    fig = _figure((11.0, 4.8))
+    fig = _figure((11.0, 5.6))
     ax1, ax2 = fig.subplots(1, 2, width_ratios=(1.3, 1))
     floor = 1e-6
     if has_nominal:
-        ax1.semilogy(t, np.maximum(weighted_norm(Z), floor), color="tab:blue", lw=1.4,
-                     label=r"nominal $\|Z_{nom}\|$")
-    ax1.semilogy(t, np.maximum(weighted_norm(X), floor), color="tab:red", lw=1.3,
-                 label=r"real $\|\tilde X_e\|$")
+        ax1.semilogy(
+            t,
+            np.maximum(weighted_norm(Z), floor),
+            color="tab:blue",
+            lw=1.4,
+            label=r"nominal $\|Z_{nom}\|$",
+        )
+    ax1.semilogy(
+        t,
+        np.maximum(weighted_norm(X), floor),
+        color="tab:red",
+        lw=1.3,
+        label=r"real $\|\tilde X_e\|$",
+    )
     ax1.axhline(sigma, color="k", ls="--", lw=1.0, label=f"terminal radius $\\sigma$ = {sigma:g}")
     if has_nominal:
         inside = weighted_norm(Z) <= sigma
         if np.any(inside):
             t_in = float(t[int(np.argmax(inside))])
-            ax1.axvline(t_in, color="tab:green", ls=":", lw=1.2, label=f"nominal enters at {t_in:.1f} s")
+            ax1.axvline(
+                t_in, color="tab:green", ls=":", lw=1.2, label=f"nominal enters at {t_in:.1f} s"
+            )
     ax1.set_xlabel("time $t$ (s)")
     ax1.set_ylabel("norm of the error state (–)")
     ax1.set_xlim(t[0], t[-1])
     ax1.grid(True, which="both", alpha=0.3)
-    ax1.legend(loc="upper right", fontsize=8)
+    _legend_below(ax1)
     ax1.set_title("approach stage and arrival stage", fontsize=10)
 
     theta = np.linspace(0.0, 2.0 * np.pi, 200)
-    ax2.fill(sigma * np.cos(theta), sigma * np.sin(theta), color="tab:green", alpha=0.15,
-             label=r"terminal set $\|Z\| \leq \sigma$")
+    ax2.fill(
+        sigma * np.cos(theta),
+        sigma * np.sin(theta),
+        color="tab:green",
+        alpha=0.15,
+        label=r"terminal set $\|Z\| \leq \sigma$",
+    )
     ax2.plot(sigma * np.cos(theta), sigma * np.sin(theta), color="tab:green", lw=1.0)
     ax2.plot(X[:, 0], X[:, 1], color="tab:red", lw=1.1, label="real")
     if has_nominal:
@@ -225,7 +279,7 @@ def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
     ax2.set_ylabel("$y_e$ (m)")
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.grid(True, alpha=0.4)
-    ax2.legend(loc="best", fontsize=8)
+    _legend_below(ax2)
     ax2.set_title("phase plane $x_e$–$y_e$", fontsize=10)
     fig.suptitle(f"Approach of the terminal set — {result.scenario}, {result.label}")
     return _save(fig, path)
@@ -261,7 +315,7 @@ def plot_thrust(
         ax.grid(True, alpha=0.4)
     axes[-1].set_xlabel("time $t$ (s)")
     axes[-1].set_xlim(0.0, t_end)
-    axes[0].legend(loc="upper right", fontsize=8, ncols=2)
+    _figure_legend(fig, axes[0])
     fig.suptitle(f"Control signals — {_scenario_title(items)}")
     return _save(fig, path)
 
@@ -271,15 +325,16 @@ def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -
     """Step-time distribution: histogram of the total step time (left) and the
     empirical distribution of each timing field (right, log scale), against the
     sampling interval δ. The first ``skip_first`` steps (cold start) are left out."""
-    fig = _figure((11.0, 4.5))
+    fig = _figure((11.0, 5.2))
     ax1, ax2 = fig.subplots(1, 2)
     deadline_ms = 1e3 * result.dt
     total = 1e3 * np.asarray(result.columns["total_s"], dtype=float)[skip_first:]
     total = total[np.isfinite(total) & (total > 0)]
     if total.size:
-        bins = np.geomspace(max(total.min(), 1e-3), total.max() * 1.01 + 1e-9, 40) if total.max() > 0 else 40
+        bins = np.geomspace(total.min() * 0.99, total.max() * 1.01, 40)
         ax1.hist(total, bins=bins, color="tab:blue", alpha=0.8)
         ax1.set_xscale("log")
+        _plain_log_ticks(ax1.xaxis)
         med, p99 = np.percentile(total, [50, 99])
         ax1.axvline(med, color="tab:green", lw=1.2, label=f"median {med:.2f} ms")
         ax1.axvline(p99, color="tab:orange", lw=1.2, label=f"p99 {p99:.2f} ms")
@@ -287,7 +342,7 @@ def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -
     ax1.set_xlabel("total step time (ms)")
     ax1.set_ylabel("number of steps")
     ax1.grid(True, which="both", alpha=0.3)
-    ax1.legend(loc="upper left", fontsize=8)
+    _legend_below(ax1, ncols=3)
     ax1.set_title("histogram of the step time", fontsize=10)
     for name in LATENCY_FIELDS:
         if name not in result.columns:
@@ -298,15 +353,15 @@ def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -
             ax2.step(v, np.arange(1, v.size + 1) / v.size, where="post", lw=1.2, label=name[:-2])
     ax2.axvline(deadline_ms, color="k", ls="--", lw=1.0, label=f"δ = {deadline_ms:g} ms")
     ax2.set_xscale("log")
+    _plain_log_ticks(ax2.xaxis)
     ax2.set_ylim(0.0, 1.02)
     ax2.set_xlabel("time (ms)")
     ax2.set_ylabel("fraction of steps")
     ax2.grid(True, which="both", alpha=0.3)
-    ax2.legend(loc="lower right", fontsize=8)
+    _legend_below(ax2, ncols=3)
     ax2.set_title("distribution of the phase times", fontsize=10)
     fig.suptitle(
         f"Step latency — {result.scenario}, {result.label} "
         f"({total.size} steps, first {skip_first} excluded: cold start)"
     )
     return _save(fig, path)
-

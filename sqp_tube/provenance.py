@@ -14,7 +14,15 @@ import platform
 import subprocess
 from pathlib import Path as FilePath
 
-__all__ = ["LIBRARIES", "cpu_model", "library_versions", "blas_info", "git_commit", "gather", "to_markdown"]
+__all__ = [
+    "LIBRARIES",
+    "cpu_model",
+    "library_versions",
+    "blas_info",
+    "git_commit",
+    "gather",
+    "to_markdown",
+]
 
 #: Distributions whose versions are recorded (import name is not needed: metadata only).
 LIBRARIES = ("sqp_tube", "numpy", "scipy", "osqp", "clarabel", "qpsolvers", "matplotlib")
@@ -53,7 +61,11 @@ def blas_info() -> list[dict[str, str]] | None:
         import threadpoolctl
 
         return [
-            {k: str(v) for k, v in info.items() if k in ("internal_api", "version", "num_threads", "filepath")}
+            {
+                k: str(v)
+                for k, v in info.items()
+                if k in ("internal_api", "version", "num_threads", "filepath")
+            }
             for info in threadpoolctl.threadpool_info()
         ]
     except Exception:  # noqa: BLE001 - provenance must never stop a report
@@ -66,14 +78,23 @@ def git_commit(start: str | FilePath | None = None) -> str | None:
     where = FilePath(start) if start is not None else FilePath(__file__).resolve().parent
     try:
         head = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=where, capture_output=True, text=True, timeout=5, check=False
+            ["git", "rev-parse", "HEAD"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         if head.returncode != 0:
             return None
         commit = head.stdout.strip()
         dirty = subprocess.run(
             ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=where, capture_output=True, text=True, timeout=5, check=False,
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         return commit + ("-dirty" if dirty.returncode == 0 and dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
@@ -106,13 +127,22 @@ def to_markdown(info: dict | None = None) -> str:
         f"- Python: {info.get('python')} ({info.get('python_implementation')})",
     ]
     libs = info.get("libraries") or {}
-    lines.append("- libraries: " + ", ".join(f"{k} {v or 'not installed'}" for k, v in libs.items()))
+    lines.append(
+        "- libraries: " + ", ".join(f"{k} {v or 'not installed'}" for k, v in libs.items())
+    )
     blas = info.get("blas")
     if blas:
-        lines.append("- BLAS/threads: " + "; ".join(
-            f"{b.get('internal_api')} {b.get('version')} ({b.get('num_threads')} threads)" for b in blas
-        ))
+        lines.append(
+            "- BLAS/threads: "
+            + "; ".join(
+                f"{b.get('internal_api')} {b.get('version')} ({b.get('num_threads')} threads)"
+                for b in blas
+            )
+        )
     else:
         lines.append("- BLAS/threads: not recorded (threadpoolctl not installed)")
-    lines.append(f"- git commit: {info.get('git_commit') or 'unknown (not a git checkout, or no commit yet)'}")
+    lines.append(
+        "- git commit: "
+        + (info.get("git_commit") or "unknown (not a git checkout, or no commit yet)")
+    )
     return "\n".join(lines)

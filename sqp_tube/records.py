@@ -124,7 +124,9 @@ class History:
         if src is None:
             src = self._status.get(name)
         if src is None:
-            raise KeyError(f"unknown step-record field {name!r}; known: {SCALAR_FIELDS + STATUS_FIELDS}")
+            raise KeyError(
+                f"unknown step-record field {name!r}; known: {SCALAR_FIELDS + STATUS_FIELDS}"
+            )
         if self._count < self.capacity:
             return src[: self._count].copy()
         return np.concatenate([src[self._next :], src[: self._next]])

@@ -71,6 +71,7 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
     ("largest slack, k ≥ 1", "max_slack_excl0", _num),
     ("Problem 1 QP statuses", "p1_status_counts", _counts),
     ("Problem 2 QP statuses", "p2_status_counts", _counts),
+    ("steps over δ (deadline misses, first excluded)", "deadline_misses", _num),
     ("steps", "steps", _num),
     ("simulation wall time (s)", "wall_time_s", lambda v: _num(v, 3)),
 )
@@ -102,7 +103,13 @@ def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
         for name in LATENCY_FIELDS:
             lat = m.get(f"latency_{name[:-2]}_ms")
             if lat:
-                rows.append([f"{r.controller} ({r.backend})", name[:-2], *(_num(lat.get(k), 3) for k in keys)])
+                rows.append(
+                    [
+                        f"{r.controller} ({r.backend})",
+                        name[:-2],
+                        *(_num(lat.get(k), 3) for k in keys),
+                    ]
+                )
     return _table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
 
 
@@ -115,7 +122,9 @@ def _scenario_description(name: str) -> str:
         return ""
 
 
-def _figure_groups(figures: Sequence[str | FilePath], scenario_names: Sequence[str]) -> tuple[dict, list]:
+def _figure_groups(
+    figures: Sequence[str | FilePath], scenario_names: Sequence[str]
+) -> tuple[dict, list]:
     """Figures per scenario (the scenario's name in the file name; longest name wins)."""
     groups: dict[str, list[FilePath]] = {s: [] for s in scenario_names}
     rest: list[FilePath] = []

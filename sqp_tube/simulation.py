@@ -38,8 +38,15 @@ from sqp_tube.scenarios import Scenario
 __all__ = ["SimResult", "simulate", "ProgressBar"]
 
 _ARRAYS = (
-    "times", "states", "error_states", "thrust", "disturbance", "error_inputs",
-    "nominal_states", "tube_sizes", "tube_distances",
+    "times",
+    "states",
+    "error_states",
+    "thrust",
+    "disturbance",
+    "error_inputs",
+    "nominal_states",
+    "tube_sizes",
+    "tube_distances",
 )
 _SETTINGS = ("tau_min", "tau_max", "cost_Q", "cost_R", "Qbar")
 
@@ -141,16 +148,32 @@ class SimResult:
         """All metrics of :func:`sqp_tube.metrics.summarize` for this run, with the
         scenario, controller and back-end names first."""
         out: dict[str, Any] = {
-            "scenario": self.scenario, "controller": self.controller, "backend": self.backend,
-            "dt": self.dt, "duration_s": self.duration, "wall_time_s": self.wall_time_s,
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "backend": self.backend,
+            "dt": self.dt,
+            "duration_s": self.duration,
+            "wall_time_s": self.wall_time_s,
         }
-        out.update(_metrics.summarize(
-            times=self.all_times, error_states=self.error_states, thrust=self.thrust,
-            error_inputs=self.error_inputs, nominal_states=self.nominal_states,
-            tube_sizes=self.tube_sizes, tube_distances=self.tube_distances, columns=self.columns,
-            tau_min=self.tau_min, tau_max=self.tau_max, Q=self.cost_Q, R=self.cost_R,
-            sigma=self.sigma, dt=self.dt, approach_time=approach_time,
-        ))
+        out.update(
+            _metrics.summarize(
+                times=self.all_times,
+                error_states=self.error_states,
+                thrust=self.thrust,
+                error_inputs=self.error_inputs,
+                nominal_states=self.nominal_states,
+                tube_sizes=self.tube_sizes,
+                tube_distances=self.tube_distances,
+                columns=self.columns,
+                tau_min=self.tau_min,
+                tau_max=self.tau_max,
+                Q=self.cost_Q,
+                R=self.cost_R,
+                sigma=self.sigma,
+                dt=self.dt,
+                approach_time=approach_time,
+            )
+        )
         return out
 
     # -- persistence -------------------------------------------------------------------
@@ -162,8 +185,12 @@ class SimResult:
         arrays = {name: getattr(self, name) for name in (*_ARRAYS, *_SETTINGS)}
         arrays.update({f"col_{k}": _storable(v) for k, v in self.columns.items()})
         meta = {
-            "scenario": self.scenario, "controller": self.controller, "backend": self.backend,
-            "dt": self.dt, "sigma": self.sigma, "wall_time_s": self.wall_time_s,
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "backend": self.backend,
+            "dt": self.dt,
+            "sigma": self.sigma,
+            "wall_time_s": self.wall_time_s,
         }
         arrays["meta"] = np.array(json.dumps(meta))
         np.savez_compressed(d / "result.npz", **arrays)
@@ -214,7 +241,9 @@ class ProgressBar:
     >>> bar.close()
     """
 
-    def __init__(self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30) -> None:
+    def __init__(
+        self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30
+    ) -> None:
         self.total, self.label, self.width = max(int(total), 1), label, width
         self.stream = sys.stderr if stream is None else stream
         isatty = getattr(self.stream, "isatty", None)
@@ -317,7 +346,9 @@ def simulate(
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if getattr(controller, "path", scenario.path) is not scenario.path:
-        raise ValueError("controller.path is not scenario.path: build the controller on the scenario's path")
+        raise ValueError(
+            "controller.path is not scenario.path: build the controller on the scenario's path"
+        )
     dt = scenario.dt
     cfg_dt = getattr(getattr(controller, "config", None), "dt", dt)
     if abs(float(cfg_dt) - dt) > 1e-12:
@@ -331,7 +362,11 @@ def simulate(
     thrust = np.empty((n, 3))
     omega = np.empty((n, 3))
     records: list[StepRecord] = []
-    bar = ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}") if progress is True else None
+    bar = (
+        ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}")
+        if progress is True
+        else None
+    )
     callback = progress if callable(progress) else None
 
     controller.reset()
@@ -369,7 +404,9 @@ def simulate(
             dists[k] = rec.tube_distance
         if rec.tube_plan is not None:
             sizes[k] = rec.tube_size
-    columns = {name: np.array([getattr(r, name) for r in records], dtype=float) for name in SCALAR_FIELDS}
+    columns = {
+        name: np.array([getattr(r, name) for r in records], dtype=float) for name in SCALAR_FIELDS
+    }
     for name in STATUS_FIELDS:
         columns[name] = np.array([str(getattr(r, name)) for r in records], dtype=str)
     return SimResult(

@@ -28,7 +28,9 @@ def angle_gap(a, b) -> np.ndarray:
 
 
 def close(a: np.ndarray, b: np.ndarray, tol: float = 1e-12) -> bool:
-    return bool(np.all(np.abs(a - b) <= tol * np.maximum(1.0, np.abs(b))))
+    """``|a − b| ≤ tol · max(1, ‖b‖∞)``: relative to the vector's scale (positions far
+    from the origin cancel in the map, so entry-wise relative errors are not meaningful)."""
+    return bool(np.all(np.abs(a - b) <= tol * max(1.0, float(np.max(np.abs(b))))))
 
 
 @st.composite
@@ -64,7 +66,7 @@ def test_vehicle_state_of_error_state_is_identity(ref, pos, psi, vel):
     x = np.array([pos[0] + ref.x_m, pos[1] + ref.y_m, psi, *vel])
     back = model.vehicle_state(model.error_state(x, ref), ref)
     keep = [0, 1, 3, 4, 5]
-    assert close(back[keep], x[keep], tol=1e-12)
+    assert close(back[keep], x[keep])
     assert angle_gap(back[2], x[2]) <= 1e-12 * max(1.0, abs(psi))
     assert abs(back[2] - ref.psi_m) <= math.pi + 1e-12  # branch nearest the reference
 

@@ -35,7 +35,10 @@ def test_tracking_errors_overall_and_after_the_approach_stage():
     assert out["max_abs_psi_e_after_2s"] == pytest.approx(0.3)
     assert out["rms_psi_e_after_2s"] == pytest.approx(0.3)
     assert set(out) == {
-        f"{kind}_{a}{w}" for kind in ("rms", "max_abs") for a in metrics.TRACKED_AXES for w in ("", "_after_2s")
+        f"{kind}_{a}{w}"
+        for kind in ("rms", "max_abs")
+        for a in metrics.TRACKED_AXES
+        for w in ("", "_after_2s")
     }
 
 
@@ -59,7 +62,9 @@ def test_thrust_peaks_and_limits():
 def test_weighted_norm():
     d = np.array([[3.0, 4.0], [1.0, 0.0]])
     np.testing.assert_allclose(metrics.weighted_norm(d), [5.0, 1.0])
-    np.testing.assert_allclose(metrics.weighted_norm(d, np.diag([4.0, 1.0])), [math.sqrt(52.0), 2.0])
+    np.testing.assert_allclose(
+        metrics.weighted_norm(d, np.diag([4.0, 1.0])), [math.sqrt(52.0), 2.0]
+    )
 
 
 def test_tube_containment_with_known_violations():
@@ -97,7 +102,8 @@ def test_terminal_entry_never_inside_or_leaving_at_the_end():
     Z = np.zeros((4, 6))
     Z[:, 1] = [1.0, 0.9, 0.8, 0.7]
     assert metrics.terminal_entry(times, Z, 0.33) == {
-        "terminal_first_entry_s": None, "terminal_stays_after_s": None
+        "terminal_first_entry_s": None,
+        "terminal_stays_after_s": None,
     }
     Z[:, 1] = [1.0, 0.1, 0.2, 0.5]
     out = metrics.terminal_entry(times, Z, 0.33)
@@ -115,7 +121,9 @@ def test_closed_loop_cost_by_hand():
     J = metrics.closed_loop_cost(X, U, np.eye(6), 0.1 * np.eye(3), dt=0.1)
     assert J == pytest.approx(0.1 * (5.0 + 0.1 + 9.0 + 0.5))
     Q = np.diag([2.0, 1, 1, 1, 1, 1])  # weights enter as given
-    assert metrics.closed_loop_cost(X[:1], U[:1], Q, np.zeros((3, 3)), dt=0.5) == pytest.approx(0.5 * 6.0)
+    assert metrics.closed_loop_cost(X[:1], U[:1], Q, np.zeros((3, 3)), dt=0.5) == pytest.approx(
+        0.5 * 6.0
+    )
 
 
 def test_applied_error_input_inverts_the_thrust_map():
@@ -142,10 +150,19 @@ def test_latency_percentiles_exclude_the_first_step_and_report_ms():
     assert metrics.latency_percentiles([0.5])["median"] is None
 
 
+def test_deadline_misses_exclude_the_first_step():
+    s = [0.5, 0.05, 0.1, 0.1000001, 0.2]
+    assert metrics.deadline_misses(s, 0.1) == 2  # 0.1 itself meets the deadline
+    assert metrics.deadline_misses(s, 0.1, skip_first=0) == 3
+
+
 def test_largest_slack_and_status_counts():
     out = metrics.largest_slack([0.0, 0.2, 0.1], [0.0, 0.05, 0.0])
     assert out == {"max_slack": 0.2, "max_slack_excl0": 0.05}
-    assert metrics.status_counts(["solved", "solved", "max_iter", ""]) == {"solved": 2, "max_iter": 1}
+    assert metrics.status_counts(["solved", "solved", "max_iter", ""]) == {
+        "solved": 2,
+        "max_iter": 1,
+    }
 
 
 def test_summarize_collects_every_metric():
@@ -163,10 +180,20 @@ def test_summarize_collects_every_metric():
         "total_s": np.full(n, 2e-3),
     }
     out = metrics.summarize(
-        times=times, error_states=X, thrust=np.zeros((n, 3)), error_inputs=np.zeros((n, 3)),
-        nominal_states=np.zeros((n, 6)), tube_sizes=np.full(n, 0.2), tube_distances=np.full(n, 0.1),
-        columns=columns, tau_min=-np.ones(3), tau_max=np.ones(3), Q=np.eye(6), R=0.1 * np.eye(3),
-        sigma=0.33, dt=dt,
+        times=times,
+        error_states=X,
+        thrust=np.zeros((n, 3)),
+        error_inputs=np.zeros((n, 3)),
+        nominal_states=np.zeros((n, 6)),
+        tube_sizes=np.full(n, 0.2),
+        tube_distances=np.full(n, 0.1),
+        columns=columns,
+        tau_min=-np.ones(3),
+        tau_max=np.ones(3),
+        Q=np.eye(6),
+        R=0.1 * np.eye(3),
+        sigma=0.33,
+        dt=dt,
     )
     assert out["steps"] == n
     assert out["closed_loop_cost"] == pytest.approx(n * dt * 0.01)
@@ -175,4 +202,5 @@ def test_summarize_collects_every_metric():
     assert out["terminal_first_entry_s"] == 0.0
     assert out["p2_status_counts"] == {"solved": n - 1, "max_iter": 1}
     assert out["latency_total_ms"]["median"] == pytest.approx(2.0)
+    assert out["deadline_misses"] == 0
     assert "latency_feedback_ms" not in out  # only the timings given

@@ -18,53 +18,73 @@ P = AUVParams()
 DT = 0.1
 
 
-def reference_step(x0, tau, t0, dt, disturbance, params=P) -> np.ndarray:
-    """DOP853 (rtol 1e-10, atol 1e-12) over one interval: thrust held, ω at the
-    solver's own (t, x)."""
+def reference_solution(x0, tau, t0, dt, disturbance, params=P):
+    """DOP853 (rtol 1e-10, atol 1e-12) over one interval, dense: thrust held, ω at
+    the solver's own (t, x)."""
 
     def rhs(t, x):
         w = None if disturbance is None else disturbance(t, x)
         return model.vehicle_rhs(x, tau, w, params)
 
-    sol = solve_ivp(rhs, (t0, t0 + dt), x0, method="DOP853", rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (t0, t0 + dt), x0, method="DOP853", rtol=1e-10, atol=1e-12, dense_output=True
+    )
     assert sol.success
-    return sol.y[:, -1]
+    return sol
+
+
+def reference_step(x0, tau, t0, dt, disturbance, params=P) -> np.ndarray:
+    return reference_solution(x0, tau, t0, dt, disturbance, params).y[:, -1]
 
 
 def closed_loop_like_states(n: int, seed: int = 0):
-    """States near the paper's path at t = 0.1 k: vehicle_state of small error states."""
+    """States near the paper's path at t = 0.1 k (vehicle_state of small random error
+    states along the sinusoid) and random thrust up to half the limits."""
     rng = np.random.default_rng(seed)
-    path = Sinusoid()
     t = DT * np.arange(n)
-    ref = path.reference(t)
+    ref = Sinusoid().reference(t)
     Z = rng.normal(scale=[0.3, 0.3, 0.2, 0.2, 0.1, 0.2], size=(n, 6))
     x = model.vehicle_state(Z, ref)
     tau = rng.uniform(-0.5, 0.5, (n, 3)) * P.tau_max
     return t, x, tau
 
 
-def max_interval_error(plant: Plant, n: int = 200, seed: int = 0) -> float:
+def interval_errors(plant: Plant, n: int = 200, seed: int = 0):
+    """Per interval: max |plant − solve_ivp| over the state, and whether u, v or r
+    crosses zero inside it (the damping ``D s|s|`` is only C¹ there)."""
     t, x, tau = closed_loop_like_states(n, seed)
-    worst = 0.0
+    errors, crossed = np.empty(n), np.empty(n, dtype=bool)
     for k in range(n):
         mine = plant.step(x[k], tau[k], t[k], DT)
-        ref = reference_step(x[k], tau[k], t[k], DT, plant.disturbance, plant.params)
-        worst = max(worst, float(np.max(np.abs(mine - ref))))
-    return worst
+        sol = reference_solution(x[k], tau[k], t[k], DT, plant.disturbance, plant.params)
+        errors[k] = np.max(np.abs(mine - sol.y[:, -1]))
+        signs = np.sign(sol.sol(np.linspace(t[k], t[k] + DT, 201))[3:])
+        crossed[k] = bool(np.any(signs.min(axis=1) != signs.max(axis=1)))
+    return errors, crossed
 
 
 def test_plant_matches_solve_ivp_interval_by_interval_under_omega2():
-    assert max_interval_error(Plant(P, Omega2(), substeps=10)) <= 1e-5
+    """200 intervals of 0.1 s, each from the same state, ω2 and random thrust: within 1e-5.
+
+    The error is largest (≈ 8e-6) where a velocity crosses zero inside the interval:
+    the RHS is only C¹ there and RK4 loses an order on that substep. Elsewhere it is
+    ≈ 1.5e-6.
+    """
+    errors, crossed = interval_errors(Plant(P, Omega2(), substeps=10))
+    assert errors.max() <= 1e-5
+    assert crossed.any() and (~crossed).any()
+    assert errors[~crossed].max() <= 3e-6
 
 
 def test_plant_matches_solve_ivp_without_disturbance():
-    assert max_interval_error(Plant(P, None, substeps=10), n=50, seed=1) <= 1e-5
+    errors, _ = interval_errors(Plant(P, None, substeps=10), n=50, seed=1)
+    assert errors.max() <= 1e-5
 
 
 def test_rk4_is_fourth_order_with_the_disturbance_at_every_stage():
     """Halving the substep divides the error by ≈ 16 with a fast time-varying,
     state-dependent disturbance: it is evaluated at each stage's (t, x) (sampled once
-    per substep it would be first order)."""
+    per substep it would be first order). No velocity crosses zero here."""
     fast = FromCallable(
         lambda t, x: np.array(
             [300 * math.sin(7 * t), 400 * math.cos(5 * t) * x[3], 30 * math.sin(9 * t)]

@@ -143,11 +143,19 @@ def test_solver_time_is_per_solve(name: str):
         backend.update(q=case.q * (1 + 0.01 * step))
 
 
-def test_clarabel_reads_its_setup_timer():
+def test_clarabel_own_timer_is_not_per_solve():
+    """Why ClarabelBackend measures solve_time_s itself: Clarabel's reported
+    solve_time includes the setup time and an accumulating post-process timer."""
     case = mpc_qp(0, horizon=3, n_soft=2)
     backend = solvers.get("clarabel")
     backend.setup(*case.data())
-    assert backend.solve_time_offset_s is not None and backend.solve_time_offset_s > 0
+    excess = []
+    for step in range(200):
+        res = backend.solve()
+        excess.append(backend.reported_solve_time_s - res.wall_time_s)
+        backend.update(q=case.q * (1 + 1e-3 * step))
+    assert excess[0] > 0.0  # the setup time is in there
+    assert np.median(excess[-20:]) > np.median(excess[:20])  # and it drifts upwards
 
 
 def test_free_rows_and_empty_constraints():

@@ -29,8 +29,9 @@ def fd_jacobian(fun, w, h=1e-6):
 
 @pytest.fixture(scope="module")
 def converged_controller():
-    cfg = TubeMPCConfig(sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10,
-                        qp_time_limit=None)
+    cfg = TubeMPCConfig(
+        sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None
+    )
     path = paths.Sinusoid()
     ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
     plant = Plant(AUVParams(), Omega1(), substeps=10)

@@ -54,8 +54,20 @@ def test_remark4_problem1_costs_nothing_at_origin():
 
 
 SPARSE_CONSTRUCTORS = [
-    "csc_matrix", "csr_matrix", "coo_matrix", "lil_matrix", "dok_matrix", "bsr_matrix", "dia_matrix",
-    "csc_array", "csr_array", "coo_array", "lil_array", "dok_array", "bsr_array", "dia_array",
+    "csc_matrix",
+    "csr_matrix",
+    "coo_matrix",
+    "lil_matrix",
+    "dok_matrix",
+    "bsr_matrix",
+    "dia_matrix",
+    "csc_array",
+    "csr_array",
+    "coo_array",
+    "lil_array",
+    "dok_array",
+    "bsr_array",
+    "dia_array",
 ]
 
 
@@ -68,6 +80,7 @@ def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backen
         def _raise(*a, **k):
             calls.append(name)
             raise AssertionError(f"scipy.sparse.{name} called in a controller step")
+
         return _raise
 
     import scipy.sparse._compressed as _c  # noqa: F401  (constructors live on the classes)
@@ -81,9 +94,19 @@ def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backen
     closed_loop(ctrl, 10)
     assert calls == []
     rec = ctrl.last
-    for field in ("preparation_s", "feedback_s", "total_s", "p1_preparation_s", "p1_feedback_s",
-                  "p1_qp_wall_s", "p1_qp_solver_s", "p2_preparation_s", "p2_feedback_s",
-                  "p2_qp_wall_s", "p2_qp_solver_s"):
+    for field in (
+        "preparation_s",
+        "feedback_s",
+        "total_s",
+        "p1_preparation_s",
+        "p1_feedback_s",
+        "p1_qp_wall_s",
+        "p1_qp_solver_s",
+        "p2_preparation_s",
+        "p2_feedback_s",
+        "p2_qp_wall_s",
+        "p2_qp_solver_s",
+    ):
         assert getattr(rec, field) > 0.0, field
     assert rec.total_s >= rec.feedback_s
     assert rec.p2_qp_wall_s <= rec.p2_feedback_s

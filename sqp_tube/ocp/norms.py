@@ -91,14 +91,18 @@ class SoftNormConstraints:
             self.h_soc_x = builder.g_entries(self.cone_rows[:, 1 + rows_L], x[:, cols_L])
         self._dim, self._r = dim, r
 
-    def write_constant(self, slots, A_data: np.ndarray, l: np.ndarray, G_data: np.ndarray | None) -> None:
+    def write_constant(
+        self, slots, A_data: np.ndarray, l: np.ndarray, G_data: np.ndarray | None
+    ) -> None:
         """Write the coefficients that never change (once, at construction)."""
         a = self.rhs_coef
         if self.mode is NormMode.LINEARIZED:
             A_data[slots[self.h_cut_v].index] = -a
             sign = np.array([1.0, -1.0])[None, :, None]
             A_data[slots[self.h_box_x].index] = np.broadcast_to(sign, (self.K, 2, self._dim))
-            A_data[slots[self.h_box_v].index] = -(self.box_w[None, None, :, None] * a[None, None, None, :])
+            A_data[slots[self.h_box_v].index] = -(
+                self.box_w[None, None, :, None] * a[None, None, None, :]
+            )
             l[self.cut_rows] = -np.inf
             l[self.box_rows] = -np.inf
         else:
@@ -132,7 +136,9 @@ class SoftNormConstraints:
             g[self.cone_rows[:, 0]] = beta
             g[self.cone_rows[:, 1:]] = -(center @ self.L.T)
 
-    def violation(self, x: np.ndarray, v: np.ndarray, center: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    def violation(
+        self, x: np.ndarray, v: np.ndarray, center: np.ndarray, beta: np.ndarray
+    ) -> np.ndarray:
         """Nonlinear violation ``‖x − c‖_Q̄ − (a·v + β)`` per constraint, shape (K,)."""
         d = (x - center) @ self.L.T
         return np.sqrt(np.einsum("ki,ki->k", d, d)) - (v @ self.rhs_coef + beta)

@@ -38,7 +38,9 @@ class PhaseTiming:
     extra: dict = field(default_factory=dict)
 
 
-def quadratic_entries(builder: SparsityBuilder, idx: np.ndarray, W: np.ndarray) -> tuple[int, np.ndarray]:
+def quadratic_entries(
+    builder: SparsityBuilder, idx: np.ndarray, W: np.ndarray
+) -> tuple[int, np.ndarray]:
     """Register the cost ``Σ_k x_kᵀ W x_k`` for variable blocks ``idx`` (K, d).
 
     Returns the handle and the per-block values ``2 W_ij`` of the upper-triangle
@@ -93,7 +95,9 @@ class ShootingProblem:
         """Row blocks whose NLP constraint function is nonlinear (for the merit penalty)."""
         raise NotImplementedError
 
-    def _nlp_rows(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    def _nlp_rows(
+        self, w: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
         """Nonlinear constraint values and their bounds ``(c(w), l_nlp, u_nlp)``."""
         raise NotImplementedError
 
@@ -126,7 +130,9 @@ class ShootingProblem:
     def cost_gradient(self, w: np.ndarray) -> np.ndarray:
         d = self.ws.P_data
         g = np.bincount(self._p_rows, weights=d * w[self._p_cols], minlength=self.n)
-        g += np.bincount(self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n)
+        g += np.bincount(
+            self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n
+        )
         return g + self.ws.q
 
     def constraint_violation(self, w: np.ndarray) -> float:
@@ -134,7 +140,9 @@ class ShootingProblem:
         return float(np.sum(np.maximum(c - hi, 0.0)) + np.sum(np.maximum(lo - c, 0.0)))
 
     # -- solve ------------------------------------------------------------------------
-    def solve_from(self, w: np.ndarray, y: np.ndarray | None, *, linearized: bool = False) -> SolveInfo:
+    def solve_from(
+        self, w: np.ndarray, y: np.ndarray | None, *, linearized: bool = False
+    ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
         Returns the QP outcome; on success ``self.z`` / ``self.y`` hold the new
@@ -181,7 +189,9 @@ class ShootingProblem:
         """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3)."""
         if y_qp is not None and self.nonlinear_rows.size:
             # only rows that iterates can violate count (linear rows hold along the step)
-            self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_qp[self.nonlinear_rows]))))
+            self._merit_nu = max(
+                self._merit_nu, 1.1 * float(np.max(np.abs(y_qp[self.nonlinear_rows])))
+            )
         nu = self._merit_nu
         viol0 = self.constraint_violation(w)
         phi0 = self.cost(w) + nu * viol0
@@ -189,7 +199,9 @@ class ShootingProblem:
         step = 1.0
         for _ in range(30):
             trial = w + step * dw
-            if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(slope, 0.0):
+            if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(
+                slope, 0.0
+            ):
                 return step
             step *= 0.5
         return step

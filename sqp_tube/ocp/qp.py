@@ -91,7 +91,9 @@ class QPWorkspace:
         self.u = np.full(self.m, INF)
         self.G_data = np.zeros(G.nnz) if G is not None else None
         self.g = np.zeros(G.shape[0]) if G is not None else None
-        self.backend = solvers.get(backend, **(settings or {})) if isinstance(backend, str) else backend
+        self.backend = (
+            solvers.get(backend, **(settings or {})) if isinstance(backend, str) else backend
+        )
         if G is not None and not self.backend.supports_cones:
             raise ValueError(
                 f"back-end {self.backend.name!r} cannot take second-order cones; "
@@ -107,7 +109,9 @@ class QPWorkspace:
         """Hand structure and current values to the back-end (once, at construction)."""
         cones = None
         if self.G_pattern is not None:
-            cones = SOCBlocks(self._matrix(self.G_pattern, self.G_data), self.g.copy(), self.cone_sizes)
+            cones = SOCBlocks(
+                self._matrix(self.G_pattern, self.G_data), self.g.copy(), self.cone_sizes
+            )
         self.backend.setup(
             self._matrix(self.P_pattern, self.P_data),
             self.q.copy(),
@@ -122,7 +126,12 @@ class QPWorkspace:
         """Send all time-varying values (``q``, ``l``, ``u``, ``A_data``, cone data)."""
         if self.G_pattern is not None:
             self.backend.update(
-                q=self.q, l=self.l, u=self.u, A_data=self.A_data, cone_data=self.G_data, cone_offset=self.g
+                q=self.q,
+                l=self.l,
+                u=self.u,
+                A_data=self.A_data,
+                cone_data=self.G_data,
+                cone_offset=self.g,
             )
         else:
             self.backend.update(q=self.q, l=self.l, u=self.u, A_data=self.A_data)

@@ -110,9 +110,18 @@ class ThrustRows:
         l[self.rows] = f_min * m_inv + offset
         u[self.rows] = f_max * m_inv + offset
 
-    def set_first_exact(self, l: np.ndarray, u: np.ndarray, x0: np.ndarray, F0_x0: np.ndarray,
-                        A_data: np.ndarray, slots, m_inv: np.ndarray, f_min: np.ndarray,
-                        f_max: np.ndarray) -> None:
+    def set_first_exact(
+        self,
+        l: np.ndarray,
+        u: np.ndarray,
+        x0: np.ndarray,
+        F0_x0: np.ndarray,
+        A_data: np.ndarray,
+        slots,
+        m_inv: np.ndarray,
+        f_min: np.ndarray,
+        f_max: np.ndarray,
+    ) -> None:
         """Make stage 0 exact for a fixed initial state ``x0`` with ``F0(x0) = F0_x0``:
         with ``X_0 = x0`` the row reduces to ``U_0 ∈ M⁻¹([F_min, F_max] − F0(x0))``."""
         Js0 = A_data[slots[self.h_x].index[0]]

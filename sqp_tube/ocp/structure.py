@@ -37,7 +37,9 @@ class _Pattern:
         self.count = 0
 
     def add(self, rows: np.ndarray, cols: np.ndarray) -> int:
-        rows, cols = np.broadcast_arrays(np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64))
+        rows, cols = np.broadcast_arrays(
+            np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
+        )
         self.rows.append(rows.ravel())
         self.cols.append(cols.ravel())
         self.shapes.append(rows.shape)

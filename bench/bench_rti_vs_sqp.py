@@ -1,0 +1,42 @@
+"""RTI (one QP per step) against the converged SQP: closed-loop cost and latency.
+
+Usage: ``python bench/bench_rti_vs_sqp.py [--scenario paper-w1] [--iterations 15]``.
+Runs the scenario twice with Clarabel (tight, deterministic), once with
+``sqp_iterations=1`` and once with ``sqp_iterations=N``, and prints the
+closed-loop cost of both, their ratio and the median step time.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from sqp_tube import scenarios
+from sqp_tube.controller import TubeMPC
+from sqp_tube.simulation import simulate
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--scenario", default="paper-w1", choices=scenarios.names())
+    ap.add_argument("--iterations", type=int, default=15)
+    ap.add_argument("--backend", default="clarabel")
+    args = ap.parse_args()
+    sc = scenarios.get(args.scenario)
+    rows = []
+    for iters in (1, args.iterations):
+        cfg = sc.controller_config().replace(sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None)
+        res = simulate(TubeMPC(sc.path, config=cfg, backend=args.backend), sc)
+        m = res.metrics()
+        step = np.median(res.columns["total_s"][1:]) * 1e3
+        rows.append((iters, m["closed_loop_cost"], m["fallbacks"], step))
+    print("| sqp_iterations | closed-loop cost | fallbacks | median step (ms) |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]:.5f} | {r[2]} | {r[3]:.2f} |")
+    print(f"RTI / converged cost ratio: {rows[0][1] / rows[1][1]:.4f}")
+
+
+if __name__ == "__main__":
+    main()
