@@ -98,18 +98,14 @@ def _backend(name: str | None) -> str:
 
     valid = solvers.available()
     if name not in valid:
-        raise UsageError(
-            f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}"
-        )
+        raise UsageError(f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}")
     return name
 
 
 def _controllers(names: Sequence[str]) -> list[str]:
     for name in names:
         if name not in CONTROLLERS:
-            raise UsageError(
-                f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}"
-            )
+            raise UsageError(f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}")
     return list(names)
 
 
@@ -118,19 +114,13 @@ def _safe(name: str) -> str:
 
 
 # -------------------------------------------------------------------------- running
-def _run(
-    sc: scenarios.Scenario, controller: str, backend: str, args: argparse.Namespace, label: str = ""
-) -> SimResult:
+def _run(sc: scenarios.Scenario, controller: str, backend: str, args: argparse.Namespace, label: str = "") -> SimResult:
     params = AUVParams()
-    config = sc.controller_config(
-        TubeMPCConfig(norm_mode=args.norm_mode, prediction_hold=args.prediction_hold)
-    )
+    config = sc.controller_config(TubeMPCConfig(norm_mode=args.norm_mode, prediction_hold=args.prediction_hold))
     try:
         ctrl = CONTROLLERS[controller](sc.path, params, config, backend)
     except (ValueError, TypeError, NotImplementedError) as exc:
-        raise UsageError(
-            f"cannot build controller {controller!r} with back-end {backend!r}: {exc}"
-        ) from None
+        raise UsageError(f"cannot build controller {controller!r} with back-end {backend!r}: {exc}") from None
     if not args.quiet:
         print(
             f"{label}running {sc.name} with {controller} on "
@@ -178,11 +168,7 @@ def _figures(results: list[SimResult], out: FilePath, params: AUVParams) -> list
         figs.append(plotting.plot_terminal_approach(r, fname(2, f"terminal_approach{tag}")))
     figs.append(plotting.plot_thrust(results, params, fname(3, "thrust")))
     for r in results:
-        figs.append(
-            plotting.plot_latency(
-                r, out / f"{name}_latency_{_safe(r.controller)}_{_safe(r.backend)}.png"
-            )
-        )
+        figs.append(plotting.plot_latency(r, out / f"{name}_latency_{_safe(r.controller)}_{_safe(r.backend)}.png"))
     return figs
 
 
@@ -233,28 +219,21 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         figures += _figures(runs, figdir, AUVParams())
     notes = [
         "## Notes\n\n"
-        + (
-            "Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n"
-            if args.quick
-            else ""
-        )
+        + ("Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n" if args.quick else "")
         + f"Options: back-end `{backend}`, norm constraints `{args.norm_mode}`, "
         f"prediction hold `{args.prediction_hold}`, "
         f"controllers {', '.join(f'`{c}`' for c in controllers)}. "
         "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
         "(`result.npz`, `metrics.json`)."
     ]
-    report = write_report(
-        out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V"
-    )
+    report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
     print(f"report: {report}")
     return 0
 
 
 def _bench_missing(args: argparse.Namespace) -> int:
     print(
-        "sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) "
-        "are not installed in this build",
+        "sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
         file=sys.stderr,
     )
     return 2
@@ -278,8 +257,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--prediction-hold",
         choices=("error_input", "thrust"),
         default="error_input",
-        help="what the prediction holds over an interval "
-        "(SPEC §7; default: the paper's error input)",
+        help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)",
     )
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -316,17 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="tube",
         help="controller (default: tube); registered: " + ", ".join(CONTROLLERS),
     )
-    p.add_argument(
-        "--duration", type=float, default=None, help="override the scenario's duration (s)"
-    )
+    p.add_argument("--duration", type=float, default=None, help="override the scenario's duration (s)")
     p.add_argument("--plot", action="store_true", help="also write the figures and report.md")
     _add_common(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("reproduce", help="the paper's §V: both scenarios, all figures, report.md")
-    p.add_argument(
-        "--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s"
-    )
+    p.add_argument("--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s")
     p.add_argument(
         "--controllers",
         default="tube",

@@ -78,9 +78,7 @@ def max_abs(signal: ArrayLike) -> np.ndarray:
     return np.max(np.abs(s), axis=0)
 
 
-def tracking_errors(
-    times: ArrayLike, error_states: ArrayLike, after: float = 2.0
-) -> dict[str, float]:
+def tracking_errors(times: ArrayLike, error_states: ArrayLike, after: float = 2.0) -> dict[str, float]:
     """RMS and largest ``|·|`` of ``x_e``, ``y_e``, ``ψ_e``, overall and from ``t ≥ after``.
 
     Parameters
@@ -139,12 +137,8 @@ def thrust_peaks(
     lo, hi = np.asarray(tau_min, dtype=float), np.asarray(tau_max, dtype=float)
     tol_lo, tol_hi = rtol * np.maximum(np.abs(lo), 1.0), rtol * np.maximum(np.abs(hi), 1.0)
     peaks = max_abs(F)
-    out: dict[str, float | bool] = {
-        f"max_abs_{a}": _none_if_nan(peaks[i]) for i, a in enumerate(THRUST_AXES)
-    }
-    out["thrust_within_limits"] = bool(
-        np.all(np.isfinite(F)) and np.all(F >= lo - tol_lo) and np.all(F <= hi + tol_hi)
-    )
+    out: dict[str, float | bool] = {f"max_abs_{a}": _none_if_nan(peaks[i]) for i, a in enumerate(THRUST_AXES)}
+    out["thrust_within_limits"] = bool(np.all(np.isfinite(F)) and np.all(F >= lo - tol_lo) and np.all(F <= hi + tol_hi))
     return out
 
 
@@ -158,9 +152,7 @@ def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
     return np.sqrt(np.maximum(np.sum(d * Wd, axis=-1), 0.0))
 
 
-def tube_containment(
-    distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9
-) -> dict[str, float | int | None]:
+def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9) -> dict[str, float | int | None]:
     """Share of instants with the real error state inside the tube (SPEC §9).
 
     Holds at instant ``k`` when ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄ ≤ S(t_k) + tol``.
@@ -203,9 +195,7 @@ def tube_containment(
     }
 
 
-def terminal_entry(
-    times: ArrayLike, nominal_states: ArrayLike, sigma: float
-) -> dict[str, float | None]:
+def terminal_entry(times: ArrayLike, nominal_states: ArrayLike, sigma: float) -> dict[str, float | None]:
     """When the nominal state enters the terminal set ``‖Z_nom‖ ≤ σ`` (paper Figs. 5, 9).
 
     Returns
@@ -256,9 +246,7 @@ def applied_error_input(
     return (F - thrust_offset(X, reference, params)) / params.mass_matrix_diag
 
 
-def closed_loop_cost(
-    error_states: ArrayLike, error_inputs: ArrayLike, Q: ArrayLike, R: ArrayLike, dt: float
-) -> float:
+def closed_loop_cost(error_states: ArrayLike, error_inputs: ArrayLike, Q: ArrayLike, R: ArrayLike, dt: float) -> float:
     """``J = Σ_k δ (X̃_kᵀ Q X̃_k + U_kᵀ R U_k)`` over the applied steps.
 
     Parameters
@@ -275,9 +263,7 @@ def closed_loop_cost(
     X = np.asarray(error_states, dtype=float)
     U = np.asarray(error_inputs, dtype=float)
     if X.shape[0] != U.shape[0]:
-        raise ValueError(
-            f"error_states ({X.shape[0]}) and error_inputs ({U.shape[0]}) differ in length"
-        )
+        raise ValueError(f"error_states ({X.shape[0]}) and error_inputs ({U.shape[0]}) differ in length")
     sx = np.einsum("ki,ij,kj->k", X, np.asarray(Q, dtype=float), X)
     su = np.einsum("ki,ij,kj->k", U, np.asarray(R, dtype=float), U)
     return float(dt * np.sum(sx + su))

@@ -54,9 +54,7 @@ def _figure(figsize: tuple[float, float]) -> Any:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "plotting needs matplotlib: install it with `pip install sqp_tube[plot]`"
-        ) from exc
+        raise ImportError("plotting needs matplotlib: install it with `pip install sqp_tube[plot]`") from exc
     fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
     return fig
@@ -118,9 +116,7 @@ def _mark_approach(ax: Any, t_end: float) -> None:
 
 
 # ------------------------------------------------------------------ Figs. 3 and 7
-def plot_tracking_errors(
-    results: SimResult | Sequence[SimResult], path: str | FilePath
-) -> FilePath:
+def plot_tracking_errors(results: SimResult | Sequence[SimResult], path: str | FilePath) -> FilePath:
     """Tracking errors ``x_e``, ``y_e``, ``ψ_e`` against time, one line per run
     (paper Figs. 3 and 7). The dotted line marks the end of the approach stage (2 s)."""
     items = _as_list(results)
@@ -209,9 +205,7 @@ def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.4)
     ax.legend(loc="best", fontsize=8)
-    fig.suptitle(
-        f"Real error state and tube around the nominal — {result.scenario}, {result.label}"
-    )
+    fig.suptitle(f"Real error state and tube around the nominal — {result.scenario}, {result.label}")
     return _save(fig, path)
 
 
@@ -252,9 +246,7 @@ def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
         inside = weighted_norm(Z) <= sigma
         if np.any(inside):
             t_in = float(t[int(np.argmax(inside))])
-            ax1.axvline(
-                t_in, color="tab:green", ls=":", lw=1.2, label=f"nominal enters at {t_in:.1f} s"
-            )
+            ax1.axvline(t_in, color="tab:green", ls=":", lw=1.2, label=f"nominal enters at {t_in:.1f} s")
     ax1.set_xlabel("time $t$ (s)")
     ax1.set_ylabel("norm of the error state (–)")
     ax1.set_xlim(t[0], t[-1])
@@ -286,9 +278,7 @@ def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
 
 
 # ----------------------------------------------------------------- Figs. 6 and 10
-def plot_thrust(
-    results: SimResult | Sequence[SimResult], params: AUVParams | None, path: str | FilePath
-) -> FilePath:
+def plot_thrust(results: SimResult | Sequence[SimResult], params: AUVParams | None, path: str | FilePath) -> FilePath:
     """Applied thrust ``F_u``, ``F_v``, ``F_r`` (held over each interval) with the
     actuator limits as dashed lines (paper Figs. 6 and 10).
 

@@ -61,11 +61,7 @@ def blas_info() -> list[dict[str, str]] | None:
         import threadpoolctl
 
         return [
-            {
-                k: str(v)
-                for k, v in info.items()
-                if k in ("internal_api", "version", "num_threads", "filepath")
-            }
+            {k: str(v) for k, v in info.items() if k in ("internal_api", "version", "num_threads", "filepath")}
             for info in threadpoolctl.threadpool_info()
         ]
     except Exception:  # noqa: BLE001 - provenance must never stop a report
@@ -127,22 +123,14 @@ def to_markdown(info: dict | None = None) -> str:
         f"- Python: {info.get('python')} ({info.get('python_implementation')})",
     ]
     libs = info.get("libraries") or {}
-    lines.append(
-        "- libraries: " + ", ".join(f"{k} {v or 'not installed'}" for k, v in libs.items())
-    )
+    lines.append("- libraries: " + ", ".join(f"{k} {v or 'not installed'}" for k, v in libs.items()))
     blas = info.get("blas")
     if blas:
         lines.append(
             "- BLAS/threads: "
-            + "; ".join(
-                f"{b.get('internal_api')} {b.get('version')} ({b.get('num_threads')} threads)"
-                for b in blas
-            )
+            + "; ".join(f"{b.get('internal_api')} {b.get('version')} ({b.get('num_threads')} threads)" for b in blas)
         )
     else:
         lines.append("- BLAS/threads: not recorded (threadpoolctl not installed)")
-    lines.append(
-        "- git commit: "
-        + (info.get("git_commit") or "unknown (not a git checkout, or no commit yet)")
-    )
+    lines.append("- git commit: " + (info.get("git_commit") or "unknown (not a git checkout, or no commit yet)"))
     return "\n".join(lines)

@@ -122,9 +122,7 @@ def _scenario_description(name: str) -> str:
         return ""
 
 
-def _figure_groups(
-    figures: Sequence[str | FilePath], scenario_names: Sequence[str]
-) -> tuple[dict, list]:
+def _figure_groups(figures: Sequence[str | FilePath], scenario_names: Sequence[str]) -> tuple[dict, list]:
     """Figures per scenario (the scenario's name in the file name; longest name wins)."""
     groups: dict[str, list[FilePath]] = {s: [] for s in scenario_names}
     rest: list[FilePath] = []
@@ -192,8 +190,7 @@ def write_report(
         desc = _scenario_description(name)
         first = runs[0]
         parts.append(
-            (f"{desc}. " if desc else "")
-            + f"{first.n_steps} steps of δ = {first.dt:g} s ({first.duration:g} s)."
+            (f"{desc}. " if desc else "") + f"{first.n_steps} steps of δ = {first.dt:g} s ({first.duration:g} s)."
         )
         parts.append("### Metrics\n\n" + metrics_table(runs, ms))
         parts.append("### Step latency (ms, first step excluded)\n\n" + latency_table(runs, ms))

@@ -102,9 +102,7 @@ class Scenario:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"Scenario.name must be a non-empty str, got {self.name!r}")
         if not isinstance(self.path, Path):
-            raise TypeError(
-                f"Scenario.path must be a sqp_tube.paths.Path, got {type(self.path).__name__}"
-            )
+            raise TypeError(f"Scenario.path must be a sqp_tube.paths.Path, got {type(self.path).__name__}")
         if self.disturbance is not None and not isinstance(self.disturbance, Disturbance):
             raise TypeError(
                 "Scenario.disturbance must be a sqp_tube.disturbances.Disturbance or None, "
@@ -127,17 +125,11 @@ class Scenario:
             raise ValueError(f"Scenario.alpha must lie in (0, 1], got {self.alpha!r}")
         object.__setattr__(self, "alpha", float(self.alpha))
         if self.omega_bar is None:
-            wb = (
-                np.zeros(3)
-                if self.disturbance is None
-                else np.array(self.disturbance.bound, dtype=float)
-            )
+            wb = np.zeros(3) if self.disturbance is None else np.array(self.disturbance.bound, dtype=float)
         else:
             wb = np.array(self.omega_bar, dtype=float)
         if wb.shape != (3,) or not np.all(np.isfinite(wb)) or np.any(wb < 0.0):
-            raise ValueError(
-                f"Scenario.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}"
-            )
+            raise ValueError(f"Scenario.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}")
         object.__setattr__(self, "omega_bar", _readonly(wb))
         n = self.plant_substeps
         if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
@@ -176,8 +168,7 @@ def paper_w1() -> Scenario:
         initial_error=np.array(PAPER_INITIAL_ERROR),
         alpha=0.95,
         omega_bar=np.array([90.0, 250.0, 10.0]),
-        description="paper §V-B.1 (Figs. 3-6): sinusoid x_m = t, y_m = sin t "
-        "under omega1, alpha 0.95",
+        description="paper §V-B.1 (Figs. 3-6): sinusoid x_m = t, y_m = sin t under omega1, alpha 0.95",
     )
 
 
@@ -190,8 +181,7 @@ def paper_w2() -> Scenario:
         initial_error=np.array(PAPER_INITIAL_ERROR),
         alpha=0.8,
         omega_bar=np.array([180.0, 700.0, 40.0]),
-        description="paper §V-B.2 (Figs. 7-10): sinusoid x_m = t, y_m = sin t "
-        "under omega2, alpha 0.8",
+        description="paper §V-B.2 (Figs. 7-10): sinusoid x_m = t, y_m = sin t under omega2, alpha 0.8",
     )
 
 

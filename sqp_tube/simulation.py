@@ -119,10 +119,12 @@ class SimResult:
 
     @property
     def n_steps(self) -> int:
+        """Number of controller steps n."""
         return int(self.times.shape[0])
 
     @property
     def duration(self) -> float:
+        """Simulated time ``n δ`` (s)."""
         return self.n_steps * self.dt
 
     @property
@@ -137,6 +139,7 @@ class SimResult:
 
     @property
     def has_tube(self) -> bool:
+        """Whether the controller recorded a tube size (a tube MPC)."""
         return bool(np.any(np.isfinite(self.tube_sizes)))
 
     @property
@@ -241,9 +244,7 @@ class ProgressBar:
     >>> bar.close()
     """
 
-    def __init__(
-        self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30
-    ) -> None:
+    def __init__(self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30) -> None:
         self.total, self.label, self.width = max(int(total), 1), label, width
         self.stream = sys.stderr if stream is None else stream
         isatty = getattr(self.stream, "isatty", None)
@@ -346,9 +347,7 @@ def simulate(
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
     if getattr(controller, "path", scenario.path) is not scenario.path:
-        raise ValueError(
-            "controller.path is not scenario.path: build the controller on the scenario's path"
-        )
+        raise ValueError("controller.path is not scenario.path: build the controller on the scenario's path")
     dt = scenario.dt
     cfg_dt = getattr(getattr(controller, "config", None), "dt", dt)
     if abs(float(cfg_dt) - dt) > 1e-12:
@@ -362,11 +361,7 @@ def simulate(
     thrust = np.empty((n, 3))
     omega = np.empty((n, 3))
     records: list[StepRecord] = []
-    bar = (
-        ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}")
-        if progress is True
-        else None
-    )
+    bar = ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}") if progress is True else None
     callback = progress if callable(progress) else None
 
     controller.reset()
@@ -404,9 +399,7 @@ def simulate(
             dists[k] = rec.tube_distance
         if rec.tube_plan is not None:
             sizes[k] = rec.tube_size
-    columns = {
-        name: np.array([getattr(r, name) for r in records], dtype=float) for name in SCALAR_FIELDS
-    }
+    columns = {name: np.array([getattr(r, name) for r in records], dtype=float) for name in SCALAR_FIELDS}
     for name in STATUS_FIELDS:
         columns[name] = np.array([str(getattr(r, name)) for r in records], dtype=str)
     return SimResult(

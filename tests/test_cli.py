@@ -15,9 +15,7 @@ from sqp_tube.controller import DEFAULT_BACKEND
 from sqp_tube.records import StepRecord
 
 HAS_MPL = importlib.util.find_spec("matplotlib") is not None
-needs_mpl = pytest.mark.skipif(
-    not HAS_MPL, reason="matplotlib not installed (pip install sqp_tube[plot])"
-)
+needs_mpl = pytest.mark.skipif(not HAS_MPL, reason="matplotlib not installed (pip install sqp_tube[plot])")
 
 
 class _LocalGain:
@@ -100,9 +98,7 @@ def test_bad_backend_and_controller_return_2(tmp_path, capsys):
     assert cli.main(["simulate", "--controller", "mpc9", "--out", str(tmp_path)]) == 2
     assert "available controllers: tube" in capsys.readouterr().err
     assert cli.main(["reproduce", "--backend", "qpsolvers:nosuch", "--out", str(tmp_path)]) == 2
-    assert (
-        cli.main(["simulate", "--norm-mode", "exact", "--out", str(tmp_path)]) == 2
-    )  # argparse choices
+    assert cli.main(["simulate", "--norm-mode", "exact", "--out", str(tmp_path)]) == 2  # argparse choices
     assert cli.main(["simulate", "--duration", "-1", "--out", str(tmp_path)]) == 2
     assert cli.main([]) == 2
     assert cli.main(["--help"]) == 0
@@ -156,11 +152,7 @@ def test_reproduce_quick_writes_both_scenarios(tmp_path, monkeypatch, capsys):
 
 def test_bench_hook():
     parser = cli.build_parser()
-    args = (
-        parser.parse_args(["bench"])
-        if importlib.util.find_spec("sqp_tube.bench_cli") is None
-        else None
-    )
+    args = parser.parse_args(["bench"]) if importlib.util.find_spec("sqp_tube.bench_cli") is None else None
     if args is None:
         pytest.skip("sqp_tube.bench_cli is installed: its own tests cover bench")
     assert cli.main(["bench"]) == 2

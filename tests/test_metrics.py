@@ -35,10 +35,7 @@ def test_tracking_errors_overall_and_after_the_approach_stage():
     assert out["max_abs_psi_e_after_2s"] == pytest.approx(0.3)
     assert out["rms_psi_e_after_2s"] == pytest.approx(0.3)
     assert set(out) == {
-        f"{kind}_{a}{w}"
-        for kind in ("rms", "max_abs")
-        for a in metrics.TRACKED_AXES
-        for w in ("", "_after_2s")
+        f"{kind}_{a}{w}" for kind in ("rms", "max_abs") for a in metrics.TRACKED_AXES for w in ("", "_after_2s")
     }
 
 
@@ -62,9 +59,7 @@ def test_thrust_peaks_and_limits():
 def test_weighted_norm():
     d = np.array([[3.0, 4.0], [1.0, 0.0]])
     np.testing.assert_allclose(metrics.weighted_norm(d), [5.0, 1.0])
-    np.testing.assert_allclose(
-        metrics.weighted_norm(d, np.diag([4.0, 1.0])), [math.sqrt(52.0), 2.0]
-    )
+    np.testing.assert_allclose(metrics.weighted_norm(d, np.diag([4.0, 1.0])), [math.sqrt(52.0), 2.0])
 
 
 def test_tube_containment_with_known_violations():
@@ -121,9 +116,7 @@ def test_closed_loop_cost_by_hand():
     J = metrics.closed_loop_cost(X, U, np.eye(6), 0.1 * np.eye(3), dt=0.1)
     assert J == pytest.approx(0.1 * (5.0 + 0.1 + 9.0 + 0.5))
     Q = np.diag([2.0, 1, 1, 1, 1, 1])  # weights enter as given
-    assert metrics.closed_loop_cost(X[:1], U[:1], Q, np.zeros((3, 3)), dt=0.5) == pytest.approx(
-        0.5 * 6.0
-    )
+    assert metrics.closed_loop_cost(X[:1], U[:1], Q, np.zeros((3, 3)), dt=0.5) == pytest.approx(0.5 * 6.0)
 
 
 def test_applied_error_input_inverts_the_thrust_map():

@@ -60,9 +60,7 @@ def test_paper_w2_is_spec_section_11():
     )
 
 
-@pytest.mark.parametrize(
-    ("name", "alpha", "s0"), [("paper-w1", 0.95, 0.59), ("paper-w2", 0.8, 1.72)]
-)
+@pytest.mark.parametrize(("name", "alpha", "s0"), [("paper-w1", 0.95, 0.59), ("paper-w2", 0.8, 1.72)])
 def test_controller_config_carries_dt_alpha_and_bound(name, alpha, s0):
     sc = scenarios.get(name)
     base = TubeMPCConfig(n1=9, sigma=0.4, dt=0.05, alpha=1.0)
@@ -99,9 +97,7 @@ def test_initial_state_round_trips_to_the_initial_error(name):
     sc = scenarios.get(name)
     x0 = sc.initial_state()
     assert x0.shape == (6,)
-    np.testing.assert_allclose(
-        model.error_state(x0, sc.path.reference(0.0)), sc.initial_error, atol=1e-12
-    )
+    np.testing.assert_allclose(model.error_state(x0, sc.path.reference(0.0)), sc.initial_error, atol=1e-12)
 
 
 def test_paper_initial_state_by_hand():

@@ -40,9 +40,7 @@ class LocalGainController:
         ref = self.path.reference(t)
         X = model.error_state(x, ref)
         U = self.config.local_gain @ X
-        tau = np.clip(
-            model.thrust(X, U, ref, self.params), self.params.tau_min, self.params.tau_max
-        )
+        tau = np.clip(model.thrust(X, U, ref, self.params), self.params.tau_min, self.params.tau_max)
         self.last = StepRecord(t=t, tau=tau.copy(), error_state=X)
         return tau
 
@@ -52,7 +50,7 @@ def scenario():
     return scenarios.paper_w1().replace(duration=DURATION)
 
 
-@pytest.fixture(scope="module", params=[DEFAULT_BACKEND, "osqp"])
+@pytest.fixture(scope="module", params=sorted({DEFAULT_BACKEND, "osqp"}))
 def result(request, scenario):
     ctrl = TubeMPC(scenario.path, config=scenario.controller_config(), backend=request.param)
     return simulate(ctrl, scenario)
@@ -85,11 +83,18 @@ def test_arrays_are_consistent(result, scenario):
         nxt = plant.step(result.states[k], result.thrust[k], result.times[k], 0.1)
         np.testing.assert_allclose(result.states[k + 1], nxt, atol=1e-12)
     for k in (0, 5, result.n_steps - 1):
-        np.testing.assert_allclose(
-            result.disturbance[k], scenario.disturbance(result.times[k], result.states[k])
-        )
+        np.testing.assert_allclose(result.disturbance[k], scenario.disturbance(result.times[k], result.states[k]))
         np.testing.assert_array_equal(result.records[k].tau, result.thrust[k])
         assert result.records[k].t == pytest.approx(result.times[k])
+
+
+def test_fallbacks_and_slacks_match_the_records(result):
+    m = result.metrics()
+    assert m["fallbacks"] == result.fallbacks == sum(rec.fallback for rec in result.records)
+    assert m["max_slack"] == max(rec.max_slack for rec in result.records)
+    assert m["max_slack_excl0"] == max(rec.max_slack_excl0 for rec in result.records)
+    total = np.array([rec.total_s for rec in result.records])
+    assert m["latency_total_ms"]["max"] == pytest.approx(1e3 * total[1:].max())
 
 
 def test_thrust_within_limits(result):
@@ -153,19 +158,13 @@ def test_controller_without_tube(scenario, tmp_path):
     r.save(tmp_path)
     assert json.loads((tmp_path / "metrics.json").read_text())["tube_containment_share"] is None
     # the local gain drives a nominal-free, undisturbed error down
-    calm = simulate(
-        LocalGainController(scenario.path), scenario.replace(disturbance=None, duration=6.0)
-    )
-    assert np.linalg.norm(calm.error_states[-1, :2]) < 0.5 * np.linalg.norm(
-        calm.error_states[0, :2]
-    )
+    calm = simulate(LocalGainController(scenario.path), scenario.replace(disturbance=None, duration=6.0))
+    assert np.linalg.norm(calm.error_states[-1, :2]) < 0.5 * np.linalg.norm(calm.error_states[0, :2])
 
 
 def test_progress_callback_and_checks(scenario):
     calls = []
-    simulate(
-        LocalGainController(scenario.path), scenario, progress=lambda k, n: calls.append((k, n))
-    )
+    simulate(LocalGainController(scenario.path), scenario, progress=lambda k, n: calls.append((k, n)))
     assert calls[0] == (1, 20) and calls[-1] == (20, 20)
     other = scenarios.paper_w1()
     with pytest.raises(ValueError, match="path"):
