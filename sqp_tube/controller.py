@@ -153,6 +153,7 @@ class TubeMPC:
         self._tau_safe = np.zeros(3)
         self._prepared_t: float | None = None
         self._cold1 = self._cold2 = True
+        self._p2_failures = 0  # consecutive failed Problem 2 solves
         self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
         self._rec = StepRecord()
 
@@ -278,8 +279,14 @@ class TubeMPC:
             s_next = float(np.clip(z2[p2.S[1]], 0.0, cfg.S_max))
             rec.p2_fallback = False
             self._cold2 = False
+            self._p2_failures = 0
         else:  # shifted previous plan, re-saturated; warm start reset
-            u0 = w2[p2.U[0]]
+            self._p2_failures += 1
+            if self._p2_failures <= p2.N:
+                u0 = w2[p2.U[0]]
+            else:  # the plan is used up: local feedback around the nominal, U = V̄_0 + K (X̃ − Z̄_0)
+                z_bar0, v_bar0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
+                u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
             p2.z, p2.y = w2, None
             rec.p2_fallback = True
