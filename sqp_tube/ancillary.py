@@ -22,13 +22,14 @@ from __future__ import annotations
 import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
-from sqp_tube.discretization import rk4_error_input
+from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
 from sqp_tube.model import thrust_offset, thrust_offset_jacobian
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
 from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
 from sqp_tube.params import AUVParams
-from sqp_tube.steptime import HorizonReference
+from sqp_tube.paths import Path, Reference
+from sqp_tube.steptime import HorizonReference, slice_reference
 
 __all__ = ["AncillaryProblem"]
 
@@ -36,7 +37,18 @@ __all__ = ["AncillaryProblem"]
 class AncillaryProblem(ShootingProblem):
     """Problem 2 on a fixed-structure QP."""
 
-    def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
+    def __init__(self, params: AUVParams, config: TubeMPCConfig, backend, path: Path | None = None) -> None:
+        # prediction model Φ_k (SPEC §7): the paper's error-input hold, or the thrust hold;
+        # the thrust hold with rk4_substeps > 1 needs the reference on a finer grid (the path)
+        self.thrust_hold = config.prediction_hold == "thrust"
+        self.substeps = int(config.rk4_substeps) if self.thrust_hold else 1
+        if self.substeps > 1 and path is None:
+            raise ValueError(
+                f"AncillaryProblem: rk4_substeps={config.rk4_substeps} with prediction_hold='thrust' "
+                "needs the path (the reference at the substep times); pass path="
+            )
+        self.path = path
+        self._fine_ref: tuple[float, Reference] | None = None
         self.params, self.cfg = params, config
         self.N = config.n2
         self.m_inv = 1.0 / params.mass_matrix_diag
@@ -58,8 +70,10 @@ class AncillaryProblem(ShootingProblem):
         self.gamma = self.staged(b.variables("gamma", N), "var")
         self.s_tube = self.staged(b.variables("s_tube", N + 1), "var")
         self.s_set = self.staged(b.variables("s_set", N + 1), "var")
-        self.s_term = b.variables("s_term", 6)
-        self.slacks = np.concatenate([self.s_tube, self.s_set, self.s_term])
+        # soft terminal equality X_N − Z̄_N = p − n with p, n ≥ 0 (s_f = p + n): an equality
+        # row, not a ±pair of inequalities sharing one slack (degenerate duals, slow ADMM)
+        self.s_term = b.variables("s_term", (2, 6))
+        self.slacks = np.concatenate([self.s_tube, self.s_set, self.s_term.ravel()])
         # cost
         self.h_Q, self.v_Q = quadratic_entries(b, self.X[:N], cfg.Q2)
         self.h_R, self.v_R = quadratic_entries(b, self.U, cfg.R2)
@@ -83,25 +97,27 @@ class AncillaryProblem(ShootingProblem):
         self.thrust = ThrustRows(b, "thrust", self.X, self.U)
         self.staged(self.thrust.rows, "row")
         mode = NormMode(cfg.norm_mode)
+        # Stages 1 … N: at k = 0, X_0 and S_0 are fixed by data and the rows would constrain
+        # only their own slack (whose 1e4 dual then stalls ADMM); its value is reported instead.
         self.tube = SoftNormConstraints(
             b,
             "tube",
-            self.X,
-            np.stack([self.S, self.s_tube], axis=1),
+            self.X[1:],
+            np.stack([self.S[1:], self.s_tube[1:]], axis=1),
             np.array([1.0, 1.0 / self.kappa]),
             cfg.Qbar,
             mode,
         )
         self.xset = SoftNormConstraints(
-            b, "set", self.X, self.s_set[:, None], np.array([1.0 / self.kappa]), cfg.Qbar, mode
+            b, "set", self.X[1:], self.s_set[1:, None], np.array([1.0 / self.kappa]), cfg.Qbar, mode
         )
         if mode is NormMode.LINEARIZED:
             for nc in (self.tube, self.xset):
                 self.staged(nc.cut_rows, "row")
                 self.staged(nc.box_rows, "row")
-        self.term_rows = b.rows("terminal", (2, 6))
-        self.h_term_x = b.a_entries(self.term_rows, self.X[N][None, :])
-        self.h_term_s = b.a_entries(self.term_rows, self.s_term[None, :])
+        self.term_rows = b.rows("terminal", 6)
+        self.h_term_x = b.a_entries(self.term_rows, self.X[N])
+        self.h_term_s = b.a_entries(self.term_rows[None, :], self.s_term)
         self.slack_rows = b.rows("slack>=0", self.slacks.size)
         self.h_slack = b.a_entries(self.slack_rows, self.slacks)
 
@@ -119,17 +135,16 @@ class AncillaryProblem(ShootingProblem):
         ws.l[self.sbound_rows], ws.u[self.sbound_rows] = 0.0, cfg.S_max
         ws.A_data[s(self.h_gbound).index] = 1.0
         ws.l[self.gbound_rows], ws.u[self.gbound_rows] = -np.inf, cfg.gamma_max
-        ws.A_data[s(self.h_term_x).index] = np.array([[1.0], [-1.0]])
-        ws.A_data[s(self.h_term_s).index] = -1.0 / self.kappa
-        ws.l[self.term_rows] = -np.inf
+        ws.A_data[s(self.h_term_x).index] = 1.0
+        ws.A_data[s(self.h_term_s).index] = np.array([[-1.0], [1.0]]) / self.kappa
         ws.A_data[s(self.h_slack).index] = 1.0
         ws.l[self.slack_rows], ws.u[self.slack_rows] = 0.0, np.inf
         self.dyn.write_constant(self.slots, ws.A_data)
         self.thrust.write_constant(self.slots, ws.A_data)
         self.tube.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
         self.xset.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
-        self._beta_tube = -self.mu
-        self._beta_set = np.full(N + 1, cfg.c)
+        self._beta_tube = -self.mu[1:]
+        self._beta_set = np.full(N, cfg.c)
 
     def setup(self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float) -> None:
         """Set up the back-end with data linearised along the nominal plan."""
@@ -160,22 +175,39 @@ class AncillaryProblem(ShootingProblem):
         w[self.gamma[N - 1]] = 0.0
         return w, y
 
+    def _predict(self, X: np.ndarray, U: np.ndarray, r_half: np.ndarray, sensitivities: bool = True):
+        """``Φ_k(X_k, U_k)`` of all stages (and ``Ad``, ``Bd``): the paper's error-input
+        hold, or with ``prediction_hold="thrust"`` the vehicle's thrust hold (SPEC §7)."""
+        cfg = self.cfg
+        if not self.thrust_hold:
+            return rk4_error_input(X, U, r_half, cfg.dt, sensitivities)
+        return rk4_thrust_hold(X, U, self._hold_reference(), cfg.dt, self.params, sensitivities, self.substeps)
+
+    def _hold_reference(self) -> Reference:
+        """The full reference at the RK4 stage times of the first N2 stages."""
+        N, m = self.N, self.substeps
+        if m == 1:
+            return slice_reference(self.ref.half, slice(0, 2 * N + 1))
+        t0 = self.ref.t0
+        if self._fine_ref is None or self._fine_ref[0] != t0:  # once per sampling instant
+            self._fine_ref = (t0, self.path.reference(half_step_times(t0, self.cfg.dt / m, N * m)))
+        return self._fine_ref[1]
+
     def _linearize(self, w: np.ndarray) -> None:
         ws, N, cfg = self.ws, self.N, self.cfg
         Xh, Uh = w[self.X], w[self.U]
         r_half, grid = self.ref.stages(N)
-        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, r_half, cfg.dt)
+        Xn, Ad, Bd = self._predict(Xh[:N], Uh, r_half)
         self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
         F0 = thrust_offset(Xh[:N], grid, self.params)
         J = thrust_offset_jacobian(Xh[:N], grid, self.params)
         self.thrust.write(
             self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max
         )
-        self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh, self.z_bar, self._beta_tube)
-        center_set = np.broadcast_to(self.z_bar[N], (N + 1, 6))
-        self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh, center_set, self._beta_set)
-        ws.u[self.term_rows[0]] = self.z_bar[N]
-        ws.u[self.term_rows[1]] = -self.z_bar[N]
+        self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], self.z_bar[1:], self._beta_tube)
+        center_set = np.broadcast_to(self.z_bar[N], (N, 6))
+        self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], center_set, self._beta_set)
+        ws.l[self.term_rows] = ws.u[self.term_rows] = self.z_bar[N]
         ws.q[self.X[:N]] = -cfg.dt * (self.z_bar[:N] @ (cfg.Q2 + cfg.Q2.T))
         self._write_initial()
 
@@ -196,7 +228,7 @@ class AncillaryProblem(ShootingProblem):
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]
         r_half, grid = self.ref.stages(N)
-        Xn = rk4_error_input(X[:N], U, r_half, cfg.dt, False)[0]
+        Xn = self._predict(X[:N], U, r_half, False)[0]
         c[self.dyn.rows] = X[1:] - Xn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
         c[self.thrust.rows] = thrust_offset(X[:N], grid, self.params) * self.m_inv + U
@@ -205,13 +237,13 @@ class AncillaryProblem(ShootingProblem):
         if self.tube.mode is NormMode.LINEARIZED:
             L = self.tube.L
             c[self.tube.cut_rows] = (
-                np.linalg.norm((X - self.z_bar) @ L.T, axis=1)
-                - w[self.S]
-                - w[self.s_tube] / self.kappa
+                np.linalg.norm((X[1:] - self.z_bar[1:]) @ L.T, axis=1)
+                - w[self.S[1:]]
+                - w[self.s_tube[1:]] / self.kappa
             )
             hi[self.tube.cut_rows] = self._beta_tube
             c[self.xset.cut_rows] = (
-                np.linalg.norm((X - self.z_bar[N]) @ L.T, axis=1) - w[self.s_set] / self.kappa
+                np.linalg.norm((X[1:] - self.z_bar[N]) @ L.T, axis=1) - w[self.s_set[1:]] / self.kappa
             )
             hi[self.xset.cut_rows] = self._beta_set
         return c, lo, hi

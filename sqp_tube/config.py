@@ -72,6 +72,10 @@ class TubeMPCConfig:
     prediction_hold: Literal["error_input", "thrust"] = "error_input"
     """What the prediction holds over an interval: the paper's error input V, or
     the thrust τ as the vehicle does (SPEC §7)."""
+    rk4_substeps: int = 1
+    """RK4 steps per stage of Problem 2's thrust-hold prediction (``prediction_hold="thrust"``);
+    1 = one step of δ (SPEC §7). With the plant's own 10 the one-step prediction matches
+    the undisturbed plant to ≈1e-8; one step to ≈1e-3 on the paper's scenario."""
     slack_l1: float = 1e4
     """Exact L1 penalty weight of soft-constraint slacks."""
     slack_l2: float = 1.0
@@ -82,6 +86,9 @@ class TubeMPCConfig:
     """1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies)."""
     sqp_tol: float = 1e-8
     """Step-size tolerance that ends a full SQP early."""
+    cold_start_iterations: int = 10
+    """SQP iterations on a cold start (the first step, and after a reset of the warm
+    start): RTI needs a good guess, and the first nominal plan is kept for good."""
     qp_eps_abs: float = 1e-5
     """Absolute QP tolerance."""
     qp_eps_rel: float = 1e-5
@@ -132,7 +139,15 @@ class TubeMPCConfig:
             )
         wb.setflags(write=False)
         object.__setattr__(self, "omega_bar", wb)
-        for name in ("n1", "n2", "sqp_iterations", "qp_max_iter", "history_size"):
+        for name in (
+            "n1",
+            "n2",
+            "rk4_substeps",
+            "sqp_iterations",
+            "cold_start_iterations",
+            "qp_max_iter",
+            "history_size",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")

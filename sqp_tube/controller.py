@@ -122,8 +122,6 @@ class TubeMPC:
             raise TypeError(f"params must be AUVParams, got {type(params).__name__}")
         if not isinstance(config, TubeMPCConfig):
             raise TypeError(f"config must be TubeMPCConfig, got {type(config).__name__}")
-        if config.prediction_hold != "error_input":
-            raise NotImplementedError("prediction_hold='thrust' is not available yet")
         self.path, self.params, self.config = path, params, config
         check_feedforward(path, params, config.alpha)
         b1, b2 = make_backends(backend, 2)
@@ -193,10 +191,11 @@ class TubeMPC:
         self._ref = ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
-        w1, y1 = self.p1.prepare(ref, self.nominal_state, self._cold1)
+        cold1 = self._cold1
+        w1, y1 = self.p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
         # ... and feedback (its initial state is the nominal state: known already)
-        self.p1.solve_from(w1, y1, linearized=True)
+        self.p1.solve_from(w1, y1, linearized=True, iterations=self._iterations(cold1))
         timing1 = self.p1.timing
         if timing1.usable:
             self._cold1 = False
@@ -271,7 +270,7 @@ class TubeMPC:
         w2, y2 = self._w2, self._y2
         p2.insert_measurement(w2, x_err, F0)
         t1 = time.perf_counter_ns()
-        p2.solve_from(w2, y2, linearized=True)
+        p2.solve_from(w2, y2, linearized=True, iterations=self._iterations(self._cold2))
         timing2 = p2.timing
         if timing2.usable:
             z2 = p2.z
@@ -346,6 +345,11 @@ class TubeMPC:
         )
         self._finish(rec)
         return tau_sat
+
+    def _iterations(self, cold: bool) -> int:
+        """SQP iterations for this solve: ``sqp_iterations``, or more on a cold start."""
+        cfg = self.config
+        return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
 
     def _finish(self, rec: StepRecord) -> None:
         self.last = rec

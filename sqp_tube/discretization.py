@@ -10,13 +10,22 @@ call per step.
 
 The reference enters the error dynamics only through ``r_m``; it is passed on
 the half-step grid ``t_0 + j h/2``, ``j = 0 … 2N`` (shape (2N+1,)).
+
+:func:`rk4_thrust_hold` is the vehicle's own hold (``prediction_hold="thrust"``,
+SPEC §7): the thrust ``τ_k = F0(X_k, t_k) + M U_k`` is held over the stage and the
+error acceleration is ``M⁻¹(τ_k − F0(X(t), t))``, so the whole reference (not
+only ``r_m``) is needed at the RK4 stage times.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["rk4_error_input", "half_step_times"]
+from sqp_tube.model import thrust_offset, thrust_offset_jacobian
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import _REF_FIELDS, Reference
+
+__all__ = ["rk4_error_input", "rk4_thrust_hold", "half_step_times"]
 
 
 def half_step_times(t0: float, h: float, n_stages: int) -> np.ndarray:
@@ -98,3 +107,117 @@ def rk4_error_input(
     d4 = _jac_times(Z4, r4, seed + h * d3) + B_part
     D = seed + (h / 6.0) * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
     return Z_next, D[:, :, :6], D[:, :, 6:]
+
+
+# ---------------------------------------------------------------- thrust held (SPEC §7)
+def _stage_reference(ref_half: Reference, start: int, step: int, n: int) -> Reference:
+    """Entries ``start, start + step, …`` (``n`` of them) of every reference field (views)."""
+    sl = slice(start, start + step * (n - 1) + 1, step)
+    return Reference(*(np.asarray(getattr(ref_half, f))[sl] for f in _REF_FIELDS))
+
+
+def _thrust_hold_jac_times(
+    X: np.ndarray, r_m: np.ndarray, mJ: np.ndarray, D: np.ndarray, E: np.ndarray
+) -> np.ndarray:
+    """``∂f/∂X @ D + ∂f/∂W @ E`` for ``∂f/∂X = A(X, r_m) − [0; M⁻¹ ∂F0/∂X]``, ``∂f/∂W = [0; I3]``.
+
+    ``D`` (N, 6, p) is ``∂X/∂[X_k, W]`` at the RK4 stage, ``E`` (3, p) the constant
+    ``∂W/∂[X_k, W] = [0 | I3]``; ``mJ = M⁻¹ ∂F0/∂X`` (N, 3, 6).
+    """
+    out = np.empty_like(D)
+    r_bar = (X[:, 5] + r_m)[:, None]
+    out[:, 0] = r_bar * D[:, 1] - D[:, 3] + X[:, 1, None] * D[:, 5]  # rows 0–2: A @ D
+    out[:, 1] = -r_bar * D[:, 0] - D[:, 4] - X[:, 0, None] * D[:, 5]
+    out[:, 2] = -D[:, 5]
+    np.subtract(E, mJ @ D, out=out[:, 3:])
+    return out
+
+
+_W_COLUMNS = np.hstack([np.zeros((3, 6)), np.eye(3)])  # ∂W/∂[X_k, W]
+_W_COLUMNS.setflags(write=False)
+
+
+def rk4_thrust_hold(
+    X: np.ndarray,
+    U: np.ndarray,
+    ref_half: Reference,
+    h: float,
+    params: AUVParams,
+    sensitivities: bool = True,
+    substeps: int = 1,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """RK4 per stage with the *thrust* held, as the vehicle does, and its exact sensitivities.
+
+    Over stage ``k`` the error dynamics are integrated with the error input
+    ``V(t) = M⁻¹(τ_k − F0(X(t), t))``, ``τ_k = F0(X_k, t_k) + M U_k`` (SPEC §7), i.e.
+    the right-hand side ``f(X, τ, t) = [kinematics(X, r_m(t)); M⁻¹(τ − F0(X, t))]``
+    with the reference at each RK4 stage time. Without disturbance this is the
+    undisturbed vehicle under zero-order-hold thrust, written in error coordinates.
+
+    Sensitivities (hand-derived, exact derivatives of the discrete map):
+    ``∂f/∂X = A(X, t) − [0; M⁻¹ ∂F0/∂X(X, t)]`` at every RK4 stage,
+    ``∂f/∂τ = [0; M⁻¹]``, and the chain through ``τ_k``:
+    ``Ad = ∂Φ/∂X_k|_τ + ∂Φ/∂τ · ∂F0/∂X(X_k, t_k)``, ``Bd = ∂Φ/∂τ · M``.
+    They are propagated in the scaled thrust ``W = M⁻¹ τ`` (so ``∂f/∂W = [0; I3]``,
+    ``Bd = ∂Φ/∂W``).
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, 6)
+        Error state at the start of each stage.
+    U : ndarray, shape (N, 3)
+        Error input at the start of each stage (it fixes the held thrust τ_k).
+    ref_half : Reference
+        The full reference (all fields) on the RK4 stage grid ``t0 + j h/(2 m)``,
+        ``j = 0 … 2 N m`` (fields of shape (2Nm+1,), ``m = substeps``); for ``m = 1``
+        this is :attr:`sqp_tube.steptime.HorizonReference.half`.
+    h : float
+        Stage length δ.
+    params : AUVParams
+        Vehicle parameters (``M`` and the damping of ``F0``).
+    sensitivities : bool
+        Also return ``Ad`` (N, 6, 6) and ``Bd`` (N, 6, 3); else ``None``.
+    substeps : int
+        RK4 steps ``m`` per stage (thrust held over all of them), ≥ 1.
+
+    Returns
+    -------
+    X_next, Ad, Bd
+    """
+    n, m = X.shape[0], int(substeps)
+    m_inv = 1.0 / params.mass_matrix_diag
+    hs = h / m
+    hh = 0.5 * hs
+    ref_k = _stage_reference(ref_half, 0, 2 * m, n)  # at the stage start t_k
+    W = thrust_offset(X, ref_k, params) * m_inv + U  # M⁻¹ τ_k
+    D = None
+    if sensitivities:
+        mJ_k = thrust_offset_jacobian(X, ref_k, params) * m_inv[:, None]
+        E = _W_COLUMNS
+        D = np.zeros((n, 6, 9))  # ∂X/∂[X_k, W]
+        D[:, np.arange(6), np.arange(6)] = 1.0
+    Y = X
+    for i in range(m):  # substeps (m is small; the N stages are batched)
+        start, mid, end = (_stage_reference(ref_half, 2 * i + c, 2 * m, n) for c in (0, 1, 2))
+        Ys, Ds, ks, dks = Y, D if sensitivities else None, [], []
+        for j, (ref, c) in enumerate(((start, hh), (mid, hh), (mid, hs), (end, None))):
+            F0 = thrust_offset(Ys, ref, params)
+            ks.append(_kinematics(Ys, W - F0 * m_inv, ref.r_m))
+            if sensitivities:
+                if i == 0 and j == 0:  # at (X_k, t_k): the Jacobian of τ_k
+                    mJ = mJ_k
+                else:
+                    mJ = thrust_offset_jacobian(Ys, ref, params) * m_inv[:, None]
+                dks.append(_thrust_hold_jac_times(Ys, ref.r_m, mJ, Ds, E))
+            if c is not None:  # the next RK4 stage's state (and sensitivity)
+                Ys = Y + c * ks[-1]
+                if sensitivities:
+                    Ds = D + c * dks[-1]
+        Y = Y + (hs / 6.0) * (ks[0] + 2.0 * ks[1] + 2.0 * ks[2] + ks[3])
+        if sensitivities:
+            D = D + (hs / 6.0) * (dks[0] + 2.0 * dks[1] + 2.0 * dks[2] + dks[3])
+    if not sensitivities:
+        return Y, None, None
+    Bd = D[:, :, 6:]
+    Ad = D[:, :, :6] + Bd @ mJ_k
+    return Y, Ad, Bd.copy()

@@ -73,8 +73,10 @@ class NominalProblem(ShootingProblem):
         mode = NormMode(cfg.norm_mode)
         eye = np.eye(6)
         one = np.array([1.0 / self.kappa])
+        # k = 0 is left out: Z_0 is fixed by data, so ‖Z_0‖ ≤ ς + s_0 constrains nothing but
+        # its own slack (its violation is reported from the data instead). Stages 1 … N.
         self.state_set = SoftNormConstraints(
-            b, "state", self.Z, self.s_state[:, None], one, eye, mode
+            b, "state", self.Z[1:], self.s_state[1:, None], one, eye, mode
         )
         self.terminal = SoftNormConstraints(
             b, "terminal", self.Z[N:], self.s_term[:, None], one, eye, mode
@@ -99,7 +101,7 @@ class NominalProblem(ShootingProblem):
         self.thrust.write_constant(self.slots, ws.A_data)
         self.state_set.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
         self.terminal.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
-        self._beta_state = np.full(N + 1, cfg.varsigma)
+        self._beta_state = np.full(N, cfg.varsigma)
         self._beta_term = np.array([cfg.sigma])
         self._zero_center = np.zeros((N + 1, 6))
         # A neutral linearisation so that the back-end can be set up at construction.
@@ -157,7 +159,7 @@ class NominalProblem(ShootingProblem):
             self.slots, ws.A_data, ws.l, ws.u, Zh[:N], F0, J, self.m_inv, self.f_min, self.f_max
         )
         self.state_set.write(
-            self.slots, ws.A_data, ws.u, ws.g, Zh, self._zero_center, self._beta_state
+            self.slots, ws.A_data, ws.u, ws.g, Zh[1:], self._zero_center[1:], self._beta_state
         )
         self.terminal.write(
             self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term
@@ -184,7 +186,7 @@ class NominalProblem(ShootingProblem):
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.state_set.mode is NormMode.LINEARIZED:
             for nc, x, s, beta in (
-                (self.state_set, Z, w[self.s_state] / self.kappa, self._beta_state),
+                (self.state_set, Z[1:], w[self.s_state[1:]] / self.kappa, self._beta_state),
                 (self.terminal, Z[N:], w[self.s_term] / self.kappa, self._beta_term),
             ):
                 c[nc.cut_rows] = np.linalg.norm(x, axis=1) - s

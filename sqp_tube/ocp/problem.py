@@ -141,18 +141,27 @@ class ShootingProblem:
 
     # -- solve ------------------------------------------------------------------------
     def solve_from(
-        self, w: np.ndarray, y: np.ndarray | None, *, linearized: bool = False
+        self,
+        w: np.ndarray,
+        y: np.ndarray | None,
+        *,
+        linearized: bool = False,
+        iterations: int | None = None,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
+        ``iterations`` overrides ``sqp_iterations`` for this call (the controller
+        iterates to convergence on a cold start, where the guess is poor).
         Returns the QP outcome; on success ``self.z`` / ``self.y`` hold the new
         iterate (full step for RTI; line-searched steps for full SQP).
         """
+        n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
         t_qp_wall = 0.0
         t_qp_solver = 0.0
         iters = 0
         info = None
-        for it in range(max(1, self.sqp_iterations)):
+        self.timing.sqp_iterations = 1
+        for it in range(n_iter):
             if it > 0 or not linearized:
                 self._linearize(w)
                 self.ws.push()
@@ -164,7 +173,7 @@ class ShootingProblem:
             if not info.usable:
                 break
             dw = info.z - w
-            if self.sqp_iterations <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
+            if n_iter <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
                 w, y = info.z, info.y
                 self.timing.sqp_iterations = it + 1
                 break
