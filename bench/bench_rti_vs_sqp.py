@@ -22,11 +22,14 @@ def main() -> None:
     ap.add_argument("--scenario", default="paper-w1", choices=scenarios.names())
     ap.add_argument("--iterations", type=int, default=15)
     ap.add_argument("--backend", default="clarabel")
+    ap.add_argument("--norm-mode", default="linearized", choices=("linearized", "soc"))
     args = ap.parse_args()
     sc = scenarios.get(args.scenario)
     rows = []
     for iters in (1, args.iterations):
-        cfg = sc.controller_config().replace(sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None)
+        cfg = sc.controller_config().replace(
+            sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None, norm_mode=args.norm_mode
+        )
         res = simulate(TubeMPC(sc.path, config=cfg, backend=args.backend), sc)
         m = res.metrics()
         step = np.median(res.columns["total_s"][1:]) * 1e3

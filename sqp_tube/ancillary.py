@@ -222,8 +222,22 @@ class AncillaryProblem(ShootingProblem):
             blocks += [self.tube.cut_rows, self.xset.cut_rows]
         return blocks
 
+    def _cone_violation(self, w: np.ndarray) -> float:
+        if self.tube.mode is not NormMode.SOC:
+            return 0.0
+        X, N = w[self.X], self.N
+        v_tube = self.tube.violation(
+            X[1:], np.stack([w[self.S[1:]], w[self.s_tube[1:]]], axis=1),  # raw variables
+            self.z_bar[1:], self._beta_tube,
+        )
+        v_set = self.xset.violation(
+            X[1:], w[self.s_set[1:]][:, None],
+            np.broadcast_to(self.z_bar[N], (N, 6)), self._beta_set,
+        )
+        return float(np.sum(np.maximum(v_tube, 0.0)) + np.sum(np.maximum(v_set, 0.0)))
+
     def _nlp_rows(self, w: np.ndarray):
-        ws, N, cfg = self.ws, self.N, self.cfg
+        ws, N = self.ws, self.N
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]

@@ -34,7 +34,7 @@ from sqp_tube.model import check_state, error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.params import AUVParams
-from sqp_tube.paths import Path
+from sqp_tube.paths import _REF_FIELDS, Path
 from sqp_tube.records import History, StepRecord
 from sqp_tube.steptime import HorizonReference
 
@@ -171,24 +171,55 @@ class TubeMPC:
             raise ValueError(f"t must increase from step to step: got t={t} after t={self._t_last}")
         return t
 
+    @staticmethod
+    def _check_measurement(x) -> np.ndarray:
+        # real numbers only: numpy would silently drop an imaginary part, parse strings, take bools
+        kind = np.asarray(x).dtype.kind
+        if kind in "bcSUV":
+            raise ValueError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
+        x = check_state(x, "x")
+        if x.shape != (6,):
+            raise ValueError(f"x must have shape (6,), got {x.shape}")
+        return x
+
+    def _horizon_reference(self, t: float) -> HorizonReference:
+        """The reference over the horizon from ``t``, checked finite (a bad path must not
+        reach the QP data)."""
+        cfg = self.config
+        try:
+            ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
+        except ValueError as exc:
+            raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
+        for name in _REF_FIELDS:
+            if not np.all(np.isfinite(getattr(ref.half, name))):
+                raise ValueError(
+                    f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {name} is not finite"
+                )
+        return ref
+
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
         """Preparation phase for the sampling instant ``t`` (default: last t + δ).
 
         Solves Problem 1 and prepares Problem 2. Before the first measurement
         there is no nominal state yet; the first :meth:`feedback` then prepares
-        itself.
+        itself. With ``on_bad_measurement="hold"`` a bad ``t`` or path does not raise
+        here: :meth:`feedback` then holds the thrust and flags the step.
         """
-        t = self.expected_time if t is None else self._check_time(t)
-        if t is None or self.nominal_state is None:
-            self._prepared_t = None
-            return
-        self._prepare(t, self._rec)
+        self._prepared_t = None
+        try:
+            t = self.expected_time if t is None else self._check_time(t)
+            if t is None or self.nominal_state is None:
+                return
+            self._prepare(t, self._rec)
+        except ValueError:
+            if self.config.on_bad_measurement != "hold":
+                raise
 
     def _prepare(self, t: float, rec: StepRecord) -> None:
         t_start = time.perf_counter_ns()
         cfg = self.config
-        self._ref = ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
+        self._ref = ref = self._horizon_reference(t)
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
@@ -200,9 +231,9 @@ class TubeMPC:
         if timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False
-        else:  # keep the shifted plan, reset the warm start
-            self.p1.z, self.p1.y = w1, None
-            self._cold1 = False
+        else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its
+            # own otherwise); a failed cold start stays cold, to be retried next step
+            self.p1.z, self.p1.y = w1, np.zeros(self.p1.m)
             rec.p1_fallback = True
         z_bar, v_bar = self.p1.unpack(self.p1.z)
         t3 = time.perf_counter_ns()
@@ -229,9 +260,7 @@ class TubeMPC:
         rec = self._rec
         try:
             t = self._check_time(t)
-            x = check_state(x, "x")
-            if x.shape != (6,):
-                raise ValueError(f"x must have shape (6,), got {x.shape}")
+            x = self._check_measurement(x)
             prepared_here = False
             if (
                 self.nominal_state is None
@@ -242,6 +271,8 @@ class TubeMPC:
                 self._prepare(t, rec)
                 prepared_here = True
         except ValueError as exc:
+            if self._t_last is None:  # no step completed yet: the run starts at the first good one
+                self.nominal_state = None
             if self.config.on_bad_measurement == "hold":
                 return self._hold(t, str(exc), t_start)
             raise
@@ -254,7 +285,7 @@ class TubeMPC:
     # -- internals ---------------------------------------------------------------------
     def _start_if_needed(self, t: float, x: np.ndarray) -> None:
         if self.nominal_state is None:
-            ref0 = self.path.reference(t)
+            ref0 = self._horizon_reference(t).grid.at(0)
             self.nominal_state = error_state(x, ref0)  # Z_nom(0) = X̃_e(0)
             self.tube_size = self.config.initial_tube()
 
@@ -287,7 +318,7 @@ class TubeMPC:
                 z_bar0, v_bar0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
-            p2.z, p2.y = w2, None
+            p2.z, p2.y = w2, np.zeros(p2.m)  # zero duals: OSQP keeps its own on y=None
             rec.p2_fallback = True
         tau = F0 + self._mass * u0
         tau_sat = np.clip(tau, self._tau_min, self._tau_max)
@@ -358,9 +389,8 @@ class TubeMPC:
 
     def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
         rec = self._rec
-        rec.t = (
-            float(t) if isinstance(t, (int, float)) and math.isfinite(float(t)) else float("nan")
-        )
+        real = isinstance(t, (int, float, np.integer, np.floating)) and not isinstance(t, bool)
+        rec.t = float(t) if real and math.isfinite(float(t)) else float("nan")
         rec.tau = self._tau_safe.copy()
         rec.bad_measurement = True
         rec.fallback = True

@@ -172,6 +172,17 @@ class NominalProblem(ShootingProblem):
             blocks += [self.state_set.cut_rows, self.terminal.cut_rows]
         return blocks
 
+    def _cone_violation(self, w: np.ndarray) -> float:
+        if self.state_set.mode is not NormMode.SOC:
+            return 0.0
+        Z, N = w[self.Z], self.N
+        # violation() takes the raw (scaled) slack variables: its coefficients carry 1/κ
+        v_state = self.state_set.violation(
+            Z[1:], w[self.s_state[1:]][:, None], self._zero_center[1:], self._beta_state
+        )
+        v_term = self.terminal.violation(Z[N:], w[self.s_term][:, None], self._zero_center[:1], self._beta_term)
+        return float(np.sum(np.maximum(v_state, 0.0)) + np.sum(np.maximum(v_term, 0.0)))
+
     def _nlp_rows(self, w: np.ndarray):
         ws, N, cfg = self.ws, self.N, self.cfg
         c = self.matvec_A(w)

@@ -136,8 +136,15 @@ class ShootingProblem:
         return g + self.ws.q
 
     def constraint_violation(self, w: np.ndarray) -> float:
+        """L1 violation of the NLP's constraints at ``w``: the rows, plus the norm
+        constraints held as exact cones (they have no rows)."""
         c, lo, hi = self._nlp_rows(w)
-        return float(np.sum(np.maximum(c - hi, 0.0)) + np.sum(np.maximum(lo - c, 0.0)))
+        rows = float(np.sum(np.maximum(c - hi, 0.0)) + np.sum(np.maximum(lo - c, 0.0)))
+        return rows + self._cone_violation(w)
+
+    def _cone_violation(self, w: np.ndarray) -> float:
+        """L1 violation of the SOC-held norm constraints (0 without cones)."""
+        return 0.0
 
     # -- solve ------------------------------------------------------------------------
     def solve_from(
@@ -177,7 +184,7 @@ class ShootingProblem:
                 w, y = info.z, info.y
                 self.timing.sqp_iterations = it + 1
                 break
-            step = self._line_search(w, dw, info.y)
+            step = self._line_search(w, dw, info.y, info.y_cone)
             y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
             w = w + step * dw
             y = y_new
@@ -194,8 +201,12 @@ class ShootingProblem:
         self.timing.error = info.error if info is not None else ""
         return info
 
-    def _line_search(self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None) -> float:
+    def _line_search(
+        self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None, y_cone: np.ndarray | None = None
+    ) -> float:
         """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3)."""
+        if y_cone is not None and y_cone.size:
+            self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_cone))))
         if y_qp is not None and self.nonlinear_rows.size:
             # only rows that iterates can violate count (linear rows hold along the step)
             self._merit_nu = max(
