@@ -45,7 +45,7 @@ class AncillaryProblem(ShootingProblem):
         if self.substeps > 1 and path is None:
             raise ValueError(
                 f"AncillaryProblem: rk4_substeps={config.rk4_substeps} with prediction_hold='thrust' "
-                "needs the path (the reference at the substep times); pass path="
+                "evaluates the reference at the substep times and needs the path: AncillaryProblem(..., path=path)"
             )
         self.path = path
         self._fine_ref: tuple[float, Reference] | None = None

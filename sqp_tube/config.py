@@ -75,7 +75,8 @@ class TubeMPCConfig:
     rk4_substeps: int = 1
     """RK4 steps per stage of Problem 2's thrust-hold prediction (``prediction_hold="thrust"``);
     1 = one step of δ (SPEC §7). With the plant's own 10 the one-step prediction matches
-    the undisturbed plant to ≈1e-8; one step to ≈1e-3 on the paper's scenario."""
+    the undisturbed plant to ≈1e-8; one step to ≈1e-3 on the paper's scenario. Values > 1
+    evaluate the path at the substep times (``AncillaryProblem(..., path=...)``)."""
     slack_l1: float = 1e4
     """Exact L1 penalty weight of soft-constraint slacks."""
     slack_l2: float = 1.0

@@ -129,7 +129,7 @@ class TubeMPC:
         if config.norm_mode == NormMode.SOC.value:
             self.backend_name += "+soc"
         self.p1 = NominalProblem(params, config, b1)
-        self.p2 = AncillaryProblem(params, config, b2)
+        self.p2 = AncillaryProblem(params, config, b2, path=path)
         self._mass = params.mass_matrix_diag
         self._tau_min, self._tau_max = params.tau_min, params.tau_max
         self._chol_qbar = np.linalg.cholesky(config.Qbar).T
@@ -231,9 +231,10 @@ class TubeMPC:
         if timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False
-        else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its
-            # own otherwise); a failed cold start stays cold, to be retried next step
+        else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
+            # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
             self.p1.z, self.p1.y = w1, np.zeros(self.p1.m)
+            self._cold1 = False
             rec.p1_fallback = True
         z_bar, v_bar = self.p1.unpack(self.p1.z)
         t3 = time.perf_counter_ns()
@@ -319,6 +320,7 @@ class TubeMPC:
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
             p2.z, p2.y = w2, np.zeros(p2.m)  # zero duals: OSQP keeps its own on y=None
+            self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
         tau = F0 + self._mass * u0
         tau_sat = np.clip(tau, self._tau_min, self._tau_max)
