@@ -1,20 +1,24 @@
-"""Command line: ``sqp-tube simulate | reproduce | bench`` (also ``python -m sqp_tube``).
+"""Command line: ``sqp-tube simulate | reproduce | bench | campaign`` (also ``python -m sqp_tube``).
 
 ``sqp-tube simulate --scenario paper-w1 [--backend clarabel] --out DIR [--plot]``
     one closed-loop run: ``DIR/result.npz``, ``DIR/metrics.json`` (and with
     ``--plot`` the figures and ``DIR/report.md``);
-``sqp-tube reproduce --out DIR [--backend clarabel] [--quick]``
-    the paper's two scenarios (§V, Figs. 3–10) with the tube MPC: every figure
-    and ``DIR/report.md``;
+``sqp-tube reproduce --out DIR [--backend clarabel] [--quick] [--controllers tube,mpc1,mpc2,mpc3,lmpc]``
+    the paper's two scenarios (§V, Figs. 3–10) with the tube MPC (default) or
+    several controllers: every figure and ``DIR/report.md``; with several, also
+    the comparison figures and table (:func:`sqp_tube.report.comparison_section`);
 ``sqp-tube bench …``
-    benchmarks, provided by :mod:`sqp_tube.bench_cli` when it is installed.
+    benchmarks, provided by :mod:`sqp_tube.bench_cli` when it is installed;
+``sqp-tube campaign --runs N --workers W [--dask ADDRESS|local] --out DIR``
+    a resumable Monte Carlo campaign (:mod:`sqp_tube.campaign.command`).
 
 Controllers are created through :data:`CONTROLLERS`, a registry of factories
 ``factory(path, params, config, backend) -> controller`` (``config`` is the
 scenario's :class:`~sqp_tube.config.TubeMPCConfig` with the command-line
 options applied); a comparison controller becomes available to ``--controller``
-by :func:`register_controller`. Bad names of scenarios, back-ends or controllers
-print the valid ones and exit with code 2.
+by :func:`register_controller`. The paper's comparison controllers ``mpc1``,
+``mpc2``, ``mpc3`` and ``lmpc`` (:mod:`sqp_tube.baselines`, SPEC §12) are registered.
+Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2.
 """
 
 from __future__ import annotations
@@ -51,6 +55,25 @@ def _tube_factory(path: Path, params: AUVParams, config: TubeMPCConfig, backend:
 
 #: Registry of controllers selectable with ``--controller`` / ``--controllers``.
 CONTROLLERS: dict[str, ControllerFactory] = {"tube": _tube_factory}
+
+
+def _baseline_factory(name: str) -> ControllerFactory:
+    """A factory of the comparison controller ``name`` (SPEC §12), imported when first used."""
+
+    def factory(path: Path, params: AUVParams, config: TubeMPCConfig, backend: str):
+        from sqp_tube.baselines.factories import FACTORIES
+
+        return FACTORIES[name](path, params, config, backend)
+
+    factory.__name__ = f"{name}_factory"
+    factory.__doc__ = f"Build the comparison controller {name!r} (sqp_tube.baselines.factories)."
+    return factory
+
+
+#: The comparison controllers of the paper's §V-B (SPEC §12), in the paper's order.
+BASELINE_CONTROLLERS = ("mpc1", "mpc2", "mpc3", "lmpc")
+for _name in BASELINE_CONTROLLERS:
+    CONTROLLERS[_name] = _baseline_factory(_name)
 
 
 def register_controller(name: str, factory: ControllerFactory) -> None:
@@ -172,6 +195,17 @@ def _figures(results: list[SimResult], out: FilePath, params: AUVParams) -> list
     return figs
 
 
+def _comparison_figures(results: list[SimResult], out: FilePath) -> list[FilePath]:
+    """Figures comparing the controllers on one scenario: tracking errors with a zoom on
+    the arrival stage (like Figs. 3/7; the thrust of all runs is Figs. 6/10 of :func:`_figures`)."""
+    from sqp_tube import plotting
+
+    name = results[0].scenario
+    nums = PAPER_FIGURES.get(name)
+    prefix = f"fig{nums[0]:02d}_" if nums else ""
+    return [plotting.plot_tracking_errors_comparison(results, out / f"{prefix}{name}_tracking_errors_comparison.png")]
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``simulate``: one run, saved; figures and a report with ``--plot``."""
     sc = _scenario(args.scenario, args.duration)
@@ -217,6 +251,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             runs.append(r)
         results += runs
         figures += _figures(runs, figdir, AUVParams())
+        if len(runs) > 1:
+            figures += _comparison_figures(runs, figdir)
     notes = [
         "## Notes\n\n"
         + ("Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n" if args.quick else "")
@@ -226,6 +262,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
         "(`result.npz`, `metrics.json`)."
     ]
+    if len(controllers) > 1:
+        from sqp_tube.report import comparison_section
+
+        notes.insert(0, comparison_section(results))
     report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
     print(f"report: {report}")
     return 0
@@ -281,7 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
-    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench}")
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
     p.add_argument(
@@ -303,13 +343,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s")
     p.add_argument(
         "--controllers",
+        "--controller",
+        dest="controllers",
         default="tube",
-        help="comma-separated controllers to compare (default: tube)",
+        help="comma-separated controllers to compare, e.g. tube,mpc1,mpc2,mpc3,lmpc (default: tube); "
+        "with several, comparison figures and a comparison table are added",
     )
     _add_common(p)
     p.set_defaults(func=cmd_reproduce)
 
     _add_bench(sub)
+
+    from sqp_tube.campaign.command import add_campaign_parser
+
+    add_campaign_parser(sub)
     return parser
 
 

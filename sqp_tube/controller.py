@@ -218,7 +218,6 @@ class TubeMPC:
 
     def _prepare(self, t: float, rec: StepRecord) -> None:
         t_start = time.perf_counter_ns()
-        cfg = self.config
         self._ref = ref = self._horizon_reference(t)
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()

@@ -4,7 +4,9 @@
 * :func:`plot_tube` — the real error state inside the tube around the nominal (Figs. 4, 8);
 * :func:`plot_terminal_approach` — the nominal's approach to the terminal set (Figs. 5, 9);
 * :func:`plot_thrust` — F_u, F_v, F_r with the actuator limits (Figs. 6, 10);
-* :func:`plot_latency` — histogram and distribution of the step time.
+* :func:`plot_latency` — histogram and distribution of the step time;
+* :func:`plot_tracking_errors_comparison` — Figs. 3/7 for several controllers, with a
+  zoom on the arrival stage (t ≥ 2 s) where their differences are visible.
 
 Matplotlib is optional (``pip install sqp_tube[plot]``) and imported only when a
 figure is drawn. Figures are built with the object-oriented API on the Agg
@@ -31,6 +33,7 @@ __all__ = [
     "plot_terminal_approach",
     "plot_thrust",
     "plot_latency",
+    "plot_tracking_errors_comparison",
 ]
 
 #: Resolution of the PNG files.
@@ -354,4 +357,41 @@ def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -
         f"Step latency — {result.scenario}, {result.label} "
         f"({total.size} steps, first {skip_first} excluded: cold start)"
     )
+    return _save(fig, path)
+
+
+# ------------------------------------------------------- controller comparison (Figs. 3, 7)
+def plot_tracking_errors_comparison(
+    results: SimResult | Sequence[SimResult], path: str | FilePath, after: float = APPROACH_END
+) -> FilePath:
+    """Tracking errors ``x_e``, ``y_e``, ``ψ_e`` of several controllers on one time axis
+    (paper Figs. 3 and 7): the whole run on the left, the arrival stage ``t ≥ after``
+    on the right with its own scale (after the approach the errors of all
+    controllers are small against the initial 0.8 m and would overlap)."""
+    items = _as_list(results)
+    fig = _figure((11.0, 7.0))
+    axes = fig.subplots(3, 2, sharex="col", width_ratios=(1.0, 1.6))
+    t_end = max(r.duration for r in items)
+    for r, label in zip(items, _labels(items), strict=True):
+        t = r.all_times
+        late = t >= after - 1e-9
+        for i in range(3):
+            axes[i, 0].plot(t, r.error_states[:, i], lw=1.3, label=label)
+            axes[i, 1].plot(t[late], r.error_states[late, i], lw=1.2, label=label)
+    for i in range(3):
+        for j in range(2):
+            ax = axes[i, j]
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.grid(True, alpha=0.4)
+        _mark_approach(axes[i, 0], t_end)
+        axes[i, 0].set_ylabel(_ERROR_LABELS[i])
+    axes[0, 0].set_title("whole run", fontsize=10)
+    axes[0, 1].set_title(f"arrival stage, $t \\geq$ {after:g} s", fontsize=10)
+    axes[-1, 0].set_xlabel("time $t$ (s)")
+    axes[-1, 1].set_xlabel("time $t$ (s)")
+    axes[-1, 0].set_xlim(0.0, t_end)
+    if t_end > after:
+        axes[-1, 1].set_xlim(after, t_end)
+    _figure_legend(fig, axes[0, 0])
+    fig.suptitle(f"Tracking errors of the controllers — {_scenario_title(items)}")
     return _save(fig, path)

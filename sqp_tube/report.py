@@ -17,7 +17,16 @@ from sqp_tube import provenance
 from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
 from sqp_tube.simulation import SimResult
 
-__all__ = ["METRIC_ROWS", "metrics_table", "latency_table", "write_report"]
+__all__ = [
+    "METRIC_ROWS",
+    "metrics_table",
+    "latency_table",
+    "write_report",
+    "COMPARISON_COLUMNS",
+    "comparison_table",
+    "comparison_note",
+    "comparison_section",
+]
 
 
 def _num(v: Any, digits: int = 4) -> str:
@@ -203,3 +212,124 @@ def write_report(
     path = out / "report.md"
     path.write_text("\n\n".join(parts) + "\n", encoding="utf-8")
     return path
+
+
+# ------------------------------------------------------------------ controller comparison
+#: Columns of :func:`comparison_table`: (header, metric key or (latency key, percentile)).
+COMPARISON_COLUMNS: tuple[tuple[str, Any], ...] = (
+    ("RMS x_e (m)", "rms_x_e_after_2s"),
+    ("RMS y_e (m)", "rms_y_e_after_2s"),
+    ("RMS ψ_e (rad)", "rms_psi_e_after_2s"),
+    ("max \\|x_e\\| (m)", "max_abs_x_e_after_2s"),
+    ("max \\|y_e\\| (m)", "max_abs_y_e_after_2s"),
+    ("max \\|ψ_e\\| (rad)", "max_abs_psi_e_after_2s"),
+    ("max \\|F_u\\| (N)", "max_abs_F_u"),
+    ("max \\|F_v\\| (N)", "max_abs_F_v"),
+    ("max \\|F_r\\| (N m)", "max_abs_F_r"),
+    ("step median (ms)", ("latency_total_ms", "median")),
+    ("step p99 (ms)", ("latency_total_ms", "p99")),
+    ("fallbacks", "fallbacks"),
+)
+
+#: The error measures the closing note compares (metric key, label, unit).
+_COMPARED = (
+    ("rms_x_e_after_2s", "RMS x_e", "m"),
+    ("rms_y_e_after_2s", "RMS y_e", "m"),
+    ("rms_psi_e_after_2s", "RMS ψ_e", "rad"),
+    ("max_abs_x_e_after_2s", "max |x_e|", "m"),
+    ("max_abs_y_e_after_2s", "max |y_e|", "m"),
+    ("max_abs_psi_e_after_2s", "max |ψ_e|", "rad"),
+)
+
+
+def _metric(m: dict, key: Any) -> Any:
+    if isinstance(key, tuple):
+        return (m.get(key[0]) or {}).get(key[1])
+    return m.get(key)
+
+
+def comparison_table(results: Sequence[SimResult], metrics: Sequence[dict] | None = None) -> str:
+    """One row per run (controller, back-end) of one scenario: tracking errors after the
+    approach stage (t ≥ 2 s), peak thrust, step latency (median, p99; first step
+    excluded) and fallbacks — the table of the paper's comparison (Figs. 3, 6, 7, 10)."""
+    ms = [r.metrics() for r in results] if metrics is None else list(metrics)
+    rows = [
+        [f"{r.controller} ({r.backend})", *(_num(_metric(m, key), 3) for _, key in COMPARISON_COLUMNS)]
+        for r, m in zip(results, ms, strict=True)
+    ]
+    return _table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)
+
+
+def _relation(ref: float, other: float, reference: str) -> str:
+    """``"tube 62 % below"``, ``"tube 8 % larger"``, ``"tube 19.4× larger"`` or ``"equal"`` (within 0.5 %)."""
+    if other <= 0.0 or ref <= 0.0 or abs(ref - other) <= 5e-3 * max(ref, other):
+        return "equal"
+    if ref < other:
+        return f"{reference} {100.0 * (1.0 - ref / other):.0f} % below"
+    if ref < 2.0 * other:
+        return f"{reference} {100.0 * (ref / other - 1.0):.0f} % larger"
+    return f"{reference} {ref / other:.1f}× larger"
+
+
+def comparison_note(
+    results: Sequence[SimResult],
+    reference: str = "tube",
+    paper_rivals: Sequence[str] = ("mpc1", "mpc2", "mpc3"),
+    metrics: Sequence[dict] | None = None,
+) -> str:
+    """A plain statement, per error measure, of whether ``reference`` (the tube MPC)
+    has the smallest error among the runs of one scenario and back-end — as the
+    paper claims against MPC1–MPC3 — and by how much against each of the others.
+
+    Returns an empty string if ``reference`` or any other controller is missing.
+    """
+    ms = [r.metrics() for r in results] if metrics is None else list(metrics)
+    by_name = {r.controller: m for r, m in zip(results, ms, strict=True)}
+    ref = by_name.get(reference)
+    if ref is None or len(by_name) < 2:
+        return ""
+    rivals = [c for c in paper_rivals if c in by_name]
+    others = [c for c in by_name if c != reference]
+    lines, held, counted = [], 0, 0
+    for key, label, unit in _COMPARED:
+        v_ref = ref.get(key)
+        vals = {c: by_name[c].get(key) for c in others if by_name[c].get(key) is not None}
+        if v_ref is None or not vals:
+            continue
+        parts = [f"{c} {v:.3g} ({_relation(v_ref, v, reference)})" for c, v in vals.items()]
+        everyone = {reference: v_ref, **vals}
+        best = min(everyone, key=everyone.get)
+        paper = [vals[c] for c in rivals if c in vals]
+        if paper:
+            counted += 1
+            held += int(v_ref <= min(paper))
+        lines.append(f"- {label} ({unit}): {reference} {v_ref:.3g}; " + ", ".join(parts) + f". Smallest: {best}.")
+    head = ""
+    if counted:
+        head = (
+            f"The paper's claim — the tube MPC tracks with smaller errors than {', '.join(rivals)} — "
+            f"holds here on {held} of {counted} error measures (t ≥ 2 s, after the approach stage)."
+        )
+    return "\n".join([head, "", *lines]).strip()
+
+
+def comparison_section(results: Sequence[SimResult], reference: str = "tube") -> str:
+    """A Markdown section comparing the controllers, per scenario and back-end: the
+    :func:`comparison_table` and the :func:`comparison_note`."""
+    results = list(results)
+    parts = ["## Controller comparison"]
+    keys = list(dict.fromkeys((r.scenario, r.backend) for r in results))
+    for scen, backend in keys:
+        runs = [r for r in results if r.scenario == scen and r.backend == backend]
+        ms = [r.metrics() for r in runs]
+        parts.append(
+            f"### `{scen}`, back-end `{backend}`\n\nErrors and peaks after the approach stage "
+            "(t ≥ 2 s); thrust peaks over the whole run; latency of the whole step, first step excluded. "
+            "Each controller keeps its own weights: the error-model ones (tube, mpc1, mpc2) Q = I6, "
+            "R = 0.1 I3 (SPEC §8–9); the LMPC family (lmpc, mpc3) Q = diag(1e5, 1e5, 1e3, 1e2, 1e2, 1e2) "
+            "on inertial position, heading and body velocity (SPEC §12).\n\n" + comparison_table(runs, ms)
+        )
+        note = comparison_note(runs, reference, metrics=ms)
+        if note:
+            parts.append(note)
+    return "\n\n".join(parts)

@@ -1,0 +1,45 @@
+"""The comparison controllers of the paper's §V-B (SPEC §12), on the shared OCP layer.
+
+Each is an RTI-SQP on :mod:`sqp_tube.ocp` with hand-derived Jacobians, has a
+config dataclass with SPEC §12's defaults, and the interface of
+:class:`sqp_tube.TubeMPC` (``step(t, x) -> τ``, ``reset()``, ``last``,
+``history``, ``config``, ``params``, ``path``, ``name``, ``backend_name``):
+
+============================  ======  ====================================================
+class                         name    controller
+============================  ======  ====================================================
+:class:`ErrorModelMPC`        mpc1    Problem 1 re-solved from the measured error state, α = 1
+:class:`AncillaryTubeNMPC`    mpc2    nominal Problem 1 + ancillary tracking NMPC (Mayne)
+:class:`LyapunovMPC`          lmpc    vehicle-model MPC with a backstepping contraction constraint
+:class:`LyapunovMPCESO`       mpc3    LMPC + linear extended state observer
+============================  ======  ====================================================
+
+:data:`FACTORIES` builds them from a scenario's :class:`~sqp_tube.config.TubeMPCConfig`
+(the signature of :data:`sqp_tube.cli.CONTROLLERS`).
+"""
+
+from sqp_tube.baselines.config import (
+    AncillaryTubeNMPCConfig,
+    ErrorModelMPCConfig,
+    LyapunovMPCConfig,
+    LyapunovMPCESOConfig,
+    SolverSettings,
+)
+from sqp_tube.baselines.factories import FACTORIES
+from sqp_tube.baselines.lmpc import LyapunovMPC
+from sqp_tube.baselines.mpc1 import ErrorModelMPC
+from sqp_tube.baselines.mpc2 import AncillaryTubeNMPC
+from sqp_tube.baselines.mpc3 import LyapunovMPCESO
+
+__all__ = [
+    "AncillaryTubeNMPC",
+    "AncillaryTubeNMPCConfig",
+    "ErrorModelMPC",
+    "ErrorModelMPCConfig",
+    "FACTORIES",
+    "LyapunovMPC",
+    "LyapunovMPCConfig",
+    "LyapunovMPCESO",
+    "LyapunovMPCESOConfig",
+    "SolverSettings",
+]

@@ -1,0 +1,199 @@
+"""``sqp-tube bench …``: the benchmark commands (wired into :mod:`sqp_tube.cli`).
+
+``bench latency``    step-time distribution of the controller, phase by phase;
+``bench backends``   every available QP back-end and norm mode, ranked;
+``bench horizon``    step time against N1 = N2 ∈ {5, 7, 10, 20, 40};
+``bench soak``       100 000 steps: memory growth and latency drift;
+``bench peer``       the same problems as NLPs in CasADi (IPOPT; one sqpmethod
+                     iteration), measured in the same run as ours;
+``bench condensed``  a dense condensed form of the QPs for dense active-set
+                     solvers, against the sparse form.
+
+Each writes JSON + Markdown (+ PNG figures when matplotlib is installed) into
+``--out``; :doc:`bench/README.md` explains how to read them. The work is done
+in :mod:`sqp_tube.benchmarks`; this module only builds the parsers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["add_bench_parser"]
+
+
+def _lazy(module: str) -> Callable[[argparse.Namespace], int]:
+    """``args -> int`` calling ``sqp_tube.benchmarks.<module>.run`` (imported on use);
+    a :class:`~sqp_tube.benchmarks.common.BenchError` becomes exit code 2."""
+
+    def call(args: argparse.Namespace) -> int:
+        import importlib
+
+        from sqp_tube.benchmarks.common import BenchError
+
+        try:
+            with _blas_threads(getattr(args, "blas_threads", 0)):
+                return int(importlib.import_module(f"sqp_tube.benchmarks.{module}").run(args))
+        except BenchError as exc:
+            print(f"sqp-tube bench {module}: error: {exc}", file=sys.stderr)
+            return 2
+
+    call.__name__ = f"bench_{module}"
+    return call
+
+
+@contextlib.contextmanager
+def _blas_threads(n: int):
+    """Limit BLAS/OpenMP thread pools to ``n`` threads (0: leave them) with threadpoolctl.
+
+    The controller's small dense products gain nothing from threads, and on a
+    shared 2-core machine OpenBLAS's thread hand-off makes them several times
+    slower. Without threadpoolctl the limit cannot be applied after numpy is
+    loaded; a warning says so (set OPENBLAS_NUM_THREADS=1 instead).
+    """
+    if n <= 0:
+        yield
+        return
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        print(
+            "sqp-tube bench: warning: threadpoolctl is not installed; BLAS threads not limited "
+            "(pip install threadpoolctl, or set OPENBLAS_NUM_THREADS=1)",
+            file=sys.stderr,
+        )
+        yield
+        return
+    with threadpool_limits(limits=n):
+        yield
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _common(p: argparse.ArgumentParser, name: str, *, steps: bool = True, repeats: int = 1) -> None:
+    p.add_argument("--scenario", default="paper-w1", help="scenario name (default: paper-w1)")
+    p.add_argument("--out", default=f"bench_results/{name}", help=f"output directory (default: bench_results/{name})")
+    p.add_argument(
+        "--prediction-hold",
+        choices=("error_input", "thrust"),
+        default="error_input",
+        help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)",
+    )
+    if steps:
+        p.add_argument("--steps", type=_positive_int, default=None, help="steps per run (default: the scenario's, 200)")
+        p.add_argument(
+            "--repeats", type=_positive_int, default=repeats, help=f"timed runs per configuration (default {repeats})"
+        )
+        p.add_argument(
+            "--warmup",
+            type=_nonnegative_int,
+            default=1,
+            help="steps excluded at the start of each timed run (default 1: the cold start)",
+        )
+        p.add_argument(
+            "--prime-steps",
+            type=_nonnegative_int,
+            default=10,
+            help="untimed steps on a throw-away controller before timing (default 10)",
+        )
+    p.add_argument(
+        "--wait-idle",
+        type=float,
+        default=0.0,
+        help="before each configuration wait up to this many seconds for an idle machine (default 0: no wait)",
+    )
+    p.add_argument(
+        "--blas-threads",
+        type=_nonnegative_int,
+        default=1,
+        help="limit BLAS threads during the benchmark (default 1; 0 = library default)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _norm(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--norm-mode",
+        choices=("linearized", "soc"),
+        default="linearized",
+        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+    )
+
+
+def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``bench`` with its sub-commands to ``subparsers`` (of ``sqp-tube``)."""
+    bench = subparsers.add_parser("bench", help="latency, back-end, horizon, soak, peer and condensing benchmarks")
+    sub = bench.add_subparsers(dest="bench_command", metavar="{latency,backends,horizon,soak,peer,condensed}")
+    bench.set_defaults(func=lambda args: (bench.print_help(sys.stderr), 2)[1])
+
+    p = sub.add_parser("latency", help="step-time distribution of the controller (P1 + P2), phase by phase")
+    p.add_argument(
+        "--backend",
+        action="append",
+        default=None,
+        help="QP back-end (repeatable; default: sqp_tube.controller.DEFAULT_BACKEND)",
+    )
+    _norm(p)
+    _common(p, "latency", repeats=3)
+    p.set_defaults(func=_lazy("latency"))
+
+    p = sub.add_parser("backends", help="every available back-end and norm mode on one scenario, ranked")
+    p.add_argument("--backends", default=None, help="comma-separated back-ends (default: all available)")
+    _common(p, "backends", repeats=1)
+    p.set_defaults(func=_lazy("backends"))
+
+    p = sub.add_parser("horizon", help="step time against the horizon N1 = N2, per back-end")
+    p.add_argument("--backends", default=None, help="comma-separated back-ends (default: all available)")
+    p.add_argument("--horizons", default="5,7,10,20,40", help="comma-separated horizons (default 5,7,10,20,40)")
+    _norm(p)
+    _common(p, "horizon", repeats=1)
+    p.set_defaults(func=_lazy("horizon"))
+
+    p = sub.add_parser("soak", help="100 000 controller steps: memory growth and latency drift")
+    p.add_argument("--backend", default=None, help="QP back-end (default: DEFAULT_BACKEND)")
+    p.add_argument("--steps", type=_positive_int, default=100_000, help="controller steps (default 100000)")
+    p.add_argument("--checkpoints", type=_positive_int, default=100, help="memory samples over the run (default 100)")
+    p.add_argument("--no-tracemalloc", action="store_true", help="RSS only (tracemalloc slows every allocation)")
+    _norm(p)
+    _common(p, "soak", steps=False)
+    p.set_defaults(func=_lazy("soak"))
+
+    p = sub.add_parser("peer", help="the same problems as NLPs in CasADi (IPOPT, one sqpmethod iteration)")
+    p.add_argument(
+        "--backends", default=None, help="our back-ends (comma-separated; default: clarabel,osqp,qpsolvers:daqp)"
+    )
+    p.add_argument("--peers", default="ipopt,sqpmethod", help="peers to run (default: ipopt,sqpmethod)")
+    p.add_argument("--sqp-qpsol", default="qrqp", help="QP solver of the sqpmethod peer (default: qrqp)")
+    _common(p, "peer", repeats=1)
+    p.set_defaults(func=_lazy("peer"))
+
+    p = sub.add_parser("condensed", help="dense condensed QPs (daqp, quadprog, proxqp dense) vs the sparse form")
+    p.add_argument("--horizons", default="5,7,10,20,40", help="comma-separated horizons (default 5,7,10,20,40)")
+    p.add_argument(
+        "--steps", type=_positive_int, default=60, help="closed-loop steps whose QPs are captured (default 60)"
+    )
+    _common(p, "condensed", steps=False)
+    p.set_defaults(func=_lazy("condensed"))
+    return bench

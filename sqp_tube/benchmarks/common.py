@@ -1,0 +1,485 @@
+"""Shared machinery of the benchmarks: runs, timing breakdown, percentiles, reports.
+
+Timings come from the controller's step records (:mod:`sqp_tube.records`, all
+``time.perf_counter_ns``). Per step, the benchmarks derive:
+
+``total``        the whole step, ``total_s`` (P1 + P2 + bookkeeping);
+``preparation``  ``preparation_s`` (all of Problem 1 + Problem 2's preparation);
+``feedback``     ``feedback_s`` (measurement → thrust);
+``p1``, ``p2``   ``p*_preparation_s + p*_feedback_s``;
+``qp``           ``p1_qp_wall_s + p2_qp_wall_s``: wall time inside the back-ends'
+                 ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
+                 per-call matrix conversions);
+``qp_solver``    ``p1_qp_solver_s + p2_qp_solver_s``: what the solvers report;
+``python``       ``total − qp``: our Python (linearisation, data writes, the
+                 back-ends' ``update``, bookkeeping);
+``feedback_qp``  ``p2_qp_wall_s``, ``feedback_python`` = ``feedback − feedback_qp``;
+``bookkeeping``  ``total − preparation − feedback``: the step record (slacks, cost,
+                 plan copies), the nominal update, validation.
+
+Percentiles are those of :data:`sqp_tube.metrics.LATENCY_PERCENTILES`, in ms.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gc
+import importlib.metadata
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+
+from sqp_tube import provenance, scenarios
+from sqp_tube.config import TubeMPCConfig
+from sqp_tube.metrics import LATENCY_PERCENTILES
+from sqp_tube.simulation import SimResult, json_ready, simulate
+
+__all__ = [
+    "TARGETS",
+    "BenchError",
+    "RunSpec",
+    "timing_columns",
+    "percentiles_ms",
+    "machine_load",
+    "environment",
+    "scenario_info",
+    "run_closed_loop",
+    "LoadMonitor",
+    "wait_for_idle",
+    "pooled_timing",
+    "summarize_runs",
+    "evaluate_targets",
+    "write_json",
+    "md_table",
+    "fmt",
+]
+
+#: Extra distributions recorded beside :data:`sqp_tube.provenance.LIBRARIES`.
+EXTRA_LIBRARIES = ("proxsuite", "piqp", "daqp", "quadprog", "casadi", "threadpoolctl")
+
+#: Targets of issue 6 (ms, or a share), checked by :func:`evaluate_targets`.
+TARGETS: dict[str, tuple[str, float]] = {
+    "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.5),
+    "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 1.5),
+    "osqp_step_median_ms": ("step (P1+P2) median, OSQP", 1.0),
+    "osqp_step_p99_ms": ("step (P1+P2) p99, OSQP", 2.0),
+    "fastest_feedback_median_ms": ("feedback phase median, fastest back-end", 0.3),
+    "fastest_python_share": ("our Python share of the step, fastest back-end", 0.5),
+}
+
+
+class BenchError(Exception):
+    """A bad option or an unavailable piece (reported on stderr, exit code 2)."""
+
+
+# ------------------------------------------------------------------------ timing
+def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The per-step timing breakdown (seconds) from step-record columns (module doc)."""
+    c = {k: np.asarray(v, dtype=float) for k, v in columns.items() if k.endswith("_s")}
+    qp = c["p1_qp_wall_s"] + c["p2_qp_wall_s"]
+    return {
+        "total": c["total_s"],
+        "preparation": c["preparation_s"],
+        "feedback": c["feedback_s"],
+        "p1": c["p1_preparation_s"] + c["p1_feedback_s"],
+        "p2": c["p2_preparation_s"] + c["p2_feedback_s"],
+        "qp": qp,
+        "qp_solver": c["p1_qp_solver_s"] + c["p2_qp_solver_s"],
+        "p1_qp": c["p1_qp_wall_s"],
+        "p2_qp": c["p2_qp_wall_s"],
+        "python": c["total_s"] - qp,
+        "feedback_qp": c["p2_qp_wall_s"],
+        "feedback_python": c["feedback_s"] - c["p2_qp_wall_s"],
+        "bookkeeping": c["total_s"] - c["preparation_s"] - c["feedback_s"],
+    }
+
+
+def percentiles_ms(seconds: Iterable[float] | np.ndarray) -> dict[str, float | int | None]:
+    """Median, p90, p99, p99.9, max and mean of a timing in ms, and the sample size ``n``."""
+    s = np.asarray(seconds, dtype=float)
+    s = s[np.isfinite(s)]
+    out: dict[str, float | int | None] = {}
+    for key, q in LATENCY_PERCENTILES.items():
+        out[key] = float(np.percentile(s, q) * 1e3) if s.size else None
+    out["mean"] = float(np.mean(s) * 1e3) if s.size else None
+    out["n"] = int(s.size)
+    return out
+
+
+# ------------------------------------------------------------------- environment
+def machine_load() -> dict[str, float | int | None]:
+    """``os.getloadavg()`` (1, 5, 15 min) and the number of logical cores."""
+    try:
+        one, five, fifteen = os.getloadavg()
+    except OSError:  # pragma: no cover - not on every platform
+        one = five = fifteen = float("nan")
+    return {"load_1min": one, "load_5min": five, "load_15min": fifteen, "cpu_count": os.cpu_count()}
+
+
+def _proc_stat() -> tuple[float, float] | None:
+    """``(busy, total)`` jiffies of all cores from ``/proc/stat`` (Linux), else None."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            parts = fh.readline().split()
+    except OSError:
+        return None
+    if not parts or parts[0] != "cpu":
+        return None
+    v = [float(x) for x in parts[1:]]
+    idle = v[3] + (v[4] if len(v) > 4 else 0.0)  # idle + iowait
+    total = sum(v[:8])  # user nice system idle iowait irq softirq steal (guest is inside user)
+    return total - idle, total
+
+
+class LoadMonitor:
+    """CPU use of the machine and of this process over a measurement.
+
+    ``stop()`` returns ``machine_busy_cores`` (average number of busy cores),
+    ``own_cores`` (this process's CPU time / wall time) and ``others_cores``
+    (their difference: what other programs used meanwhile).
+    """
+
+    def __init__(self) -> None:
+        self._stat = _proc_stat()
+        self._cpu = time.process_time()
+        self._wall = time.perf_counter()
+
+    def stop(self) -> dict[str, float | None]:
+        wall = time.perf_counter() - self._wall
+        own = (time.process_time() - self._cpu) / wall if wall > 0 else None
+        stat = _proc_stat()
+        busy = None
+        cores = os.cpu_count() or 1
+        if stat is not None and self._stat is not None and stat[1] > self._stat[1]:
+            busy = cores * (stat[0] - self._stat[0]) / (stat[1] - self._stat[1])
+        others = None if busy is None or own is None else max(busy - own, 0.0)
+        return {"wall_s": wall, "machine_busy_cores": busy, "own_cores": own, "others_cores": others}
+
+
+def wait_for_idle(max_wait_s: float, threshold_cores: float = 0.3, sample_s: float = 1.0) -> dict:
+    """Wait (up to ``max_wait_s``) until other programs use less than ``threshold_cores``
+    over a ``sample_s`` window; returns the last sample and the time waited."""
+    t0 = time.perf_counter()
+    while True:
+        mon = LoadMonitor()
+        time.sleep(sample_s)
+        sample = mon.stop()
+        waited = time.perf_counter() - t0
+        others = sample["machine_busy_cores"]
+        if others is None or others < threshold_cores or waited >= max_wait_s:
+            return {
+                "waited_s": waited,
+                "busy_cores_before": others,
+                "idle": others is not None and others < threshold_cores,
+            }
+
+
+def environment() -> dict:
+    """Provenance (:func:`sqp_tube.provenance.gather`) plus solver libraries, load, GC."""
+    info = provenance.gather()
+    libs = dict(info.get("libraries") or {})
+    for name in EXTRA_LIBRARIES:
+        try:
+            libs[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            libs[name] = None
+    info["libraries"] = libs
+    info["load"] = machine_load()
+    info["gc_enabled"] = gc.isenabled()
+    info["blas_threads_limit"] = _blas_limit()
+    info["argv"] = list(sys.argv)
+    info["env_blas"] = {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
+    return info
+
+
+def _blas_limit() -> int | None:
+    """The BLAS thread count in force now (threadpoolctl), or None if unknown."""
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return None
+    counts = [int(i.get("num_threads", 0)) for i in threadpool_info() if i.get("user_api") == "blas"]
+    return min(counts) if counts else None
+
+
+def scenario_info(sc: scenarios.Scenario) -> dict:
+    """Name, duration, δ, α, ω̄ and description of a scenario."""
+    return {
+        "name": sc.name,
+        "duration_s": sc.duration,
+        "dt_s": sc.dt,
+        "steps": sc.n_steps,
+        "alpha": sc.alpha,
+        "omega_bar": sc.omega_bar.tolist(),
+        "description": sc.description,
+    }
+
+
+# --------------------------------------------------------------------------- runs
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One closed-loop benchmark configuration of the tube MPC."""
+
+    scenario: str = "paper-w1"
+    backend: str = "clarabel"
+    norm_mode: str = "linearized"
+    prediction_hold: str = "error_input"
+    steps: int | None = None
+    n1: int | None = None
+    n2: int | None = None
+
+    @property
+    def label(self) -> str:
+        horizon = "" if self.n1 is None else f" N={self.n1}/{self.n2}"
+        return f"{self.backend} ({self.norm_mode}){horizon}"
+
+    def build_scenario(self) -> scenarios.Scenario:
+        try:
+            sc = scenarios.get(self.scenario)
+        except ValueError as exc:
+            raise BenchError(str(exc)) from None
+        if self.steps is not None:
+            if self.steps < 2:
+                raise BenchError(f"--steps must be at least 2, got {self.steps}")
+            sc = sc.replace(duration=self.steps * sc.dt)
+        return sc
+
+    def build_config(self, sc: scenarios.Scenario) -> TubeMPCConfig:
+        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold}
+        if self.n1 is not None:
+            base.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
+        try:
+            return sc.controller_config(TubeMPCConfig(**base))
+        except ValueError as exc:
+            raise BenchError(f"bad controller configuration: {exc}") from None
+
+
+def build_controller(spec: RunSpec, sc: scenarios.Scenario):
+    """A :class:`~sqp_tube.controller.TubeMPC` for ``spec`` on ``sc`` (BenchError if impossible)."""
+    from sqp_tube.controller import TubeMPC
+
+    config = spec.build_config(sc)
+    try:
+        return TubeMPC(sc.path, config=config, backend=spec.backend)
+    except (ValueError, TypeError, NotImplementedError) as exc:
+        raise BenchError(f"cannot build the controller for {spec.label}: {exc}") from None
+
+
+def run_closed_loop(spec: RunSpec, repeats: int = 1, prime_steps: int = 10) -> list[SimResult]:
+    """``repeats`` closed-loop runs of ``spec`` (a fresh controller each time).
+
+    Before them, ``prime_steps`` untimed steps on a throw-away controller load
+    the solver libraries and warm the caches (lazy imports, first factorisation
+    code paths), so that the first timed run is not penalised for them.
+    """
+    sc = spec.build_scenario()
+    if prime_steps > 0:
+        prime = sc.replace(duration=min(prime_steps, sc.n_steps) * sc.dt)
+        simulate(build_controller(spec, prime), prime)
+    results = []
+    for _ in range(max(1, repeats)):
+        ctrl = build_controller(spec, sc)
+        mon = LoadMonitor()
+        res = simulate(ctrl, sc)
+        res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
+        results.append(res)
+    return results
+
+
+def _pooled(results: Sequence[SimResult], name: str, warmup: int) -> np.ndarray:
+    return np.concatenate([np.asarray(r.columns[name], dtype=float)[warmup:] for r in results])
+
+
+def pooled_timing(results: Sequence[SimResult], warmup: int) -> dict[str, np.ndarray]:
+    """:func:`timing_columns` of every run, the first ``warmup`` steps of each left out,
+    concatenated (seconds)."""
+    per_run = [timing_columns(r.columns) for r in results]
+    return {key: np.concatenate([t[key][warmup:] for t in per_run]) for key in per_run[0]}
+
+
+def summarize_runs(spec: RunSpec, results: Sequence[SimResult], warmup: int) -> dict:
+    """Latency distribution (pooled over the runs, the first ``warmup`` steps of each
+    excluded), shares, iterations, deadline misses, and the closed-loop metrics."""
+    if warmup < 0:
+        raise BenchError(f"--warmup must be >= 0, got {warmup}")
+    n = results[0].n_steps
+    if warmup >= n:
+        raise BenchError(f"--warmup ({warmup}) must be smaller than the number of steps ({n})")
+    timing = pooled_timing(results, warmup)
+    total, python = timing["total"], timing["python"]
+    dt = results[0].dt
+    m0 = results[0].metrics()
+    costs = [r.metrics()["closed_loop_cost"] for r in results]
+    it1, it2 = _pooled(results, "p1_iterations", warmup), _pooled(results, "p2_iterations", warmup)
+    cold = [float(timing_columns(r.columns)["total"][0] * 1e3) for r in results]
+    return {
+        "label": spec.label,
+        "backend": spec.backend,
+        "controller_backend": results[0].backend,
+        "norm_mode": spec.norm_mode,
+        "prediction_hold": spec.prediction_hold,
+        "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
+        "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
+        "repeats": len(results),
+        "steps_per_run": n,
+        "warmup_excluded_per_run": warmup,
+        "steps_timed": int(total.size),
+        "latency_ms": {key: percentiles_ms(v) for key, v in timing.items()},
+        "python_share": float(np.sum(python) / np.sum(total)) if np.sum(total) > 0 else None,
+        "python_share_median_step": float(np.median(python / total)) if total.size else None,
+        "qp_share": float(np.sum(timing["qp"]) / np.sum(total)) if np.sum(total) > 0 else None,
+        "deadline_s": dt,
+        "deadline_misses": int(np.sum(total > dt)),
+        "cold_first_step_ms": cold,
+        "qp_iterations": {
+            "p1_median": float(np.median(it1)),
+            "p1_max": int(np.max(it1)),
+            "p2_median": float(np.median(it2)),
+            "p2_max": int(np.max(it2)),
+        },
+        "closed_loop_cost": costs[0],
+        "closed_loop_cost_runs": costs,
+        "fallbacks": int(sum(r.fallbacks for r in results)),
+        "fallbacks_per_run": [r.fallbacks for r in results],
+        "max_slack": m0["max_slack"],
+        "max_slack_excl0": m0["max_slack_excl0"],
+        "tube_containment_share": m0["tube_containment_share"],
+        "thrust_within_limits": m0["thrust_within_limits"],
+        "rms_after_2s": [m0["rms_x_e_after_2s"], m0["rms_y_e_after_2s"], m0["rms_psi_e_after_2s"]],
+        "p1_status_counts": m0["p1_status_counts"],
+        "p2_status_counts": m0["p2_status_counts"],
+        "wall_time_s": float(sum(r.wall_time_s for r in results)),
+        "cpu_during_runs": [getattr(r, "bench_cpu", None) for r in results],
+        "others_cores_max": _max_others(results),
+    }
+
+
+def _max_others(results: Sequence[SimResult]) -> float | None:
+    vals = [(getattr(r, "bench_cpu", None) or {}).get("others_cores") for r in results]
+    vals = [v for v in vals if v is not None]
+    return max(vals) if vals else None
+
+
+def qp_settings_record(spec: RunSpec) -> dict:
+    """The QP settings used (controller config + a back-end's fixed options)."""
+    sc = spec.build_scenario()
+    cfg = spec.build_config(sc)
+    out: dict[str, Any] = {"qp": cfg.qp_settings(), "sqp_iterations": cfg.sqp_iterations}
+    if spec.backend == "osqp":
+        from solvers.osqp_ import MPC_DEFAULTS
+
+        out["osqp_fixed_options"] = dict(MPC_DEFAULTS)
+    if spec.backend == "clarabel":
+        from solvers.clarabel_ import UPDATE_SAFE
+
+        out["clarabel_forced_options"] = dict(UPDATE_SAFE)
+    return out
+
+
+# ------------------------------------------------------------------------ targets
+def evaluate_targets(runs: Sequence[Mapping[str, Any]]) -> list[dict]:
+    """Each target of :data:`TARGETS` against the runs (``None`` where no run applies).
+
+    The *fastest back-end* is the run with the smallest median step among the
+    runs without fallbacks (all runs if every run had one).
+    """
+    if not runs:
+        return []
+    clean = [r for r in runs if r["fallbacks"] == 0] or list(runs)
+    fastest = min(clean, key=lambda r: r["latency_ms"]["total"]["median"])
+    osqp = [r for r in runs if r["backend"] == "osqp" and r["norm_mode"] == "linearized"]
+    o = osqp[0] if osqp else None
+    values = {
+        "fastest_step_median_ms": (fastest, fastest["latency_ms"]["total"]["median"]),
+        "fastest_step_p99_ms": (fastest, fastest["latency_ms"]["total"]["p99"]),
+        "osqp_step_median_ms": (o, None if o is None else o["latency_ms"]["total"]["median"]),
+        "osqp_step_p99_ms": (o, None if o is None else o["latency_ms"]["total"]["p99"]),
+        "fastest_feedback_median_ms": (fastest, fastest["latency_ms"]["feedback"]["median"]),
+        "fastest_python_share": (fastest, fastest["python_share"]),
+    }
+    out = []
+    for key, (what, limit) in TARGETS.items():
+        run, value = values[key]
+        out.append(
+            {
+                "target": key,
+                "what": what,
+                "limit": limit,
+                "value": value,
+                "run": None if run is None else run["label"],
+                "met": None if value is None else bool(value <= limit),
+            }
+        )
+    return out
+
+
+def targets_markdown(targets: Sequence[Mapping[str, Any]]) -> str:
+    """The targets as a Markdown table."""
+    rows = []
+    for t in targets:
+        share = "share" in t["target"]
+        unit = "" if share else " ms"
+        value = "n/a" if t["value"] is None else (f"{100 * t['value']:.0f} %" if share else f"{t['value']:.3f} ms")
+        limit = f"{100 * t['limit']:.0f} %" if share else f"{t['limit']:g}{unit}"
+        met = "n/a" if t["met"] is None else ("met" if t["met"] else "**not met**")
+        rows.append([t["what"], f"≤ {limit}", value, met, t["run"] or "n/a"])
+    return md_table(["target", "limit", "measured", "status", "run"], rows)
+
+
+# ------------------------------------------------------------------------ writing
+def fmt(v: Any, spec: str = ".3f") -> str:
+    """A number for a table ("n/a" for None or NaN)."""
+    if v is None:
+        return "n/a"
+    if isinstance(v, float) and not math.isfinite(v):
+        return "n/a"
+    if isinstance(v, bool):
+        return str(v)
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    return format(v, spec)
+
+
+def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        lines.append("| " + " | ".join(str(c) for c in row) + " |")
+    return "\n".join(lines)
+
+
+def write_json(path: FilePath, payload: Mapping[str, Any]) -> FilePath:
+    """Write ``payload`` (made JSON-ready) to ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(json_ready(dict(payload)), fh, indent=2)
+        fh.write("\n")
+    return path
+
+
+def environment_markdown(env: Mapping[str, Any], load_after: Mapping[str, Any] | None = None) -> str:
+    """Provenance bullet list plus the machine load before (and after) the run."""
+    lines = [provenance.to_markdown(dict(env))]
+    ld = env.get("load") or {}
+    text = f"- load (1/5/15 min) before: {fmt(ld.get('load_1min'), '.2f')} / {fmt(ld.get('load_5min'), '.2f')}"
+    text += f" / {fmt(ld.get('load_15min'), '.2f')}"
+    if load_after:
+        text += f"; after: {fmt(load_after.get('load_1min'), '.2f')} (includes this benchmark)"
+    lines.append(text)
+    return "\n".join(lines)
+
+
+def print_warning(message: str | None) -> None:
+    if message:
+        print(f"sqp-tube bench: warning: {message}", file=sys.stderr)
+
+
+def now() -> float:
+    return time.perf_counter()

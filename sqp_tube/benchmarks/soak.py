@@ -1,0 +1,409 @@
+"""``sqp-tube bench soak``: a long run — memory growth and latency drift (issue 7, item 5).
+
+One controller runs ``--steps`` (default 100 000) steps in closed loop with the
+simulated plant (RK4, the scenario's disturbance, here ω1): on the paper's
+sinusoid ``x_m = t, y_m = sin t`` that is 10 000 s of path. Nothing is
+replayed or faked: every step is a real measurement of a real (simulated)
+vehicle. The loop keeps only preallocated per-step scalars (no step records
+are stored), so whatever memory grows is the controller's, the path's or the
+plant's.
+
+Memory: at ``--checkpoints`` evenly spaced steps, after a full ``gc.collect()``
+between steps (garbage awaiting collection is not growth), the resident set
+size (``/proc/self/statm``) and the number of gc-tracked objects; first 10 %
+against last 10 % of the checkpoints. Unless ``--no-tracemalloc``,
+:mod:`tracemalloc` runs during the 2nd and the 9th tenth of the run: what each
+of these windows allocated and still holds at its end (after a collection) is
+what the controller retains per step then — about zero without a leak, the
+same positive amount in both with one — with the sites that hold it.
+Tracemalloc slows every allocation (about 3x), which is why it is not on
+during the first and last tenths that the latency comparison uses.
+
+Latency: the step and feedback percentiles of the first and the last 10 % of
+the steps (the cold first step excluded), their ratio, and the percentiles of
+ten windows for the plot; the CPU used by other programs during each window
+is recorded (their load inflates a window's figures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import sys
+import time
+import tracemalloc
+from pathlib import Path as FilePath
+
+import numpy as np
+
+from sqp_tube.benchmarks import common, plots
+from sqp_tube.benchmarks.common import BenchError, RunSpec, fmt, md_table
+
+__all__ = ["rss_bytes", "soak", "run"]
+
+#: Growth thresholds for the verdicts (first 10 % vs last 10 %).
+MAX_TRACED_GROWTH_BYTES = 1 << 20  # 1 MiB
+MAX_RSS_GROWTH_BYTES = 8 << 20  # 8 MiB (allocator and page granularity)
+MAX_MEDIAN_DRIFT = 0.15  # ±15 % between the medians
+WINDOWS = 10
+
+
+def rss_bytes() -> int | None:
+    """Resident set size of this process in bytes (Linux ``/proc/self/statm``), else None."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def trace_windows(steps: int) -> tuple[tuple[int, int], tuple[int, int]]:
+    """The two traced windows: the 2nd and the 9th tenth of the run."""
+    return (steps // 10, 2 * steps // 10), (8 * steps // 10, 9 * steps // 10)
+
+
+def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool = False) -> dict:
+    """Run the soak; returns per-step arrays, checkpoints, windows and traced windows."""
+    from sqp_tube.model import thrust_offset
+    from sqp_tube.plant import Plant
+
+    sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
+    ctrl = common.build_controller(spec, sc)
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    total = np.zeros(steps)
+    feedback = np.zeros(steps)
+    qp = np.zeros(steps)
+    fallback = np.zeros(steps, dtype=bool)
+    traced_step = np.zeros(steps, dtype=bool)
+    cost = np.zeros(steps)
+    every = max(steps // checkpoints, 1)
+    cp_step, cp_rss, cp_objects = [], [], []
+    win = max(steps // WINDOWS, 1)
+    win_cpu = []
+    Q, R = ctrl.config.Q, ctrl.config.R
+    m_diag = ctrl.params.mass_matrix_diag
+    windows = trace_windows(steps) if trace else ()
+    starts = {a: i for i, (a, _) in enumerate(windows)}
+    stops = {b: i for i, (_, b) in enumerate(windows)}
+    traced: list[dict] = [{} for _ in windows]
+    gc.collect()
+    x = sc.initial_state()
+    dt = sc.dt
+    mon = common.LoadMonitor()
+    t_wall = time.perf_counter()
+    tracing = False
+    for k in range(steps):
+        if k in stops and tracing:  # end of a traced window: what it allocated and still holds
+            gc.collect()
+            i = stops[k]
+            traced[i]["retained_bytes"], traced[i]["peak_bytes"] = tracemalloc.get_traced_memory()
+            traced[i]["snapshot"] = tracemalloc.take_snapshot()
+            tracemalloc.stop()
+            tracing = False
+        if k in starts:
+            gc.collect()
+            traced[starts[k]].update(start=k, stop=windows[starts[k]][1])
+            tracemalloc.start()
+            tracing = True
+        t = k * dt
+        tau = ctrl.step(t, x)
+        rec = ctrl.last
+        total[k], feedback[k] = rec.total_s, rec.feedback_s
+        qp[k] = rec.p1_qp_wall_s + rec.p2_qp_wall_s
+        fallback[k] = rec.fallback
+        traced_step[k] = tracing
+        e = rec.error_state
+        u = (tau - thrust_offset(e, sc.path.reference(t), ctrl.params)) / m_diag  # applied U_k
+        cost[k] = dt * (e @ Q @ e + u @ R @ u)
+        x = plant.step(x, tau, t, dt)
+        if (k % every == 0 or k == steps - 1) and not tracing:
+            gc.collect()  # count what is retained, not garbage awaiting collection (between steps)
+            cp_step.append(k)
+            cp_rss.append(rss_bytes() or np.nan)
+            cp_objects.append(len(gc.get_objects()))
+        if (k + 1) % win == 0 and len(win_cpu) < WINDOWS:
+            win_cpu.append(mon.stop())
+            mon = common.LoadMonitor()
+            if not quiet:
+                print(f"soak: {k + 1}/{steps} steps, {time.perf_counter() - t_wall:.0f} s", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t_wall
+    if tracing:
+        tracemalloc.stop()
+    return {
+        "total": total,
+        "feedback": feedback,
+        "qp": qp,
+        "fallback": fallback,
+        "traced_step": traced_step,
+        "cost": cost,
+        "checkpoints": {
+            "step": np.array(cp_step),
+            "rss_mib": np.array(cp_rss, dtype=float) / 2**20,
+            "gc_objects": np.array(cp_objects),
+        },
+        "window_cpu": win_cpu,
+        "traced": traced,
+        "wall_s": wall,
+        "final_error": ctrl.last.error_state,
+        "sim_time_s": steps * dt,
+    }
+
+
+def scenarios_dt(spec: RunSpec) -> float:
+    return spec.build_scenario().dt
+
+
+def _first_last(values: np.ndarray, frac: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    n = max(int(round(frac * values.size)), 1)
+    return values[:n], values[-n:]
+
+
+def analyse(data: dict, steps: int, dt: float) -> dict:
+    """Verdicts: memory first vs last 10 %, latency first vs last 10 %, windows."""
+    cp = data["checkpoints"]
+    rss_a, rss_b = _first_last(cp["rss_mib"])
+    ob_a, ob_b = _first_last(cp["gc_objects"].astype(float))
+    rss_growth = float(np.mean(rss_b) - np.mean(rss_a))
+    traced = [
+        {
+            "start": w["start"],
+            "stop": w["stop"],
+            "retained_kib": w["retained_bytes"] / 1024,
+            "retained_bytes_per_1000_steps": w["retained_bytes"] / max(w["stop"] - w["start"], 1) * 1000,
+            "peak_kib": w["peak_bytes"] / 1024,
+        }
+        for w in data["traced"]
+        if "retained_bytes" in w
+    ]
+    body = np.arange(steps) >= 1  # the cold first step excluded
+    tot, fb = data["total"], data["feedback"]
+    n10 = max(steps // 10, 2)
+    first, last = slice(1, n10), slice(steps - n10, steps)
+    lat_first, lat_last = common.percentiles_ms(tot[first]), common.percentiles_ms(tot[last])
+    windows = []
+    win = max(steps // WINDOWS, 1)
+    for i in range(WINDOWS):
+        a, b = i * win, min((i + 1) * win, steps)
+        if a >= b:
+            break
+        sl = slice(max(a, 1), b)
+        cpu = data["window_cpu"][i] if i < len(data["window_cpu"]) else {}
+        windows.append(
+            {
+                "start": a,
+                "stop": b,
+                "traced": bool(np.any(data["traced_step"][a:b])),
+                "total_ms": common.percentiles_ms(tot[sl]),
+                "feedback_ms": common.percentiles_ms(fb[sl]),
+                "fallbacks": int(np.sum(data["fallback"][a:b])),
+                "others_cores": cpu.get("others_cores"),
+            }
+        )
+    median_ratio = lat_last["median"] / lat_first["median"]
+    p99_ratio = lat_last["p99"] / lat_first["p99"]
+    traced_ok = all(w["retained_kib"] * 1024 <= MAX_TRACED_GROWTH_BYTES for w in traced)
+    untraced = body & ~data["traced_step"]
+    return {
+        "memory": {
+            "rss_first10_mib": float(np.mean(rss_a)),
+            "rss_last10_mib": float(np.mean(rss_b)),
+            "rss_growth_mib": rss_growth,
+            "traced_windows": traced,
+            "gc_objects_first10": float(np.mean(ob_a)),
+            "gc_objects_last10": float(np.mean(ob_b)),
+            "no_growth": bool(rss_growth * 2**20 <= MAX_RSS_GROWTH_BYTES and traced_ok),
+            "thresholds": {
+                "traced_kib_per_window": MAX_TRACED_GROWTH_BYTES / 1024,
+                "rss_mib": MAX_RSS_GROWTH_BYTES / 2**20,
+            },
+        },
+        "latency": {
+            "first10_ms": lat_first,
+            "last10_ms": lat_last,
+            "feedback_first10_ms": common.percentiles_ms(fb[first]),
+            "feedback_last10_ms": common.percentiles_ms(fb[last]),
+            "median_ratio_last_over_first": median_ratio,
+            "p99_ratio_last_over_first": p99_ratio,
+            "no_drift": bool(abs(median_ratio - 1.0) <= MAX_MEDIAN_DRIFT),
+            "threshold_median_drift": MAX_MEDIAN_DRIFT,
+            "untraced_steps_ms": common.percentiles_ms(tot[untraced]),
+            "untraced_feedback_ms": common.percentiles_ms(fb[untraced]),
+            "deadline_misses": int(np.sum(tot[body] > dt)),
+            "slowest_steps": [
+                {
+                    "step": int(i),
+                    "t_s": float(i * dt),
+                    "ms": float(1e3 * tot[i]),
+                    "traced": bool(data["traced_step"][i]),
+                }
+                for i in np.argsort(tot)[::-1][:8]
+            ],
+        },
+        "windows": windows,
+        "fallbacks": int(np.sum(data["fallback"])),
+        "closed_loop_cost_per_100s": float(np.sum(data["cost"]) / (data["sim_time_s"] / 100.0)),
+    }
+
+
+def _retained_sites(traced: list[dict], limit: int = 6) -> list[dict]:
+    """The allocation sites holding the most of what each traced window retained."""
+    out = []
+    for w in traced:
+        snap = w.get("snapshot")
+        if snap is None:
+            continue
+        for stat in snap.statistics("lineno")[:limit]:
+            frame = stat.traceback[0]
+            out.append(
+                {
+                    "window": f"{w['start']}–{w['stop']}",
+                    "site": f"{frame.filename}:{frame.lineno}",
+                    "size_kib": stat.size / 1024,
+                    "blocks": stat.count,
+                }
+            )
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``sqp-tube bench soak``."""
+    from sqp_tube.controller import DEFAULT_BACKEND
+
+    backend = args.backend or DEFAULT_BACKEND
+    if args.steps < 100:
+        raise BenchError(f"--steps must be at least 100 for a soak, got {args.steps}")
+    from sqp_tube.benchmarks.latency import check_backends
+
+    check_backends([backend])
+    spec = RunSpec(args.scenario, backend, args.norm_mode, args.prediction_hold)
+    env = common.environment()
+    data = soak(spec, args.steps, args.checkpoints, not args.no_tracemalloc, args.quiet)
+    result = analyse(data, args.steps, spec.build_scenario().dt)
+    result["retained_sites"] = _retained_sites(data["traced"])
+    sc = spec.build_scenario()
+    payload = {
+        "benchmark": "soak",
+        "scenario": common.scenario_info(sc),
+        "backend": backend,
+        "norm_mode": args.norm_mode,
+        "steps": args.steps,
+        "simulated_time_s": data["sim_time_s"],
+        "wall_time_s": data["wall_s"],
+        "tracemalloc": not args.no_tracemalloc,
+        "what_is_simulated": (
+            "closed loop with the plant integrated as usual (RK4, 10 substeps, disturbance "
+            f"{type(sc.disturbance).__name__}); the controller gets the simulated vehicle state each step"
+        ),
+        "result": result,
+        "checkpoints": data["checkpoints"],
+        "traced_windows": [[w.get("start"), w.get("stop")] for w in data["traced"]],
+        "final_error_state": data["final_error"],
+        "environment": env,
+        "load_after": common.machine_load(),
+    }
+    out = FilePath(args.out)
+    files = [common.write_json(out / "soak.json", payload)]
+    md = _markdown(payload)
+    (out / "soak.md").write_text(md, encoding="utf-8")
+    files.append(out / "soak.md")
+    if not args.no_plot and plots.have_matplotlib():
+        files.append(
+            plots.plot_soak(
+                data["checkpoints"], result["windows"], out / "soak.png", f"soak — {args.steps} steps, {backend}"
+            )
+        )
+    print(md.split("## Provenance")[0])
+    print("wrote: " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def _markdown(p: dict) -> str:
+    r = p["result"]
+    mem, lat = r["memory"], r["latency"]
+    a, b = lat["first10_ms"], lat["last10_ms"]
+    rows = [
+        [
+            "RSS (MiB)",
+            fmt(mem["rss_first10_mib"], ".2f"),
+            fmt(mem["rss_last10_mib"], ".2f"),
+            fmt(mem["rss_growth_mib"], "+.2f"),
+        ],
+        [
+            "gc-tracked objects",
+            fmt(mem["gc_objects_first10"], ".0f"),
+            fmt(mem["gc_objects_last10"], ".0f"),
+            fmt(mem["gc_objects_last10"] - mem["gc_objects_first10"], "+.0f"),
+        ],
+    ]
+    tr_rows = [
+        [f"{w['start']}–{w['stop']}", fmt(w["retained_kib"], ".1f"), fmt(w["peak_kib"], ".0f")]
+        for w in mem["traced_windows"]
+    ]
+    lat_rows = [
+        [k, fmt(a[k]), fmt(b[k]), fmt(b[k] / a[k] if a[k] else None, ".3f")]
+        for k in ("median", "p90", "p99", "p99.9", "max")
+    ]
+    win_rows = [
+        [
+            f"{w['start']}–{w['stop']}" + (" (traced)" if w["traced"] else ""),
+            fmt(w["total_ms"]["median"]),
+            fmt(w["total_ms"]["p99"]),
+            fmt(w["total_ms"]["max"]),
+            fmt(w["feedback_ms"]["median"]),
+            w["fallbacks"],
+            fmt(w["others_cores"], ".2f"),
+        ]
+        for w in r["windows"]
+    ]
+    sites = [[s["window"], s["site"], fmt(s["size_kib"], ".1f"), s["blocks"]] for s in r.get("retained_sites", [])]
+    u = lat["untraced_steps_ms"]
+    lines = [
+        f"# Soak — {p['steps']} controller steps ({p['simulated_time_s']:.0f} s simulated), back-end {p['backend']}",
+        "",
+        f"What runs: {p['what_is_simulated']}. Scenario `{p['scenario']['name']}`'s path and disturbance for "
+        f"{p['simulated_time_s']:.0f} s. Wall time {p['wall_time_s']:.0f} s. Memory is sampled after a full "
+        "gc.collect() between steps; tracemalloc runs only in the 2nd and the 9th tenth of the run (it slows "
+        "allocations about 3x), so the latency windows compared — the first and the last tenth — are untraced.",
+        "",
+        f"**Memory: {'no growth' if mem['no_growth'] else 'GROWTH'}** (thresholds: RSS growth ≤ "
+        f"{mem['thresholds']['rss_mib']:g} MiB first vs last 10 %; retained by a traced window ≤ "
+        f"{mem['thresholds']['traced_kib_per_window']:g} KiB)",
+        "",
+        md_table(["", "first 10 %", "last 10 %", "growth"], rows),
+        "",
+        md_table(["traced window (steps)", "allocated in it and still held at its end (KiB)", "peak (KiB)"], tr_rows),
+        "",
+        f"**Latency: {'no drift' if lat['no_drift'] else 'DRIFT'}** "
+        f"(median last/first within ±{100 * lat['threshold_median_drift']:.0f} %)",
+        "",
+        md_table(["step time", "first 10 % (ms)", "last 10 % (ms)", "last / first"], lat_rows),
+        "",
+        f"All untraced steps (cold first excluded): median {fmt(u['median'])} ms, p90 {fmt(u['p90'])} ms, p99 "
+        f"{fmt(u['p99'])} ms, p99.9 {fmt(u['p99.9'])} ms, max {fmt(u['max'])} ms; feedback median "
+        f"{fmt(lat['untraced_feedback_ms']['median'])} ms; deadline misses (> δ, all steps) {lat['deadline_misses']}; "
+        f"fallbacks {r['fallbacks']}; closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",
+        "",
+        "Slowest steps: "
+        + ", ".join(
+            f"step {s['step']} (t = {s['t_s']:.1f} s{', traced' if s['traced'] else ''}): {s['ms']:.1f} ms"
+            for s in lat["slowest_steps"]
+        ),
+        "",
+        "## Windows",
+        "",
+        md_table(
+            ["steps", "median ms", "p99 ms", "max ms", "feedback median ms", "fallbacks", "others' CPU (cores)"],
+            win_rows,
+        ),
+        "",
+    ]
+    if sites:
+        lines += [
+            "## What the traced windows retained (tracemalloc, largest sites)",
+            "",
+            md_table(["window", "allocation site", "size (KiB)", "blocks"], sites),
+            "",
+        ]
+    lines += ["## Provenance", "", common.environment_markdown(p["environment"], p["load_after"]), ""]
+    return "\n".join(lines)

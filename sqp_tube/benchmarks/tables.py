@@ -1,0 +1,109 @@
+"""Markdown tables of benchmark run summaries (:func:`~sqp_tube.benchmarks.common.summarize_runs`)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from sqp_tube.benchmarks.common import fmt, md_table
+
+__all__ = ["latency_table", "phase_table", "backend_table"]
+
+_PCT = ("median", "p90", "p99", "p99.9", "max")
+
+
+def latency_table(runs: Sequence[Mapping[str, Any]]) -> str:
+    """Step-time percentiles (ms), deadline misses and steps timed, one row per run."""
+    rows = []
+    for r in runs:
+        lat = r["latency_ms"]["total"]
+        rows.append(
+            [
+                r["label"],
+                *(fmt(lat[k]) for k in _PCT),
+                r["deadline_misses"],
+                r["steps_timed"],
+                fmt(r.get("others_cores_max"), ".2f"),
+            ]
+        )
+    return md_table(
+        ["run", "median ms", "p90 ms", "p99 ms", "p99.9 ms", "max ms", "> δ", "steps timed", "others' CPU (cores)"],
+        rows,
+    )
+
+
+def phase_table(run: Mapping[str, Any]) -> str:
+    """Median / p99 (ms) of every phase of one run, and the share of the step."""
+    names = {
+        "total": "step (P1 + P2)",
+        "preparation": "preparation (P1 + P2 prep.)",
+        "feedback": "feedback (measurement → thrust)",
+        "p1": "Problem 1 (nominal)",
+        "p2": "Problem 2 (ancillary)",
+        "qp": "inside QP back-end (wall)",
+        "qp_solver": "QP solver-reported",
+        "python": "our Python (step − QP wall)",
+        "feedback_qp": "feedback: QP wall",
+        "feedback_python": "feedback: our Python",
+        "bookkeeping": "bookkeeping (record, nominal update)",
+    }
+    lat = run["latency_ms"]
+    total_mean = lat["total"]["mean"] or float("nan")
+    rows = []
+    for key, text in names.items():
+        v = lat[key]
+        share = (v["mean"] / total_mean) if v["mean"] is not None else None
+        rows.append(
+            [
+                text,
+                fmt(v["median"]),
+                fmt(v["p99"]),
+                fmt(v["max"]),
+                fmt(None if share is None else 100 * share, ".0f") + " %",
+            ]
+        )
+    return md_table(["phase", "median ms", "p99 ms", "max ms", "share of mean step"], rows)
+
+
+def backend_table(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The ranked back-end table: latency, iterations, cost, slack, failures."""
+    rows = []
+    for rank, r in enumerate(runs, 1):
+        lat, it = r["latency_ms"], r["qp_iterations"]
+        rows.append(
+            [
+                rank,
+                r["backend"],
+                r["norm_mode"],
+                fmt(lat["total"]["median"]),
+                fmt(lat["total"]["p99"]),
+                fmt(lat["total"]["max"]),
+                fmt(lat["feedback"]["median"]),
+                fmt(100 * r["python_share"], ".0f") + " %",
+                f"{it['p1_median']:.0f} / {it['p1_max']}",
+                f"{it['p2_median']:.0f} / {it['p2_max']}",
+                fmt(r["closed_loop_cost"], ".4f"),
+                fmt(r["max_slack_excl0"], ".2e"),
+                r["fallbacks"],
+                fmt(r["tube_containment_share"], ".3f"),
+            ]
+        )
+    return md_table(
+        [
+            "rank",
+            "back-end",
+            "norms",
+            "step median ms",
+            "step p99 ms",
+            "step max ms",
+            "feedback median ms",
+            "Python share",
+            "P1 iters med / max",
+            "P2 iters med / max",
+            "closed-loop cost",
+            "max slack (k ≥ 1)",
+            "fallbacks",
+            "tube containment",
+        ],
+        rows,
+    )

@@ -1,0 +1,186 @@
+"""``sqp-tube bench …`` smoke tests with tiny sizes, and the benchmark helpers' values."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from sqp_tube import cli
+from sqp_tube.benchmarks import common
+
+HAS_MPL = importlib.util.find_spec("matplotlib") is not None
+HAS_CASADI = importlib.util.find_spec("casadi") is not None
+HAS_DENSE = all(importlib.util.find_spec(m) is not None for m in ("daqp", "quadprog", "proxsuite"))
+
+TINY = ["--prime-steps", "0", "--quiet", "--repeats", "1"]
+
+
+def _bench(*args: str) -> int:
+    return cli.main(["bench", *args])
+
+
+def _load(path) -> dict:
+    return json.loads(path.read_text(encoding="utf-8"))
+
+
+def _ordered(p: dict) -> bool:
+    keys = ("median", "p90", "p99", "p99.9", "max")
+    return all(p[a] <= p[b] + 1e-12 for a, b in zip(keys[:-1], keys[1:], strict=True))
+
+
+def test_latency_writes_json_markdown_plots(tmp_path):
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "6", "--out", str(out), *TINY) == 0
+    data = _load(out / "latency.json")
+    (run,) = data["runs"]
+    assert run["steps_timed"] == 5 and run["warmup_excluded_per_run"] == 1
+    lat = run["latency_ms"]
+    assert _ordered(lat["total"]) and lat["total"]["n"] == 5
+    assert lat["qp"]["max"] <= lat["total"]["max"] + 1e-9  # time in the QP is part of the step
+    assert 0.0 < run["python_share"] < 1.0
+    assert {t["target"] for t in data["targets"]} == set(common.TARGETS)
+    assert data["environment"]["load"]["cpu_count"] >= 1
+    assert data["environment"]["blas_threads_limit"] in (None, 1)
+    md = (out / "latency.md").read_text(encoding="utf-8")
+    assert "## Targets" in md and "our Python" in md
+    if HAS_MPL:
+        assert (out / "latency.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (out / "latency_phases_osqp_linearized.png").is_file()
+
+
+def test_backends_ranks_runs_and_includes_soc(tmp_path):
+    out = tmp_path / "be"
+    assert _bench("backends", "--backends", "osqp,clarabel", "--steps", "4", "--no-plot", "--out", str(out), *TINY) == 0
+    data = _load(out / "backends.json")
+    labels = [(r["backend"], r["norm_mode"]) for r in data["ranked"]]
+    assert sorted(labels) == [("clarabel", "linearized"), ("clarabel", "soc"), ("osqp", "linearized")]
+    keys = [(r["fallbacks"] > 0, r["latency_ms"]["total"]["median"]) for r in data["ranked"]]
+    assert keys == sorted(keys)
+    assert "rank" in (out / "backends.md").read_text(encoding="utf-8")
+
+
+def test_horizon_reports_growth(tmp_path):
+    out = tmp_path / "hz"
+    assert _bench("horizon", "--backends", "osqp", "--horizons", "3,5", "--steps", "4", "--out", str(out), *TINY) == 0
+    data = _load(out / "horizon.json")
+    assert [r["n1"] for r in data["runs"]] == [3, 5]
+    g = data["growth"]["osqp"]["median"]
+    med = [r["latency_ms"]["total"]["median"] for r in data["runs"]]
+    assert g["slope_ms_per_stage"] == pytest.approx((med[1] - med[0]) / 2.0)
+
+
+def test_soak_reports_memory_and_drift(tmp_path):
+    out = tmp_path / "soak"
+    assert (
+        _bench(
+            "soak",
+            "--backend",
+            "osqp",
+            "--steps",
+            "120",
+            "--checkpoints",
+            "10",
+            "--no-plot",
+            "--out",
+            str(out),
+            "--quiet",
+        )
+        == 0
+    )
+    data = _load(out / "soak.json")
+    res = data["result"]
+    assert data["steps"] == 120 and data["simulated_time_s"] == pytest.approx(12.0)
+    assert [[w["start"], w["stop"]] for w in res["memory"]["traced_windows"]] == [[12, 24], [96, 108]]
+    assert res["memory"]["rss_first10_mib"] > 0.0
+    assert len(res["windows"]) == 10 and _ordered(res["latency"]["first10_ms"])
+    assert isinstance(res["memory"]["no_growth"], bool) and isinstance(res["latency"]["no_drift"], bool)
+
+
+def test_unknown_backend_is_a_usage_error(tmp_path, capsys):
+    assert _bench("latency", "--backend", "nosuch", "--out", str(tmp_path), "--quiet") == 2
+    assert "available" in capsys.readouterr().err
+
+
+def test_timing_breakdown_and_targets():
+    cols = {name: np.array([2e-3, 4e-3]) for name in ("total_s", "preparation_s", "feedback_s")}
+    cols.update(
+        {
+            f"p{i}_{k}_s": np.array([5e-4, 1e-3])
+            for i in (1, 2)
+            for k in ("preparation", "feedback", "qp_wall", "qp_solver")
+        }
+    )
+    t = common.timing_columns(cols)
+    np.testing.assert_allclose(t["qp"], [1e-3, 2e-3])
+    np.testing.assert_allclose(t["python"], [1e-3, 2e-3])
+    np.testing.assert_allclose(t["feedback_python"], [1.5e-3, 3e-3])
+    p = common.percentiles_ms([1e-3, 2e-3, 3e-3])
+    assert p["median"] == pytest.approx(2.0) and p["max"] == pytest.approx(3.0) and p["n"] == 3
+
+    def run(backend, median, fallbacks=0):
+        lat = {"median": median, "p99": 2 * median}
+        return {
+            "label": backend,
+            "backend": backend,
+            "norm_mode": "linearized",
+            "fallbacks": fallbacks,
+            "latency_ms": {"total": lat, "feedback": {"median": median / 2}},
+            "python_share": 0.4,
+        }
+
+    targets = {t["target"]: t for t in common.evaluate_targets([run("osqp", 0.4, 1), run("clarabel", 0.8)])}
+    assert targets["fastest_step_median_ms"]["run"] == "clarabel"  # OSQP had a fallback
+    assert targets["fastest_step_median_ms"]["met"] is False
+    assert targets["osqp_step_median_ms"]["value"] == pytest.approx(0.4) and targets["osqp_step_median_ms"]["met"]
+
+
+@pytest.mark.skipif(not HAS_DENSE, reason="daqp, quadprog and proxsuite needed")
+def test_condensed_solutions_match_the_sparse_qp(tmp_path):
+    out = tmp_path / "cond"
+    assert _bench("condensed", "--horizons", "3", "--steps", "5", "--out", str(out), "--quiet") == 0
+    data = _load(out / "condensed.json")
+    assert {r["problem"] for r in data["results"]} == {"P1", "P2"}
+    for row in data["results"]:
+        assert row["triangular"]
+        v = row["variants"]["daqp condensed (cold)"]
+        # the condensed QP is the same QP: Clarabel's optimal value, the sparse rows satisfied
+        assert v["failures"] == 0 and v["max_objective_gap"] < 1e-4 and v["max_violation"] < 1e-6
+
+
+@pytest.mark.skipif(not HAS_CASADI, reason="casadi not installed (pip install sqp_tube[bench])")
+def test_casadi_peer_solves_the_same_problems():
+    from sqp_tube.discretization import rk4_error_input
+    from sqp_tube.peers.casadi_nlp import CasadiTubeMPC
+    from sqp_tube.scenarios import paper_w1
+    from sqp_tube.steptime import HorizonReference
+
+    sc = paper_w1()
+    peer = CasadiTubeMPC(sc.path, config=sc.controller_config(), solver="ipopt")
+    x0 = sc.initial_state()
+    tau = peer.step(0.0, x0)
+    rec = peer.last
+    assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= peer.params.tau_max + 1e-9)
+    assert rec.p1_status == "Solve_Succeeded" and rec.p2_status == "Solve_Succeeded"
+    # the NLP solution satisfies the SPEC's discretisation: Z_{k+1} = Φ_k(Z_k, V_k)
+    ref = HorizonReference.evaluate(sc.path, 0.0, sc.dt, peer.config.n1)
+    Z, V = rec.nominal_plan, rec.nominal_inputs
+    Zn = rk4_error_input(Z[:-1], V, ref.half.r_m, sc.dt, False)[0]
+    np.testing.assert_allclose(Z[1:], Zn, atol=1e-6)
+    assert np.linalg.norm(Z[-1]) <= peer.config.sigma + 1e-6  # terminal set, exact norm
+    np.testing.assert_allclose(rec.ancillary_plan[0], rec.error_state, atol=1e-9)
+
+
+@pytest.mark.skipif(not HAS_CASADI, reason="casadi not installed (pip install sqp_tube[bench])")
+def test_peer_command(tmp_path):
+    out = tmp_path / "peer"
+    assert (
+        _bench("peer", "--backends", "osqp", "--peers", "ipopt", "--steps", "4", "--no-plot", "--out", str(out), *TINY)
+        == 0
+    )
+    data = _load(out / "peer.json")
+    (row,) = data["comparison"]
+    assert row["speedup_median"] > 0 and row["cost_peer"] > 0
+    assert data["peer_build_time_s"]["casadi-ipopt"][0] > 0
