@@ -8,11 +8,34 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["TubeMPCConfig"]
+__all__ = ["ConfigTypeError", "TubeMPCConfig"]
 
 
 def _diag(*values: float):
     return field(default_factory=lambda: np.diag(np.array(values, dtype=float)))
+
+
+class ConfigTypeError(TypeError, ValueError):
+    """A field of the wrong type: both a ``TypeError`` and a ``ValueError`` (bad input)."""
+
+
+def _real(cfg, name: str, what: str = "a real number") -> float:
+    """The field as a float; a ``TypeError`` naming it for bool, str, None and non-numbers."""
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+        raise ConfigTypeError(f"TubeMPCConfig.{name} must be {what}, got {v!r}")
+    object.__setattr__(cfg, name, float(v))
+    return float(v)
+
+
+def _array(cfg, name: str) -> np.ndarray:
+    """The field as a float array; a ``ValueError`` naming it if it is not numeric."""
+    v = getattr(cfg, name)
+    try:
+        arr = np.array(v, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"TubeMPCConfig.{name} must be a numeric array, got {v!r}") from exc
+    return arr
 
 
 def _local_gain() -> np.ndarray:
@@ -106,105 +129,66 @@ class TubeMPCConfig:
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
 
     def __post_init__(self) -> None:
+        self._check_matrices()
+        wb = _array(self, "omega_bar")
+        if wb.shape != (3,) or not np.all(np.isfinite(wb)) or np.any(wb < 0):
+            raise ValueError(f"TubeMPCConfig.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}")
+        wb.setflags(write=False)
+        object.__setattr__(self, "omega_bar", wb)
+        for name in ("n1", "n2", "rk4_substeps", "sqp_iterations", "cold_start_iterations", "qp_max_iter",
+                     "history_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
+            object.__setattr__(self, name, int(v))
+        if self.n2 > self.n1:
+            raise ValueError(f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)")
+        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1"):
+            v = _real(self, name)
+            if not math.isfinite(v) or v <= 0.0:
+                raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {v!r}")
+        for name in ("L_x", "L_omega", "slack_l2", "qp_eps_rel", "sqp_tol"):
+            v = _real(self, name)
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"TubeMPCConfig.{name} must be non-negative and finite, got {v!r}")
+        alpha = _real(self, "alpha")
+        if not (0.0 < alpha <= 1.0):
+            raise ValueError(f"TubeMPCConfig.alpha must lie in (0, 1], got {alpha!r}")
+        if self.sigma >= self.varsigma:
+            raise ValueError(f"TubeMPCConfig.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})")
+        if self.initial_tube_size != "auto":
+            s0 = _real(self, "initial_tube_size", "'auto' or a number")
+            if not (0.0 <= s0 <= self.S_max):
+                raise ValueError(f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}")
+        for name, allowed in (("prediction_hold", ("error_input", "thrust")), ("norm_mode", ("linearized", "soc")),
+                              ("on_bad_measurement", ("raise", "hold"))):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.qp_time_limit is not None:
+            tl = _real(self, "qp_time_limit", "a number of seconds or None")
+            if not (math.isfinite(tl) and tl > 0.0):
+                raise ValueError(f"TubeMPCConfig.qp_time_limit must be positive and finite, or None; got {tl!r}")
+        if not isinstance(self.qp_options, dict):
+            raise ConfigTypeError(f"TubeMPCConfig.qp_options must be a dict, got {type(self.qp_options).__name__}")
+
+    def _check_matrices(self) -> None:
         mats = {
-            "Q": (6, 6, "pd"),
-            "R": (3, 3, "psd"),
-            "terminal_weight": (6, 6, "psd"),
-            "local_gain": (3, 6, None),
-            "Q2": (6, 6, "pd"),
-            "R2": (3, 3, "psd"),
-            "P_tube": (2, 2, "pd"),
-            "Qbar": (6, 6, "pd"),
+            "Q": (6, 6, "pd"), "R": (3, 3, "psd"), "terminal_weight": (6, 6, "psd"), "local_gain": (3, 6, None),
+            "Q2": (6, 6, "pd"), "R2": (3, 3, "psd"), "P_tube": (2, 2, "pd"), "Qbar": (6, 6, "pd"),
         }
         for name, (r, c, kind) in mats.items():
-            arr = np.array(getattr(self, name), dtype=float)
+            arr = _array(self, name)
             if arr.shape != (r, c) or not np.all(np.isfinite(arr)):
-                raise ValueError(
-                    f"TubeMPCConfig.{name} must be a finite {r}x{c} matrix, got shape {arr.shape}"
-                )
+                raise ValueError(f"TubeMPCConfig.{name} must be a finite {r}x{c} matrix, got shape {arr.shape}")
             if kind is not None:
                 if not np.allclose(arr, arr.T):
                     raise ValueError(f"TubeMPCConfig.{name} must be symmetric")
                 lo = float(np.min(np.linalg.eigvalsh(arr)))
                 if (kind == "pd" and lo <= 0.0) or (kind == "psd" and lo < -1e-12):
                     what = "positive definite" if kind == "pd" else "positive semidefinite"
-                    raise ValueError(
-                        f"TubeMPCConfig.{name} must be {what} (smallest eigenvalue {lo:.3g})"
-                    )
+                    raise ValueError(f"TubeMPCConfig.{name} must be {what} (smallest eigenvalue {lo:.3g})")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        wb = np.array(self.omega_bar, dtype=float)
-        if wb.shape != (3,) or not np.all(np.isfinite(wb)) or np.any(wb < 0):
-            raise ValueError(
-                f"TubeMPCConfig.omega_bar must be 3 finite non-negative numbers, got {self.omega_bar!r}"
-            )
-        wb.setflags(write=False)
-        object.__setattr__(self, "omega_bar", wb)
-        for name in (
-            "n1",
-            "n2",
-            "rk4_substeps",
-            "sqp_iterations",
-            "cold_start_iterations",
-            "qp_max_iter",
-            "history_size",
-        ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
-        if self.n2 > self.n1:
-            raise ValueError(
-                f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)"
-            )
-        for name in (
-            "dt",
-            "sigma",
-            "varsigma",
-            "S_max",
-            "c",
-            "gamma_max",
-            "qp_eps_abs",
-            "slack_l1",
-        ):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v <= 0.0:
-                raise ValueError(
-                    f"TubeMPCConfig.{name} must be positive and finite, got {getattr(self, name)!r}"
-                )
-        for name in ("L_x", "L_omega", "slack_l2", "qp_eps_rel", "sqp_tol"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0.0:
-                raise ValueError(
-                    f"TubeMPCConfig.{name} must be non-negative and finite, got {getattr(self, name)!r}"
-                )
-        if not (0.0 < float(self.alpha) <= 1.0):
-            raise ValueError(f"TubeMPCConfig.alpha must lie in (0, 1], got {self.alpha!r}")
-        if self.sigma >= self.varsigma:
-            raise ValueError(
-                f"TubeMPCConfig.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})"
-            )
-        if self.initial_tube_size != "auto":
-            s0 = float(self.initial_tube_size)
-            if not (0.0 <= s0 <= self.S_max):
-                raise ValueError(
-                    f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}"
-                )
-        if self.prediction_hold not in ("error_input", "thrust"):
-            raise ValueError(
-                f"TubeMPCConfig.prediction_hold must be 'error_input' or 'thrust', got {self.prediction_hold!r}"
-            )
-        if self.norm_mode not in ("linearized", "soc"):
-            raise ValueError(
-                f"TubeMPCConfig.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}"
-            )
-        if self.on_bad_measurement not in ("raise", "hold"):
-            raise ValueError(
-                f"TubeMPCConfig.on_bad_measurement must be 'raise' or 'hold', got {self.on_bad_measurement!r}"
-            )
-        if self.qp_time_limit is not None and not (float(self.qp_time_limit) > 0.0):
-            raise ValueError(
-                f"TubeMPCConfig.qp_time_limit must be positive or None, got {self.qp_time_limit!r}"
-            )
 
     # -- derived ------------------------------------------------------------------------
     def tightening(self) -> np.ndarray:

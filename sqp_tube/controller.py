@@ -225,7 +225,10 @@ class TubeMPC:
         w1, y1 = self.p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
         # ... and feedback (its initial state is the nominal state: known already)
-        self.p1.solve_from(w1, y1, linearized=True, iterations=self._iterations(cold1))
+        if cold1:
+            self.p1.solve_cold(w1, y1, self._iterations(True))
+        else:
+            self.p1.solve_from(w1, y1, linearized=True)
         timing1 = self.p1.timing
         if timing1.usable:
             self._cold1 = False
@@ -348,17 +351,15 @@ class TubeMPC:
         rec.tube_distance = float(np.sqrt(d @ d))
         rec.tube_violation = rec.tube_distance - self.tube_size
         w = p2.z
-        s1, s2 = p1.slack_values(p1.z), p2.slack_values(w)
-        rec.max_slack = float(max(np.max(s1), np.max(s2), 0.0))
-        rec.max_slack_excl0 = float(
-            max(
-                np.max(p1.slack_values(p1.z, p1.s_state[1:])),
-                np.max(p1.slack_values(p1.z, p1.s_term)),
-                np.max(p2.slack_values(w, p2.s_tube[1:])),
-                np.max(p2.slack_values(w, p2.s_set[1:])),
-                np.max(p2.slack_values(w, p2.s_term)),
-                0.0,
-            )
+        rec.max_slack_excl0 = float(max(np.max(p1.slack_values(p1.z)), np.max(p2.slack_values(w)), 0.0))
+        # Stage 0 is fixed by data (its norm rows are not in the QPs): its slacks are the
+        # violations of the measured/nominal initial states themselves.
+        set0 = (x_err - z_bar[p2.N]) @ self._chol_qbar.T
+        rec.max_slack = max(
+            rec.max_slack_excl0,
+            rec.tube_violation,  # tube at k = 0 (μ_0 = 0)
+            float(np.sqrt(set0 @ set0)) - cfg.c,  # 𝕏_e at k = 0
+            float(np.linalg.norm(z_nom)) - cfg.varsigma,  # Problem 1's state set at k = 0
         )
         rec.nominal_cost = p1.cost(p1.z)
         rec.error_state, rec.nominal_state = x_err, z_nom.copy()

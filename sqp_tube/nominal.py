@@ -219,6 +219,39 @@ class NominalProblem(ShootingProblem):
         self.ws.push()
         return w, y
 
+    def solve_cold(self, w: np.ndarray, y: np.ndarray | None, iterations: int):
+        """Cold start: SQP iterations along a homotopy of the terminal radius.
+
+        From the local-controller roll-out the first QP is nearly infeasible
+        (the terminal set must be reached in N1 δ under the scaled thrust
+        limits), which ADMM back-ends cannot solve in thousands of iterations.
+        The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ`` over the
+        first half of the iterations (full steps, each QP warm-started from the
+        last), the rest are taken at ``σ``; only the last QP has to succeed.
+        """
+        sigma = self.cfg.sigma
+        n = max(1, int(iterations))
+        n_h = n // 2
+        r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
+        radii = list(np.geomspace(r0, sigma, n_h + 1)[:-1]) + [sigma] * (n - n_h)
+        wall = solver = 0.0
+        qp_iters = 0
+        info = None
+        for radius in radii:
+            self._beta_term[0] = radius
+            info = self.solve_from(w, y, iterations=1)  # re-linearises with this radius
+            wall += self.timing.qp_wall_s
+            solver += self.timing.qp_solver_s
+            qp_iters += self.timing.iterations
+            if info.usable:
+                w, y = self.z, self.y
+            else:  # a failed solve resets the dual warm start
+                y = None
+        self._beta_term[0] = sigma
+        self.timing.qp_wall_s, self.timing.qp_solver_s = wall, solver
+        self.timing.iterations, self.timing.sqp_iterations = qp_iters, len(radii)
+        return info
+
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Unscaled slack values (all of them, or the variables ``which``)."""
         return w[self.slacks if which is None else which] / self.kappa

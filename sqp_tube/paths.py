@@ -168,6 +168,12 @@ class Path(ABC):
         n = int(math.ceil((hi - lo) / self._branch_dt)) + 1
         times = np.linspace(lo, hi, n)
         _, dp, _, _ = self.derivatives(times)
+        bad = ~np.all(np.isfinite(dp), axis=0)
+        if np.any(bad):  # a NaN would poison the unwrapped heading at every later time
+            raise ValueError(
+                f"path returned non-finite velocity at t = {times[np.argmax(bad)]:.3f} s "
+                f"(heading table over [{lo:.1f}, {hi:.1f}] s)"
+            )
         raw = np.arctan2(dp[1], dp[0])
         steps = np.abs(np.diff(np.unwrap(raw)))
         if steps.size and np.max(steps) > math.pi / 4:

@@ -138,10 +138,10 @@ def test_path_returning_nan_in_the_horizon_raises_and_names_the_path():
     assert np.all(np.isfinite(tau)) and not ctrl.last.fallback
 
 
-def test_nan_in_the_heading_table_is_caught_not_fed_to_the_qp():
-    """A path with NaN derivatives at 100 < t < 101 poisons the base class's heading
-    table for every later t (psi_m NaN at t = 150, derivatives finite there); the
-    controller rejects it instead of writing NaN into both QPs."""
+def test_nan_in_the_heading_table_is_rejected_up_front():
+    """A path with NaN derivatives at 100 < t < 101 would poison the unwrapped heading
+    for every later t; the heading table (built over [0, 200] s) rejects it with the
+    time of the first bad value, so the controller cannot even be built on it."""
 
     def fn(t):
         t = np.asarray(t, dtype=float)
@@ -151,17 +151,10 @@ def test_nan_in_the_heading_table_is_caught_not_fed_to_the_qp():
         return p, dp, np.stack([0 * t, -np.sin(t)]), np.stack([0 * t, -np.cos(t)])
 
     path = paths.FromFunction(fn)
-    ctrl = TubeMPC(path, PARAMS, HOLD)
-    before = qp_data(ctrl)
-    ref = path.reference(0.0)
-    x = np.array([150.0, np.sin(150.0), ref.psi_m, 1.0, 0.0, 0.0])
-    tau = ctrl.step(150.0, x)
-    assert ctrl.last.bad_measurement and "psi_m is not finite" in ctrl.last.fallback_reason
-    np.testing.assert_array_equal(tau, np.zeros(3))  # nothing applied yet: no thrust
-    assert_qp_data_sane(ctrl, before)
-    assert ctrl.nominal_state is None
-    with pytest.raises(ValueError, match="psi_m is not finite"):
-        TubeMPC(path, PARAMS, BASE).step(150.0, x)
+    with pytest.raises(ValueError, match=r"non-finite velocity at t = 100\.0"):
+        path.reference(150.0)
+    with pytest.raises(ValueError, match="non-finite velocity"):
+        TubeMPC(paths.FromFunction(fn), PARAMS, HOLD)
 
 
 def test_a_failed_first_step_does_not_start_the_run():

@@ -62,13 +62,7 @@ BAD_VALUES: dict[str, list] = {
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.
-KNOWN_GAPS = {
-    ("initial_tube_size", "large"): "float('large') raises without the field name",
-    ("qp_time_limit", INF): "accepted; TubeMPC then fails in QPSettings ('time_limit must be finite')",
-    ("qp_options", None): "qp_options is not validated (TubeMPC then fails in dict(None))",
-    ("qp_options", 3): "qp_options is not validated",
-    ("qp_options", "verbose"): "qp_options is not validated",
-}
+KNOWN_GAPS: dict = {}
 
 #: Values of the wrong type: a TypeError or ValueError naming the field.
 WRONG_TYPES = [
@@ -86,20 +80,7 @@ WRONG_TYPES = [
     ("qp_time_limit", "1"),
     ("qp_eps_abs", None),
 ]
-WRONG_TYPE_GAPS = {  # all accepted, or rejected by float()/numpy without the field name
-    ("dt", "0.1"): "accepted as a str",
-    ("dt", True): "accepted as 1.0",
-    ("dt", None): "TypeError from float() without the field name",
-    ("sigma", "0.3"): "TypeError from '>=' without the field name",
-    ("sigma", None): "TypeError from float() without the field name",
-    ("alpha", "0.9"): "accepted as a str (TubeMPC then fails in check_feedforward)",
-    ("alpha", True): "accepted as 1.0",
-    ("L_x", None): "TypeError from float() without the field name",
-    ("Q", "identity"): "ValueError from numpy without the field name",
-    ("omega_bar", "large"): "ValueError from numpy without the field name",
-    ("initial_tube_size", None): "TypeError from float() without the field name",
-    ("qp_time_limit", "1"): "accepted as a str",
-    ("qp_eps_abs", None): "TypeError from float() without the field name",
+WRONG_TYPE_GAPS: dict = {
 }
 
 

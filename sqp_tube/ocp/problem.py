@@ -168,6 +168,7 @@ class ShootingProblem:
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
+        good_status = None
         for it in range(n_iter):
             if it > 0 or not linearized:
                 self._linearize(w)
@@ -178,7 +179,11 @@ class ShootingProblem:
             t_qp_solver += info.solver_time_s
             iters += info.iterations
             if not info.usable:
+                if good_status is not None:  # a later SQP iteration failed: keep the accepted iterate w
+                    info.error = f"SQP iteration {it + 1} failed ({info.status}); kept iterate {it}"
+                    info.usable, info.status = True, good_status
                 break
+            good_status = info.status
             dw = info.z - w
             if n_iter <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
                 w, y = info.z, info.y

@@ -101,6 +101,7 @@ class QPWorkspace:
             )
         self.is_setup = False
         self.last = SolveInfo()
+        self._zero_y = np.zeros(self.m)
 
     def _matrix(self, pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((data.copy(), pattern.indices, pattern.indptr), shape=pattern.shape)
@@ -144,8 +145,12 @@ class QPWorkspace:
             self.backend.update(l=self.l, u=self.u)
 
     def warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
-        """Warm-start the back-end (a no-op where the solver cannot)."""
-        self.backend.warm_start(z=z, y=y)
+        """Warm-start the back-end (a no-op where the solver cannot).
+
+        ``y=None`` means "no dual guess" and sends zeros: a stateful solver would
+        otherwise keep its own duals from an unrelated earlier solve (after a
+        failure or a reset)."""
+        self.backend.warm_start(z=z, y=self._zero_y if y is None else y)
 
     def solve(self) -> SolveInfo:
         """Solve; never raises for a solver failure. The result is ``self.last``."""
