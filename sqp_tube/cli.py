@@ -266,9 +266,41 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         from sqp_tube.report import comparison_section
 
         notes.insert(0, comparison_section(results))
+    if args.compare_prediction_hold:
+        notes.insert(0, _prediction_hold_section(scens, backend, args, results))
     report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
     print(f"report: {report}")
     return 0
+
+
+def _prediction_hold_section(
+    scens: Sequence[scenarios.Scenario], backend: str, args: argparse.Namespace, done: list[SimResult]
+) -> str:
+    """Runs the tube MPC with the other ``prediction_hold`` and tabulates both (SPEC §7)."""
+    holds = ("error_input", "thrust")
+    other = holds[1] if args.prediction_hold == holds[0] else holds[0]
+    alt = argparse.Namespace(**{**vars(args), "prediction_hold": other})
+    rows = [
+        "## Prediction hold: error input (paper) vs thrust (what the vehicle holds)\n",
+        "| scenario | prediction hold | tube containment | RMS x_e / y_e / ψ_e after 2 s | "
+        "largest slack (k ≥ 1) | fallbacks | closed-loop cost | step median / p99 (ms) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for sc in scens:
+        mine = next((r for r in done if r.scenario == sc.name and r.controller == "tube"), None)
+        if mine is None:
+            mine = _run(sc, "tube", backend, args)
+        theirs = _run(sc, "tube", backend, alt, label="[prediction hold] ")
+        for hold, r in sorted(((args.prediction_hold, mine), (other, theirs)), key=lambda p: holds.index(p[0])):
+            m = r.metrics()
+            lat = m["latency_total_ms"]
+            rows.append(
+                f"| {sc.name} | {hold} | {_fmt(m['tube_containment_share'], '.3f')} | "
+                f"{_fmt(m['rms_x_e_after_2s'])} / {_fmt(m['rms_y_e_after_2s'])} / {_fmt(m['rms_psi_e_after_2s'])} | "
+                f"{_fmt(m['max_slack_excl0'], '.2e')} | {m['fallbacks']} | {_fmt(m['closed_loop_cost'], '.3f')} | "
+                f"{_fmt(lat.get('median'), '.2f')} / {_fmt(lat.get('p99'), '.2f')} |"
+            )
+    return "\n".join(rows) + "\n"
 
 
 def _bench_missing(args: argparse.Namespace) -> int:
@@ -341,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("reproduce", help="the paper's §V: both scenarios, all figures, report.md")
     p.add_argument("--quick", action="store_true", help=f"{QUICK_DURATION:g} s per scenario instead of 20 s")
+    p.add_argument(
+        "--compare-prediction-hold",
+        action="store_true",
+        help="also run the tube MPC with the other prediction hold and tabulate both in report.md",
+    )
     p.add_argument(
         "--controllers",
         "--controller",

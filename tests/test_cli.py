@@ -167,3 +167,17 @@ def test_python_dash_m_runs_the_cli():
     )
     assert proc.returncode == 2
     assert "known scenarios: paper-w1" in proc.stderr
+
+
+def test_reproduce_compares_prediction_holds(tmp_path, monkeypatch):
+    monkeypatch.setattr(cli, "QUICK_DURATION", 0.5)
+    out = tmp_path / "repro"
+    assert cli.main(["reproduce", "--out", str(out), "--quick", "--quiet", "--compare-prediction-hold"]) == 0
+    report = (out / "report.md").read_text()
+    section = report.split("## Prediction hold")[1].split("\n## ")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| paper-")]
+    assert [r.split("|")[1:3] for r in rows] == [
+        [" paper-w1 ", " error_input "], [" paper-w1 ", " thrust "],
+        [" paper-w2 ", " error_input "], [" paper-w2 ", " thrust "],
+    ]
+    assert all(" 0 |" in r for r in rows)  # no fallbacks in either option
