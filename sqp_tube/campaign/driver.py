@@ -49,6 +49,8 @@ class CampaignOutcome:
         Runs found already stored (not recomputed).
     computed : list of int
         Run ids computed (and stored) by this invocation, in completion order.
+    cpu_s : float
+        CPU time of the computed runs, summed over the workers (s).
     wall_s : float
         Wall time of the execution phase (s).
     executor : str
@@ -67,6 +69,7 @@ class CampaignOutcome:
     total: int
     skipped: int
     computed: list[int] = field(default_factory=list)
+    cpu_s: float = 0.0
     wall_s: float = 0.0
     executor: str = ""
     rows: list[dict[str, Any]] = field(default_factory=list)
@@ -150,6 +153,7 @@ def run_campaign(
                 for _, row in stream:
                     store.append(row)
                     out.computed.append(int(row["run_id"]))
+                    out.cpu_s += float(row.get("run_cpu_s") or 0.0)
                     if progress is not None:
                         progress(len(out.computed), n_target)
                     if len(out.computed) >= n_target or (should_stop is not None and should_stop(len(out.computed))):
@@ -175,6 +179,8 @@ def run_campaign(
                 "total": out.total,
                 "wall_s": round(out.wall_s, 3),
                 "runs_per_s": out.runs_per_second,
+                "cpu_s_per_run": out.cpu_s / len(out.computed) if out.computed else None,
+                "cores_used": out.cpu_s / out.wall_s if out.computed and out.wall_s > 0 else None,
                 "loadavg_start": out.loadavg_start,
                 "loadavg_end": out.loadavg_end,
                 "interrupted": out.interrupted,

@@ -10,7 +10,14 @@ from typing import Any
 
 from sqp_tube import provenance
 from sqp_tube.campaign.spec import PERTURBED_PARAMETERS, CampaignSpec
-from sqp_tube.campaign.summary import paired_comparison, paired_table, summarize_runs, summary_table
+from sqp_tube.campaign.summary import (
+    RMS_METRIC,
+    paired_comparison,
+    paired_table,
+    per_scenario_table,
+    summarize_runs,
+    summary_table,
+)
 
 __all__ = ["write_outputs"]
 
@@ -27,17 +34,26 @@ def _spec_section(spec: CampaignSpec) -> str:
 
 def _sessions_section(sessions: Sequence[dict]) -> str:
     lines = [
-        "| started (UTC) | executor | computed | skipped | wall (s) | runs/s | load avg start → end (1/5/15 min) |",
-        "|---|---|---|---|---|---|---|",
+        "| started (UTC) | executor | computed | skipped | wall (s) | runs/s | CPU s/run | cores used "
+        "| load avg start → end (1/5/15 min) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in sessions:
-        rps = s.get("runs_per_s")
         lines.append(
             f"| {s.get('started')} | {s.get('executor')} | {s.get('computed')} | {s.get('skipped')} "
-            f"| {s.get('wall_s')} | {'n/a' if rps is None else f'{rps:.3f}'} "
-            f"| {s.get('loadavg_start')} → {s.get('loadavg_end')} |"
+            f"| {s.get('wall_s')} | {_opt(s.get('runs_per_s'), '.3f')} | {_opt(s.get('cpu_s_per_run'), '.3f')} "
+            f"| {_opt(s.get('cores_used'), '.2f')} | {s.get('loadavg_start')} → {s.get('loadavg_end')} |"
         )
-    return "\n".join(lines)
+    return (
+        "\n".join(lines)
+        + "\n\n*runs/s*: computed runs / wall time of the session (worker start-up included); *CPU s/run*: "
+        "CPU time of a run in its worker; *cores used*: CPU time of all runs / wall time. On a machine "
+        "shared with other jobs, cores used below the worker count means the workers waited for a CPU."
+    )
+
+
+def _opt(v: Any, spec: str) -> str:
+    return "n/a" if v is None else format(v, spec)
 
 
 def _notes(spec: CampaignSpec) -> str:
@@ -55,7 +71,9 @@ def _notes(spec: CampaignSpec) -> str:
   controllers saturate, so this holds by construction and is reported as a check.
 - *Tube containment*: share of instants with ‖X̃_e − Z_nom‖_Q̄ ≤ S (SPEC §9), averaged over the
   runs; n/a for controllers without a tube.
-- *Step time*: the controller's total step time, first (cold) step excluded. QP time limit:
+- *Step time*: the controller's total step time, first (cold) step excluded; *steps over δ*:
+  steps slower than the sampling interval, summed over the runs (wall time on a shared machine:
+  see the load average under Throughput). QP time limit:
   {spec.qp_time_limit} (deterministic settings; with a time limit the results would depend on the
   machine's load). Timings are the only columns that differ between executors.
 - Each row of the results table holds the run's parameters; `sqp_tube.campaign.run.execute(
@@ -100,6 +118,9 @@ def write_outputs(
     ]
     if paired:
         parts.append("## Paired comparison (same draws)\n\n" + paired_table(paired))
+    by_scenario = per_scenario_table(rows)
+    if by_scenario:
+        parts.append(f"## Mean `{RMS_METRIC}` (m) per scenario\n\n" + by_scenario)
     if figures:
         parts.append("## Figures\n\n" + "\n\n".join(f"![{f.stem}]({f.relative_to(d).as_posix()})" for f in figures))
     parts += [

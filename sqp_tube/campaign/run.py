@@ -31,7 +31,7 @@ __all__ = ["NONDETERMINISTIC_PREFIXES", "build", "execute", "flatten_metrics", "
 
 #: Columns whose values depend on the machine and its load (timings, where it ran):
 #: everything else in a row is a function of the run's parameters.
-NONDETERMINISTIC_PREFIXES = ("latency_", "wall_time_s", "run_wall_s", "deadline_misses", "worker")
+NONDETERMINISTIC_PREFIXES = ("latency_", "wall_time_s", "run_wall_s", "run_cpu_s", "deadline_misses", "worker")
 
 _SKIP = {"scenario", "controller", "backend", "dt", "duration_s"}
 _LATENCY_KEYS = ("median", "p90", "p99", "p99.9", "max")
@@ -107,11 +107,12 @@ def flatten_metrics(metrics: dict) -> dict[str, Any]:
 def execute(run: RunSpec) -> dict[str, Any]:
     """Simulate ``run`` and return its row: the run's parameters, ``status``
     (``"ok"`` / ``"error"``), ``error`` (message or ``""``), the metrics of
-    :func:`flatten_metrics`, ``run_wall_s`` and ``worker`` (host:pid)."""
+    :func:`flatten_metrics`, ``run_wall_s`` and ``run_cpu_s`` (wall and CPU time of
+    the run in its process) and ``worker`` (host:pid)."""
     from sqp_tube.simulation import json_ready, simulate
 
     row = run.to_row()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         controller, sc, plant = build(run)
         result = simulate(controller, sc, plant=plant)
@@ -121,6 +122,7 @@ def execute(run: RunSpec) -> dict[str, Any]:
         last = traceback.format_exception_only(type(exc), exc)[-1].strip()
         row.update(status="error", error=last)
     row["run_wall_s"] = time.perf_counter() - t0
+    row["run_cpu_s"] = time.process_time() - c0
     row["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     return json_ready(row)  # plain Python values, NaN as None: storable as JSON
 

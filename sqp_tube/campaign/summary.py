@@ -29,7 +29,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RMS_METRIC", "group_key", "summarize_runs", "paired_comparison", "summary_table", "paired_table"]
+__all__ = [
+    "RMS_METRIC",
+    "group_key",
+    "summarize_runs",
+    "paired_comparison",
+    "summary_table",
+    "paired_table",
+    "per_scenario_table",
+]
 
 #: The headline error metric: RMS of the position error ‖(x_e, y_e)‖ over the run (m).
 RMS_METRIC = "rms_position_m"
@@ -139,7 +147,8 @@ def summary_table(summary: dict[str, dict[str, Any]]) -> str:
     header = (
         "| controller | back-end | runs | failed | RMS pos. error mean (m) | RMS pos. error p95 (m) "
         "| RMS after 2 s mean / p95 (m) | RMS ψ_e mean (rad) | thrust within limits | tube containment mean "
-        "| runs fully in tube | fallback steps | step time median (ms) | step p99 p95 (ms) | step max (ms) |"
+        "| runs fully in tube | fallback steps | step time median (ms) | step p99 p95 (ms) | step max (ms) "
+        "| steps over δ |"
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for s in summary.values():
@@ -162,6 +171,7 @@ def summary_table(summary: dict[str, dict[str, Any]]) -> str:
                     _f(s["latency_median_ms_mean"], ".2f"),
                     _f(s["latency_p99_ms_p95"], ".2f"),
                     _f(s["latency_max_ms"], ".2f"),
+                    str(s["deadline_misses"]),
                 ]
             )
             + " |"
@@ -181,5 +191,25 @@ def paired_table(paired: dict[str, dict]) -> str:
     for key, p in paired.items():
         lines.append(
             f"| {key} | {p['draws']} | {_pct(p['reference_better_share'])} | {_f(p['mean_difference'], '+.4f')} |"
+        )
+    return "\n".join(lines)
+
+
+def per_scenario_table(rows: Sequence[dict], metric: str = RMS_METRIC) -> str:
+    """Mean ``metric`` per scenario (rows) and group (columns), with the number of runs."""
+    cells: dict[str, dict[str, list[float]]] = {}
+    groups: dict[str, None] = {}
+    for r in sorted(rows, key=lambda r: int(r["run_id"])):
+        v = r.get(metric)
+        groups[group_key(r)] = None
+        if r.get("status") == "ok" and v is not None and v != "":
+            cells.setdefault(str(r["scenario"]), {}).setdefault(group_key(r), []).append(float(v))
+    if not cells:
+        return ""
+    lines = ["| scenario | " + " | ".join(groups) + " |", "|---|" + "---|" * len(groups)]
+    for scenario, by_group in cells.items():
+        vals = [by_group.get(g, []) for g in groups]
+        lines.append(
+            f"| {scenario} | " + " | ".join(f"{np.mean(v):.4f} (n={len(v)})" if v else "n/a" for v in vals) + " |"
         )
     return "\n".join(lines)
