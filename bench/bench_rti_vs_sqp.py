@@ -3,7 +3,9 @@
 Usage: ``python bench/bench_rti_vs_sqp.py [--scenario paper-w1] [--iterations 15]``.
 Runs the scenario twice with Clarabel (tight, deterministic), once with
 ``sqp_iterations=1`` and once with ``sqp_iterations=N``, and prints the
-closed-loop cost of both, their ratio and the median step time.
+closed-loop cost of both, their ratio and the median step time. Both runs
+start from the same cold start (``--cold-start-iterations`` SQP iterations on
+the first step), so the comparison is RTI against SQP on the steps after it.
 """
 
 from __future__ import annotations
@@ -23,12 +25,17 @@ def main() -> None:
     ap.add_argument("--iterations", type=int, default=15)
     ap.add_argument("--backend", default="clarabel")
     ap.add_argument("--norm-mode", default="linearized", choices=("linearized", "soc"))
+    ap.add_argument(
+        "--cold-start-iterations", type=int, default=40,
+        help="SQP iterations of the cold first step, the same for both runs (default 40)",
+    )
     args = ap.parse_args()
     sc = scenarios.get(args.scenario)
     rows = []
     for iters in (1, args.iterations):
         cfg = sc.controller_config().replace(
-            sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None, norm_mode=args.norm_mode
+            sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None, norm_mode=args.norm_mode,
+            cold_start_iterations=max(args.cold_start_iterations, iters)
         )
         res = simulate(TubeMPC(sc.path, config=cfg, backend=args.backend), sc)
         m = res.metrics()
