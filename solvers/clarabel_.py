@@ -141,20 +141,46 @@ class ClarabelBackend(QPBackend):
             cone_list.append(clarabel.NonnegativeConeT(form.n_nonneg))
         if cones is not None:
             cone_list.extend(clarabel.SecondOrderConeT(s) for s in cones.sizes)
-        P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
-        A_own = form.stack.matrix(self._Ac_data.copy())
-        settings = self._settings()
+        # Kept for rebuilding the solver without building new sparse matrices (see _solve).
+        self._P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
+        self._A_own = form.stack.matrix(self._Ac_data.copy())
+        self._cone_list = cone_list
+        self._build_solver()
+        if not self._solver.is_data_update_allowed():
+            raise RuntimeError("Clarabel refuses data updates with these settings")
+        self.reported_solve_time_s = float("nan")
+        self.rebuilds = 0
+
+    def _build_solver(self) -> None:
+        import clarabel
+
+        np.copyto(self._P_own.data, self._P_data)
+        np.copyto(self._A_own.data, self._Ac_data)
+        self._drift0: float | None = None
         try:
             self._solver = clarabel.DefaultSolver(
-                P_own, self._q, A_own, self._b, cone_list, settings
+                self._P_own, self._q, self._A_own, self._b, self._cone_list, self._settings()
             )
         except (KeyboardInterrupt, SystemExit):
             raise
         except BaseException as exc:  # pyo3 panics derive from BaseException
             raise ValueError(f"Clarabel setup failed: {exc!r}") from exc
-        if not self._solver.is_data_update_allowed():
-            raise RuntimeError("Clarabel refuses data updates with these settings")
-        self.reported_solve_time_s = float("nan")
+
+    def _refresh_timer_if_drifted(self, drift_s: float) -> None:
+        """Clarabel 0.11 checks ``time_limit`` against a timer that accumulates over
+        all solves of one solver object (about 1 µs per solve): after ~50 000 solves a
+        50 ms limit is used up before a solve starts and every solve reports
+        ``time_limit``. When the accumulated part exceeds 10 % of the limit, the
+        solver is rebuilt from the current data (the CSC matrices are reused; about
+        one setup every few thousand solves)."""
+        limit = self.settings.time_limit
+        if limit is None:
+            return
+        if self._drift0 is None:  # first solve of this solver object: the setup time's share
+            self._drift0 = drift_s
+        elif drift_s - self._drift0 > 0.1 * limit:
+            self._build_solver()
+            self.rebuilds += 1
 
     def _write_lug_bounds(self) -> None:
         m = self._m
@@ -212,6 +238,7 @@ class ClarabelBackend(QPBackend):
             )
         wall = self._clock() - t0
         self.reported_solve_time_s = float(sol.solve_time)
+        self._refresh_timer_if_drifted(self.reported_solve_time_s - wall * 1e-9)
         form = self._form
         z = np.asarray(sol.x, dtype=float)
         d = np.asarray(sol.z, dtype=float)

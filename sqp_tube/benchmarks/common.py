@@ -194,9 +194,25 @@ def environment() -> dict:
     info["load"] = machine_load()
     info["gc_enabled"] = gc.isenabled()
     info["blas_threads_limit"] = _blas_limit()
+    info["source_digest"] = source_digest()
     info["argv"] = list(sys.argv)
     info["env_blas"] = {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")}
     return info
+
+
+def source_digest() -> str:
+    """SHA-256 (first 16 hex digits) of the ``sqp_tube`` and ``solvers`` sources as they are
+    on disk: with ``git_commit`` ending in ``-dirty``, it tells two runs' code apart."""
+    import hashlib
+
+    import solvers
+
+    h = hashlib.sha256()
+    for pkg in (FilePath(__file__).resolve().parents[1], FilePath(solvers.__file__).resolve().parent):
+        for f in sorted(pkg.rglob("*.py")):
+            h.update(str(f.relative_to(pkg.parent)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _blas_limit() -> int | None:
@@ -473,6 +489,10 @@ def environment_markdown(env: Mapping[str, Any], load_after: Mapping[str, Any] |
     if load_after:
         text += f"; after: {fmt(load_after.get('load_1min'), '.2f')} (includes this benchmark)"
     lines.append(text)
+    lines.append(
+        f"- sources (sqp_tube + solvers) digest: {env.get('source_digest')}; BLAS threads during the run: "
+        f"{env.get('blas_threads_limit') or 'library default'}"
+    )
     return "\n".join(lines)
 
 

@@ -44,6 +44,9 @@ from sqp_tube.benchmarks.common import RunSpec, fmt, md_table
 __all__ = ["RecordingBackend", "CapturedQP", "Condenser", "capture", "run"]
 
 
+_SOLVED = ("solved", "solved_inaccurate")
+
+
 class CapturedQP:
     """One QP as solved: symmetric dense-able data and the reference solution."""
 
@@ -205,15 +208,18 @@ class Condenser:
         return H, g, C, lo, hi, M, mvec
 
     def quality(self, qp: CapturedQP, z: np.ndarray) -> tuple[float, float]:
-        """Relative objective gap to the reference solution and largest row violation of ``z``."""
+        """Relative objective gap to the reference solution (NaN if Clarabel did not solve
+        this QP) and largest row violation of ``z``."""
         P, A = self.dense(qp)
 
         def f(v):
             return 0.5 * v @ P @ v + qp.q @ v
 
-        ref = f(qp.z_ref)
         Az = A @ z
         viol = max(float(np.max(Az - qp.u)), float(np.max(qp.l - Az)), 0.0)
+        if qp.status not in _SOLVED:
+            return float("nan"), viol
+        ref = f(qp.z_ref)
         return abs(f(z) - ref) / max(1.0, abs(ref)), viol
 
     def check_triangular(self, qp: CapturedQP) -> bool:
@@ -320,7 +326,8 @@ def _sparse_times(name: str, rec: RecordingBackend, qps: list[CapturedQP], setti
         times.append((time.perf_counter_ns() - t0) * 1e-9)
         if res.status.usable:
             z_prev = res.z
-            dev.append(float(np.max(np.abs(res.z - qp.z_ref))))
+            if qp.status in _SOLVED:
+                dev.append(float(np.max(np.abs(res.z - qp.z_ref))))
             gap, viol = cond.quality(qp, res.z)
             gaps.append(gap)
             viols.append(viol)
@@ -343,7 +350,8 @@ def _condensed_times(make: Callable, cond: Condenser, qps: list[CapturedQP]) -> 
         t_cond.append((t1 - t0) * 1e-9)
         iters.append(it)
         if ok and np.all(np.isfinite(z)):
-            dev.append(float(np.max(np.abs(z - qp.z_ref))))
+            if qp.status in _SOLVED:
+                dev.append(float(np.max(np.abs(z - qp.z_ref))))
             gap, viol = cond.quality(qp, z)
             gaps.append(gap)
             viols.append(viol)
@@ -366,7 +374,7 @@ def _summary(d: dict) -> dict:
         "failures": d["failures"],
         "max_deviation": max(d["deviation"]) if d["deviation"] else None,
         "median_deviation": float(np.median(d["deviation"])) if d["deviation"] else None,
-        "max_objective_gap": max(d["gap"]) if d["gap"] else None,
+        "max_objective_gap": float(np.nanmax(d["gap"])) if np.any(np.isfinite(d["gap"])) else None,
         "max_violation": max(d["violation"]) if d["violation"] else None,
     }
     if "condense_times" in d:
@@ -393,12 +401,15 @@ def run(args: argparse.Namespace) -> int:
             print(f"condensed: capturing N = {n}", flush=True)
         ctrl, recs = capture(n, args.steps, args.scenario)
         for pname, problem, rec in (("P1", ctrl.p1, recs[0]), ("P2", ctrl.p2, recs[1])):
-            qps = [q for q in rec.captured[rec.start :] if q.status in ("solved", "solved_inaccurate")]
+            qps = rec.captured[rec.start :]  # every QP is timed; quality only against a solved reference
+            if not qps:
+                continue
             cond = Condenser(problem, rec.P_pattern, rec.A_pattern)
             row: dict[str, Any] = {
                 "horizon": n,
                 "problem": pname,
                 "qps": len(qps),
+                "reference_solved": sum(q.status in _SOLVED for q in qps),
                 "sparse_size": {"n": cond.n, "m": cond.m},
                 "condensed_size": {"n": int(cond.free.size), "m": int(cond.ineq.size)},
                 "triangular": cond.check_triangular(qps[0]),
@@ -442,7 +453,7 @@ def _markdown(p: dict) -> str:
         sz, cz = row["sparse_size"], row["condensed_size"]
         lines += [
             f"## N = {row['horizon']}, {row['problem']} — sparse {sz['n']} variables × {sz['m']} rows, condensed "
-            f"{cz['n']} × {cz['m']} ({row['qps']} QPs)",
+            f"{cz['n']} × {cz['m']} ({row['qps']} QPs, {row['reference_solved']} solved by Clarabel)",
             "",
         ]
         best = min(row["variants"].items(), key=lambda kv: kv[1]["time_ms"]["median"] or np.inf)[0]

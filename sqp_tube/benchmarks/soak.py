@@ -33,6 +33,7 @@ import os
 import sys
 import time
 import tracemalloc
+from collections import Counter
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -87,6 +88,7 @@ def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool =
     starts = {a: i for i, (a, _) in enumerate(windows)}
     stops = {b: i for i, (_, b) in enumerate(windows)}
     traced: list[dict] = [{} for _ in windows]
+    reasons: list[Counter] = [Counter() for _ in range(WINDOWS + 1)]  # fallback reasons per window
     gc.collect()
     x = sc.initial_state()
     dt = sc.dt
@@ -112,6 +114,8 @@ def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool =
         total[k], feedback[k] = rec.total_s, rec.feedback_s
         qp[k] = rec.p1_qp_wall_s + rec.p2_qp_wall_s
         fallback[k] = rec.fallback
+        if rec.fallback:
+            reasons[min(k // win, WINDOWS)][rec.fallback_reason[:60]] += 1
         traced_step[k] = tracing
         e = rec.error_state
         u = (tau - thrust_offset(e, sc.path.reference(t), ctrl.params)) / m_diag  # applied U_k
@@ -143,6 +147,7 @@ def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool =
             "gc_objects": np.array(cp_objects),
         },
         "window_cpu": win_cpu,
+        "fallback_reasons": [dict(c) for c in reasons],
         "traced": traced,
         "wall_s": wall,
         "final_error": ctrl.last.error_state,
@@ -197,6 +202,7 @@ def analyse(data: dict, steps: int, dt: float) -> dict:
                 "total_ms": common.percentiles_ms(tot[sl]),
                 "feedback_ms": common.percentiles_ms(fb[sl]),
                 "fallbacks": int(np.sum(data["fallback"][a:b])),
+                "fallback_reasons": data["fallback_reasons"][i],
                 "others_cores": cpu.get("others_cores"),
             }
         )
@@ -242,6 +248,7 @@ def analyse(data: dict, steps: int, dt: float) -> dict:
         },
         "windows": windows,
         "fallbacks": int(np.sum(data["fallback"])),
+        "first_fallback_step": int(np.argmax(data["fallback"])) if np.any(data["fallback"]) else None,
         "closed_loop_cost_per_100s": float(np.sum(data["cost"]) / (data["sim_time_s"] / 100.0)),
     }
 
@@ -352,6 +359,7 @@ def _markdown(p: dict) -> str:
             fmt(w["total_ms"]["max"]),
             fmt(w["feedback_ms"]["median"]),
             w["fallbacks"],
+            "; ".join(f"{k}: {v}" for k, v in sorted(w["fallback_reasons"].items(), key=lambda kv: -kv[1])[:2]) or "—",
             fmt(w["others_cores"], ".2f"),
         ]
         for w in r["windows"]
@@ -382,7 +390,8 @@ def _markdown(p: dict) -> str:
         f"All untraced steps (cold first excluded): median {fmt(u['median'])} ms, p90 {fmt(u['p90'])} ms, p99 "
         f"{fmt(u['p99'])} ms, p99.9 {fmt(u['p99.9'])} ms, max {fmt(u['max'])} ms; feedback median "
         f"{fmt(lat['untraced_feedback_ms']['median'])} ms; deadline misses (> δ, all steps) {lat['deadline_misses']}; "
-        f"fallbacks {r['fallbacks']}; closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",
+        f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
+        f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",
         "",
         "Slowest steps: "
         + ", ".join(
@@ -393,7 +402,16 @@ def _markdown(p: dict) -> str:
         "## Windows",
         "",
         md_table(
-            ["steps", "median ms", "p99 ms", "max ms", "feedback median ms", "fallbacks", "others' CPU (cores)"],
+            [
+                "steps",
+                "median ms",
+                "p99 ms",
+                "max ms",
+                "feedback median ms",
+                "fallbacks",
+                "main reasons",
+                "others' CPU (cores)",
+            ],
             win_rows,
         ),
         "",

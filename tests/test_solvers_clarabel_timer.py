@@ -1,0 +1,30 @@
+"""Clarabel's time limit stays per solve over long runs.
+
+Clarabel 0.11 checks ``time_limit`` against a timer that accumulates over all
+solves of one solver object; without the back-end's rebuild, a 100k-step run
+with a 50 ms limit reported ``time_limit`` on every solve after ~45 000 solves.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import solvers
+from solvers.problems import mpc_qp
+
+pytest.importorskip("clarabel")
+
+
+def test_time_limit_does_not_run_out_over_many_solves():
+    qp = mpc_qp(seed=0)
+    # 4 ms (solves take ~0.6 ms): the accumulated timer (~1 µs per solve) would use it up
+    # after ~4000 solves, and the last ~2000 of these 6000 would all report time_limit
+    backend = solvers.get("clarabel", time_limit=4e-3)
+    backend.setup(qp.P, qp.q, qp.A, qp.l, qp.u)
+    statuses = [backend.solve().status.value for _ in range(6000)]
+    assert statuses[-1000:].count("time_limit") <= 20  # only load spikes of > 4 ms
+    assert backend.rebuilds >= 1
+    ref = solvers.get("clarabel")
+    ref.setup(qp.P, qp.q, qp.A, qp.l, qp.u)
+    z_ref = ref.solve().z
+    assert abs(backend.solve().z - z_ref).max() < 1e-6
