@@ -245,9 +245,13 @@ class AncillaryTubeNMPC(BaselineController):
         cfg, p1 = self.config, self.p1
         t1 = time.perf_counter_ns()
         self._ref = ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
-        w1, y1 = p1.prepare(ref, self.nominal_state, self._cold1)
+        cold1 = self._cold1
+        w1, y1 = p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
-        p1.solve_from(w1, y1, linearized=True)
+        if cold1:  # same cold start as the tube MPC's Problem 1 (terminal-radius homotopy)
+            p1.solve_cold(w1, y1, max(p1.cfg.sqp_iterations, p1.cfg.cold_start_iterations))
+        else:
+            p1.solve_from(w1, y1, linearized=True)
         timing1 = p1.timing
         rec.p1_fallback = not timing1.usable
         if rec.p1_fallback:  # keep the shifted plan, reset the warm start
