@@ -375,9 +375,11 @@ def plot_tracking_errors_comparison(
     for r, label in zip(items, _labels(items), strict=True):
         t = r.all_times
         late = t >= after - 1e-9
+        # the tube MPC drawn on top, dashed wider: MPC2's curves can lie right under it
+        style = {"lw": 2.2, "ls": "--", "zorder": 5} if r.controller == "tube" else {"lw": 1.2}
         for i in range(3):
-            axes[i, 0].plot(t, r.error_states[:, i], lw=1.3, label=label)
-            axes[i, 1].plot(t[late], r.error_states[late, i], lw=1.2, label=label)
+            axes[i, 0].plot(t, r.error_states[:, i], label=label, **style)
+            axes[i, 1].plot(t[late], r.error_states[late, i], label=label, **style)
     for i in range(3):
         for j in range(2):
             ax = axes[i, j]
