@@ -169,39 +169,35 @@ class SolverSettings:
         return {}
 
 
-# ----------------------------------------------------------------------------- MPC1
+# ------------------------------------------------------------------- Problem 1 fields
 @dataclass(frozen=True)
-class ErrorModelMPCConfig(SolverSettings):
-    """Settings of MPC1 (:class:`~sqp_tube.baselines.ErrorModelMPC`): Problem 1's
-    formulation (SPEC §8) re-solved each step from the measured error state with
-    the actual thrust limits (α = 1). Defaults: SPEC §8 ("weights as Problem 1")."""
+class _NominalSettings(SolverSettings):
+    """The Problem 1 formulation (SPEC §8) shared by MPC1 and MPC2: weights, sets, the
+    local controller, slacks and the norm treatment, with their validation."""
 
     dt: float = 0.1
     """Sampling interval δ (s)."""
-    horizon: int = 7
-    """Prediction horizon N (stages), Problem 1's N1."""
     Q: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Stage weight on the error state X (6×6, positive definite)."""
+    """Problem 1 stage weight on the error state (6×6, positive definite)."""
     R: np.ndarray = _diag(0.1, 0.1, 0.1)
-    """Stage weight on the error input U (3×3, positive semidefinite)."""
+    """Problem 1 stage weight on the error input (3×3, positive semidefinite)."""
     terminal_weight: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Q_f of the terminal cost ``½ X_Nᵀ Q_f X_N`` (not multiplied by δ)."""
+    """Q_f of Problem 1's terminal cost ``½ X_Nᵀ Q_f X_N`` (not multiplied by δ)."""
     sigma: float = 0.33
     """Radius σ of the (soft) terminal set ``‖X_N‖ ≤ σ``."""
     varsigma: float = 5.0
     """Radius ς of the (soft) state set ``‖X_k‖ ≤ ς``."""
     local_gain: np.ndarray = field(default_factory=_local_gain)
-    """Local controller ``U^L = K X`` (3×6): first guess and plan extension."""
+    """Local controller ``V^L = K X`` (3×6): first guess, plan extension, long-fallback feedback."""
     slack_l1: float = 1e4
     """Exact L1 penalty weight of soft-constraint slacks (slacks stored scaled by it)."""
     slack_l2: float = 1.0
     """L2 penalty weight of soft-constraint slacks."""
     norm_mode: Literal["linearized", "soc"] = "linearized"
-    """Norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel)."""
+    """Problem 1's norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        _positive_int(self, "horizon")
         _matrix(self, "Q", (6, 6), "pd")
         _matrix(self, "R", (3, 3), "psd")
         _matrix(self, "terminal_weight", (6, 6), "psd")
@@ -228,127 +224,71 @@ class ErrorModelMPCConfig(SolverSettings):
         "norm_mode",
     )
 
+    def _nominal_fields(self) -> dict:
+        """The fields of Problem 1 as :class:`~sqp_tube.config.TubeMPCConfig` keywords."""
+        names = ("dt", "Q", "R", "terminal_weight", "sigma", "varsigma", "local_gain", "slack_l1", "slack_l2",
+                 "norm_mode")
+        return {name: getattr(self, name) for name in names} | self._solver_fields()
+
+
+# ----------------------------------------------------------------------------- MPC1
+@dataclass(frozen=True)
+class ErrorModelMPCConfig(_NominalSettings):
+    """Settings of MPC1 (:class:`~sqp_tube.baselines.ErrorModelMPC`): Problem 1's
+    formulation (SPEC §8) re-solved each step from the measured error state with
+    the actual thrust limits (α = 1). Defaults: SPEC §8 ("weights as Problem 1")."""
+
+    horizon: int = 7
+    """Prediction horizon N (stages), Problem 1's N1."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _positive_int(self, "horizon")
+
     @classmethod
     def _renamed(cls, config: TubeMPCConfig) -> dict:
         return {"horizon": config.n1}
 
     def problem_config(self) -> TubeMPCConfig:
         """The equivalent Problem 1 settings, with α = 1 (the actual thrust limits)."""
-        return TubeMPCConfig(
-            dt=self.dt,
-            n1=self.horizon,
-            n2=self.horizon,
-            Q=self.Q,
-            R=self.R,
-            terminal_weight=self.terminal_weight,
-            sigma=self.sigma,
-            varsigma=self.varsigma,
-            alpha=1.0,
-            local_gain=self.local_gain,
-            slack_l1=self.slack_l1,
-            slack_l2=self.slack_l2,
-            norm_mode=self.norm_mode,
-            **self._solver_fields(),
-        )
+        return TubeMPCConfig(n1=self.horizon, n2=self.horizon, alpha=1.0, **self._nominal_fields())
 
 
 # ----------------------------------------------------------------------------- MPC2
 @dataclass(frozen=True)
-class AncillaryTubeNMPCConfig(SolverSettings):
+class AncillaryTubeNMPCConfig(_NominalSettings):
     """Settings of MPC2 (:class:`~sqp_tube.baselines.AncillaryTubeNMPC`, Mayne et al.):
     the nominal Problem 1 (SPEC §8) and an ancillary NMPC tracking its plan
     ``min Σ δ(‖X_k − Z̄_k‖²_Q' + ‖U_k − V̄_k‖²_R')`` with the actual thrust limits and
     a soft terminal equality ``X_N2 = Z̄_N2`` (SPEC §12). Defaults: SPEC §8–9."""
 
-    dt: float = 0.1
-    """Sampling interval δ (s)."""
     n1: int = 7
     """Horizon N1 of the nominal Problem 1."""
     n2: int = 7
     """Horizon N2 of the ancillary problem; N2 ≤ N1."""
-    Q: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Problem 1 stage weight on the nominal error state Z (6×6, positive definite)."""
-    R: np.ndarray = _diag(0.1, 0.1, 0.1)
-    """Problem 1 stage weight on the nominal error input V (3×3, positive semidefinite)."""
-    terminal_weight: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Problem 1 terminal weight Q_f of ``½ Z_Nᵀ Q_f Z_N``."""
-    sigma: float = 0.33
-    """Problem 1 terminal-set radius σ."""
-    varsigma: float = 5.0
-    """Problem 1 state-set radius ς."""
     alpha: float = 0.95
     """Scaling α ∈ (0, 1] of the nominal thrust limits (the scenario's α)."""
-    local_gain: np.ndarray = field(default_factory=_local_gain)
-    """Local controller ``V^L = K Z`` (3×6) of Problem 1; also the long-fallback feedback."""
     Q2: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
     """Q' of the ancillary problem: weight on ``X_k − Z̄_k`` (6×6, positive definite)."""
     R2: np.ndarray = _diag(0.1, 0.1, 0.1)
     """R' of the ancillary problem: weight on ``U_k − V̄_k`` (3×3, positive semidefinite)."""
-    slack_l1: float = 1e4
-    """Exact L1 penalty weight of soft-constraint slacks (slacks stored scaled by it)."""
-    slack_l2: float = 1.0
-    """L2 penalty weight of soft-constraint slacks."""
-    norm_mode: Literal["linearized", "soc"] = "linearized"
-    """Problem 1's norm constraints as cut + box or exact second-order cones (Clarabel)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
         _positive_int(self, "n1", "n2")
         if self.n2 > self.n1:
             raise ValueError(f"{type(self).__name__}: N2 ({self.n2}) must not exceed N1 ({self.n1})")
-        for name, kind in (("Q", "pd"), ("terminal_weight", "psd"), ("Q2", "pd")):
-            _matrix(self, name, (6, 6), kind)
-        for name in ("R", "R2"):
-            _matrix(self, name, (3, 3), "psd")
-        _matrix(self, "local_gain", (3, 6), None)
-        _real(self, ("dt", "sigma", "varsigma", "slack_l1"), positive=True)
-        _real(self, ("slack_l2",), positive=False)
+        _matrix(self, "Q2", (6, 6), "pd")
+        _matrix(self, "R2", (3, 3), "psd")
         if not (0.0 < float(self.alpha) <= 1.0):
             raise ValueError(f"{type(self).__name__}.alpha must lie in (0, 1], got {self.alpha!r}")
-        if self.sigma >= self.varsigma:
-            raise ValueError(
-                f"{type(self).__name__}.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})"
-            )
-        if self.norm_mode not in ("linearized", "soc"):
-            raise ValueError(f"{type(self).__name__}.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}")
 
-    _TUBE_FIELDS = (
-        *SolverSettings._TUBE_FIELDS,
-        "n1",
-        "n2",
-        "Q",
-        "R",
-        "terminal_weight",
-        "sigma",
-        "varsigma",
-        "alpha",
-        "local_gain",
-        "Q2",
-        "R2",
-        "slack_l1",
-        "slack_l2",
-        "norm_mode",
-    )
+    _TUBE_FIELDS = (*_NominalSettings._TUBE_FIELDS, "n1", "n2", "alpha", "Q2", "R2")
 
     def nominal_config(self) -> TubeMPCConfig:
         """The settings of the nominal Problem 1 (and the shared QP settings)."""
         return TubeMPCConfig(
-            dt=self.dt,
-            n1=self.n1,
-            n2=self.n2,
-            Q=self.Q,
-            R=self.R,
-            terminal_weight=self.terminal_weight,
-            sigma=self.sigma,
-            varsigma=self.varsigma,
-            alpha=self.alpha,
-            local_gain=self.local_gain,
-            Q2=self.Q2,
-            R2=self.R2,
-            slack_l1=self.slack_l1,
-            slack_l2=self.slack_l2,
-            norm_mode=self.norm_mode,
-            **self._solver_fields(),
+            n1=self.n1, n2=self.n2, alpha=self.alpha, Q2=self.Q2, R2=self.R2, **self._nominal_fields()
         )
 
 
