@@ -190,11 +190,12 @@ class TubeMPC:
             ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
         except ValueError as exc:
             raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
-        for name in _REF_FIELDS:
-            if not np.all(np.isfinite(getattr(ref.half, name))):
-                raise ValueError(
-                    f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {name} is not finite"
-                )
+        half = ref.half
+        # one check per step (a sum is non-finite iff a term is); the field is named only on failure
+        if not np.isfinite(sum(getattr(half, name) for name in _REF_FIELDS)).all():
+            bad = next((name for name in _REF_FIELDS if not np.isfinite(getattr(half, name)).all()), None)
+            if bad is not None:  # (None: the finite fields only overflowed in the sum)
+                raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {bad} is not finite")
         return ref
 
     # -- phases ------------------------------------------------------------------------
