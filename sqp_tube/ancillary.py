@@ -207,6 +207,8 @@ class AncillaryProblem(ShootingProblem):
         self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], self.z_bar[1:], self._beta_tube)
         center_set = np.broadcast_to(self.z_bar[N], (N, 6))
         self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], center_set, self._beta_set)
+        if self.tube.mode is NormMode.LINEARIZED:
+            self.add_norm_curvature(((self.tube, Xh[1:], self.z_bar[1:]), (self.xset, Xh[1:], center_set)))
         ws.l[self.term_rows] = ws.u[self.term_rows] = self.z_bar[N]
         ws.q[self.X[:N]] = -cfg.dt * (self.z_bar[:N] @ (cfg.Q2 + cfg.Q2.T))
         self._write_initial()
@@ -275,8 +277,10 @@ class AncillaryProblem(ShootingProblem):
         else:
             w, y = self.shifted_guess()
         w[self.S[0]] = s0
+        self.y_lin = y
         self._linearize(w)
-        self.ws.push()
+        self._push()
+        self.y_lin = None
         return w, y
 
     def insert_measurement(self, w: np.ndarray, x0: np.ndarray, F0_x0: np.ndarray) -> None:

@@ -164,6 +164,10 @@ class NominalProblem(ShootingProblem):
         self.terminal.write(
             self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term
         )
+        if self.state_set.mode is NormMode.LINEARIZED:
+            self.add_norm_curvature(
+                ((self.state_set, Zh[1:], self._zero_center[1:]), (self.terminal, Zh[N:], self._zero_center[:1]))
+            )
         ws.l[self.init_rows] = ws.u[self.init_rows] = self.z_nom0
 
     def _nonlinear_row_blocks(self):
@@ -215,8 +219,10 @@ class NominalProblem(ShootingProblem):
         else:
             w, y = self.shifted_guess()
         w[self.Z[0]] = z_nom0
+        self.y_lin = y
         self._linearize(w)
-        self.ws.push()
+        self._push()
+        self.y_lin = None
         return w, y
 
     def solve_cold(self, w: np.ndarray, y: np.ndarray | None, iterations: int):
@@ -227,29 +233,34 @@ class NominalProblem(ShootingProblem):
         limits), which ADMM back-ends cannot solve in thousands of iterations.
         The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ`` over the
         first half of the iterations (full steps, each QP warm-started from the
-        last), the rest are taken at ``σ``; only the last QP has to succeed.
+        last); the rest are SQP iterations at ``σ`` with the merit line search.
+        Full steps alone stall far from the NLP's solution (with 20 of them at
+        ``σ``, under ω2, the plan still broke its thrust rows by 76 m/s² in sum),
+        and that plan is the warm start of the first RTI step.
         """
         sigma = self.cfg.sigma
         n = max(1, int(iterations))
         n_h = n // 2
         r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
-        radii = list(np.geomspace(r0, sigma, n_h + 1)[:-1]) + [sigma] * (n - n_h)
+        # the homotopy takes full steps; at σ, the rest is SQP with the line search
+        plan = [(r, 1) for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [(sigma, n - n_h)]
         wall = solver = 0.0
-        qp_iters = 0
+        qp_iters = sqp_iters = 0
         info = None
-        for radius in radii:
+        for radius, its in plan:
             self._beta_term[0] = radius
-            info = self.solve_from(w, y, iterations=1)  # re-linearises with this radius
+            info = self.solve_from(w, y, iterations=its)  # re-linearises with this radius
             wall += self.timing.qp_wall_s
             solver += self.timing.qp_solver_s
             qp_iters += self.timing.iterations
+            sqp_iters += self.timing.sqp_iterations
             if info.usable:
                 w, y = self.z, self.y
             else:  # a failed solve resets the dual warm start
                 y = None
         self._beta_term[0] = sigma
         self.timing.qp_wall_s, self.timing.qp_solver_s = wall, solver
-        self.timing.iterations, self.timing.sqp_iterations = qp_iters, len(radii)
+        self.timing.iterations, self.timing.sqp_iterations = qp_iters, sqp_iters
         return info
 
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:

@@ -13,7 +13,12 @@ direction, ``n̂ᵀ(x − c) ≤ rhs`` with ``n̂ = Q̄ d̂ / ‖d̂‖_Q̄`` an
 (exact where ``x = x̂``: ``n̂ᵀd̂ = ‖d̂‖_Q̄``; an outer approximation elsewhere),
 plus a box ``|(x − c)_i| ≤ w_i rhs`` with ``w_i = sqrt((Q̄⁻¹)_ii)`` (``w_i = 1``
 for ``Q̄ = I``), implied by the norm constraint, so that it still bites where
-``d̂ ≈ 0`` and the cut vanishes.
+``d̂ ≈ 0`` and the cut vanishes. The cut alone leaves the QP free to slide
+along the cut's face, away from the ball, and an SQP zigzags along it (the
+box is then the only limit). The norm's curvature goes into the Hessian:
+``λ ∇²‖d‖_Q̄ = λ (Q̄ − Q̄d̂ d̂ᵀQ̄ / ‖d̂‖²_Q̄) / ‖d̂‖_Q̄`` with ``λ ≥ 0`` the cut's
+multiplier estimate — the exact Lagrangian Hessian of the norm term. It is
+positive semi-definite (the norm is convex), so the QP stays convex.
 
 *soc* — the exact second-order cone ``w = [rhs; L(x − c)]``, ``w₀ ≥ ‖w₁:‖``
 with ``Q̄ = LᵀL`` (Clarabel).
@@ -83,6 +88,9 @@ class SoftNormConstraints:
             self.h_cut_v = builder.a_entries(self.cut_rows[:, None], rhs_vars)
             self.h_box_x = builder.a_entries(self.box_rows, x[:, None, :])
             self.h_box_v = builder.a_entries(self.box_rows[..., None], rhs_vars[:, None, None, :])
+            iu, ju = np.triu_indices(dim)
+            self._iu, self._ju = iu, ju
+            self.h_curv = builder.p_entries(x[:, iu], x[:, ju], shared=True)
         else:
             rows_L, cols_L = np.nonzero(np.abs(self.L) > 0.0)
             self._L_vals = self.L[rows_L, cols_L]
@@ -135,6 +143,32 @@ class SoftNormConstraints:
         else:
             g[self.cone_rows[:, 0]] = beta
             g[self.cone_rows[:, 1:]] = -(center @ self.L.T)
+
+    def add_curvature(
+        self, slots, P_data: np.ndarray, x_hat: np.ndarray, center: np.ndarray, lam: np.ndarray
+    ) -> np.ndarray | None:
+        """Add ``λ_k ∇²‖x − c_k‖_Q̄`` at ``x_hat`` to ``P_data`` (linearised mode only).
+
+        ``lam`` (K,) are the cut rows' multiplier estimates (negative values are
+        clipped). ``‖d̂‖_Q̄`` is floored at ``curvature_floor`` so that a constraint
+        active near its centre cannot make the Hessian blow up. Returns the
+        blocks ``H_k`` (K, 6, 6), or None if no multiplier is positive. The
+        model term is ``½ (x − x̂)ᵀ H (x − x̂)``: the caller adds ``−H x̂`` to ``q``.
+        """
+        lam = np.maximum(lam, 0.0)
+        if not np.any(lam > 0.0):
+            return None
+        d = x_hat - center
+        Qd = d @ self.Qbar
+        nrm = np.maximum(np.sqrt(np.maximum(np.einsum("ki,ki->k", d, Qd), 0.0)), self.curvature_floor)
+        H = (self.Qbar[None] - Qd[:, :, None] * Qd[:, None, :] / (nrm**2)[:, None, None]) * (
+            lam / nrm
+        )[:, None, None]
+        np.add.at(P_data, slots[self.h_curv].index, H[:, self._iu, self._ju])
+        return H
+
+    #: floor of ``‖d̂‖_Q̄`` in the curvature term (state units)
+    curvature_floor: float = 1e-3
 
     def violation(
         self, x: np.ndarray, v: np.ndarray, center: np.ndarray, beta: np.ndarray

@@ -67,6 +67,10 @@ class ShootingProblem:
         self.n, self.m = b.n, b.m
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
         self._write_constant()
+        self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
+        self.y_lin: np.ndarray | None = None  # multipliers for the curvature terms (SQP only)
+        self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
+        self._q_curv_active = False
         self.var_shift = self._shift_map(self.n, self._staged_vars)
         self.row_shift = self._shift_map(self.m, self._staged_rows)
         # nnz -> (row, col) of A and P, for matrix-vector products without sparse matrices
@@ -118,17 +122,53 @@ class ShootingProblem:
     def slot(self, handle: int) -> Slot:
         return self.slots[handle]
 
+    def reset_hessian(self) -> None:
+        """``P_data`` back to the cost Hessian, before this linearisation's curvature terms
+        (a copy, and a P update for the back-end, only if curvature was added before)."""
+        if self.ws.P_curved:
+            np.copyto(self.ws.P_data, self._P_const)
+            self.ws.P_curved = False
+            self.ws.P_dirty = True
+
+    def add_norm_curvature(self, terms) -> None:
+        """Reset ``P_data`` to the cost Hessian, then add the curvature of each
+        linearised norm family ``(constraints, x_hat, center)`` at the current
+        multiplier estimate (none in the RTI QP)."""
+        self.reset_hessian()
+        self._q_curv_active = False
+        if self.y_lin is None:
+            return
+        self._q_curv[:] = 0.0
+        for nc, x_hat, center in terms:
+            H = nc.add_curvature(self.slots, self.ws.P_data, x_hat, center, self.y_lin[nc.cut_rows])
+            if H is not None:  # ½ (x − x̂)ᵀ H (x − x̂): the QP's variable is the iterate, not the step
+                np.add.at(self._q_curv, nc.x_idx, -np.einsum("kij,kj->ki", H, x_hat))
+                self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
+
+    def _push(self) -> None:
+        """Send this linearisation's QP data, with the curvature's linear term in ``q``
+        (``ws.q`` itself keeps the cost's)."""
+        if not self._q_curv_active:
+            self.ws.push()
+            return
+        q_cost = self.ws.q.copy()
+        self.ws.q += self._q_curv
+        self.ws.push()
+        np.copyto(self.ws.q, q_cost)
+
     def matvec_A(self, w: np.ndarray) -> np.ndarray:
         """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
         return np.bincount(self._a_rows, weights=self.ws.A_data * w[self._a_cols], minlength=self.m)
 
     def cost(self, w: np.ndarray) -> float:
-        """QP objective ``½ wᵀPw + qᵀw`` (the exact NLP cost: the costs are quadratic)."""
-        pw = self.ws.P_data * w[self._p_rows] * w[self._p_cols] * (1.0 + self._p_offdiag)
+        """NLP cost ``½ wᵀPw + qᵀw`` with the cost Hessian (the costs are quadratic;
+        the QP's ``P_data`` may also hold constraint curvature)."""
+        pw = self._P_const * w[self._p_rows] * w[self._p_cols] * (1.0 + self._p_offdiag)
         return 0.5 * float(np.sum(pw)) + float(self.ws.q @ w)
 
     def cost_gradient(self, w: np.ndarray) -> np.ndarray:
-        d = self.ws.P_data
+        """Gradient of :meth:`cost`."""
+        d = self._P_const
         g = np.bincount(self._p_rows, weights=d * w[self._p_cols], minlength=self.n)
         g += np.bincount(
             self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n
@@ -168,11 +208,15 @@ class ShootingProblem:
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
+        if y is None:  # a fresh start (cold): the merit penalty restarts with the duals
+            self._merit_nu = 1.0
         good_status = None
         for it in range(n_iter):
             if it > 0 or not linearized:
+                # later SQP iterations: norm curvature with the last QP's multipliers
+                self.y_lin = y if it > 0 else None
                 self._linearize(w)
-                self.ws.push()
+                self._push()
             self.ws.warm_start(w, y)
             info = self.ws.solve()
             t_qp_wall += info.wall_time_s
@@ -182,6 +226,7 @@ class ShootingProblem:
                 if good_status is not None:  # a later SQP iteration failed: keep the accepted iterate w
                     info.error = f"SQP iteration {it + 1} failed ({info.status}); kept iterate {it}"
                     info.usable, info.status = True, good_status
+                    y = np.zeros(self.m)  # as after any failure: no duals carried into the next solve
                 break
             good_status = info.status
             dw = info.z - w
@@ -196,6 +241,7 @@ class ShootingProblem:
             self.timing.sqp_iterations = it + 1
             if step * float(np.max(np.abs(dw))) < self.sqp_tol:
                 break
+        self.y_lin = None
         if info is not None and info.usable:
             self.z, self.y = w, y
         self.timing.qp_wall_s = t_qp_wall

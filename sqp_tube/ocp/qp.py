@@ -100,6 +100,10 @@ class QPWorkspace:
                 "use norm_mode='linearized' or backend='clarabel'"
             )
         self.is_setup = False
+        #: ``P_data`` holds constraint curvature on top of the cost Hessian
+        self.P_curved = False
+        #: ``P_data`` changed since the last :meth:`push` (sent with the next one)
+        self.P_dirty = False
         self.last = SolveInfo()
         self._zero_y = np.zeros(self.m)
 
@@ -124,18 +128,22 @@ class QPWorkspace:
         self.is_setup = True
 
     def push(self) -> None:
-        """Send all time-varying values (``q``, ``l``, ``u``, ``A_data``, cone data)."""
+        """Send all time-varying values (``q``, ``l``, ``u``, ``A_data``, cone data, and
+        ``P_data`` if it changed: :attr:`P_dirty`)."""
+        P_data = self.P_data if self.P_dirty else None
+        self.P_dirty = False
         if self.G_pattern is not None:
             self.backend.update(
                 q=self.q,
                 l=self.l,
                 u=self.u,
+                P_data=P_data,
                 A_data=self.A_data,
                 cone_data=self.G_data,
                 cone_offset=self.g,
             )
         else:
-            self.backend.update(q=self.q, l=self.l, u=self.u, A_data=self.A_data)
+            self.backend.update(q=self.q, l=self.l, u=self.u, P_data=P_data, A_data=self.A_data)
 
     def push_bounds(self) -> None:
         """Send only the bounds (and cone offsets): the feedback phase's update."""

@@ -34,28 +34,33 @@ class _Pattern:
         self.rows: list[np.ndarray] = []
         self.cols: list[np.ndarray] = []
         self.shapes: list[tuple[int, ...]] = []
+        self.shared: list[np.ndarray] = []
         self.count = 0
 
-    def add(self, rows: np.ndarray, cols: np.ndarray) -> int:
+    def add(self, rows: np.ndarray, cols: np.ndarray, shared: bool = False) -> int:
         rows, cols = np.broadcast_arrays(
             np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64)
         )
         self.rows.append(rows.ravel())
         self.cols.append(cols.ravel())
         self.shapes.append(rows.shape)
+        self.shared.append(np.full(rows.size, shared))
         self.count += 1
         return self.count - 1
 
     def freeze(self, shape: tuple[int, int], name: str) -> tuple[sp.csc_matrix, list[Slot]]:
         rows = np.concatenate(self.rows) if self.rows else np.zeros(0, dtype=np.int64)
         cols = np.concatenate(self.cols) if self.cols else np.zeros(0, dtype=np.int64)
-        ids = np.arange(rows.size, dtype=float) + 1.0  # never zero: no entry is dropped
-        mat = sp.csc_matrix((ids, (rows, cols)), shape=shape)
-        mat.sort_indices()
-        if mat.nnz != rows.size:
+        shared = np.concatenate(self.shared) if self.shared else np.zeros(0, dtype=bool)
+        # CSC order is (column, row): unique keys in that order are the data positions
+        keys, position = np.unique(cols * shape[0] + rows, return_inverse=True)
+        position = position.ravel()
+        own = np.bincount(position[~shared], minlength=keys.size)
+        if np.any(own > 1):
             raise ValueError(f"{name}: two blocks register the same entry")
-        position = np.empty(rows.size, dtype=np.int64)
-        position[mat.data.astype(np.int64) - 1] = np.arange(rows.size)
+        ucols, urows = np.divmod(keys, shape[0])
+        mat = sp.csc_matrix((np.ones(keys.size), (urows, ucols)), shape=shape)
+        mat.sort_indices()
         slots, start = [], 0
         for shp in self.shapes:
             size = int(np.prod(shp))
@@ -114,10 +119,17 @@ class SparsityBuilder:
         self._handles.append(("A", self._a.add(rows, cols)))
         return len(self._handles) - 1
 
-    def p_entries(self, rows: np.ndarray, cols: np.ndarray) -> int:
-        """Register entries of ``P``; each (i, j) is stored in the upper triangle."""
+    def p_entries(self, rows: np.ndarray, cols: np.ndarray, shared: bool = False) -> int:
+        """Register entries of ``P``; each (i, j) is stored in the upper triangle.
+
+        ``shared=True`` lets the entries coincide with other blocks' (the
+        Hessian of a constraint term on variables that also carry a cost):
+        their slot then points at the common position, and values must be
+        *added* there (``np.add.at``), not assigned.
+        """
         rows, cols = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
-        self._handles.append(("P", self._p.add(np.minimum(rows, cols), np.maximum(rows, cols))))
+        lo, hi = np.minimum(rows, cols), np.maximum(rows, cols)
+        self._handles.append(("P", self._p.add(lo, hi, shared)))
         return len(self._handles) - 1
 
     def cone_block(self, size: int) -> np.ndarray:
