@@ -113,6 +113,15 @@ class TubeMPCConfig:
     cold_start_iterations: int = 10
     """SQP iterations on a cold start (the first step, and after a reset of the warm
     start): RTI needs a good guess, and the first nominal plan is kept for good."""
+    nominal_reiterate_tol: float | None = 1e-3
+    """Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
+    previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
+    ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan either needed slack (the set was
+    out of reach: once it comes within reach the optimum jumps — under ω2 the nominal
+    cost is 880 at t = 0 and 22 at t = δ — and one linearisation cannot follow) or is
+    not converged. The default, 0.3 % of σ, lets pass the lag of the linearised cut (RTI
+    plans leave the terminal set by ~1e-4). Problem 1 runs in the preparation phase: no
+    feedback latency."""
     qp_eps_abs: float = 1e-5
     """Absolute QP tolerance."""
     qp_eps_rel: float = 1e-5
@@ -168,6 +177,12 @@ class TubeMPCConfig:
             tl = _real(self, "qp_time_limit", "a number of seconds or None")
             if not (math.isfinite(tl) and tl > 0.0):
                 raise ValueError(f"TubeMPCConfig.qp_time_limit must be positive and finite, or None; got {tl!r}")
+        if self.nominal_reiterate_tol is not None:
+            rs = _real(self, "nominal_reiterate_tol", "a non-negative number or None")
+            if not (math.isfinite(rs) and rs >= 0.0):
+                raise ValueError(
+                    f"TubeMPCConfig.nominal_reiterate_tol must be non-negative and finite, or None; got {rs!r}"
+                )
         if not isinstance(self.qp_options, dict):
             raise ConfigTypeError(f"TubeMPCConfig.qp_options must be a dict, got {type(self.qp_options).__name__}")
 

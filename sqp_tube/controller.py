@@ -229,7 +229,7 @@ class TubeMPC:
         if cold1:
             self.p1.solve_cold(w1, y1, self._iterations(True))
         else:
-            self.p1.solve_from(w1, y1, linearized=True)
+            self.p1.solve_warm(w1, y1)
         timing1 = self.p1.timing
         if timing1.usable:
             self._cold1 = False

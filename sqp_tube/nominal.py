@@ -19,6 +19,7 @@ from sqp_tube.discretization import rk4_error_input
 from sqp_tube.model import thrust_offset, thrust_offset_jacobian
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
+from sqp_tube.ocp.qp import SolveInfo
 from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
 from sqp_tube.params import AUVParams
 from sqp_tube.steptime import HorizonReference
@@ -262,6 +263,23 @@ class NominalProblem(ShootingProblem):
         self.timing.qp_wall_s, self.timing.qp_solver_s = wall, solver
         self.timing.iterations, self.timing.sqp_iterations = qp_iters, sqp_iters
         return info
+
+    def solve_warm(self, w: np.ndarray, y: np.ndarray | None) -> SolveInfo:
+        """A warm step from the prepared ``(w, y)``: one QP (RTI), or, if the previous
+        plan left its sets by more than ``nominal_reiterate_tol``, SQP iterations as on
+        a cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
+        cfg, iterations = self.cfg, None
+        tol = cfg.nominal_reiterate_tol
+        if tol is not None and self.z is not None and self.set_excess(self.z) > tol:
+            iterations = max(cfg.sqp_iterations, cfg.cold_start_iterations)
+        return self.solve_from(w, y, linearized=True, iterations=iterations)
+
+    def set_excess(self, w: np.ndarray) -> float:
+        """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1
+        (negative inside)."""
+        Z, cfg = w[self.Z], self.cfg
+        nrm = np.sqrt(np.einsum("ki,ki->k", Z[1:], Z[1:]))
+        return float(max(nrm[-1] - cfg.sigma, np.max(nrm) - cfg.varsigma))
 
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Unscaled slack values (all of them, or the variables ``which``)."""

@@ -52,6 +52,7 @@ BAD_VALUES: dict[str, list] = {
     "sqp_iterations": [0, 1.5],
     "sqp_tol": [-1.0, NAN],
     "cold_start_iterations": [0, -1],
+    "nominal_reiterate_tol": [-1e-6, NAN, INF],
     "qp_eps_abs": [0.0, -1e-5, NAN],
     "qp_eps_rel": [-1e-5, NAN],
     "qp_max_iter": [0, 10.5],
@@ -78,6 +79,7 @@ WRONG_TYPES = [
     ("omega_bar", "large"),
     ("initial_tube_size", None),
     ("qp_time_limit", "1"),
+    ("nominal_reiterate_tol", "1e-6"),
     ("qp_eps_abs", None),
 ]
 WRONG_TYPE_GAPS: dict = {

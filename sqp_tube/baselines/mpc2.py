@@ -251,7 +251,7 @@ class AncillaryTubeNMPC(BaselineController):
         if cold1:  # same cold start as the tube MPC's Problem 1 (terminal-radius homotopy)
             p1.solve_cold(w1, y1, max(p1.cfg.sqp_iterations, p1.cfg.cold_start_iterations))
         else:
-            p1.solve_from(w1, y1, linearized=True)
+            p1.solve_warm(w1, y1)
         timing1 = p1.timing
         rec.p1_fallback = not timing1.usable
         if rec.p1_fallback:  # keep the shifted plan, reset the warm start

@@ -208,8 +208,8 @@ class ShootingProblem:
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
-        if y is None:  # a fresh start (cold): the merit penalty restarts with the duals
-            self._merit_nu = 1.0
+        # the merit penalty is monotone within one solve, not across sampling instants
+        self._merit_nu = 1.0
         good_status = None
         for it in range(n_iter):
             if it > 0 or not linearized:
