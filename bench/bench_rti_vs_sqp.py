@@ -56,7 +56,10 @@ def main() -> None:
         capped = int(np.sum(it1 >= iters) + np.sum(it2 >= iters)) if iters > 1 else 0
         multi = int(np.sum(it1 > 1) + np.sum(it2 > 1))
         rows.append((iters, m["closed_loop_cost"], m["fallbacks"], step, capped, multi, it1.size + it2.size))
-    print("| sqp_iterations | closed-loop cost | fallbacks | median step (ms) | solves at the cap | solves with > 1 QP |")
+    print(
+        "| sqp_iterations | closed-loop cost | fallbacks | median step (ms) "
+        "| solves at the cap | solves with > 1 QP |"
+    )
     print("|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r[0]} | {r[1]:.5f} | {r[2]} | {r[3]:.2f} | {r[4]} of {r[6]} | {r[5]} of {r[6]} |")
