@@ -256,7 +256,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     notes = [
         "## Notes\n\n"
         + ("Quick run: " + f"{QUICK_DURATION:g} s per scenario instead of the paper's 20 s.\n\n" if args.quick else "")
-        + f"Options: back-end `{backend}`, norm constraints `{args.norm_mode}`, "
+        + f"Options: back-end `{backend}`, norm constraints `{args.norm_mode}`"
+        + (" (exact cones where the back-end takes them: run folders and labels of such runs end in "
+           "`+soc`)" if args.norm_mode == "auto" else "")
+        + ", "
         f"prediction hold `{args.prediction_hold}`, "
         f"controllers {', '.join(f'`{c}`' for c in controllers)}. "
         "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
@@ -321,9 +324,10 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--norm-mode",
-        choices=("linearized", "soc"),
-        default="linearized",
-        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+        choices=("auto", "linearized", "soc"),
+        default="auto",
+        help="norm constraints as cut + box (any back-end) or exact cones (clarabel); "
+        "auto (default): exact cones where the back-end takes them",
     )
     p.add_argument(
         "--prediction-hold",

@@ -104,8 +104,10 @@ class TubeMPCConfig:
     """Exact L1 penalty weight of soft-constraint slacks."""
     slack_l2: float = 1.0
     """L2 penalty weight of soft-constraint slacks."""
-    norm_mode: Literal["linearized", "soc"] = "linearized"
-    """Norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel)."""
+    norm_mode: Literal["auto", "linearized", "soc"] = "auto"
+    """Norm constraints as cut + box (``"linearized"``, any back-end) or exact second-order
+    cones (``"soc"``, Clarabel); ``"auto"``: exact cones where the back-end takes them
+    (the controller's ``config`` then holds the choice made)."""
     sqp_iterations: int = 1
     """1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies)."""
     sqp_tol: float = 1e-8
@@ -169,7 +171,8 @@ class TubeMPCConfig:
             s0 = _real(self, "initial_tube_size", "'auto' or a number")
             if not (0.0 <= s0 <= self.S_max):
                 raise ValueError(f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}")
-        for name, allowed in (("prediction_hold", ("error_input", "thrust")), ("norm_mode", ("linearized", "soc")),
+        for name, allowed in (("prediction_hold", ("error_input", "thrust")),
+                              ("norm_mode", ("auto", "linearized", "soc")),
                               ("on_bad_measurement", ("raise", "hold"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")

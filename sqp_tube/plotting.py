@@ -82,7 +82,7 @@ def _as_list(results: SimResult | Sequence[SimResult]) -> list[SimResult]:
 
 def _labels(results: list[SimResult]) -> list[str]:
     """Legend labels: the controller name, with the back-end when it varies."""
-    backends = {r.backend for r in results}
+    backends = {r.backend.split("+", 1)[0] for r in results}  # the QP solver; "+soc" may differ
     controllers = [r.controller for r in results]
     if len(backends) > 1 or len(set(controllers)) < len(controllers):
         return [r.label for r in results]

@@ -313,14 +313,20 @@ def comparison_note(
     return "\n".join([head, "", *lines]).strip()
 
 
+def qp_solver(backend_label: str) -> str:
+    """The QP solver of a run's back-end label (``"clarabel+soc"`` → ``"clarabel"``): runs
+    on one solver are compared, whatever each controller's norm treatment."""
+    return backend_label.split("+", 1)[0]
+
+
 def comparison_section(results: Sequence[SimResult], reference: str = "tube") -> str:
     """A Markdown section comparing the controllers, per scenario and back-end: the
     :func:`comparison_table` and the :func:`comparison_note`."""
     results = list(results)
     parts = ["## Controller comparison"]
-    keys = list(dict.fromkeys((r.scenario, r.backend) for r in results))
+    keys = list(dict.fromkeys((r.scenario, qp_solver(r.backend)) for r in results))
     for scen, backend in keys:
-        runs = [r for r in results if r.scenario == scen and r.backend == backend]
+        runs = [r for r in results if r.scenario == scen and qp_solver(r.backend) == backend]
         ms = [r.metrics() for r in runs]
         parts.append(
             f"### `{scen}`, back-end `{backend}`\n\nErrors and peaks after the approach stage "

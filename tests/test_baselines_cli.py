@@ -36,7 +36,9 @@ def test_simulate_with_a_comparison_controller(tmp_path, capsys, name):
     m = json.loads((out / "metrics.json").read_text())
     assert (m["controller"], m["scenario"], m["steps"], m["fallbacks"]) == (name, "paper-w2", 10, 0)
     assert m["thrust_within_limits"] and m["tube_containment_share"] is None
-    assert f"{name} (clarabel)" in capsys.readouterr().out
+    # norm_mode "auto": exact cones on Clarabel for a controller with norm constraints
+    label = "clarabel+soc" if name == "mpc1" else "clarabel"
+    assert f"{name} ({label})" in capsys.readouterr().out
 
 
 @needs_mpl
@@ -66,11 +68,12 @@ def test_reproduce_with_several_controllers_writes_comparison_figures_and_table(
         assert name in figs, name
     for scen in ("paper-w1", "paper-w2"):
         for ctrl in ("tube", "lmpc"):
-            assert (out / f"{scen}_{ctrl}_clarabel" / "metrics.json").is_file()
+            folder = "clarabel-soc" if ctrl == "tube" else "clarabel"  # "auto": cones for the tube MPC
+            assert (out / f"{scen}_{ctrl}_{folder}" / "metrics.json").is_file()
     text = (out / "report.md").read_text()
     assert "## Controller comparison" in text
     assert "### `paper-w2`, back-end `clarabel`" in text
-    assert "| lmpc (clarabel) |" in text and "| tube (clarabel) |" in text
+    assert "| lmpc (clarabel) |" in text and "| tube (clarabel+soc) |" in text
     assert "RMS x_e (m): tube" in text and "Smallest:" in text
     assert "figures/fig07_paper-w2_tracking_errors_comparison.png" in text
 

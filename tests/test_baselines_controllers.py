@@ -63,7 +63,8 @@ POSITION_BOUND = {"mpc1": 0.35, "mpc2": 0.2, "mpc3": 0.03, "lmpc": 0.05}
 def test_paper_scenarios_with_clarabel_no_fallback_thrust_in_limits(name, scenario_name):
     ctrl, res = run(name, scenario_name, "clarabel")
     m = res.metrics()
-    assert res.controller == name and res.backend == "clarabel"
+    # norm_mode "auto": exact cones on Clarabel for the controllers with norm constraints
+    assert res.controller == name and res.backend == ("clarabel+soc" if name in ("mpc1", "mpc2") else "clarabel")
     assert m["fallbacks"] == 0 and m["thrust_within_limits"]
     assert np.all(np.isfinite(res.thrust))
     assert set(m["p1_status_counts"]) == {"solved"}

@@ -139,10 +139,11 @@ def test_reproduce_quick_writes_both_scenarios(tmp_path, monkeypatch, capsys):
     figs = sorted(p.name for p in (out / "figures").glob("fig*.png"))
     assert [f[:5] for f in figs] == [f"fig{i:02d}" for i in range(3, 11)]
     for name in ("paper-w1", "paper-w2"):
-        run = out / f"{name}_tube_{DEFAULT_BACKEND}"
+        # norm_mode "auto": the default back-end takes cones, so the run is labelled +soc
+        run = out / f"{name}_tube_{DEFAULT_BACKEND}-soc"
         assert (run / "result.npz").is_file()
         m = json.loads((run / "metrics.json").read_text())
-        assert m["backend"] == DEFAULT_BACKEND
+        assert m["backend"] == DEFAULT_BACKEND + "+soc"
         assert m["steps"] == 5
     report = (out / "report.md").read_text()
     assert "## Scenario `paper-w1`" in report and "## Scenario `paper-w2`" in report

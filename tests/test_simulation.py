@@ -59,7 +59,7 @@ def result(request, scenario):
 def test_shapes_and_names(result):
     n = round(DURATION / 0.1)
     assert (result.scenario, result.controller) == ("paper-w1", "tube")
-    assert result.backend in (DEFAULT_BACKEND, "osqp")
+    assert result.backend in (DEFAULT_BACKEND + "+soc", "osqp")  # norm_mode "auto": cones on Clarabel
     assert result.n_steps == n and result.duration == pytest.approx(DURATION)
     assert result.times.shape == (n,)
     assert result.states.shape == result.error_states.shape == (n + 1, 6)

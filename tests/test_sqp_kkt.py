@@ -29,8 +29,10 @@ def fd_jacobian(fun, w, h=1e-6):
 
 @pytest.fixture(scope="module")
 def converged_controller():
+    # linearised norms: every constraint is a row of c(w), whose Jacobian is taken here
     cfg = TubeMPCConfig(
-        sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None
+        sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
+        norm_mode="linearized",
     )
     path = paths.Sinusoid()
     ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")

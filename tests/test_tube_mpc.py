@@ -35,17 +35,21 @@ def closed_loop(ctrl, steps, disturbance=None, x_err0=X0_ERR, dt=0.1, on_step=No
     return np.array(taus), recs
 
 
-def test_remark4_problem1_costs_nothing_at_origin():
+@pytest.mark.parametrize("norm_mode", ["linearized", "soc"])
+def test_remark4_problem1_costs_nothing_at_origin(norm_mode):
     """Remark 4: with the nominal and its plan at the origin, Problem 1 costs ~0."""
     path = paths.Sinusoid()
-    ctrl = TubeMPC(path, PARAMS, TubeMPCConfig(), backend="clarabel")
+    cfg = TubeMPCConfig(norm_mode=norm_mode)
+    ctrl = TubeMPC(path, PARAMS, cfg, backend="clarabel")
     x = model.vehicle_state(np.zeros(6), path.reference(0.0))
     plant = Plant(PARAMS, None, substeps=10)
     for k in range(5):
         tau = ctrl.step(0.1 * k, x)
         x = plant.step(x, tau, 0.1 * k, 0.1)
         rec = ctrl.last
-        assert rec.nominal_cost < 1e-6  # vs ~7 at the paper's initial error
+        # vs ~7 at the paper's initial error; what is left is the slacks' L1 term at the
+        # QP tolerance (the interior point keeps cone slacks strictly inside: ~3e-6)
+        assert rec.nominal_cost < cfg.qp_eps_abs
         assert np.max(np.abs(rec.nominal_inputs)) < 1e-5
         assert np.max(np.abs(rec.nominal_plan)) < 1e-5
     # the vehicle stays near the path; not exactly, since it holds the thrust while the

@@ -193,8 +193,9 @@ class _NominalSettings(SolverSettings):
     """Exact L1 penalty weight of soft-constraint slacks (slacks stored scaled by it)."""
     slack_l2: float = 1.0
     """L2 penalty weight of soft-constraint slacks."""
-    norm_mode: Literal["linearized", "soc"] = "linearized"
-    """Problem 1's norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel)."""
+    norm_mode: Literal["auto", "linearized", "soc"] = "auto"
+    """Problem 1's norm constraints as cut + box (any back-end) or exact second-order cones (Clarabel);
+    ``"auto"``: exact cones where the back-end takes them."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -208,8 +209,10 @@ class _NominalSettings(SolverSettings):
             raise ValueError(
                 f"{type(self).__name__}.sigma ({self.sigma}) must be smaller than varsigma ({self.varsigma})"
             )
-        if self.norm_mode not in ("linearized", "soc"):
-            raise ValueError(f"{type(self).__name__}.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}")
+        if self.norm_mode not in ("auto", "linearized", "soc"):
+            raise ValueError(
+                f"{type(self).__name__}.norm_mode must be 'auto', 'linearized' or 'soc', got {self.norm_mode!r}"
+            )
 
     _TUBE_FIELDS = (
         *SolverSettings._TUBE_FIELDS,

@@ -94,8 +94,9 @@ class ErrorModelMPC(BaselineController):
         self._pcfg = cfg.problem_config()
         check_feedforward(path, self.params, 1.0)
         (b,) = make_backends(backend, 1)
-        self.backend_name = backend_label(b) + ("+soc" if cfg.norm_mode == NormMode.SOC.value else "")
         self.problem = MeasuredNominalProblem(self.params, self._pcfg, b)
+        soc = self.problem.cfg.norm_mode == NormMode.SOC.value  # "auto" resolved by the problem
+        self.backend_name = backend_label(b) + ("+soc" if soc else "")
         self._mass = self.params.mass_matrix_diag
         self.problem.setup(HorizonReference.evaluate(path, 0.0, cfg.dt, cfg.horizon))
         self.reset()

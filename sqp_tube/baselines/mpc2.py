@@ -221,8 +221,9 @@ class AncillaryTubeNMPC(BaselineController):
         self._ncfg = ncfg = cfg.nominal_config()
         check_feedforward(path, self.params, cfg.alpha)
         b1, b2 = make_backends(backend, 2)
-        self.backend_name = backend_label(b1) + ("+soc" if cfg.norm_mode == NormMode.SOC.value else "")
         self.p1 = NominalProblem(self.params, ncfg, b1)
+        soc = self.p1.cfg.norm_mode == NormMode.SOC.value  # "auto" resolved by the problem
+        self.backend_name = backend_label(b1) + ("+soc" if soc else "")
         self.p2 = TrackingAncillaryProblem(self.params, ncfg, b2)
         self._mass = self.params.mass_matrix_diag
         self._chol_q2 = np.linalg.cholesky(cfg.Q2).T

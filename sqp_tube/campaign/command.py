@@ -82,9 +82,10 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default: 0)")
     p.add_argument(
         "--norm-mode",
-        choices=("linearized", "soc"),
-        default="linearized",
-        help="norm constraints of the error-model controllers (default: linearized)",
+        choices=("auto", "linearized", "soc"),
+        default="auto",
+        help="norm constraints of the error-model controllers "
+        "(default: auto, exact cones where the back-end takes them)",
     )
     p.add_argument(
         "--qp-time-limit",

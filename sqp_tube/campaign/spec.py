@@ -115,8 +115,9 @@ class CampaignSpec:
         Half-widths of the box the initial error is drawn from.
     seed : int
         Campaign seed (≥ 0).
-    norm_mode : {"linearized", "soc"}
-        Norm constraints of the error-model controllers (SPEC §9).
+    norm_mode : {"auto", "linearized", "soc"}
+        Norm constraints of the error-model controllers (SPEC §9); ``"auto"``: exact
+        cones where the back-end takes them.
     qp_time_limit : float or None
         QP time limit (s). Default ``None``: with a time limit, whether a QP
         finishes depends on the machine's load, and per-run results would
@@ -134,7 +135,7 @@ class CampaignSpec:
     disturbance_modes: int = 8
     initial_error_box: tuple[float, ...] = DEFAULT_INITIAL_ERROR_BOX
     seed: int = 0
-    norm_mode: str = "linearized"
+    norm_mode: str = "auto"
     qp_time_limit: float | None = None
 
     def __post_init__(self) -> None:
@@ -163,8 +164,10 @@ class CampaignSpec:
         if len(box) != 6:
             raise ValueError(f"CampaignSpec.initial_error_box must have 6 entries, got {len(box)}")
         object.__setattr__(self, "initial_error_box", box)
-        if self.norm_mode not in ("linearized", "soc"):
-            raise ValueError(f"CampaignSpec.norm_mode must be 'linearized' or 'soc', got {self.norm_mode!r}")
+        if self.norm_mode not in ("auto", "linearized", "soc"):
+            raise ValueError(
+                f"CampaignSpec.norm_mode must be 'auto', 'linearized' or 'soc', got {self.norm_mode!r}"
+            )
         if self.qp_time_limit is not None:
             object.__setattr__(self, "qp_time_limit", _real("qp_time_limit", self.qp_time_limit, positive=True))
 
@@ -224,7 +227,7 @@ class RunSpec:
     disturbance_seed: int
     disturbance_bandwidth: float
     disturbance_modes: int
-    norm_mode: str = "linearized"
+    norm_mode: str = "auto"
     qp_time_limit: float | None = None
 
     def to_row(self) -> dict:

@@ -32,7 +32,7 @@ import numpy as np
 
 from sqp_tube.ocp.structure import SparsityBuilder
 
-__all__ = ["NormMode", "SoftNormConstraints"]
+__all__ = ["NormMode", "SoftNormConstraints", "resolve_norm_mode"]
 
 _TINY = 1e-12
 
@@ -42,6 +42,23 @@ class NormMode(str, Enum):
 
     LINEARIZED = "linearized"
     SOC = "soc"
+
+
+def resolve_norm_mode(mode: str, backends) -> str:
+    """A configured ``norm_mode`` for these back-ends: ``"auto"`` becomes ``"soc"`` (exact
+    cones) if every back-end takes second-order cones, else ``"linearized"``; the other
+    values are returned as they are.
+
+    ``backends`` holds back-end instances or :func:`solvers.get` names.
+    """
+    if mode != "auto":
+        return mode
+    import solvers  # the registry; only needed to look names up
+
+    def cones(b) -> bool:
+        return bool((solvers.get(b) if isinstance(b, str) else b).supports_cones)
+
+    return NormMode.SOC.value if all(cones(b) for b in backends) else NormMode.LINEARIZED.value
 
 
 class SoftNormConstraints:
