@@ -54,3 +54,46 @@ def test_converged_sqp_satisfies_nlp_kkt(converged_controller, problem):
     assert res["stationarity"] < 1e-6, res
     assert res["primal"] < 1e-6, res
     assert res["complementarity"] < 1e-6, res
+
+
+@pytest.fixture(scope="module")
+def converged_soc_controller():
+    """As :func:`converged_controller`, with the norm constraints as exact cones."""
+    cfg = TubeMPCConfig(
+        sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
+        norm_mode="soc",
+    )
+    path = paths.Sinusoid()
+    ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
+    plant = Plant(AUVParams(), Omega1(), substeps=10)
+    x = model.vehicle_state(np.array([0.8, 0.8, 0.0, 0.0, 0.0, 0.0]), path.reference(0.0))
+    for k in range(6):
+        tau = ctrl.step(0.1 * k, x)
+        x = plant.step(x, tau, 0.1 * k, 0.1)
+    return ctrl
+
+
+@pytest.mark.parametrize("problem", ["p1", "p2"])
+def test_converged_sqp_with_cones_satisfies_nlp_kkt(converged_soc_controller, problem):
+    """The cones ``G w + g ∈ K`` are exact (not linearised): stationarity
+    ``∇f + J_cᵀ y − Gᵀ y_K = 0``, cone feasibility, dual-cone membership and
+    complementarity ``(G w + g)ᵀ y_K = 0`` per cone block, with ``y_K`` the last QP's."""
+    prob = getattr(converged_soc_controller, problem)
+    assert prob.timing.usable and prob.timing.sqp_iterations > 1
+    w, y, ws = prob.z, prob.y, prob.ws
+    y_cone = ws.last.y_cone
+    G = ws.G_pattern.copy()
+    G.data = ws.G_data.copy()
+    jac = fd_jacobian(lambda v: prob._nlp_rows(v)[0], w)
+    res = prob.kkt_residuals(w, y, jac)  # rows only
+    stat = prob.cost_gradient(w) + jac.T @ y - G.T @ y_cone
+    assert np.max(np.abs(stat)) < 1e-6, np.max(np.abs(stat))
+    assert res["primal"] < 1e-6 and res["complementarity"] < 1e-6, res
+    s = G @ w + ws.g
+    start = 0
+    for size in ws.cone_sizes:
+        blk, dual = s[start : start + size], y_cone[start : start + size]
+        assert blk[0] >= np.linalg.norm(blk[1:]) - 1e-6  # w ∈ K
+        assert dual[0] >= np.linalg.norm(dual[1:]) - 1e-6  # y_K ∈ K (self-dual)
+        assert abs(blk @ dual) < 1e-6
+        start += size
