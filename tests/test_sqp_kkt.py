@@ -27,12 +27,11 @@ def fd_jacobian(fun, w, h=1e-6):
     return J
 
 
-@pytest.fixture(scope="module")
-def converged_controller():
-    # linearised norms: every constraint is a row of c(w), whose Jacobian is taken here
+def _converged(norm_mode):
+    """Six closed-loop steps of full SQP (40 iterations, tight tolerances) under ω1."""
     cfg = TubeMPCConfig(
         sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
-        norm_mode="linearized",
+        norm_mode=norm_mode,
     )
     path = paths.Sinusoid()
     ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
@@ -42,6 +41,12 @@ def converged_controller():
         tau = ctrl.step(0.1 * k, x)
         x = plant.step(x, tau, 0.1 * k, 0.1)
     return ctrl
+
+
+@pytest.fixture(scope="module")
+def converged_controller():
+    # linearised norms: every constraint is a row of c(w), whose Jacobian is taken here
+    return _converged("linearized")
 
 
 @pytest.mark.parametrize("problem", ["p1", "p2"])
@@ -59,18 +64,7 @@ def test_converged_sqp_satisfies_nlp_kkt(converged_controller, problem):
 @pytest.fixture(scope="module")
 def converged_soc_controller():
     """As :func:`converged_controller`, with the norm constraints as exact cones."""
-    cfg = TubeMPCConfig(
-        sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
-        norm_mode="soc",
-    )
-    path = paths.Sinusoid()
-    ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
-    plant = Plant(AUVParams(), Omega1(), substeps=10)
-    x = model.vehicle_state(np.array([0.8, 0.8, 0.0, 0.0, 0.0, 0.0]), path.reference(0.0))
-    for k in range(6):
-        tau = ctrl.step(0.1 * k, x)
-        x = plant.step(x, tau, 0.1 * k, 0.1)
-    return ctrl
+    return _converged("soc")
 
 
 @pytest.mark.parametrize("problem", ["p1", "p2"])
