@@ -68,9 +68,12 @@ class ShootingProblem:
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
-        self.y_lin: np.ndarray | None = None  # multipliers for the curvature terms (SQP only)
+        # multipliers for the curvature terms (the shifted duals in the RTI QP, the last QP's
+        # in later SQP iterations; None: cost Hessian only, e.g. on a cold start)
+        self.y_lin: np.ndarray | None = None
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         self._q_curv_active = False
+        self._q_cost = np.zeros(self.n)  # the cost's q while the curvature's is sent
         self.var_shift = self._shift_map(self.n, self._staged_vars)
         self.row_shift = self._shift_map(self.m, self._staged_rows)
         # nnz -> (row, col) of A and P, for matrix-vector products without sparse matrices
@@ -132,8 +135,8 @@ class ShootingProblem:
 
     def add_norm_curvature(self, terms) -> None:
         """Reset ``P_data`` to the cost Hessian, then add the curvature of each
-        linearised norm family ``(constraints, x_hat, center)`` at the current
-        multiplier estimate (none in the RTI QP)."""
+        linearised norm family ``(constraints, x_hat, center)`` at the multiplier
+        estimate ``y_lin`` (none without one)."""
         self.reset_hessian()
         self._q_curv_active = False
         if self.y_lin is None:
@@ -151,10 +154,10 @@ class ShootingProblem:
         if not self._q_curv_active:
             self.ws.push()
             return
-        q_cost = self.ws.q.copy()
+        np.copyto(self._q_cost, self.ws.q)
         self.ws.q += self._q_curv
         self.ws.push()
-        np.copyto(self.ws.q, q_cost)
+        np.copyto(self.ws.q, self._q_cost)
 
     def matvec_A(self, w: np.ndarray) -> np.ndarray:
         """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
