@@ -24,7 +24,7 @@ import numpy as np
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
 from sqp_tube.model import thrust_offset, thrust_offset_jacobian
-from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, resolve_norm_mode
+from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
 from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
 from sqp_tube.params import AUVParams
@@ -38,9 +38,7 @@ class AncillaryProblem(ShootingProblem):
     """Problem 2 on a fixed-structure QP."""
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend, path: Path | None = None) -> None:
-        mode = resolve_norm_mode(config.norm_mode, [backend])
-        if mode != config.norm_mode:
-            config = config.replace(norm_mode=mode)
+        config = with_resolved_norm_mode(config, [backend])
         # prediction model Φ_k (SPEC §7): the paper's error-input hold, or the thrust hold;
         # the thrust hold with rk4_substeps > 1 needs the reference on a finer grid (the path)
         self.thrust_hold = config.prediction_hold == "thrust"

@@ -32,7 +32,7 @@ from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.model import check_state, error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
-from sqp_tube.ocp.norms import NormMode, resolve_norm_mode
+from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import _REF_FIELDS, Path
 from sqp_tube.records import History, StepRecord
@@ -128,9 +128,8 @@ class TubeMPC:
         self.path, self.params, self.config = path, params, config
         check_feedforward(path, params, config.alpha)
         b1, b2 = make_backends(backend, 2)
-        mode = resolve_norm_mode(config.norm_mode, (b1, b2))
-        if mode != config.norm_mode:  # "auto": the choice made is what the config shows
-            self.config = config = config.replace(norm_mode=mode)
+        # "auto": the choice made is what the config shows
+        self.config = config = with_resolved_norm_mode(config, (b1, b2))
         self.backend_name = _name_of(b1)
         if config.norm_mode == NormMode.SOC.value:
             self.backend_name += "+soc"

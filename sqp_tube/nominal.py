@@ -17,7 +17,7 @@ import numpy as np
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.model import thrust_offset, thrust_offset_jacobian
-from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, resolve_norm_mode
+from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
 from sqp_tube.ocp.qp import SolveInfo
 from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
@@ -38,9 +38,7 @@ class NominalProblem(ShootingProblem):
     """
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
-        mode = resolve_norm_mode(config.norm_mode, [backend])
-        if mode != config.norm_mode:
-            config = config.replace(norm_mode=mode)
+        config = with_resolved_norm_mode(config, [backend])
         self.params, self.cfg = params, config
         self.N = config.n1
         self.m_inv = 1.0 / params.mass_matrix_diag

@@ -32,7 +32,7 @@ import numpy as np
 
 from sqp_tube.ocp.structure import SparsityBuilder
 
-__all__ = ["NormMode", "SoftNormConstraints", "resolve_norm_mode"]
+__all__ = ["NormMode", "SoftNormConstraints", "resolve_norm_mode", "with_resolved_norm_mode"]
 
 _TINY = 1e-12
 
@@ -59,6 +59,12 @@ def resolve_norm_mode(mode: str, backends) -> str:
         return bool((solvers.get(b) if isinstance(b, str) else b).supports_cones)
 
     return NormMode.SOC.value if all(cones(b) for b in backends) else NormMode.LINEARIZED.value
+
+
+def with_resolved_norm_mode(config, backends):
+    """``config`` with its ``norm_mode`` resolved for ``backends`` (itself if unchanged)."""
+    mode = resolve_norm_mode(config.norm_mode, backends)
+    return config if mode == config.norm_mode else config.replace(norm_mode=mode)
 
 
 class SoftNormConstraints:
