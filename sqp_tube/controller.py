@@ -167,14 +167,7 @@ class TubeMPC:
 
     # -- validation --------------------------------------------------------------------
     def _check_time(self, t) -> float:
-        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
-            raise ValueError(f"t must be a real number (s), got {t!r}")
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t}")
-        if self._t_last is not None and t <= self._t_last:
-            raise ValueError(f"t must increase from step to step: got t={t} after t={self._t_last}")
-        return t
+        return check_sample_time(t, self._t_last)
 
     @staticmethod
     def _check_measurement(x) -> np.ndarray:
@@ -406,6 +399,19 @@ class TubeMPC:
         rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
         self._finish(rec)
         return self._tau_safe.copy()
+
+
+def check_sample_time(t, t_last: float | None) -> float:
+    """``t`` as a float, checked: a finite real number, later than ``t_last`` (the last
+    step's time, or None before the first); a ValueError naming ``t`` otherwise."""
+    if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
+        raise ValueError(f"t must be a real number (s), got {t!r}")
+    t = float(t)
+    if not math.isfinite(t):
+        raise ValueError(f"t must be finite, got {t}")
+    if t_last is not None and t <= t_last:
+        raise ValueError(f"t must increase from step to step: got t={t} after t={t_last}")
+    return t
 
 
 def check_feedforward(

@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from sqp_tube.controller import check_sample_time
 from sqp_tube.model import check_state
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
@@ -112,14 +113,7 @@ class BaselineController:
         return None if self._t_last is None else self._t_last + self.config.dt
 
     def _check_time(self, t) -> float:
-        if isinstance(t, bool) or not isinstance(t, int | float | np.integer | np.floating):
-            raise ValueError(f"t must be a real number (s), got {t!r}")
-        t = float(t)
-        if not math.isfinite(t):
-            raise ValueError(f"t must be finite, got {t}")
-        if self._t_last is not None and t <= self._t_last:
-            raise ValueError(f"t must increase from step to step: got t={t} after t={self._t_last}")
-        return t
+        return check_sample_time(t, self._t_last)
 
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
