@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from sqp_tube.plotting import DPI
+from sqp_tube.plotting import _figure, _save  # the project's figure and PNG conventions
 
 __all__ = ["plot_latency", "plot_phases", "plot_horizon", "plot_soak", "have_matplotlib"]
 
@@ -24,21 +24,6 @@ def have_matplotlib() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("matplotlib") is not None
-
-
-def _figure(figsize: tuple[float, float]) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig: Any, path: FilePath) -> FilePath:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
 
 
 def _ms(v: np.ndarray) -> np.ndarray:

@@ -18,26 +18,9 @@ from typing import Any
 import numpy as np
 
 from sqp_tube.campaign.summary import RMS_METRIC, group_key
+from sqp_tube.plotting import _figure, _save  # the project's figure and PNG conventions
 
 __all__ = ["plot_rms_error", "plot_tube_containment", "plot_latency", "plot_all"]
-
-DPI = 130
-
-
-def _figure(figsize: tuple[float, float]) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, dpi=DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _save(fig: Any, path: FilePath) -> FilePath:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    return path
-
 
 def _series(rows: Sequence[dict], key: str) -> dict[str, np.ndarray]:
     out: dict[str, list[float]] = {}
