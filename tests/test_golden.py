@@ -1,0 +1,110 @@
+"""Golden closed-loop runs: the controller's behaviour, step by step, is pinned.
+
+Recorded from the implementation before the compiled hot path (``python
+tests/test_golden.py --record`` re-records them; a deliberate change of behaviour
+does so in its own commit that says why). Each case is a 20 s paper scenario
+(ω1 or ω2) with one back-end and norm treatment and one prediction hold.
+
+A faster implementation must reproduce every step: thrusts within 1e-6 of each
+axis' actuator range, tube sizes within 1e-8. Where a back-end's termination test
+ends one QP at another iteration (floating-point order changes a residual by
+1e-15 and an ADMM check falls on the other side), the step may differ more; the
+test then requires that step to show a different QP iteration count and the run
+to rejoin the golden one within a few steps.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sqp_tube import TubeMPC
+from sqp_tube.scenarios import paper_w1, paper_w2
+from sqp_tube.simulation import simulate
+
+GOLDEN_DIR = Path(__file__).parent / "golden"
+SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
+BACKENDS = {"osqp-lin": ("osqp", "linearized"), "clarabel-soc": ("clarabel", "soc")}
+HOLDS = ("error_input", "thrust")
+CASES = [(s, b, h) for s in SCENARIOS for b in BACKENDS for h in HOLDS]
+
+THRUST_TOL = 1e-6  # of each axis' actuator range
+TUBE_TOL = 1e-8
+REJOIN_STEPS = 5
+
+
+def case_name(scenario: str, backend: str, hold: str) -> str:
+    return f"{scenario}_{backend}_{hold}"
+
+
+def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
+    """One closed-loop run of a golden case; the per-step values the test compares."""
+    sc = SCENARIOS[scenario]()
+    name, mode = BACKENDS[backend]
+    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=name)
+    res = simulate(ctrl, sc)
+    col = res.columns
+    return {
+        "thrust": res.thrust,
+        "tube_size": res.tube_sizes,
+        "tube_size_next": col["tube_size_next"],
+        "p1_iterations": col["p1_iterations"],
+        "p2_iterations": col["p2_iterations"],
+        "p1_sqp_iterations": col["p1_sqp_iterations"],
+        "p2_sqp_iterations": col["p2_sqp_iterations"],
+        "fallback": col["fallback"].astype(bool),
+        "error_states": res.error_states,
+    }
+
+
+def _differing_steps(got: dict, ref: dict, span: np.ndarray) -> np.ndarray:
+    d_tau = np.max(np.abs(got["thrust"] - ref["thrust"]) / span, axis=1)
+    d_s = np.maximum(
+        np.abs(got["tube_size"] - ref["tube_size"]), np.abs(got["tube_size_next"] - ref["tube_size_next"])
+    )
+    return np.flatnonzero((d_tau > THRUST_TOL) | (d_s > TUBE_TOL))
+
+
+@pytest.mark.parametrize("scenario,backend,hold", CASES, ids=[case_name(*c) for c in CASES])
+def test_golden_run(scenario: str, backend: str, hold: str) -> None:
+    path = GOLDEN_DIR / f"{case_name(scenario, backend, hold)}.npz"
+    ref = dict(np.load(path))
+    got = run_case(scenario, backend, hold)
+    sc = SCENARIOS[scenario]()
+    ctrl_params = TubeMPC(sc.path, config=sc.controller_config()).params
+    span = ctrl_params.tau_max - ctrl_params.tau_min
+    assert got["thrust"].shape == ref["thrust"].shape
+    bad = _differing_steps(got, ref, span)
+    if bad.size == 0:
+        return
+    # every differing run of steps must start at a step whose QP iteration count differs
+    # (the termination test fell the other way) and end within REJOIN_STEPS steps
+    iters_differ = (got["p1_iterations"] != ref["p1_iterations"]) | (got["p2_iterations"] != ref["p2_iterations"])
+    starts = bad[np.concatenate([[True], np.diff(bad) > 1])]
+    ends = bad[np.concatenate([np.diff(bad) > 1, [True]])]
+    for k0, k1 in zip(starts, ends, strict=True):
+        d_tau = float(np.max(np.abs(got["thrust"][k0] - ref["thrust"][k0]) / span))
+        assert iters_differ[k0], (
+            f"step {k0}: thrust differs by {d_tau:.3g} of the range with the same QP iteration counts"
+        )
+        assert k1 - k0 < REJOIN_STEPS, f"steps {k0}–{k1}: the run does not rejoin the golden one"
+    assert np.array_equal(got["fallback"], ref["fallback"]), "fallback steps differ"
+
+
+def record() -> None:
+    GOLDEN_DIR.mkdir(exist_ok=True)
+    for case in CASES:
+        out = run_case(*case)
+        np.savez_compressed(GOLDEN_DIR / f"{case_name(*case)}.npz", **out)
+        print(case_name(*case), "fallbacks", int(out["fallback"].sum()))
+
+
+if __name__ == "__main__":
+    if "--record" in sys.argv:
+        record()
+    else:
+        print("usage: python tests/test_golden.py --record")
