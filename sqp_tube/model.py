@@ -20,7 +20,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from sqp_tube.params import AUVParams
-from sqp_tube.paths import Reference
+from sqp_tube.kernels import model as _km
+from sqp_tube.kernels import rk4 as _krk4
+from sqp_tube.paths import _REF_FIELDS, Reference
 
 __all__ = [
     "wrap_angle",
@@ -34,6 +36,7 @@ __all__ = [
     "thrust",
     "thrust_offset_jacobian",
     "check_state",
+    "reference_table",
 ]
 
 TWO_PI = 2.0 * math.pi
@@ -133,25 +136,39 @@ def vehicle_jacobians(
 
 
 # ------------------------------------------------------------------ error coordinates
-def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
-    """Error state ``Z`` of vehicle state ``x`` against ``ref`` (SPEC §3, paper eqs. 5, 7).
+def reference_table(ref: Reference, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """The fields of ``ref`` as a (9, n) table (the kernels' layout), broadcast to ``shape``.
 
-    ``ψ_e = wrap(ψ_m − ψ)`` lies in (−π, π], whatever branch ``ψ`` is reported on.
+    ``n = prod(shape)``; ``shape`` defaults to the fields' own broadcast shape.
+    """
+    fields = [np.asarray(getattr(ref, f), dtype=float) for f in _REF_FIELDS]
+    if shape is None:
+        shape = np.broadcast_shapes(*(f.shape for f in fields))
+    n = int(np.prod(shape))
+    R = np.empty((9, n))
+    for i, f in enumerate(fields):
+        R[i] = np.broadcast_to(f, shape).ravel()
+    return R
+
+
+def _rows(a: np.ndarray, shape: tuple[int, ...], width: int) -> np.ndarray:
+    """``a`` (..., width) broadcast to ``shape + (width,)`` as a C-contiguous (n, width) array."""
+    return np.ascontiguousarray(np.broadcast_to(a, shape + (width,)).reshape(-1, width), dtype=float)
+
+
+def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
+    """Error state ``Z`` of vehicle state ``x`` against ``ref`` (design §3, paper eqs. 5, 7).
+
+    ``[x_e, y_e] = Rᵀ(ψ) [x_m − x, y_m − y]``, ``ψ_e = wrap(ψ_m − ψ)`` in (−π, π] whatever
+    branch ``ψ`` is reported on, ``u_e = u − u_m cψ_e + v_m sψ_e``,
+    ``v_e = v − u_m sψ_e − v_m cψ_e``, ``r_e = r − r_m``
+    (compiled: :func:`sqp_tube.kernels.model.error_state_row`).
     """
     x = np.asarray(x, dtype=float)
-    psi = x[..., 2]
-    c, s = np.cos(psi), np.sin(psi)
-    dx, dy = ref.x_m - x[..., 0], ref.y_m - x[..., 1]
-    psi_e = wrap_angle(ref.psi_m - psi)
-    ce, se = np.cos(psi_e), np.sin(psi_e)
-    Z = np.empty(np.broadcast_shapes(x.shape, np.shape(ref.u_m) + (6,)))
-    Z[..., 0] = c * dx + s * dy
-    Z[..., 1] = -s * dx + c * dy
-    Z[..., 2] = psi_e
-    Z[..., 3] = x[..., 3] - ref.u_m * ce + ref.v_m * se
-    Z[..., 4] = x[..., 4] - ref.u_m * se - ref.v_m * ce
-    Z[..., 5] = x[..., 5] - ref.r_m
-    return Z
+    shape = np.broadcast_shapes(x.shape[:-1], np.shape(ref.u_m))
+    out = np.empty((int(np.prod(shape)), 6))
+    _km.error_state_rows(_rows(x, shape, 6), reference_table(ref, shape), out)
+    return out.reshape(shape + (6,))
 
 
 def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
@@ -162,18 +179,10 @@ def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
     modulo 2π.
     """
     Z = np.asarray(Z, dtype=float)
-    psi = ref.psi_m - Z[..., 2]
-    c, s = np.cos(psi), np.sin(psi)
-    ce, se = np.cos(Z[..., 2]), np.sin(Z[..., 2])
-    xe, ye = Z[..., 0], Z[..., 1]
-    x = np.empty(np.broadcast_shapes(Z.shape, np.shape(ref.u_m) + (6,)))
-    x[..., 0] = ref.x_m - (c * xe - s * ye)
-    x[..., 1] = ref.y_m - (s * xe + c * ye)
-    x[..., 2] = psi
-    x[..., 3] = Z[..., 3] + ref.u_m * ce - ref.v_m * se
-    x[..., 4] = Z[..., 4] + ref.u_m * se + ref.v_m * ce
-    x[..., 5] = Z[..., 5] + ref.r_m
-    return x
+    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
+    out = np.empty((int(np.prod(shape)), 6))
+    _km.vehicle_state_rows(_rows(Z, shape, 6), reference_table(ref, shape), out)
+    return out.reshape(shape + (6,))
 
 
 # ------------------------------------------------------------------- error dynamics
@@ -186,10 +195,10 @@ def error_rhs(
     omega: ArrayLike | None = None,
     params: AUVParams | None = None,
 ) -> np.ndarray:
-    """Error dynamics ``Ż = f_e(Z, V)`` (SPEC §4, paper eqs. 11, 16).
+    """Error dynamics ``Ż = f_e(Z, V)`` (design §4, paper eqs. 11, 16).
 
     ``ẋ_e = −u_e + y_e (r_e + r_m)``, ``ẏ_e = −v_e − x_e (r_e + r_m)``, ``ψ̇_e = −r_e``,
-    ``[u̇_e, v̇_e, ṙ_e] = V (+ M⁻¹ ω)``.
+    ``[u̇_e, v̇_e, ṙ_e] = V (+ M⁻¹ ω)`` (compiled: :func:`sqp_tube.kernels.model.kinematics_row`).
 
     Parameters
     ----------
@@ -202,13 +211,11 @@ def error_rhs(
     """
     Z = np.asarray(Z, dtype=float)
     V = np.asarray(V, dtype=float)
-    rm = ref.r_m if r_m is None else r_m
-    r_bar = Z[..., 5] + rm
-    out = np.empty(np.broadcast_shapes(Z.shape, V.shape[:-1] + (6,), np.shape(rm) + (6,)))
-    out[..., 0] = -Z[..., 3] + Z[..., 1] * r_bar
-    out[..., 1] = -Z[..., 4] - Z[..., 0] * r_bar
-    out[..., 2] = -Z[..., 5]
-    out[..., 3:] = V
+    rm = np.asarray(ref.r_m if r_m is None else r_m, dtype=float)
+    shape = np.broadcast_shapes(Z.shape[:-1], V.shape[:-1], rm.shape)
+    out = np.empty((int(np.prod(shape)), 6))
+    _km.kinematics_rows(_rows(Z, shape, 6), _rows(V, shape, 3), np.broadcast_to(rm, shape).ravel(), out)
+    out = out.reshape(shape + (6,))
     if omega is not None:
         p = params or _DEFAULT
         out[..., 3:] += np.asarray(omega, dtype=float) / p.mass_matrix_diag
@@ -222,20 +229,14 @@ def error_jacobians(
 
     Nonzeros of ``A``: ``A[0,1] = r_e + r_m``, ``A[0,3] = −1``, ``A[0,5] = y_e``,
     ``A[1,0] = −(r_e + r_m)``, ``A[1,4] = −1``, ``A[1,5] = −x_e``, ``A[2,5] = −1``;
-    ``B = [0; I3]``.
+    ``B = [0; I3]`` (compiled: the RK4 kernels' ``A @ D`` applied to the identity).
     """
     Z = np.asarray(Z, dtype=float)
-    rm = ref.r_m if r_m is None else r_m
-    r_bar = Z[..., 5] + rm
-    A = np.zeros(np.broadcast_shapes(Z.shape[:-1], np.shape(rm)) + (6, 6))
-    A[..., 0, 1] = r_bar
-    A[..., 0, 3] = -1.0
-    A[..., 0, 5] = Z[..., 1]
-    A[..., 1, 0] = -r_bar
-    A[..., 1, 4] = -1.0
-    A[..., 1, 5] = -Z[..., 0]
-    A[..., 2, 5] = -1.0
-    return A, ERROR_INPUT_MATRIX.copy()
+    rm = np.asarray(ref.r_m if r_m is None else r_m, dtype=float)
+    shape = np.broadcast_shapes(Z.shape[:-1], rm.shape)
+    A = np.empty((int(np.prod(shape)), 6, 6))
+    _krk4.error_jacobian_rows(_rows(Z, shape, 6), np.broadcast_to(rm, shape).ravel(), A)
+    return A.reshape(shape + (6, 6)), ERROR_INPUT_MATRIX.copy()
 
 
 ERROR_INPUT_MATRIX = np.vstack([np.zeros((3, 3)), np.eye(3)])
@@ -243,16 +244,8 @@ ERROR_INPUT_MATRIX.setflags(write=False)
 
 
 # ------------------------------------------------------------------------ thrust map
-def _vehicle_velocity(Z: np.ndarray, ref: Reference):
-    ce, se = np.cos(Z[..., 2]), np.sin(Z[..., 2])
-    u_bar = Z[..., 3] + ref.u_m * ce - ref.v_m * se
-    v_bar = Z[..., 4] + ref.u_m * se + ref.v_m * ce
-    r_bar = Z[..., 5] + ref.r_m
-    return ce, se, u_bar, v_bar, r_bar
-
-
 def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
-    """``F0(Z, t)``: the thrust that makes the error accelerations zero (SPEC §5, eq. 10).
+    """``F0(Z, t)``: the thrust that makes the error accelerations zero (design §5, eq. 10).
 
     ``F(Z, t, V) = F0(Z, t) + M V`` makes the undisturbed plant's error
     accelerations equal ``V``. With ``ū, v̄, r̄`` the vehicle's own velocities::
@@ -261,29 +254,18 @@ def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None)
         F0_v =  M_x ū r̄ + (Y_v + D_v|v̄|) v̄ + M_y (u̇_m sψ_e − u_m cψ_e r_e + v̇_m cψ_e + v_m sψ_e r_e)
         F0_r = −(M_x − M_y) ū v̄ + (N_r + D_r|r̄|) r̄ + M_ψ ṙ_m
 
+    (compiled: :func:`sqp_tube.kernels.model.thrust_offset_row`).
+
     Returns
     -------
     ndarray, shape (..., 3)
     """
     p = params or _DEFAULT
     Z = np.asarray(Z, dtype=float)
-    ce, se, ub, vb, rb = _vehicle_velocity(Z, ref)
-    re = Z[..., 5]
-    out = np.empty(np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m)) + (3,))
-    out[..., 0] = (
-        -p.m_y * vb * rb
-        + (p.x_u + p.d_u * np.abs(ub)) * ub
-        + p.m_x * (ref.du_m * ce + ref.u_m * se * re - ref.dv_m * se + ref.v_m * ce * re)
-    )
-    out[..., 1] = (
-        p.m_x * ub * rb
-        + (p.y_v + p.d_v * np.abs(vb)) * vb
-        + p.m_y * (ref.du_m * se - ref.u_m * ce * re + ref.dv_m * ce + ref.v_m * se * re)
-    )
-    out[..., 2] = (
-        -(p.m_x - p.m_y) * ub * vb + (p.n_r + p.d_r * np.abs(rb)) * rb + p.m_psi * ref.dr_m
-    )
-    return out
+    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
+    out = np.empty((int(np.prod(shape)), 3))
+    _km.thrust_offset_rows(_rows(Z, shape, 6), reference_table(ref, shape), p.kernel_vector, out)
+    return out.reshape(shape + (3,))
 
 
 def thrust(
@@ -300,43 +282,14 @@ def thrust_offset_jacobian(
     """Hand-derived ``∂F0/∂Z``, shape (..., 3, 6); columns ``x_e, y_e`` are zero.
 
     With ``∂ū/∂ψ_e = −u_m sψ_e − v_m cψ_e``, ``∂v̄/∂ψ_e = u_m cψ_e − v_m sψ_e`` and
-    ``d(s|s|)/ds = 2|s|``.
+    ``d(s|s|)/ds = 2|s|`` (compiled: :func:`sqp_tube.kernels.model.thrust_offset_jacobian_row`).
     """
     p = params or _DEFAULT
     Z = np.asarray(Z, dtype=float)
-    ce, se, ub, vb, rb = _vehicle_velocity(Z, ref)
-    re = Z[..., 5]
-    dub = -ref.u_m * se - ref.v_m * ce  # ∂ū/∂ψ_e
-    dvb = ref.u_m * ce - ref.v_m * se  # ∂v̄/∂ψ_e
-    du_lin = p.x_u + 2.0 * p.d_u * np.abs(ub)  # ∂[(X_u + D_u|ū|)ū]/∂ū
-    dv_lin = p.y_v + 2.0 * p.d_v * np.abs(vb)
-    dr_lin = p.n_r + 2.0 * p.d_r * np.abs(rb)
-    mxy = p.m_x - p.m_y
-    J = np.zeros(np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m)) + (3, 6))
-    # F0_u
-    J[..., 0, 2] = (
-        -p.m_y * rb * dvb
-        + du_lin * dub
-        + p.m_x * (-ref.du_m * se + ref.u_m * ce * re - ref.dv_m * ce - ref.v_m * se * re)
-    )
-    J[..., 0, 3] = du_lin
-    J[..., 0, 4] = -p.m_y * rb
-    J[..., 0, 5] = -p.m_y * vb + p.m_x * (ref.u_m * se + ref.v_m * ce)
-    # F0_v
-    J[..., 1, 2] = (
-        p.m_x * rb * dub
-        + dv_lin * dvb
-        + p.m_y * (ref.du_m * ce + ref.u_m * se * re - ref.dv_m * se + ref.v_m * ce * re)
-    )
-    J[..., 1, 3] = p.m_x * rb
-    J[..., 1, 4] = dv_lin
-    J[..., 1, 5] = p.m_x * ub + p.m_y * (-ref.u_m * ce + ref.v_m * se)
-    # F0_r
-    J[..., 2, 2] = -mxy * (dub * vb + ub * dvb)
-    J[..., 2, 3] = -mxy * vb
-    J[..., 2, 4] = -mxy * ub
-    J[..., 2, 5] = dr_lin
-    return J
+    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
+    J = np.empty((int(np.prod(shape)), 3, 6))
+    _km.thrust_offset_jacobian_rows(_rows(Z, shape, 6), reference_table(ref, shape), p.kernel_vector, J)
+    return J.reshape(shape + (3, 6))
 
 
 _DEFAULT = AUVParams()

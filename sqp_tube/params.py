@@ -97,6 +97,15 @@ class AUVParams:
         return np.array([self.m_x, self.m_y, self.m_psi])
 
     @property
+    def kernel_vector(self) -> np.ndarray:
+        """``[M_x, M_y, M_ψ, X_u, Y_v, N_r, D_u, D_v, D_r]``: the parameter vector of the
+        compiled kernels (:mod:`sqp_tube.kernels`), shape (9,)."""
+        return np.array(
+            [self.m_x, self.m_y, self.m_psi, self.x_u, self.y_v, self.n_r, self.d_u, self.d_v, self.d_r],
+            dtype=float,
+        )
+
+    @property
     def tau_max(self) -> np.ndarray:
         """Upper thrust limits ``F_max``, shape (3,)."""
         return np.array([self.f_u_max, self.f_v_max, self.f_r_max])
