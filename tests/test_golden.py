@@ -3,7 +3,8 @@
 Recorded from the implementation before the compiled hot path (``python
 tests/test_golden.py --record`` re-records them; a deliberate change of behaviour
 does so in its own commit that says why). Each case is a 20 s paper scenario
-(ω1 or ω2) with one back-end and norm treatment and one prediction hold.
+(ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
+a QP time limit (so that the run does not depend on how busy the machine is).
 
 A faster implementation must reproduce every step: thrusts within 1e-6 of each
 axis' actuator range, tube sizes within 1e-8. Where a back-end's termination test
@@ -44,7 +45,8 @@ def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
     """One closed-loop run of a golden case; the per-step values the test compares."""
     sc = SCENARIOS[scenario]()
     name, mode = BACKENDS[backend]
-    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold)
+    # no wall-clock limit: a QP cut short by a busy machine must not change the run
+    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold, qp_time_limit=None)
     ctrl = TubeMPC(sc.path, config=cfg, backend=name)
     res = simulate(ctrl, sc)
     col = res.columns
