@@ -394,6 +394,32 @@ class QPBackend(abc.ABC):
             self._layout.write(self._l, self._u, l, u, check=self.settings.debug_checks)
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
 
+    def update_trusted(
+        self,
+        *,
+        q: np.ndarray | None = None,
+        l: np.ndarray | None = None,
+        u: np.ndarray | None = None,
+        P_data: np.ndarray | None = None,
+        A_data: np.ndarray | None = None,
+        cone_data: np.ndarray | None = None,
+        cone_offset: np.ndarray | None = None,
+    ) -> None:
+        """:meth:`update` without the boundary checks, for a caller that keeps the
+        invariants itself (the controller's hot path): float64 arrays of the right
+        sizes, bounds that keep the frozen pattern — entries infinite at setup still
+        infinite, equality rows with ``l == u``. Nothing is validated or converted."""
+        bounds = l is not None or u is not None
+        if l is not None:
+            np.copyto(self._l, l)
+        if u is not None:
+            np.copyto(self._u, u)
+        self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
+
+    def warm_start_trusted(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
+        """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m)."""
+        self._warm_start(z, y)
+
     def warm_start(self, z: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
         """Set the primal (``z``, shape (n,)) and/or row-dual (``y``, shape (m,)) start.
 

@@ -114,7 +114,12 @@ class OSQPBackend(QPBackend):
             self._solver.setup(P_own, self._q, A_own, self._l, self._u, **self._solver_settings())
         except (ValueError, osqp.OSQPException) as exc:
             raise ValueError(f"OSQP setup failed: {exc!r}") from exc
-        self._y_empty = np.zeros(0)
+        # The extension's solver object, called directly per step: the Python wrapper's
+        # update() and solve() clip, copy and build namespaces on every call.
+        self._ext = self._solver._solver
+        self._infinity = float(self._solver.constant("OSQP_INFTY"))
+        self._l_osqp = np.clip(self._l, -self._infinity, self._infinity)
+        self._u_osqp = np.clip(self._u, -self._infinity, self._infinity)
 
     def _update(
         self,
@@ -125,29 +130,35 @@ class OSQPBackend(QPBackend):
         cone_data: np.ndarray | None,
         cone_offset: np.ndarray | None,
     ) -> None:
-        kwargs: dict[str, np.ndarray] = {}
         if q is not None:
             np.copyto(self._q, q)
-            kwargs["q"] = self._q
-        if bounds:
-            kwargs["l"] = self._l
-            kwargs["u"] = self._u
-        if P_data is not None:
-            np.copyto(self._Px, P_data)
-            kwargs["Px"] = self._Px
-        if A_data is not None:
-            np.copyto(self._Ax, A_data)
-            kwargs["Ax"] = self._Ax
-        if kwargs:
-            self._solver.update(**kwargs)
+        if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf
+            np.clip(self._l, -self._infinity, self._infinity, out=self._l_osqp)
+            np.clip(self._u, -self._infinity, self._infinity, out=self._u_osqp)
+        if q is not None or bounds:
+            self._ext.update_data_vec(
+                q=None if q is None else self._q,
+                l=self._l_osqp if bounds else None,
+                u=self._u_osqp if bounds else None,
+            )
+        if P_data is not None or A_data is not None:
+            if P_data is not None:
+                np.copyto(self._Px, P_data)
+            if A_data is not None:
+                np.copyto(self._Ax, A_data)
+            self._ext.update_data_mat(
+                P_x=None if P_data is None else self._Px, P_i=None,
+                A_x=None if A_data is None else self._Ax, A_i=None,
+            )  # fmt: skip
 
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
-        self._solver.warm_start(x=z, y=y)
+        self._ext.warm_start(z, y)
 
     def _solve(self) -> QPResult:
+        ext = self._ext
         t0 = self._clock()
         try:
-            res = self._solver.solve(raise_error=False)
+            ext.solve()
         except Exception:  # solver failure must not escape the hot path
             wall = self._clock() - t0
             nan_z = np.full(self._n, np.nan)
@@ -156,17 +167,10 @@ class OSQPBackend(QPBackend):
                 np.nan,
             )
         wall = self._clock() - t0
-        info = res.info
-        # the solution arrays alias OSQP's workspace: copy before the next solve
-        z = np.array(res.x, dtype=float)
-        y = np.array(res.y, dtype=float)
+        info = ext.info
+        sol = ext.solution  # x and y are fresh arrays (they own their data)
+        status = osqp_status(info.status_val)
+        objective = np.nan if status is QPStatus.NUMERICAL_ERROR else info.obj_val
         return self._result(
-            z,
-            y,
-            None,
-            osqp_status(info.status_val),
-            info.iter,
-            info.solve_time + info.polish_time,
-            wall,
-            info.obj_val,
+            sol.x, sol.y, None, status, info.iter, info.solve_time + info.polish_time, wall, objective,
         )

@@ -23,7 +23,8 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
-from sqp_tube.model import thrust_offset, thrust_offset_jacobian
+from sqp_tube.model import reference_table, thrust_offset
+from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
 from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
@@ -49,7 +50,7 @@ class AncillaryProblem(ShootingProblem):
                 "evaluates the reference at the substep times and needs the path: AncillaryProblem(..., path=path)"
             )
         self.path = path
-        self._fine_ref: tuple[float, Reference] | None = None
+        self._fine_ref: tuple[float, Reference, np.ndarray] | None = None
         self.params, self.cfg = params, config
         self.N = config.n2
         self.m_inv = 1.0 / params.mass_matrix_diag
@@ -144,8 +145,16 @@ class AncillaryProblem(ShootingProblem):
         self.thrust.write_constant(self.slots, ws.A_data)
         self.tube.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
         self.xset.write_constant(self.slots, ws.A_data, ws.l, ws.G_data)
-        self._beta_tube = -self.mu[1:]
+        self._beta_tube = np.ascontiguousarray(-self.mu[1:])
         self._beta_set = np.full(N, cfg.c)
+        self._center_set = np.zeros((N, 6))
+        self._init_vals = np.zeros(7)
+        self._W_track = np.ascontiguousarray(cfg.Q2 + cfg.Q2.T)
+        self.lin = Linearization(
+            self, N, self.params, self.f_min, self.f_max, cfg.dt, (self.tube, self.xset),
+            {"init": self.init_rows, "var_x": self.X, "var_u": self.U, "track_q": self.X[:N],
+             "term_rows": self.term_rows},
+        )  # fmt: skip
 
     def setup(self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float) -> None:
         """Set up the back-end with data linearised along the nominal plan."""
@@ -159,6 +168,7 @@ class AncillaryProblem(ShootingProblem):
         """Take Problem 1's plan ``Z̄_k`` (k ≤ N2) and ``V̄_k`` (k < N2) as the reference."""
         self.z_bar[:] = z_bar[: self.N + 1]
         self.v_bar[:] = v_bar[: self.N]
+        self._center_set[:] = self.z_bar[self.N]
 
     def cold_guess(self, s0: float) -> np.ndarray:
         """``X = Z̄``, ``U = V̄``, ``S = S(t0)``, ``γ = 0`` (SPEC §9)."""
@@ -189,35 +199,29 @@ class AncillaryProblem(ShootingProblem):
         N, m = self.N, self.substeps
         if m == 1:
             return slice_reference(self.ref.half, slice(0, 2 * N + 1))
-        t0 = self.ref.t0
-        if self._fine_ref is None or self._fine_ref[0] != t0:  # once per sampling instant
-            self._fine_ref = (t0, self.path.reference(half_step_times(t0, self.cfg.dt / m, N * m)))
+        self._fine_table()
         return self._fine_ref[1]
 
     def _linearize(self, w: np.ndarray) -> None:
-        ws, N, cfg = self.ws, self.N, self.cfg
-        Xh, Uh = w[self.X], w[self.U]
-        r_half, grid = self.ref.stages(N)
-        Xn, Ad, Bd = self._predict(Xh[:N], Uh, r_half)
-        self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
-        F0 = thrust_offset(Xh[:N], grid, self.params)
-        J = thrust_offset_jacobian(Xh[:N], grid, self.params)
-        self.thrust.write(
-            self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max
-        )
-        self.tube.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], self.z_bar[1:], self._beta_tube)
-        center_set = np.broadcast_to(self.z_bar[N], (N, 6))
-        self.xset.write(self.slots, ws.A_data, ws.u, ws.g, Xh[1:], center_set, self._beta_set)
-        if self.tube.mode is NormMode.LINEARIZED:
-            self.add_norm_curvature(((self.tube, Xh[1:], self.z_bar[1:]), (self.xset, Xh[1:], center_set)))
-        ws.l[self.term_rows] = ws.u[self.term_rows] = self.z_bar[N]
-        ws.q[self.X[:N]] = -cfg.dt * (self.z_bar[:N] @ (cfg.Q2 + cfg.Q2.T))
-        self._write_initial()
+        if self.thrust_hold and self.substeps > 1:
+            R = self._fine_table()
+        else:
+            R = self.ref.table
+        self._init_vals[:6] = self.x0
+        self._init_vals[6] = self.s0
+        self._write_linearization(
+            w, R=R, init_vals=self._init_vals,
+            center0=self.z_bar[1:], beta0=self._beta_tube, center1=self._center_set, beta1=self._beta_set,
+            substeps=self.substeps, thrust_hold=self.thrust_hold, z_track=self.z_bar, W_track=self._W_track,
+        )  # fmt: skip
 
-    def _write_initial(self) -> None:
-        ws = self.ws
-        ws.l[self.init_rows[:6]] = ws.u[self.init_rows[:6]] = self.x0
-        ws.l[self.init_rows[6]] = ws.u[self.init_rows[6]] = self.s0
+    def _fine_table(self) -> np.ndarray:
+        """The reference table on the substep grid of the thrust hold (once per instant)."""
+        t0 = self.ref.t0
+        if self._fine_ref is None or self._fine_ref[0] != t0:
+            ref = self.path.reference(half_step_times(t0, self.cfg.dt / self.substeps, self.N * self.substeps))
+            self._fine_ref = (t0, ref, reference_table(ref))
+        return self._fine_ref[2]
 
     def _nonlinear_row_blocks(self):
         blocks = [self.dyn.rows, self.thrust.rows]
@@ -284,16 +288,13 @@ class AncillaryProblem(ShootingProblem):
         self.y_lin = None
         return w, y
 
-    def insert_measurement(self, w: np.ndarray, x0: np.ndarray, F0_x0: np.ndarray) -> None:
-        """Feedback: fix ``X_0`` to the measured error state; exact stage-0 thrust row."""
+    def insert_measurement(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """Feedback: fix ``X_0`` to the measured error state, make the stage-0 thrust row
+        exact there, send the bounds; returns ``F0(x0, t0)`` (a work array, shape (3,))."""
         self.x0 = x0
-        self._write_initial()
-        ws = self.ws
-        self.thrust.set_first_exact(
-            ws.l, ws.u, x0, F0_x0, ws.A_data, self.slots, self.m_inv, self.f_min, self.f_max
-        )
-        ws.push_bounds()
-        w[self.X[0]] = x0
+        F0 = self.lin.insert_measurement(x0, self.s0, self.ref.table, w)
+        self.ws.push_bounds()
+        return F0
 
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Unscaled slack values (all of them, or the variables ``which``)."""

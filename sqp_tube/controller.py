@@ -299,9 +299,8 @@ class TubeMPC:
         ref = self._ref
         ref0 = ref.grid.at(0)
         x_err = error_state(x, ref0)
-        F0 = thrust_offset(x_err, ref0, self.params)
         w2, y2 = self._w2, self._y2
-        p2.insert_measurement(w2, x_err, F0)
+        F0 = p2.insert_measurement(w2, x_err)
         t1 = time.perf_counter_ns()
         p2.solve_from(w2, y2, linearized=True, iterations=self._iterations(self._cold2))
         timing2 = p2.timing

@@ -16,7 +16,8 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.model import thrust_offset, thrust_offset_jacobian
+from sqp_tube.model import thrust_offset
+from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
 from sqp_tube.ocp.qp import SolveInfo
@@ -106,7 +107,10 @@ class NominalProblem(ShootingProblem):
         self._beta_state = np.full(N, cfg.varsigma)
         self._beta_term = np.array([cfg.sigma])
         self._zero_center = np.zeros((N + 1, 6))
-        # A neutral linearisation so that the back-end can be set up at construction.
+        self.lin = Linearization(
+            self, N, self.params, self.f_min, self.f_max, cfg.dt, (self.state_set, self.terminal),
+            {"init": self.init_rows, "var_x": self.Z, "var_u": self.V},
+        )  # fmt: skip
         self.ref = None
 
     def setup(self, ref: HorizonReference) -> None:
@@ -150,27 +154,11 @@ class NominalProblem(ShootingProblem):
         return w, y
 
     def _linearize(self, w: np.ndarray) -> None:
-        ws, N, cfg = self.ws, self.N, self.cfg
-        Zh, Vh = w[self.Z], w[self.V]
-        r_half, grid = self.ref.stages(N)
-        Zn, Ad, Bd = rk4_error_input(Zh[:N], Vh, r_half, cfg.dt)
-        self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Zh[:N], Vh, Zn, Ad, Bd)
-        F0 = thrust_offset(Zh[:N], grid, self.params)
-        J = thrust_offset_jacobian(Zh[:N], grid, self.params)
-        self.thrust.write(
-            self.slots, ws.A_data, ws.l, ws.u, Zh[:N], F0, J, self.m_inv, self.f_min, self.f_max
-        )
-        self.state_set.write(
-            self.slots, ws.A_data, ws.u, ws.g, Zh[1:], self._zero_center[1:], self._beta_state
-        )
-        self.terminal.write(
-            self.slots, ws.A_data, ws.u, ws.g, Zh[N:], self._zero_center[:1], self._beta_term
-        )
-        if self.state_set.mode is NormMode.LINEARIZED:
-            self.add_norm_curvature(
-                ((self.state_set, Zh[1:], self._zero_center[1:]), (self.terminal, Zh[N:], self._zero_center[:1]))
-            )
-        ws.l[self.init_rows] = ws.u[self.init_rows] = self.z_nom0
+        self._write_linearization(
+            w, R=self.ref.table, init_vals=self.z_nom0,
+            center0=self._zero_center[1:], beta0=self._beta_state,
+            center1=self._zero_center[:1], beta1=self._beta_term,
+        )  # fmt: skip
 
     def _nonlinear_row_blocks(self):
         blocks = [self.dyn.rows, self.thrust.rows]

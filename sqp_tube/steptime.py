@@ -28,16 +28,28 @@ class HorizonReference:
         Fields of shape (2N+1,), at ``t0 + j δ/2``.
     grid : Reference
         Fields of shape (N+1,), at the sampling instants ``t_k = t0 + kδ``.
+    table : ndarray, shape (9, 2N+1)
+        The half-grid fields as one table (the compiled kernels' layout,
+        :mod:`sqp_tube.kernels.model`); ``half`` and ``grid`` are views of its rows.
     """
 
     t0: float
     half: Reference
     grid: Reference
+    table: np.ndarray
 
     @classmethod
     def evaluate(cls, path: Path, t0: float, dt: float, n: int) -> HorizonReference:
-        half = path.reference(half_step_times(t0, dt, n))
-        return cls(t0, half, slice_reference(half, slice(0, 2 * n + 1, 2)))
+        return cls.from_reference(t0, path.reference(half_step_times(t0, dt, n)))
+
+    @classmethod
+    def from_reference(cls, t0: float, half: Reference) -> HorizonReference:
+        """From the reference on the half-step grid (fields of shape (2N+1,))."""
+        table = np.empty((len(_REF_FIELDS), np.shape(half.u_m)[0]))
+        for i, f in enumerate(_REF_FIELDS):
+            table[i] = getattr(half, f)
+        half = Reference(*table)
+        return cls(t0, half, slice_reference(half, slice(0, None, 2)), table)
 
     def stages(self, n: int) -> tuple[np.ndarray, Reference]:
         """``r_m`` on the half grid of the first ``n`` stages and the grid reference

@@ -30,11 +30,17 @@ from enum import Enum
 
 import numpy as np
 
+from sqp_tube.kernels import rows as _rows
 from sqp_tube.ocp.structure import SparsityBuilder
 
 __all__ = ["NormMode", "SoftNormConstraints", "resolve_norm_mode", "with_resolved_norm_mode"]
 
-_TINY = 1e-12
+_NO_INDEX = np.zeros(0, dtype=np.int64)
+_NO_FLOAT = np.zeros(0)
+
+
+def _c(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
 
 
 class NormMode(str, Enum):
@@ -99,9 +105,9 @@ class SoftNormConstraints:
         self.mode = NormMode(mode)
         self.K, dim = x.shape
         self.rhs_coef = np.asarray(rhs_coef, dtype=float)
-        self.Qbar = np.asarray(shape, dtype=float)
-        self.L = np.linalg.cholesky(self.Qbar).T  # Q̄ = LᵀL, L upper triangular
-        self.box_w = np.sqrt(np.diag(np.linalg.inv(self.Qbar)))
+        self.Qbar = np.ascontiguousarray(shape, dtype=float)
+        self.L = np.ascontiguousarray(np.linalg.cholesky(self.Qbar).T)  # Q̄ = LᵀL, L upper triangular
+        self.box_w = np.ascontiguousarray(np.sqrt(np.diag(np.linalg.inv(self.Qbar))))
         self.x_idx, self.v_idx = x, rhs_vars
         r = rhs_vars.shape[1]
         if self.mode is NormMode.LINEARIZED:
@@ -121,6 +127,19 @@ class SoftNormConstraints:
             self.h_soc_v = builder.g_entries(self.cone_rows[:, :1], rhs_vars)
             self.h_soc_x = builder.g_entries(self.cone_rows[:, 1 + rows_L], x[:, cols_L])
         self._dim, self._r = dim, r
+
+    def index_blocks(self, slots) -> dict[str, np.ndarray]:
+        """Where this family's per-step numbers go, for the compiled linearisation
+        (:class:`sqp_tube.kernels.rows.IndexPack` family segments)."""
+        if self.mode is NormMode.LINEARIZED:
+            return {
+                "x": self.x_idx,
+                "cut_x": slots[self.h_cut_x].index,
+                "cut_rows": self.cut_rows,
+                "box_rows": self.box_rows,
+                "curv": slots[self.h_curv].index,
+            }
+        return {"x": self.x_idx, "cone_rows": self.cone_rows}
 
     def write_constant(
         self, slots, A_data: np.ndarray, l: np.ndarray, G_data: np.ndarray | None
@@ -152,20 +171,15 @@ class SoftNormConstraints:
     ) -> None:
         """Write this step's data: linearisation point ``x_hat`` (K, 6), centres (K, 6),
         constants ``beta`` (K,)."""
-        if self.mode is NormMode.LINEARIZED:
-            d = x_hat - center
-            Qd = d @ self.Qbar
-            nrm = np.sqrt(np.maximum(np.einsum("ki,ki->k", d, Qd), 0.0))
-            scale = np.where(nrm > _TINY, 1.0 / np.maximum(nrm, _TINY), 0.0)
-            n_hat = Qd * scale[:, None]
-            A_data[slots[self.h_cut_x].index] = n_hat
-            u[self.cut_rows] = beta + np.einsum("ki,ki->k", n_hat, center)
-            wb = self.box_w[None, :] * beta[:, None]
-            u[self.box_rows[:, 0, :]] = center + wb
-            u[self.box_rows[:, 1, :]] = wb - center
-        else:
-            g[self.cone_rows[:, 0]] = beta
-            g[self.cone_rows[:, 1:]] = -(center @ self.L.T)
+        lin = self.mode is NormMode.LINEARIZED
+        _rows.norm_rows(
+            _c(x_hat), _c(center), _c(beta), self.Qbar, self.box_w, self.L, not lin,
+            slots[self.h_cut_x].index.ravel() if lin else _NO_INDEX,
+            self.cut_rows if lin else _NO_INDEX,
+            self.box_rows.ravel() if lin else _NO_INDEX,
+            _NO_INDEX if lin else self.cone_rows.ravel(),
+            A_data, u, _NO_FLOAT if g is None else g,
+        )  # fmt: skip
 
     def add_curvature(
         self, slots, P_data: np.ndarray, x_hat: np.ndarray, center: np.ndarray, lam: np.ndarray
@@ -178,17 +192,14 @@ class SoftNormConstraints:
         blocks ``H_k`` (K, 6, 6), or None if no multiplier is positive. The
         model term is ``½ (x − x̂)ᵀ H (x − x̂)``: the caller adds ``−H x̂`` to ``q``.
         """
-        lam = np.maximum(lam, 0.0)
-        if not np.any(lam > 0.0):
-            return None
-        d = x_hat - center
-        Qd = d @ self.Qbar
-        nrm = np.maximum(np.sqrt(np.maximum(np.einsum("ki,ki->k", d, Qd), 0.0)), self.curvature_floor)
-        H = (self.Qbar[None] - Qd[:, :, None] * Qd[:, None, :] / (nrm**2)[:, None, None]) * (
-            lam / nrm
-        )[:, None, None]
-        np.add.at(P_data, slots[self.h_curv].index, H[:, self._iu, self._ju])
-        return H
+        x_hat, center = _c(x_hat), _c(center)
+        H = np.empty((self.K, 6, 6))
+        q_unused = np.zeros(int(self.x_idx.max()) + 1)
+        added = _rows.norm_curvature(
+            x_hat, center, self.Qbar, _c(lam), self.curvature_floor,
+            slots[self.h_curv].index.ravel(), self.x_idx.ravel(), P_data, q_unused, H,
+        )  # fmt: skip
+        return H if added else None
 
     #: floor of ``‖d̂‖_Q̄`` in the curvature term (state units)
     curvature_floor: float = 1e-3

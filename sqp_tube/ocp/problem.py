@@ -66,12 +66,12 @@ class ShootingProblem:
         P, A, G, self.slots = b.build()
         self.n, self.m = b.n, b.m
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
+        self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
         # multipliers for the curvature terms (the shifted duals in the RTI QP, the last QP's
         # in later SQP iterations; None: cost Hessian only, e.g. on a cold start)
         self.y_lin: np.ndarray | None = None
-        self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         self._q_curv_active = False
         self._q_cost = np.zeros(self.n)  # the cost's q while the curvature's is sent
         self.var_shift = self._shift_map(self.n, self._staged_vars)
@@ -133,20 +133,14 @@ class ShootingProblem:
             self.ws.P_curved = False
             self.ws.P_dirty = True
 
-    def add_norm_curvature(self, terms) -> None:
-        """Reset ``P_data`` to the cost Hessian, then add the curvature of each
-        linearised norm family ``(constraints, x_hat, center)`` at the multiplier
-        estimate ``y_lin`` (none without one)."""
+    def _write_linearization(self, w: np.ndarray, **kwargs) -> None:
+        """Linearise at ``w`` through the compiled :class:`~sqp_tube.ocp.linearization.Linearization`
+        (``self.lin``), with the norm curvature at ``y_lin`` in linearised mode: ``P_data``
+        is first reset to the cost Hessian, and the curvature's flags are set if any was added."""
         self.reset_hessian()
         self._q_curv_active = False
-        if self.y_lin is None:
-            return
-        self._q_curv[:] = 0.0
-        for nc, x_hat, center in terms:
-            H = nc.add_curvature(self.slots, self.ws.P_data, x_hat, center, self.y_lin[nc.cut_rows])
-            if H is not None:  # ½ (x − x̂)ᵀ H (x − x̂): the QP's variable is the iterate, not the step
-                np.add.at(self._q_curv, nc.x_idx, -np.einsum("kij,kj->ki", H, x_hat))
-                self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
+        if self.lin.write(w, y_lin=self.y_lin, **kwargs):
+            self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
 
     def _push(self) -> None:
         """Send this linearisation's QP data, with the curvature's linear term in ``q``

@@ -7,7 +7,9 @@ and one :class:`solvers.QPBackend`. It hands the numbers to the back-end in two
 calls that match the RTI phases — :meth:`push` (everything, in the preparation
 phase) and :meth:`push_bounds` (only ``l``/``u``, after the measurement) — and
 wraps :meth:`solve` so that a failing back-end never raises and never yields a
-non-finite solution marked usable.
+non-finite solution marked usable. The workspace keeps the frozen bound pattern
+itself (its infinite entries are never written), so it uses the back-ends'
+unchecked ``update_trusted`` / ``warm_start_trusted``.
 """
 
 from __future__ import annotations
@@ -56,6 +58,14 @@ class SolveInfo:
     error: str = ""
 
 
+def _hot(backend: QPBackend, checked: str, trusted: str):
+    """``backend.<trusted>`` if its class keeps the base class's ``<checked>``, else
+    ``backend.<checked>``."""
+    if getattr(type(backend), checked, None) is getattr(QPBackend, checked):
+        return getattr(backend, trusted)
+    return getattr(backend, checked)
+
+
 class QPWorkspace:
     """QP data arrays of fixed structure plus one back-end.
 
@@ -99,6 +109,11 @@ class QPWorkspace:
                 f"back-end {self.backend.name!r} cannot take second-order cones; "
                 "use norm_mode='linearized' or backend='clarabel'"
             )
+        # the unchecked hot-path calls, unless a wrapper overrides the checked ones (e.g. a
+        # fault-injecting or recording back-end): then its own update/warm_start are used
+        b = self.backend
+        self._update = _hot(b, "update", "update_trusted")
+        self._warm_start = _hot(b, "warm_start", "warm_start_trusted")
         self.is_setup = False
         #: ``P_data`` holds constraint curvature on top of the cost Hessian
         self.P_curved = False
@@ -133,7 +148,7 @@ class QPWorkspace:
         P_data = self.P_data if self.P_dirty else None
         self.P_dirty = False
         if self.G_pattern is not None:
-            self.backend.update(
+            self._update(
                 q=self.q,
                 l=self.l,
                 u=self.u,
@@ -143,14 +158,14 @@ class QPWorkspace:
                 cone_offset=self.g,
             )
         else:
-            self.backend.update(q=self.q, l=self.l, u=self.u, P_data=P_data, A_data=self.A_data)
+            self._update(q=self.q, l=self.l, u=self.u, P_data=P_data, A_data=self.A_data)
 
     def push_bounds(self) -> None:
         """Send only the bounds (and cone offsets): the feedback phase's update."""
         if self.G_pattern is not None:
-            self.backend.update(l=self.l, u=self.u, cone_offset=self.g)
+            self._update(l=self.l, u=self.u, cone_offset=self.g)
         else:
-            self.backend.update(l=self.l, u=self.u)
+            self._update(l=self.l, u=self.u)
 
     def warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """Warm-start the back-end (a no-op where the solver cannot).
@@ -158,7 +173,7 @@ class QPWorkspace:
         ``y=None`` means "no dual guess" and sends zeros: a stateful solver would
         otherwise keep its own duals from an unrelated earlier solve (after a
         failure or a reset)."""
-        self.backend.warm_start(z=z, y=self._zero_y if y is None else y)
+        self._warm_start(z, self._zero_y if y is None else y)
 
     def solve(self) -> SolveInfo:
         """Solve; never raises for a solver failure. The result is ``self.last``."""

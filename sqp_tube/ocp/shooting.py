@@ -12,15 +12,25 @@ the identity and the QP stays well conditioned):
     M⁻¹J_k X_k + U_k ∈ [M⁻¹(F_min − F0_k) + M⁻¹J_k X̂_k, M⁻¹(F_max − F0_k) + M⁻¹J_k X̂_k]
 
 with ``J_k = ∂F0/∂X`` at ``X̂_k``; its ``x_e, y_e`` columns are zero and not stored.
+
+The rows are written by the compiled kernels of :mod:`sqp_tube.kernels.rows`
+(the tube MPC's problems call them fused, through
+:class:`~sqp_tube.ocp.linearization.Linearization`; the methods here serve the
+comparison controllers and the tests).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from sqp_tube.kernels import rows as _rows
 from sqp_tube.ocp.structure import SparsityBuilder
 
 __all__ = ["ShootingDynamics", "ThrustRows"]
+
+
+def _c(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=float)
 
 
 class ShootingDynamics:
@@ -40,6 +50,10 @@ class ShootingDynamics:
         self.h_x = builder.a_entries(self.rows[:, :, None], x[:-1, None, :])
         self.h_u = builder.a_entries(self.rows[:, :, None], u[:, None, :])
 
+    def index_blocks(self, slots) -> dict[str, np.ndarray]:
+        """Where the per-step numbers go (:class:`sqp_tube.kernels.rows.IndexPack`)."""
+        return {"dyn_hx": slots[self.h_x].index, "dyn_hu": slots[self.h_u].index, "dyn_rows": self.rows}
+
     def write_constant(self, slots, A_data: np.ndarray) -> None:
         A_data[slots[self.h_next].index] = 1.0
 
@@ -57,11 +71,10 @@ class ShootingDynamics:
     ) -> None:
         """Write ``−Ad``, ``−Bd`` and the right-hand side for linearisation point
         ``x_hat`` (N, nx), ``u_hat`` (N, nu) with ``x_next = Φ(x_hat, u_hat)``."""
-        A_data[slots[self.h_x].index] = -Ad
-        A_data[slots[self.h_u].index] = -Bd
-        rhs = x_next - np.einsum("kij,kj->ki", Ad, x_hat) - np.einsum("kij,kj->ki", Bd, u_hat)
-        l[self.rows] = rhs
-        u[self.rows] = rhs
+        _rows.dynamics_rows(
+            slots[self.h_x].index.ravel(), slots[self.h_u].index.ravel(), self.rows.ravel(),
+            _c(x_hat), _c(u_hat), _c(x_next), _c(Ad), _c(Bd), A_data, l, u,
+        )  # fmt: skip
 
     def defect(self, x: np.ndarray, x_next_of_x: np.ndarray) -> np.ndarray:
         """Nonlinear defect ``Φ(X_k, U_k) − X_{k+1}`` given ``x`` (N+1, nx)."""
@@ -79,13 +92,17 @@ class ThrustRows:
     """
 
     #: Columns of ``∂F0/∂X`` that can be nonzero (ψ_e, u_e, v_e, r_e).
-    COLS = np.array([2, 3, 4, 5])
+    COLS = _rows.THRUST_COLS
 
     def __init__(self, builder: SparsityBuilder, name: str, x: np.ndarray, u: np.ndarray) -> None:
         self.N = u.shape[0]
         self.rows = builder.rows(name, (self.N, 3))
         self.h_x = builder.a_entries(self.rows[:, :, None], x[: self.N, None, self.COLS])
         self.h_u = builder.a_entries(self.rows, u)
+
+    def index_blocks(self, slots) -> dict[str, np.ndarray]:
+        """Where the per-step numbers go (:class:`sqp_tube.kernels.rows.IndexPack`)."""
+        return {"thr_hx": slots[self.h_x].index, "thr_rows": self.rows}
 
     def write_constant(self, slots, A_data: np.ndarray) -> None:
         A_data[slots[self.h_u].index] = 1.0
@@ -104,11 +121,10 @@ class ThrustRows:
         f_max: np.ndarray,
     ) -> None:
         """Write rows for linearisation points ``x_hat`` (N, 6), ``F0`` (N, 3), ``J`` (N, 3, 6)."""
-        Js = J[:, :, self.COLS] * m_inv[None, :, None]
-        A_data[slots[self.h_x].index] = Js
-        offset = np.einsum("kij,kj->ki", Js, x_hat[:, self.COLS]) - F0 * m_inv
-        l[self.rows] = f_min * m_inv + offset
-        u[self.rows] = f_max * m_inv + offset
+        _rows.thrust_rows(
+            slots[self.h_x].index.ravel(), self.rows.ravel(), _c(x_hat), _c(F0), _c(J),
+            _c(m_inv), _c(f_min), _c(f_max), A_data, l, u,
+        )  # fmt: skip
 
     def set_first_exact(
         self,
@@ -124,7 +140,7 @@ class ThrustRows:
     ) -> None:
         """Make stage 0 exact for a fixed initial state ``x0`` with ``F0(x0) = F0_x0``:
         with ``X_0 = x0`` the row reduces to ``U_0 ∈ M⁻¹([F_min, F_max] − F0(x0))``."""
-        Js0 = A_data[slots[self.h_x].index[0]]
-        offset = Js0 @ x0[self.COLS] - F0_x0 * m_inv
-        l[self.rows[0]] = f_min * m_inv + offset
-        u[self.rows[0]] = f_max * m_inv + offset
+        _rows.first_thrust_row(
+            slots[self.h_x].index[0].ravel(), self.rows[0].ravel(), _c(x0), _c(F0_x0),
+            _c(m_inv), _c(f_min), _c(f_max), A_data, l, u,
+        )  # fmt: skip
