@@ -60,6 +60,8 @@ class Waypoints(Path):
         ``speed``, e.g. at a reversal): its heading is undefined there.
     """
 
+    precomputable = True
+
     name = "waypoints"
 
     def __init__(self, points: ArrayLike, speed: float = 1.0):

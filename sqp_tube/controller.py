@@ -36,7 +36,11 @@ from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import _REF_FIELDS, Path
 from sqp_tube.records import History, StepRecord
-from sqp_tube.steptime import HorizonReference
+from sqp_tube.kernels import model as _km
+from sqp_tube.kernels import rk4 as _krk4
+from sqp_tube.kernels import step as _kstep
+from sqp_tube.kernels.model import R_M
+from sqp_tube.steptime import HorizonReference, ReferenceWindow
 
 __all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends"]
 
@@ -142,6 +146,17 @@ class TubeMPC:
         self.p1.setup(ref0)
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
+        # a path that is a fixed function of time is evaluated 100 instants ahead at once
+        self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=100 if path.precomputable else 1)
+        self._L_qbar = np.ascontiguousarray(self._chol_qbar)
+        self._P = params.kernel_vector
+        # work arrays of the feedback phase and the step record
+        self._x2d = np.empty((1, 6))
+        self._x_err2d = np.empty((1, 6))
+        self._tau = np.empty(3)
+        self._tau_sat = np.empty(3)
+        self._z_next = np.empty((1, 6))
+        self._no_sens6, self._no_sens3 = np.empty((0, 6, 6)), np.empty((0, 6, 3))
         self.history = History(config.history_size)
         self.reset()
 
@@ -183,18 +198,11 @@ class TubeMPC:
     def _horizon_reference(self, t: float) -> HorizonReference:
         """The reference over the horizon from ``t``, checked finite (a bad path must not
         reach the QP data)."""
-        cfg = self.config
         try:
-            ref = HorizonReference.evaluate(self.path, t, cfg.dt, cfg.n1)
+            return self._refs.at(t)
         except ValueError as exc:
+            cfg = self.config
             raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
-        half = ref.half
-        # one check per step (a sum is non-finite iff a term is); the field is named only on failure
-        if not np.isfinite(sum(getattr(half, name) for name in _REF_FIELDS)).all():
-            bad = next((name for name in _REF_FIELDS if not np.isfinite(getattr(half, name)).all()), None)
-            if bad is not None:  # (None: the finite fields only overflowed in the sum)
-                raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {bad} is not finite")
-        return ref
 
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
@@ -296,9 +304,10 @@ class TubeMPC:
     ) -> np.ndarray:
         cfg, p1, p2 = self.config, self.p1, self.p2
         t0 = time.perf_counter_ns()
-        ref = self._ref
-        ref0 = ref.grid.at(0)
-        x_err = error_state(x, ref0)
+        table = self._ref.table
+        self._x2d[0] = x
+        _km.error_state_row(self._x2d, 0, table, 0, self._x_err2d, 0)  # X̃_e(t0)
+        x_err = self._x_err2d[0]
         w2, y2 = self._w2, self._y2
         F0 = p2.insert_measurement(w2, x_err)
         t1 = time.perf_counter_ns()
@@ -307,7 +316,7 @@ class TubeMPC:
         if timing2.usable:
             z2 = p2.z
             u0 = z2[p2.U[0]]
-            s_next = float(np.clip(z2[p2.S[1]], 0.0, cfg.S_max))
+            s_next = min(max(float(z2[p2.S[1]]), 0.0), cfg.S_max)
             rec.p2_fallback = False
             self._cold2 = False
             self._p2_failures = 0
@@ -322,53 +331,23 @@ class TubeMPC:
             p2.z, p2.y = w2, np.zeros(p2.m)  # zero duals: OSQP keeps its own on y=None
             self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
-        tau = F0 + self._mass * u0
-        tau_sat = np.clip(tau, self._tau_min, self._tau_max)
-        if not np.all(np.isfinite(tau_sat)):
-            tau_sat = np.clip(np.nan_to_num(self._tau_safe), self._tau_min, self._tau_max)
+        saturated, finite = _kstep.saturated_thrust(
+            F0, self._mass, u0, self._tau_min, self._tau_max, self._tau_safe, self._tau, self._tau_sat
+        )
+        if not finite:
             rec.p2_fallback = True
         t2 = time.perf_counter_ns()
-        rec.saturated = bool(np.any(np.abs(tau_sat - tau) > 1e-6 * (1.0 + np.abs(tau))))
-        # bookkeeping for the next instant (not part of the feedback latency)
-        z_nom = self.nominal_state
-        z_bar, v_bar = p1.unpack(p1.z)
-        d = (x_err - z_nom) @ self._chol_qbar.T
-        rec.t, rec.tau = t, tau_sat.copy()
-        rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
-        rec.fallback_reason = (
-            ("P1 " + p1.timing.status + " " if rec.p1_fallback else "")
-            + ("P2 " + timing2.status if rec.p2_fallback else "")
-        ).strip()
-        rec.bad_measurement = False
-        rec.p2_feedback_s = (t2 - t1) * 1e-9 + (t1 - t0) * 1e-9
-        rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
-        rec.p2_status, rec.p2_iterations = timing2.status, timing2.iterations
-        rec.p2_sqp_iterations = timing2.sqp_iterations
-        rec.feedback_s = (t2 - t0) * 1e-9
-        rec.tube_size, rec.tube_size_next = self.tube_size, s_next
-        rec.tube_distance = float(np.sqrt(d @ d))
-        rec.tube_violation = rec.tube_distance - self.tube_size
-        w = p2.z
-        rec.max_slack_excl0 = float(max(np.max(p1.slack_values(p1.z)), np.max(p2.slack_values(w)), 0.0))
-        # Stage 0 is fixed by data (its norm rows are not in the QPs): its slacks are the
-        # violations of the measured/nominal initial states themselves.
-        set0 = (x_err - z_bar[p2.N]) @ self._chol_qbar.T
-        rec.max_slack = max(
-            rec.max_slack_excl0,
-            rec.tube_violation,  # tube at k = 0 (μ_0 = 0)
-            float(np.sqrt(set0 @ set0)) - cfg.c,  # 𝕏_e at k = 0
-            float(np.linalg.norm(z_nom)) - cfg.varsigma,  # Problem 1's state set at k = 0
-        )
-        rec.nominal_cost = p1.cost(p1.z)
-        rec.error_state, rec.nominal_state = x_err, z_nom.copy()
-        rec.nominal_plan, rec.nominal_inputs = z_bar.copy(), v_bar.copy()
-        rec.ancillary_plan, rec.ancillary_inputs = w[p2.X].copy(), w[p2.U].copy()
-        rec.tube_plan = w[p2.S].copy()
+        self._record(rec, t, x_err, saturated, timing2, s_next, t0, t1, t2)
         # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
-        r_half = ref.half.r_m[:3]
-        self.nominal_state = rk4_error_input(z_nom[None], v_bar[:1], r_half, cfg.dt, False)[0][0]
+        z_nom = self.nominal_state
+        _krk4.rk4_error_input_into(
+            z_nom.reshape(1, 6), rec.nominal_inputs[:1], table[R_M, :3], cfg.dt,
+            self._z_next, self._no_sens6, self._no_sens3, False,
+        )  # fmt: skip
+        self.nominal_state = self._z_next[0].copy()
         self.tube_size = s_next
         self._t_last = t
+        tau_sat = self._tau_sat.copy()
         self._tau_safe = tau_sat
         self._prepared_t = None
         rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (
@@ -376,6 +355,44 @@ class TubeMPC:
         )
         self._finish(rec)
         return tau_sat
+
+    def _record(self, rec: StepRecord, t, x_err, saturated, timing2, s_next, t0, t1, t2) -> None:
+        """The step record's fields (after the thrust: not part of the feedback latency)."""
+        cfg, p1, p2 = self.config, self.p1, self.p2
+        z_nom = self.nominal_state
+        z1, w = p1.z, p2.z
+        rec.saturated = bool(saturated)
+        rec.t, rec.tau = t, self._tau_sat.copy()
+        rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
+        rec.fallback_reason = (
+            ("P1 " + p1.timing.status + " " if rec.p1_fallback else "")
+            + ("P2 " + timing2.status if rec.p2_fallback else "")
+        ).strip()
+        rec.bad_measurement = False
+        rec.p2_feedback_s = (t2 - t0) * 1e-9
+        rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
+        rec.p2_status, rec.p2_iterations = timing2.status, timing2.iterations
+        rec.p2_sqp_iterations = timing2.sqp_iterations
+        rec.feedback_s = (t2 - t0) * 1e-9
+        rec.error_state = x_err.copy()
+        rec.nominal_state = z_nom.copy()
+        rec.nominal_plan, rec.nominal_inputs = z1[p1.Z], z1[p1.V]
+        rec.ancillary_plan, rec.ancillary_inputs = w[p2.X], w[p2.U]
+        rec.tube_plan = w[p2.S]
+        dist, set0, state0 = _kstep.tube_summary(x_err, z_nom, rec.nominal_plan[p2.N], self._L_qbar)
+        rec.tube_size, rec.tube_size_next = self.tube_size, s_next
+        rec.tube_distance = dist
+        rec.tube_violation = dist - self.tube_size
+        rec.max_slack_excl0 = max(p1.max_slack(z1), p2.max_slack(w), 0.0)
+        # Stage 0 is fixed by data (its norm rows are not in the QPs): its slacks are the
+        # violations of the measured/nominal initial states themselves.
+        rec.max_slack = max(
+            rec.max_slack_excl0,
+            rec.tube_violation,  # tube at k = 0 (μ_0 = 0)
+            set0 - cfg.c,  # 𝕏_e at k = 0
+            state0 - cfg.varsigma,  # Problem 1's state set at k = 0
+        )
+        rec.nominal_cost = p1.cost(z1)
 
     def _iterations(self, cold: bool) -> int:
         """SQP iterations for this solve: ``sqp_iterations``, or more on a cold start."""

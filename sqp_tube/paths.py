@@ -142,6 +142,13 @@ class Path(ABC):
     onto the ``atan2`` value.
     """
 
+    #: The reference is a fixed function of time (nothing in the object changes it at run
+    #: time), so a controller may evaluate it ahead, many sampling instants at once
+    #: (:class:`sqp_tube.steptime.ReferenceWindow`). True for the built-in analytic paths
+    #: and waypoint splines; False by default, e.g. for :class:`FromFunction`, whose
+    #: function may read state that changes (set it True on a path that is pure).
+    precomputable: bool = False
+
     #: Spacing of the heading-branch table (s); subclasses with fast turns may lower it.
     _branch_dt: float = 0.02
     _branch_span: float = 200.0
@@ -336,6 +343,8 @@ class Sinusoid(Path):
     Defaults give the paper's ``x_m = t, y_m = sin t`` (SPEC §11).
     """
 
+    precomputable = True
+
     name = "sinusoid"
 
     def __init__(self, amplitude: float = 1.0, frequency: float = 1.0, speed: float = 1.0):
@@ -364,6 +373,8 @@ class Sinusoid(Path):
 class Circle(Path):
     """A circle of ``radius`` about ``center``, travelled at ``speed`` (counter-clockwise
     for positive speed, clockwise for negative), starting at angle ``phase``."""
+
+    precomputable = True
 
     name = "circle"
 
@@ -405,6 +416,8 @@ class Lemniscate(Path):
     """A figure eight (lemniscate of Gerono): ``x = a sin(ωt)``, ``y = (a/2) sin(2ωt)``
     about ``center``, with ``ω = frequency``. Its speed never vanishes."""
 
+    precomputable = True
+
     name = "lemniscate"
 
     def __init__(self, size: float = 10.0, frequency: float = 0.1, center: ArrayLike = (0.0, 0.0)):
@@ -428,6 +441,8 @@ class Lemniscate(Path):
 
 class Line(Path):
     """A straight line from ``start`` along ``heading`` (rad) at ``speed``."""
+
+    precomputable = True
 
     name = "line"
 

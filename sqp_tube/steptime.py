@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from sqp_tube.discretization import half_step_times
 from sqp_tube.paths import _REF_FIELDS, Path, Reference
 
-__all__ = ["HorizonReference", "slice_reference"]
+__all__ = ["HorizonReference", "ReferenceWindow", "slice_reference"]
 
 
 def slice_reference(ref: Reference, sl: slice) -> Reference:
@@ -17,26 +15,41 @@ def slice_reference(ref: Reference, sl: slice) -> Reference:
     return Reference(*(getattr(ref, f)[sl] for f in _REF_FIELDS))
 
 
-@dataclass(slots=True)
 class HorizonReference:
     """Reference on the RK4 half-step grid ``t0 + j δ/2`` of the longest horizon.
 
     Attributes
     ----------
     t0 : float
-    half : Reference
-        Fields of shape (2N+1,), at ``t0 + j δ/2``.
-    grid : Reference
-        Fields of shape (N+1,), at the sampling instants ``t_k = t0 + kδ``.
     table : ndarray, shape (9, 2N+1)
-        The half-grid fields as one table (the compiled kernels' layout,
-        :mod:`sqp_tube.kernels.model`); ``half`` and ``grid`` are views of its rows.
+        The fields at ``t0 + j δ/2`` as one table (the compiled kernels' layout,
+        :mod:`sqp_tube.kernels.model`); may be a view into a :class:`ReferenceWindow`.
+    half : Reference
+        Fields of shape (2N+1,), at ``t0 + j δ/2`` (views of ``table``'s rows, made on
+        first use).
+    grid : Reference
+        Fields of shape (N+1,), at the sampling instants ``t_k = t0 + kδ`` (views).
     """
 
-    t0: float
-    half: Reference
-    grid: Reference
-    table: np.ndarray
+    __slots__ = ("t0", "table", "_half", "_grid")
+
+    def __init__(self, t0: float, table: np.ndarray) -> None:
+        self.t0 = t0
+        self.table = table
+        self._half: Reference | None = None
+        self._grid: Reference | None = None
+
+    @property
+    def half(self) -> Reference:
+        if self._half is None:
+            self._half = Reference(*self.table)
+        return self._half
+
+    @property
+    def grid(self) -> Reference:
+        if self._grid is None:
+            self._grid = slice_reference(self.half, slice(0, None, 2))
+        return self._grid
 
     @classmethod
     def evaluate(cls, path: Path, t0: float, dt: float, n: int) -> HorizonReference:
@@ -48,10 +61,78 @@ class HorizonReference:
         table = np.empty((len(_REF_FIELDS), np.shape(half.u_m)[0]))
         for i, f in enumerate(_REF_FIELDS):
             table[i] = getattr(half, f)
-        half = Reference(*table)
-        return cls(t0, half, slice_reference(half, slice(0, None, 2)), table)
+        return cls(t0, table)
 
     def stages(self, n: int) -> tuple[np.ndarray, Reference]:
         """``r_m`` on the half grid of the first ``n`` stages and the grid reference
         at their start times."""
         return self.half.r_m[: 2 * n + 1], slice_reference(self.grid, slice(0, n))
+
+
+class ReferenceWindow:
+    """The reference of successive sampling instants, evaluated in chunks.
+
+    A controller needs, at each instant ``t``, the reference at ``t + j δ/2``,
+    ``j = 0 … 2N``. On the regular grid ``t = t_base + i δ`` the window evaluates the
+    path once for ``chunk`` instants ahead and hands out views of that table; an
+    instant off the grid, or a path that cannot be evaluated over a whole chunk (a
+    ``ValueError`` or a non-finite value somewhere in it), is evaluated on its own.
+
+    Parameters
+    ----------
+    path : Path
+    dt : float
+        δ.
+    n : int
+        Stages of the longest horizon.
+    chunk : int
+        Instants per evaluation.
+    """
+
+    def __init__(self, path: Path, dt: float, n: int, chunk: int = 100) -> None:
+        self.path, self.dt, self.n, self.chunk = path, float(dt), int(n), int(chunk)
+        self._base: float | None = None
+        self._table: np.ndarray | None = None
+        self._count = 0  # instants the table covers
+        self._finite_cols = 0  # leading columns that are all finite
+
+    def at(self, t: float) -> HorizonReference:
+        """The horizon reference from ``t``, all finite (``ValueError`` for a bad path)."""
+        i = self._index(t)
+        if i is None or i + 1 > self._count:
+            self._fill(t)
+            i = self._index(t)
+        if i is not None and 2 * (i + self.n) < self._finite_cols:
+            return HorizonReference(t, self._table[:, 2 * i : 2 * (i + self.n) + 1])
+        ref = HorizonReference.evaluate(self.path, t, self.dt, self.n)
+        if not np.isfinite(ref.table).all():  # the field is named only on failure
+            bad = _REF_FIELDS[int(np.argmin(np.isfinite(ref.table).all(axis=1)))]
+            raise ValueError(f"{bad} is not finite")
+        return ref
+
+    def _index(self, t: float) -> int | None:
+        if self._base is None:
+            return None
+        x = (t - self._base) / self.dt
+        i = round(x)
+        if i < 0 or abs(x - i) > 1e-9:
+            return None
+        return int(i)
+
+    def _fill(self, t: float) -> None:
+        self._base = t
+        times = half_step_times(t, self.dt, self.n + self.chunk - 1)
+        try:
+            ref = self.path.reference(times)
+        except ValueError:  # e.g. the path is not defined over the whole chunk
+            self._count = 0
+            self._finite_cols = 0
+            return
+        if self._table is None:  # one table for the whole run, rewritten per chunk
+            self._table = np.empty((len(_REF_FIELDS), times.size))
+        table = self._table
+        for i, f in enumerate(_REF_FIELDS):
+            table[i] = getattr(ref, f)
+        finite = np.isfinite(table).all(axis=0)
+        self._finite_cols = int(np.argmin(finite)) if not finite.all() else finite.size
+        self._count = self.chunk

@@ -62,10 +62,12 @@ class _NaNOSQP:
 
         info = SimpleNamespace(status_val=SolverStatus.OSQP_SOLVED, iter=7, solve_time=1e-5,
                                polish_time=0.0, obj_val=1.0)
-        self.res = SimpleNamespace(x=np.full(n, np.nan), y=np.zeros(m), info=info)
+        # the extension's solver object, which the back-end calls directly
+        self.info = info
+        self.solution = SimpleNamespace(x=np.full(n, np.nan), y=np.zeros(m))
 
-    def solve(self, raise_error: bool = False):
-        return self.res
+    def solve(self):
+        pass
 
 
 class _NaNClarabel:
@@ -86,7 +88,7 @@ def test_nan_solution_labelled_solved_becomes_numerical_error(name: str):
     backend = make(name)
     backend.setup(*case.data())
     if name == "osqp":
-        backend._solver = _NaNOSQP(case.n, case.m)
+        backend._ext = _NaNOSQP(case.n, case.m)
     else:
         backend._solver = _NaNClarabel(case.n, backend._form.rows)
     res = backend.solve()
@@ -104,7 +106,10 @@ def test_native_solver_exception_becomes_numerical_error(name: str):
     case = mpc_qp(0, horizon=3, n_soft=2)
     backend = make(name)
     backend.setup(*case.data())
-    backend._solver = _Raising()
+    if name == "osqp":
+        backend._ext = _Raising()  # the extension's solver object, called directly
+    else:
+        backend._solver = _Raising()
     res = backend.solve()
     assert res.status is QPStatus.NUMERICAL_ERROR
     assert res.z.shape == (case.n,) and res.y.shape == (case.m,)

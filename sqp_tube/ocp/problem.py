@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sqp_tube.kernels import step as _kstep
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 from sqp_tube.ocp.structure import Slot, SparsityBuilder
 
@@ -160,8 +161,7 @@ class ShootingProblem:
     def cost(self, w: np.ndarray) -> float:
         """NLP cost ``½ wᵀPw + qᵀw`` with the cost Hessian (the costs are quadratic;
         the QP's ``P_data`` may also hold constraint curvature)."""
-        pw = self._P_const * w[self._p_rows] * w[self._p_cols] * (1.0 + self._p_offdiag)
-        return 0.5 * float(np.sum(pw)) + float(self.ws.q @ w)
+        return _kstep.quadratic_cost(self._P_const, self._p_rows, self._p_cols, self._p_offdiag, self.ws.q, w)
 
     def cost_gradient(self, w: np.ndarray) -> np.ndarray:
         """Gradient of :meth:`cost`."""
@@ -171,6 +171,10 @@ class ShootingProblem:
             self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n
         )
         return g + self.ws.q
+
+    def max_slack(self, w: np.ndarray) -> float:
+        """The largest unscaled slack of the iterate ``w`` (``slacks`` stored as ``κ s``)."""
+        return _kstep.scaled_max(w, self.slacks, self.kappa)
 
     def constraint_violation(self, w: np.ndarray) -> float:
         """L1 violation of the NLP's constraints at ``w``: the rows, plus the norm

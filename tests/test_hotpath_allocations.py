@@ -1,0 +1,84 @@
+"""The controller's step allocates nothing that stays, builds no sparse matrix and sets up
+no back-end after construction (the hot-path contract)."""
+
+from __future__ import annotations
+
+import gc
+import tracemalloc
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import solvers.base
+from sqp_tube import TubeMPC
+from sqp_tube.plant import Plant
+from sqp_tube.scenarios import paper_w1
+
+CONSTRUCTORS = ("csc_matrix", "csr_matrix", "coo_matrix", "csc_array", "csr_array", "coo_array")
+CASES = [("osqp", "linearized"), ("clarabel", "soc")]
+
+
+def _loop(backend: str, mode: str, **changes):
+    sc = paper_w1()
+    # a history smaller than the run: its ring buffer is full before the measurement
+    cfg = sc.controller_config().replace(norm_mode=mode, history_size=20, **changes)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+
+    def run(k0: int, n: int) -> np.ndarray:
+        nonlocal x
+        for k in range(k0, k0 + n):
+            t = k * sc.dt
+            tau = ctrl.step(t, x)
+            x = plant.step(x, tau, t, sc.dt)
+        return x
+
+    return ctrl, run
+
+
+@pytest.mark.parametrize("backend,mode", CASES)
+def test_no_memory_growth_over_100_steps(backend: str, mode: str):
+    # No QP time limit here: Clarabel's back-end then never replaces its solver object
+    # (it does every few thousand solves to reset Clarabel's accumulating timer, a
+    # replacement that tracemalloc would count in the window where it happens).
+    ctrl, run = _loop(backend, mode, qp_time_limit=None)
+    run(0, 50)  # cold start, first code paths, ring buffer filled
+    gc.collect()
+    tracemalloc.start()
+    run(50, 10)
+    gc.collect()
+    before, _ = tracemalloc.get_traced_memory()
+    run(60, 100)
+    gc.collect()
+    after, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert ctrl.history.capacity == 20
+    # nothing accumulates per step: < 4 kB over 100 steps. The smallest array kept per step
+    # (a 6-vector, 160 B with its header) would add 16 kB; what is left is a few dozen
+    # small objects that Clarabel's Python binding keeps across updates (they do not grow
+    # with the number of steps: 3.7 kB over 300 steps when measured).
+    assert after - before < 4096, f"memory grew by {after - before} B over 100 steps"
+
+
+@pytest.mark.parametrize("backend,mode", CASES)
+def test_no_sparse_matrix_and_no_setup_after_construction(backend: str, mode: str, monkeypatch):
+    ctrl, run = _loop(backend, mode)
+    calls = {"sparse": 0, "setup": 0}
+
+    def counting(name, original):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return original(*args, **kwargs)
+
+        return wrapper
+
+    for name in CONSTRUCTORS:
+        cls = getattr(sp, name)
+        monkeypatch.setattr(cls, "__init__", counting("sparse", cls.__init__))
+    monkeypatch.setattr(solvers.base.QPBackend, "setup", counting("setup", solvers.base.QPBackend.setup))
+    run(0, 50)  # including the cold start: everything was built at construction
+    monkeypatch.undo()
+    assert calls == {"sparse": 0, "setup": 0}
+    assert not ctrl.history.column("fallback").any()
