@@ -357,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
-    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign}")
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign,tube-design}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
     p.add_argument(
@@ -398,6 +398,10 @@ def build_parser() -> argparse.ArgumentParser:
     from sqp_tube.campaign.command import add_campaign_parser
 
     add_campaign_parser(sub)
+
+    from sqp_tube.tube_cli import add_tube_design_parser
+
+    add_tube_design_parser(sub)
     return parser
 
 

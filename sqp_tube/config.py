@@ -38,6 +38,10 @@ def _array(cfg, name: str) -> np.ndarray:
     return arr
 
 
+#: Fields that take ``"auto"`` (computed from the model by :mod:`sqp_tube.tube`).
+_AUTO_FIELDS = ("L_x", "L_omega", "contraction_rate", "contraction_step")
+
+
 def _local_gain() -> np.ndarray:
     return np.hstack([0.5 * np.eye(3), -np.eye(3)])
 
@@ -78,10 +82,20 @@ class TubeMPCConfig:
     """P' of Problem 2: weight on ``E_k = [S_k, γ_k]`` (2×2, positive definite)."""
     Qbar: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
     """Shape Q̄ of the tube ``‖X − Z̄‖_Q̄ ≤ S`` and of 𝕏_e (6×6, positive definite)."""
-    L_x: float = 1.8
-    """Lipschitz constant L_x of Assumption 1."""
-    L_omega: float = 0.001
-    """Lipschitz constant L_ω of Assumption 1 (per unit of force)."""
+    L_x: float | Literal["auto"] = 1.8
+    """Lipschitz constant L_x of Assumption 1; ``"auto"``: computed by :mod:`sqp_tube.tube`."""
+    L_omega: float | Literal["auto"] = 0.001
+    """Lipschitz constant L_ω of Assumption 1 (per unit of force); ``"auto"``: computed."""
+    tightening_kind: Literal["lipschitz", "contraction"] = "lipschitz"
+    """μ_k of the tube: the paper's ``L_ω ‖ω̄‖ kδ e^{L_x kδ}`` or the contraction-based
+    ``w̄ (1 − ρ^k)/(1 − ρ)`` (:mod:`sqp_tube.tube.contraction`)."""
+    contraction_rate: float | Literal["auto"] = "auto"
+    """ρ ∈ (0, 1) of the contraction tightening; ``"auto"``: computed."""
+    contraction_step: float | Literal["auto"] = "auto"
+    """w̄ (Q̄-norm) of the contraction tightening; ``"auto"``: computed."""
+    design_radius: float | None = None
+    """Radius of the ball ``‖Z‖_Q̄ ≤ ρ`` on which ``"auto"`` constants are computed
+    (:func:`sqp_tube.tube.design`); ``None``: the state set ς."""
     omega_bar: np.ndarray = field(default_factory=lambda: np.array([90.0, 250.0, 10.0]))
     """Declared disturbance bound ω̄ per axis (N, N, N m); default ω̄1."""
     S_max: float = 2.0
@@ -158,10 +172,20 @@ class TubeMPCConfig:
             v = _real(self, name)
             if not math.isfinite(v) or v <= 0.0:
                 raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {v!r}")
-        for name in ("L_x", "L_omega", "slack_l2", "qp_eps_rel", "sqp_tol"):
-            v = _real(self, name)
+        for name in ("L_x", "L_omega", "contraction_step", "slack_l2", "qp_eps_rel", "sqp_tol"):
+            if name in _AUTO_FIELDS and getattr(self, name) == "auto":
+                continue
+            v = _real(self, name, "'auto' or a number" if name in _AUTO_FIELDS else "a real number")
             if not math.isfinite(v) or v < 0.0:
                 raise ValueError(f"TubeMPCConfig.{name} must be non-negative and finite, got {v!r}")
+        if self.design_radius is not None:
+            dr = _real(self, "design_radius", "a positive number or None")
+            if not (math.isfinite(dr) and dr > 0.0):
+                raise ValueError(f"TubeMPCConfig.design_radius must be positive and finite, or None; got {dr!r}")
+        if self.contraction_rate != "auto":
+            rate = _real(self, "contraction_rate", "'auto' or a number")
+            if not (0.0 < rate < 1.0):
+                raise ValueError(f"TubeMPCConfig.contraction_rate must be 'auto' or in (0, 1), got {rate!r}")
         alpha = _real(self, "alpha")
         if not (0.0 < alpha <= 1.0):
             raise ValueError(f"TubeMPCConfig.alpha must lie in (0, 1], got {alpha!r}")
@@ -172,6 +196,7 @@ class TubeMPCConfig:
             if not (0.0 <= s0 <= self.S_max):
                 raise ValueError(f"TubeMPCConfig.initial_tube_size must be 'auto' or in [0, S_max], got {s0}")
         for name, allowed in (("prediction_hold", ("error_input", "thrust")),
+                              ("tightening_kind", ("lipschitz", "contraction")),
                               ("norm_mode", ("auto", "linearized", "soc")),
                               ("on_bad_measurement", ("raise", "hold"))):
             if getattr(self, name) not in allowed:
@@ -209,13 +234,32 @@ class TubeMPCConfig:
             object.__setattr__(self, name, arr)
 
     # -- derived ------------------------------------------------------------------------
+    def _resolved(self, *names: str) -> None:
+        unresolved = [n for n in names if getattr(self, n) == "auto"]
+        if unresolved:
+            raise ValueError(
+                f"TubeMPCConfig.{', '.join(unresolved)} = 'auto' must be resolved from the model first "
+                "(sqp_tube.tube.resolve_config; TubeMPC does it at construction)"
+            )
+
     def tightening(self) -> np.ndarray:
-        """``μ_k = L_ω ‖ω̄‖₂ (kδ) e^{L_x kδ}``, k = 0 … N2 (SPEC §9)."""
+        """μ_k, k = 0 … N2: ``L_ω ‖ω̄‖₂ (kδ) e^{L_x kδ}`` (SPEC §9) or, for
+        ``tightening_kind="contraction"``, ``w̄ (1 − ρ^k)/(1 − ρ)``."""
+        if self.tightening_kind == "contraction":
+            self._resolved("contraction_rate", "contraction_step")
+            k = np.arange(self.n2 + 1, dtype=float)
+            return self.contraction_step * (1.0 - self.contraction_rate**k) / (1.0 - self.contraction_rate)
+        self._resolved("L_x", "L_omega")
         tk = self.dt * np.arange(self.n2 + 1)
         return self.L_omega * float(np.linalg.norm(self.omega_bar)) * tk * np.exp(self.L_x * tk)
 
     def initial_tube(self) -> float:
-        """S(0) from ``initial_tube_size``."""
+        """S(0) from ``initial_tube_size``; ``"auto"``: the smallest S(0) from which S_k ≥ μ_k
+        can hold with ``γ ≤ γ̄`` (for the convex Lipschitz μ_k, ``μ_{N2} − N2 δ γ̄``)."""
+        if self.initial_tube_size == "auto" and self.tightening_kind == "contraction":
+            mu = self.tightening()
+            need = float(np.max(mu - self.dt * self.gamma_max * np.arange(mu.size)))
+            return float(np.clip(need, 0.0, self.S_max))
         if self.initial_tube_size == "auto":
             mu_n = float(self.tightening()[-1])
             return float(np.clip(mu_n - self.n2 * self.dt * self.gamma_max, 0.0, self.S_max))

@@ -37,6 +37,7 @@ from sqp_tube.params import AUVParams
 from sqp_tube.paths import _REF_FIELDS, Path
 from sqp_tube.records import History, StepRecord
 from sqp_tube.steptime import HorizonReference
+from sqp_tube.tube import resolve_config
 
 __all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends"]
 
@@ -127,6 +128,7 @@ class TubeMPC:
             raise TypeError(f"config must be TubeMPCConfig, got {type(config).__name__}")
         self.path, self.params, self.config = path, params, config
         check_feedforward(path, params, config.alpha)
+        config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
         self.config = config = with_resolved_norm_mode(config, (b1, b2))

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import pathlib
+import tomllib
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -90,6 +94,38 @@ class AUVParams:
                     f"AUVParams.f_{axis}_min (thrust limit) must be negative so that zero thrust "
                     f"is admissible, got {lo}"
                 )
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> AUVParams:
+        """Parameters from a TOML (``.toml``) or JSON file of field names and numbers.
+
+        Missing fields keep the Falcon defaults; a TOML file may hold them at its top
+        level or in an ``[auv]`` table.
+
+        Raises
+        ------
+        ValueError
+            For another suffix, a file that does not parse, or an unknown field name.
+        """
+        p = pathlib.Path(path)
+        text = p.read_bytes()
+        try:
+            if p.suffix.lower() == ".toml":
+                data = tomllib.loads(text.decode("utf-8"))
+                data = data.get("auv", data)
+            elif p.suffix.lower() == ".json":
+                data = json.loads(text)
+            else:
+                raise ValueError(f"AUVParams.from_file: {p} must end in .toml or .json")
+        except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ValueError(f"AUVParams.from_file: cannot parse {p}: {exc}") from exc
+        if not isinstance(data, dict):
+            raise ValueError(f"AUVParams.from_file: {p} must hold a table of fields, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"AUVParams.from_file: unknown field(s) {unknown} in {p}; known: {sorted(known)}")
+        return cls(**data)
 
     @property
     def mass_matrix_diag(self) -> np.ndarray:

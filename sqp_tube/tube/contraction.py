@@ -1,0 +1,179 @@
+"""Contraction-based tightening (Köhler, Müller, Allgöwer, ACC 2018) for the error dynamics.
+
+With a metric ``P = TᵀT`` in which the discrete prediction under the local law
+``V = K Z``, ``Z⁺ = Φ(Z, K Z)``, contracts at a rate ``ρ < 1`` over the region,
+``‖T (∂Φ/∂Z + ∂Φ/∂V K) T⁻¹‖₂ ≤ ρ``, and a one-step disturbance effect ``w̄`` (the
+distance, in the metric, between the disturbed and the undisturbed step from the
+same state with the same held input), the prediction error of the candidate
+input ``U_k + K (x_k − X_k)`` obeys ``‖e_{k+1}‖_P ≤ ρ ‖e_k‖_P + w̄``, so that
+
+    μ_k = c w̄ (1 − ρ^k) / (1 − ρ)       (c = ‖L_Q̄ T⁻¹‖₂: from the metric to the Q̄-norm)
+
+stays below ``c w̄ / (1 − ρ)`` for every horizon.
+
+How each number is obtained:
+
+* ``T`` — per error channel (x, y, ψ with their velocities) a 2×2 block; the blocks
+  are chosen (Nelder–Mead) to minimise the certified bound of the logarithmic norm
+  ``λ_max(sym(T (A + B K) T⁻¹))`` of the continuous closed loop over the region
+  (:func:`~sqp_tube.tube.bounds.sup_over_region`, a bound by convexity); the
+  negative of that bound, ``λ``, is reported: ``λ > 0`` certifies that the
+  continuous error dynamics under the continuous law ``V = K Z`` contract at rate
+  ``e^{−λ t}``.
+* ``ρ`` — of the *discrete* map with V held (RK4 with its exact sensitivities,
+  :func:`sqp_tube.discretization.rk4_error_input`): the largest
+  ``‖T (Ad + Bd K) T⁻¹‖₂`` over ``samples`` error states (half uniform in the
+  ball, half on its surface) at random stage times of the run. This is verified
+  by sampling, not certified.
+* ``w̄`` — certified by Grönwall in the metric: ``w̄ = ‖T B M⁻¹ ω‖_max (e^{L_P δ} − 1)/L_P``
+  with ``L_P`` the certified bound of ``‖T A T⁻¹‖₂`` over the region.
+
+Assumptions (beyond the paper): the real state and the prediction stay in the
+region; the tightening bounds the candidate (feedback-corrected) prediction of
+the recursive-feasibility argument, not the open-loop prediction of the applied
+``U_k``; the thrust-hold prediction is not covered (its Jacobian adds
+``−B M⁻¹ ∂F0/∂Z``, whose damping terms would need their own metric).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize
+
+from sqp_tube.discretization import rk4_error_input
+from sqp_tube.model import ERROR_INPUT_MATRIX
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.tube.bounds import affine_parts, log_norm, norm_factor, spectral_norm, sup_over_region
+from sqp_tube.tube.constants import disturbance_effect
+from sqp_tube.tube.region import Region
+
+__all__ = ["Contraction", "contraction_design", "contraction_metric"]
+
+#: Sphere grid of the metric search (coarse: the final λ is re-bounded on a fine grid).
+_SEARCH_GRID = 12
+
+
+@dataclass(frozen=True)
+class Contraction:
+    """The contraction certificate of the error dynamics under the local law.
+
+    Attributes
+    ----------
+    metric : ndarray (6, 6)
+        ``T`` with ``P = TᵀT``.
+    log_norm_rate : float
+        ``λ``: certified continuous contraction rate (``> 0`` contracts).
+    rate : float
+        ``ρ``: sampled discrete contraction rate of one interval.
+    step_disturbance : float
+        ``w̄``: one-step disturbance effect in the metric (certified).
+    to_qbar : float
+        ``c = ‖L_Q̄ T⁻¹‖₂``.
+    samples : int
+        Number of samples behind ``ρ``.
+    """
+
+    metric: np.ndarray
+    log_norm_rate: float
+    rate: float
+    step_disturbance: float
+    to_qbar: float
+    samples: int
+
+    @property
+    def contracts(self) -> bool:
+        """``ρ < 1``."""
+        return self.rate < 1.0
+
+    @property
+    def step_disturbance_qbar(self) -> float:
+        """``c w̄``: the factor of ``μ_k = c w̄ (1 − ρ^k)/(1 − ρ)`` in the Q̄-norm."""
+        return self.to_qbar * self.step_disturbance
+
+    def tightening(self, n: int) -> np.ndarray:
+        """``μ_k``, ``k = 0 … n`` (``inf`` beyond k = 0 if ``ρ ≥ 1``)."""
+        k = np.arange(n + 1, dtype=float)
+        if not self.contracts:
+            return np.where(k == 0, 0.0, math.inf)
+        return self.step_disturbance_qbar * (1.0 - self.rate**k) / (1.0 - self.rate)
+
+
+def _metric_of(theta: np.ndarray) -> np.ndarray:
+    """``T`` from the parameters of the per-channel 2×2 blocks (x and y share theirs)."""
+    P = np.zeros((6, 6))
+    blocks = ((theta[0], theta[1]), (theta[0], theta[1]), (theta[2], theta[3]))
+    for i, (off, log_vel) in enumerate(blocks):
+        P[i, i], P[i, i + 3] = 1.0, off
+        P[i + 3, i], P[i + 3, i + 3] = off, off * off + math.exp(log_vel)  # positive definite
+    return np.linalg.cholesky(P).T
+
+
+@functools.lru_cache(maxsize=32)
+def _metric_cached(gain: bytes, qbar: bytes, radius: float, r_m: tuple[float, float]) -> tuple[bytes, float]:
+    K = np.frombuffer(gain).reshape(3, 6)
+    Qbar = np.frombuffer(qbar).reshape(6, 6)
+    region = Region(radius, r_m, 0.0, 0.0, (0.0, 1.0))
+    a0, parts = affine_parts()
+    base = a0 + ERROR_INPUT_MATRIX @ K
+
+    def bound(theta: np.ndarray, grid: int) -> float:
+        return sup_over_region(log_norm, base, parts, _metric_of(theta), Qbar, region, grid)
+
+    starts = ([-0.5, 0.7, -0.5, 0.7], [0.0, 0.7, -1.0, 1.5])
+    best = min(
+        (minimize(bound, np.array(x0), args=(_SEARCH_GRID,), method="Nelder-Mead",
+                  options={"maxiter": 600, "xatol": 1e-4, "fatol": 1e-6}) for x0 in starts),
+        key=lambda r: r.fun,
+    )
+    T = _metric_of(best.x)
+    return T.tobytes(), -bound(best.x, 40)
+
+
+def contraction_metric(local_gain: np.ndarray, Qbar: np.ndarray, region: Region) -> tuple[np.ndarray, float]:
+    """``(T, λ)``: the searched metric and its certified continuous contraction rate."""
+    K = np.ascontiguousarray(local_gain, dtype=float)
+    Q = np.ascontiguousarray(Qbar, dtype=float)
+    t_bytes, lam = _metric_cached(K.tobytes(), Q.tobytes(), float(region.radius), tuple(map(float, region.r_m)))
+    return np.frombuffer(t_bytes).reshape(6, 6).copy(), lam
+
+
+def _sampled_rate(T: np.ndarray, K: np.ndarray, Qbar: np.ndarray, path: Path, region: Region,
+                  dt: float, samples: int, rng: np.random.Generator) -> float:
+    """Largest ``‖T (Ad + Bd K) T⁻¹‖₂`` over sampled states and stage times of the run."""
+    L = norm_factor(Qbar)
+    t_inv = np.linalg.inv(T)
+    t0, t1 = region.t_range
+    n = max(int((t1 - t0) / dt) - 1, 1)
+    worst = 0.0
+    done = 0
+    while done < samples:
+        start = t0 + rng.uniform(0.0, dt)
+        r_half = np.asarray(path.reference(start + 0.5 * dt * np.arange(2 * n + 1)).r_m, float)
+        d = rng.standard_normal((n, 6))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        scale = np.where(rng.random(n) < 0.5, 1.0, rng.random(n) ** (1.0 / 6.0))
+        Z = np.linalg.solve(L, (region.radius * scale[:, None] * d).T).T
+        _, Ad, Bd = rk4_error_input(Z, Z @ K.T, r_half, dt)
+        worst = max(worst, float(np.max(spectral_norm(T @ (Ad + Bd @ K) @ t_inv))))
+        done += n
+    return worst
+
+
+def contraction_design(params: AUVParams, local_gain: np.ndarray, Qbar: np.ndarray, omega_bar: np.ndarray,
+                       path: Path, region: Region, dt: float, samples: int = 20_000,
+                       seed: int = 0) -> Contraction:
+    """The :class:`Contraction` of the error-input prediction under ``V = K Z`` over ``region``."""
+    K = np.asarray(local_gain, float)
+    T, lam = contraction_metric(K, Qbar, region)
+    rho = _sampled_rate(T, K, Qbar, path, region, dt, samples, np.random.default_rng(seed))
+    a0, parts = affine_parts()
+    lip = sup_over_region(spectral_norm, a0, parts, T, Qbar, region)
+    w = disturbance_effect(params, T, omega_bar)
+    w_step = w * math.expm1(lip * dt) / lip if lip > 0.0 else w * dt
+    c = float(np.linalg.norm(norm_factor(Qbar) @ np.linalg.inv(T), 2))
+    return Contraction(T, lam, rho, w_step, c, samples)
