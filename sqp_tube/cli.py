@@ -271,6 +271,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         notes.insert(0, comparison_section(results))
     if args.compare_prediction_hold:
         notes.insert(0, _prediction_hold_section(scens, backend, args, results))
+    from sqp_tube.report import tube_design_section
+
+    notes.append(tube_design_section(scens, results))
     report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
     print(f"report: {report}")
     return 0

@@ -108,15 +108,15 @@ class AUVParams:
             For another suffix, a file that does not parse, or an unknown field name.
         """
         p = pathlib.Path(path)
+        if p.suffix.lower() not in (".toml", ".json"):
+            raise ValueError(f"AUVParams.from_file: {p} must end in .toml or .json")
         text = p.read_bytes()
         try:
             if p.suffix.lower() == ".toml":
                 data = tomllib.loads(text.decode("utf-8"))
                 data = data.get("auv", data)
-            elif p.suffix.lower() == ".json":
-                data = json.loads(text)
             else:
-                raise ValueError(f"AUVParams.from_file: {p} must end in .toml or .json")
+                data = json.loads(text)
         except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"AUVParams.from_file: cannot parse {p}: {exc}") from exc
         if not isinstance(data, dict):

@@ -339,3 +339,52 @@ def comparison_section(results: Sequence[SimResult], reference: str = "tube") ->
         if note:
             parts.append(note)
     return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------------ tube design
+def visited_radius(result: SimResult) -> float:
+    """Largest ‖X̃_e‖_Q̄ and ‖Z_nom‖_Q̄ of a run: the ball its closed loop visited."""
+    L = np.linalg.cholesky(np.asarray(result.Qbar, float)).T
+    states = np.vstack([result.error_states, result.nominal_states])
+    return float(np.nanmax(np.linalg.norm(states @ L.T, axis=1)))
+
+
+def tube_design_section(
+    scenario_list: Sequence[Any], results: Sequence[SimResult] = (), config: Any = None, params: Any = None
+) -> str:
+    """"Tube design" view of the scenarios: the constants the runs used, what the design computes.
+
+    Parameters
+    ----------
+    scenario_list : sequence of Scenario
+    config : TubeMPCConfig, optional
+        The base configuration of the runs (default: the paper's).
+    params : AUVParams, optional
+    results : sequence of SimResult
+        Runs of the tube MPC on these scenarios; the design is then also shown over
+        the ball they visited (:func:`visited_radius`).
+    """
+    visited = {r.scenario: visited_radius(r) for r in results if r.controller == "tube"}
+    from sqp_tube.config import TubeMPCConfig
+    from sqp_tube.params import AUVParams
+    from sqp_tube.tube import design
+    from sqp_tube.tube_cli import design_table
+
+    params = AUVParams() if params is None else params
+    base = TubeMPCConfig() if config is None else config
+    parts = [
+        "## Tube design",
+        f"The runs use the tightening `{base.tightening_kind}` with L_x = {base.L_x}, L_ω = {base.L_omega} "
+        "(the paper's constants unless set). Below, what `sqp_tube.tube.design` computes for the same "
+        "scenario: certified bounds of ‖∂f/∂Z‖_Q̄ and of the disturbance map over the region, the "
+        "tightening μ_k and the longest horizon whose tightened tube fits under S̄, and the terminal-set "
+        "checks.",
+    ]
+    for sc in scenario_list:
+        cfg = sc.controller_config(base)
+        radii = [None] + ([visited[sc.name]] if sc.name in visited else [])
+        for radius in radii:
+            d = design(params, sc.path, cfg, region_radius=radius, t_range=(0.0, sc.duration))
+            label = "the state set ς" if radius is None else f"the ball the closed loop visited (ρ = {radius:.3g})"
+            parts.append(f"### `{sc.name}` over {label}\n\n" + design_table(d, cfg.n2))
+    return "\n\n".join(parts)

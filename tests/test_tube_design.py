@@ -204,3 +204,15 @@ def test_tube_design_cli_writes_the_design(tmp_path, capsys) -> None:
     assert data["constants"]["L_x"] == pytest.approx(lipschitz_state(p, np.eye(6), region), rel=1e-9)
     assert "lipschitz (declared)" in capsys.readouterr().out
     assert main(["tube-design", "--omega-bar", "1,2", "--out", str(out)]) == 2
+
+
+def test_report_section_shows_declared_and_computed_constants() -> None:
+    from sqp_tube import scenarios
+    from sqp_tube.report import tube_design_section
+
+    sc = scenarios.get("paper-w1")
+    d = design(AUVParams(), sc.path, sc.controller_config(), t_range=(0.0, sc.duration))
+    text = tube_design_section([sc])
+    assert "L_x = 1.8, L_ω = 0.001" in text
+    assert f"| L_x (error-input hold) | 1.8 | {d.L_x:.4g} |" in text
+    assert f"| lipschitz (declared) | {d.mu['lipschitz (declared)'][7]:.4g} | 10 |" in text
