@@ -13,6 +13,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
+import numpy as np
+
 from sqp_tube import provenance
 from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
 from sqp_tube.simulation import SimResult

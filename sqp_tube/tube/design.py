@@ -178,8 +178,8 @@ def terminal_checks(params: AUVParams, path: Path, config: TubeMPCConfig, region
     return (
         TerminalCheck("terminal invariance max ‖Φ(Z, KZ)‖/σ on ‖Z‖ = σ", growth, 1.0, growth <= 1.0,
                       f"sampled, {samples} points"),
-        TerminalCheck("local law thrust max (F0 + M K Z)/(α F_lim), per axis and sign, on ‖Z‖ ≤ σ", usage, 1.0, usage <= 1.0,
-                      f"sampled, {samples} points"),
+        TerminalCheck("local law thrust max (F0 + M K Z)/(α F_lim), per axis and sign, on ‖Z‖ ≤ σ",
+                      usage, 1.0, usage <= 1.0, f"sampled, {samples} points"),
     )
 
 
@@ -250,7 +250,8 @@ def check_tightening(config: TubeMPCConfig) -> None:
         what = f"tightening_kind='lipschitz' (L_x={config.L_x:.6g}, L_omega={config.L_omega:.6g})"
     raise ValueError(
         f"TubeMPCConfig: the tightened tube cannot hold: with {what}, omega_bar={[float(v) for v in config.omega_bar]}, "
-        f"dt={config.dt:g}, μ_{k} = {mu[k]:.4g} exceeds S_max = {config.S_max:g} within n2 = {config.n2}; "
+        f"dt={config.dt:g}, μ_{k} = {mu[k]:.4g} exceeds S_max = {config.S_max:g} "
+        f"within n2 = {config.n2}; "
         f"the longest horizon that works is n2 = {n_ok}"
     )
 
