@@ -247,7 +247,8 @@ def check_tightening(config: TubeMPCConfig) -> None:
         what = (f"tightening_kind='contraction' (contraction_rate={config.contraction_rate:.6g}, "
                 f"contraction_step={config.contraction_step:.6g})")
     else:
-        what = f"tightening_kind='lipschitz' (L_x={config.L_x:.6g}, L_omega={config.L_omega:.6g})"
+        what = f"tightening_kind='lipschitz' (L_x={config.L_x:.6g}, "
+        what += f"L_omega={config.L_omega:.6g})"
     raise ValueError(
         f"TubeMPCConfig: the tightened tube cannot hold: with {what}, omega_bar={[float(v) for v in config.omega_bar]}, "
         f"dt={config.dt:g}, μ_{k} = {mu[k]:.4g} exceeds S_max = {config.S_max:g} "
