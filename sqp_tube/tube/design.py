@@ -250,7 +250,8 @@ def check_tightening(config: TubeMPCConfig) -> None:
         what = f"tightening_kind='lipschitz' (L_x={config.L_x:.6g}, "
         what += f"L_omega={config.L_omega:.6g})"
     raise ValueError(
-        f"TubeMPCConfig: the tightened tube cannot hold: with {what}, omega_bar={[float(v) for v in config.omega_bar]}, "
+        f"TubeMPCConfig: the tightened tube cannot hold: with {what}, "
+        f"omega_bar={[float(v) for v in config.omega_bar]}, "
         f"dt={config.dt:g}, μ_{k} = {mu[k]:.4g} exceeds S_max = {config.S_max:g} "
         f"within n2 = {config.n2}; "
         f"the longest horizon that works is n2 = {n_ok}"
