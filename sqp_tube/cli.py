@@ -271,6 +271,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         notes.insert(0, comparison_section(results))
     if args.compare_prediction_hold:
         notes.insert(0, _prediction_hold_section(scens, backend, args, results))
+    from sqp_tube.report import tube_design_section
+
+    notes.append(tube_design_section(scens, results))
     report = write_report(out, results, figures, notes, title="sqp_tube — reproduction of the paper's §V")
     print(f"report: {report}")
     return 0
@@ -357,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
-    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign}")
+    sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign,tube-design}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
     p.add_argument(
@@ -398,6 +401,10 @@ def build_parser() -> argparse.ArgumentParser:
     from sqp_tube.campaign.command import add_campaign_parser
 
     add_campaign_parser(sub)
+
+    from sqp_tube.tube_cli import add_tube_design_parser
+
+    add_tube_design_parser(sub)
     return parser
 
 

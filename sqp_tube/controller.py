@@ -41,6 +41,7 @@ from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
 from sqp_tube.steptime import HorizonReference, ReferenceWindow
+from sqp_tube.tube import resolve_config
 
 __all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends"]
 
@@ -131,6 +132,7 @@ class TubeMPC:
             raise TypeError(f"config must be TubeMPCConfig, got {type(config).__name__}")
         self.path, self.params, self.config = path, params, config
         check_feedforward(path, params, config.alpha)
+        config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
         self.config = config = with_resolved_norm_mode(config, (b1, b2))
