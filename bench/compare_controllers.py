@@ -5,7 +5,7 @@ Usage::
     python bench/compare_controllers.py [--controllers tube,mpc1,mpc2,mpc3,lmpc]
         [--backends clarabel,osqp] [--scenarios paper-w1,paper-w2] [--duration 20] [--out DIR]
 
-Runs every controller of :data:`sqp_tube.cli.CONTROLLERS` on each scenario and
+Runs every controller of :data:`sqp_tube.registry.CONTROLLERS` on each scenario and
 back-end for the scenario's duration (the paper's 20 s), with the scenario's
 settings (δ, α, ω̄) as ``sqp-tube reproduce`` does, and prints one Markdown row
 per run: fallbacks, thrust within limits, tracking errors after the approach
@@ -28,9 +28,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 from sqp_tube import provenance, scenarios  # noqa: E402
-from sqp_tube.cli import CONTROLLERS  # noqa: E402
 from sqp_tube.config import TubeMPCConfig  # noqa: E402
 from sqp_tube.params import AUVParams  # noqa: E402
+from sqp_tube.registry import CONTROLLERS  # noqa: E402
 from sqp_tube.simulation import json_ready, simulate  # noqa: E402
 
 HEADER = (

@@ -18,7 +18,17 @@ from typing import Any
 
 from solvers.base import QPBackend, QPResult, QPSettings, QPStatus, SOCBlocks
 
-__all__ = ["QPBackend", "QPResult", "QPSettings", "QPStatus", "SOCBlocks", "available", "get"]
+__all__ = [
+    "QPBackend",
+    "QPResult",
+    "QPSettings",
+    "QPStatus",
+    "SOCBlocks",
+    "available",
+    "get",
+    "installed",
+    "supports_cones",
+]
 
 
 @dataclass(frozen=True)
@@ -27,15 +37,18 @@ class _Entry:
     cls: str
     requires: str  # import name of the solver package
     pip: str  # pip package to install
+    cones: bool  # takes second-order cones (the class's ``supports_cones``)
 
 
 #: The registry: name -> where the back-end lives and what it needs.
 _BACKENDS: dict[str, _Entry] = {
-    "osqp": _Entry("solvers.osqp_", "OSQPBackend", "osqp", "osqp"),
-    "clarabel": _Entry("solvers.clarabel_", "ClarabelBackend", "clarabel", "clarabel"),
+    "osqp": _Entry("solvers.osqp_", "OSQPBackend", "osqp", "osqp", cones=False),
+    "clarabel": _Entry("solvers.clarabel_", "ClarabelBackend", "clarabel", "clarabel", cones=True),
 }
 
 _QPSOLVERS_PREFIX = "qpsolvers:"
+#: The qpsolvers path passes no cones (``QpsolversBackend.supports_cones``).
+_QPSOLVERS_CONES = False
 
 #: pip package of each qpsolvers solver (for the install hint).
 _QPSOLVERS_PIP: dict[str, str] = {
@@ -77,6 +90,35 @@ def available() -> list[str]:
     names = [name for name, e in _BACKENDS.items() if _importable(e.requires)]
     names += [_QPSOLVERS_PREFIX + s for s in _qpsolvers_available()]
     return names
+
+
+def installed(name: str) -> bool:
+    """Whether :func:`get` can create ``name`` now (a native name is checked without
+    importing qpsolvers, which is slow)."""
+    entry = _BACKENDS.get(name)
+    if entry is not None:
+        return _importable(entry.requires)
+    return name in available()
+
+
+def supports_cones(name: str) -> bool:
+    """Whether the back-end ``name`` takes second-order cones, from the registry alone
+    (nothing is imported or constructed).
+
+    Raises
+    ------
+    ValueError
+        ``name`` is neither a native name nor ``"qpsolvers:<solver>"``.
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"name must be a str, got {type(name).__name__}")
+    entry = _BACKENDS.get(name)
+    if entry is not None:
+        return entry.cones
+    if name.startswith(_QPSOLVERS_PREFIX):
+        return _QPSOLVERS_CONES
+    known = ", ".join([*_BACKENDS, _QPSOLVERS_PREFIX + "<solver>"])
+    raise _missing(name, f"unknown name; known forms: {known}")
 
 
 def _missing(name: str, hint: str) -> ValueError:

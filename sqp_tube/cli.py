@@ -12,12 +12,11 @@
 ``sqp-tube campaign --runs N --workers W [--dask ADDRESS|local] --out DIR``
     a resumable Monte Carlo campaign (:mod:`sqp_tube.campaign.command`).
 
-Controllers are created through :data:`CONTROLLERS`, a registry of factories
-``factory(path, params, config, backend) -> controller`` (``config`` is the
-scenario's :class:`~sqp_tube.config.TubeMPCConfig` with the command-line
-options applied); a comparison controller becomes available to ``--controller``
-by :func:`register_controller`. The paper's comparison controllers ``mpc1``,
-``mpc2``, ``mpc3`` and ``lmpc`` (:mod:`sqp_tube.baselines`, SPEC §12) are registered.
+Controllers are created through the registry :data:`sqp_tube.registry.CONTROLLERS`
+(re-exported here, as are :func:`~sqp_tube.registry.register_controller` and
+:class:`~sqp_tube.registry.UsageError`); the paper's comparison controllers
+``mpc1``, ``mpc2``, ``mpc3`` and ``lmpc`` (:mod:`sqp_tube.baselines`, design §12)
+are registered there.
 Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2.
 """
 
@@ -26,67 +25,39 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
 from sqp_tube import scenarios
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.params import AUVParams
-from sqp_tube.paths import Path
+from sqp_tube.registry import (
+    BASELINE_CONTROLLERS,
+    CONTROLLERS,
+    ControllerFactory,
+    UsageError,
+    check_backend,
+    check_controllers,
+    register_controller,
+)
 from sqp_tube.simulation import SimResult, simulate
 
-__all__ = ["CONTROLLERS", "ControllerFactory", "register_controller", "build_parser", "main"]
-
-#: ``factory(path, params, config, backend) -> controller`` with the TubeMPC interface.
-ControllerFactory = Callable[[Path, AUVParams, TubeMPCConfig, str], Any]
+# the registry's names stay importable from here
+__all__ = [
+    "BASELINE_CONTROLLERS",
+    "CONTROLLERS",
+    "ControllerFactory",
+    "UsageError",
+    "register_controller",
+    "build_parser",
+    "main",
+]
 
 #: Duration (s) of ``reproduce --quick``.
 QUICK_DURATION = 5.0
 #: The paper's scenarios and their figure numbers (tracking errors, tube, terminal, thrust).
 PAPER_FIGURES = {"paper-w1": (3, 4, 5, 6), "paper-w2": (7, 8, 9, 10)}
-
-
-def _tube_factory(path: Path, params: AUVParams, config: TubeMPCConfig, backend: str):
-    from sqp_tube.controller import TubeMPC
-
-    return TubeMPC(path, params=params, config=config, backend=backend)
-
-
-#: Registry of controllers selectable with ``--controller`` / ``--controllers``.
-CONTROLLERS: dict[str, ControllerFactory] = {"tube": _tube_factory}
-
-
-def _baseline_factory(name: str) -> ControllerFactory:
-    """A factory of the comparison controller ``name`` (SPEC §12), imported when first used."""
-
-    def factory(path: Path, params: AUVParams, config: TubeMPCConfig, backend: str):
-        from sqp_tube.baselines.factories import FACTORIES
-
-        return FACTORIES[name](path, params, config, backend)
-
-    factory.__name__ = f"{name}_factory"
-    factory.__doc__ = f"Build the comparison controller {name!r} (sqp_tube.baselines.factories)."
-    return factory
-
-
-#: The comparison controllers of the paper's §V-B (SPEC §12), in the paper's order.
-BASELINE_CONTROLLERS = ("mpc1", "mpc2", "mpc3", "lmpc")
-for _name in BASELINE_CONTROLLERS:
-    CONTROLLERS[_name] = _baseline_factory(_name)
-
-
-def register_controller(name: str, factory: ControllerFactory) -> None:
-    """Make ``factory`` available as ``--controller name`` (e.g. ``"mpc1"``)."""
-    if not isinstance(name, str) or not name or "," in name:
-        raise ValueError(f"controller name must be a non-empty str without commas, got {name!r}")
-    if not callable(factory):
-        raise TypeError(f"factory must be callable, got {type(factory).__name__}")
-    CONTROLLERS[name] = factory
-
-
-class UsageError(Exception):
-    """A bad name or option: reported on stderr, exit code 2."""
 
 
 # --------------------------------------------------------------------------- checks
@@ -100,36 +71,6 @@ def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
             raise UsageError(f"--duration must be positive, got {duration}")
         sc = sc.replace(duration=duration)
     return sc
-
-
-#: Native back-ends and the package each needs (checked without importing qpsolvers, which is slow).
-_NATIVE_BACKENDS = {"osqp": "osqp", "clarabel": "clarabel"}
-
-
-def _default_backend() -> str:
-    from sqp_tube import controller
-
-    return str(getattr(controller, "DEFAULT_BACKEND", "osqp"))
-
-
-def _backend(name: str | None) -> str:
-    if name is None:
-        name = _default_backend()
-    if name in _NATIVE_BACKENDS and importlib.util.find_spec(_NATIVE_BACKENDS[name]) is not None:
-        return name
-    import solvers
-
-    valid = solvers.available()
-    if name not in valid:
-        raise UsageError(f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(valid)}")
-    return name
-
-
-def _controllers(names: Sequence[str]) -> list[str]:
-    for name in names:
-        if name not in CONTROLLERS:
-            raise UsageError(f"unknown controller {name!r}; available controllers: {', '.join(CONTROLLERS)}")
-    return list(names)
 
 
 def _safe(name: str) -> str:
@@ -209,8 +150,8 @@ def _comparison_figures(results: list[SimResult], out: FilePath) -> list[FilePat
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``simulate``: one run, saved; figures and a report with ``--plot``."""
     sc = _scenario(args.scenario, args.duration)
-    backend = _backend(args.backend)
-    (controller,) = _controllers([args.controller])
+    backend = check_backend(args.backend)
+    (controller,) = check_controllers([args.controller])
     out = FilePath(args.out)
     result = _run(sc, controller, backend, args)
     result.save(out)
@@ -231,8 +172,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     duration = QUICK_DURATION if args.quick else None
     scens = [_scenario(name, duration) for name in PAPER_FIGURES]
-    backend = _backend(args.backend)
-    controllers = _controllers([c.strip() for c in args.controllers.split(",") if c.strip()])
+    backend = check_backend(args.backend)
+    controllers = check_controllers([c.strip() for c in args.controllers.split(",") if c.strip()])
     if not controllers:
         raise UsageError("--controllers lists no controller")
     out = FilePath(args.out)

@@ -12,7 +12,6 @@ import solvers
 from solvers.faults import FaultInjectingBackend
 from sqp_tube import model, paths, scenarios
 from sqp_tube.baselines import (
-    FACTORIES,
     AncillaryTubeNMPC,
     AncillaryTubeNMPCConfig,
     ErrorModelMPC,
@@ -26,6 +25,7 @@ from sqp_tube.config import TubeMPCConfig
 from sqp_tube.disturbances import Constant
 from sqp_tube.params import AUVParams
 from sqp_tube.plant import Plant
+from sqp_tube.registry import CONTROLLERS as FACTORIES
 from sqp_tube.simulation import simulate
 
 PARAMS = AUVParams()

@@ -14,8 +14,8 @@ class                         name    controller
 :class:`LyapunovMPCESO`       mpc3    LMPC + linear extended state observer
 ============================  ======  ====================================================
 
-:data:`FACTORIES` builds them from a scenario's :class:`~sqp_tube.config.TubeMPCConfig`
-(the signature of :data:`sqp_tube.cli.CONTROLLERS`).
+:data:`sqp_tube.registry.CONTROLLERS` builds them, by name, from a scenario's
+:class:`~sqp_tube.config.TubeMPCConfig`.
 """
 
 from sqp_tube.baselines.config import (
@@ -25,7 +25,6 @@ from sqp_tube.baselines.config import (
     LyapunovMPCESOConfig,
     SolverSettings,
 )
-from sqp_tube.baselines.factories import FACTORIES
 from sqp_tube.baselines.lmpc import LyapunovMPC
 from sqp_tube.baselines.mpc1 import ErrorModelMPC
 from sqp_tube.baselines.mpc2 import AncillaryTubeNMPC
@@ -36,7 +35,6 @@ __all__ = [
     "AncillaryTubeNMPCConfig",
     "ErrorModelMPC",
     "ErrorModelMPCConfig",
-    "FACTORIES",
     "LyapunovMPC",
     "LyapunovMPCConfig",
     "LyapunovMPCESO",

@@ -114,10 +114,10 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def _spec(args: argparse.Namespace):
     from sqp_tube.campaign.spec import CampaignSpec
-    from sqp_tube.cli import UsageError, _backend, _controllers
+    from sqp_tube.registry import UsageError, check_backend, check_controllers
 
-    controllers = _controllers(_csv(args.controllers))
-    backends = [_backend(b) for b in (_csv(args.backends) if args.backends else [None])]
+    controllers = check_controllers(_csv(args.controllers))
+    backends = [check_backend(b) for b in (_csv(args.backends) if args.backends else [None])]
     try:
         return CampaignSpec(
             runs=args.runs,
@@ -141,7 +141,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from sqp_tube.campaign.executors import make_executor
     from sqp_tube.campaign.report import write_outputs
     from sqp_tube.campaign.storage import SpecMismatchError, read_sessions
-    from sqp_tube.cli import UsageError
+    from sqp_tube.registry import UsageError
     from sqp_tube.simulation import ProgressBar
 
     spec = _spec(args)

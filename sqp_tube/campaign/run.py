@@ -44,11 +44,11 @@ def build(run: RunSpec):
     plant's are perturbed by the run's mismatch factors.
     """
     from sqp_tube import scenarios
-    from sqp_tube.cli import CONTROLLERS
     from sqp_tube.config import TubeMPCConfig
     from sqp_tube.disturbances import BoundedRandom
     from sqp_tube.params import AUVParams
     from sqp_tube.plant import Plant
+    from sqp_tube.registry import CONTROLLERS
 
     if run.controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {run.controller!r}; registered: {', '.join(CONTROLLERS)}")

@@ -96,7 +96,7 @@ class CampaignSpec:
         Scenario names a draw picks from, uniformly (default: all of
         :func:`sqp_tube.scenarios.names`).
     controllers : sequence of str
-        Controller names of the ``sqp-tube`` registry (:data:`sqp_tube.cli.CONTROLLERS`).
+        Controller names of the ``sqp-tube`` registry (:data:`sqp_tube.registry.CONTROLLERS`).
     backends : sequence of str
         QP back-ends (``"clarabel"``, ``"osqp"``, ``"qpsolvers:<solver>"``).
     duration : float

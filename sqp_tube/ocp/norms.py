@@ -49,14 +49,15 @@ def resolve_norm_mode(mode: str, backends) -> str:
     cones) if every back-end takes second-order cones, else ``"linearized"``; the other
     values are returned as they are.
 
-    ``backends`` holds back-end instances or :func:`solvers.get` names.
+    ``backends`` holds back-end instances or :func:`solvers.get` names; a name is looked
+    up in the registry's capabilities (:func:`solvers.supports_cones`), not constructed.
     """
     if mode != "auto":
         return mode
     import solvers  # the registry; only needed to look names up
 
     def cones(b) -> bool:
-        return bool((solvers.get(b) if isinstance(b, str) else b).supports_cones)
+        return bool(solvers.supports_cones(b) if isinstance(b, str) else b.supports_cones)
 
     return NormMode.SOC.value if all(cones(b) for b in backends) else NormMode.LINEARIZED.value
 
