@@ -1,4 +1,4 @@
-"""Reference trajectories from planar paths (SPEC §2, paper §II-B).
+"""Base classes of the paths: :class:`Reference`, :class:`Path`, :class:`FromFunction`.
 
 A path gives ``p_m(t) = [x_m, y_m]`` and its first three time derivatives; the
 :class:`Reference` of the vehicle follows from them:
@@ -24,16 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = [
-    "Reference",
-    "Path",
-    "FromFunction",
-    "Sinusoid",
-    "Circle",
-    "Lemniscate",
-    "Line",
-    "Waypoints",
-]
+__all__ = ["Derivatives", "FromFunction", "MIN_SPEED", "Path", "Reference", "reference_from_derivatives"]
 
 Derivatives = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
@@ -328,125 +319,3 @@ def _finite_vec(name: str, value: ArrayLike, size: int = 2) -> np.ndarray:
     if arr.shape != (size,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be a finite array of shape ({size},), got {value!r}")
     return arr
-
-
-class Sinusoid(Path):
-    """The paper's path ``x_m = speed·t``, ``y_m = amplitude·sin(frequency·t)``.
-
-    Defaults give the paper's ``x_m = t, y_m = sin t`` (SPEC §11).
-    """
-
-    name = "sinusoid"
-
-    def __init__(self, amplitude: float = 1.0, frequency: float = 1.0, speed: float = 1.0):
-        super().__init__()
-        self.amplitude = float(amplitude)
-        if not math.isfinite(self.amplitude):
-            raise ValueError(f"amplitude must be finite, got {amplitude}")
-        self.frequency = _positive("frequency", frequency)
-        self.speed = _positive("speed", speed)
-
-    def derivatives(self, t: np.ndarray) -> Derivatives:
-        a, w, s = self.amplitude, self.frequency, self.speed
-        sn, cs = np.sin(w * t), np.cos(w * t)
-        zero = np.zeros_like(t)
-        return (
-            np.stack([s * t, a * sn]),
-            np.stack([np.full_like(t, s), a * w * cs]),
-            np.stack([zero, -a * w * w * sn]),
-            np.stack([zero, -a * w**3 * cs]),
-        )
-
-    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        return raw  # ẋ_m > 0: ψ_m ∈ (−π/2, π/2), never wraps
-
-
-class Circle(Path):
-    """A circle of ``radius`` about ``center``, travelled at ``speed`` (counter-clockwise
-    for positive speed, clockwise for negative), starting at angle ``phase``."""
-
-    name = "circle"
-
-    def __init__(
-        self,
-        radius: float = 10.0,
-        speed: float = 1.0,
-        center: ArrayLike = (0.0, 0.0),
-        phase: float = -math.pi / 2,
-    ):
-        super().__init__()
-        self.radius = _positive("radius", radius)
-        speed = float(speed)
-        if not math.isfinite(speed) or abs(speed) < MIN_SPEED:
-            raise ValueError(f"speed must be finite and non-zero, got {speed}")
-        self.speed = speed
-        self.center = _finite_vec("center", center)
-        self.phase = float(phase)
-
-    def derivatives(self, t: np.ndarray) -> Derivatives:
-        R, w = self.radius, self.speed / self.radius
-        th = self.phase + w * t
-        c, s = np.cos(th), np.sin(th)
-        return (
-            np.stack([self.center[0] + R * c, self.center[1] + R * s]),
-            np.stack([-R * w * s, R * w * c]),
-            np.stack([-R * w**2 * c, -R * w**2 * s]),
-            np.stack([R * w**3 * s, -R * w**3 * c]),
-        )
-
-    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        w = self.speed / self.radius
-        psi0 = self.phase + math.copysign(math.pi / 2, w)
-        exact = psi0 + w * t  # closed form, continuous
-        return raw + 2.0 * math.pi * np.round((exact - raw) / (2.0 * math.pi))
-
-
-class Lemniscate(Path):
-    """A figure eight (lemniscate of Gerono): ``x = a sin(ωt)``, ``y = (a/2) sin(2ωt)``
-    about ``center``, with ``ω = frequency``. Its speed never vanishes."""
-
-    name = "lemniscate"
-
-    def __init__(self, size: float = 10.0, frequency: float = 0.1, center: ArrayLike = (0.0, 0.0)):
-        super().__init__()
-        self.size = _positive("size", size)
-        self.frequency = _positive("frequency", frequency)
-        self.center = _finite_vec("center", center)
-
-    def derivatives(self, t: np.ndarray) -> Derivatives:
-        a, w = self.size, self.frequency
-        s1, c1 = np.sin(w * t), np.cos(w * t)
-        s2, c2 = np.sin(2 * w * t), np.cos(2 * w * t)
-        h = a / 2.0
-        return (
-            np.stack([self.center[0] + a * s1, self.center[1] + h * s2]),
-            np.stack([a * w * c1, 2 * h * w * c2]),
-            np.stack([-a * w**2 * s1, -4 * h * w**2 * s2]),
-            np.stack([-a * w**3 * c1, -8 * h * w**3 * c2]),
-        )
-
-
-class Line(Path):
-    """A straight line from ``start`` along ``heading`` (rad) at ``speed``."""
-
-    name = "line"
-
-    def __init__(self, start: ArrayLike = (0.0, 0.0), heading: float = 0.0, speed: float = 1.0):
-        super().__init__()
-        self.start = _finite_vec("start", start)
-        self.heading_angle = float(heading)
-        if not math.isfinite(self.heading_angle):
-            raise ValueError(f"heading must be finite, got {heading}")
-        self.speed = _positive("speed", speed)
-        self._dir = np.array([math.cos(self.heading_angle), math.sin(self.heading_angle)])
-
-    def derivatives(self, t: np.ndarray) -> Derivatives:
-        v = self.speed * self._dir[:, None]
-        zero = np.zeros((2, t.shape[0]))
-        return self.start[:, None] + v * t, np.repeat(v, t.shape[0], axis=1), zero, zero.copy()
-
-    def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        return np.full_like(t, self.heading_angle)
-
-
-from sqp_tube._waypoints import Waypoints  # noqa: E402  (defined in its own module)

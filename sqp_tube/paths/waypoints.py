@@ -1,6 +1,6 @@
 """A C³ path through user waypoints: a quintic interpolating spline in time (SPEC §2).
 
-Re-exported as :class:`sqp_tube.paths.Waypoints`.
+Exported as :class:`sqp_tube.paths.Waypoints`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import make_interp_spline
 
-from sqp_tube.paths import Derivatives, Path, _positive
+from sqp_tube.paths.base import Derivatives, Path, _positive
 
 __all__ = ["Waypoints"]
 
