@@ -21,7 +21,6 @@ and inside the actuator limits.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 
@@ -29,16 +28,18 @@ import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.config import TubeMPCConfig
+from sqp_tube.control_base import ControllerBase, check_sample_time
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.model import check_state, error_state, thrust_offset
+from sqp_tube.model import error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import _REF_FIELDS, Path
-from sqp_tube.records import History, StepRecord
+from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends"]
+# check_sample_time: the shared step contract's, importable from here as before
+__all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends", "check_sample_time"]
 
 BackendSpec = str | Callable[[], object] | Sequence[object]
 
@@ -72,7 +73,7 @@ def _name_of(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "name", type(spec).__name__)
 
 
-class TubeMPC:
+class TubeMPC(ControllerBase):
     """Improved tube-based nonlinear MPC for AUV trajectory tracking.
 
     Parameters
@@ -109,6 +110,7 @@ class TubeMPC:
     """
 
     name = "tube"
+    config_type = TubeMPCConfig
 
     def __init__(
         self,
@@ -117,15 +119,8 @@ class TubeMPC:
         config: TubeMPCConfig | None = None,
         backend: BackendSpec = DEFAULT_BACKEND,
     ) -> None:
-        if not isinstance(path, Path):
-            raise TypeError(f"path must be a sqp_tube.paths.Path, got {type(path).__name__}")
-        params = AUVParams() if params is None else params
-        config = TubeMPCConfig() if config is None else config
-        if not isinstance(params, AUVParams):
-            raise TypeError(f"params must be AUVParams, got {type(params).__name__}")
-        if not isinstance(config, TubeMPCConfig):
-            raise TypeError(f"config must be TubeMPCConfig, got {type(config).__name__}")
-        self.path, self.params, self.config = path, params, config
+        super().__init__(path, params, config)  # argument checks, history
+        params, config = self.params, self.config
         check_feedforward(path, params, config.alpha)
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
@@ -136,49 +131,24 @@ class TubeMPC:
         self.p1 = NominalProblem(params, config, b1)
         self.p2 = AncillaryProblem(params, config, b2, path=path)
         self._mass = params.mass_matrix_diag
-        self._tau_min, self._tau_max = params.tau_min, params.tau_max
         self._chol_qbar = np.linalg.cholesky(config.Qbar).T
         ref0 = HorizonReference.evaluate(path, 0.0, config.dt, config.n1)
         self.p1.setup(ref0)
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
-        self.history = History(config.history_size)
         self.reset()
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the run: nominal state, tube size, warm starts, history."""
+        super().reset()
+
+    def _reset_state(self) -> None:
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
-        self.last = StepRecord()
-        self.history.clear()
-        self._t_last: float | None = None
-        self._tau_safe = np.zeros(3)
-        self._prepared_t: float | None = None
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
-        self._rec = StepRecord()
-
-    @property
-    def expected_time(self) -> float | None:
-        """The next sampling instant the controller expects (last t + δ)."""
-        return None if self._t_last is None else self._t_last + self.config.dt
-
-    # -- validation --------------------------------------------------------------------
-    def _check_time(self, t) -> float:
-        return check_sample_time(t, self._t_last)
-
-    @staticmethod
-    def _check_measurement(x) -> np.ndarray:
-        # real numbers only: numpy would silently drop an imaginary part, parse strings, take bools
-        kind = np.asarray(x).dtype.kind
-        if kind in "bcSUV":
-            raise ValueError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
-        x = check_state(x, "x")
-        if x.shape != (6,):
-            raise ValueError(f"x must have shape (6,), got {x.shape}")
-        return x
 
     def _horizon_reference(self, t: float) -> HorizonReference:
         """The reference over the horizon from ``t``, checked finite (a bad path must not
@@ -212,7 +182,7 @@ class TubeMPC:
                 return
             self._prepare(t, self._rec)
         except ValueError:
-            if self.config.on_bad_measurement != "hold":
+            if not self._holds_bad_steps():
                 raise
 
     def _prepare(self, t: float, rec: StepRecord) -> None:
@@ -261,8 +231,7 @@ class TubeMPC:
         t_start = time.perf_counter_ns()
         rec = self._rec
         try:
-            t = self._check_time(t)
-            x = self._check_measurement(x)
+            t, x = self._check_step(t, x)
             prepared_here = False
             if (
                 self.nominal_state is None
@@ -275,14 +244,8 @@ class TubeMPC:
         except ValueError as exc:
             if self._t_last is None:  # no step completed yet: the run starts at the first good one
                 self.nominal_state = None
-            if self.config.on_bad_measurement == "hold":
-                return self._hold(t, str(exc), t_start)
-            raise
+            return self._bad_step(t, exc, t_start)
         return self._feedback(t, x, rec, t_start, prepared_here)
-
-    def step(self, t: float, x) -> np.ndarray:
-        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust."""
-        return self.feedback(t, x)
 
     # -- internals ---------------------------------------------------------------------
     def _start_if_needed(self, t: float, x: np.ndarray) -> None:
@@ -382,36 +345,6 @@ class TubeMPC:
         """SQP iterations for this solve: ``sqp_iterations``, or more on a cold start."""
         cfg = self.config
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
-
-    def _finish(self, rec: StepRecord) -> None:
-        self.last = rec
-        self.history.append(rec)
-        self._rec = StepRecord()
-
-    def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
-        rec = self._rec
-        real = isinstance(t, (int, float, np.integer, np.floating)) and not isinstance(t, bool)
-        rec.t = float(t) if real and math.isfinite(float(t)) else float("nan")
-        rec.tau = self._tau_safe.copy()
-        rec.bad_measurement = True
-        rec.fallback = True
-        rec.fallback_reason = f"bad measurement: {reason}"
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
-        self._finish(rec)
-        return self._tau_safe.copy()
-
-
-def check_sample_time(t, t_last: float | None) -> float:
-    """``t`` as a float, checked: a finite real number, later than ``t_last`` (the last
-    step's time, or None before the first); a ValueError naming ``t`` otherwise."""
-    if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)):
-        raise ValueError(f"t must be a real number (s), got {t!r}")
-    t = float(t)
-    if not math.isfinite(t):
-        raise ValueError(f"t must be finite, got {t}")
-    if t_last is not None and t <= t_last:
-        raise ValueError(f"t must increase from step to step: got t={t} after t={t_last}")
-    return t
 
 
 def check_feedforward(

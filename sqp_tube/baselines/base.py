@@ -3,7 +3,8 @@
 :class:`BaselineController` gives every comparison controller the interface of
 :class:`sqp_tube.TubeMPC` — ``step(t, x) -> τ``, ``prepare(t)``,
 ``feedback(t, x)``, ``reset()``, ``last``, ``history``, ``config``, ``params``,
-``path``, ``name``, ``backend_name`` — and the same contract:
+``path``, ``name``, ``backend_name`` — and the same contract, from the same
+implementation (:class:`sqp_tube.control_base.ControllerBase`):
 
 * times must increase; a bad measurement raises ``ValueError`` or, with
   ``on_bad_measurement="hold"``, holds the last safe thrust (flagged);
@@ -20,16 +21,12 @@ record) and ``_after`` (bookkeeping), plus ``_reset_state``.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 
-from sqp_tube.controller import check_sample_time
-from sqp_tube.model import check_state
-from sqp_tube.params import AUVParams
-from sqp_tube.paths import Path
-from sqp_tube.records import History, StepRecord
+from sqp_tube.control_base import ControllerBase
+from sqp_tube.records import StepRecord
 
 __all__ = ["BaselineController", "RingLog", "backend_label"]
 
@@ -76,55 +73,34 @@ class RingLog:
         return data[:, 0] if data.shape[1] == 1 else data
 
 
-class BaselineController:
+class BaselineController(ControllerBase):
     """Base of the comparison controllers (see the module docstring)."""
 
     name = "baseline"
-    config_type: type = object
-
-    def __init__(self, path: Path, params: AUVParams | None, config) -> None:
-        if not isinstance(path, Path):
-            raise TypeError(f"path must be a sqp_tube.paths.Path, got {type(path).__name__}")
-        params = AUVParams() if params is None else params
-        config = self.config_type() if config is None else config
-        if not isinstance(params, AUVParams):
-            raise TypeError(f"params must be AUVParams, got {type(params).__name__}")
-        if not isinstance(config, self.config_type):
-            raise TypeError(f"config must be {self.config_type.__name__}, got {type(config).__name__}")
-        self.path, self.params, self.config = path, params, config
-        self._tau_min, self._tau_max = params.tau_min, params.tau_max
-        self.history = History(config.history_size)
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the run: warm starts, internal states, history."""
-        self.last = StepRecord()
-        self.history.clear()
-        self._t_last: float | None = None
-        self._tau_safe = np.zeros(3)
-        self._prepared_t: float | None = None
         self._started = False
-        self._rec = StepRecord()
-        self._reset_state()
-
-    @property
-    def expected_time(self) -> float | None:
-        """The next sampling instant the controller expects (last t + δ)."""
-        return None if self._t_last is None else self._t_last + self.config.dt
-
-    def _check_time(self, t) -> float:
-        return check_sample_time(t, self._t_last)
+        super().reset()
 
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
         """Preparation phase for the sampling instant ``t`` (default: last t + δ).
 
         Before the first measurement there is nothing to prepare; the first
-        :meth:`feedback` then prepares itself.
+        :meth:`feedback` then prepares itself. With ``on_bad_measurement="hold"`` a
+        bad ``t`` does not raise here: :meth:`feedback` then holds the thrust and
+        flags the step (as :meth:`sqp_tube.TubeMPC.prepare`).
         """
-        t = self.expected_time if t is None else self._check_time(t)
+        self._prepared_t = None
+        try:
+            t = self.expected_time if t is None else self._check_time(t)
+        except ValueError:
+            if not self._holds_bad_steps():
+                raise
+            return
         if t is None or not self._started:
-            self._prepared_t = None
             return
         t0 = time.perf_counter_ns()
         self._prepare(t, self._rec)
@@ -136,14 +112,9 @@ class BaselineController:
         t_start = time.perf_counter_ns()
         rec = self._rec
         try:
-            t = self._check_time(t)
-            x = check_state(x, "x")
-            if x.shape != (6,):
-                raise ValueError(f"x must have shape (6,), got {x.shape}")
+            t, x = self._check_step(t, x)
         except ValueError as exc:
-            if self.config.on_bad_measurement == "hold":
-                return self._hold(t, str(exc), t_start)
-            raise
+            return self._bad_step(t, exc, t_start)
         prepared_here = False
         if not self._started or self._prepared_t is None or abs(self._prepared_t - t) > 1e-9:
             if not self._started:
@@ -174,31 +145,7 @@ class BaselineController:
         self._finish(rec)
         return tau_sat
 
-    def step(self, t: float, x) -> np.ndarray:
-        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust."""
-        return self.feedback(t, x)
-
-    # -- internals ---------------------------------------------------------------------
-    def _finish(self, rec: StepRecord) -> None:
-        self.last = rec
-        self.history.append(rec)
-        self._rec = StepRecord()
-
-    def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
-        rec = self._rec
-        rec.t = float(t) if isinstance(t, int | float) and math.isfinite(float(t)) else float("nan")
-        rec.tau = self._tau_safe.copy()
-        rec.bad_measurement = True
-        rec.fallback = True
-        rec.fallback_reason = f"bad measurement: {reason}"
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
-        self._finish(rec)
-        return self._tau_safe.copy()
-
     # -- to implement ------------------------------------------------------------------
-    def _reset_state(self) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
-
     def _start(self, t: float, x: np.ndarray) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 

@@ -1,0 +1,173 @@
+"""The step contract every controller obeys, implemented once.
+
+:class:`ControllerBase` is the common base of :class:`sqp_tube.TubeMPC` and of the
+comparison controllers (:class:`sqp_tube.baselines.base.BaselineController`). It
+owns everything a step does that does not depend on the control law:
+
+* the constructor's argument checks (a :class:`~sqp_tube.paths.Path`, an
+  :class:`~sqp_tube.params.AUVParams`, the controller's config type);
+* the per-step validation: the sampling time (:func:`check_sample_time`: a finite
+  real number, later than the last step's) and the measurement
+  (:func:`check_measurement`: real numbers only, finite, shape (6,));
+* what a bad step does: ``ValueError`` or, with ``on_bad_measurement="hold"``, the
+  last safe thrust held and the step flagged (:meth:`ControllerBase._hold`);
+* the step record and history (:meth:`ControllerBase._finish`), ``reset`` of the
+  step state, :attr:`ControllerBase.expected_time` and ``step = feedback``.
+
+A subclass implements ``prepare``, ``feedback`` (calling :meth:`_check_step`
+first and :meth:`_bad_step` on a ``ValueError``) and ``_reset_state``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from sqp_tube.model import check_state
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.records import History, StepRecord
+
+__all__ = ["ControllerBase", "check_measurement", "check_sample_time"]
+
+_REAL_TYPES = (int, float, np.integer, np.floating)
+
+
+def check_sample_time(t, t_last: float | None) -> float:
+    """``t`` as a float, checked: a finite real number, later than ``t_last`` (the last
+    step's time, or None before the first); a ValueError naming ``t`` otherwise.
+
+    >>> check_sample_time(0.1, 0.0)
+    0.1
+    >>> check_sample_time(0.0, 0.1)
+    Traceback (most recent call last):
+    ...
+    ValueError: t must increase from step to step: got t=0.0 after t=0.1
+    """
+    if isinstance(t, bool) or not isinstance(t, _REAL_TYPES):
+        raise ValueError(f"t must be a real number (s), got {t!r}")
+    t = float(t)
+    if not math.isfinite(t):
+        raise ValueError(f"t must be finite, got {t}")
+    if t_last is not None and t <= t_last:
+        raise ValueError(f"t must increase from step to step: got t={t} after t={t_last}")
+    return t
+
+
+def check_measurement(x) -> np.ndarray:
+    """The measured vehicle state ``x`` as a float array of shape (6,), checked: real
+    numbers only (numpy would silently drop an imaginary part, parse strings and take
+    booleans), finite; a ValueError naming ``x`` otherwise.
+
+    >>> check_measurement([0, 0, 0, 1, 0, 0]).dtype
+    dtype('float64')
+    >>> check_measurement([True] * 6)
+    Traceback (most recent call last):
+    ...
+    ValueError: x must hold real numbers, got dtype bool
+    """
+    dtype = np.asarray(x).dtype
+    if dtype.kind in "bcSUV":
+        raise ValueError(f"x must hold real numbers, got dtype {dtype}")
+    x = check_state(x, "x")
+    if x.shape != (6,):
+        raise ValueError(f"x must have shape (6,), got {x.shape}")
+    return x
+
+
+class ControllerBase:
+    """What every controller shares (see the module docstring).
+
+    Attributes
+    ----------
+    path, params, config
+        The constructor's arguments (``config`` defaults to ``config_type()``).
+    last : StepRecord
+        Record of the latest step.
+    history : History
+        Ring buffer of the scalar fields of the last ``config.history_size`` records.
+    """
+
+    name = "controller"
+    #: The config class a subclass takes (checked by the constructor).
+    config_type: type = object
+
+    def __init__(self, path: Path, params: AUVParams | None, config) -> None:
+        if not isinstance(path, Path):
+            raise TypeError(f"path must be a sqp_tube.paths.Path, got {type(path).__name__}")
+        params = AUVParams() if params is None else params
+        config = self.config_type() if config is None else config
+        if not isinstance(params, AUVParams):
+            raise TypeError(f"params must be AUVParams, got {type(params).__name__}")
+        if not isinstance(config, self.config_type):
+            raise TypeError(f"config must be {self.config_type.__name__}, got {type(config).__name__}")
+        self.path, self.params, self.config = path, params, config
+        self._tau_min, self._tau_max = params.tau_min, params.tau_max
+        self.history = History(config.history_size)
+
+    # -- state -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the run: the step state, the history and the controller's own state."""
+        self.last = StepRecord()
+        self.history.clear()
+        self._t_last: float | None = None
+        self._tau_safe = np.zeros(3)
+        self._prepared_t: float | None = None
+        self._rec = StepRecord()
+        self._reset_state()
+
+    def _reset_state(self) -> None:  # pragma: no cover - abstract
+        """Forget the controller's own state (warm starts, observers, plans)."""
+        raise NotImplementedError
+
+    @property
+    def expected_time(self) -> float | None:
+        """The next sampling instant the controller expects (last t + δ)."""
+        return None if self._t_last is None else self._t_last + self.config.dt
+
+    def step(self, t: float, x) -> np.ndarray:
+        """One sampling instant: ``prepare`` then ``feedback``; returns the thrust."""
+        return self.feedback(t, x)
+
+    def feedback(self, t: float, x) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- validation --------------------------------------------------------------------
+    def _check_time(self, t) -> float:
+        """``t`` checked against the last step's time (:func:`check_sample_time`)."""
+        return check_sample_time(t, self._t_last)
+
+    def _check_step(self, t, x) -> tuple[float, np.ndarray]:
+        """The step's ``(t, x)``, checked (:func:`check_sample_time`, :func:`check_measurement`)."""
+        return self._check_time(t), check_measurement(x)
+
+    def _holds_bad_steps(self) -> bool:
+        return self.config.on_bad_measurement == "hold"
+
+    def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
+        """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,
+        else ``exc`` re-raised."""
+        if self._holds_bad_steps():
+            return self._hold(t, str(exc), t_start)
+        raise exc
+
+    # -- records -----------------------------------------------------------------------
+    def _finish(self, rec: StepRecord) -> None:
+        self.last = rec
+        self.history.append(rec)
+        self._rec = StepRecord()
+
+    def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
+        """Hold the last safe thrust and record the step as a bad measurement."""
+        rec = self._rec
+        real = isinstance(t, _REAL_TYPES) and not isinstance(t, bool)
+        rec.t = float(t) if real and math.isfinite(float(t)) else float("nan")
+        rec.tau = self._tau_safe.copy()
+        rec.bad_measurement = True
+        rec.fallback = True
+        rec.fallback_reason = f"bad measurement: {reason}"
+        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
+        self._finish(rec)
+        return self._tau_safe.copy()
