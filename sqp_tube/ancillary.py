@@ -1,4 +1,4 @@
-"""Problem 2 — the ancillary tube MPC (SPEC §9, paper eqs. 29–39) as RTI-SQP.
+"""Problem 2 — the ancillary tube MPC (design §9, paper eqs. 29–39) as RTI-SQP.
 
 Augmented state ``[X_k, S_k]``, input ``[U_k, γ_k]``, ``E_k = [S_k, γ_k]``:
 
@@ -39,7 +39,7 @@ class AncillaryProblem(ShootingProblem):
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend, path: Path | None = None) -> None:
         config = with_resolved_norm_mode(config, [backend])
-        # prediction model Φ_k (SPEC §7): the paper's error-input hold, or the thrust hold;
+        # prediction model Φ_k (design §7): the paper's error-input hold, or the thrust hold;
         # the thrust hold with rk4_substeps > 1 needs the reference on a finer grid (the path)
         self.thrust_hold = config.prediction_hold == "thrust"
         self.substeps = int(config.rk4_substeps) if self.thrust_hold else 1
@@ -161,7 +161,7 @@ class AncillaryProblem(ShootingProblem):
         self.v_bar[:] = v_bar[: self.N]
 
     def cold_guess(self, s0: float) -> np.ndarray:
-        """``X = Z̄``, ``U = V̄``, ``S = S(t0)``, ``γ = 0`` (SPEC §9)."""
+        """``X = Z̄``, ``U = V̄``, ``S = S(t0)``, ``γ = 0`` (design §9)."""
         w = np.zeros(self.n)
         w[self.X], w[self.U], w[self.S] = self.z_bar, self.v_bar, s0
         return w
@@ -178,7 +178,7 @@ class AncillaryProblem(ShootingProblem):
 
     def _predict(self, X: np.ndarray, U: np.ndarray, r_half: np.ndarray, sensitivities: bool = True):
         """``Φ_k(X_k, U_k)`` of all stages (and ``Ad``, ``Bd``): the paper's error-input
-        hold, or with ``prediction_hold="thrust"`` the vehicle's thrust hold (SPEC §7)."""
+        hold, or with ``prediction_hold="thrust"`` the vehicle's thrust hold (design §7)."""
         cfg = self.cfg
         if not self.thrust_hold:
             return rk4_error_input(X, U, r_half, cfg.dt, sensitivities)

@@ -98,7 +98,7 @@ def _common(p: argparse.ArgumentParser, name: str, *, steps: bool = True, repeat
         "--prediction-hold",
         choices=("error_input", "thrust"),
         default="error_input",
-        help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)",
+        help="what the prediction holds over an interval (design §7; default: the paper's error input)",
     )
     if steps:
         p.add_argument("--steps", type=_positive_int, default=None, help="steps per run (default: the scenario's, 200)")

@@ -220,7 +220,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def _prediction_hold_section(
     scens: Sequence[scenarios.Scenario], backend: str, args: argparse.Namespace, done: list[SimResult]
 ) -> str:
-    """Runs the tube MPC with the other ``prediction_hold`` and tabulates both (SPEC §7)."""
+    """Runs the tube MPC with the other ``prediction_hold`` and tabulates both (design §7)."""
     holds = ("error_input", "thrust")
     other = holds[1] if args.prediction_hold == holds[0] else holds[0]
     alt = argparse.Namespace(**{**vars(args), "prediction_hold": other})
@@ -274,7 +274,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         "--prediction-hold",
         choices=("error_input", "thrust"),
         default="error_input",
-        help="what the prediction holds over an interval (SPEC §7; default: the paper's error input)",
+        help="what the prediction holds over an interval (design §7; default: the paper's error input)",
     )
     p.add_argument("--out", required=True, help="output directory (created if needed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,4 +1,4 @@
-"""Configuration of the tube MPC (SPEC §7–10): every default in one dataclass."""
+"""Configuration of the tube MPC (design §7–10): every default in one dataclass."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def _local_gain() -> np.ndarray:
 
 @dataclass(frozen=True)
 class TubeMPCConfig:
-    """Settings of :class:`sqp_tube.TubeMPC`; defaults are SPEC §8–9 (the paper's §V-A).
+    """Settings of :class:`sqp_tube.TubeMPC`; defaults are design §8–9 (the paper's §V-A).
 
     Matrices may be given as arrays or nested lists; they are converted to
     float arrays and validated at construction (``ValueError`` naming the field).
@@ -91,13 +91,13 @@ class TubeMPCConfig:
     c: float = 5.0
     """Radius c of the set 𝕏_e = {‖X − Z̄_{N2}‖_Q̄ ≤ c}."""
     initial_tube_size: float | Literal["auto"] = "auto"
-    """S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (SPEC §9), or a number (0 = paper)."""
+    """S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (design §9.2), or a number (0 = paper)."""
     prediction_hold: Literal["error_input", "thrust"] = "error_input"
     """What the prediction holds over an interval: the paper's error input V, or
-    the thrust τ as the vehicle does (SPEC §7)."""
+    the thrust τ as the vehicle does (design §7)."""
     rk4_substeps: int = 1
     """RK4 steps per stage of Problem 2's thrust-hold prediction (``prediction_hold="thrust"``);
-    1 = one step of δ (SPEC §7). With the plant's own 10 the one-step prediction matches
+    1 = one step of δ (design §7). With the plant's own 10 the one-step prediction matches
     the undisturbed plant to ≈1e-8; one step to ≈1e-3 on the paper's scenario. Values > 1
     evaluate the path at the substep times (``AncillaryProblem(..., path=...)``)."""
     slack_l1: float = 1e4
@@ -118,12 +118,9 @@ class TubeMPCConfig:
     nominal_reiterate_tol: float | None = 1e-3
     """Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
     previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
-    ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan either needed slack (the set was
-    out of reach: once it comes within reach the optimum jumps — under ω2 the nominal
-    cost is 880 at t = 0 and 22 at t = δ — and one linearisation cannot follow) or is
-    not converged. The default, 0.3 % of σ, lets pass the lag of the linearised cut (RTI
-    plans leave the terminal set by ~1e-4). Problem 1 runs in the preparation phase: no
-    feedback latency."""
+    ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan needed slack or is not converged
+    (design §8; the observations behind the default: ``docs/results/nominal-reiteration.md``).
+    Problem 1 runs in the preparation phase: no feedback latency."""
     qp_eps_abs: float = 1e-5
     """Absolute QP tolerance."""
     qp_eps_rel: float = 1e-5
@@ -210,7 +207,7 @@ class TubeMPCConfig:
 
     # -- derived ------------------------------------------------------------------------
     def tightening(self) -> np.ndarray:
-        """``μ_k = L_ω ‖ω̄‖₂ (kδ) e^{L_x kδ}``, k = 0 … N2 (SPEC §9)."""
+        """``μ_k = L_ω ‖ω̄‖₂ (kδ) e^{L_x kδ}``, k = 0 … N2 (design §9.2)."""
         tk = self.dt * np.arange(self.n2 + 1)
         return self.L_omega * float(np.linalg.norm(self.omega_bar)) * tk * np.exp(self.L_x * tk)
 

@@ -5,7 +5,7 @@
 :mod:`sqp_tube.ancillary`), each as one real-time iteration of SQP, and returns
 the thrust ``τ = F0(X̃_e, t0) + M U_0`` (eq. 10) to hold for one interval δ.
 
-The real-time iteration is split in two phases (SPEC §10):
+The real-time iteration is split in two phases (design §10):
 
 * :meth:`TubeMPC.prepare` — before the measurement: all of Problem 1 (its
   initial state is the nominal state, which never sees a measurement) and the
@@ -44,8 +44,8 @@ __all__ = ["TubeMPC", "BackendSpec", "DEFAULT_BACKEND", "make_backends", "check_
 BackendSpec = str | Callable[[], object] | Sequence[object]
 
 #: The default QP back-end. Clarabel (interior point) solves every QP of the paper's
-#: scenarios in 10–30 iterations. OSQP (ADMM) is available but, with the SPEC's
-#: exact-penalty slacks, needs thousands of iterations on the cold first step and
+#: scenarios in 10–30 iterations. OSQP (ADMM) is available but, with the exact-penalty
+#: slacks of design §9.4, needs thousands of iterations on the cold first step and
 #: on some warm steps (see the README's back-end notes), so it is not the default.
 DEFAULT_BACKEND = "clarabel"
 
@@ -83,7 +83,7 @@ class TubeMPC(ControllerBase):
     params : AUVParams, optional
         Vehicle model (Falcon defaults).
     config : TubeMPCConfig, optional
-        Horizons, weights, tube parameters, QP settings (SPEC §8–9 defaults).
+        Horizons, weights, tube parameters, QP settings (design §8–9 defaults).
     backend : str, callable or pair of back-ends
         QP back-end: a :func:`solvers.get` name (default :data:`DEFAULT_BACKEND`,
         ``"clarabel"``), a factory called once per problem, or two instances

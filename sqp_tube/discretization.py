@@ -1,4 +1,4 @@
-"""RK4 discretisation of the error dynamics with exact sensitivities (SPEC §7).
+"""RK4 discretisation of the error dynamics with exact sensitivities (design §7).
 
 One RK4 step of length ``h = δ`` per shooting stage, the error input ``V`` held
 (the paper's prediction, ``prediction_hold="error_input"``). The discrete map
@@ -12,7 +12,7 @@ The reference enters the error dynamics only through ``r_m``; it is passed on
 the half-step grid ``t_0 + j h/2``, ``j = 0 … 2N`` (shape (2N+1,)).
 
 :func:`rk4_thrust_hold` is the vehicle's own hold (``prediction_hold="thrust"``,
-SPEC §7): the thrust ``τ_k = F0(X_k, t_k) + M U_k`` is held over the stage and the
+design §7): the thrust ``τ_k = F0(X_k, t_k) + M U_k`` is held over the stage and the
 error acceleration is ``M⁻¹(τ_k − F0(X(t), t))``, so the whole reference (not
 only ``r_m``) is needed at the RK4 stage times.
 """
@@ -109,7 +109,7 @@ def rk4_error_input(
     return Z_next, D[:, :, :6], D[:, :, 6:]
 
 
-# ---------------------------------------------------------------- thrust held (SPEC §7)
+# ---------------------------------------------------------------- thrust held (design §7)
 def _stage_reference(ref_half: Reference, start: int, step: int, n: int) -> Reference:
     """Entries ``start, start + step, …`` (``n`` of them) of every reference field (views)."""
     sl = slice(start, start + step * (n - 1) + 1, step)
@@ -149,7 +149,7 @@ def rk4_thrust_hold(
     """RK4 per stage with the *thrust* held, as the vehicle does, and its exact sensitivities.
 
     Over stage ``k`` the error dynamics are integrated with the error input
-    ``V(t) = M⁻¹(τ_k − F0(X(t), t))``, ``τ_k = F0(X_k, t_k) + M U_k`` (SPEC §7), i.e.
+    ``V(t) = M⁻¹(τ_k − F0(X(t), t))``, ``τ_k = F0(X_k, t_k) + M U_k`` (design §7), i.e.
     the right-hand side ``f(X, τ, t) = [kinematics(X, r_m(t)); M⁻¹(τ − F0(X, t))]``
     with the reference at each RK4 stage time. Without disturbance this is the
     undisturbed vehicle under zero-order-hold thrust, written in error coordinates.

@@ -1,4 +1,4 @@
-"""Additive disturbances ``ω(t, x)`` acting on the vehicle (SPEC §6, paper §V-B).
+"""Additive disturbances ``ω(t, x)`` acting on the vehicle (design §6, paper §V-B).
 
 A disturbance is called as ``ω = d(t, x)`` with the time ``t`` (s) and the vehicle
 state ``x = [x, y, ψ, u, v, r]``; it returns ``[ω_u, ω_v, ω_r]`` in force units
@@ -82,7 +82,7 @@ class Disturbance(ABC):
 
 
 class Omega1(Disturbance):
-    """The paper's time-varying disturbance ω1 (SPEC §6; paired with α = 0.95)::
+    """The paper's time-varying disturbance ω1 (design §6; paired with α = 0.95)::
 
         ω1(t) = [90 cos(0.15t) sin(0.1t), 250 sin(0.15t) cos(0.1t), 10 cos(0.1t)]
 
@@ -102,7 +102,7 @@ class Omega1(Disturbance):
 
 
 class Omega2(Disturbance):
-    """The paper's state-dependent disturbance ω2 (SPEC §6; paired with α = 0.8)::
+    """The paper's state-dependent disturbance ω2 (design §6; paired with α = 0.8)::
 
         ω2(t, x) = [−80 v² + 180 cos(0.15t) sin(0.1t),
                     −300 u r + 500 sin(0.15t) cos(0.1t),

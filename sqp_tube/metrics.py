@@ -6,7 +6,7 @@ gathers them into the flat dictionary that :meth:`SimResult.metrics
 <sqp_tube.simulation.SimResult.metrics>` returns and ``metrics.json`` holds.
 
 Conventions: ``times`` are the sampling instants (s); an error state is
-``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]`` (SPEC §3); latency inputs are seconds
+``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]`` (design §3); latency inputs are seconds
 and outputs milliseconds; a metric that does not apply (e.g. tube containment
 for a controller without a tube) is ``None``.
 """
@@ -153,7 +153,7 @@ def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
 
 
 def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9) -> dict[str, float | int | None]:
-    """Share of instants with the real error state inside the tube (SPEC §9).
+    """Share of instants with the real error state inside the tube (design §9.2).
 
     Holds at instant ``k`` when ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄ ≤ S(t_k) + tol``.
 

@@ -1,7 +1,7 @@
 """The AUV model, the error coordinates, the error dynamics and the thrust map.
 
-Every function here is a closed-form expression of SPEC §1, §3–5 (paper eqs. 1–18
-with the errata of the SPEC), and every Jacobian is derived by hand and coded
+Every function here is a closed-form expression of design §1, §3–5 (paper eqs. 1–18
+with the deviations of design §13), and every Jacobian is derived by hand and coded
 explicitly. Functions broadcast over leading axes: a state of shape (..., 6)
 with reference fields of shape (...) gives results of shape (..., k) and
 Jacobians of shape (..., k, j). This is how the discretisation evaluates all
@@ -65,7 +65,7 @@ def check_state(x: ArrayLike, name: str = "x", size: int = 6) -> np.ndarray:
 def vehicle_rhs(
     x: ArrayLike, tau: ArrayLike, omega: ArrayLike | None = None, params: AUVParams | None = None
 ) -> np.ndarray:
-    """Right-hand side ``ẋ = f(x, τ, ω)`` of the disturbed vehicle (SPEC §1, paper eq. 15).
+    """Right-hand side ``ẋ = f(x, τ, ω)`` of the disturbed vehicle (design §1, paper eq. 15).
 
     Parameters
     ----------
@@ -134,7 +134,7 @@ def vehicle_jacobians(
 
 # ------------------------------------------------------------------ error coordinates
 def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
-    """Error state ``Z`` of vehicle state ``x`` against ``ref`` (SPEC §3, paper eqs. 5, 7).
+    """Error state ``Z`` of vehicle state ``x`` against ``ref`` (design §3, paper eqs. 5, 7).
 
     ``ψ_e = wrap(ψ_m − ψ)`` lies in (−π, π], whatever branch ``ψ`` is reported on.
     """
@@ -186,7 +186,7 @@ def error_rhs(
     omega: ArrayLike | None = None,
     params: AUVParams | None = None,
 ) -> np.ndarray:
-    """Error dynamics ``Ż = f_e(Z, V)`` (SPEC §4, paper eqs. 11, 16).
+    """Error dynamics ``Ż = f_e(Z, V)`` (design §4, paper eqs. 11, 16).
 
     ``ẋ_e = −u_e + y_e (r_e + r_m)``, ``ẏ_e = −v_e − x_e (r_e + r_m)``, ``ψ̇_e = −r_e``,
     ``[u̇_e, v̇_e, ṙ_e] = V (+ M⁻¹ ω)``.
@@ -252,7 +252,7 @@ def _vehicle_velocity(Z: np.ndarray, ref: Reference):
 
 
 def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None) -> np.ndarray:
-    """``F0(Z, t)``: the thrust that makes the error accelerations zero (SPEC §5, eq. 10).
+    """``F0(Z, t)``: the thrust that makes the error accelerations zero (design §5, eq. 10).
 
     ``F(Z, t, V) = F0(Z, t) + M V`` makes the undisturbed plant's error
     accelerations equal ``V``. With ``ū, v̄, r̄`` the vehicle's own velocities::

@@ -1,4 +1,4 @@
-"""Problem 1 — the nominal MPC (SPEC §8, paper eqs. 19–24) as RTI-SQP.
+"""Problem 1 — the nominal MPC (design §8, paper eqs. 19–24) as RTI-SQP.
 
     min   Σ_{k<N1} δ (Z_kᵀ Q Z_k + V_kᵀ R V_k) + ½ Z_{N1}ᵀ Q_f Z_{N1} + slack penalties
     s.t.  Z_0 = Z_nom(t0),  Z_{k+1} = Φ_k(Z_k, V_k)
@@ -122,7 +122,7 @@ class NominalProblem(ShootingProblem):
         return w[self.Z], w[self.V]
 
     def cold_guess(self, z0: np.ndarray) -> np.ndarray:
-        """Roll-out of the local controller ``V^L = K Z`` from ``z0`` (SPEC §8)."""
+        """Roll-out of the local controller ``V^L = K Z`` from ``z0`` (design §8)."""
         r_half, _ = self.ref.stages(self.N)
         w = np.zeros(self.n)
         Z = np.empty((self.N + 1, 6))
@@ -232,13 +232,10 @@ class NominalProblem(ShootingProblem):
 
         From the local-controller roll-out the first QP is nearly infeasible
         (the terminal set must be reached in N1 δ under the scaled thrust
-        limits), which ADMM back-ends cannot solve in thousands of iterations.
-        The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ`` over the
-        first half of the iterations (full steps, each QP warm-started from the
-        last); the rest are SQP iterations at ``σ`` with the merit line search.
-        Full steps alone stall far from the NLP's solution (with 20 of them at
-        ``σ``, under ω2, the plan still broke its thrust rows by 76 m/s² in sum),
-        and that plan is the warm start of the first RTI step.
+        limits). The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ``
+        over the first half of the iterations (full steps, each QP warm-started
+        from the last); the rest are SQP iterations at ``σ`` with the merit line
+        search (design §8; observations: ``docs/results/nominal-reiteration.md``).
         """
         sigma = self.cfg.sigma
         n = max(1, int(iterations))

@@ -1,4 +1,4 @@
-"""Vehicle parameters (SPEC §1): the Falcon AUV of the paper's reference [15]."""
+"""Vehicle parameters (design §1): the Falcon AUV of the paper's reference [15]."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ __all__ = ["AUVParams"]
 class AUVParams:
     """Parameters of the 3-DOF planar AUV model (paper eqs. 1–4, 14–15).
 
-    All defaults are the Falcon AUV values of SPEC §1. The object is immutable
+    All defaults are the Falcon AUV values of design §1. The object is immutable
     and validated at construction; derived arrays (``mass_matrix_diag``,
     ``tau_min``, ``tau_max``) are computed once.
 

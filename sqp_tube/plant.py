@@ -1,4 +1,4 @@
-"""The simulated vehicle: the disturbed AUV model integrated by fixed-step RK4 (SPEC §1).
+"""The simulated vehicle: the disturbed AUV model integrated by fixed-step RK4 (design §1).
 
 The plant integrates :func:`sqp_tube.model.vehicle_rhs` in inertial coordinates
 over one sampling interval with the thrust held (zero-order hold) and the
@@ -44,7 +44,7 @@ class Plant:
     disturbance : Disturbance, optional
         Additive disturbance; none if omitted.
     substeps : int
-        RK4 steps per interval, ≥ 1 (SPEC default 10).
+        RK4 steps per interval, ≥ 1 (default 10, design §1).
     """
 
     def __init__(

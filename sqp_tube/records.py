@@ -1,4 +1,4 @@
-"""Step records (SPEC §10) and the bounded history of a run.
+"""Step records (design §10) and the bounded history of a run.
 
 Every controller step fills one :class:`StepRecord`. Times are seconds measured
 with ``time.perf_counter_ns``:

@@ -188,7 +188,7 @@ def write_report(
         f"Generated {info['date']} by sqp_tube {info['libraries'].get('sqp_tube') or ''}"
         f" (git {info['git_commit'] or 'unknown'}).",
         "Tube containment is measured at each sampling instant as "
-        "‖X̃_e(t) − Z_nom(t)‖_Q̄ ≤ S(t) + 1e-9 (SPEC §9); the closed-loop cost uses the "
+        "‖X̃_e(t) − Z_nom(t)‖_Q̄ ≤ S(t) + 1e-9 (design §9.2); the closed-loop cost uses the "
         "applied error input U_k = M⁻¹(τ_k − F0(X̃_k, t_k)); latencies exclude the first "
         "step (cold start).",
     ]
@@ -332,8 +332,8 @@ def comparison_section(results: Sequence[SimResult], reference: str = "tube") ->
             f"### `{scen}`, back-end `{backend}`\n\nErrors and peaks after the approach stage "
             "(t ≥ 2 s); thrust peaks over the whole run; latency of the whole step, first step excluded. "
             "Each controller keeps its own weights: the error-model ones (tube, mpc1, mpc2) Q = I6, "
-            "R = 0.1 I3 (SPEC §8–9); the LMPC family (lmpc, mpc3) Q = diag(1e5, 1e5, 1e3, 1e2, 1e2, 1e2) "
-            "on inertial position, heading and body velocity (SPEC §12).\n\n" + comparison_table(runs, ms)
+            "R = 0.1 I3 (design §8–9); the LMPC family (lmpc, mpc3) Q = diag(1e5, 1e5, 1e3, 1e2, 1e2, 1e2) "
+            "on inertial position, heading and body velocity (design §12).\n\n" + comparison_table(runs, ms)
         )
         note = comparison_note(runs, reference, metrics=ms)
         if note:

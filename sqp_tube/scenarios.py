@@ -1,6 +1,6 @@
 """Simulation scenarios: a path, a disturbance, an initial error and the run's timing.
 
-The two paper scenarios are SPEC §11 exactly (paper §V): the sinusoid
+The two paper scenarios are design §11 exactly (paper §V): the sinusoid
 ``x_m = t, y_m = sin t``, ``X_e(0) = [0.8, 0.8, 0, 0, 0, 0]``, 20 s at δ = 0.1 s,
 
 * ``paper-w1``: disturbance ω1, α = 0.95, declared bound ω̄1 = [90, 250, 10];
@@ -44,7 +44,7 @@ __all__ = [
     "names",
 ]
 
-#: ``X_e(0)`` of the paper's scenario (SPEC §11).
+#: ``X_e(0)`` of the paper's scenario (design §11).
 PAPER_INITIAL_ERROR = (0.8, 0.8, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -77,7 +77,7 @@ class Scenario:
         Bound ω̄ declared to the controller (force units); default: the
         disturbance's own declared bound (zeros without a disturbance).
     plant_substeps : int
-        RK4 substeps of the plant per interval (SPEC §1 default 10).
+        RK4 substeps of the plant per interval (design §1 default 10).
     description : str
         One line for reports.
 
@@ -160,7 +160,7 @@ class Scenario:
 
 # ------------------------------------------------------------------------- scenarios
 def paper_w1() -> Scenario:
-    """SPEC §11 under ω1: sinusoid, X_e(0) = [0.8, 0.8, 0, 0, 0, 0], 20 s, α = 0.95, ω̄1."""
+    """design §11 under ω1: sinusoid, X_e(0) = [0.8, 0.8, 0, 0, 0, 0], 20 s, α = 0.95, ω̄1."""
     return Scenario(
         name="paper-w1",
         path=Sinusoid(),
@@ -173,7 +173,7 @@ def paper_w1() -> Scenario:
 
 
 def paper_w2() -> Scenario:
-    """SPEC §11 under ω2: sinusoid, X_e(0) = [0.8, 0.8, 0, 0, 0, 0], 20 s, α = 0.8, ω̄2."""
+    """design §11 under ω2: sinusoid, X_e(0) = [0.8, 0.8, 0, 0, 0, 0], 20 s, α = 0.8, ω̄2."""
     return Scenario(
         name="paper-w2",
         path=Sinusoid(),

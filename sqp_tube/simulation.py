@@ -1,6 +1,6 @@
 """Closed-loop simulation: a controller, a scenario's plant, and everything recorded.
 
-:func:`simulate` runs the loop of SPEC §11: from ``x0 = scenario.initial_state()``,
+:func:`simulate` runs the loop of design §11: from ``x0 = scenario.initial_state()``,
 for ``k = 0 … n−1`` with ``t = kδ``: ``τ = controller.step(t, x)``, record, and
 ``x ← plant.step(x, τ, t, δ)`` (thrust held over the interval). The result holds
 the trajectories as arrays (one row per sampling instant), copies of the step

@@ -1,7 +1,7 @@
-"""The comparison controllers of the paper's §V-B (SPEC §12), on the shared OCP layer.
+"""The comparison controllers of the paper's §V-B (design §12), on the shared OCP layer.
 
 Each is an RTI-SQP on :mod:`sqp_tube.ocp` with hand-derived Jacobians, has a
-config dataclass with SPEC §12's defaults, and the interface of
+config dataclass with design §12's defaults, and the interface of
 :class:`sqp_tube.TubeMPC` (``step(t, x) -> τ``, ``reset()``, ``last``,
 ``history``, ``config``, ``params``, ``path``, ``name``, ``backend_name``):
 

@@ -1,7 +1,7 @@
-"""Settings of the comparison controllers (SPEC §12): one frozen dataclass each.
+"""Settings of the comparison controllers (design §12): one frozen dataclass each.
 
-Every default is SPEC §12's (for MPC1 and MPC2, "weights as Problem 1", i.e.
-SPEC §8–9). Matrices may be given as arrays or nested lists; they are
+Every default is design §12's (for MPC1 and MPC2, "weights as Problem 1", i.e.
+design §8–9). Matrices may be given as arrays or nested lists; they are
 converted to read-only float arrays and validated at construction, with a
 ``ValueError`` naming the class and the field.
 
@@ -81,7 +81,7 @@ def _real(obj: Any, names: tuple[str, ...], positive: bool) -> None:
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """QP and SQP settings shared by the comparison controllers (SPEC §10)."""
+    """QP and SQP settings shared by the comparison controllers (design §10)."""
 
     sqp_iterations: int = 1
     """1 = real-time iteration (one QP per step); > 1 = full SQP with a merit line search."""
@@ -172,7 +172,7 @@ class SolverSettings:
 # ------------------------------------------------------------------- Problem 1 fields
 @dataclass(frozen=True)
 class _NominalSettings(SolverSettings):
-    """The Problem 1 formulation (SPEC §8) shared by MPC1 and MPC2: weights, sets, the
+    """The Problem 1 formulation (design §8) shared by MPC1 and MPC2: weights, sets, the
     local controller, slacks and the norm treatment, with their validation."""
 
     dt: float = 0.1
@@ -238,8 +238,8 @@ class _NominalSettings(SolverSettings):
 @dataclass(frozen=True)
 class ErrorModelMPCConfig(_NominalSettings):
     """Settings of MPC1 (:class:`~sqp_tube.baselines.ErrorModelMPC`): Problem 1's
-    formulation (SPEC §8) re-solved each step from the measured error state with
-    the actual thrust limits (α = 1). Defaults: SPEC §8 ("weights as Problem 1")."""
+    formulation (design §8) re-solved each step from the measured error state with
+    the actual thrust limits (α = 1). Defaults: design §8 ("weights as Problem 1")."""
 
     horizon: int = 7
     """Prediction horizon N (stages), Problem 1's N1."""
@@ -261,9 +261,9 @@ class ErrorModelMPCConfig(_NominalSettings):
 @dataclass(frozen=True)
 class AncillaryTubeNMPCConfig(_NominalSettings):
     """Settings of MPC2 (:class:`~sqp_tube.baselines.AncillaryTubeNMPC`, Mayne et al.):
-    the nominal Problem 1 (SPEC §8) and an ancillary NMPC tracking its plan
+    the nominal Problem 1 (design §8) and an ancillary NMPC tracking its plan
     ``min Σ δ(‖X_k − Z̄_k‖²_Q' + ‖U_k − V̄_k‖²_R')`` with the actual thrust limits and
-    a soft terminal equality ``X_N2 = Z̄_N2`` (SPEC §12). Defaults: SPEC §8–9."""
+    a soft terminal equality ``X_N2 = Z̄_N2`` (design §12). Defaults: design §8–9."""
 
     n1: int = 7
     """Horizon N1 of the nominal Problem 1."""
@@ -303,7 +303,7 @@ class LyapunovMPCConfig(SolverSettings):
     The prediction uses the vehicle model in inertial coordinates (state
     ``x = [x, y, ψ, u, v, r]``, input τ); the cost is
     ``Σ_{k<N} (‖x_k − x_ref,k‖²_Q + ‖τ_k‖²_R) + ‖x_N − x_ref,N‖²_{Q_f}`` exactly as
-    SPEC §12 writes it (no δ factor, no ½). Defaults: SPEC §12.
+    design §12 writes it (no δ factor, no ½). Defaults: design §12.
     """
 
     dt: float = 0.1
@@ -348,7 +348,7 @@ class LyapunovMPCConfig(SolverSettings):
 @dataclass(frozen=True)
 class LyapunovMPCESOConfig(LyapunovMPCConfig):
     """Settings of MPC3 (:class:`~sqp_tube.baselines.LyapunovMPCESO`): LMPC plus a linear
-    extended state observer per velocity channel (SPEC §12). Defaults: SPEC §12."""
+    extended state observer per velocity channel (design §12). Defaults: design §12."""
 
     observer_bandwidth: float = 3.0
     """ESO bandwidth ω_o (rad/s): gains ``β1 = 2ω_o``, ``β2 = ω_o²`` (double pole at −ω_o)."""

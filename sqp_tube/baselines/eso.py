@@ -1,4 +1,4 @@
-"""Linear extended state observer, one per velocity channel (MPC3, SPEC §12).
+"""Linear extended state observer, one per velocity channel (MPC3, design §12).
 
 For the body velocity ``ν = [u, v, r]`` with ``M ν̇ = τ + d − C(ν)ν − D(ν)ν`` the
 observer estimates ``ν`` (``z1``) and the lumped disturbance acceleration
@@ -33,7 +33,7 @@ __all__ = ["LinearESO", "body_acceleration"]
 
 
 def body_acceleration(nu: np.ndarray, tau: np.ndarray, params: AUVParams) -> np.ndarray:
-    """``M⁻¹(τ − C(ν)ν − D(ν)ν)``: the undisturbed body acceleration (SPEC §1), (..., 3)."""
+    """``M⁻¹(τ − C(ν)ν − D(ν)ν)``: the undisturbed body acceleration (design §1), (..., 3)."""
     p = params
     u, v, r = nu[..., 0], nu[..., 1], nu[..., 2]
     out = np.empty(np.broadcast_shapes(nu.shape, np.shape(tau)))

@@ -1,4 +1,4 @@
-"""LMPC — Lyapunov-based MPC of Shen, Shi, Buckham (IEEE TIE 2018) [16], SPEC §12.
+"""LMPC — Lyapunov-based MPC of Shen, Shi, Buckham (IEEE TIE 2018) [16], design §12.
 
 Predicts with the vehicle model in inertial coordinates (state ``x``, input τ;
 :func:`~sqp_tube.baselines.vehicle_rk4.rk4_vehicle`), horizon 5::
@@ -29,7 +29,7 @@ the contraction row (it depends on the measurement), corrects the dynamics rows
 for a new ``d̂`` to first order (``Bd Δd̂``), sends everything and solves one QP.
 
 Step record: the only QP in the ``p1_*`` fields; ``error_state`` is the measured
-error state (SPEC §3) for comparison; ``nominal_*``, ``ancillary_*``, ``tube_*``
+error state (design §3) for comparison; ``nominal_*``, ``ancillary_*``, ``tube_*``
 and ``p2_*`` stay at their defaults.
 """
 
@@ -113,7 +113,7 @@ class LyapunovProblem(ShootingProblem):
 
     def _write_constant(self) -> None:
         ws, s = self.ws, self.slot
-        ws.P_data[s(self.h_Q).index] = self.v_Q  # SPEC §12: no δ factor
+        ws.P_data[s(self.h_Q).index] = self.v_Q  # design §12: no δ factor
         ws.P_data[s(self.h_Qf).index] = self.v_Qf
         ws.P_data[s(self.h_R).index] = self.v_R
         ws.A_data[s(self.h_init).index] = 1.0
@@ -241,14 +241,14 @@ class LyapunovProblem(ShootingProblem):
 
 
 class LyapunovMPC(BaselineController):
-    """LMPC: vehicle-model MPC with the backstepping contraction constraint (SPEC §12).
+    """LMPC: vehicle-model MPC with the backstepping contraction constraint (design §12).
 
     Parameters
     ----------
     path : sqp_tube.paths.Path
     params : AUVParams, optional
     config : LyapunovMPCConfig, optional
-        SPEC §12 defaults (horizon 5, Q, R, Q_f, Λ = K_p = K_d = I3).
+        design §12 defaults (horizon 5, Q, R, Q_f, Λ = K_p = K_d = I3).
     backend : str, callable or sequence of one back-end
         As for :class:`sqp_tube.TubeMPC`.
 

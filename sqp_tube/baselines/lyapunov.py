@@ -1,8 +1,8 @@
-"""The backstepping auxiliary law and its Lyapunov function (SPEC §12, after Fossen).
+"""The backstepping auxiliary law and its Lyapunov function (design §12, after Fossen).
 
 Inertial pose ``η = [x, y, ψ]``, body velocity ``ν = [u, v, r]``, ``η̇ = R(ψ) ν``;
 desired pose ``η_d = [x_m, y_m, ψ_m]`` from the path's reference. With gains
-Λ, K_p, K_d (SPEC default ``I3``)::
+Λ, K_p, K_d (default ``I3``, design §12)::
 
     η̃ = η − η_d   (heading wrapped)          η̇_r = η̇_d − Λ η̃          s = η̇ − η̇_r
     v_r = Rᵀ η̇_r                             v̇_r = Rᵀ η̈_r − S(r) v_r     η̈_r = η̈_d − Λ(η̇ − η̇_d)
@@ -11,7 +11,7 @@ desired pose ``η_d = [x_m, y_m, ψ_m]`` from the path's reference. With gains
 
 with ``S(r) = [[0, −r, 0], [r, 0, 0], [0, 0, 0]]`` (``Ṙ = R S(r)``), the skew
 ``C(ν) = [[0, 0, −M_y v], [0, 0, M_x u], [M_y v, −M_x u, 0]]`` and
-``D(ν) = diag(X_u + D_u|u|, Y_v + D_v|v|, N_r + D_r|r|)`` of SPEC §1. Along
+``D(ν) = diag(X_u + D_u|u|, Y_v + D_v|v|, N_r + D_r|r|)`` of design §1. Along
 ``M ν̇ = τ + d − C(ν)ν − D(ν)ν`` (``d`` a known force, MPC3's ``d̂``; zero for LMPC)::
 
     V̇(x, τ) = σᵀ(τ + d − M v̇_r − C v_r − D v_r + Rᵀ K_p η̃) − σᵀ D σ − η̃ᵀ K_p Λ η̃
@@ -59,7 +59,7 @@ def _rotate_t(c: np.ndarray, s: np.ndarray, a: np.ndarray) -> np.ndarray:
 def desired_motion(ref: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``η_d``, ``η̇_d = R(ψ_m) ν_m`` and ``η̈_d = R(ψ_m)(ν̇_m + S(r_m) ν_m)``, each (..., 3).
 
-    ``ν_m = [u_m, v_m, r_m]`` and its derivative come from the reference (SPEC §2).
+    ``ν_m = [u_m, v_m, r_m]`` and its derivative come from the reference (design §2).
     """
     c, s = np.cos(ref.psi_m), np.sin(ref.psi_m)
     shape = np.shape(ref.u_m) + (3,)
@@ -75,7 +75,7 @@ def desired_motion(ref: Reference) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _coriolis_times(nu: np.ndarray, a: np.ndarray, p: AUVParams) -> np.ndarray:
-    """``C(ν) a`` with the skew ``C`` of SPEC §1."""
+    """``C(ν) a`` with the skew ``C`` of design §1."""
     u, v = nu[..., 0], nu[..., 1]
     out = np.empty(np.broadcast_shapes(nu.shape, a.shape))
     out[..., 0] = -p.m_y * v * a[..., 2]

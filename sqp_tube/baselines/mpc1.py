@@ -1,6 +1,6 @@
 """MPC1 — the error-model NMPC of Shen, Shi, Buckham (IEEE/ASME TMech 2017) [15].
 
-SPEC §12: Problem 1's formulation (SPEC §8, :mod:`sqp_tube.nominal`) re-solved
+design §12: Problem 1's formulation (design §8, :mod:`sqp_tube.nominal`) re-solved
 every step from the *measured* error state ``X̃_e(t0)``, with the actual thrust
 limits (α = 1); no nominal system, no tube, no ancillary problem::
 
@@ -65,7 +65,7 @@ class ErrorModelMPC(BaselineController):
     params : AUVParams, optional
         Vehicle model (Falcon defaults).
     config : ErrorModelMPCConfig, optional
-        Horizon, weights, sets, QP settings (SPEC §8 defaults, α = 1).
+        Horizon, weights, sets, QP settings (design §8 defaults, α = 1).
     backend : str, callable or sequence of one back-end
         As for :class:`sqp_tube.TubeMPC` (default :data:`sqp_tube.controller.DEFAULT_BACKEND`).
 

@@ -1,6 +1,6 @@
 """MPC2 — tube MPC for nonlinear systems after Mayne, Kerrigan, van Wyk, Falugi (IJRNC 2011) [31].
 
-SPEC §12: the nominal Problem 1 (SPEC §8, :class:`sqp_tube.nominal.NominalProblem`,
+design §12: the nominal Problem 1 (design §8, :class:`sqp_tube.nominal.NominalProblem`,
 nominal state never reset) gives the central path ``Z̄, V̄``; an ancillary NMPC
 tracks it from the measured error state::
 
@@ -193,7 +193,7 @@ class AncillaryTubeNMPC(BaselineController):
     path : sqp_tube.paths.Path
     params : AUVParams, optional
     config : AncillaryTubeNMPCConfig, optional
-        SPEC §8–9, §12 defaults.
+        design §8–9, §12 defaults.
     backend : str, callable or pair of back-ends
         As for :class:`sqp_tube.TubeMPC`: one name for both problems, a factory
         called once per problem, or two instances (Problem 1, ancillary).

@@ -1,6 +1,6 @@
 """MPC3 — LMPC with an extended state observer (after Gong, Yan, Zhang, Tang 2021) [25].
 
-SPEC §12 (a reconstruction: the source text was not available): the LMPC of
+design §12 (a reconstruction: the source text was not available): the LMPC of
 :mod:`sqp_tube.baselines.lmpc` plus a linear ESO per velocity channel
 (:class:`~sqp_tube.baselines.eso.LinearESO`, ω_o = 3 rad/s by default). Its
 estimate ``d̂ = M z2`` is
@@ -34,14 +34,14 @@ __all__ = ["LyapunovMPCESO"]
 
 
 class LyapunovMPCESO(LyapunovMPC):
-    """MPC3: LMPC with a linear extended state observer (SPEC §12).
+    """MPC3: LMPC with a linear extended state observer (design §12).
 
     Parameters
     ----------
     path : sqp_tube.paths.Path
     params : AUVParams, optional
     config : LyapunovMPCESOConfig, optional
-        SPEC §12 defaults (LMPC's, plus ω_o = 3 rad/s).
+        design §12 defaults (LMPC's, plus ω_o = 3 rad/s).
     backend : str, callable or sequence of one back-end
         As for :class:`sqp_tube.TubeMPC`.
 

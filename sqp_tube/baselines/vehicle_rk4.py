@@ -1,6 +1,6 @@
 """RK4 discretisation of the vehicle model with exact sensitivities (LMPC family).
 
-The LMPC predicts with the vehicle model in inertial coordinates (SPEC §1,
+The LMPC predicts with the vehicle model in inertial coordinates (design §1,
 §12): ``x_{k+1} = Φ(x_k, τ_k)`` with the thrust held over the interval (the
 zero-order hold the plant applies) and, for MPC3, an estimated disturbance
 ``d̂`` added to the thrust and held as well. ``Φ`` is ``substeps`` classical RK4

@@ -69,7 +69,7 @@ def _notes(spec: CampaignSpec) -> str:
   percentile over the runs; *after 2 s*: the same after the approach stage.
 - *Thrust within limits*: share of runs whose every applied thrust lies in [F_min, F_max]; the
   controllers saturate, so this holds by construction and is reported as a check.
-- *Tube containment*: share of instants with ‖X̃_e − Z_nom‖_Q̄ ≤ S (SPEC §9), averaged over the
+- *Tube containment*: share of instants with ‖X̃_e − Z_nom‖_Q̄ ≤ S (design §9.2), averaged over the
   runs; n/a for controllers without a tube.
 - *Step time*: the controller's total step time, first (cold) step excluded; *steps over δ*:
   steps slower than the sampling interval, summed over the runs (wall time on a shared machine:

@@ -9,7 +9,7 @@ one randomised experiment, drawn from its own seed:
   within ``disturbance_scale · ω̄`` (its own seed);
 * an initial error ``X_e(0)`` uniform in the box ``initial_error_box``, kept
   inside the feasible set ``‖X_e(0)‖ ≤ min(ς, c)`` of Problems 1 and 2
-  (SPEC §8–9) by rejection;
+  (design §8–9) by rejection;
 * model mismatch: each plant parameter of :data:`PERTURBED_PARAMETERS` is the
   controller's value times ``1 + ε``, ``ε`` uniform in ``[−p, p]``,
   ``p = mismatch_percent / 100`` (the controller keeps the nominal model).
@@ -116,7 +116,7 @@ class CampaignSpec:
     seed : int
         Campaign seed (≥ 0).
     norm_mode : {"auto", "linearized", "soc"}
-        Norm constraints of the error-model controllers (SPEC §9); ``"auto"``: exact
+        Norm constraints of the error-model controllers (design §9.3); ``"auto"``: exact
         cones where the back-end takes them.
     qp_time_limit : float or None
         QP time limit (s). Default ``None``: with a time limit, whether a QP

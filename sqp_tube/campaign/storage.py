@@ -33,7 +33,7 @@ from typing import Any
 from sqp_tube.campaign.spec import CampaignSpec
 
 __all__ = [
-    "SPEC_FILE",
+    "CAMPAIGN_FILE",
     "ROWS_FILE",
     "SESSIONS_FILE",
     "SpecMismatchError",
@@ -43,7 +43,7 @@ __all__ = [
     "read_table",
 ]
 
-SPEC_FILE = "campaign.json"
+CAMPAIGN_FILE = "campaign.json"
 ROWS_FILE = "runs.jsonl"
 SESSIONS_FILE = "sessions.jsonl"
 #: Fields of the spec that may change between sessions (more draws extend a campaign:
@@ -99,7 +99,7 @@ class CampaignStore:
         self.directory = FilePath(directory)
         self.spec = spec
         self.directory.mkdir(parents=True, exist_ok=True)
-        spec_path = self.directory / SPEC_FILE
+        spec_path = self.directory / CAMPAIGN_FILE
         current = spec.to_dict()
         if spec_path.exists():
             stored = json.loads(spec_path.read_text(encoding="utf-8"))

@@ -1,4 +1,4 @@
-"""Soft norm constraints ``‖x_k − c_k‖_Q̄ ≤ Σ_j a_j v_kj + β_k`` (SPEC §9).
+"""Soft norm constraints ``‖x_k − c_k‖_Q̄ ≤ Σ_j a_j v_kj + β_k`` (design §9.3).
 
 Used for Problem 1's state and terminal sets and Problem 2's tube and 𝕏_e sets.
 ``x_k`` is a block of 6 state variables, ``c_k`` a data vector (the set's

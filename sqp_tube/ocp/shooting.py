@@ -1,4 +1,4 @@
-"""Multiple-shooting dynamics rows and linearised thrust rows (SPEC §5, §7).
+"""Multiple-shooting dynamics rows and linearised thrust rows (design §5, §7).
 
 *Dynamics*: ``X_{k+1} = Φ_k(X_k, U_k)`` linearised at the iterate
 ``(X̂_k, Û_k)`` in full-variable form,

@@ -15,7 +15,7 @@ __all__ = ["Circle", "Lemniscate", "Line", "Sinusoid"]
 class Sinusoid(Path):
     """The paper's path ``x_m = speed·t``, ``y_m = amplitude·sin(frequency·t)``.
 
-    Defaults give the paper's ``x_m = t, y_m = sin t`` (SPEC §11).
+    Defaults give the paper's ``x_m = t, y_m = sin t`` (design §11).
     """
 
     name = "sinusoid"

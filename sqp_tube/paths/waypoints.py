@@ -1,4 +1,4 @@
-"""A C³ path through user waypoints: a quintic interpolating spline in time (SPEC §2).
+"""A C³ path through user waypoints: a quintic interpolating spline in time (design §2).
 
 Exported as :class:`sqp_tube.paths.Waypoints`.
 """

@@ -1,6 +1,6 @@
 """The tube MPC as CasADi NLPs: what a do-mpc / CasADi user would run (benchmark peer).
 
-Problem 1 (SPEC §8) and Problem 2 (SPEC §9) are written as two parametric NLPs
+Problem 1 (design §8) and Problem 2 (design §9) are written as two parametric NLPs
 with CasADi ``SX`` expressions, built **once** (``nlpsol`` with parameters) and
 re-solved every step from a warm start (the previous solution shifted one
 stage, as in :class:`sqp_tube.TubeMPC`, with the previous multipliers):
@@ -10,7 +10,7 @@ stage, as in :class:`sqp_tube.TubeMPC`, with the previous multipliers):
   (``max_iter=1``, full step, exact Hessian regularised to be convex), the QP
   solved by ``qpsol`` (``"qrqp"`` by default, or ``"osqp"``): the RTI-like peer.
 
-The formulations are the SPEC's: the same RK4 discretisation with the error
+The formulations are those of design §7–9: the same RK4 discretisation with the error
 input held, the same costs, thrust limits (exact ``F0``, not linearised), slack
 penalties (L1 weight + L2 weight) and the norm constraints **exact** —
 ``‖d‖_Q̄ ≤ ρ`` as the smooth pair ``dᵀQ̄d ≤ ρ²``, ``ρ ≥ 0`` (equivalent, and
@@ -81,13 +81,13 @@ def import_casadi():
 
 # ------------------------------------------------------------------ expressions
 def _kin(ca, Z, V, r_m):
-    """Error dynamics ``f_e(Z, V)`` (SPEC §4) for one stage (SX column vectors)."""
+    """Error dynamics ``f_e(Z, V)`` (design §4) for one stage (SX column vectors)."""
     r_bar = Z[5] + r_m
     return ca.vertcat(Z[1] * r_bar - Z[3], -Z[0] * r_bar - Z[4], -Z[5], V[0], V[1], V[2])
 
 
 def _rk4(ca, Z, V, r1, r2, r4, h):
-    """One RK4 step with V held; ``r_m`` at the start, middle and end (SPEC §7)."""
+    """One RK4 step with V held; ``r_m`` at the start, middle and end (design §7)."""
     k1 = _kin(ca, Z, V, r1)
     k2 = _kin(ca, Z + 0.5 * h * k1, V, r2)
     k3 = _kin(ca, Z + 0.5 * h * k2, V, r2)
@@ -96,7 +96,7 @@ def _rk4(ca, Z, V, r1, r2, r4, h):
 
 
 def _thrust_offset(ca, Z, ref, p: AUVParams):
-    """``F0(Z, t)`` (SPEC §5, eq. 10); ``ref`` = (u_m, v_m, r_m, du_m, dv_m, dr_m)."""
+    """``F0(Z, t)`` (design §5, eq. 10); ``ref`` = (u_m, v_m, r_m, du_m, dv_m, dr_m)."""
     u_m, v_m, r_m, du_m, dv_m, dr_m = ref
     ce, se = ca.cos(Z[2]), ca.sin(Z[2])
     ub = Z[3] + u_m * ce - v_m * se
@@ -133,7 +133,7 @@ def _norm_rows(ca, d, W: np.ndarray, rho, sqp: bool, rho_positive: bool):
     a shifted guess): ``sqrt(dᵀWd + ε²) − ε ≤ ρ``, whose linearisation is the cut
     along the iterate, plus the box ``|d_i| ≤ w_i ρ`` (``w_i = sqrt((W⁻¹)_ii)``),
     implied by the norm, which keeps the linearised constraint meaningful where
-    ``d ≈ 0`` (SPEC §9); the squared form linearises into a much weaker cut far
+    ``d ≈ 0`` (design §9.3); the squared form linearises into a much weaker cut far
     from the set, and the plain cut is vacuous at ``d = 0``.
     """
     if not sqp:
@@ -414,7 +414,7 @@ class CasadiTubeMPC:
         lay, N, cfg = self.p1.layout, self.config.n1, self.config
         w = np.zeros(lay.n)
         r_half = ref.half.r_m
-        if self._w1 is None:  # roll-out of the local controller V^L = K Z (SPEC §8)
+        if self._w1 is None:  # roll-out of the local controller V^L = K Z (design §8)
             Z, V = np.empty((N + 1, 6)), np.empty((N, 3))
             Z[0] = self.nominal_state
             for k in range(N):
