@@ -27,6 +27,7 @@ from sqp_tube import model, provenance, scenarios
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.controller import TubeMPC
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
+from sqp_tube.markdown import fmt
 from sqp_tube.params import AUVParams
 from sqp_tube.plant import Plant
 from sqp_tube.simulation import simulate
@@ -87,10 +88,6 @@ def discretization_timing(params, n: int = 7) -> str:
     return "\n".join(lines)
 
 
-def _fmt(v, spec=".4f") -> str:
-    return "–" if v is None else format(v, spec)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--backend", default="clarabel")
@@ -119,9 +116,9 @@ def main() -> None:
         m = runs[0].metrics()  # deterministic: every repeat gives the same trajectory
         print(
             f"| {name} | {hold} | {100 * m['tube_containment_share']:.1f} % | {m['tube_violations']} "
-            f"| {_fmt(m['tube_largest_violation'], '.2e')} | {_fmt(m['rms_x_e'])} | {_fmt(m['rms_y_e'])} "
-            f"| {_fmt(m['rms_psi_e'])} | {_fmt(m['max_slack'], '.2e')} | {_fmt(m['max_slack_excl0'], '.2e')} "
-            f"| {m['fallbacks']} | {_fmt(m['closed_loop_cost'])} |"
+            f"| {fmt(m['tube_largest_violation'], '.2e')} | {fmt(m['rms_x_e'], '.4f')} | {fmt(m['rms_y_e'], '.4f')} "
+            f"| {fmt(m['rms_psi_e'], '.4f')} | {fmt(m['max_slack'], '.2e')} | {fmt(m['max_slack_excl0'], '.2e')} "
+            f"| {m['fallbacks']} | {fmt(m['closed_loop_cost'], '.4f')} |"
         )
 
     print(f"\n## 3. Latency (ms; {args.repeats} interleaved runs × 199 warm steps pooled)\n")

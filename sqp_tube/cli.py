@@ -31,6 +31,7 @@ from typing import Any
 
 from sqp_tube import scenarios
 from sqp_tube.config import TubeMPCConfig
+from sqp_tube.markdown import fmt
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import (
     BASELINE_CONTROLLERS,
@@ -95,21 +96,17 @@ def _run(sc: scenarios.Scenario, controller: str, backend: str, args: argparse.N
     return simulate(ctrl, sc, progress=not args.quiet)
 
 
-def _fmt(v: float | None, spec: str = ".4f") -> str:
-    return "n/a" if v is None else format(v, spec)
-
-
 def _summary(result: SimResult) -> str:
     m = result.metrics()
     share = m["tube_containment_share"]
     lat = m.get("latency_total_ms") or {}
-    rms = ", ".join(_fmt(m[f"rms_{a}_after_2s"]) for a in ("x_e", "y_e", "psi_e"))
+    rms = ", ".join(fmt(m[f"rms_{a}_after_2s"], ".4f") for a in ("x_e", "y_e", "psi_e"))
     return (
         f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
         f"tube containment {'n/a' if share is None else f'{100 * share:.1f} %'}; "
         f"fallbacks {m['fallbacks']}; thrust within limits {m['thrust_within_limits']}; "
-        f"step time median {_fmt(lat.get('median'), '.2f')} ms, "
-        f"max {_fmt(lat.get('max'), '.2f')} ms"
+        f"step time median {fmt(lat.get('median'), '.2f')} ms, "
+        f"max {fmt(lat.get('max'), '.2f')} ms"
     )
 
 
@@ -221,30 +218,18 @@ def _prediction_hold_section(
     scens: Sequence[scenarios.Scenario], backend: str, args: argparse.Namespace, done: list[SimResult]
 ) -> str:
     """Runs the tube MPC with the other ``prediction_hold`` and tabulates both (design §7)."""
-    holds = ("error_input", "thrust")
-    other = holds[1] if args.prediction_hold == holds[0] else holds[0]
+    from sqp_tube.report import PREDICTION_HOLDS, prediction_hold_section
+
+    other = PREDICTION_HOLDS[1] if args.prediction_hold == PREDICTION_HOLDS[0] else PREDICTION_HOLDS[0]
     alt = argparse.Namespace(**{**vars(args), "prediction_hold": other})
-    rows = [
-        "## Prediction hold: error input (paper) vs thrust (what the vehicle holds)\n",
-        "| scenario | prediction hold | tube containment | RMS x_e / y_e / ψ_e after 2 s | "
-        "largest slack (k ≥ 1) | fallbacks | closed-loop cost | step median / p99 (ms) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    runs = []
     for sc in scens:
         mine = next((r for r in done if r.scenario == sc.name and r.controller == "tube"), None)
         if mine is None:
             mine = _run(sc, "tube", backend, args)
         theirs = _run(sc, "tube", backend, alt, label="[prediction hold] ")
-        for hold, r in sorted(((args.prediction_hold, mine), (other, theirs)), key=lambda p: holds.index(p[0])):
-            m = r.metrics()
-            lat = m["latency_total_ms"]
-            rows.append(
-                f"| {sc.name} | {hold} | {_fmt(m['tube_containment_share'], '.3f')} | "
-                f"{_fmt(m['rms_x_e_after_2s'])} / {_fmt(m['rms_y_e_after_2s'])} / {_fmt(m['rms_psi_e_after_2s'])} | "
-                f"{_fmt(m['max_slack_excl0'], '.2e')} | {m['fallbacks']} | {_fmt(m['closed_loop_cost'], '.3f')} | "
-                f"{_fmt(lat.get('median'), '.2f')} / {_fmt(lat.get('p99'), '.2f')} |"
-            )
-    return "\n".join(rows) + "\n"
+        runs += [(sc.name, args.prediction_hold, mine), (sc.name, other, theirs)]
+    return prediction_hold_section(runs)
 
 
 def _bench_missing(args: argparse.Namespace) -> int:

@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -229,7 +230,5 @@ class TubeMPCConfig:
         }
 
     def replace(self, **changes) -> TubeMPCConfig:
-        """A copy with some fields changed (validated)."""
-        values = {f.name: getattr(self, f.name) for f in fields(self)}
-        values.update(changes)
-        return TubeMPCConfig(**values)
+        """A copy with some fields changed (validated): :func:`dataclasses.replace`."""
+        return dataclasses.replace(self, **changes)

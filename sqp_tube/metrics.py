@@ -37,6 +37,7 @@ __all__ = [
     "applied_error_input",
     "closed_loop_cost",
     "latency_percentiles",
+    "percentiles_ms",
     "deadline_misses",
     "largest_slack",
     "status_counts",
@@ -278,13 +279,26 @@ def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, fl
     of the real-time loop. ``n`` is the number of steps used, ``excluded_first``
     the number left out.
     """
-    s = np.asarray(seconds, dtype=float)[skip_first:]
+    out = percentiles_ms(np.asarray(seconds, dtype=float)[skip_first:])
+    del out["mean"]
+    out["excluded_first"] = int(skip_first)
+    return out
+
+
+def percentiles_ms(seconds: ArrayLike) -> dict[str, float | int | None]:
+    """Median, p90, p99, p99.9, max and mean of a timing in ms (its finite values), and
+    the sample size ``n``; None for each statistic of an empty sample.
+
+    >>> percentiles_ms([1e-3, 2e-3, 3e-3])["median"]
+    2.0
+    """
+    s = np.asarray(seconds, dtype=float)
     s = s[np.isfinite(s)]
     out: dict[str, float | int | None] = {}
     for key, q in LATENCY_PERCENTILES.items():
         out[key] = float(np.percentile(s, q) * 1e3) if s.size else None
+    out["mean"] = float(np.mean(s) * 1e3) if s.size else None
     out["n"] = int(s.size)
-    out["excluded_first"] = int(skip_first)
     return out
 
 

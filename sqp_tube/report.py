@@ -14,6 +14,7 @@ from pathlib import Path as FilePath
 from typing import Any
 
 from sqp_tube import provenance
+from sqp_tube.markdown import fmt, markdown_table
 from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
 from sqp_tube.simulation import SimResult
 
@@ -26,6 +27,7 @@ __all__ = [
     "comparison_table",
     "comparison_note",
     "comparison_section",
+    "prediction_hold_section",
 ]
 
 
@@ -86,12 +88,6 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
 )
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def _column_labels(results: Sequence[SimResult]) -> list[str]:
     return [f"{r.controller} ({r.backend})" for r in results]
 
@@ -100,7 +96,7 @@ def metrics_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
     """The Markdown metrics table of runs (one column each), rows :data:`METRIC_ROWS`."""
     ms = [r.metrics() for r in results] if metrics is None else list(metrics)
     rows = [[label, *(fmt(m.get(key)) for m in ms)] for label, key, fmt in METRIC_ROWS]
-    return _table(["metric", *_column_labels(results)], rows)
+    return markdown_table(["metric", *_column_labels(results)], rows)
 
 
 def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None = None) -> str:
@@ -119,7 +115,7 @@ def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
                         *(_num(lat.get(k), 3) for k in keys),
                     ]
                 )
-    return _table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
+    return markdown_table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
 
 
 def _scenario_description(name: str) -> str:
@@ -257,7 +253,7 @@ def comparison_table(results: Sequence[SimResult], metrics: Sequence[dict] | Non
         [f"{r.controller} ({r.backend})", *(_num(_metric(m, key), 3) for _, key in COMPARISON_COLUMNS)]
         for r, m in zip(results, ms, strict=True)
     ]
-    return _table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)
+    return markdown_table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)
 
 
 def _relation(ref: float, other: float, reference: str) -> str:
@@ -339,3 +335,43 @@ def comparison_section(results: Sequence[SimResult], reference: str = "tube") ->
         if note:
             parts.append(note)
     return "\n\n".join(parts)
+
+
+#: The two ``prediction_hold`` options, in the order of :func:`prediction_hold_section`'s rows.
+PREDICTION_HOLDS = ("error_input", "thrust")
+
+
+def prediction_hold_section(runs: Sequence[tuple[str, str, SimResult]]) -> str:
+    """The report section comparing the tube MPC's prediction holds (design §7).
+
+    ``runs`` holds ``(scenario, prediction_hold, result)``; the rows come in the order
+    given, each scenario's error-input run first.
+    """
+    scenario_order = list(dict.fromkeys(run[0] for run in runs))
+    ordered = sorted(runs, key=lambda run: (scenario_order.index(run[0]), PREDICTION_HOLDS.index(run[1])))
+    rows = []
+    for scenario, hold, r in ordered:
+        m = r.metrics()
+        lat = m["latency_total_ms"]
+        rows.append(
+            [
+                scenario,
+                hold,
+                fmt(m["tube_containment_share"], ".3f"),
+                f"{fmt(m['rms_x_e_after_2s'], '.4f')} / {fmt(m['rms_y_e_after_2s'], '.4f')} / "
+                f"{fmt(m['rms_psi_e_after_2s'], '.4f')}",
+                fmt(m["max_slack_excl0"], ".2e"),
+                m["fallbacks"],
+                fmt(m["closed_loop_cost"], ".3f"),
+                f"{fmt(lat.get('median'), '.2f')} / {fmt(lat.get('p99'), '.2f')}",
+            ]
+        )
+    header = [
+        "scenario", "prediction hold", "tube containment", "RMS x_e / y_e / ψ_e after 2 s",
+        "largest slack (k ≥ 1)", "fallbacks", "closed-loop cost", "step median / p99 (ms)",
+    ]  # fmt: skip
+    return (
+        "## Prediction hold: error input (paper) vs thrust (what the vehicle holds)\n\n"
+        + markdown_table(header, rows)
+        + "\n"
+    )

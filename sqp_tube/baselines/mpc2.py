@@ -218,7 +218,7 @@ class AncillaryTubeNMPC(BaselineController):
     ) -> None:
         super().__init__(path, params, config)
         cfg = self.config
-        self._ncfg = ncfg = cfg.nominal_config()
+        ncfg = cfg.nominal_config()
         check_feedforward(path, self.params, cfg.alpha)
         b1, b2 = make_backends(backend, 2)
         self.p1 = NominalProblem(self.params, ncfg, b1)

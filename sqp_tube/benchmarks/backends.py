@@ -14,7 +14,7 @@ import argparse
 from pathlib import Path as FilePath
 
 from sqp_tube.benchmarks import common, plots, tables
-from sqp_tube.benchmarks.common import RunSpec
+from sqp_tube.benchmarks.common import BenchmarkSpec
 from sqp_tube.benchmarks.latency import check_backends, measure
 
 __all__ = ["norm_modes", "rank", "run"]
@@ -37,7 +37,9 @@ def run(args: argparse.Namespace) -> int:
     import solvers
 
     names = check_backends(args.backends.split(",")) if args.backends else solvers.available()
-    specs = [RunSpec(args.scenario, b, mode, args.prediction_hold, args.steps) for b in names for mode in norm_modes(b)]
+    specs = [
+        BenchmarkSpec(args.scenario, b, mode, args.prediction_hold, args.steps) for b in names for mode in norm_modes(b)
+    ]
     env = common.environment()
     sc = specs[0].build_scenario()
     summaries, timings = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)

@@ -26,11 +26,10 @@ import dataclasses
 import gc
 import importlib.metadata
 import json
-import math
 import os
 import sys
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
@@ -38,13 +37,15 @@ import numpy as np
 
 from sqp_tube import provenance, scenarios
 from sqp_tube.config import TubeMPCConfig
-from sqp_tube.metrics import LATENCY_PERCENTILES
+from sqp_tube.markdown import fmt
+from sqp_tube.markdown import markdown_table as md_table
+from sqp_tube.metrics import percentiles_ms
 from sqp_tube.simulation import SimResult, json_ready, simulate
 
 __all__ = [
     "TARGETS",
     "BenchError",
-    "RunSpec",
+    "BenchmarkSpec",
     "timing_columns",
     "percentiles_ms",
     "machine_load",
@@ -99,18 +100,6 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "feedback_python": c["feedback_s"] - c["p2_qp_wall_s"],
         "bookkeeping": c["total_s"] - c["preparation_s"] - c["feedback_s"],
     }
-
-
-def percentiles_ms(seconds: Iterable[float] | np.ndarray) -> dict[str, float | int | None]:
-    """Median, p90, p99, p99.9, max and mean of a timing in ms, and the sample size ``n``."""
-    s = np.asarray(seconds, dtype=float)
-    s = s[np.isfinite(s)]
-    out: dict[str, float | int | None] = {}
-    for key, q in LATENCY_PERCENTILES.items():
-        out[key] = float(np.percentile(s, q) * 1e3) if s.size else None
-    out["mean"] = float(np.mean(s) * 1e3) if s.size else None
-    out["n"] = int(s.size)
-    return out
 
 
 # ------------------------------------------------------------------- environment
@@ -240,8 +229,9 @@ def scenario_info(sc: scenarios.Scenario) -> dict:
 
 # --------------------------------------------------------------------------- runs
 @dataclasses.dataclass(frozen=True)
-class RunSpec:
-    """One closed-loop benchmark configuration of the tube MPC."""
+class BenchmarkSpec:
+    """One closed-loop benchmark configuration of the tube MPC (a campaign's run is
+    :class:`sqp_tube.campaign.spec.RunSpec`)."""
 
     scenario: str = "paper-w1"
     backend: str = "clarabel"
@@ -277,7 +267,7 @@ class RunSpec:
             raise BenchError(f"bad controller configuration: {exc}") from None
 
 
-def build_controller(spec: RunSpec, sc: scenarios.Scenario):
+def build_controller(spec: BenchmarkSpec, sc: scenarios.Scenario):
     """A :class:`~sqp_tube.controller.TubeMPC` for ``spec`` on ``sc`` (BenchError if impossible)."""
     from sqp_tube.controller import TubeMPC
 
@@ -288,7 +278,7 @@ def build_controller(spec: RunSpec, sc: scenarios.Scenario):
         raise BenchError(f"cannot build the controller for {spec.label}: {exc}") from None
 
 
-def run_closed_loop(spec: RunSpec, repeats: int = 1, prime_steps: int = 10) -> list[SimResult]:
+def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10) -> list[SimResult]:
     """``repeats`` closed-loop runs of ``spec`` (a fresh controller each time).
 
     Before them, ``prime_steps`` untimed steps on a throw-away controller load
@@ -320,7 +310,7 @@ def pooled_timing(results: Sequence[SimResult], warmup: int) -> dict[str, np.nda
     return {key: np.concatenate([t[key][warmup:] for t in per_run]) for key in per_run[0]}
 
 
-def summarize_runs(spec: RunSpec, results: Sequence[SimResult], warmup: int) -> dict:
+def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: int) -> dict:
     """Latency distribution (pooled over the runs, the first ``warmup`` steps of each
     excluded), shares, iterations, deadline misses, and the closed-loop metrics."""
     if warmup < 0:
@@ -383,7 +373,7 @@ def _max_others(results: Sequence[SimResult]) -> float | None:
     return max(vals) if vals else None
 
 
-def qp_settings_record(spec: RunSpec) -> dict:
+def qp_settings_record(spec: BenchmarkSpec) -> dict:
     """The QP settings used (controller config + a back-end's fixed options)."""
     sc = spec.build_scenario()
     cfg = spec.build_config(sc)
@@ -450,27 +440,6 @@ def targets_markdown(targets: Sequence[Mapping[str, Any]]) -> str:
 
 
 # ------------------------------------------------------------------------ writing
-def fmt(v: Any, spec: str = ".3f") -> str:
-    """A number for a table ("n/a" for None or NaN)."""
-    if v is None:
-        return "n/a"
-    if isinstance(v, float) and not math.isfinite(v):
-        return "n/a"
-    if isinstance(v, bool):
-        return str(v)
-    if isinstance(v, int | np.integer):
-        return str(int(v))
-    return format(v, spec)
-
-
-def md_table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
-    """A Markdown table."""
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in rows:
-        lines.append("| " + " | ".join(str(c) for c in row) + " |")
-    return "\n".join(lines)
-
-
 def write_json(path: FilePath, payload: Mapping[str, Any]) -> FilePath:
     """Write ``payload`` (made JSON-ready) to ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -39,7 +39,7 @@ import scipy.sparse as sp
 
 from solvers.base import QPBackend
 from sqp_tube.benchmarks import common
-from sqp_tube.benchmarks.common import RunSpec, fmt, md_table
+from sqp_tube.benchmarks.common import BenchmarkSpec, fmt, md_table
 
 __all__ = ["RecordingBackend", "CapturedQP", "Condenser", "capture", "run"]
 
@@ -117,7 +117,7 @@ def capture(n: int, steps: int, scenario: str = "paper-w1"):
     from sqp_tube.controller import TubeMPC
     from sqp_tube.simulation import simulate
 
-    spec = RunSpec(scenario, "clarabel", steps=steps, n1=n, n2=n)
+    spec = BenchmarkSpec(scenario, "clarabel", steps=steps, n1=n, n2=n)
     sc = spec.build_scenario()
     cfg = spec.build_config(sc)
     recorders: list[RecordingBackend] = []

@@ -18,13 +18,10 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from sqp_tube.benchmarks import common, plots
-from sqp_tube.benchmarks.common import BenchError, RunSpec, fmt, md_table
+from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec, fmt, md_table
 from sqp_tube.benchmarks.latency import check_backends, measure
 
 __all__ = ["growth", "parse_horizons", "run"]
-
-DEFAULT_HORIZONS = (5, 7, 10, 20, 40)
-
 
 def parse_horizons(text: str) -> list[int]:
     """``"5,7,10"`` → ``[5, 7, 10]`` (positive integers, BenchError otherwise)."""
@@ -57,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     horizons = parse_horizons(args.horizons)
     env = common.environment()
     specs = [
-        RunSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, n, n)
+        BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, n, n)
         for b in names
         for n in horizons
     ]

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path as FilePath
 
 from sqp_tube.benchmarks import common, plots, tables
-from sqp_tube.benchmarks.common import BenchError, RunSpec
+from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
 
 __all__ = ["measure", "run", "safe_name"]
 
@@ -39,7 +39,7 @@ def check_backends(names: Sequence[str]) -> list[str]:
 
 
 def measure(
-    specs: Sequence[RunSpec],
+    specs: Sequence[BenchmarkSpec],
     repeats: int,
     warmup: int,
     prime_steps: int,
@@ -117,7 +117,7 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``sqp-tube bench latency``."""
     backends = check_backends(args.backend or [_default_backend()])
-    specs = [RunSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps) for b in backends]
+    specs = [BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps) for b in backends]
     env = common.environment()
     sc = specs[0].build_scenario()
     summaries, timings = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)

@@ -18,7 +18,7 @@ import argparse
 from pathlib import Path as FilePath
 
 from sqp_tube.benchmarks import common, plots
-from sqp_tube.benchmarks.common import BenchError, RunSpec, fmt, md_table
+from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec, fmt, md_table
 from sqp_tube.benchmarks.latency import check_backends, measure
 from sqp_tube.simulation import simulate
 
@@ -52,7 +52,7 @@ def _peer_runs(names: list[str], qpsol: str, sc, args, quiet: bool):
             res = simulate(ctrl, sc)
             res.bench_cpu = mon.stop()  # type: ignore[attr-defined]
             results.append(res)
-        spec = RunSpec(sc.name, results[0].backend, "exact" if name == "ipopt" else "cut+box", steps=sc.n_steps)
+        spec = BenchmarkSpec(sc.name, results[0].backend, "exact" if name == "ipopt" else "cut+box", steps=sc.n_steps)
         s = common.summarize_runs(spec, results, args.warmup)
         s["label"] = f"CasADi {results[0].backend} ({'exact norms' if name == 'ipopt' else 'one SQP iteration'})"
         s["peer"] = name
@@ -106,9 +106,9 @@ def run(args: argparse.Namespace) -> int:
         names = [b for b in DEFAULT_OURS if b in solvers.available()]
     specs = []
     for b in names:
-        specs.append(RunSpec(args.scenario, b, "linearized", args.prediction_hold, args.steps))
+        specs.append(BenchmarkSpec(args.scenario, b, "linearized", args.prediction_hold, args.steps))
         if solvers.get(b).supports_cones:
-            specs.append(RunSpec(args.scenario, b, "soc", args.prediction_hold, args.steps))
+            specs.append(BenchmarkSpec(args.scenario, b, "soc", args.prediction_hold, args.steps))
     env = common.environment()
     sc = specs[0].build_scenario()
     ours, t_ours = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)

@@ -39,7 +39,7 @@ from pathlib import Path as FilePath
 import numpy as np
 
 from sqp_tube.benchmarks import common, plots
-from sqp_tube.benchmarks.common import BenchError, RunSpec, fmt, md_table
+from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec, fmt, md_table
 
 __all__ = ["rss_bytes", "soak", "run"]
 
@@ -64,7 +64,7 @@ def trace_windows(steps: int) -> tuple[tuple[int, int], tuple[int, int]]:
     return (steps // 10, 2 * steps // 10), (8 * steps // 10, 9 * steps // 10)
 
 
-def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool = False) -> dict:
+def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: bool = False) -> dict:
     """Run the soak; returns per-step arrays, checkpoints, windows and traced windows."""
     from sqp_tube.model import thrust_offset
     from sqp_tube.plant import Plant
@@ -155,7 +155,7 @@ def soak(spec: RunSpec, steps: int, checkpoints: int, trace: bool, quiet: bool =
     }
 
 
-def scenarios_dt(spec: RunSpec) -> float:
+def scenarios_dt(spec: BenchmarkSpec) -> float:
     return spec.build_scenario().dt
 
 
@@ -283,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     from sqp_tube.benchmarks.latency import check_backends
 
     check_backends([backend])
-    spec = RunSpec(args.scenario, backend, args.norm_mode, args.prediction_hold)
+    spec = BenchmarkSpec(args.scenario, backend, args.norm_mode, args.prediction_hold)
     env = common.environment()
     data = soak(spec, args.steps, args.checkpoints, not args.no_tracemalloc, args.quiet)
     result = analyse(data, args.steps, spec.build_scenario().dt)

@@ -11,7 +11,6 @@ and the optional full SQP with a merit-function line search
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -297,7 +296,3 @@ class ShootingProblem:
             "primal": float(np.max(feas)) if feas.size else 0.0,
             "complementarity": float(np.max(comp)) if comp.size else 0.0,
         }
-
-    @staticmethod
-    def now() -> int:
-        return time.perf_counter_ns()
