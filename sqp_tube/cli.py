@@ -74,6 +74,12 @@ def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
     return sc
 
 
+def _require_matplotlib(command: str) -> None:
+    """A :class:`UsageError` before any simulation if the figures cannot be drawn."""
+    if importlib.util.find_spec("matplotlib") is None:
+        raise UsageError(f"{command} draws figures and needs matplotlib: pip install 'sqp_tube[plot]'")
+
+
 def _safe(name: str) -> str:
     return name.replace(":", "-").replace("/", "-").replace("+", "-")
 
@@ -149,6 +155,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     sc = _scenario(args.scenario, args.duration)
     backend = check_backend(args.backend)
     (controller,) = check_controllers([args.controller])
+    if args.plot:
+        _require_matplotlib("simulate --plot")
     out = FilePath(args.out)
     result = _run(sc, controller, backend, args)
     result.save(out)
@@ -173,6 +181,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     controllers = check_controllers([c.strip() for c in args.controllers.split(",") if c.strip()])
     if not controllers:
         raise UsageError("--controllers lists no controller")
+    _require_matplotlib("reproduce")
     out = FilePath(args.out)
     figdir = out / "figures"
     results: list[SimResult] = []

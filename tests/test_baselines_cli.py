@@ -3,17 +3,14 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
+from helpers import needs_mpl
 
 from sqp_tube import cli, report, scenarios
 from sqp_tube.simulation import SimResult
-
-HAS_MPL = importlib.util.find_spec("matplotlib") is not None
-needs_mpl = pytest.mark.skipif(not HAS_MPL, reason="matplotlib not installed (pip install sqp_tube[plot])")
 
 
 def test_registry_lists_the_comparison_controllers():

@@ -7,11 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from helpers import HAS_MPL
 
 from sqp_tube import cli
 from sqp_tube.benchmarks import common
 
-HAS_MPL = importlib.util.find_spec("matplotlib") is not None
 HAS_CASADI = importlib.util.find_spec("casadi") is not None
 HAS_DENSE = all(importlib.util.find_spec(m) is not None for m in ("daqp", "quadprog", "proxsuite"))
 

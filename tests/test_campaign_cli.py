@@ -7,12 +7,12 @@ import json
 
 import numpy as np
 import pytest
+from helpers import HAS_MPL
 
 from sqp_tube import cli
 from sqp_tube.campaign.storage import read_table, write_table
 from sqp_tube.campaign.summary import paired_comparison, summarize_runs, summary_table
 
-HAS_MPL = importlib.util.find_spec("matplotlib") is not None
 HAS_ARROW = importlib.util.find_spec("pyarrow") is not None
 
 ARGS = [

@@ -9,13 +9,11 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import needs_mpl
 
 from sqp_tube import cli, model, scenarios
 from sqp_tube.controller import DEFAULT_BACKEND
 from sqp_tube.records import StepRecord
-
-HAS_MPL = importlib.util.find_spec("matplotlib") is not None
-needs_mpl = pytest.mark.skipif(not HAS_MPL, reason="matplotlib not installed (pip install sqp_tube[plot])")
 
 
 class _LocalGain:
@@ -170,6 +168,7 @@ def test_python_dash_m_runs_the_cli():
     assert "known scenarios: paper-w1" in proc.stderr
 
 
+@needs_mpl
 def test_reproduce_compares_prediction_holds(tmp_path, monkeypatch):
     monkeypatch.setattr(cli, "QUICK_DURATION", 0.5)
     out = tmp_path / "repro"
@@ -182,3 +181,17 @@ def test_reproduce_compares_prediction_holds(tmp_path, monkeypatch):
         [" paper-w2 ", " error_input "], [" paper-w2 ", " thrust "],
     ]
     assert all(" 0 |" in r for r in rows)  # no fallbacks in either option
+
+
+def test_reproduce_without_matplotlib_stops_before_simulating(tmp_path, monkeypatch, capsys):
+    real_find_spec = cli.importlib.util.find_spec
+
+    def find_spec(name, *args):
+        return None if name == "matplotlib" else real_find_spec(name, *args)
+
+    monkeypatch.setattr(cli.importlib.util, "find_spec", find_spec)
+    out = tmp_path / "repro"
+    for argv in (["reproduce", "--quick", "--quiet"], ["simulate", "--plot", "--quiet"]):
+        assert cli.main([*argv, "--out", str(out)]) == 2
+        assert "needs matplotlib: pip install 'sqp_tube[plot]'" in capsys.readouterr().err
+    assert not out.exists()  # nothing was simulated or written

@@ -6,8 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
-from scipy.optimize import LinearConstraint, linprog, minimize
-from test_solvers_support import (
+from helpers.qp import (
     NEEDS_PD,
     TOLS,
     backend_params,
@@ -17,6 +16,7 @@ from test_solvers_support import (
     scale,
     solve_case,
 )
+from scipy.optimize import LinearConstraint, linprog, minimize
 
 from solvers.base import QPStatus
 from solvers.kkt import kkt_residuals

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from test_solvers_support import backend_params
+from helpers.qp import backend_params
 
 import solvers
 from solvers.base import QPSettings, QPStatus, SOCBlocks

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from test_solvers_support import backend_params, perturbed_copy
+from helpers.qp import backend_params, perturbed_copy
 
 import solvers
 from solvers.problems import catalogue, mpc_qp

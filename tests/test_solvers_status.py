@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from test_solvers_support import ALL_BACKENDS, backend_params, make
+from helpers.qp import ALL_BACKENDS, backend_params, make
 
 import solvers
 from solvers.base import QPStatus

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_solvers_support import TOLS, apply, backend_params, make, perturbed_copy, reference
+from helpers.qp import TOLS, apply, backend_params, make, perturbed_copy, reference
 
 import solvers
 from solvers.base import QPStatus

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_solvers_support import backend_params
+from helpers.qp import backend_params
 
 import solvers
 from solvers.problems import mpc_qp, random_qp

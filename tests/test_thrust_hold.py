@@ -20,9 +20,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers.jacobians import PATHS, TOL, H, central_difference, error_point, inputs, paths, scaled_error, times
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_model_jacobians import PATHS, TOL, H, central_difference, error_point, inputs, paths, scaled_error, times
 
 from sqp_tube import model, scenarios
 from sqp_tube.ancillary import AncillaryProblem

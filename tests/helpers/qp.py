@@ -1,7 +1,6 @@
 """Shared back-end table, tolerances and references for the solver tests (no tests here).
 
-Imported by the other ``test_solvers_*`` files as a plain module (pytest puts
-``tests/`` on ``sys.path``).
+Imported by the ``test_solvers_*`` files as ``helpers.qp`` (see ``tests/conftest.py``).
 """
 
 from __future__ import annotations
