@@ -6,7 +6,7 @@ gathers them into the flat dictionary that :meth:`SimResult.metrics
 <sqp_tube.simulation.SimResult.metrics>` returns and ``metrics.json`` holds.
 
 Conventions: ``times`` are the sampling instants (s); an error state is
-``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]`` (SPEC §3); latency inputs are seconds
+``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]`` (design §3); latency inputs are seconds
 and outputs milliseconds; a metric that does not apply (e.g. tube containment
 for a controller without a tube) is ``None``.
 """
@@ -37,6 +37,7 @@ __all__ = [
     "applied_error_input",
     "closed_loop_cost",
     "latency_percentiles",
+    "percentiles_ms",
     "deadline_misses",
     "largest_slack",
     "status_counts",
@@ -153,7 +154,7 @@ def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
 
 
 def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1e-9) -> dict[str, float | int | None]:
-    """Share of instants with the real error state inside the tube (SPEC §9).
+    """Share of instants with the real error state inside the tube (design §9.2).
 
     Holds at instant ``k`` when ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄ ≤ S(t_k) + tol``.
 
@@ -278,13 +279,26 @@ def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, fl
     of the real-time loop. ``n`` is the number of steps used, ``excluded_first``
     the number left out.
     """
-    s = np.asarray(seconds, dtype=float)[skip_first:]
+    out = percentiles_ms(np.asarray(seconds, dtype=float)[skip_first:])
+    del out["mean"]
+    out["excluded_first"] = int(skip_first)
+    return out
+
+
+def percentiles_ms(seconds: ArrayLike) -> dict[str, float | int | None]:
+    """Median, p90, p99, p99.9, max and mean of a timing in ms (its finite values), and
+    the sample size ``n``; None for each statistic of an empty sample.
+
+    >>> percentiles_ms([1e-3, 2e-3, 3e-3])["median"]
+    2.0
+    """
+    s = np.asarray(seconds, dtype=float)
     s = s[np.isfinite(s)]
     out: dict[str, float | int | None] = {}
     for key, q in LATENCY_PERCENTILES.items():
         out[key] = float(np.percentile(s, q) * 1e3) if s.size else None
+    out["mean"] = float(np.mean(s) * 1e3) if s.size else None
     out["n"] = int(s.size)
-    out["excluded_first"] = int(skip_first)
     return out
 
 

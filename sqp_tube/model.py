@@ -1,7 +1,7 @@
 """The AUV model, the error coordinates, the error dynamics and the thrust map.
 
-Every function here is a closed-form expression of SPEC §1, §3–5 (paper eqs. 1–18
-with the errata of the SPEC), and every Jacobian is derived by hand and coded
+Every function here is a closed-form expression of design §1, §3–5 (paper eqs. 1–18
+with the deviations of design §13), and every Jacobian is derived by hand and coded
 explicitly. Functions broadcast over leading axes: a state of shape (..., 6)
 with reference fields of shape (...) gives results of shape (..., k) and
 Jacobians of shape (..., k, j). This is how the discretisation evaluates all
@@ -68,7 +68,7 @@ def check_state(x: ArrayLike, name: str = "x", size: int = 6) -> np.ndarray:
 def vehicle_rhs(
     x: ArrayLike, tau: ArrayLike, omega: ArrayLike | None = None, params: AUVParams | None = None
 ) -> np.ndarray:
-    """Right-hand side ``ẋ = f(x, τ, ω)`` of the disturbed vehicle (SPEC §1, paper eq. 15).
+    """Right-hand side ``ẋ = f(x, τ, ω)`` of the disturbed vehicle (design §1, paper eq. 15).
 
     Parameters
     ----------

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sqp_tube import provenance
+from sqp_tube.markdown import fmt, markdown_table
 from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
 from sqp_tube.simulation import SimResult
 
@@ -28,6 +29,7 @@ __all__ = [
     "comparison_table",
     "comparison_note",
     "comparison_section",
+    "prediction_hold_section",
 ]
 
 
@@ -88,12 +90,6 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
 )
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def _column_labels(results: Sequence[SimResult]) -> list[str]:
     return [f"{r.controller} ({r.backend})" for r in results]
 
@@ -102,7 +98,7 @@ def metrics_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
     """The Markdown metrics table of runs (one column each), rows :data:`METRIC_ROWS`."""
     ms = [r.metrics() for r in results] if metrics is None else list(metrics)
     rows = [[label, *(fmt(m.get(key)) for m in ms)] for label, key, fmt in METRIC_ROWS]
-    return _table(["metric", *_column_labels(results)], rows)
+    return markdown_table(["metric", *_column_labels(results)], rows)
 
 
 def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None = None) -> str:
@@ -121,7 +117,7 @@ def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
                         *(_num(lat.get(k), 3) for k in keys),
                     ]
                 )
-    return _table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
+    return markdown_table(["run", "timing", *(f"{k} (ms)" for k in keys)], rows)
 
 
 def _scenario_description(name: str) -> str:
@@ -190,7 +186,7 @@ def write_report(
         f"Generated {info['date']} by sqp_tube {info['libraries'].get('sqp_tube') or ''}"
         f" (git {info['git_commit'] or 'unknown'}).",
         "Tube containment is measured at each sampling instant as "
-        "‖X̃_e(t) − Z_nom(t)‖_Q̄ ≤ S(t) + 1e-9 (SPEC §9); the closed-loop cost uses the "
+        "‖X̃_e(t) − Z_nom(t)‖_Q̄ ≤ S(t) + 1e-9 (design §9.2); the closed-loop cost uses the "
         "applied error input U_k = M⁻¹(τ_k − F0(X̃_k, t_k)); latencies exclude the first "
         "step (cold start).",
     ]
@@ -259,7 +255,7 @@ def comparison_table(results: Sequence[SimResult], metrics: Sequence[dict] | Non
         [f"{r.controller} ({r.backend})", *(_num(_metric(m, key), 3) for _, key in COMPARISON_COLUMNS)]
         for r, m in zip(results, ms, strict=True)
     ]
-    return _table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)
+    return markdown_table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)
 
 
 def _relation(ref: float, other: float, reference: str) -> str:
@@ -334,13 +330,53 @@ def comparison_section(results: Sequence[SimResult], reference: str = "tube") ->
             f"### `{scen}`, back-end `{backend}`\n\nErrors and peaks after the approach stage "
             "(t ≥ 2 s); thrust peaks over the whole run; latency of the whole step, first step excluded. "
             "Each controller keeps its own weights: the error-model ones (tube, mpc1, mpc2) Q = I6, "
-            "R = 0.1 I3 (SPEC §8–9); the LMPC family (lmpc, mpc3) Q = diag(1e5, 1e5, 1e3, 1e2, 1e2, 1e2) "
-            "on inertial position, heading and body velocity (SPEC §12).\n\n" + comparison_table(runs, ms)
+            "R = 0.1 I3 (design §8–9); the LMPC family (lmpc, mpc3) Q = diag(1e5, 1e5, 1e3, 1e2, 1e2, 1e2) "
+            "on inertial position, heading and body velocity (design §12).\n\n" + comparison_table(runs, ms)
         )
         note = comparison_note(runs, reference, metrics=ms)
         if note:
             parts.append(note)
     return "\n\n".join(parts)
+
+
+#: The two ``prediction_hold`` options, in the order of :func:`prediction_hold_section`'s rows.
+PREDICTION_HOLDS = ("error_input", "thrust")
+
+
+def prediction_hold_section(runs: Sequence[tuple[str, str, SimResult]]) -> str:
+    """The report section comparing the tube MPC's prediction holds (design §7).
+
+    ``runs`` holds ``(scenario, prediction_hold, result)``; the rows come in the order
+    given, each scenario's error-input run first.
+    """
+    scenario_order = list(dict.fromkeys(run[0] for run in runs))
+    ordered = sorted(runs, key=lambda run: (scenario_order.index(run[0]), PREDICTION_HOLDS.index(run[1])))
+    rows = []
+    for scenario, hold, r in ordered:
+        m = r.metrics()
+        lat = m["latency_total_ms"]
+        rows.append(
+            [
+                scenario,
+                hold,
+                fmt(m["tube_containment_share"], ".3f"),
+                f"{fmt(m['rms_x_e_after_2s'], '.4f')} / {fmt(m['rms_y_e_after_2s'], '.4f')} / "
+                f"{fmt(m['rms_psi_e_after_2s'], '.4f')}",
+                fmt(m["max_slack_excl0"], ".2e"),
+                m["fallbacks"],
+                fmt(m["closed_loop_cost"], ".3f"),
+                f"{fmt(lat.get('median'), '.2f')} / {fmt(lat.get('p99'), '.2f')}",
+            ]
+        )
+    header = [
+        "scenario", "prediction hold", "tube containment", "RMS x_e / y_e / ψ_e after 2 s",
+        "largest slack (k ≥ 1)", "fallbacks", "closed-loop cost", "step median / p99 (ms)",
+    ]  # fmt: skip
+    return (
+        "## Prediction hold: error input (paper) vs thrust (what the vehicle holds)\n\n"
+        + markdown_table(header, rows)
+        + "\n"
+    )
 
 
 # ------------------------------------------------------------------------ tube design

@@ -1,7 +1,7 @@
-"""The comparison controllers of the paper's §V-B (SPEC §12), on the shared OCP layer.
+"""The comparison controllers of the paper's §V-B (design §12), on the shared OCP layer.
 
 Each is an RTI-SQP on :mod:`sqp_tube.ocp` with hand-derived Jacobians, has a
-config dataclass with SPEC §12's defaults, and the interface of
+config dataclass with design §12's defaults, and the interface of
 :class:`sqp_tube.TubeMPC` (``step(t, x) -> τ``, ``reset()``, ``last``,
 ``history``, ``config``, ``params``, ``path``, ``name``, ``backend_name``):
 
@@ -14,8 +14,8 @@ class                         name    controller
 :class:`LyapunovMPCESO`       mpc3    LMPC + linear extended state observer
 ============================  ======  ====================================================
 
-:data:`FACTORIES` builds them from a scenario's :class:`~sqp_tube.config.TubeMPCConfig`
-(the signature of :data:`sqp_tube.cli.CONTROLLERS`).
+:data:`sqp_tube.registry.CONTROLLERS` builds them, by name, from a scenario's
+:class:`~sqp_tube.config.TubeMPCConfig`.
 """
 
 from sqp_tube.baselines.config import (
@@ -25,7 +25,6 @@ from sqp_tube.baselines.config import (
     LyapunovMPCESOConfig,
     SolverSettings,
 )
-from sqp_tube.baselines.factories import FACTORIES
 from sqp_tube.baselines.lmpc import LyapunovMPC
 from sqp_tube.baselines.mpc1 import ErrorModelMPC
 from sqp_tube.baselines.mpc2 import AncillaryTubeNMPC
@@ -36,7 +35,6 @@ __all__ = [
     "AncillaryTubeNMPCConfig",
     "ErrorModelMPC",
     "ErrorModelMPCConfig",
-    "FACTORIES",
     "LyapunovMPC",
     "LyapunovMPCConfig",
     "LyapunovMPCESO",

@@ -1,4 +1,4 @@
-"""Soft norm constraints ``‖x_k − c_k‖_Q̄ ≤ Σ_j a_j v_kj + β_k`` (SPEC §9).
+"""Soft norm constraints ``‖x_k − c_k‖_Q̄ ≤ Σ_j a_j v_kj + β_k`` (design §9.3).
 
 Used for Problem 1's state and terminal sets and Problem 2's tube and 𝕏_e sets.
 ``x_k`` is a block of 6 state variables, ``c_k`` a data vector (the set's
@@ -55,14 +55,15 @@ def resolve_norm_mode(mode: str, backends) -> str:
     cones) if every back-end takes second-order cones, else ``"linearized"``; the other
     values are returned as they are.
 
-    ``backends`` holds back-end instances or :func:`solvers.get` names.
+    ``backends`` holds back-end instances or :func:`solvers.get` names; a name is looked
+    up in the registry's capabilities (:func:`solvers.supports_cones`), not constructed.
     """
     if mode != "auto":
         return mode
     import solvers  # the registry; only needed to look names up
 
     def cones(b) -> bool:
-        return bool((solvers.get(b) if isinstance(b, str) else b).supports_cones)
+        return bool(solvers.supports_cones(b) if isinstance(b, str) else b.supports_cones)
 
     return NormMode.SOC.value if all(cones(b) for b in backends) else NormMode.LINEARIZED.value
 

@@ -1,4 +1,4 @@
-"""Tube design from the model (Assumptions 1–3 of the paper, eqs. 25–28; SPEC §9).
+"""Tube design from the model (Assumptions 1–3 of the paper, eqs. 25–28; design §9).
 
 * :mod:`~sqp_tube.tube.region` — the region the constants must hold on;
 * :mod:`~sqp_tube.tube.bounds` — certified bounds of the Jacobians over it;

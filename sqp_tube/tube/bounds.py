@@ -1,6 +1,6 @@
 """Certified bounds of the error dynamics' Jacobians over a region (Assumption 1).
 
-The Jacobian of the error dynamics (SPEC §4) is affine in three coordinates,
+The Jacobian of the error dynamics (design §4) is affine in three coordinates,
 ``p = (x_e, y_e, r̄)`` with ``r̄ = r_e + r_m``::
 
     A(Z, t) = A0 + x_e E_x + y_e E_y + r̄ E_r.
@@ -16,7 +16,7 @@ every point of the sphere lies within ``√2/n`` of a grid point) and adds the
 Lipschitz constant of ``φ`` along the grid times that covering radius. The result
 is an upper bound, not a sample maximum.
 
-The thrust-hold prediction (SPEC §7) adds ``−B M⁻¹ ∂F0/∂Z`` to the Jacobian, which
+The thrust-hold prediction (design §7) adds ``−B M⁻¹ ∂F0/∂Z`` to the Jacobian, which
 is not affine; :func:`thrust_offset_jacobian_bound` bounds ``|∂F0/∂Z|`` entry by
 entry over the box that contains the ball (interval arithmetic on the hand-derived
 expressions of :func:`sqp_tube.model.thrust_offset_jacobian`).

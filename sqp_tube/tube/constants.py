@@ -3,17 +3,17 @@
 ``L_x`` bounds ``‖∂f/∂Z‖_Q̄ = ‖L (∂f/∂Z) L⁻¹‖₂`` (``Q̄ = LᵀL``) over a :class:`Region`,
 for the prediction model the tube's Problem 2 uses:
 
-* ``prediction_hold="error_input"`` (the paper's): ``f(Z, V)`` of SPEC §4 with V
+* ``prediction_hold="error_input"`` (the paper's): ``f(Z, V)`` of design §4 with V
   held, ``∂f/∂Z = A(Z, t)``;
 * ``prediction_hold="thrust"``: ``f(Z, M⁻¹(τ − F0(Z, t)))`` with τ held, whose
-  Jacobian is ``A(Z, t) − B M⁻¹ ∂F0/∂Z`` (SPEC §7).
+  Jacobian is ``A(Z, t) − B M⁻¹ ∂F0/∂Z`` (design §7).
 
 The disturbance enters both as ``B M⁻¹ ω`` (the thrust map does not involve ω).
 ``L_ω`` is the constant for which ``L_ω ‖ω̄‖₂`` bounds ``‖B M⁻¹ ω‖_Q̄`` over the box
 ``|ω_i| ≤ ω̄_i`` (its maximum, at a vertex of the box, divided by ``‖ω̄‖₂``), which
 is how ``μ_k = L_ω ‖ω̄‖₂ kδ e^{L_x kδ}`` uses it.
 
-Under the error-input hold the vehicle does not hold V but the thrust (SPEC §7);
+Under the error-input hold the vehicle does not hold V but the thrust (design §7);
 that mismatch is not part of Assumption 1 and these constants do not cover it.
 """
 

@@ -53,7 +53,7 @@ class TubeConstantsWarning(UserWarning):
 
 
 def lipschitz_tightening(L_x: float, L_omega: float, omega_bar: np.ndarray, dt: float, n: int) -> np.ndarray:
-    """``μ_k = L_ω ‖ω̄‖₂ kδ e^{L_x kδ}``, k = 0 … n (SPEC §9, paper eq. 28)."""
+    """``μ_k = L_ω ‖ω̄‖₂ kδ e^{L_x kδ}``, k = 0 … n (design §9, paper eq. 28)."""
     tk = dt * np.arange(n + 1)
     with np.errstate(over="ignore"):  # a huge L_x: μ_k = inf, which no horizon fits
         return L_omega * float(np.linalg.norm(omega_bar)) * tk * np.exp(L_x * tk)
@@ -201,7 +201,7 @@ def design(
     ----------
     region_radius : float, optional
         Radius of the ball ``‖Z‖_Q̄ ≤ ρ`` the constants must hold on; default
-        ``config.design_radius``, or the state set ς (``config.varsigma``, SPEC §8).
+        ``config.design_radius``, or the state set ς (``config.varsigma``, design §8).
     t_range : (float, float)
         The run's time interval: the reference ranges are taken over it plus one
         horizon.
