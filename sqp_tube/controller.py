@@ -29,17 +29,16 @@ import numpy as np
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, check_sample_time
-from sqp_tube.discretization import rk4_error_input
-from sqp_tube.model import error_state, thrust_offset
-from sqp_tube.nominal import NominalProblem
-from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
-from sqp_tube.params import AUVParams
-from sqp_tube.paths import _REF_FIELDS, Path
-from sqp_tube.records import StepRecord
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
+from sqp_tube.model import error_state, thrust_offset
+from sqp_tube.nominal import NominalProblem
+from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference, ReferenceWindow
 from sqp_tube.tube import resolve_config
 

@@ -19,9 +19,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from sqp_tube.params import AUVParams
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
+from sqp_tube.params import AUVParams
 from sqp_tube.paths import _REF_FIELDS, Reference
 
 __all__ = [

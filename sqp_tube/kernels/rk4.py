@@ -98,7 +98,8 @@ def rk4_error_input_into(Z, V, r_half, h, Zn, Ad, Bd, sensitivities):
             dK[st, 5, 8] += 1.0
         for i in range(6):
             for c in range(9):
-                val = (1.0 if i == c else 0.0) + h6 * (dK[0, i, c] + 2.0 * dK[1, i, c] + 2.0 * dK[2, i, c] + dK[3, i, c])
+                acc = dK[0, i, c] + 2.0 * dK[1, i, c] + 2.0 * dK[2, i, c] + dK[3, i, c]
+                val = (1.0 if i == c else 0.0) + h6 * acc
                 if c < 6:
                     Ad[k, i, c] = val
                 else:
