@@ -260,6 +260,9 @@ class QPBackend(abc.ABC):
     name: ClassVar[str] = "abstract"
     supports_cones: ClassVar[bool] = False
     stateful: ClassVar[bool] = True
+    #: The back-end can stop a solve at a time limit set per solve
+    #: (:meth:`set_time_limit`); only such back-ends can run under a step budget.
+    supports_time_limit: ClassVar[bool] = False
 
     def __init__(self, settings: QPSettings | None = None, **overrides: Any) -> None:
         self.settings = QPSettings.build(settings, **overrides)
@@ -415,6 +418,23 @@ class QPBackend(abc.ABC):
         if u is not None:
             np.copyto(self._u, u)
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
+
+    def set_time_limit(self, seconds: float | None) -> None:
+        """Wall-clock limit of the following solves in seconds (``None``: back to
+        ``settings.time_limit``). A solve that reaches it returns ``TIME_LIMIT`` with
+        its last iterate, within about one solver iteration of the limit.
+
+        Raises
+        ------
+        NotImplementedError
+            If the back-end cannot stop a solve at a limit (``supports_time_limit``).
+        """
+        if not self.supports_time_limit:
+            raise NotImplementedError(f"back-end {self.name!r} cannot stop a solve at a time limit")
+        self._set_time_limit(self.settings.time_limit if seconds is None else float(seconds))
+
+    def _set_time_limit(self, seconds: float | None) -> None:  # pragma: no cover - per back-end
+        raise NotImplementedError
 
     def warm_start_trusted(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m)."""

@@ -62,6 +62,12 @@ def clarabel_status(status: Any) -> QPStatus:
     return found
 
 
+def _callback_terminated() -> Any:
+    import clarabel
+
+    return clarabel.SolverStatus.CallbackTerminated
+
+
 class ClarabelBackend(QPBackend):
     """Clarabel back-end (interior point; exact SOC; no warm start).
 
@@ -85,6 +91,7 @@ class ClarabelBackend(QPBackend):
     name = "clarabel"
     supports_cones = True
     stateful = True
+    supports_time_limit = True
 
     def _settings(self) -> Any:
         import clarabel
@@ -150,6 +157,8 @@ class ClarabelBackend(QPBackend):
             raise RuntimeError("Clarabel refuses data updates with these settings")
         self.reported_solve_time_s = float("nan")
         self.rebuilds = 0
+        self._limit_ns: int | None = None  # per-solve limit of set_time_limit (None: settings')
+        self._deadline_ns = 0
 
     def _build_solver(self) -> None:
         import clarabel
@@ -165,6 +174,8 @@ class ClarabelBackend(QPBackend):
             raise
         except BaseException as exc:  # pyo3 panics derive from BaseException
             raise ValueError(f"Clarabel setup failed: {exc!r}") from exc
+        if getattr(self, "_limit_ns", None) is not None:  # a rebuilt solver keeps the limit
+            self._solver.set_termination_callback(self._past_deadline)
 
     def _refresh_timer_if_drifted(self, drift_s: float) -> None:
         """Clarabel 0.11 checks ``time_limit`` against a timer that accumulates over
@@ -220,11 +231,29 @@ class ClarabelBackend(QPBackend):
         if kwargs:
             self._solver.update(**kwargs)
 
+    def _set_time_limit(self, seconds: float | None) -> None:
+        """Per-solve limit through Clarabel's termination callback, checked against our own
+        clock at every interior-point iteration (Clarabel's own ``time_limit`` is checked
+        against a timer that accumulates over solves; see :meth:`_refresh_timer_if_drifted`)."""
+        if seconds is None or seconds == self.settings.time_limit:
+            if self._limit_ns is not None:
+                self._solver.unset_termination_callback()
+            self._limit_ns = None
+            return
+        if self._limit_ns is None:
+            self._solver.set_termination_callback(self._past_deadline)
+        self._limit_ns = max(int(seconds * 1e9), 0)
+
+    def _past_deadline(self, info: Any) -> bool:
+        return self._clock() > self._deadline_ns
+
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """No-op: Clarabel cannot warm start."""
 
     def _solve(self) -> QPResult:
         t0 = self._clock()
+        if self._limit_ns is not None:
+            self._deadline_ns = t0 + self._limit_ns
         try:
             sol = self._solver.solve()
         except BaseException as exc:  # pyo3 panics derive from BaseException
@@ -244,8 +273,11 @@ class ClarabelBackend(QPBackend):
         d = np.asarray(sol.z, dtype=float)
         y = form.row_duals(d[: form.n_linear])
         y_cone = d[form.n_linear :].copy() if self._k else None
+        status = clarabel_status(sol.status)
+        if self._limit_ns is not None and str(sol.status) == str(_callback_terminated()):
+            status = QPStatus.TIME_LIMIT  # our deadline stopped it
         return self._result(
-            z, y, y_cone, clarabel_status(sol.status), sol.iterations,
+            z, y, y_cone, status, sol.iterations,
             wall * 1e-9, wall,
             sol.obj_val,
         )

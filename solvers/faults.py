@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,8 +19,12 @@ __all__ = ["FAULT_MODES", "FaultInjectingBackend", "InjectedFault"]
 #: ``nan_solved`` -> NaN z labelled SOLVED (a lying solver: tests callers'
 #:                   own finiteness checks);
 #: ``time_limit`` / ``max_iter`` -> that status with the inner solve's z as
-#:                   the "last iterate" (finite).
-FAULT_MODES = ("exception", "infeasible", "nan", "nan_solved", "time_limit", "max_iter")
+#:                   the "last iterate" (finite);
+#: ``spend_time_limit`` -> busy for the whole time limit of the solve (the one set by
+#:                   :meth:`~solvers.base.QPBackend.set_time_limit`, else the settings'),
+#:                   then TIME_LIMIT with the inner solve's z: a solver that runs out
+#:                   of time, as the step budget must survive.
+FAULT_MODES = ("exception", "infeasible", "nan", "nan_solved", "time_limit", "max_iter", "spend_time_limit")
 
 
 class InjectedFault(RuntimeError):
@@ -82,6 +87,9 @@ class FaultInjectingBackend(QPBackend):
         self.name = f"faults({inner.name})"  # type: ignore[misc]
         self.supports_cones = inner.supports_cones  # type: ignore[misc]
         self.stateful = inner.stateful  # type: ignore[misc]
+        self.supports_time_limit = inner.supports_time_limit  # type: ignore[misc]
+        #: the time limit of the next solve (s): the inner settings', or the last set
+        self.time_limit: float | None = inner.settings.time_limit
 
     @property
     def n(self) -> int:
@@ -126,6 +134,11 @@ class FaultInjectingBackend(QPBackend):
         """Delegate to ``inner.warm_start``."""
         self.inner.warm_start(z, y)
 
+    def set_time_limit(self, seconds: float | None) -> None:
+        """Delegate to ``inner.set_time_limit``; remembered for ``spend_time_limit``."""
+        self.inner.set_time_limit(seconds)
+        self.time_limit = self.inner.settings.time_limit if seconds is None else float(seconds)
+
     def solve(self) -> QPResult:
         """Solve with ``inner``; on a faulty draw, corrupt the outcome per the mode."""
         draw = self._rng.random()
@@ -139,7 +152,15 @@ class FaultInjectingBackend(QPBackend):
         self.last_fault = mode
         if mode == "exception":
             raise InjectedFault("injected QP solver fault")
+        t0 = time.perf_counter_ns()
         res = self.inner.solve()
+        if mode == "spend_time_limit":
+            limit = self.time_limit if self.time_limit is not None else 0.05
+            while time.perf_counter_ns() - t0 < limit * 1e9:
+                pass
+            res.status = QPStatus.TIME_LIMIT
+            res.wall_time_s = (time.perf_counter_ns() - t0) * 1e-9
+            return res
         nan_z = np.full(res.z.shape, np.nan)
         if mode == "infeasible":
             res.z, res.status, res.objective = nan_z, QPStatus.PRIMAL_INFEASIBLE, np.nan

@@ -78,6 +78,7 @@ class OSQPBackend(QPBackend):
     name = "osqp"
     supports_cones = False
     stateful = True
+    supports_time_limit = True
 
     def _solver_settings(self) -> dict[str, Any]:
         s = self.settings
@@ -119,6 +120,8 @@ class OSQPBackend(QPBackend):
         self._ext = self._solver._solver
         self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._l_osqp = np.clip(self._l, -self._infinity, self._infinity)
+        self._osqp_settings = self._solver.settings
+        self._time_limit = self._osqp_settings.time_limit
         self._u_osqp = np.clip(self._u, -self._infinity, self._infinity)
 
     def _update(
@@ -150,6 +153,12 @@ class OSQPBackend(QPBackend):
                 P_x=None if P_data is None else self._Px, P_i=None,
                 A_x=None if A_data is None else self._Ax, A_i=None,
             )  # fmt: skip
+
+    def _set_time_limit(self, seconds: float | None) -> None:
+        limit = 1e10 if seconds is None else max(float(seconds), 1e-7)  # OSQP: > 0; 1e10 = none
+        if limit != self._time_limit:
+            self._time_limit = self._osqp_settings.time_limit = limit
+            self._ext.update_settings(self._osqp_settings)
 
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         self._ext.warm_start(z, y)

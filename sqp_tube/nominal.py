@@ -220,23 +220,49 @@ class NominalProblem(ShootingProblem):
 
         From the local-controller roll-out the first QP is nearly infeasible
         (the terminal set must be reached in N1 δ under the scaled thrust
-        limits). The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ``
-        over the first half of the iterations (full steps, each QP warm-started
-        from the last); the rest are SQP iterations at ``σ`` with the merit line
-        search (design §8; observations: ``docs/results/nominal-reiteration.md``).
+        limits), which ADMM back-ends cannot solve in thousands of iterations.
+        The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ`` over the
+        first half of the iterations (full steps, each QP warm-started from the
+        last); the rest are SQP iterations at ``σ`` with the merit line search.
+        Full steps alone stall far from the NLP's solution (see
+        ``docs/results/nominal-reiteration.md``), and that plan is the warm start
+        of the first RTI step.
         """
+        self.start_cold(w, iterations)
+        self.advance_cold(w, y)
+        return self._cold_info
+
+    def start_cold(self, w: np.ndarray, iterations: int) -> None:
+        """Lay out the cold start's schedule (see :meth:`solve_cold`) from the guess ``w``;
+        :meth:`advance_cold` runs it, at once or across sampling instants."""
         sigma = self.cfg.sigma
         n = max(1, int(iterations))
         n_h = n // 2
         r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
         # the homotopy takes full steps; at σ, the rest is SQP with the line search
-        plan = [(r, 1) for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [(sigma, n - n_h)]
+        self._cold_plan = [[float(r), 1] for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [[sigma, n - n_h]]
+        self._cold_info: SolveInfo | None = None
+
+    @property
+    def cold_pending(self) -> bool:
+        """A cold start was laid out and has iterations left."""
+        return bool(getattr(self, "_cold_plan", None))
+
+    def advance_cold(
+        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+    ) -> bool:
+        """Run the cold start's remaining iterations from ``(w, y)``, until done or until the
+        deadline (see :meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from`); True when
+        the schedule is complete. ``timing`` sums this call's solves."""
+        sigma = self.cfg.sigma
         wall = solver = 0.0
         qp_iters = sqp_iters = 0
-        info = None
-        for radius, its in plan:
-            self._beta_term[0] = radius
-            info = self.solve_from(w, y, iterations=its)  # re-linearises with this radius
+        info = self._cold_info
+        cut = False
+        while self._cold_plan:
+            item = self._cold_plan[0]
+            self._beta_term[0] = item[0]
+            info = self.solve_from(w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s)
             wall += self.timing.qp_wall_s
             solver += self.timing.qp_solver_s
             qp_iters += self.timing.iterations
@@ -245,12 +271,24 @@ class NominalProblem(ShootingProblem):
                 w, y = self.z, self.y
             else:  # a failed solve resets the dual warm start
                 y = None
+            if self.timing.cut_short:
+                cut = True
+                if info.usable:  # the iterations done count; the rest go to the next instant
+                    item[1] -= self.timing.sqp_iterations
+                if item[1] <= 0:
+                    self._cold_plan.pop(0)
+                break
+            self._cold_plan.pop(0)
         self._beta_term[0] = sigma
+        self._cold_info = info
         self.timing.qp_wall_s, self.timing.qp_solver_s = wall, solver
         self.timing.iterations, self.timing.sqp_iterations = qp_iters, sqp_iters
-        return info
+        self.timing.cut_short = cut
+        return not self._cold_plan
 
-    def solve_warm(self, w: np.ndarray, y: np.ndarray | None) -> SolveInfo:
+    def solve_warm(
+        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+    ) -> SolveInfo:
         """A warm step from the prepared ``(w, y)``: one QP (RTI), or, if the previous
         plan left its sets by more than ``nominal_reiterate_tol``, SQP iterations as on
         a cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
@@ -258,7 +296,8 @@ class NominalProblem(ShootingProblem):
         tol = cfg.nominal_reiterate_tol
         if tol is not None and self.z is not None and self.set_excess(self.z) > tol:
             iterations = max(cfg.sqp_iterations, cfg.cold_start_iterations)
-        return self.solve_from(w, y, linearized=True, iterations=iterations)
+        return self.solve_from(w, y, linearized=True, iterations=iterations, deadline_ns=deadline_ns,
+                               reserve_s=reserve_s)  # fmt: skip
 
     def set_excess(self, w: np.ndarray) -> float:
         """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1

@@ -11,6 +11,7 @@ and the optional full SQP with a merit-function line search
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,11 @@ from sqp_tube.kernels import step as _kstep
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 from sqp_tube.ocp.structure import Slot, SparsityBuilder
 
-__all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries"]
+__all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries", "MIN_QP_S"]
+
+#: The shortest time (s) worth giving a QP under a step budget: below it the solve is
+#: not started (a QP of these problems takes 0.05–1 ms).
+MIN_QP_S = 30e-6
 
 
 @dataclass(slots=True)
@@ -35,6 +40,8 @@ class PhaseTiming:
     sqp_iterations: int = 0
     usable: bool = False
     error: str = ""
+    #: the step budget ended the solve early (fewer SQP iterations, or a QP at its limit)
+    cut_short: bool = False
     extra: dict = field(default_factory=dict)
 
 
@@ -66,6 +73,8 @@ class ShootingProblem:
         P, A, G, self.slots = b.build()
         self.n, self.m = b.n, b.m
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
+        limit = settings.get("time_limit")
+        self._qp_limit = float("inf") if limit is None else float(limit)  # cap of budgeted QPs
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
@@ -194,6 +203,8 @@ class ShootingProblem:
         *,
         linearized: bool = False,
         iterations: int | None = None,
+        deadline_ns: int | None = None,
+        reserve_s: float = 0.0,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -201,6 +212,12 @@ class ShootingProblem:
         iterates to convergence on a cold start, where the guess is poor).
         Returns the QP outcome; on success ``self.z`` / ``self.y`` hold the new
         iterate (full step for RTI; line-searched steps for full SQP).
+
+        With a ``deadline_ns`` (``perf_counter_ns`` time) the solve ends ``reserve_s``
+        before it: each QP's time limit is the time left (capped by the settings'), and
+        another SQP iteration starts only if the last one would still fit; a solve cut
+        short keeps its last accepted iterate (``timing.cut_short``), and one with no time
+        for even its first QP fails with status ``time_limit``.
         """
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
         t_qp_wall = 0.0
@@ -208,10 +225,21 @@ class ShootingProblem:
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
+        self.timing.cut_short = False
         # the merit penalty is monotone within one solve, not across sampling instants
         self._merit_nu = 1.0
         good_status = None
+        last_iter_s = 0.0
         for it in range(n_iter):
+            t_it = time.perf_counter_ns()
+            if deadline_ns is not None:
+                left = (deadline_ns - t_it) * 1e-9 - reserve_s
+                if left < max(MIN_QP_S, last_iter_s if it > 0 else 0.0):
+                    self.timing.cut_short = True
+                    if good_status is None:
+                        info = self._out_of_time()
+                    break
+                self.ws.set_time_limit(min(left, self._qp_limit))
             if it > 0 or not linearized:
                 # later SQP iterations: norm curvature with the last QP's multipliers
                 self.y_lin = y if it > 0 else None
@@ -222,6 +250,8 @@ class ShootingProblem:
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations
+            if deadline_ns is not None and info.status == "time_limit":
+                self.timing.cut_short = True
             if not info.usable:
                 if good_status is not None:  # a later SQP iteration failed: keep the accepted iterate w
                     info.error = f"SQP iteration {it + 1} failed ({info.status}); kept iterate {it}"
@@ -241,6 +271,7 @@ class ShootingProblem:
             self.timing.sqp_iterations = it + 1
             if step * float(np.max(np.abs(dw))) < self.sqp_tol:
                 break
+            last_iter_s = (time.perf_counter_ns() - t_it) * 1e-9
         self.y_lin = None
         if info is not None and info.usable:
             self.z, self.y = w, y
@@ -251,6 +282,10 @@ class ShootingProblem:
         self.timing.usable = bool(info is not None and info.usable)
         self.timing.error = info.error if info is not None else ""
         return info
+
+    def _out_of_time(self) -> SolveInfo:
+        """The outcome of a solve that had no time for its first QP."""
+        return SolveInfo(usable=False, status="time_limit", error="step budget: no time left for a QP")
 
     def _line_search(
         self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None, y_cone: np.ndarray | None = None

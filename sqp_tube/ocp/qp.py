@@ -167,6 +167,11 @@ class QPWorkspace:
         else:
             self._update(l=self.l, u=self.u)
 
+    def set_time_limit(self, seconds: float | None) -> None:
+        """Time limit of the next solves (``None``: the settings'), see
+        :meth:`solvers.base.QPBackend.set_time_limit`."""
+        self.backend.set_time_limit(seconds)
+
     def warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """Warm-start the back-end (a no-op where the solver cannot).
 
