@@ -4,8 +4,9 @@
 ``bench backends``   every available QP back-end and norm mode, ranked;
 ``bench horizon``    step time against N1 = N2 ∈ {5, 7, 10, 20, 40};
 ``bench soak``       100 000 steps: memory growth and latency drift;
-``bench peer``       the same problems as NLPs in CasADi (IPOPT; one sqpmethod
-                     iteration), measured in the same run as ours;
+``bench peer``       the same problems as NLPs in CasADi (IPOPT, fatrop; one
+                     sqpmethod iteration with qpOASES, HPIPM, qrqp), measured in
+                     the same run as ours;
 ``bench condensed``  a dense condensed form of the QPs for dense active-set
                      solvers, against the sparse form.
 
@@ -180,14 +181,23 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     _common(p, "soak", steps=False)
     p.set_defaults(func=_lazy("soak"))
 
-    p = sub.add_parser("peer", help="the same problems as NLPs in CasADi (IPOPT, one sqpmethod iteration)")
+    p = sub.add_parser("peer", help="the same problems in CasADi: IPOPT, fatrop, one sqpmethod iteration (RTI)")
     p.add_argument(
         "--backends", default=None, help="our back-ends (comma-separated; default: clarabel,osqp,qpsolvers:daqp)"
     )
-    p.add_argument("--peers", default="ipopt,sqpmethod", help="peers to run (default: ipopt,sqpmethod)")
-    p.add_argument("--sqp-qpsol", default="qrqp", help="QP solver of the sqpmethod peer (default: qrqp)")
+    p.add_argument(
+        "--peers",
+        default=None,
+        help="comma-separated peers (default: all: ipopt,fatrop,rti-qpoases,rti-hpipm,rti-qrqp)",
+    )
+    p.add_argument(
+        "--no-reference", action="store_true", help="skip our SQP to convergence with cones (the NLP reference)"
+    )
     _common(p, "peer", repeats=1)
-    p.set_defaults(func=_lazy("peer"))
+    p.set_defaults(func=_lazy("peer"), scenario="paper-w1,paper-w2")
+    for action in p._actions:
+        if action.dest == "scenario":
+            action.help = "comma-separated scenario names (default: paper-w1,paper-w2)"
 
     p = sub.add_parser("condensed", help="dense condensed QPs (daqp, quadprog, proxqp dense) vs the sparse form")
     p.add_argument("--horizons", default="5,7,10,20,40", help="comma-separated horizons (default 5,7,10,20,40)")

@@ -1,230 +1,264 @@
-"""``sqp-tube bench peer``: our RTI against the same problems as CasADi NLPs.
+"""``sqp-tube bench peer``: our tube MPC against the strongest CasADi peers.
 
-In one process, on one scenario, one after the other: the tube MPC with each of
-our back-ends (``--backends``, with norms linearized and, on Clarabel, also as
-exact cones), and the peers of :mod:`sqp_tube.peers.casadi_nlp` — Problems 1
-and 2 solved to convergence by IPOPT, and one ``sqpmethod`` iteration per step
-(RTI-like, QP solver ``--sqp-qpsol``). All run the same closed loop (plant
-simulated). Reported: the step-time distribution of each, the ratio of the
-IPOPT peer's step time to ours (median and p99), and the difference in
-closed-loop cost ``J = Σ δ (X̃ᵀQX̃ + UᵀRU)``. The peers' construction time
-(``nlpsol`` built once) is reported and excluded. Writes ``peer.json``,
-``peer.md``, ``peer.png``.
+In one process, per scenario (default ``paper-w1`` and ``paper-w2``), one after
+the other, the same closed loop (plant simulated):
+
+* ours, with each of ``--backends`` (norms linearised and, where the back-end
+  takes cones, exact), one RTI step per instant;
+* the peers of :mod:`sqp_tube.peers` (``--peers``, default every one): IPOPT and
+  fatrop solving Problems 1 and 2 to convergence, and one CasADi ``sqpmethod``
+  iteration with qpOASES, HPIPM or qrqp (RTI);
+* the reference: our SQP iterated to convergence with exact cones on Clarabel
+  (``sqp_iterations = 100``, ``norm_mode = "soc"``; ``--no-reference`` skips it).
+
+Reported: per run the step-time distribution, solver time, closed-loop cost
+``J = Σ δ (X̃ᵀQX̃ + UᵀRU)``, tube containment and fallbacks; the ratio of each
+peer's step time to each of ours (median, p99) with the cost difference, for
+our fastest back-end first; and the agreement of the converged runs (fatrop
+against IPOPT: largest thrust difference over the actuator range; each against
+the reference: cost). A peer that cannot be built is listed with the reason.
+The peers' construction (``nlpsol`` built once) is timed and excluded from the
+steps. Writes ``peer.json``, ``peer.md``, ``peer-<scenario>.md`` and
+``peer-<scenario>.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import time
+from collections.abc import Callable
 from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
 
 from sqp_tube.benchmarks import common, plots
-from sqp_tube.benchmarks.common import BenchError, RunSpec, fmt, md_table
+from sqp_tube.benchmarks.common import BenchError, RunSpec
 from sqp_tube.benchmarks.latency import check_backends, measure
-from sqp_tube.simulation import simulate
+from sqp_tube.simulation import SimResult, simulate
 
-__all__ = ["run", "compare"]
+__all__ = ["run", "compare", "agreement", "fastest", "REFERENCE_LABEL"]
 
 DEFAULT_OURS = ("clarabel", "osqp", "qpsolvers:daqp")
-#: Speed-up and cost agreement required by issue 6.
-SPEEDUP_TARGET = 30.0
-COST_TOLERANCE = 0.02
+DEFAULT_SCENARIOS = ("paper-w1", "paper-w2")
+REFERENCE_LABEL = "ours: clarabel (soc), SQP to convergence"
+#: Agreement required of the converged runs (thrust: share of the actuator range; cost: relative).
+THRUST_TOLERANCE = 1e-4
+COST_TOLERANCE = 0.005
 
 
-def _peer_runs(names: list[str], qpsol: str, sc, args, quiet: bool):
-    from sqp_tube.peers.casadi_nlp import CasadiTubeMPC
+def _timed_runs(make: Callable[[Any], Any], sc, args: argparse.Namespace) -> tuple[list[SimResult], list[float]]:
+    """``args.repeats`` closed-loop runs of fresh controllers ``make(scenario)`` after
+    ``args.prime_steps`` untimed steps; returns the results and the build times."""
+    if args.prime_steps > 0:
+        prime = sc.replace(duration=min(args.prime_steps, sc.n_steps) * sc.dt)
+        simulate(make(prime), prime)
+    if args.wait_idle > 0:
+        common.wait_for_idle(args.wait_idle)
+    results, builds = [], []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        ctrl = make(sc)
+        builds.append(float(getattr(ctrl, "build_time_s", time.perf_counter() - t0)))
+        mon = common.LoadMonitor()
+        res = simulate(ctrl, sc)
+        res.bench_cpu = mon.stop()  # type: ignore[attr-defined]
+        results.append(res)
+    return results, builds
 
-    summaries, timings, builds = [], [], {}
+
+def _summary(label: str, backend: str, norms: str, results: list[SimResult], warmup: int, **extra: Any) -> dict:
+    s = common.summarize_runs(RunSpec(results[0].scenario, backend, norms, steps=results[0].n_steps), results, warmup)
+    s.update(label=label, thrust=results[0].thrust.tolist(), **extra)
+    return s
+
+
+def _peer_runs(names: list[str], sc, args: argparse.Namespace):
+    """Every available peer on ``sc``: (summaries, timings, unavailable {name: reason})."""
+    from sqp_tube.peers import registry
+
+    summaries, timings, unavailable = [], [], {}
     for name in names:
-        cfg = sc.controller_config()
-        kw = {"solver": name, "qpsol": qpsol}
-        if args.prime_steps > 0:
-            prime = sc.replace(duration=min(args.prime_steps, sc.n_steps) * sc.dt)
-            simulate(CasadiTubeMPC(prime.path, config=prime.controller_config(), **kw), prime)
-        if args.wait_idle > 0:
-            common.wait_for_idle(args.wait_idle)
-        results = []
-        for _ in range(args.repeats):
-            ctrl = CasadiTubeMPC(sc.path, config=cfg, **kw)
-            builds.setdefault(ctrl.name, []).append(ctrl.build_time_s)
-            if not quiet:
-                print(f"bench: {sc.name} / {ctrl.name} ({ctrl.backend_name})", flush=True)
-            mon = common.LoadMonitor()
-            res = simulate(ctrl, sc)
-            res.bench_cpu = mon.stop()  # type: ignore[attr-defined]
-            results.append(res)
-        spec = RunSpec(sc.name, results[0].backend, "exact" if name == "ipopt" else "cut+box", steps=sc.n_steps)
-        s = common.summarize_runs(spec, results, args.warmup)
-        s["label"] = f"CasADi {results[0].backend} ({'exact norms' if name == 'ipopt' else 'one SQP iteration'})"
-        s["peer"] = name
-        summaries.append(s)
+        reason = registry.unavailable_reason(name)
+        if reason is None:
+            from sqp_tube.peers.controller import CasadiTubeMPC
+
+            def make(s, name=name):
+                return CasadiTubeMPC(s.path, config=s.controller_config(), peer=name)
+
+            if not args.quiet:
+                print(f"bench: {sc.name} / peer {name}", flush=True)
+            try:
+                results, builds = _timed_runs(make, sc, args)
+            except Exception as exc:  # a peer that cannot be built or run is reported, not dropped
+                reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1][:300]}"
+        if reason is not None:
+            unavailable[name] = reason
+            common.print_warning(f"peer {name} unavailable: {reason}")
+            continue
+        peer = registry.get(name)
+        norms = "squared norms" if peer.form == "squared" else "smoothed cut + box"
+        label = f"CasADi {name} ({peer.description})"
+        summaries.append(
+            _summary(label, peer.backend_name, norms, results, args.warmup, peer=name,
+                     converged=peer.converged, build_time_s=builds)
+        )
         timings.append(common.pooled_timing(results, args.warmup))
-    return summaries, timings, builds
+    return summaries, timings, unavailable
+
+
+def _reference_run(sc, args: argparse.Namespace):
+    """Our SQP iterated to convergence with exact cones on Clarabel."""
+    from sqp_tube.config import TubeMPCConfig
+    from sqp_tube.controller import TubeMPC
+
+    def make(s):
+        cfg = s.controller_config(TubeMPCConfig(sqp_iterations=100, norm_mode="soc"))
+        return TubeMPC(s.path, config=cfg, backend="clarabel")
+
+    if not args.quiet:
+        print(f"bench: {sc.name} / reference (our converged SQP, cones)", flush=True)
+    results, _ = _timed_runs(make, sc, args)
+    return _summary(REFERENCE_LABEL, "clarabel", "soc", results, args.warmup, reference=True)
 
 
 def compare(ours: list[dict], peers: list[dict]) -> list[dict]:
-    """Ratio of each peer's step time to each of ours and the closed-loop cost difference."""
+    """Ratio of each peer's step time to each of ours (median, p99) and the cost difference
+    ``(J_ours − J_peer) / J_peer``."""
     rows = []
     for p in peers:
         for o in ours:
             po, oo = p["latency_ms"]["total"], o["latency_ms"]["total"]
-            dcost = (o["closed_loop_cost"] - p["closed_loop_cost"]) / p["closed_loop_cost"]
             rows.append(
                 {
                     "peer": p["label"],
+                    "peer_name": p.get("peer"),
                     "ours": o["label"],
                     "speedup_median": po["median"] / oo["median"],
                     "speedup_p99": po["p99"] / oo["p99"],
                     "speedup_mean": po["mean"] / oo["mean"],
                     "cost_ours": o["closed_loop_cost"],
                     "cost_peer": p["closed_loop_cost"],
-                    "cost_difference": dcost,
-                    "meets_target": bool(
-                        p.get("peer") == "ipopt"
-                        and po["median"] / oo["median"] >= SPEEDUP_TARGET
-                        and abs(dcost) <= COST_TOLERANCE
-                    ),
+                    "cost_difference": (o["closed_loop_cost"] - p["closed_loop_cost"]) / p["closed_loop_cost"],
                 }
             )
     return rows
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of ``sqp-tube bench peer``."""
-    import importlib.util
+def fastest(ours: list[dict]) -> dict:
+    """Our run with the smallest median step."""
+    return min(ours, key=lambda r: r["latency_ms"]["total"]["median"])
 
+
+def agreement(peers: list[dict], reference: dict | None, tau_range: np.ndarray) -> dict:
+    """fatrop against IPOPT (largest thrust difference over the actuator range, cost) and
+    each converged run against ``reference`` (relative cost difference)."""
+    by = {p.get("peer"): p for p in peers}
+    out: dict[str, Any] = {"thrust_tolerance": THRUST_TOLERANCE, "cost_tolerance": COST_TOLERANCE}
+    if "ipopt" in by and "fatrop" in by:
+        d = np.abs(np.asarray(by["fatrop"]["thrust"]) - np.asarray(by["ipopt"]["thrust"])) / tau_range
+        c_f, c_i = by["fatrop"]["closed_loop_cost"], by["ipopt"]["closed_loop_cost"]
+        out["fatrop_vs_ipopt"] = {
+            "max_thrust_difference_share": float(d.max()),
+            "cost_difference": (c_f - c_i) / c_i,
+            "agree": bool(d.max() <= THRUST_TOLERANCE),
+        }
+    if reference is not None:
+        c_ref = reference["closed_loop_cost"]
+        out["reference_cost"] = c_ref
+        out["vs_reference"] = {
+            name: {
+                "cost_difference": (p["closed_loop_cost"] - c_ref) / c_ref,
+                "agree": bool(abs(p["closed_loop_cost"] - c_ref) <= COST_TOLERANCE * abs(c_ref)),
+            }
+            for name, p in by.items()
+            if p.get("converged")
+        }
+    return out
+
+
+def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: argparse.Namespace):
     import solvers
 
-    if importlib.util.find_spec("casadi") is None:
-        raise BenchError("the peer needs casadi: pip install 'sqp_tube[bench]' (or pip install casadi)")
-    peers = [p.strip() for p in args.peers.split(",") if p.strip()]
-    for p in peers:
-        if p not in ("ipopt", "sqpmethod"):
-            raise BenchError(f"unknown peer {p!r}; known: ipopt, sqpmethod")
-    if args.backends:
-        names = check_backends(args.backends.split(","))
-    else:
-        names = [b for b in DEFAULT_OURS if b in solvers.available()]
     specs = []
-    for b in names:
-        specs.append(RunSpec(args.scenario, b, "linearized", args.prediction_hold, args.steps))
+    for b in ours_names:
+        specs.append(RunSpec(name, b, "linearized", args.prediction_hold, args.steps))
         if solvers.get(b).supports_cones:
-            specs.append(RunSpec(args.scenario, b, "soc", args.prediction_hold, args.steps))
-    env = common.environment()
+            specs.append(RunSpec(name, b, "soc", args.prediction_hold, args.steps))
     sc = specs[0].build_scenario()
     ours, t_ours = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
-    theirs, t_theirs, builds = _peer_runs(peers, args.sqp_qpsol, sc, args, args.quiet)
-    table = compare(ours, theirs)
+    theirs, t_theirs, unavailable = _peer_runs(peers, sc, args)
+    reference = None if args.no_reference else _reference_run(sc, args)
+    from sqp_tube.params import AUVParams
+
+    p = AUVParams()
+    block = {
+        "scenario": common.scenario_info(sc),
+        "ours": ours,
+        "peers": theirs,
+        "unavailable": unavailable,
+        "reference": reference,
+        "fastest_ours": fastest(ours)["label"],
+        "comparison": compare(ours, theirs),
+        "agreement": agreement(theirs, reference, p.tau_max - p.tau_min),
+    }
+    series = [(r["label"], t) for r, t in zip(ours + theirs, t_ours + t_theirs, strict=True)]
+    return block, series, sc
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``sqp-tube bench peer``."""
+    import solvers
+
+    from sqp_tube.benchmarks import peer_report
+    from sqp_tube.peers import registry
+    from sqp_tube.peers.converged import FATROP_OPTIONS, IPOPT_OPTIONS
+
+    t_start = time.perf_counter()
+    peers = [p.strip() for p in (args.peers or ",".join(registry.PEERS)).split(",") if p.strip()]
+    for p in peers:
+        if p not in registry.PEERS:
+            raise BenchError(f"unknown peer {p!r}; known: {', '.join(registry.PEERS)}")
+    if args.prediction_hold != "error_input":
+        raise BenchError("the peers predict with the error input held: use --prediction-hold error_input")
+    names = check_backends(args.backends.split(",")) if args.backends else [
+        b for b in DEFAULT_OURS if b in solvers.available()
+    ]
+    if not names:
+        raise BenchError("none of our back-ends is available")
+    scenario_names = [s.strip() for s in args.scenario.split(",") if s.strip()]
+    env = common.environment()
+    blocks, files = [], []
+    out = FilePath(args.out)
+    for name in scenario_names:
+        block, series, sc = _scenario_block(name, names, peers, args)
+        blocks.append(block)
+        if not args.no_plot and plots.have_matplotlib():
+            files.append(plots.plot_latency(series, out / f"peer-{name}.png", sc.dt, f"ours vs CasADi peers — {name}"))
     payload = {
         "benchmark": "peer",
-        "scenario": common.scenario_info(sc),
         "settings": {
+            "scenarios": scenario_names,
+            "peers": peers,
             "repeats": args.repeats,
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
-            "sqp_qpsol": args.sqp_qpsol,
-            "ipopt_options": _ipopt_options(),
+            "ipopt_options": dict(IPOPT_OPTIONS),
+            "fatrop_options": dict(FATROP_OPTIONS),
         },
-        "peer_build_time_s": builds,
-        "ours": ours,
-        "peers": theirs,
-        "comparison": table,
-        "target": {
-            "speedup_vs_ipopt": SPEEDUP_TARGET,
-            "cost_tolerance": COST_TOLERANCE,
-            "met_by": [r["ours"] for r in table if r["meets_target"]],
-        },
+        "scenarios": blocks,
         "environment": env,
         "load_after": common.machine_load(),
+        "wall_time_s": time.perf_counter() - t_start,
     }
-    out = FilePath(args.out)
-    files = [common.write_json(out / "peer.json", payload)]
-    md = _markdown(payload)
+    files.insert(0, common.write_json(out / "peer.json", payload))
+    for block in blocks:
+        path = out / f"peer-{block['scenario']['name']}.md"
+        path.write_text(peer_report.scenario_markdown(block, payload), encoding="utf-8")
+        files.append(path)
+    md = peer_report.summary_markdown(payload)
     (out / "peer.md").write_text(md, encoding="utf-8")
     files.append(out / "peer.md")
-    if not args.no_plot and plots.have_matplotlib():
-        series = [(r["label"], t) for r, t in zip(ours + theirs, t_ours + t_theirs, strict=True)]
-        files.append(plots.plot_latency(series, out / "peer.png", sc.dt, f"ours vs CasADi — {sc.name}", (0.5, 1.5)))
     print(md.split("## Provenance")[0])
-    print("wrote: " + ", ".join(str(f) for f in files))
+    print(f"wall time {payload['wall_time_s']:.0f} s; wrote: " + ", ".join(str(f) for f in files))
     return 0
-
-
-def _ipopt_options() -> dict:
-    from sqp_tube.peers.casadi_nlp import IPOPT_OPTIONS
-
-    return dict(IPOPT_OPTIONS)
-
-
-def _markdown(p: dict) -> str:
-    runs = p["ours"] + p["peers"]
-    rows = []
-    for r in runs:
-        lat = r["latency_ms"]
-        it = r["qp_iterations"]
-        rows.append(
-            [
-                r["label"],
-                fmt(lat["total"]["median"]),
-                fmt(lat["total"]["p90"]),
-                fmt(lat["total"]["p99"]),
-                fmt(lat["total"]["max"]),
-                fmt(lat["qp"]["median"]),
-                f"{it['p1_median']:.0f} / {it['p2_median']:.0f}",
-                fmt(r["closed_loop_cost"], ".4f"),
-                r["fallbacks"],
-                fmt(r["tube_containment_share"], ".3f"),
-                fmt(r.get("others_cores_max"), ".2f"),
-            ]
-        )
-    cmp_rows = [
-        [
-            c["ours"],
-            c["peer"],
-            fmt(c["speedup_median"], ".1f") + "×",
-            fmt(c["speedup_p99"], ".1f") + "×",
-            fmt(100 * c["cost_difference"], "+.2f") + " %",
-            "yes" if c["meets_target"] else "no",
-        ]
-        for c in p["comparison"]
-    ]
-    builds = ", ".join(f"{k}: {', '.join(f'{v:.2f}' for v in vs)} s" for k, vs in p["peer_build_time_s"].items())
-    return "\n".join(
-        [
-            f"# Ours against CasADi — scenario `{p['scenario']['name']}`",
-            "",
-            "Same scenario, same closed loop (plant simulated), same process, one after the other. "
-            f"{p['scenario']['steps']} steps per run, {p['settings']['repeats']} run(s), the first "
-            f"{p['settings']['warmup_steps_excluded_per_run']} step(s) of each excluded. Peer NLPs are built "
-            f"once (excluded from the step times: {builds}) and warm-started from the shifted previous solution. "
-            "'solver' column: the QP (ours) or NLP (peer) solver calls.",
-            "",
-            md_table(
-                [
-                    "controller",
-                    "step median ms",
-                    "p90 ms",
-                    "p99 ms",
-                    "max ms",
-                    "solver median ms",
-                    "iters P1 / P2 (median)",
-                    "closed-loop cost",
-                    "fallbacks",
-                    "tube containment",
-                    "others' CPU",
-                ],
-                rows,
-            ),
-            "",
-            f"## Ratio of step times and cost difference (target: ≥ {p['target']['speedup_vs_ipopt']:g}× faster "
-            f"than IPOPT with the cost within {100 * p['target']['cost_tolerance']:g} %)",
-            "",
-            md_table(
-                ["ours", "peer", "speed-up (median)", "speed-up (p99)", "cost: ours vs peer", "target met"], cmp_rows
-            ),
-            "",
-            "## Provenance",
-            "",
-            common.environment_markdown(p["environment"], p["load_after"]),
-            "",
-        ]
-    )
