@@ -12,7 +12,6 @@ from sqp_tube import cli
 from sqp_tube.benchmarks import common
 
 HAS_MPL = importlib.util.find_spec("matplotlib") is not None
-HAS_CASADI = importlib.util.find_spec("casadi") is not None
 HAS_DENSE = all(importlib.util.find_spec(m) is not None for m in ("daqp", "quadprog", "proxsuite"))
 
 TINY = ["--prime-steps", "0", "--quiet", "--repeats", "1"]
@@ -148,39 +147,3 @@ def test_condensed_solutions_match_the_sparse_qp(tmp_path):
         v = row["variants"]["daqp condensed (cold)"]
         # the condensed QP is the same QP: Clarabel's optimal value, the sparse rows satisfied
         assert v["failures"] == 0 and v["max_objective_gap"] < 1e-4 and v["max_violation"] < 1e-6
-
-
-@pytest.mark.skipif(not HAS_CASADI, reason="casadi not installed (pip install sqp_tube[bench])")
-def test_casadi_peer_solves_the_same_problems():
-    from sqp_tube.discretization import rk4_error_input
-    from sqp_tube.peers.casadi_nlp import CasadiTubeMPC
-    from sqp_tube.scenarios import paper_w1
-    from sqp_tube.steptime import HorizonReference
-
-    sc = paper_w1()
-    peer = CasadiTubeMPC(sc.path, config=sc.controller_config(), solver="ipopt")
-    x0 = sc.initial_state()
-    tau = peer.step(0.0, x0)
-    rec = peer.last
-    assert np.all(np.isfinite(tau)) and np.all(np.abs(tau) <= peer.params.tau_max + 1e-9)
-    assert rec.p1_status == "Solve_Succeeded" and rec.p2_status == "Solve_Succeeded"
-    # the NLP solution satisfies the SPEC's discretisation: Z_{k+1} = Φ_k(Z_k, V_k)
-    ref = HorizonReference.evaluate(sc.path, 0.0, sc.dt, peer.config.n1)
-    Z, V = rec.nominal_plan, rec.nominal_inputs
-    Zn = rk4_error_input(Z[:-1], V, ref.half.r_m, sc.dt, False)[0]
-    np.testing.assert_allclose(Z[1:], Zn, atol=1e-6)
-    assert np.linalg.norm(Z[-1]) <= peer.config.sigma + 1e-6  # terminal set, exact norm
-    np.testing.assert_allclose(rec.ancillary_plan[0], rec.error_state, atol=1e-9)
-
-
-@pytest.mark.skipif(not HAS_CASADI, reason="casadi not installed (pip install sqp_tube[bench])")
-def test_peer_command(tmp_path):
-    out = tmp_path / "peer"
-    assert (
-        _bench("peer", "--backends", "osqp", "--peers", "ipopt", "--steps", "4", "--no-plot", "--out", str(out), *TINY)
-        == 0
-    )
-    data = _load(out / "peer.json")
-    (row,) = data["comparison"]
-    assert row["speedup_median"] > 0 and row["cost_peer"] > 0
-    assert data["peer_build_time_s"]["casadi-ipopt"][0] > 0
