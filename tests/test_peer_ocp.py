@@ -36,7 +36,11 @@ def test_variables_stage_by_stage_and_gap_rows_first(ca):
     ocp = _two_stage(ca)
     # x0 (2), u0 (1), x1 (2), u1 (1), x2 (2)
     assert [ocp.x_index[(n, k)] for n, k in [("x", 0), ("u", 0), ("x", 1), ("u", 1), ("x", 2)]] == [
-        slice(0, 2), slice(2, 3), slice(3, 5), slice(5, 6), slice(6, 8)
+        slice(0, 2),
+        slice(2, 3),
+        slice(3, 5),
+        slice(5, 6),
+        slice(6, 8),
     ]
     # stage 0: gap (2 rows) then path; stage 1: gap then path; stage 2: path
     assert ocp.g_index[("dyn:x", 0)] == slice(0, 2) and ocp.g_index[("path", 0)] == slice(2, 3)
@@ -62,13 +66,34 @@ def test_structure_detectors_read_the_same_dimensions(ca):
     lbx, ubx = ocp.lbx.copy(), ocp.ubx.copy()
     lbx[:2] = ubx[:2] = [1.0, 0.1]
     args.update(lbx=lbx, ubx=ubx)
-    ref = ca.nlpsol("i", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                                        "ipopt.tol": 1e-10})(**args)
-    fat = ca.nlpsol("f", "fatrop", nlp, {"structure_detection": "auto", "equality": ocp.equality,
-                                         "fatrop": {"tol": 1e-10, "print_level": 0}, "print_time": False})(**args)
+    ref = ca.nlpsol(
+        "i", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10}
+    )(**args)
+    fat = ca.nlpsol(
+        "f",
+        "fatrop",
+        nlp,
+        {
+            "structure_detection": "auto",
+            "equality": ocp.equality,
+            "fatrop": {"tol": 1e-10, "print_level": 0},
+            "print_time": False,
+        },
+    )(**args)
     np.testing.assert_allclose(np.asarray(fat["x"]).ravel(), np.asarray(ref["x"]).ravel(), atol=1e-6)
-    qp = ca.nlpsol("h", "sqpmethod", nlp, {"qpsol": "hpipm", "qpsol_options": ocp.dims.hpipm(), "print_time": False,
-                                           "print_header": False, "print_iteration": False, "print_status": False})
+    qp = ca.nlpsol(
+        "h",
+        "sqpmethod",
+        nlp,
+        {
+            "qpsol": "hpipm",
+            "qpsol_options": ocp.dims.hpipm(),
+            "print_time": False,
+            "print_header": False,
+            "print_iteration": False,
+            "print_status": False,
+        },
+    )
     np.testing.assert_allclose(np.asarray(qp(**args)["x"]).ravel(), np.asarray(ref["x"]).ravel(), atol=1e-5)
 
 

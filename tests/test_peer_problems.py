@@ -62,15 +62,19 @@ def test_converged_first_step_satisfies_the_spec_problems(peer):
     assert np.all(F <= cfg.alpha * p.tau_max + tol) and np.all(F >= cfg.alpha * p.tau_min - tol)
     X, U, S = rec.ancillary_plan, rec.ancillary_inputs, rec.tube_plan
     np.testing.assert_allclose(X[0], rec.error_state, atol=1e-12)
-    np.testing.assert_allclose(X[1:], rk4_error_input(X[:-1], U, ref.half.r_m[: 2 * cfg.n2 + 1], sc.dt, False)[0],
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        X[1:], rk4_error_input(X[:-1], U, ref.half.r_m[: 2 * cfg.n2 + 1], sc.dt, False)[0], atol=1e-7
+    )
     assert S[0] == pytest.approx(cfg.initial_tube()) and np.all(S >= -1e-9) and np.all(S <= cfg.S_max + 1e-9)
     # tightened tube holds where the slack is zero: ‖X_k − Z̄_k‖ ≤ S_k − μ_k + s_k
     mu = cfg.tightening()
     d = np.linalg.norm(X - Z[: cfg.n2 + 1], axis=1)
     assert np.all(d <= S - mu + rec.max_slack + 1e-6)
-    np.testing.assert_allclose(tau, np.clip(thrust_offset(rec.error_state, ref.grid.at(0), p)
-                                            + p.mass_matrix_diag * U[0], p.tau_min, p.tau_max), atol=1e-9)
+    np.testing.assert_allclose(
+        tau,
+        np.clip(thrust_offset(rec.error_state, ref.grid.at(0), p) + p.mass_matrix_diag * U[0], p.tau_min, p.tau_max),
+        atol=1e-9,
+    )
 
 
 def test_fatrop_and_ipopt_first_plans_agree():

@@ -100,8 +100,16 @@ def _peer_runs(names: list[str], sc, args: argparse.Namespace):
         norms = "squared norms" if peer.form == "squared" else "smoothed cut + box"
         label = f"CasADi {name} ({peer.description})"
         summaries.append(
-            _summary(label, peer.backend_name, norms, results, args.warmup, peer=name,
-                     converged=peer.converged, build_time_s=builds)
+            _summary(
+                label,
+                peer.backend_name,
+                norms,
+                results,
+                args.warmup,
+                peer=name,
+                converged=peer.converged,
+                build_time_s=builds,
+            )
         )
         timings.append(common.pooled_timing(results, args.warmup))
     return summaries, timings, unavailable
@@ -209,7 +217,6 @@ def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: ar
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``sqp-tube bench peer``."""
     import solvers
-
     from sqp_tube.benchmarks import peer_report
     from sqp_tube.peers import registry
     from sqp_tube.peers.converged import FATROP_OPTIONS, IPOPT_OPTIONS
@@ -221,9 +228,11 @@ def run(args: argparse.Namespace) -> int:
             raise BenchError(f"unknown peer {p!r}; known: {', '.join(registry.PEERS)}")
     if args.prediction_hold != "error_input":
         raise BenchError("the peers predict with the error input held: use --prediction-hold error_input")
-    names = check_backends(args.backends.split(",")) if args.backends else [
-        b for b in DEFAULT_OURS if b in solvers.available()
-    ]
+    names = (
+        check_backends(args.backends.split(","))
+        if args.backends
+        else [b for b in DEFAULT_OURS if b in solvers.available()]
+    )
     if not names:
         raise BenchError("none of our back-ends is available")
     scenario_names = [s.strip() for s in args.scenario.split(",") if s.strip()]

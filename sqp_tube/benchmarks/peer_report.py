@@ -19,14 +19,16 @@ _RUN_HEADER = [
     "solver median ms",
     "iters P1 / P2 (median)",
     "closed-loop cost",
+    "cost vs converged NLP",
     "fallbacks",
     "tube containment",
     "others' CPU",
 ]
 
 
-def _run_row(r: Mapping[str, Any]) -> list[str]:
+def _run_row(r: Mapping[str, Any], ref_cost: float | None) -> list[str]:
     lat, it = r["latency_ms"], r["qp_iterations"]
+    vs_ref = None if ref_cost is None else 100 * (r["closed_loop_cost"] - ref_cost) / ref_cost
     return [
         r["label"],
         fmt(lat["total"]["median"]),
@@ -36,6 +38,7 @@ def _run_row(r: Mapping[str, Any]) -> list[str]:
         fmt(lat["qp_solver"]["median"]) if "qp_solver" in lat else fmt(lat["qp"]["median"]),
         f"{it['p1_median']:.0f} / {it['p2_median']:.0f}",
         fmt(r["closed_loop_cost"], ".4f"),
+        "—" if vs_ref is None else fmt(vs_ref, "+.2f") + " %",
         r["fallbacks"],
         fmt(r["tube_containment_share"], ".3f"),
         fmt(r.get("others_cores_max"), ".2f"),
@@ -88,6 +91,7 @@ def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> s
     sc, st = block["scenario"], payload["settings"]
     runs = block["ours"] + block["peers"] + ([block["reference"]] if block.get("reference") else [])
     unavailable = [f"* `{k}`: {v}" for k, v in block["unavailable"].items()] or ["* none"]
+    ref_cost = block["reference"]["closed_loop_cost"] if block.get("reference") else None
     return "\n".join(
         [
             f"# Ours against CasADi peers — scenario `{sc['name']}`",
@@ -97,7 +101,10 @@ def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> s
             f"{st['prime_steps_untimed']} untimed priming steps first. 'solver' column: the QP (ours) or "
             "CasADi's own `t_wall_total` of the `nlpsol` calls (peers).",
             "",
-            md_table(_RUN_HEADER, [_run_row(r) for r in runs]),
+            md_table(_RUN_HEADER, [_run_row(r, ref_cost) for r in runs]),
+            "",
+            "'cost vs converged NLP': against the last row, our SQP iterated to convergence with exact cones "
+            "(the NLP's closed loop).",
             "",
             "Peers unavailable on this machine:",
             "",

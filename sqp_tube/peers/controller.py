@@ -125,7 +125,9 @@ class CasadiTubeMPC:
             z_last = ocp.get(w, "Z", N - 1)
             v_last = K @ z_last
             ocp.put(w, "V", N - 1, v_last)
-            ocp.put(w, "Z", N, rk4_error_input(z_last[None], v_last[None], r_half[2 * N - 2 : 2 * N + 1], dt, False)[0][0])
+            ocp.put(
+                w, "Z", N, rk4_error_input(z_last[None], v_last[None], r_half[2 * N - 2 : 2 * N + 1], dt, False)[0][0]
+            )
         ocp.put(w, "slack_to_N", N - 1, ocp.get(w, "slack_N", N))
         ocp.put(w, "Z", 0, self.nominal_state)
         return w

@@ -95,4 +95,3 @@ class ParametricNLP:
         else:
             self.forget()
         return res
-

@@ -94,8 +94,10 @@ class StagewiseOCP:
             raise ValueError(f"variable {name!r} declared twice at stage {k}")
         sym = self.ca.SX.sym(f"{name}_{k}", size)
         getattr(st, kind)[name] = sym
-        st.bounds[name] = (np.broadcast_to(np.asarray(lb, float), (size,)).copy(),
-                           np.broadcast_to(np.asarray(ub, float), (size,)).copy())
+        st.bounds[name] = (
+            np.broadcast_to(np.asarray(lb, float), (size,)).copy(),
+            np.broadcast_to(np.asarray(ub, float), (size,)).copy(),
+        )
         return sym
 
     def state(self, k: int, name: str, size: int, lb: Any = -np.inf, ub: Any = np.inf) -> Any:

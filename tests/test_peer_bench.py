@@ -1,0 +1,58 @@
+"""``sqp-tube bench peer``: files, ratio table, agreement, unavailable peers (tiny sizes)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import numpy as np
+import pytest
+
+from sqp_tube import cli
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("casadi") is None, reason="needs casadi (bench extra)")
+
+TINY = ["--prime-steps", "0", "--quiet", "--repeats", "1", "--no-plot", "--steps", "4"]
+
+
+def test_peer_command_tables_and_agreement(tmp_path, monkeypatch):
+    from sqp_tube.peers import registry
+
+    real = registry.unavailable_reason
+    monkeypatch.setattr(
+        registry, "unavailable_reason", lambda name: "no licence here" if name == "rti-qrqp" else real(name)
+    )
+    out = tmp_path / "peer"
+    argv = ["bench", "peer", "--scenario", "paper-w2", "--backends", "osqp", "--peers", "ipopt,fatrop,rti-qrqp"]
+    assert cli.main([*argv, "--out", str(out), *TINY]) == 0
+    data = json.loads((out / "peer.json").read_text(encoding="utf-8"))
+    (block,) = data["scenarios"]
+    assert block["scenario"]["name"] == "paper-w2"
+    assert block["unavailable"] == {"rti-qrqp": "no licence here"}  # reported, not dropped
+    assert [p["peer"] for p in block["peers"]] == ["ipopt", "fatrop"]
+    (ours,) = block["ours"]
+    assert block["fastest_ours"] == ours["label"] == "osqp (linearized)"
+    for row, peer in zip(block["comparison"], block["peers"], strict=True):
+        po, oo = peer["latency_ms"]["total"], ours["latency_ms"]["total"]
+        assert row["speedup_median"] == pytest.approx(po["median"] / oo["median"])
+        assert row["speedup_p99"] == pytest.approx(po["p99"] / oo["p99"])
+        c_o, c_p = ours["closed_loop_cost"], peer["closed_loop_cost"]
+        assert row["cost_difference"] == pytest.approx((c_o - c_p) / c_p)
+        assert peer["steps_timed"] == 3 and peer["build_time_s"][0] > 0
+    fi = block["agreement"]["fatrop_vs_ipopt"]
+    th = {p["peer"]: np.asarray(p["thrust"]) for p in block["peers"]}
+    share = np.abs(th["fatrop"] - th["ipopt"]) / np.array([4000.0, 4000.0, 2000.0])
+    assert fi["max_thrust_difference_share"] == pytest.approx(share.max()) and fi["agree"]
+    ref = block["reference"]
+    assert ref["label"].startswith("ours: clarabel (soc)") and ref["fallbacks"] == 0
+    for name, v in block["agreement"]["vs_reference"].items():
+        cost = next(p["closed_loop_cost"] for p in block["peers"] if p["peer"] == name)
+        assert v["cost_difference"] == pytest.approx((cost - ref["closed_loop_cost"]) / ref["closed_loop_cost"])
+    md = (out / "peer-paper-w2.md").read_text(encoding="utf-8")
+    assert "`rti-qrqp`: no licence here" in md and "## Our fastest back-end (osqp (linearized))" in md
+    assert "Wall time of the whole command" in (out / "peer.md").read_text(encoding="utf-8")
+
+
+def test_unknown_peer_is_an_error(tmp_path, capsys):
+    rc = cli.main(["bench", "peer", "--peers", "snopt", "--out", str(tmp_path), *TINY])
+    assert rc == 2 and "unknown peer 'snopt'" in capsys.readouterr().err
