@@ -288,6 +288,17 @@ class AncillaryProblem(ShootingProblem):
         self.y_lin = None
         return w, y
 
+    def prepare_again(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """Preparation at the same sampling instant from the last solution (no shift): after
+        a cold start solved before the loop (:meth:`sqp_tube.TubeMPC.initialize`)."""
+        w, y = self.z.copy(), self.y
+        w[self.S[0]] = self.s0
+        self.y_lin = y
+        self._linearize(w)
+        self._push()
+        self.y_lin = None
+        return w, y
+
     def insert_measurement(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """Feedback: fix ``X_0`` to the measured error state, make the stage-0 thrust row
         exact there, send the bounds; returns ``F0(x0, t0)`` (a work array, shape (3,))."""

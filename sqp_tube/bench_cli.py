@@ -134,6 +134,25 @@ def _common(p: argparse.ArgumentParser, name: str, *, steps: bool = True, repeat
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (value > 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
+    return value
+
+
+def _budget(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--step-budget",
+        type=_positive_float,
+        default=None,
+        help="TubeMPCConfig.step_budget in seconds (e.g. 0.002); reports the steps over it",
+    )
+
+
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
@@ -157,6 +176,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="QP back-end (repeatable; default: sqp_tube.controller.DEFAULT_BACKEND)",
     )
     _norm(p)
+    _budget(p)
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 
@@ -178,6 +198,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--checkpoints", type=_positive_int, default=100, help="memory samples over the run (default 100)")
     p.add_argument("--no-tracemalloc", action="store_true", help="RSS only (tracemalloc slows every allocation)")
     _norm(p)
+    _budget(p)
     _common(p, "soak", steps=False)
     p.set_defaults(func=_lazy("soak"))
 

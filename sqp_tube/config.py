@@ -150,6 +150,18 @@ class TubeMPCConfig:
     """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
+    step_budget: float | None = None
+    """Longest a call may take (s), measurement in to thrust out: ``step()``, or each of
+    ``prepare()`` and ``feedback()`` when the phases are split; ``None``: no budget
+    (design §10.4). QP time limits and SQP iterations then come from the time left, a
+    solve that runs out keeps its last usable iterate or falls back (flagged
+    ``cut_short``, reason ``budget``), and without :meth:`TubeMPC.initialize` the cold
+    start runs across the first steps while the local law is applied. Needs back-ends
+    that stop a solve at a time limit (OSQP, Clarabel)."""
+    cold_start_converge_iterations: int = 100
+    """SQP iterations of a converged cold start: :meth:`TubeMPC.initialize`, and the cold
+    start spread over the first steps under a ``step_budget`` (each ends early at
+    ``sqp_tol``)."""
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -199,6 +211,13 @@ class TubeMPCConfig:
                               ("on_bad_measurement", ("raise", "hold"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        if self.step_budget is not None:
+            sb = _real(self, "step_budget", "a number of seconds or None")
+            if not (math.isfinite(sb) and sb > 0.0):
+                raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
+        v = self.cold_start_converge_iterations
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+            raise ValueError(f"TubeMPCConfig.cold_start_converge_iterations must be a positive integer, got {v!r}")
         if self.qp_time_limit is not None:
             tl = _real(self, "qp_time_limit", "a number of seconds or None")
             if not (math.isfinite(tl) and tl > 0.0):

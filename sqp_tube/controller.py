@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
+from sqp_tube.budget import StepBudget, freeze_heap
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, check_sample_time
 from sqp_tube.kernels import model as _km
@@ -152,7 +153,92 @@ class TubeMPC(ControllerBase):
         self._tau_sat = np.empty(3)
         self._z_next = np.empty((1, 6))
         self._no_sens6, self._no_sens3 = np.empty((0, 6, 6)), np.empty((0, 6, 3))
+        self._F0_2d = np.empty((1, 3))
+        self._warm_up_kernels(ref0)
+        self._budget = None if config.step_budget is None else self._make_budget(config.step_budget)
         self.reset()
+
+    def _warm_up_kernels(self, ref: HorizonReference) -> None:
+        """Compile (or load from the on-disk cache) every kernel of the step with the argument
+        types of the hot path, at construction, so that no step pays for it. No back-end is
+        touched: what this writes into the QP arrays the first preparation rewrites."""
+        p1, p2, x0 = self.p1, self.p2, np.zeros(6)
+        for prob, w in ((p1, p1.cold_guess(x0)), (p2, p2.cold_guess(self.config.initial_tube()))):
+            prob._linearize(w)
+            prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
+        p1.set_excess(p1.cold_guess(x0))
+        p2.lin.insert_measurement(x0, 0.0, ref.table, p2.cold_guess(0.0))
+        self._x2d[0] = 0.0
+        _km.error_state_row(self._x2d, 0, ref.table, 0, self._x_err2d, 0)
+        _km.thrust_offset_row(self._x_err2d, 0, ref.table, 0, self._P, self._F0_2d, 0)
+        _kstep.saturated_thrust(
+            self._F0_2d[0], self._mass, x0[:3], self._tau_min, self._tau_max, x0[:3], self._tau, self._tau_sat
+        )
+        _kstep.tube_summary(x0, x0, x0, self._L_qbar)
+        self._ref, self.nominal_state = ref, x0
+        self._advance_nominal(np.zeros((1, 3)))
+
+    def _make_budget(self, seconds: float) -> StepBudget:
+        """The step budget, refused for back-ends that cannot stop a solve at a time limit;
+        its first reserves are measured on one solve of each problem (from the
+        construction's data: the warm start is reset before the first step)."""
+        for label, prob in (("Problem 1", self.p1), ("Problem 2", self.p2)):
+            backend = prob.ws.backend
+            if not backend.supports_time_limit:
+                raise ValueError(
+                    f"TubeMPCConfig.step_budget={seconds}: the back-end of {label}, {backend.name!r}, cannot "
+                    "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
+                )
+        z2 = self.p2.cold_guess(self.tube_size if hasattr(self, "tube_size") else self.config.initial_tube())
+        start = time.perf_counter_ns()
+        self.p2._linearize(z2)
+        self.p2._push()
+        self.p2.ws.warm_start(z2, None)
+        self.p2.ws.solve()
+        p2_s = (time.perf_counter_ns() - start) * 1e-9
+        freeze_heap()
+        return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
+
+    def initialize(self, t0: float, x0) -> None:
+        """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
+        measured state ``x0``: Problem 1 iterated to convergence (up to
+        ``cold_start_converge_iterations`` SQP iterations, ending at ``sqp_tol``), then
+        Problem 2 at ``x0``, and the controller is left prepared for ``t0``. The first
+        ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
+
+        Raises
+        ------
+        ValueError
+            For a bad ``t0`` or ``x0``, or if the controller has already stepped.
+        """
+        if self._t_last is not None:
+            raise ValueError("initialize() is for before the first step: call reset() first")
+        t0, x0 = self._check_step(t0, x0)
+        cfg, p1, p2 = self.config, self.p1, self.p2
+        self._start_if_needed(t0, x0)
+        self._ref = ref = self._horizon_reference(t0)
+        w1, y1 = p1.prepare(ref, self.nominal_state, True)
+        p1.start_cold(w1, self._iterations(True), cfg.cold_start_converge_iterations)
+        p1.advance_cold(w1, y1)
+        if p1._cold_info is None or not p1._cold_info.usable:  # the first step cold-starts as without it
+            p1.z = p1.y = None
+            return
+        self._cold1 = False
+        p1._cold_plan = []
+        z_bar, v_bar = p1.unpack(p1.z)
+        w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
+        p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
+        p2.solve_from(w2, y2, linearized=True, iterations=cfg.cold_start_converge_iterations)
+        rec = self._rec
+        rec.p1_status, rec.p1_iterations = p1.timing.status, p1.timing.iterations
+        rec.p1_sqp_iterations, rec.p1_fallback = p1.timing.sqp_iterations, False
+        if p2.timing.usable:
+            self._cold2 = False
+            self._w2, self._y2 = p2.prepare_again()
+        else:
+            p2.z = p2.y = None
+            self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
+        self._prepared_t = t0
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -164,7 +250,10 @@ class TubeMPC(ControllerBase):
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
+        self._cold_phase = False  # a budgeted cold start still running across steps
+        self._deadline_ns: int | None = None
         self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
+        self.p1._cold_plan = []
 
     def _horizon_reference(self, t: float) -> HorizonReference:
         """The reference over the horizon from ``t``, checked finite (a bad path must not
@@ -185,46 +274,77 @@ class TubeMPC(ControllerBase):
         here: :meth:`feedback` then holds the thrust and flags the step.
         """
         self._prepared_t = None
+        budget = self._budget
+        start = time.perf_counter_ns()
+        if budget is not None:  # this call's own budget; Problem 2's preparation follows P1
+            budget.hold_collector()
         try:
             t = self.expected_time if t is None else self._check_time(t)
             if t is None or self.nominal_state is None:
                 return
-            self._prepare(t, self._rec)
+            deadline = None if budget is None else budget.deadline(start)
+            reserve = 0.0 if budget is None else budget.reserve_for_tail()
+            self._prepare(t, self._rec, deadline, reserve)
         except ValueError:
             if not self._holds_bad_steps():
                 raise
+        finally:
+            if budget is not None:
+                budget.release_collector()
 
-    def _prepare(self, t: float, rec: StepRecord) -> None:
+    def _prepare(self, t: float, rec: StepRecord, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         t_start = time.perf_counter_ns()
         self._ref = ref = self._horizon_reference(t)
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
-        w1, y1 = self.p1.prepare(ref, self.nominal_state, cold1)
+        p1 = self.p1
+        resume = cold1 and p1.cold_pending and p1.z is not None  # a budgeted cold start goes on
+        w1, y1 = p1.prepare(ref, self.nominal_state, cold1 and not resume)
         t2 = time.perf_counter_ns()
         # ... and feedback (its initial state is the nominal state: known already)
-        if cold1:
-            self.p1.solve_cold(w1, y1, self._iterations(True))
+        self._cold_phase = False
+        if cold1 and deadline_ns is not None:  # the cold start, spread over steps' budgets
+            if not resume:
+                p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
+            budget = self._budget
+            tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
+            done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL)
+            ready = done and p1._cold_info is not None and p1._cold_info.usable
+            if ready:  # the plan is taken up; Problem 2 starts now if it still fits
+                self._cold1 = False
+            # without the time for Problem 2 in this call, the plan's local law applies once more
+            self._cold_phase = not ready or (reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s)
+            if done and not ready:  # a failed cold start begins again at the next instant
+                p1.z = p1.y = None
+        elif cold1:
+            p1.solve_cold(w1, y1, self._iterations(True))
         else:
-            self.p1.solve_warm(w1, y1)
-        timing1 = self.p1.timing
-        if timing1.usable:
+            p1.solve_warm(w1, y1, deadline_ns, reserve_s)
+        timing1 = p1.timing
+        if self._cold_phase:  # no plan yet (or no time for Problem 2): a local law applies
+            rec.p1_fallback = self._cold1
+            if p1.z is None:
+                p1.z, p1.y = w1, None
+        elif timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
-            self.p1.z, self.p1.y = w1, np.zeros(self.p1.m)
+            p1.z, p1.y = w1, np.zeros(p1.m)
             self._cold1 = False
+            p1._cold_plan = []
             rec.p1_fallback = True
-        z_bar, v_bar = self.p1.unpack(self.p1.z)
+        z_bar, v_bar = p1.unpack(p1.z)
         t3 = time.perf_counter_ns()
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
         rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing1.qp_wall_s, timing1.qp_solver_s
         rec.p1_status, rec.p1_iterations = timing1.status, timing1.iterations
         rec.p1_sqp_iterations = timing1.sqp_iterations
-        # Problem 2: preparation
-        self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
+        # Problem 2: preparation (none while the cold start runs: there is no plan to track)
+        if not self._cold_phase:
+            self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
         t4 = time.perf_counter_ns()
         rec.p2_preparation_s = (t4 - t3) * 1e-9
         rec.preparation_s = (t4 - t_start) * 1e-9
@@ -238,6 +358,16 @@ class TubeMPC(ControllerBase):
         time is then part of this step's preparation time).
         """
         t_start = time.perf_counter_ns()
+        budget = self._budget
+        if budget is None:
+            return self._feedback_call(t, x, t_start, None)
+        budget.hold_collector()
+        try:
+            return self._feedback_call(t, x, t_start, budget.deadline(t_start))
+        finally:
+            budget.release_collector()
+
+    def _feedback_call(self, t, x, t_start: int, deadline_ns: int | None) -> np.ndarray:
         rec = self._rec
         try:
             t, x = self._check_step(t, x)
@@ -248,19 +378,22 @@ class TubeMPC(ControllerBase):
                 or abs(self._prepared_t - t) > 1e-9
             ):
                 self._start_if_needed(t, x)
-                self._prepare(t, rec)
+                reserve = 0.0 if deadline_ns is None else self._budget.reserve_for_p2()
+                self._prepare(t, rec, deadline_ns, reserve)
                 prepared_here = True
         except ValueError as exc:
             if self._t_last is None:  # no step completed yet: the run starts at the first good one
                 self.nominal_state = None
             return self._bad_step(t, exc, t_start)
+        self._deadline_ns = deadline_ns
         return self._feedback(t, x, rec, t_start, prepared_here)
 
     # -- internals ---------------------------------------------------------------------
     def _start_if_needed(self, t: float, x: np.ndarray) -> None:
         if self.nominal_state is None:
-            ref0 = self._horizon_reference(t).grid.at(0)
-            self.nominal_state = error_state(x, ref0)  # Z_nom(0) = X̃_e(0)
+            self._x2d[0] = x
+            _km.error_state_row(self._x2d, 0, self._horizon_reference(t).table, 0, self._x_err2d, 0)
+            self.nominal_state = self._x_err2d[0].copy()  # Z_nom(0) = X̃_e(0)
             self.tube_size = self.config.initial_tube()
 
     def _feedback(
@@ -272,10 +405,16 @@ class TubeMPC(ControllerBase):
         self._x2d[0] = x
         _km.error_state_row(self._x2d, 0, table, 0, self._x_err2d, 0)  # X̃_e(t0)
         x_err = self._x_err2d[0]
+        if self._cold_phase:
+            return self._feedback_cold(t, x_err, rec, t_start, t0, prepared_here)
         w2, y2 = self._w2, self._y2
         F0 = p2.insert_measurement(w2, x_err)
         t1 = time.perf_counter_ns()
-        p2.solve_from(w2, y2, linearized=True, iterations=self._iterations(self._cold2))
+        deadline = self._deadline_ns
+        reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
+        p2.solve_from(
+            w2, y2, linearized=True, iterations=self._iterations(self._cold2), deadline_ns=deadline, reserve_s=reserve
+        )
         timing2 = p2.timing
         if timing2.usable:
             z2 = p2.z
@@ -303,20 +442,67 @@ class TubeMPC(ControllerBase):
         t2 = time.perf_counter_ns()
         self._record(rec, t, x_err, saturated, timing2, s_next, t0, t1, t2)
         # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
+        self._advance_nominal(rec.nominal_inputs[:1])
+        self.tube_size = s_next
+        if self._budget is not None:
+            self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
+        return self._finish_step(t, rec, t_start, t2, prepared_here)
+
+    def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:
+        """A step of the budgeted cold start: no plan yet, so the local law ``U = K X̃`` is
+        applied (saturated) and the nominal state follows ``Z⁺ = Φ(Z, K Z)``; flagged."""
+        cfg, p1 = self.config, self.p1
+        _km.thrust_offset_row(self._x_err2d, 0, self._ref.table, 0, self._P, self._F0_2d, 0)
         z_nom = self.nominal_state
+        K = cfg.local_gain
+        if self._cold1:  # the local controller on the measured error; the nominal follows it
+            u0, v0 = K @ x_err, K @ z_nom
+            reason = "budget: cold start in progress (local law)"
+        else:  # the plan is ready, Problem 2 not yet: U = V̄_0 + K (X̃ − Z̄_0)
+            z_bar0, v0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
+            u0 = v0 + K @ (x_err - z_bar0)
+            reason = "budget: plan ready, Problem 2 from the next step (local law around the plan)"
+        saturated, _ = _kstep.saturated_thrust(
+            self._F0_2d[0], self._mass, u0, self._tau_min, self._tau_max, self._tau_safe, self._tau, self._tau_sat
+        )
+        t2 = time.perf_counter_ns()
+        rec.saturated = bool(saturated)
+        rec.t, rec.tau = t, self._tau_sat.copy()
+        rec.fallback = rec.p2_fallback = True
+        rec.fallback_reason = reason
+        rec.bad_measurement = False
+        rec.p2_status, rec.p2_iterations, rec.p2_sqp_iterations = "unsolved", 0, 0
+        rec.p2_feedback_s = rec.feedback_s = (t2 - t0) * 1e-9
+        rec.p2_qp_wall_s = rec.p2_qp_solver_s = 0.0
+        rec.error_state, rec.nominal_state = x_err.copy(), z_nom.copy()
+        rec.tube_size = rec.tube_size_next = self.tube_size
+        rec.tube_distance, _, _ = _kstep.tube_summary(x_err, z_nom, z_nom, self._L_qbar)
+        rec.tube_violation = rec.tube_distance - self.tube_size
+        rec.cut_short = True
+        self._advance_nominal(v0[None])
+        return self._finish_step(t, rec, t_start, t2, prepared_here)
+
+    def _advance_nominal(self, v0: np.ndarray) -> None:
+        """``Z_nom(t0+δ) = Φ(Z_nom, V_0)`` with the reference of this instant."""
         _krk4.rk4_error_input_into(
-            z_nom.reshape(1, 6), rec.nominal_inputs[:1], table[R_M, :3], cfg.dt,
+            self.nominal_state.reshape(1, 6), np.ascontiguousarray(v0), self._ref.table[R_M, :3], self.config.dt,
             self._z_next, self._no_sens6, self._no_sens3, False,
         )  # fmt: skip
         self.nominal_state = self._z_next[0].copy()
-        self.tube_size = s_next
+
+    def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:
         self._t_last = t
         tau_sat = self._tau_sat.copy()
         self._tau_safe = tau_sat
         self._prepared_t = None
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (
-            0.0 if prepared_here else rec.preparation_s
-        )
+        end = time.perf_counter_ns()
+        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        budget = self._budget
+        if budget is not None:
+            rec.budget_s = budget.budget
+            rec.budget_left_s = (self._deadline_ns - end) * 1e-9
+            rec.cut_short = bool(rec.cut_short or self.p1.timing.cut_short or self.p2.timing.cut_short)
+            budget.tail.add((end - t_thrust) * 1e-9)
         self._finish(rec)
         return tau_sat
 
@@ -329,8 +515,8 @@ class TubeMPC(ControllerBase):
         rec.t, rec.tau = t, self._tau_sat.copy()
         rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
         rec.fallback_reason = (
-            ("P1 " + p1.timing.status + " " if rec.p1_fallback else "")
-            + ("P2 " + timing2.status if rec.p2_fallback else "")
+            ("P1 " + _reason(p1.timing) + " " if rec.p1_fallback else "")
+            + ("P2 " + _reason(timing2) if rec.p2_fallback else "")
         ).strip()
         rec.bad_measurement = False
         rec.p2_feedback_s = (t2 - t0) * 1e-9
@@ -362,6 +548,16 @@ class TubeMPC(ControllerBase):
         """SQP iterations for this solve: ``sqp_iterations``, or more on a cold start."""
         cfg = self.config
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
+
+
+#: Step size that ends the SQP of a cold start spread over sampling instants (its initial
+#: state moves from one instant to the next, so the strict ``sqp_tol`` is out of reach).
+BUDGETED_COLD_TOL = 1e-3
+
+
+def _reason(timing) -> str:
+    """A failed solve's reason for the record: ``budget`` if the step budget cut it short."""
+    return "budget" if timing.cut_short else timing.status
 
 
 def check_feedforward(

@@ -232,15 +232,18 @@ class NominalProblem(ShootingProblem):
         self.advance_cold(w, y)
         return self._cold_info
 
-    def start_cold(self, w: np.ndarray, iterations: int) -> None:
-        """Lay out the cold start's schedule (see :meth:`solve_cold`) from the guess ``w``;
-        :meth:`advance_cold` runs it, at once or across sampling instants."""
+    def start_cold(self, w: np.ndarray, iterations: int, converge_iterations: int | None = None) -> None:
+        """Lay out the cold start's schedule (see :meth:`solve_cold`) from the guess ``w``:
+        ``iterations // 2`` homotopy steps, then the rest of ``iterations`` — or
+        ``converge_iterations``, for a cold start that runs until its SQP converges — as SQP
+        at ``σ``; :meth:`advance_cold` runs it, at once or across sampling instants."""
         sigma = self.cfg.sigma
         n = max(1, int(iterations))
         n_h = n // 2
+        n_sqp = n - n_h if converge_iterations is None else max(1, int(converge_iterations))
         r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
         # the homotopy takes full steps; at σ, the rest is SQP with the line search
-        self._cold_plan = [[float(r), 1] for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [[sigma, n - n_h]]
+        self._cold_plan = [[float(r), 1] for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [[sigma, n_sqp]]
         self._cold_info: SolveInfo | None = None
 
     @property
@@ -249,11 +252,18 @@ class NominalProblem(ShootingProblem):
         return bool(getattr(self, "_cold_plan", None))
 
     def advance_cold(
-        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+        self,
+        w: np.ndarray,
+        y: np.ndarray | None,
+        deadline_ns: int | None = None,
+        reserve_s: float = 0.0,
+        tol: float | None = None,
     ) -> bool:
         """Run the cold start's remaining iterations from ``(w, y)``, until done or until the
         deadline (see :meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from`); True when
-        the schedule is complete. ``timing`` sums this call's solves."""
+        the schedule is complete. ``tol`` overrides ``sqp_tol`` for its SQP at σ (a cold
+        start spread over sampling instants chases a moving initial state: it ends at a
+        looser step size). ``timing`` sums this call's solves."""
         sigma = self.cfg.sigma
         wall = solver = 0.0
         qp_iters = sqp_iters = 0
@@ -262,7 +272,9 @@ class NominalProblem(ShootingProblem):
         while self._cold_plan:
             item = self._cold_plan[0]
             self._beta_term[0] = item[0]
-            info = self.solve_from(w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s)
+            info = self.solve_from(
+                w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s, tol=tol if item[1] > 1 else None
+            )
             wall += self.timing.qp_wall_s
             solver += self.timing.qp_solver_s
             qp_iters += self.timing.iterations

@@ -14,7 +14,13 @@ with ``time.perf_counter_ns``:
 ``feedback_s``
     measurement → thrust: error state, Problem 2's feedback, the thrust map and saturation;
 ``total_s``
-    the whole step (``preparation_s + feedback_s`` plus bookkeeping).
+    the whole step (``preparation_s + feedback_s`` plus bookkeeping);
+``budget_s`` / ``budget_left_s``
+    the step budget (``TubeMPCConfig.step_budget``; NaN without one) and the time left
+    of it when the thrust was returned (negative: over budget);
+``cut_short``
+    the budget ended a solve early (fewer SQP iterations, a QP at its time limit, or
+    the cold start still running across steps).
 
 :class:`History` keeps the scalar fields of the last ``capacity`` records in
 preallocated arrays (no growth over long runs) for percentiles.
@@ -42,6 +48,9 @@ class StepRecord:
     preparation_s: float = 0.0
     feedback_s: float = 0.0
     total_s: float = 0.0
+    budget_s: float = float("nan")
+    budget_left_s: float = float("nan")
+    cut_short: bool = False
     p1_preparation_s: float = 0.0
     p1_feedback_s: float = 0.0
     p1_qp_wall_s: float = 0.0

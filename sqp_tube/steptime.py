@@ -95,6 +95,8 @@ class ReferenceWindow:
         self._table: np.ndarray | None = None
         self._count = 0  # instants the table covers
         self._finite_cols = 0  # leading columns that are all finite
+        self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
+        self._flip = 0
 
     def at(self, t: float) -> HorizonReference:
         """The horizon reference from ``t``, all finite (``ValueError`` for a bad path)."""
@@ -103,7 +105,12 @@ class ReferenceWindow:
             self._fill(t)
             i = self._index(t)
         if i is not None and 2 * (i + self.n) < self._finite_cols:
-            return HorizonReference(t, self._table[:, 2 * i : 2 * (i + self.n) + 1])
+            # a C-contiguous copy (the kernels are compiled for one array layout), into one
+            # of two buffers: this instant's reference stays valid while the next is built
+            out = self._out[self._flip]
+            self._flip ^= 1
+            np.copyto(out, self._table[:, 2 * i : 2 * (i + self.n) + 1])
+            return HorizonReference(t, out)
         ref = HorizonReference.evaluate(self.path, t, self.dt, self.n)
         if not np.isfinite(ref.table).all():  # the field is named only on failure
             bad = _REF_FIELDS[int(np.argmin(np.isfinite(ref.table).all(axis=1)))]

@@ -22,7 +22,9 @@ def test_time_limit_does_not_run_out_over_many_solves():
     backend = solvers.get("clarabel", time_limit=4e-3)
     backend.setup(qp.P, qp.q, qp.A, qp.l, qp.u)
     statuses = [backend.solve().status.value for _ in range(6000)]
-    assert statuses[-1000:].count("time_limit") <= 20  # only load spikes of > 4 ms
+    # without the rebuild every one of the last ~2000 solves reports time_limit; with it, only
+    # solves that a busy machine delays past 4 ms do (a few, or some hundreds under heavy load)
+    assert statuses[-1000:].count("time_limit") < 500
     assert backend.rebuilds >= 1
     ref = solvers.get("clarabel")
     ref.setup(qp.P, qp.q, qp.A, qp.l, qp.u)

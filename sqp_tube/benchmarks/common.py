@@ -240,11 +240,13 @@ class BenchmarkSpec:
     steps: int | None = None
     n1: int | None = None
     n2: int | None = None
+    step_budget: float | None = None
 
     @property
     def label(self) -> str:
         horizon = "" if self.n1 is None else f" N={self.n1}/{self.n2}"
-        return f"{self.backend} ({self.norm_mode}){horizon}"
+        budget = "" if self.step_budget is None else f" budget {self.step_budget * 1e3:g} ms"
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}"
 
     def build_scenario(self) -> scenarios.Scenario:
         try:
@@ -258,7 +260,7 @@ class BenchmarkSpec:
         return sc
 
     def build_config(self, sc: scenarios.Scenario) -> TubeMPCConfig:
-        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold}
+        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold, "step_budget": self.step_budget}
         if self.n1 is not None:
             base.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
         try:
@@ -343,6 +345,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "qp_share": float(np.sum(timing["qp"]) / np.sum(total)) if np.sum(total) > 0 else None,
         "deadline_s": dt,
         "deadline_misses": int(np.sum(total > dt)),
+        **budget_misses(spec.step_budget, results),
         "cold_first_step_ms": cold,
         "qp_iterations": {
             "p1_median": float(np.median(it1)),
@@ -364,6 +367,27 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "wall_time_s": float(sum(r.wall_time_s for r in results)),
         "cpu_during_runs": [getattr(r, "bench_cpu", None) for r in results],
         "others_cores_max": _max_others(results),
+    }
+
+
+#: Allowance (s) over the step budget within which a step is not counted a miss.
+BUDGET_ALLOWANCE_S = 0.2e-3
+
+
+def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
+    """Steps over the step budget, all steps (the first included): the count over the
+    budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, and the largest step."""
+    if budget is None:
+        return {"step_budget_s": None}
+    total = np.concatenate([timing_columns(r.columns)["total"] for r in results])
+    return {
+        "step_budget_s": budget,
+        "budget_misses": int(np.sum(total > budget)),
+        "budget_misses_beyond_allowance": int(np.sum(total > budget + BUDGET_ALLOWANCE_S)),
+        "budget_max_step_ms": float(np.max(total) * 1e3),
+        "budget_p999_step_ms": float(np.percentile(total, 99.9) * 1e3),
+        "budget_median_step_ms": float(np.median(total) * 1e3),
+        "cut_short_steps": int(sum(np.sum(r.columns["cut_short"]) for r in results)),
     }
 
 

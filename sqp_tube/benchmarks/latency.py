@@ -84,6 +84,8 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
         tables.latency_table(runs),
         "",
     ]
+    if any(r.get("step_budget_s") is not None for r in runs):
+        md += ["## Step budget", "", tables.budget_table(runs), ""]
     for r in runs:
         md += [f"## Phases — {r['label']}", "", tables.phase_table(r), ""]
         md += [
@@ -117,7 +119,10 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``sqp-tube bench latency``."""
     backends = check_backends(args.backend or [_default_backend()])
-    specs = [BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps) for b in backends]
+    specs = [
+        BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, step_budget=args.step_budget)
+        for b in backends
+    ]
     env = common.environment()
     sc = specs[0].build_scenario()
     summaries, timings = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
@@ -143,6 +148,8 @@ def run(args: argparse.Namespace) -> int:
     }
     files = report(payload, timings, FilePath(args.out), not args.no_plot)
     print(tables.latency_table(summaries))
+    if args.step_budget is not None:
+        print(tables.budget_table(summaries))
     print()
     print(common.targets_markdown(payload["targets"]))
     print("wrote: " + ", ".join(str(f) for f in files))

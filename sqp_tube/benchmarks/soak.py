@@ -164,8 +164,10 @@ def _first_last(values: np.ndarray, frac: float = 0.1) -> tuple[np.ndarray, np.n
     return values[:n], values[-n:]
 
 
-def analyse(data: dict, steps: int, dt: float) -> dict:
-    """Verdicts: memory first vs last 10 %, latency first vs last 10 %, windows."""
+def analyse(data: dict, steps: int, dt: float, budget: float | None = None) -> dict:
+    """Verdicts: memory first vs last 10 %, latency first vs last 10 %, windows; with a step
+    ``budget``, the steps over it (all of them, the first included), each with the CPU
+    that other programs used in its window."""
     cp = data["checkpoints"]
     rss_a, rss_b = _first_last(cp["rss_mib"])
     ob_a, ob_b = _first_last(cp["gc_objects"].astype(float))
@@ -247,9 +249,33 @@ def analyse(data: dict, steps: int, dt: float) -> dict:
             ],
         },
         "windows": windows,
+        "budget": _budget_misses(tot, budget, windows, win),
         "fallbacks": int(np.sum(data["fallback"])),
         "first_fallback_step": int(np.argmax(data["fallback"])) if np.any(data["fallback"]) else None,
         "closed_loop_cost_per_100s": float(np.sum(data["cost"]) / (data["sim_time_s"] / 100.0)),
+    }
+
+
+def _budget_misses(tot: np.ndarray, budget: float | None, windows: list[dict], win: int) -> dict | None:
+    if budget is None:
+        return None
+    over = np.flatnonzero(tot > budget + common.BUDGET_ALLOWANCE_S)
+    return {
+        "step_budget_s": budget,
+        "allowance_s": common.BUDGET_ALLOWANCE_S,
+        "misses": int(np.sum(tot > budget)),
+        "misses_beyond_allowance": int(over.size),
+        "max_ms": float(tot.max() * 1e3),
+        "p999_ms": float(np.percentile(tot, 99.9) * 1e3),
+        "median_ms": float(np.median(tot) * 1e3),
+        "beyond_allowance": [
+            {
+                "step": int(i),
+                "ms": float(tot[i] * 1e3),
+                "others_cores": windows[min(int(i) // win, len(windows) - 1)]["others_cores"],
+            }
+            for i in over[:50]
+        ],
     }
 
 
@@ -283,10 +309,10 @@ def run(args: argparse.Namespace) -> int:
     from sqp_tube.benchmarks.latency import check_backends
 
     check_backends([backend])
-    spec = BenchmarkSpec(args.scenario, backend, args.norm_mode, args.prediction_hold)
+    spec = BenchmarkSpec(args.scenario, backend, args.norm_mode, args.prediction_hold, step_budget=args.step_budget)
     env = common.environment()
     data = soak(spec, args.steps, args.checkpoints, not args.no_tracemalloc, args.quiet)
-    result = analyse(data, args.steps, spec.build_scenario().dt)
+    result = analyse(data, args.steps, spec.build_scenario().dt, args.step_budget)
     result["retained_sites"] = _retained_sites(data["traced"])
     sc = spec.build_scenario()
     payload = {
@@ -390,7 +416,14 @@ def _markdown(p: dict) -> str:
         f"All untraced steps (cold first excluded): median {fmt(u['median'])} ms, p90 {fmt(u['p90'])} ms, p99 "
         f"{fmt(u['p99'])} ms, p99.9 {fmt(u['p99.9'])} ms, max {fmt(u['max'])} ms; feedback median "
         f"{fmt(lat['untraced_feedback_ms']['median'])} ms; deadline misses (> δ, all steps) {lat['deadline_misses']}; "
-        f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
+        + (
+            ""
+            if r.get("budget") is None
+            else f"step budget {fmt(r['budget']['step_budget_s'] * 1e3)} ms: "
+            f"{r['budget']['misses']} steps over it, {r['budget']['misses_beyond_allowance']} beyond "
+            f"+0.2 ms (max {fmt(r['budget']['max_ms'])} ms); "
+        )
+        + f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
         f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",
         "",
         "Slowest steps: "

@@ -7,7 +7,7 @@ from typing import Any
 
 from sqp_tube.benchmarks.common import fmt, md_table
 
-__all__ = ["latency_table", "phase_table", "backend_table"]
+__all__ = ["latency_table", "phase_table", "backend_table", "budget_table"]
 
 _PCT = ("median", "p90", "p99", "p99.9", "max")
 
@@ -30,6 +30,32 @@ def latency_table(runs: Sequence[Mapping[str, Any]]) -> str:
         ["run", "median ms", "p90 ms", "p99 ms", "p99.9 ms", "max ms", "> δ", "steps timed", "others' CPU (cores)"],
         rows,
     )
+
+
+def budget_table(runs: Sequence[Mapping[str, Any]]) -> str:
+    """Steps against the step budget, all steps of every run (the first included)."""
+    rows = [
+        [
+            r["label"],
+            fmt(r["step_budget_s"] * 1e3),
+            fmt(r["budget_max_step_ms"]),
+            fmt(r["budget_p999_step_ms"]),
+            fmt(r["budget_median_step_ms"]),
+            r["budget_misses"],
+            r["budget_misses_beyond_allowance"],
+            r["cut_short_steps"],
+            r["fallbacks"],
+        ]
+        for r in runs
+        if r.get("step_budget_s") is not None
+    ]
+    return md_table(
+        [
+            "run", "budget ms", "max ms (first step included)", "p99.9 ms", "median ms", "steps over budget",
+            "over budget + 0.2 ms", "cut short", "fallbacks",
+        ],
+        rows,
+    )  # fmt: skip
 
 
 def phase_table(run: Mapping[str, Any]) -> str:

@@ -25,6 +25,12 @@ __all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries", "MIN_QP_S"]
 #: The shortest time (s) worth giving a QP under a step budget: below it the solve is
 #: not started (a QP of these problems takes 0.05–1 ms).
 MIN_QP_S = 30e-6
+#: First estimate (s) of an SQP iteration's work after its QP under a budget (the line
+#: search and the next linearisation), before it is measured.
+SQP_POST_QP_S = 200e-6
+#: Cap (s) of the overshoot of a QP time limit that the budget plans for (one solver
+#: iteration: ~5 µs for OSQP, ~0.1 ms for Clarabel on these problems).
+MAX_OVERSHOOT_S = 0.3e-3
 
 
 @dataclass(slots=True)
@@ -73,6 +79,9 @@ class ShootingProblem:
         P, A, G, self.slots = b.build()
         self.n, self.m = b.n, b.m
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
+        self._linearize_s = 0.0  # the last linearisation + push (s), for the budget's estimates
+        self._qp_overshoot_s = 0.0  # the largest measured overshoot of a QP time limit (s)
+        self._deadline_ns: int | None = None  # the line search's, during a budgeted solve
         limit = settings.get("time_limit")
         self._qp_limit = float("inf") if limit is None else float(limit)  # cap of budgeted QPs
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
@@ -205,6 +214,7 @@ class ShootingProblem:
         iterations: int | None = None,
         deadline_ns: int | None = None,
         reserve_s: float = 0.0,
+        tol: float | None = None,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -217,8 +227,10 @@ class ShootingProblem:
         before it: each QP's time limit is the time left (capped by the settings'), and
         another SQP iteration starts only if the last one would still fit; a solve cut
         short keeps its last accepted iterate (``timing.cut_short``), and one with no time
-        for even its first QP fails with status ``time_limit``.
+        for even its first QP fails with status ``time_limit``. ``tol`` overrides
+        ``sqp_tol``, the step size that ends the SQP.
         """
+        sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
         t_qp_wall = 0.0
         t_qp_solver = 0.0
@@ -230,28 +242,40 @@ class ShootingProblem:
         self._merit_nu = 1.0
         good_status = None
         last_iter_s = 0.0
+        # an SQP iteration's work after its QP (line search, next linearisation); the first
+        # iteration's estimate is replaced by the measured one
+        post_qp_s = SQP_POST_QP_S if n_iter > 1 else 0.0
         for it in range(n_iter):
             t_it = time.perf_counter_ns()
             if deadline_ns is not None:
                 left = (deadline_ns - t_it) * 1e-9 - reserve_s
-                if left < max(MIN_QP_S, last_iter_s if it > 0 else 0.0):
+                if left < max(MIN_QP_S + post_qp_s, last_iter_s if it > 0 else 0.0):
                     self.timing.cut_short = True
                     if good_status is None:
                         info = self._out_of_time()
                     break
-                self.ws.set_time_limit(min(left, self._qp_limit))
+                limit = min(left - post_qp_s - self._qp_overshoot_s, self._qp_limit)
+                self.ws.set_time_limit(limit)
+                self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
             if it > 0 or not linearized:
                 # later SQP iterations: norm curvature with the last QP's multipliers
                 self.y_lin = y if it > 0 else None
+                t_lin = time.perf_counter_ns()
                 self._linearize(w)
                 self._push()
+                self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
             self.ws.warm_start(w, y)
             info = self.ws.solve()
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations
-            if deadline_ns is not None and info.status == "time_limit":
-                self.timing.cut_short = True
+            if deadline_ns is not None:
+                if info.status == "time_limit":
+                    self.timing.cut_short = True
+                # a solver stops at its limit after the iteration in progress: plan for one
+                # iteration's time (a decaying maximum over the recent solves)
+                per_iter = info.wall_time_s / max(info.iterations, 1)
+                self._qp_overshoot_s = min(max(0.9 * self._qp_overshoot_s, per_iter), MAX_OVERSHOOT_S)
             if not info.usable:
                 if good_status is not None:  # a later SQP iteration failed: keep the accepted iterate w
                     info.error = f"SQP iteration {it + 1} failed ({info.status}); kept iterate {it}"
@@ -260,19 +284,23 @@ class ShootingProblem:
                 break
             good_status = info.status
             dw = info.z - w
-            if n_iter <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
+            if n_iter <= 1 or float(np.max(np.abs(dw))) < sqp_tol:
                 w, y = info.z, info.y
                 self.timing.sqp_iterations = it + 1
                 break
+            t_post = time.perf_counter_ns()
             step = self._line_search(w, dw, info.y, info.y_cone)
             y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
             w = w + step * dw
             y = y_new
             self.timing.sqp_iterations = it + 1
-            if step * float(np.max(np.abs(dw))) < self.sqp_tol:
+            if step * float(np.max(np.abs(dw))) < sqp_tol:
                 break
-            last_iter_s = (time.perf_counter_ns() - t_it) * 1e-9
+            now = time.perf_counter_ns()
+            last_iter_s = (now - t_it) * 1e-9
+            post_qp_s = max(post_qp_s if it > 0 else 0.0, (now - t_post) * 1e-9 + self._linearize_s)
         self.y_lin = None
+        self._deadline_ns = None
         if info is not None and info.usable:
             self.z, self.y = w, y
         self.timing.qp_wall_s = t_qp_wall
@@ -303,7 +331,11 @@ class ShootingProblem:
         phi0 = self.cost(w) + nu * viol0
         slope = float(self.cost_gradient(w) @ dw) - nu * viol0
         step = 1.0
+        deadline = self._deadline_ns
         for _ in range(30):
+            if deadline is not None and time.perf_counter_ns() > deadline:
+                self.timing.cut_short = True  # the budget ends the search: the last trial stands
+                return step
             trial = w + step * dw
             if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(
                 slope, 0.0

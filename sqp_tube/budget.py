@@ -1,0 +1,106 @@
+"""The step latency budget (design §10.4): deadlines, time reserves and the collector.
+
+A controller with ``step_budget = B`` gives every call (``step``, or each of
+``prepare`` and ``feedback``) a deadline ``B`` after its start. Inside it, every
+QP's time limit is the time left minus what must still follow it — for Problem 1
+inside ``step``, all of Problem 2 and the step record; for Problem 2, the record.
+Those reserves are measured, not guessed: :class:`StepBudget` keeps the largest
+duration of each of them over the last :data:`WINDOW` steps (initially from one
+timed solve of each problem at construction), times a safety factor.
+
+Python's garbage collector does not run inside a budgeted call: the call runs with
+automatic collection switched off and switches it back on at its end, so a
+collection that falls due happens at the next allocation outside the controller.
+At construction, :func:`freeze_heap` moves the objects alive then out of the
+collector's reach (``gc.freeze``), so that the collections that do run (outside
+the step) stay short.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+
+import numpy as np
+
+__all__ = ["StepBudget", "RollingMax", "freeze_heap", "WINDOW", "SAFETY", "P2_SHARE"]
+
+#: Steps over which a reserve's largest duration is kept.
+WINDOW = 32
+#: Reserves are this multiple of the largest measured duration.
+SAFETY = 1.5
+#: The largest share of the budget that Problem 1 leaves for Problem 2 inside ``step``.
+P2_SHARE = 0.6
+
+
+class RollingMax:
+    """The largest of the last ``window`` values (initially ``initial``)."""
+
+    def __init__(self, initial: float, window: int = WINDOW) -> None:
+        self._values = np.full(int(window), float(initial))
+        self._i = 0
+
+    def add(self, value: float) -> None:
+        self._values[self._i] = value
+        self._i = (self._i + 1) % self._values.size
+
+    def value(self) -> float:
+        return float(self._values.max())
+
+
+class StepBudget:
+    """Deadlines and measured reserves of a controller with a step budget.
+
+    Parameters
+    ----------
+    budget : float
+        Seconds per call, measurement in to thrust out.
+    p2_initial, tail_initial : float
+        First estimates (s) of Problem 2's preparation + feedback and of what follows
+        the last QP (thrust, record, nominal update).
+    """
+
+    def __init__(self, budget: float, p2_initial: float, tail_initial: float) -> None:
+        self.budget = float(budget)
+        self.budget_ns = int(round(self.budget * 1e9))
+        self.p2 = RollingMax(p2_initial)
+        self.tail = RollingMax(tail_initial)
+        self._gc_was_enabled = False
+
+    def deadline(self, start_ns: int) -> int:
+        """The deadline (``perf_counter_ns``) of a call that started at ``start_ns``."""
+        return start_ns + self.budget_ns
+
+    def reserve_for_p2(self) -> float:
+        """Time (s) Problem 1 must leave inside ``step``: Problem 2 and the record, at most
+        :data:`P2_SHARE` of the budget (so that a few slow Problem 2 solves, e.g. while the
+        machine is busy, cannot starve Problem 1 for the whole window)."""
+        return min(SAFETY * (self.p2.value() + self.tail.value()), P2_SHARE * self.budget)
+
+    def reserve_for_tail(self) -> float:
+        """Time (s) Problem 2's QP must leave: the thrust, the record, the nominal update."""
+        return SAFETY * self.tail.value()
+
+    @staticmethod
+    def left(deadline_ns: int) -> float:
+        """Seconds to the deadline (negative past it)."""
+        return (deadline_ns - time.perf_counter_ns()) * 1e-9
+
+    # -- the collector -----------------------------------------------------------------
+    def hold_collector(self) -> None:
+        """Switch automatic garbage collection off for the call."""
+        self._gc_was_enabled = gc.isenabled()
+        if self._gc_was_enabled:
+            gc.disable()
+
+    def release_collector(self) -> None:
+        """Switch it back on if it was on (a due collection then runs outside the call)."""
+        if self._gc_was_enabled:
+            gc.enable()
+
+
+def freeze_heap() -> None:
+    """Collect once, then move every object alive out of the collector's generations
+    (``gc.freeze``): the long-lived controller and its arrays are never scanned again."""
+    gc.collect()
+    gc.freeze()
