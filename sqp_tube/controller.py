@@ -251,6 +251,7 @@ class TubeMPC(ControllerBase):
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._cold_phase = False  # a budgeted cold start still running across steps
+        self._cold_start: ColdStart | None = None
         self._deadline_ns: int | None = None
         self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
         self.p1._cold_plan = []
@@ -299,24 +300,16 @@ class TubeMPC(ControllerBase):
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
         p1 = self.p1
-        resume = cold1 and p1.cold_pending and p1.z is not None  # a budgeted cold start goes on
-        w1, y1 = p1.prepare(ref, self.nominal_state, cold1 and not resume)
+        budgeted_cold = cold1 and deadline_ns is not None
+        if budgeted_cold and p1.cold_pending:  # the cold start goes on, on its own instant's problem
+            w1, y1 = self._cold_start.resume(p1)
+        else:
+            w1, y1 = p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
         # ... and feedback (its initial state is the nominal state: known already)
         self._cold_phase = False
-        if cold1 and deadline_ns is not None:  # the cold start, spread over steps' budgets
-            if not resume:
-                p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
-            budget = self._budget
-            tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
-            done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL)
-            ready = done and p1._cold_info is not None and p1._cold_info.usable
-            if ready:  # the plan is taken up; Problem 2 starts now if it still fits
-                self._cold1 = False
-            # without the time for Problem 2 in this call, the plan's local law applies once more
-            self._cold_phase = not ready or (reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s)
-            if done and not ready:  # a failed cold start begins again at the next instant
-                p1.z = p1.y = None
+        if budgeted_cold:  # the cold start, spread over the steps' budgets
+            self._prepare_cold(t, ref, w1, y1, deadline_ns, reserve_s)
         elif cold1:
             p1.solve_cold(w1, y1, self._iterations(True))
         else:
@@ -324,9 +317,7 @@ class TubeMPC(ControllerBase):
         timing1 = p1.timing
         if self._cold_phase:  # no plan yet (or no time for Problem 2): a local law applies
             rec.p1_fallback = self._cold1
-            if p1.z is None:
-                p1.z, p1.y = w1, None
-        elif timing1.usable:
+        elif budgeted_cold or timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
@@ -335,7 +326,6 @@ class TubeMPC(ControllerBase):
             self._cold1 = False
             p1._cold_plan = []
             rec.p1_fallback = True
-        z_bar, v_bar = p1.unpack(p1.z)
         t3 = time.perf_counter_ns()
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
@@ -344,11 +334,42 @@ class TubeMPC(ControllerBase):
         rec.p1_sqp_iterations = timing1.sqp_iterations
         # Problem 2: preparation (none while the cold start runs: there is no plan to track)
         if not self._cold_phase:
+            z_bar, v_bar = p1.unpack(p1.z)
             self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
         t4 = time.perf_counter_ns()
         rec.p2_preparation_s = (t4 - t3) * 1e-9
         rec.preparation_s = (t4 - t_start) * 1e-9
         self._prepared_t = t
+
+    def _prepare_cold(self, t, ref, w1, y1, deadline_ns: int, reserve_s: float) -> None:
+        """One step of the budgeted cold start (design §10.4). The cold start solves Problem 1
+        of the instant it began at (its nominal state and reference kept, so its SQP converges
+        on a fixed problem); meanwhile the vehicle gets the local law around that instant's
+        current iterate. Once converged, the plan is re-timed to this instant (shifted by the
+        steps that passed, extended by the local law) and taken up."""
+        p1, budget = self.p1, self._budget
+        if not p1.cold_pending:
+            p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
+            self._cold_start = ColdStart(t, ref, self.nominal_state)
+        tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
+        cfg = self.config
+        n_sqp = self._iterations(True) - self._iterations(True) // 2  # as many as the default cold start
+        done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL, done_when_inside=n_sqp)
+        cs = self._cold_start
+        cs.offset = int(round((t - cs.t0) / self.config.dt))
+        info = p1._cold_info
+        if done and info is not None and info.usable:  # take the plan up at this instant
+            p1.z, p1.y = p1.retime(p1.z, cs.offset, cs.t0, ref, self.path), None
+            p1.ref, p1.z_nom0 = ref, p1.z[p1.Z[0]].copy()
+            self.nominal_state = p1.z_nom0.copy()
+            self._cold1 = False
+            # without the time for Problem 2 in this call, the plan's local law applies once more
+            self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s
+            return
+        if done:  # a failed cold start begins again at the next instant
+            p1._cold_plan = []
+        self._cold_phase = True
+        cs.iterate = p1.z if p1.z is not None else w1
 
     def feedback(self, t: float, x) -> np.ndarray:
         """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
@@ -455,9 +476,13 @@ class TubeMPC(ControllerBase):
         _km.thrust_offset_row(self._x_err2d, 0, self._ref.table, 0, self._P, self._F0_2d, 0)
         z_nom = self.nominal_state
         K = cfg.local_gain
-        if self._cold1:  # the local controller on the measured error; the nominal follows it
-            u0, v0 = K @ x_err, K @ z_nom
-            reason = "budget: cold start in progress (local law)"
+        if self._cold1:  # the local law around the cold start's iterate, at this step's stage
+            cs = self._cold_start
+            plan = p1.retime(cs.iterate, cs.offset, cs.t0, self._ref, self.path)  # the iterate, re-timed
+            z_k, v_k = plan[p1.Z[0]], plan[p1.V[0]]
+            u0, v0 = v_k + K @ (x_err - z_k), None
+            self.nominal_state = z_nom = z_k.copy()  # where the cold start's plan has the nominal
+            reason = "budget: cold start in progress (local law around its iterate)"
         else:  # the plan is ready, Problem 2 not yet: U = V̄_0 + K (X̃ − Z̄_0)
             z_bar0, v0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
             u0 = v0 + K @ (x_err - z_bar0)
@@ -479,7 +504,8 @@ class TubeMPC(ControllerBase):
         rec.tube_distance, _, _ = _kstep.tube_summary(x_err, z_nom, z_nom, self._L_qbar)
         rec.tube_violation = rec.tube_distance - self.tube_size
         rec.cut_short = True
-        self._advance_nominal(v0[None])
+        if v0 is not None:  # the plan is taken up: the nominal follows it
+            self._advance_nominal(v0[None])
         return self._finish_step(t, rec, t_start, t2, prepared_here)
 
     def _advance_nominal(self, v0: np.ndarray) -> None:
@@ -550,9 +576,27 @@ class TubeMPC(ControllerBase):
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
 
 
-#: Step size that ends the SQP of a cold start spread over sampling instants (its initial
-#: state moves from one instant to the next, so the strict ``sqp_tol`` is out of reach).
-BUDGETED_COLD_TOL = 1e-3
+#: Step size that ends the SQP of a cold start spread over sampling instants (what the
+#: first RTI step needs; the strict ``sqp_tol`` is for :meth:`TubeMPC.initialize`).
+BUDGETED_COLD_TOL = 1e-4
+
+
+class ColdStart:
+    """A budgeted cold start in progress: the instant it solves Problem 1 for (``t0``, its
+    reference and nominal state), the steps since (``offset``) and the current iterate."""
+
+    def __init__(self, t0: float, ref: HorizonReference, z0: np.ndarray) -> None:
+        self.t0 = t0
+        self.ref = HorizonReference(t0, ref.table.copy())  # the window's buffers are reused
+        self.z0 = z0.copy()
+        self.offset = 0
+        self.iterate: np.ndarray | None = None
+
+    def resume(self, p1) -> tuple[np.ndarray, np.ndarray | None]:
+        """Problem 1 back on the cold start's own instant, from its last iterate."""
+        p1.ref, p1.z_nom0 = self.ref, self.z0
+        w = p1.z if p1.z is not None else self.iterate
+        return w.copy(), p1.y
 
 
 def _reason(timing) -> str:

@@ -244,7 +244,35 @@ class NominalProblem(ShootingProblem):
         r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
         # the homotopy takes full steps; at σ, the rest is SQP with the line search
         self._cold_plan = [[float(r), 1] for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [[sigma, n_sqp]]
+        self._cold_resume_qp = False
+        self._cold_sqp_done = 0  # SQP iterations done at σ
         self._cold_info: SolveInfo | None = None
+
+    def retime(self, w: np.ndarray, m: int, t0: float, ref: HorizonReference, path) -> np.ndarray:
+        """The plan ``w`` of instant ``t0`` as a plan of the instant ``m`` steps later: shifted
+        by ``m`` stages and extended with the local law ``V = K Z`` (the reference ``ref`` of
+        the new instant; for ``m > N1`` the gap is rolled out over the path's reference).
+        Slacks are reset."""
+        N, K, dt = self.N, self.cfg.local_gain, self.cfg.dt
+        Z, V = w[self.Z], w[self.V]
+        Zs, Vs = np.empty((N + 1, 6)), np.empty((N, 3))
+        if m <= N:
+            Zs[: N + 1 - m], Vs[: N - m] = Z[m:], V[m:]
+            start = N - m
+        else:  # the old plan ends before the new instant: the local law over the gap
+            z = Z[N]
+            r_gap = HorizonReference.evaluate(path, t0 + N * dt, dt, m - N).half.r_m
+            for j in range(m - N):
+                z = rk4_error_input(z[None], (K @ z)[None], r_gap[2 * j : 2 * j + 3], dt, False)[0][0]
+            Zs[0] = z
+            start = 0
+        r_half = ref.half.r_m
+        for k in range(start, N):
+            Vs[k] = K @ Zs[k]
+            Zs[k + 1] = rk4_error_input(Zs[k][None], Vs[k][None], r_half[2 * k : 2 * k + 3], dt, False)[0][0]
+        out = np.zeros(self.n)
+        out[self.Z], out[self.V] = Zs, Vs
+        return out
 
     @property
     def cold_pending(self) -> bool:
@@ -258,12 +286,16 @@ class NominalProblem(ShootingProblem):
         deadline_ns: int | None = None,
         reserve_s: float = 0.0,
         tol: float | None = None,
+        done_when_inside: int | None = None,
     ) -> bool:
         """Run the cold start's remaining iterations from ``(w, y)``, until done or until the
         deadline (see :meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from`); True when
         the schedule is complete. ``tol`` overrides ``sqp_tol`` for its SQP at σ (a cold
         start spread over sampling instants chases a moving initial state: it ends at a
-        looser step size). ``timing`` sums this call's solves."""
+        looser step size). With ``done_when_inside = k``, the SQP at σ also ends once it has
+        run ``k`` iterations and its plan lies inside its sets (:meth:`set_excess` ≤
+        ``nominal_reiterate_tol``, or 1e-3). ``timing`` sums this call's solves."""
+        set_tol = self.cfg.nominal_reiterate_tol if self.cfg.nominal_reiterate_tol is not None else 1e-3
         sigma = self.cfg.sigma
         wall = solver = 0.0
         qp_iters = sqp_iters = 0
@@ -272,8 +304,22 @@ class NominalProblem(ShootingProblem):
         while self._cold_plan:
             item = self._cold_plan[0]
             self._beta_term[0] = item[0]
+            until = None
+            if done_when_inside is not None and len(self._cold_plan) == 1:
+                done0 = self._cold_sqp_done
+
+                def until(wk, k, done0=done0):
+                    return done0 + k >= done_when_inside and self.set_excess(wk) <= set_tol
+
             info = self.solve_from(
-                w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s, tol=tol if item[1] > 1 else None
+                w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s,
+                tol=tol if item[1] > 1 else None, resume_qp=self._cold_resume_qp, until=until,
+            )  # fmt: skip
+            if len(self._cold_plan) == 1 and info.usable:
+                self._cold_sqp_done += self.timing.sqp_iterations
+            # a first QP out of time with nothing accepted: the next call continues that QP
+            self._cold_resume_qp = bool(
+                self.timing.cut_short and not info.usable and info.status == "time_limit" and info.iterations > 0
             )
             wall += self.timing.qp_wall_s
             solver += self.timing.qp_solver_s

@@ -215,6 +215,8 @@ class ShootingProblem:
         deadline_ns: int | None = None,
         reserve_s: float = 0.0,
         tol: float | None = None,
+        resume_qp: bool = False,
+        until=None,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -228,7 +230,10 @@ class ShootingProblem:
         another SQP iteration starts only if the last one would still fit; a solve cut
         short keeps its last accepted iterate (``timing.cut_short``), and one with no time
         for even its first QP fails with status ``time_limit``. ``tol`` overrides
-        ``sqp_tol``, the step size that ends the SQP.
+        ``sqp_tol``, the step size that ends the SQP. ``resume_qp``: the back-end holds the
+        QP of ``(w, y)`` from a solve that ran out of time; its first QP continues from the
+        solver's own iterate (no new data, no warm start: an ADMM solve spread over calls).
+        ``until(w, k)``, if given, ends the SQP after its ``k``-th iteration when true.
         """
         sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
@@ -257,14 +262,16 @@ class ShootingProblem:
                 limit = min(left - post_qp_s - self._qp_overshoot_s, self._qp_limit)
                 self.ws.set_time_limit(limit)
                 self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
-            if it > 0 or not linearized:
+            resumed = resume_qp and it == 0
+            if (it > 0 or not linearized) and not resumed:
                 # later SQP iterations: norm curvature with the last QP's multipliers
                 self.y_lin = y if it > 0 else None
                 t_lin = time.perf_counter_ns()
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            self.ws.warm_start(w, y)
+            if not resumed:
+                self.ws.warm_start(w, y)
             info = self.ws.solve()
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
@@ -294,7 +301,7 @@ class ShootingProblem:
             w = w + step * dw
             y = y_new
             self.timing.sqp_iterations = it + 1
-            if step * float(np.max(np.abs(dw))) < sqp_tol:
+            if step * float(np.max(np.abs(dw))) < sqp_tol or (until is not None and until(w, it + 1)):
                 break
             now = time.perf_counter_ns()
             last_iter_s = (now - t_it) * 1e-9

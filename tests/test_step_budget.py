@@ -1,0 +1,174 @@
+"""The step budget (``TubeMPCConfig.step_budget``): deadlines, time-limited QPs, the
+budgeted cold start, ``initialize()``, and faults that spend the whole time limit.
+
+These tests check what the budget does — the time limits handed to the back-ends never
+exceed the time left, cut-short steps are flagged with the reason ``budget``, the thrust
+is finite and inside the limits, the run recovers — not how long steps take on this
+(shared, noisy) machine: the timing targets are measured by ``sqp-tube bench latency
+--step-budget`` and ``bench/budget_faults.py`` (see bench/README.md).
+"""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+
+import solvers
+from solvers.faults import FaultInjectingBackend
+from sqp_tube import TubeMPC
+from sqp_tube.model import error_state
+from sqp_tube.plant import Plant
+from sqp_tube.scenarios import paper_w1
+
+BUDGET = 0.02  # generous: these tests must not depend on the machine's load
+
+
+class LimitRecorder(FaultInjectingBackend):
+    """Records every time limit set and whether the collector was on during each solve."""
+
+    def __init__(self, inner, rate=0.0, modes=("spend_time_limit",), seed=0):
+        super().__init__(inner, rate, modes, seed)
+        self.limits: list[float] = []
+        self.gc_during_solve: list[bool] = []
+
+    def set_time_limit(self, seconds):
+        self.limits.append(float("nan") if seconds is None else float(seconds))
+        super().set_time_limit(seconds)
+
+    def solve(self):
+        self.gc_during_solve.append(gc.isenabled())
+        return super().solve()
+
+
+def _run(ctrl, sc, steps, fault_steps=(), backends=()):
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    recs, errs = [], []
+    for k in range(steps):
+        t = k * sc.dt
+        for b in backends:
+            b.enabled = k in fault_steps
+        tau = ctrl.step(t, x)
+        recs.append(ctrl.last)
+        assert np.all(np.isfinite(tau))
+        assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
+        errs.append(error_state(x, sc.path.reference(t)))
+        x = plant.step(x, tau, t, sc.dt)
+    return recs, np.array(errs)
+
+
+def test_budget_is_validated_and_needs_a_time_limit_back_end():
+    with pytest.raises(ValueError, match="step_budget"):
+        paper_w1().controller_config().replace(step_budget=-1e-3)
+    with pytest.raises(ValueError, match="step_budget"):
+        paper_w1().controller_config().replace(step_budget=float("inf"))
+    pytest.importorskip("daqp")
+    sc = paper_w1()
+    with pytest.raises(ValueError, match=r"step_budget.*qpsolvers:daqp.*time limit"):
+        TubeMPC(sc.path, config=sc.controller_config().replace(step_budget=0.01), backend="qpsolvers:daqp")
+
+
+def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
+    sc = paper_w1()
+    made: list[LimitRecorder] = []
+
+    def factory():
+        made.append(LimitRecorder(solvers.get("osqp", time_limit=0.05)))
+        return made[-1]
+
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
+                   backend=factory)  # fmt: skip
+    ctrl.initialize(0.0, sc.initial_state())
+    recs, _ = _run(ctrl, sc, 30)
+    for b in made:
+        assert b.limits and max(b.limits) <= BUDGET  # never more than the whole budget
+        assert all(lim > 0 for lim in b.limits)
+        assert b.gc_during_solve and not any(b.gc_during_solve[-25:])  # no collector inside a step
+    assert gc.isenabled()  # switched back on after the step
+    assert all(r.budget_s == BUDGET for r in recs)
+    assert all(np.isfinite(r.budget_left_s) for r in recs)
+
+
+def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers():
+    """10 % of the solves spend their whole time limit, then a 1 s burst of all solves."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    clean = TubeMPC(sc.path, config=cfg, backend="osqp")
+    clean.initialize(0.0, sc.initial_state())
+    _, err_clean = _run(clean, sc, 120)
+
+    made: list[LimitRecorder] = []
+
+    def factory():
+        made.append(LimitRecorder(solvers.get("osqp", time_limit=0.05), rate=0.1, seed=len(made)))
+        return made[-1]
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    ctrl.initialize(0.0, sc.initial_state())
+    burst = range(40, 50)  # rate 1.0 for these 10 steps: every solve runs out of time
+    plant_steps = 120
+
+    def faulty(k):
+        for b in made:
+            b.rate = 1.0 if k in burst else 0.1
+
+    recs = []
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    errs = []
+    for k in range(plant_steps):
+        faulty(k)
+        t = k * sc.dt
+        tau = ctrl.step(t, x)
+        recs.append(ctrl.last)
+        assert np.all(np.isfinite(tau))
+        assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
+        errs.append(error_state(x, sc.path.reference(t)))
+        x = plant.step(x, tau, t, sc.dt)
+    errs = np.array(errs)
+    assert sum(b.counts["spend_time_limit"] for b in made) > 20
+    in_burst = [recs[k] for k in burst]
+    assert all(r.fallback and "budget" in r.fallback_reason for r in in_burst)
+    assert all(r.cut_short for r in in_burst)
+    # tracking recovers: the last 4 s track as the fault-free run does (within 5 %)
+    tail = slice(80, 120)
+    rms = np.sqrt(np.mean(errs[tail, :3] ** 2, axis=0)).sum()
+    rms_clean = np.sqrt(np.mean(err_clean[tail, :3] ** 2, axis=0)).sum()
+    assert rms <= 1.05 * rms_clean + 1e-3
+
+
+def test_initialize_converges_the_first_plan_into_its_sets():
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized")
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ctrl.initialize(0.0, sc.initial_state())
+    tol = cfg.nominal_reiterate_tol
+    assert ctrl.p1.set_excess(ctrl.p1.z) <= tol  # the first plan is inside its sets
+    tau = ctrl.step(0.0, sc.initial_state())
+    assert np.all(np.isfinite(tau)) and not ctrl.last.fallback
+    assert ctrl.last.p1_status == "solved" and ctrl.last.p2_iterations > 0
+    with pytest.raises(ValueError, match="initialize"):
+        ctrl.initialize(0.1, sc.initial_state())
+
+
+def test_budgeted_cold_start_applies_a_local_law_then_takes_the_plan_up():
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    recs, errs = _run(ctrl, sc, 60)
+    cold = [r for r in recs if "cold start" in r.fallback_reason]
+    assert cold and recs[0] is cold[0]  # it starts at the first step
+    assert all(r.cut_short and r.fallback for r in cold)
+    taken_up = next(k for k, r in enumerate(recs) if not r.fallback)
+    assert taken_up < 30
+    assert ctrl.p1.set_excess(ctrl.p1.z) < 0.05  # the plan ends up inside its sets
+    # and the run tracks as one that started from initialize()
+    ref = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ref.initialize(0.0, sc.initial_state())
+    _, err_ref = _run(ref, sc, 60)
+    tail = slice(40, 60)
+    rms = np.sqrt(np.mean(errs[tail, :3] ** 2, axis=0)).sum()
+    rms_ref = np.sqrt(np.mean(err_ref[tail, :3] ** 2, axis=0)).sum()
+    assert rms <= 1.05 * rms_ref + 1e-3
