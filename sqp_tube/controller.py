@@ -352,7 +352,6 @@ class TubeMPC(ControllerBase):
             p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
             self._cold_start = ColdStart(t, ref, self.nominal_state)
         tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
-        cfg = self.config
         n_sqp = self._iterations(True) - self._iterations(True) // 2  # as many as the default cold start
         done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL, done_when_inside=n_sqp)
         cs = self._cold_start
