@@ -6,9 +6,7 @@
 ``bench soak``       100 000 steps: memory growth and latency drift;
 ``bench peer``       the same problems as NLPs in CasADi (IPOPT, fatrop; one
                      sqpmethod iteration with qpOASES, HPIPM, qrqp), measured in
-                     the same run as ours;
-``bench condensed``  a dense condensed form of the QPs for dense active-set
-                     solvers, against the sparse form.
+                     the same run as ours.
 
 Each writes JSON + Markdown (+ PNG figures when matplotlib is installed) into
 ``--out``; :doc:`bench/README.md` explains how to read them. The work is done
@@ -164,8 +162,8 @@ def _norm(p: argparse.ArgumentParser) -> None:
 
 def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``bench`` with its sub-commands to ``subparsers`` (of ``sqp-tube``)."""
-    bench = subparsers.add_parser("bench", help="latency, back-end, horizon, soak, peer and condensing benchmarks")
-    sub = bench.add_subparsers(dest="bench_command", metavar="{latency,backends,horizon,soak,peer,condensed}")
+    bench = subparsers.add_parser("bench", help="latency, back-end, horizon, soak and peer benchmarks")
+    sub = bench.add_subparsers(dest="bench_command", metavar="{latency,backends,horizon,soak,peer}")
     bench.set_defaults(func=lambda args: (bench.print_help(sys.stderr), 2)[1])
 
     p = sub.add_parser("latency", help="step-time distribution of the controller (P1 + P2), phase by phase")
@@ -220,11 +218,4 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         if action.dest == "scenario":
             action.help = "comma-separated scenario names (default: paper-w1,paper-w2)"
 
-    p = sub.add_parser("condensed", help="dense condensed QPs (daqp, quadprog, proxqp dense) vs the sparse form")
-    p.add_argument("--horizons", default="5,7,10,20,40", help="comma-separated horizons (default 5,7,10,20,40)")
-    p.add_argument(
-        "--steps", type=_positive_int, default=60, help="closed-loop steps whose QPs are captured (default 60)"
-    )
-    _common(p, "condensed", steps=False)
-    p.set_defaults(func=_lazy("condensed"))
     return bench

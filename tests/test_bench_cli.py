@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import numpy as np
@@ -11,8 +10,6 @@ from helpers import HAS_MPL
 
 from sqp_tube import cli
 from sqp_tube.benchmarks import common
-
-HAS_DENSE = all(importlib.util.find_spec(m) is not None for m in ("daqp", "quadprog", "proxsuite"))
 
 TINY = ["--prime-steps", "0", "--quiet", "--repeats", "1"]
 
@@ -135,15 +132,3 @@ def test_timing_breakdown_and_targets():
     assert targets["fastest_step_median_ms"]["met"] is False
     assert targets["osqp_step_median_ms"]["value"] == pytest.approx(0.4) and targets["osqp_step_median_ms"]["met"]
 
-
-@pytest.mark.skipif(not HAS_DENSE, reason="daqp, quadprog and proxsuite needed")
-def test_condensed_solutions_match_the_sparse_qp(tmp_path):
-    out = tmp_path / "cond"
-    assert _bench("condensed", "--horizons", "3", "--steps", "5", "--out", str(out), "--quiet") == 0
-    data = _load(out / "condensed.json")
-    assert {r["problem"] for r in data["results"]} == {"P1", "P2"}
-    for row in data["results"]:
-        assert row["triangular"]
-        v = row["variants"]["daqp condensed (cold)"]
-        # the condensed QP is the same QP: Clarabel's optimal value, the sparse rows satisfied
-        assert v["failures"] == 0 and v["max_objective_gap"] < 1e-4 and v["max_violation"] < 1e-6

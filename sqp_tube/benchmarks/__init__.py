@@ -7,6 +7,5 @@
 * :mod:`~sqp_tube.benchmarks.horizon` — ``bench horizon``;
 * :mod:`~sqp_tube.benchmarks.soak` — ``bench soak`` (100 000 steps: memory and drift);
 * :mod:`~sqp_tube.benchmarks.peer` — ``bench peer`` (CasADi + IPOPT / sqpmethod);
-* :mod:`~sqp_tube.benchmarks.condensed` — ``bench condensed`` (dense condensed QP prototype);
 * :mod:`~sqp_tube.benchmarks.plots` — the figures (matplotlib, optional).
 """
