@@ -96,7 +96,7 @@ class TubeMPC:
     last : StepRecord
         Record of the latest step (timings, QP statuses, tube size, plans, fallback).
     history : History
-        Ring buffer of the scalar fields of the last ``config.history_size`` records.
+        The last ``config.history_size`` records (scalars, vectors, plans); ``to_pandas()``.
 
     Examples
     --------

@@ -1,37 +1,139 @@
-"""Step records (SPEC §10) and the bounded history of a run.
+"""Step records (SPEC §10), the bounded history of a run, and the ring buffer behind it.
 
-Every controller step fills one :class:`StepRecord`. Times are seconds measured
-with ``time.perf_counter_ns``:
+Every controller step fills one :class:`StepRecord` (its fields are documented
+there). :class:`History` keeps the last ``capacity`` records — scalars, statuses,
+vectors and, as configured, the plans — in arrays preallocated once, so that a
+long run neither grows nor allocates per step. :meth:`History.to_pandas` gives
+them as a ``pandas.DataFrame`` with the columns of :func:`history_columns`.
 
-``p1_preparation_s`` / ``p2_preparation_s``
-    shift, linearisation and QP data writes of Problem 1 / 2 (before the measurement);
-``p1_feedback_s`` / ``p2_feedback_s``
-    insertion of the initial state, the QP solve and the unpacking of the solution;
-``p1_qp_wall_s`` / ``p1_qp_solver_s`` (and p2)
-    the back-end call: our wall time around it, and the time the solver reports;
-``preparation_s``
-    the controller's preparation phase (all of Problem 1 plus Problem 2's preparation);
-``feedback_s``
-    measurement → thrust: error state, Problem 2's feedback, the thrust map and saturation;
-``total_s``
-    the whole step (``preparation_s + feedback_s`` plus bookkeeping).
+Column names of vector fields, shared by :meth:`History.to_pandas`,
+:meth:`sqp_tube.simulation.SimResult.to_pandas` and the campaign tables:
 
-:class:`History` keeps the scalar fields of the last ``capacity`` records in
-preallocated arrays (no growth over long runs) for percentiles.
+=================  ===================================================
+``error_state``    ``x_e, y_e, psi_e, u_e, v_e, r_e``
+``nominal_state``  ``z_x_e, z_y_e, z_psi_e, z_u_e, z_v_e, z_r_e``
+``tau``            ``tau_u, tau_v, tau_r`` (surge, sway force; yaw moment)
+vehicle state      ``x, y, psi, u, v, r`` (:data:`STATE_NAMES`)
+=================  ===================================================
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
-__all__ = ["StepRecord", "History", "SCALAR_FIELDS"]
+__all__ = [
+    "StepRecord",
+    "History",
+    "RingBuffer",
+    "SCALAR_FIELDS",
+    "STATUS_FIELDS",
+    "VECTOR_FIELDS",
+    "PLAN_FIELDS",
+    "STATE_NAMES",
+    "ERROR_STATE_NAMES",
+    "NOMINAL_STATE_NAMES",
+    "THRUST_NAMES",
+    "history_columns",
+    "require_pandas",
+]
+
+#: Vehicle state components ``x = [x, y, ψ, u, v, r]`` (m, m, rad, m/s, m/s, rad/s).
+STATE_NAMES: tuple[str, ...] = ("x", "y", "psi", "u", "v", "r")
+#: Error state components ``X̃_e = [x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+ERROR_STATE_NAMES: tuple[str, ...] = ("x_e", "y_e", "psi_e", "u_e", "v_e", "r_e")
+#: Nominal error state components ``Z_nom`` (the error-state names prefixed ``z_``).
+NOMINAL_STATE_NAMES: tuple[str, ...] = tuple(f"z_{n}" for n in ERROR_STATE_NAMES)
+#: Thrust components ``τ = [τ_u, τ_v, τ_r]`` (N, N, N m).
+THRUST_NAMES: tuple[str, ...] = ("tau_u", "tau_v", "tau_r")
 
 
 @dataclass(slots=True)
 class StepRecord:
-    """What one controller step did and how long it took."""
+    """What one controller step did and how long it took.
+
+    Times are seconds measured with ``time.perf_counter_ns``. Fields a controller
+    does not fill keep their defaults (``None`` for arrays, 0 / ``""`` otherwise).
+
+    Attributes
+    ----------
+    t : float
+        Sampling instant of the step (s); NaN for a held non-finite time.
+    tau : ndarray, shape (3,)
+        Thrust that left the controller (finite, inside the actuator limits).
+    fallback : bool
+        The thrust is not the solution of this step's QPs (failed solve, bad
+        measurement, non-finite thrust); ``fallback_reason`` says why.
+    fallback_reason : str
+        ``""``, or e.g. ``"P1 max_iter"``, ``"P2 primal_infeasible"``,
+        ``"QP numerical_error"``, ``"bad measurement: …"``, ``"non-finite thrust"``.
+    bad_measurement : bool
+        The measurement was rejected and the last safe thrust held
+        (``on_bad_measurement="hold"``).
+    saturated : bool
+        Clipping to ``[τ_min, τ_max]`` moved the thrust.
+    preparation_s : float
+        The controller's preparation phase (all of Problem 1 plus Problem 2's
+        preparation).
+    feedback_s : float
+        Measurement → thrust: error state, Problem 2's feedback, the thrust map
+        and saturation.
+    total_s : float
+        The whole step (``preparation_s + feedback_s`` plus bookkeeping).
+    p1_preparation_s, p2_preparation_s : float
+        Shift, linearisation and QP data writes of Problem 1 / 2 (before the
+        measurement).
+    p1_feedback_s, p2_feedback_s : float
+        Insertion of the initial state, the QP solve and the unpacking of the
+        solution.
+    p1_qp_wall_s, p2_qp_wall_s : float
+        Our wall time around the back-end call.
+    p1_qp_solver_s, p2_qp_solver_s : float
+        The time the solver reports for that call.
+    p1_status, p2_status : str
+        Status of the last QP solve of Problem 1 / 2: one of ``"solved"``,
+        ``"solved_inaccurate"``, ``"max_iter"``, ``"time_limit"``,
+        ``"primal_infeasible"``, ``"dual_infeasible"``, ``"numerical_error"``
+        (:class:`solvers.QPStatus`), or ``""`` when the problem was not solved.
+        Comparison controllers with one QP fill ``p1_*`` only.
+    p1_iterations, p2_iterations : int
+        Solver iterations of the last QP solve.
+    p1_sqp_iterations, p2_sqp_iterations : int
+        SQP iterations (QP solves) of this step: 1 for a real-time iteration.
+    p1_fallback, p2_fallback : bool
+        Problem 1 / 2 kept its shifted previous plan instead of this solve's.
+    tube_size : float
+        Tube size ``S(t_k)`` in force at this step.
+    tube_size_next : float
+        ``S(t_k + δ)`` from Problem 2's plan.
+    tube_distance : float
+        ``‖X̃_e(t_k) − Z_nom(t_k)‖_Q̄``.
+    tube_violation : float
+        ``tube_distance − tube_size`` (≤ 0 inside the tube).
+    max_slack : float
+        Largest constraint violation of the step, stage 0 included.
+    max_slack_excl0 : float
+        Largest slack of the QP solutions (stages 1 … N).
+    nominal_cost : float
+        Problem 1's cost at its solution.
+    error_state : ndarray, shape (6,)
+        Measured error state ``X̃_e(t_k)``.
+    nominal_state : ndarray, shape (6,)
+        Nominal error state ``Z_nom(t_k)``.
+    nominal_plan : ndarray, shape (N1 + 1, 6)
+        Problem 1's plan ``Z̄_0 … Z̄_N1``.
+    nominal_inputs : ndarray, shape (N1, 3)
+        Problem 1's inputs ``V̄_0 … V̄_{N1−1}``.
+    ancillary_plan : ndarray, shape (N2 + 1, 6)
+        Problem 2's states ``X_0 … X_N2``.
+    ancillary_inputs : ndarray, shape (N2, 3)
+        Problem 2's inputs ``U_0 … U_{N2−1}``.
+    tube_plan : ndarray
+        Problem 2's tube sizes ``S_0 … S_N2``.
+    """
 
     t: float = 0.0
     tau: np.ndarray | None = None
@@ -74,65 +176,211 @@ class StepRecord:
     tube_plan: np.ndarray | None = None
 
 
-_SCALAR_TYPES = (float, int, bool)
-SCALAR_FIELDS: tuple[str, ...] = tuple(
-    f.name for f in fields(StepRecord) if f.type in ("float", "int", "bool")
-)
-STATUS_FIELDS = ("p1_status", "p2_status")
+_DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
+#: Numeric fields (float, int, bool) of :class:`StepRecord`.
+SCALAR_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(StepRecord) if f.type in _DTYPES)
+#: Text fields: the QP statuses.
+STATUS_FIELDS: tuple[str, ...] = ("p1_status", "p2_status")
+_TEXT_FIELDS: tuple[str, ...] = (*STATUS_FIELDS, "fallback_reason")
+#: Vector fields kept by every :class:`History`, with their component (column) names.
+VECTOR_FIELDS: dict[str, tuple[str, ...]] = {
+    "tau": THRUST_NAMES,
+    "error_state": ERROR_STATE_NAMES,
+    "nominal_state": NOMINAL_STATE_NAMES,
+}
+#: Plan fields, kept when ``History(plans=True)`` (their shapes come from the horizons).
+PLAN_FIELDS: tuple[str, ...] = ("nominal_plan", "nominal_inputs", "ancillary_plan", "ancillary_inputs", "tube_plan")
+_FIELD_TYPES = {f.name: f.type for f in fields(StepRecord)}
 
 
-class History:
-    """Ring buffer of the scalar fields of the last ``capacity`` step records.
+def require_pandas():
+    """Import and return ``pandas``; an ``ImportError`` saying how to install it."""
+    try:
+        import pandas
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "DataFrames need pandas: pip install 'sqp_tube[data]' (or pip install pandas)"
+        ) from exc
+    return pandas
+
+
+class RingBuffer:
+    """Preallocated ring buffer of named columns, each row of a fixed shape.
+
+    Parameters
+    ----------
+    capacity : int
+        Number of rows kept; older rows are overwritten.
+    shapes : mapping of str to int or tuple of int
+        Row shape of each column: ``()`` for a scalar, ``w`` or ``(w,)`` for a
+        vector, any tuple for an array.
+    dtypes : mapping of str to dtype, optional
+        Per-column dtype (default ``float64``; ``object`` for text).
 
     Examples
     --------
-    >>> h = History(capacity=3)
-    >>> for i in range(5):
-    ...     h.append(StepRecord(t=float(i), total_s=1e-3 * i))
-    >>> len(h), h.column("t").tolist()
-    (3, [2.0, 3.0, 4.0])
+    >>> log = RingBuffer(2, {"t": (), "d": 3})
+    >>> for k in range(3):
+    ...     log.append(t=k, d=[k, k, k])
+    >>> log.column("t").tolist(), log.column("d").shape
+    ([1.0, 2.0], (2, 3))
     """
 
-    def __init__(self, capacity: int = 10_000) -> None:
-        if capacity < 1:
-            raise ValueError(f"capacity must be positive, got {capacity}")
+    def __init__(
+        self, capacity: int, shapes: Mapping[str, int | tuple[int, ...]], dtypes: Mapping[str, Any] | None = None
+    ) -> None:
+        if isinstance(capacity, bool) or not isinstance(capacity, int | np.integer) or capacity < 1:
+            raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
         self.capacity = int(capacity)
-        self._cols = {name: np.zeros(self.capacity) for name in SCALAR_FIELDS}
-        self._status = {name: np.empty(self.capacity, dtype=object) for name in STATUS_FIELDS}
+        self._cols: dict[str, np.ndarray] = {}
+        dtypes = {} if dtypes is None else dict(dtypes)
+        for name, shape in shapes.items():
+            self.add_column(name, shape, dtypes.get(name, np.float64))
         self._next = 0
         self._count = 0
 
-    def append(self, rec: StepRecord) -> None:
+    def add_column(self, name: str, shape: int | tuple[int, ...], dtype: Any = np.float64) -> None:
+        """Allocate a column (all rows, once); existing rows of it read as the fill value."""
+        shape = (int(shape),) if isinstance(shape, int | np.integer) else tuple(int(s) for s in shape)
+        dtype = np.dtype(dtype)
+        fill = np.nan if dtype.kind == "f" else ("" if dtype.kind == "O" else 0)
+        self._cols[name] = np.full((self.capacity, *shape), fill, dtype=dtype)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The column names, in allocation order."""
+        return tuple(self._cols)
+
+    def row(self, name: str) -> np.ndarray | None:
+        """The storage row that the next :meth:`commit` makes newest (a view), or ``None``."""
+        col = self._cols.get(name)
+        return None if col is None else col[self._next]
+
+    def commit(self) -> None:
+        """Make the row being written (see :meth:`row`) the newest one."""
+        self._next = (self._next + 1) % self.capacity
+        self._count = min(self._count + 1, self.capacity)
+
+    def append(self, **values: Any) -> None:
+        """Write one row: a value for every column (copied into the preallocated row)."""
         i = self._next
         for name, col in self._cols.items():
-            col[i] = getattr(rec, name)
-        for name, col in self._status.items():
-            col[i] = getattr(rec, name)
-        self._next = (i + 1) % self.capacity
-        self._count = min(self._count + 1, self.capacity)
+            col[i] = values[name]
+        self.commit()
 
     def __len__(self) -> int:
         return self._count
 
     def clear(self) -> None:
-        self._next = 0
-        self._count = 0
+        """Forget all rows (the storage is kept)."""
+        self._next = self._count = 0
 
     def column(self, name: str) -> np.ndarray:
-        """Values of one field, oldest first (a copy)."""
+        """Values of one column, oldest first (a copy), shape ``(len(self), *row shape)``."""
         src = self._cols.get(name)
         if src is None:
-            src = self._status.get(name)
-        if src is None:
-            raise KeyError(
-                f"unknown step-record field {name!r}; known: {SCALAR_FIELDS + STATUS_FIELDS}"
-            )
+            raise KeyError(f"unknown column {name!r}; known: {self.names}")
         if self._count < self.capacity:
             return src[: self._count].copy()
         return np.concatenate([src[self._next :], src[: self._next]])
 
+
+class History:
+    """The last ``capacity`` step records, in preallocated ring buffers.
+
+    Keeps every scalar and text field of :class:`StepRecord`, the vectors of
+    :data:`VECTOR_FIELDS` and, with ``plans=True``, the plans of
+    :data:`PLAN_FIELDS`. A vector or plan row is allocated for all ``capacity``
+    records the first time a record carries it (its shape follows the
+    controller's horizons) and later records are copied into it with
+    ``np.copyto``: appending does not allocate. A record without a vector
+    field (``None``) reads as NaN in it.
+
+    Parameters
+    ----------
+    capacity : int, optional
+        Records kept (older ones are overwritten).
+    plans : bool, optional
+        Also keep the plans (``capacity × (N1 + N2) × 9`` floats or so).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> h = History(capacity=3)
+    >>> for i in range(5):
+    ...     h.append(StepRecord(t=float(i), tau=np.full(3, i)))
+    >>> len(h), h.column("t").tolist(), h.column("tau")[:, 0].tolist()
+    (3, [2.0, 3.0, 4.0], [2.0, 3.0, 4.0])
+    """
+
+    def __init__(self, capacity: int = 10_000, *, plans: bool = True) -> None:
+        if isinstance(capacity, bool) or not isinstance(capacity, int | np.integer) or capacity < 1:
+            raise ValueError(f"capacity must be a positive integer, got {capacity!r}")
+        self.capacity = int(capacity)
+        self.plans = bool(plans)
+        self._buf = RingBuffer(
+            self.capacity,
+            {name: () for name in (*SCALAR_FIELDS, *_TEXT_FIELDS)},
+            {**{n: _DTYPES[_FIELD_TYPES[n]] for n in SCALAR_FIELDS}, **dict.fromkeys(_TEXT_FIELDS, object)},
+        )
+        self._scalars = tuple((n, self._buf._cols[n]) for n in (*SCALAR_FIELDS, *_TEXT_FIELDS))
+        self._arrays = (*VECTOR_FIELDS, *(PLAN_FIELDS if self.plans else ()))
+
+    def append(self, rec: StepRecord) -> None:
+        """Copy one record into the next row (the oldest is overwritten when full)."""
+        buf = self._buf
+        i = buf._next
+        for name, col in self._scalars:
+            col[i] = getattr(rec, name)
+        for name in self._arrays:
+            value = getattr(rec, name)
+            row = buf.row(name)
+            if value is None:
+                if row is not None:
+                    row.fill(np.nan)
+                continue
+            value = np.asarray(value)
+            if row is None:
+                buf.add_column(name, value.shape)
+                row = buf.row(name)
+            elif row.shape != value.shape:
+                raise ValueError(f"StepRecord.{name} has shape {value.shape}, earlier records {row.shape}")
+            np.copyto(row, value)
+        buf.commit()
+
+    def __len__(self) -> int:
+        return len(self._buf)
+
+    def clear(self) -> None:
+        """Forget all records (the storage is kept)."""
+        self._buf.clear()
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The step-record fields kept so far (vectors and plans once a record carried them)."""
+        return self._buf.names
+
+    def column(self, name: str) -> np.ndarray:
+        """Values of one field, oldest first (a copy): shape ``(len(self), *field shape)``.
+
+        A vector field no record has carried yet gives shape ``(len(self), 0)``.
+        """
+        if name in self._buf._cols:
+            return self._buf.column(name)
+        if name in self._arrays:
+            return np.full((len(self), 0), np.nan)
+        raise KeyError(f"unknown step-record field {name!r}; known: {(*self._buf.names, *self._arrays)}")
+
     def percentiles(self, name: str, q=(50, 90, 99, 99.9, 100)) -> dict[str, float]:
-        """Percentiles of a timing field, e.g. ``{"p50": …, "p99": …, "max": …}``."""
+        """Percentiles of a timing field, e.g. ``{"p50": …, "p99": …, "max": …}``.
+
+        Parameters
+        ----------
+        name : str
+            A scalar field, e.g. ``"feedback_s"``.
+        q : sequence of float, optional
+            Percentiles; 100 is reported as ``"max"``.
+        """
         data = self.column(name).astype(float)
         if data.size == 0:
             return {}
@@ -141,3 +389,55 @@ class History:
             key = "max" if qi == 100 else f"p{qi:g}"
             out[key] = float(np.percentile(data, qi))
         return out
+
+    def to_pandas(self):
+        """The kept records as a ``pandas.DataFrame``, oldest first, one row per step.
+
+        Columns (:func:`history_columns`): every scalar and text field of
+        :class:`StepRecord` under its own name; ``tau``, ``error_state`` and
+        ``nominal_state`` split into the components of :data:`VECTOR_FIELDS`
+        (NaN where a record had none); with ``plans=True`` one object column per
+        plan field, each cell an array of that step's plan.
+
+        Returns
+        -------
+        pandas.DataFrame
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+        """
+        pd = require_pandas()
+        n = len(self)
+        data: dict[str, Any] = {}
+        for name in (*SCALAR_FIELDS, *_TEXT_FIELDS):
+            col = self._buf.column(name)
+            data[name] = col.astype(str) if name in _TEXT_FIELDS else col
+        for name, parts in VECTOR_FIELDS.items():
+            values = self.column(name)
+            for j, part in enumerate(parts):
+                data[part] = values[:, j] if values.shape[1:] == (len(parts),) else np.full(n, np.nan)
+        for name in PLAN_FIELDS if self.plans else ():
+            values = self.column(name)
+            cells = np.empty(n, dtype=object)
+            for k in range(n):
+                cells[k] = values[k] if values.ndim > 1 and values.shape[1] else None
+            data[name] = cells
+        return pd.DataFrame(data, columns=history_columns(self.plans))
+
+
+def history_columns(plans: bool = True) -> list[str]:
+    """Column names of :meth:`History.to_pandas`, in order.
+
+    Parameters
+    ----------
+    plans : bool, optional
+        Include the plan columns (:data:`PLAN_FIELDS`).
+    """
+    cols = [*SCALAR_FIELDS, *_TEXT_FIELDS]
+    for parts in VECTOR_FIELDS.values():
+        cols.extend(parts)
+    if plans:
+        cols.extend(PLAN_FIELDS)
+    return cols

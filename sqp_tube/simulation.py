@@ -19,12 +19,11 @@ from __future__ import annotations
 import copy
 import json
 import math
-import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path as FilePath
-from typing import Any, TextIO
+from typing import Any
 
 import numpy as np
 
@@ -32,10 +31,20 @@ from sqp_tube import metrics as _metrics
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.model import error_state
 from sqp_tube.plant import Plant
-from sqp_tube.records import SCALAR_FIELDS, STATUS_FIELDS, StepRecord
+from sqp_tube.progress import progress_bar
+from sqp_tube.records import (
+    ERROR_STATE_NAMES,
+    NOMINAL_STATE_NAMES,
+    SCALAR_FIELDS,
+    STATE_NAMES,
+    STATUS_FIELDS,
+    THRUST_NAMES,
+    StepRecord,
+    require_pandas,
+)
 from sqp_tube.scenarios import Scenario
 
-__all__ = ["SimResult", "simulate", "ProgressBar"]
+__all__ = ["SimResult", "simulate", "simresult_columns"]
 
 _ARRAYS = (
     "times",
@@ -49,6 +58,34 @@ _ARRAYS = (
     "tube_distances",
 )
 _SETTINGS = ("tau_min", "tau_max", "cost_Q", "cost_R", "Qbar")
+#: Disturbance components ``ω = [ω_u, ω_v, ω_r]`` (N, N, N m).
+DISTURBANCE_NAMES: tuple[str, ...] = ("omega_u", "omega_v", "omega_r")
+#: Error-input components ``U = [U_u, U_v, U_r]``.
+ERROR_INPUT_NAMES: tuple[str, ...] = ("U_u", "U_v", "U_r")
+_BOOL_COLUMNS = frozenset(f.name for f in fields(StepRecord) if f.type == "bool")
+
+
+def simresult_columns(columns: Sequence[str] = (*SCALAR_FIELDS, *STATUS_FIELDS)) -> list[str]:
+    """Column names of :meth:`SimResult.to_pandas`, in order.
+
+    Parameters
+    ----------
+    columns : sequence of str, optional
+        The step-record columns of the result (default: all of them, as
+        :func:`simulate` records them).
+    """
+    head = [
+        "t",
+        *STATE_NAMES,
+        *ERROR_STATE_NAMES,
+        *THRUST_NAMES,
+        *DISTURBANCE_NAMES,
+        *ERROR_INPUT_NAMES,
+        *NOMINAL_STATE_NAMES,
+        "tube_size",
+        "tube_distance",
+    ]
+    return head + [c for c in columns if c not in head]
 
 
 @dataclass
@@ -179,6 +216,45 @@ class SimResult:
         )
         return out
 
+    def to_pandas(self):
+        """The run as a ``pandas.DataFrame``: one row per controller step k = 0 … n−1.
+
+        Columns (:func:`simresult_columns`): ``t``; the vehicle state
+        (:data:`~sqp_tube.records.STATE_NAMES`), the error state
+        (``x_e`` … ``r_e``), the thrust (``tau_u, tau_v, tau_r``), the disturbance
+        (``omega_u, omega_v, omega_r``), the error input (``U_u, U_v, U_r``), the
+        nominal state (``z_x_e`` … ``z_r_e``), ``tube_size``, ``tube_distance`` at
+        ``t_k``; then the step-record columns of :attr:`columns` under their
+        field names (those two tube columns come from the arrays above). The
+        final state ``states[n]`` has no step and is not a row.
+
+        Returns
+        -------
+        pandas.DataFrame
+
+        Raises
+        ------
+        ImportError
+            If pandas is not installed.
+        """
+        pd = require_pandas()
+        n = self.n_steps
+        data: dict[str, np.ndarray] = {"t": self.times}
+        for names, values in (
+            (STATE_NAMES, self.states[:n]),
+            (ERROR_STATE_NAMES, self.error_states[:n]),
+            (THRUST_NAMES, self.thrust),
+            (DISTURBANCE_NAMES, self.disturbance),
+            (ERROR_INPUT_NAMES, self.error_inputs),
+            (NOMINAL_STATE_NAMES, self.nominal_states),
+        ):
+            data.update({name: values[:, j] for j, name in enumerate(names)})
+        data["tube_size"], data["tube_distance"] = self.tube_sizes, self.tube_distances
+        for name, values in self.columns.items():
+            if name not in data:
+                data[name] = values.astype(bool) if name in _BOOL_COLUMNS else values
+        return pd.DataFrame(data)
+
     # -- persistence -------------------------------------------------------------------
     def save(self, directory: str | FilePath) -> FilePath:
         """Write ``result.npz`` (all arrays and columns) and ``metrics.json`` into
@@ -233,62 +309,6 @@ def json_ready(obj: Any) -> Any:
     return obj
 
 
-# ------------------------------------------------------------------------- progress
-class ProgressBar:
-    """A tiny text progress bar on a stream (stderr by default), redrawn in place.
-
-    >>> import io
-    >>> bar = ProgressBar(4, "demo", stream=io.StringIO(), width=4)
-    >>> for _ in range(4):
-    ...     bar.update()
-    >>> bar.close()
-    """
-
-    def __init__(self, total: int, label: str = "", stream: TextIO | None = None, width: int = 30) -> None:
-        self.total, self.label, self.width = max(int(total), 1), label, width
-        self.stream = sys.stderr if stream is None else stream
-        isatty = getattr(self.stream, "isatty", None)
-        #: On a terminal the bar is redrawn in place; elsewhere (logs) a line per quarter.
-        self.interactive = bool(isatty()) if callable(isatty) else False
-        self.count = 0
-        self._t0 = time.perf_counter()
-        self._last_draw = -1.0
-        self._drawn_count = -1
-        self._closed = False
-
-    def update(self, n: int = 1) -> None:
-        """Advance by ``n`` steps (redraws at most every 0.1 s on a terminal)."""
-        self.count = min(self.count + n, self.total)
-        now = time.perf_counter()
-        if self.interactive:
-            if self.count == self.total or now - self._last_draw > 0.1:
-                self._draw(now)
-        elif self.count * 4 // self.total > max(self._drawn_count, 0) * 4 // self.total:
-            self._draw(now)
-
-    def _draw(self, now: float) -> None:
-        self._last_draw, self._drawn_count = now, self.count
-        frac = self.count / self.total
-        filled = int(round(self.width * frac))
-        elapsed = now - self._t0
-        eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        bar = "#" * filled + "-" * (self.width - filled)
-        text = f"{self.label} [{bar}] {self.count}/{self.total} {elapsed:5.1f}s (eta {eta:4.1f}s)"
-        self.stream.write(("\r" + text) if self.interactive else (text + "\n"))
-        self.stream.flush()
-
-    def close(self) -> None:
-        """Draw the final state (if not drawn yet) and end the line."""
-        if self._closed:
-            return
-        if self._drawn_count != self.count:
-            self._draw(time.perf_counter())
-        if self.interactive:
-            self.stream.write("\n")
-        self.stream.flush()
-        self._closed = True
-
-
 # ------------------------------------------------------------------------- simulate
 def _copy_record(rec: StepRecord) -> StepRecord:
     out = copy.copy(rec)
@@ -329,7 +349,7 @@ def simulate(
         Path, disturbance, initial error, duration and δ. The controller should
         have been built for the same path and δ (checked).
     progress : bool or callable, optional
-        ``True``: a progress bar on stderr; a callable ``f(k, n)`` is called after
+        ``True``: a progress bar on stderr (:func:`sqp_tube.progress.progress_bar`); a callable ``f(k, n)`` is called after
         each step instead.
     plant : Plant, optional
         The simulated vehicle; default ``Plant(controller.params,
@@ -361,7 +381,8 @@ def simulate(
     thrust = np.empty((n, 3))
     omega = np.empty((n, 3))
     records: list[StepRecord] = []
-    bar = ProgressBar(n, f"{scenario.name} {getattr(controller, 'name', '?')}") if progress is True else None
+    label = f"{scenario.name} {getattr(controller, 'name', '?')}"
+    bar = progress_bar(n, label) if progress is True else None
     callback = progress if callable(progress) else None
 
     controller.reset()

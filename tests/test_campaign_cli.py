@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import re
 
 import numpy as np
 import pytest
@@ -37,7 +38,7 @@ def test_campaign_command_writes_table_summary_figures_and_report(tmp_path, caps
     assert cli.main([*ARGS, "--out", str(out)]) == 0
     printed = capsys.readouterr()
     assert "4/4 runs stored (computed 4, skipped 0)" in printed.out
-    assert "campaign [" in printed.err  # the progress bar
+    assert re.search(r"^campaign: 100%\|#+\| 4/4 ", printed.err, re.M)  # the progress bar's last line
     table = out / ("results.parquet" if HAS_ARROW else "results.csv")
     rows = read_table(table)
     assert sorted(int(r["run_id"]) for r in rows) == [0, 1, 2, 3]

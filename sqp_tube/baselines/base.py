@@ -29,7 +29,7 @@ from sqp_tube.controller import check_sample_time
 from sqp_tube.model import check_state
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
-from sqp_tube.records import History, StepRecord
+from sqp_tube.records import History, RingBuffer, StepRecord
 
 __all__ = ["BaselineController", "RingLog", "backend_label"]
 
@@ -39,41 +39,8 @@ def backend_label(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "name", type(spec).__name__)
 
 
-class RingLog:
-    """Preallocated ring buffer of named float columns (fixed width each).
-
-    >>> log = RingLog(2, {"t": 1, "d": 3})
-    >>> for k in range(3):
-    ...     log.append(t=k, d=[k, k, k])
-    >>> log.column("t").tolist()
-    [1.0, 2.0]
-    """
-
-    def __init__(self, capacity: int, widths: dict[str, int]) -> None:
-        self.capacity = int(capacity)
-        self._cols = {name: np.zeros((self.capacity, w)) for name, w in widths.items()}
-        self._next = 0
-        self._count = 0
-
-    def append(self, **values) -> None:
-        i = self._next
-        for name, col in self._cols.items():
-            col[i] = values[name]
-        self._next = (i + 1) % self.capacity
-        self._count = min(self._count + 1, self.capacity)
-
-    def __len__(self) -> int:
-        return self._count
-
-    def clear(self) -> None:
-        self._next = self._count = 0
-
-    def column(self, name: str) -> np.ndarray:
-        """Values of one column, oldest first (a copy); width-1 columns are 1-D."""
-        src = self._cols[name]
-        data = src[: self._count] if self._count < self.capacity else np.roll(src, -self._next, axis=0)
-        data = np.array(data)
-        return data[:, 0] if data.shape[1] == 1 else data
+#: The comparison controllers' logs are the step history's ring buffer.
+RingLog = RingBuffer
 
 
 class BaselineController:

@@ -266,7 +266,7 @@ class LyapunovMPC(BaselineController):
 
     name = "lmpc"
     config_type = LyapunovMPCConfig
-    _LOG = {"t": 1, "V": 1, "vdot": 1, "vdot_aux": 1, "violation_qp": 1, "violation": 1}
+    _LOG = {"t": (), "V": (), "vdot": (), "vdot_aux": (), "violation_qp": (), "violation": ()}
 
     def __init__(
         self,

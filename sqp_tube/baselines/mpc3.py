@@ -69,7 +69,7 @@ class LyapunovMPCESO(LyapunovMPC):
         if not isinstance(p, AUVParams):
             raise TypeError(f"params must be AUVParams, got {type(p).__name__}")
         self.observer = LinearESO(p, cfg.observer_bandwidth, cfg.observer_substeps)
-        self.estimate_log = RingLog(cfg.history_size, {"t": 1, "d_hat": 3})
+        self.estimate_log = RingLog(cfg.history_size, {"t": (), "d_hat": 3})
         super().__init__(path, p, cfg, backend)
 
     @property

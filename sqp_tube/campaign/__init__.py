@@ -14,7 +14,8 @@ The data flows one way, one module per step::
 (6, 6)
 
 From the command line: ``sqp-tube campaign --runs N --workers W [--dask ADDRESS|local] --out DIR``
-(:mod:`sqp_tube.campaign.command`).
+(:mod:`sqp_tube.campaign.command`); ``sqp_tube.campaign.load(DIR)`` reads the
+results back as a ``pandas.DataFrame``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from sqp_tube.campaign.driver import CampaignOutcome, run_campaign
 from sqp_tube.campaign.executors import DaskExecutor, Executor, ProcessPoolExecutor, SerialExecutor, make_executor
 from sqp_tube.campaign.run import deterministic_part, execute
 from sqp_tube.campaign.spec import PERTURBED_PARAMETERS, CampaignSpec, RunSpec, draw_seed, plan
-from sqp_tube.campaign.storage import CampaignStore, SpecMismatchError, read_table, write_table
+from sqp_tube.campaign.storage import CampaignStore, SpecMismatchError, load, read_table, write_table
 
 __all__ = [
     "CampaignSpec",
@@ -42,6 +43,7 @@ __all__ = [
     "SpecMismatchError",
     "write_table",
     "read_table",
+    "load",
     "CampaignOutcome",
     "run_campaign",
 ]

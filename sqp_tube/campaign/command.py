@@ -142,20 +142,20 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from sqp_tube.campaign.report import write_outputs
     from sqp_tube.campaign.storage import SpecMismatchError, read_sessions
     from sqp_tube.cli import UsageError
-    from sqp_tube.simulation import ProgressBar
+    from sqp_tube.progress import progress_bar
 
     spec = _spec(args)
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 0:
         raise UsageError(f"--max-runs must be >= 0, got {args.max_runs}")
-    bar: list[ProgressBar] = []
+    bar: list[Any] = []
 
     def progress(done: int, total: int) -> None:
         if args.quiet:
             return
         if not bar:
-            bar.append(ProgressBar(total, "campaign"))
+            bar.append(progress_bar(total, "campaign"))
         if done:
             bar[0].update()
 

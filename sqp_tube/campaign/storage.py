@@ -41,6 +41,7 @@ __all__ = [
     "read_sessions",
     "write_table",
     "read_table",
+    "load",
 ]
 
 SPEC_FILE = "campaign.json"
@@ -204,3 +205,48 @@ def read_table(path: str | FilePath) -> list[dict[str, Any]]:
         return pq.read_table(path).to_pylist()
     with open(path, newline="", encoding="utf-8") as fh:
         return list(csv.DictReader(fh))
+
+
+def load(directory: str | FilePath):
+    """The results table of a campaign directory as a ``pandas.DataFrame``.
+
+    Reads ``DIR/results.parquet`` (or ``results.csv``), one row per run sorted
+    by ``run_id``, with the columns the campaign wrote (run settings, the
+    draw's perturbations and initial error ``x_e0`` …, and the metrics of
+    :meth:`sqp_tube.simulation.SimResult.metrics`). Without a table (a campaign
+    interrupted before it wrote one) the rows are read from ``runs.jsonl``.
+
+    Parameters
+    ----------
+    directory : path
+        A directory written by ``sqp-tube campaign`` or
+        :func:`~sqp_tube.campaign.run_campaign`.
+
+    Returns
+    -------
+    pandas.DataFrame
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``directory`` holds neither a results table nor ``runs.jsonl``.
+    ImportError
+        If pandas is not installed.
+    """
+    from sqp_tube.records import require_pandas
+
+    pd = require_pandas()
+    d = FilePath(directory)
+    parquet, table_csv, rows = d / "results.parquet", d / "results.csv", d / ROWS_FILE
+    if parquet.exists():
+        return pd.read_parquet(parquet)
+    if table_csv.exists():
+        return pd.read_csv(table_csv)
+    if rows.exists():
+        by_id: dict[int, dict] = {}
+        for line in rows.read_text(encoding="utf-8").splitlines():
+            if line.strip():
+                row = json.loads(line)
+                by_id[int(row["run_id"])] = row
+        return pd.DataFrame([by_id[k] for k in sorted(by_id)])
+    raise FileNotFoundError(f"{d} holds no campaign results (results.parquet, results.csv or {ROWS_FILE})")
