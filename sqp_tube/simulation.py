@@ -349,8 +349,8 @@ def simulate(
         Path, disturbance, initial error, duration and δ. The controller should
         have been built for the same path and δ (checked).
     progress : bool or callable, optional
-        ``True``: a progress bar on stderr (:func:`sqp_tube.progress.progress_bar`); a callable ``f(k, n)`` is called after
-        each step instead.
+        ``True``: a progress bar on stderr (:func:`sqp_tube.progress.progress_bar`);
+        a callable ``f(k, n)`` is called after each step instead.
     plant : Plant, optional
         The simulated vehicle; default ``Plant(controller.params,
         scenario.disturbance, scenario.plant_substeps)``.
