@@ -1,4 +1,6 @@
-"""Figures of the paper's §V (Figs. 3–10) and of the step latency, from :class:`SimResult`.
+"""Figures of the paper's §V (Figs. 3–10), of the step latency and of the path, from a
+:class:`SimResult` or from a controller's :class:`~sqp_tube.records.History` (your own
+loop and plant: it is turned into a result by :meth:`SimResult.from_history`).
 
 * :func:`plot_tracking_errors` — x_e, y_e, ψ_e against time, one line per run (Figs. 3, 7);
 * :func:`plot_tube` — the real error state inside the tube around the nominal (Figs. 4, 8);
@@ -6,7 +8,9 @@
 * :func:`plot_thrust` — F_u, F_v, F_r with the actuator limits (Figs. 6, 10);
 * :func:`plot_latency` — histogram and distribution of the step time;
 * :func:`plot_tracking_errors_comparison` — Figs. 3/7 for several controllers, with a
-  zoom on the arrival stage (t ≥ 2 s) where their differences are visible.
+  zoom on the arrival stage (t ≥ 2 s) where their differences are visible;
+* :func:`plot_path` — the x–y plane: reference path, vehicle, nominal and the tube
+  around it.
 
 Matplotlib is optional (``pip install sqp_tube[plot]``) and imported only when a
 figure is drawn. Figures are built with the object-oriented API on the Agg
@@ -23,8 +27,14 @@ from typing import Any
 import numpy as np
 
 from sqp_tube.metrics import LATENCY_FIELDS, weighted_norm
+from sqp_tube.model import vehicle_state
 from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
+from sqp_tube.records import History
 from sqp_tube.simulation import SimResult
+
+#: What the figures take: a result, or the history of a controller run in your own loop.
+Run = SimResult | History
 
 __all__ = [
     "DPI",
@@ -34,6 +44,8 @@ __all__ = [
     "plot_thrust",
     "plot_latency",
     "plot_tracking_errors_comparison",
+    "plot_path",
+    "tube_band_xy",
 ]
 
 #: Resolution of the PNG files.
@@ -70,14 +82,19 @@ def _save(fig: Any, path: str | FilePath) -> FilePath:
     return out
 
 
-def _as_list(results: SimResult | Sequence[SimResult]) -> list[SimResult]:
-    items = [results] if isinstance(results, SimResult) else list(results)
+def _as_result(run: Run, name: str = "results") -> SimResult:
+    if isinstance(run, History):
+        return SimResult.from_history(run)
+    if not isinstance(run, SimResult):
+        raise TypeError(f"{name} must be SimResult or History objects, got {type(run).__name__}")
+    return run
+
+
+def _as_list(results: Run | Sequence[Run]) -> list[SimResult]:
+    items = [results] if isinstance(results, SimResult | History) else list(results)
     if not items:
-        raise ValueError("results must contain at least one SimResult")
-    for r in items:
-        if not isinstance(r, SimResult):
-            raise TypeError(f"results must be SimResult objects, got {type(r).__name__}")
-    return items
+        raise ValueError("results must contain at least one SimResult or History")
+    return [_as_result(r) for r in items]
 
 
 def _labels(results: list[SimResult]) -> list[str]:
@@ -119,9 +136,17 @@ def _mark_approach(ax: Any, t_end: float) -> None:
 
 
 # ------------------------------------------------------------------ Figs. 3 and 7
-def plot_tracking_errors(results: SimResult | Sequence[SimResult], path: str | FilePath) -> FilePath:
+def plot_tracking_errors(results: Run | Sequence[Run], path: str | FilePath) -> FilePath:
     """Tracking errors ``x_e``, ``y_e``, ``ψ_e`` against time, one line per run
-    (paper Figs. 3 and 7). The dotted line marks the end of the approach stage (2 s)."""
+    (paper Figs. 3 and 7). The dotted line marks the end of the approach stage (2 s).
+
+    Parameters
+    ----------
+    results : SimResult or History, or a sequence of them
+        The runs.
+    path : path
+        PNG file to write.
+    """
     items = _as_list(results)
     fig = _figure((8.0, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -149,7 +174,7 @@ def _band_scale(Qbar: np.ndarray) -> float:
     return 1.0 / float(np.sqrt(np.min(np.linalg.eigvalsh(Qbar))))
 
 
-def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
+def plot_tube(result: Run, path: str | FilePath) -> FilePath:
     """The real error state inside the tube around the nominal (paper Figs. 4 and 8).
 
     Six panels show each component ``X̃_e,i(t)`` with the nominal ``Z_nom,i(t)`` and
@@ -158,11 +183,19 @@ def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
     bottom panel is the tube test itself: ``‖X̃_e − Z_nom‖_Q̄`` against ``S(t)``,
     with the instants outside the tube marked.
 
+    Parameters
+    ----------
+    result : SimResult or History
+        A run of a tube MPC.
+    path : path
+        PNG file to write.
+
     Raises
     ------
     ValueError
         If the run has no tube (a controller without ``S``).
     """
+    result = _as_result(result, "result")
     if not result.has_tube:
         raise ValueError(f"run {result.label} on {result.scenario} has no tube to plot")
     t = result.times
@@ -213,14 +246,22 @@ def plot_tube(result: SimResult, path: str | FilePath) -> FilePath:
 
 
 # ------------------------------------------------------------------ Figs. 5 and 9
-def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
+def plot_terminal_approach(result: Run, path: str | FilePath) -> FilePath:
     """Approach of the terminal set (paper Figs. 5 and 9).
 
     Left: ``‖Z_nom(t)‖`` and ``‖X̃_e(t)‖`` (log scale) against the terminal radius σ,
     with the first entry of the nominal marked. Right: the ``x_e``–``y_e`` phase
     plane with the nominal and the real trajectory and the section of the terminal
     set ``‖Z‖ ≤ σ`` (a disc of radius σ).
+
+    Parameters
+    ----------
+    result : SimResult or History
+        The run.
+    path : path
+        PNG file to write.
     """
+    result = _as_result(result, "result")
     t = result.times
     X = result.error_states[: result.n_steps]
     Z = result.nominal_states
@@ -281,11 +322,18 @@ def plot_terminal_approach(result: SimResult, path: str | FilePath) -> FilePath:
 
 
 # ----------------------------------------------------------------- Figs. 6 and 10
-def plot_thrust(results: SimResult | Sequence[SimResult], params: AUVParams | None, path: str | FilePath) -> FilePath:
+def plot_thrust(results: Run | Sequence[Run], params: AUVParams | None, path: str | FilePath) -> FilePath:
     """Applied thrust ``F_u``, ``F_v``, ``F_r`` (held over each interval) with the
     actuator limits as dashed lines (paper Figs. 6 and 10).
 
-    ``params`` gives the limits; ``None`` takes them from the first result.
+    Parameters
+    ----------
+    results : SimResult or History, or a sequence of them
+        The runs.
+    params : AUVParams or None
+        Gives the limits; ``None`` takes them from the first result.
+    path : path
+        PNG file to write.
     """
     items = _as_list(results)
     lo = items[0].tau_min if params is None else params.tau_min
@@ -314,10 +362,21 @@ def plot_thrust(results: SimResult | Sequence[SimResult], params: AUVParams | No
 
 
 # --------------------------------------------------------------------- latency
-def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -> FilePath:
+def plot_latency(result: Run, path: str | FilePath, skip_first: int = 1) -> FilePath:
     """Step-time distribution: histogram of the total step time (left) and the
     empirical distribution of each timing field (right, log scale), against the
-    sampling interval δ. The first ``skip_first`` steps (cold start) are left out."""
+    sampling interval δ. The first ``skip_first`` steps (cold start) are left out.
+
+    Parameters
+    ----------
+    result : SimResult or History
+        The run.
+    path : path
+        PNG file to write.
+    skip_first : int, optional
+        Steps left out at the start.
+    """
+    result = _as_result(result, "result")
     fig = _figure((11.0, 5.2))
     ax1, ax2 = fig.subplots(1, 2)
     deadline_ms = 1e3 * result.dt
@@ -362,12 +421,22 @@ def plot_latency(result: SimResult, path: str | FilePath, skip_first: int = 1) -
 
 # ------------------------------------------------------- controller comparison (Figs. 3, 7)
 def plot_tracking_errors_comparison(
-    results: SimResult | Sequence[SimResult], path: str | FilePath, after: float = APPROACH_END
+    results: Run | Sequence[Run], path: str | FilePath, after: float = APPROACH_END
 ) -> FilePath:
     """Tracking errors ``x_e``, ``y_e``, ``ψ_e`` of several controllers on one time axis
     (paper Figs. 3 and 7): the whole run on the left, the arrival stage ``t ≥ after``
     on the right with its own scale (after the approach the errors of all
-    controllers are small against the initial 0.8 m and would overlap)."""
+    controllers are small against the initial 0.8 m and would overlap).
+
+    Parameters
+    ----------
+    results : SimResult or History, or a sequence of them
+        The runs.
+    path : path
+        PNG file to write.
+    after : float, optional
+        Start of the zoomed arrival stage (s).
+    """
     items = _as_list(results)
     fig = _figure((11.0, 7.0))
     axes = fig.subplots(3, 2, sharex="col", width_ratios=(1.0, 1.6))
@@ -396,4 +465,99 @@ def plot_tracking_errors_comparison(
         axes[-1, 1].set_xlim(after, t_end)
     _figure_legend(fig, axes[0, 0])
     fig.suptitle(f"Tracking errors of the controllers — {_scenario_title(items)}")
+    return _save(fig, path)
+
+
+# ----------------------------------------------------------------------- x–y plane
+def tube_band_xy(result: SimResult, reference: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nominal positions and the tube around them in the x–y plane.
+
+    The position part of ``X̃_e − Z_nom`` is the vehicle's offset from the
+    nominal vehicle rotated by ``ψ`` (the error coordinates rotate, they do not
+    stretch), so the tube ``‖X̃_e − Z_nom‖_Q̄ ≤ S`` keeps the vehicle within
+    ``r = S / sqrt(λ_min(Q̄))`` of the nominal position.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run with a nominal and a tube.
+    reference : Path
+        The path the run tracked.
+
+    Returns
+    -------
+    nominal_xy : ndarray, shape (n, 2)
+        Positions of the nominal vehicle ``vehicle_state(Z_nom(t_k), ref(t_k))``.
+    left, right : ndarray, shape (n, 2)
+        The band's edges: the nominal positions moved by ``±r`` along the normal
+        of the nominal trajectory.
+    """
+    nominal = vehicle_state(result.nominal_states, reference.reference(result.times))[:, :2]
+    radius = result.tube_sizes * _band_scale(result.Qbar)
+    tangent = np.gradient(nominal, axis=0)
+    length = np.hypot(tangent[:, 0], tangent[:, 1])
+    length[length == 0] = 1.0
+    normal = np.column_stack([-tangent[:, 1], tangent[:, 0]]) / length[:, None]
+    return nominal, nominal + radius[:, None] * normal, nominal - radius[:, None] * normal
+
+
+def plot_path(
+    results: Run | Sequence[Run], path: str | FilePath, *, reference: Path | None = None
+) -> FilePath:
+    """The x–y plane: the reference path, each vehicle and, for a tube MPC, the
+    nominal vehicle with the tube around it (:func:`tube_band_xy`).
+
+    Parameters
+    ----------
+    results : SimResult or History, or a sequence of them
+        The runs (on the same path). A :class:`History` needs ``reference`` to
+        place the vehicle.
+    path : path
+        PNG file to write.
+    reference : Path, optional
+        The reference path; needed for a History, and for a SimResult to draw the
+        path itself and the tube (a SimResult without it shows the vehicles only).
+
+    Raises
+    ------
+    ValueError
+        If a History is given without ``reference``.
+    """
+    items = [results] if isinstance(results, SimResult | History) else list(results)
+    if any(isinstance(r, History) for r in items) and reference is None:
+        raise ValueError("plot_path needs reference= (the tracked Path) to place a History's vehicle")
+    runs = [
+        SimResult.from_history(r, reference) if isinstance(r, History) else _as_result(r) for r in items
+    ]
+    if not runs:
+        raise ValueError("results must contain at least one SimResult or History")
+    fig = _figure((8.0, 6.5))
+    ax = fig.add_subplot()
+    t_end = max(r.duration for r in runs)
+    if reference is not None:
+        ref = reference.reference(np.linspace(0.0, t_end, max(int(t_end / 0.02), 2) + 1))
+        ax.plot(ref.x_m, ref.y_m, color="k", lw=1.0, ls="--", label="reference path")
+    colours = ("tab:red", "tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:olive")
+    for k, (r, label) in enumerate(zip(runs, _labels(runs), strict=True)):
+        label = f" ({label})" if label.strip(" ()") else ""
+        colour = colours[k % len(colours)]
+        if reference is not None and r.has_tube and np.all(np.isfinite(r.nominal_states)):
+            nominal, left, right = tube_band_xy(r, reference)
+            ax.fill(
+                np.concatenate([left[:, 0], right[::-1, 0]]),
+                np.concatenate([left[:, 1], right[::-1, 1]]),
+                color="tab:blue",
+                alpha=0.15,
+                lw=0,
+                label=f"tube around the nominal{label}",
+            )
+            ax.plot(nominal[:, 0], nominal[:, 1], color="tab:blue", lw=1.0, ls=":", label=f"nominal{label}")
+        ax.plot(r.states[:, 0], r.states[:, 1], color=colour, lw=1.4, label=f"vehicle{label}")
+        ax.plot(r.states[0, 0], r.states[0, 1], "o", color=colour, ms=5)
+    ax.set_xlabel("$x$ (m)")
+    ax.set_ylabel("$y$ (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.4)
+    _legend_below(ax)
+    fig.suptitle(f"Path in the x–y plane — {_scenario_title(runs)}")
     return _save(fig, path)

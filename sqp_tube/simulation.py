@@ -30,6 +30,8 @@ import numpy as np
 from sqp_tube import metrics as _metrics
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.model import error_state
+from sqp_tube.params import AUVParams
+from sqp_tube.paths import Path
 from sqp_tube.plant import Plant
 from sqp_tube.progress import progress_bar
 from sqp_tube.records import (
@@ -39,6 +41,7 @@ from sqp_tube.records import (
     STATE_NAMES,
     STATUS_FIELDS,
     THRUST_NAMES,
+    History,
     StepRecord,
     require_pandas,
 )
@@ -254,6 +257,105 @@ class SimResult:
             if name not in data:
                 data[name] = values.astype(bool) if name in _BOOL_COLUMNS else values
         return pd.DataFrame(data)
+
+    @classmethod
+    def from_history(
+        cls,
+        history: History,
+        path: Path | None = None,
+        *,
+        params: AUVParams | None = None,
+        config: TubeMPCConfig | None = None,
+        scenario: str = "own loop",
+        controller: str = "",
+        backend: str = "",
+    ) -> SimResult:
+        """A result from a controller's :class:`~sqp_tube.records.History` (any loop, any plant).
+
+        Record k gives ``t_k``, ``X̃_e(t_k)``, ``τ_k``, ``Z_nom(t_k)`` and the tube; the
+        last record's error state is the final state, so ``m`` records make a run
+        of ``n = m − 1`` steps (its last thrust is not part of it). With ``path``
+        the vehicle states and the error inputs are recovered from the error
+        states (:func:`sqp_tube.model.vehicle_state`); without it they are NaN.
+        The disturbance is unknown to the controller: NaN.
+
+        Parameters
+        ----------
+        history : History
+            E.g. ``ctrl.history`` after your own loop (at least two records, at
+            a constant sampling interval).
+        path : sqp_tube.paths.Path, optional
+            The reference path the controller tracked.
+        params : AUVParams, optional
+            The controller's model (actuator limits, error inputs); default ``AUVParams()``.
+        config : TubeMPCConfig, optional
+            Cost weights, ``Q̄`` and σ; default ``TubeMPCConfig()``.
+        scenario, controller, backend : str, optional
+            Names for titles and legends.
+
+        Returns
+        -------
+        SimResult
+
+        Raises
+        ------
+        ValueError
+            If the history has fewer than two records, or records without thrust
+            or error state.
+        """
+        from sqp_tube.model import vehicle_state
+
+        if not isinstance(history, History):
+            raise TypeError(f"history must be a sqp_tube.records.History, got {type(history).__name__}")
+        m = len(history)
+        if m < 2:
+            raise ValueError(f"history must hold at least two records, got {m}")
+        t_all = history.column("t")
+        err = history.column("error_state")
+        tau = history.column("tau")
+        if err.shape != (m, 6) or tau.shape != (m, 3):
+            raise ValueError("history holds records without error_state or tau: not a tube-MPC-like controller")
+        dts = np.diff(t_all)
+        dt = float(np.median(dts))
+        if not np.allclose(dts, dt, rtol=1e-6, atol=1e-9):
+            raise ValueError("history's records are not at a constant sampling interval")
+        params = AUVParams() if params is None else params
+        cfg = TubeMPCConfig() if config is None else config
+        n = m - 1
+        nominal = history.column("nominal_state")
+        nominal = nominal[:n] if nominal.shape == (m, 6) else np.full((n, 6), np.nan)
+        has_tube = history.column("tube_plan").shape[1:] != (0,)
+        if path is not None:
+            states = vehicle_state(err, path.reference(t_all))
+            error_inputs = _metrics.applied_error_input(err[:n], tau[:n], path.reference(t_all[:n]), params)
+        else:
+            states = np.full((m, 6), np.nan)
+            error_inputs = np.full((n, 3), np.nan)
+        columns = {name: history.column(name)[:n].astype(float) for name in SCALAR_FIELDS}
+        for name in STATUS_FIELDS:
+            columns[name] = history.column(name)[:n].astype(str)
+        return cls(
+            scenario=scenario,
+            controller=controller,
+            backend=backend,
+            dt=dt,
+            times=t_all[:n],
+            states=states,
+            error_states=err,
+            thrust=tau[:n],
+            disturbance=np.full((n, 3), np.nan),
+            error_inputs=error_inputs,
+            nominal_states=nominal,
+            tube_sizes=columns["tube_size"].copy() if has_tube else np.full(n, np.nan),
+            tube_distances=columns["tube_distance"].copy() if np.all(np.isfinite(nominal)) else np.full(n, np.nan),
+            columns=columns,
+            tau_min=params.tau_min,
+            tau_max=params.tau_max,
+            cost_Q=np.array(cfg.Q),
+            cost_R=np.array(cfg.R),
+            Qbar=np.array(cfg.Qbar),
+            sigma=float(cfg.sigma),
+        )
 
     # -- persistence -------------------------------------------------------------------
     def save(self, directory: str | FilePath) -> FilePath:
