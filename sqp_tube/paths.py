@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sqp_tube import _differentiate
+
 __all__ = [
     "Reference",
     "Path",
@@ -252,37 +254,93 @@ class Path(ABC):
 
 
 class FromFunction(Path):
-    """A user path from a function ``fn(t) -> (p, ṗ, p̈, p⃛)``.
+    """A user path from ``fn(t) -> p`` (position only) or ``fn(t) -> (p, ṗ, p̈, p⃛)``.
+
+    Hand-given derivatives win when ``fn`` returns all four; from the position
+    alone the derivatives are computed by :mod:`sqp_tube._differentiate`:
+    ``method="complex"`` (Cauchy's formula on a complex circle, for analytic
+    ``fn`` that accept complex arrays: relative errors ≤ 1e-11 on the paper's
+    paths) or ``"finite-difference"`` (a 7-point central stencil: ≤ 1e-10 on ṗ,
+    1e-8 on p̈, 2e-6 on p⃛).
 
     Parameters
     ----------
     fn : callable
-        Called with a float or with an array of shape (n,); returns four arrays
-        of shape (2,) (scalar time) or (2, n). If ``fn`` does not accept arrays
+        Called with a float or with an array of shape (n,); returns an array of
+        shape (2,) / (2, n), or four of them. If ``fn`` does not accept arrays
         it is called once per time (slower).
     name : str, optional
         Label used in reports.
+    method : {"auto", "complex", "finite-difference"}, optional
+        How to differentiate a position-only ``fn``; ``"auto"`` takes
+        ``"complex"`` if ``fn`` returns complex values for complex times, else
+        ``"finite-difference"``. Ignored when ``fn`` gives the derivatives.
+    step : float, optional
+        Step h (s) of the finite-difference stencil.
+    radius : float, optional
+        Radius r (s) of the circle of the complex scheme.
+
+    Attributes
+    ----------
+    method : str
+        ``"given"``, ``"complex"`` or ``"finite-difference"``: what is in use.
 
     Examples
     --------
     >>> import numpy as np
-    >>> spiral = FromFunction(lambda t: (np.array([t, 0.1 * t**2]), np.array([1.0, 0.2 * t]),
-    ...                                  np.array([0.0, 0.2]), np.array([0.0, 0.0])))
-    >>> round(spiral.reference(0.0).u_m, 6)
-    1.0
+    >>> spiral = FromFunction(lambda t: np.array([t, 0.1 * t**2]))
+    >>> spiral.method, round(spiral.reference(1.0).u_m, 12)
+    ('complex', 1.019803902719)
+    >>> given = FromFunction(lambda t: (np.array([t, 0.1 * t**2]), np.array([1.0, 0.2 * t]),
+    ...                                 np.array([0.0, 0.2]), np.array([0.0, 0.0])))
+    >>> given.method
+    'given'
     """
 
     def __init__(
-        self, fn: Callable[[np.ndarray | float], Sequence[ArrayLike]], name: str = "custom"
+        self,
+        fn: Callable[[np.ndarray | float], ArrayLike | Sequence[ArrayLike]],
+        name: str = "custom",
+        *,
+        method: str = "auto",
+        step: float = 1e-2,
+        radius: float = 0.5,
     ):
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {type(fn).__name__}")
+        if method not in ("auto", *_differentiate.METHODS):
+            raise ValueError(f"method must be 'auto', 'complex' or 'finite-difference', got {method!r}")
         super().__init__()
         self._fn = fn
         self.name = name
         self._vectorised: bool | None = None
+        self._step, self._radius = _positive("step", step), _positive("radius", radius)
+        first = fn(0.0)
+        if isinstance(first, tuple | list) and len(first) == 4:
+            self.method = "given"
+        else:
+            if np.shape(first) != (2,):
+                raise ValueError(f"fn(0.0) must return a position of shape (2,) or four arrays, got {first!r}")
+            ok = _differentiate.accepts_complex(self._position, radius=self._radius)
+            if method == "complex" and not ok:
+                raise ValueError("method='complex' needs fn to take complex times; use 'finite-difference'")
+            self.method = method if method != "auto" else ("complex" if ok else "finite-difference")
+
+    def _position(self, t: np.ndarray) -> np.ndarray:
+        """``fn`` at an array of times, shape (2, n) (per time if ``fn`` takes scalars only)."""
+        try:
+            out = np.asarray(self._fn(t))
+            if out.shape == (2, t.size):
+                return out
+        except (TypeError, ValueError, IndexError):
+            pass
+        return np.stack([np.asarray(self._fn(ti)) for ti in t], axis=1)
 
     def derivatives(self, t: np.ndarray) -> Derivatives:
+        if self.method != "given":
+            return _differentiate.position_derivatives(
+                self._position, t, self.method, radius=self._radius, step=self._step
+            )
         n = t.shape[0]
         if n == 1:
             return self._call(float(t[0]), 1)
