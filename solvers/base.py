@@ -398,6 +398,13 @@ class QPBackend(abc.ABC):
         """Set the primal (``z``, shape (n,)) and/or row-dual (``y``, shape (m,)) start.
 
         Back-ends that cannot warm start accept and ignore the call (see each).
+
+        Parameters
+        ----------
+        z : ndarray, shape (n,), optional
+            Primal start.
+        y : ndarray, shape (m,), optional
+            Row-dual start.
         """
         self._require_setup()
         if z is not None:

@@ -232,7 +232,13 @@ class TubeMPCConfig:
         }
 
     def replace(self, **changes) -> TubeMPCConfig:
-        """A copy with some fields changed (validated)."""
+        """A copy with some fields changed (validated).
+
+        Parameters
+        ----------
+        **changes
+            Field values to change, by name.
+        """
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         values.update(changes)
         return TubeMPCConfig(**values)

@@ -55,6 +55,13 @@ def make_backends(backend: BackendSpec, count: int) -> list:
     A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:proxqp"``) is used for
     every problem; a callable is called once per problem (a factory, e.g. a
     fault-injecting wrapper); a sequence gives one back-end instance per problem.
+
+    Parameters
+    ----------
+    backend : str, callable or sequence of back-ends
+        A registry name, a factory, or one instance per problem.
+    count : int
+        Number of problems (back-ends) wanted.
     """
     if isinstance(backend, str):
         return [backend] * count
@@ -204,6 +211,11 @@ class TubeMPC:
         there is no nominal state yet; the first :meth:`feedback` then prepares
         itself. With ``on_bad_measurement="hold"`` a bad ``t`` or path does not raise
         here: :meth:`feedback` then holds the thrust and flags the step.
+
+        Parameters
+        ----------
+        t : float, optional
+            The sampling instant being prepared (s); default the last one plus δ.
         """
         self._prepared_t = None
         try:
@@ -257,6 +269,13 @@ class TubeMPC:
         ``x = [x, y, ψ, u, v, r]`` with ψ as the vehicle reports it (wrapped or
         not). If :meth:`prepare` was not called for ``t``, it is run first (its
         time is then part of this step's preparation time).
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
         """
         t_start = time.perf_counter_ns()
         rec = self._rec
@@ -281,7 +300,15 @@ class TubeMPC:
         return self._feedback(t, x, rec, t_start, prepared_here)
 
     def step(self, t: float, x) -> np.ndarray:
-        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust."""
+        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust.
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         return self.feedback(t, x)
 
     # -- internals ---------------------------------------------------------------------

@@ -142,6 +142,8 @@ class Constant(Disturbance):
     bound : array_like, shape (3,), optional
         Declared bound, at least ``|w|`` per axis; default ``|w|``. (To test a
         disturbance beyond its declared bound use :class:`Scaled`.)
+    name : str, optional
+        Label used in reports.
     """
 
     def __init__(self, w: ArrayLike, bound: ArrayLike | None = None, name: str = "constant"):
@@ -261,6 +263,15 @@ class Scaled(Disturbance):
     """``factor × inner`` that keeps the inner *declared* bound: for testing a
     disturbance beyond what the controller was told (e.g. ``Scaled(Omega2(), 2)``).
 
+    Parameters
+    ----------
+    inner : Disturbance
+        The disturbance to scale.
+    factor : float
+        The scale factor.
+    name : str, optional
+        Label used in reports (default from ``inner`` and ``factor``).
+
     Attributes
     ----------
     bound, declared_bound : ndarray, shape (3,)
@@ -286,7 +297,15 @@ class Scaled(Disturbance):
 
 
 class Sum(Disturbance):
-    """The sum of disturbances; its bound is the sum of their bounds (``d1 + d2``)."""
+    """The sum of disturbances; its bound is the sum of their bounds (``d1 + d2``).
+
+    Parameters
+    ----------
+    *terms : Disturbance
+        The disturbances to add.
+    name : str, optional
+        Label used in reports (default from the terms).
+    """
 
     def __init__(self, *terms: Disturbance, name: str | None = None):
         if not terms or not all(isinstance(d, Disturbance) for d in terms):

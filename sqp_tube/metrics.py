@@ -61,6 +61,13 @@ def _none_if_nan(v: float) -> float | None:
 def rms(signal: ArrayLike) -> np.ndarray:
     """Root mean square over the first axis: ``sqrt(mean(s², axis=0))``.
 
+    Parameters
+    ----------
+    signal : array_like, shape (n, ...)
+        Samples along the first axis.
+
+    Examples
+    --------
     >>> rms([[3.0], [-3.0], [3.0]]).tolist()
     [3.0]
     """
@@ -71,7 +78,13 @@ def rms(signal: ArrayLike) -> np.ndarray:
 
 
 def max_abs(signal: ArrayLike) -> np.ndarray:
-    """Largest absolute value over the first axis (NaN for an empty signal)."""
+    """Largest absolute value over the first axis (NaN for an empty signal).
+
+    Parameters
+    ----------
+    signal : array_like, shape (n, ...)
+        Samples along the first axis.
+    """
     s = np.asarray(signal, dtype=float)
     if s.shape[0] == 0:
         return np.full(s.shape[1:], np.nan)
@@ -144,7 +157,15 @@ def thrust_peaks(
 
 # -------------------------------------------------------------------------- tube
 def weighted_norm(d: ArrayLike, W: ArrayLike | None = None) -> np.ndarray:
-    """``‖d‖_W = sqrt(dᵀ W d)`` along the last axis (``W = I`` if omitted)."""
+    """``‖d‖_W = sqrt(dᵀ W d)`` along the last axis (``W = I`` if omitted).
+
+    Parameters
+    ----------
+    d : array_like, shape (..., m)
+        Vectors along the last axis.
+    W : array_like, shape (m, m), optional
+        Positive-definite weight.
+    """
     d = np.asarray(d, dtype=float)
     if W is None:
         return np.sqrt(np.sum(d * d, axis=-1))
@@ -163,6 +184,8 @@ def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1
         ``‖X̃_e − Z_nom‖_Q̄`` at the sampling instants.
     tube_sizes : array_like, shape (n,)
         ``S(t_k)``; NaN marks a controller without a tube (then all results are None).
+    tol : float, optional
+        Tolerance on the tube test.
 
     Returns
     -------
@@ -197,6 +220,15 @@ def tube_containment(distances: ArrayLike, tube_sizes: ArrayLike, tol: float = 1
 
 def terminal_entry(times: ArrayLike, nominal_states: ArrayLike, sigma: float) -> dict[str, float | None]:
     """When the nominal state enters the terminal set ``‖Z_nom‖ ≤ σ`` (paper Figs. 5, 9).
+
+    Parameters
+    ----------
+    times : array_like, shape (n,)
+        Sampling instants (s).
+    nominal_states : array_like, shape (n, 6)
+        ``Z_nom(t_k)`` (NaN for a controller without a nominal system).
+    sigma : float
+        Terminal-set radius σ.
 
     Returns
     -------
@@ -277,6 +309,13 @@ def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, fl
     start (first linearisation, solver factorisation) and is not representative
     of the real-time loop. ``n`` is the number of steps used, ``excluded_first``
     the number left out.
+
+    Parameters
+    ----------
+    seconds : array_like, shape (n,)
+        A timing per step (s).
+    skip_first : int, optional
+        Steps left out at the start.
     """
     s = np.asarray(seconds, dtype=float)[skip_first:]
     s = s[np.isfinite(s)]
@@ -290,7 +329,17 @@ def latency_percentiles(seconds: ArrayLike, skip_first: int = 1) -> dict[str, fl
 
 def deadline_misses(seconds: ArrayLike, deadline: float, skip_first: int = 1) -> int:
     """Number of steps whose time exceeds ``deadline`` (s), the first ``skip_first``
-    (cold start) excluded. For the total step time the deadline is δ."""
+    (cold start) excluded. For the total step time the deadline is δ.
+
+    Parameters
+    ----------
+    seconds : array_like, shape (n,)
+        A timing per step (s).
+    deadline : float
+        The deadline (s).
+    skip_first : int, optional
+        Steps left out at the start.
+    """
     s = np.asarray(seconds, dtype=float)[skip_first:]
     return int(np.sum(s > deadline))
 
@@ -298,7 +347,15 @@ def deadline_misses(seconds: ArrayLike, deadline: float, skip_first: int = 1) ->
 # ------------------------------------------------------------------ slack, status
 def largest_slack(max_slack: ArrayLike, max_slack_excl0: ArrayLike) -> dict[str, float | None]:
     """Largest soft-constraint slack over the run: all stages, and stages k ≥ 1 only
-    (the k = 0 tube/set slack is fixed by the measurement, not chosen)."""
+    (the k = 0 tube/set slack is fixed by the measurement, not chosen).
+
+    Parameters
+    ----------
+    max_slack : array_like, shape (n,)
+        ``StepRecord.max_slack`` per step (all stages).
+    max_slack_excl0 : array_like, shape (n,)
+        ``StepRecord.max_slack_excl0`` per step (stages k ≥ 1).
+    """
     a, b = np.asarray(max_slack, dtype=float), np.asarray(max_slack_excl0, dtype=float)
     return {
         "max_slack": float(np.max(a)) if a.size else None,
@@ -307,7 +364,13 @@ def largest_slack(max_slack: ArrayLike, max_slack_excl0: ArrayLike) -> dict[str,
 
 
 def status_counts(statuses: Sequence[str]) -> dict[str, int]:
-    """How often each QP status occurred (empty statuses, i.e. no such QP, are skipped)."""
+    """How often each QP status occurred (empty statuses, i.e. no such QP, are skipped).
+
+    Parameters
+    ----------
+    statuses : sequence of str
+        One QP status per step (``StepRecord.p1_status`` or ``p2_status``).
+    """
     return dict(Counter(str(s) for s in statuses if str(s)))
 
 

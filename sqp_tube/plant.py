@@ -69,13 +69,31 @@ class Plant:
         self.substeps = int(substeps)
 
     def disturbance_at(self, t: float, x: ArrayLike) -> np.ndarray:
-        """``ω(t, x)`` (N, N, N m), shape (3,); zeros without a disturbance."""
+        """``ω(t, x)`` (N, N, N m), shape (3,); zeros without a disturbance.
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : array_like, shape (6,)
+            Vehicle state.
+        """
         if self.disturbance is None:
             return np.zeros(3)
         return self.disturbance(t, np.asarray(x, dtype=float))
 
     def rhs(self, t: float, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``ẋ = f(x, τ, ω(t, x))``, shape (6,) (no input checks: the hot path)."""
+        """``ẋ = f(x, τ, ω(t, x))``, shape (6,) (no input checks: the hot path).
+
+        Parameters
+        ----------
+        t : float
+            Time (s).
+        x : ndarray, shape (6,)
+            Vehicle state.
+        tau : ndarray, shape (3,)
+            Thrust.
+        """
         omega = None if self.disturbance is None else self.disturbance(t, x)
         return vehicle_rhs(x, tau, omega, self.params)
 

@@ -240,7 +240,17 @@ class RingBuffer:
         self._count = 0
 
     def add_column(self, name: str, shape: int | tuple[int, ...], dtype: Any = np.float64) -> None:
-        """Allocate a column (all rows, once); existing rows of it read as the fill value."""
+        """Allocate a column (all rows, once); existing rows of it read as the fill value.
+
+        Parameters
+        ----------
+        name : str
+            Column name.
+        shape : int or tuple of int
+            Row shape (``()`` for a scalar).
+        dtype : dtype, optional
+            Element type (NaN-filled for floats, ``""`` for objects, else 0).
+        """
         shape = (int(shape),) if isinstance(shape, int | np.integer) else tuple(int(s) for s in shape)
         dtype = np.dtype(dtype)
         fill = np.nan if dtype.kind == "f" else ("" if dtype.kind == "O" else 0)
@@ -252,7 +262,13 @@ class RingBuffer:
         return tuple(self._cols)
 
     def row(self, name: str) -> np.ndarray | None:
-        """The storage row that the next :meth:`commit` makes newest (a view), or ``None``."""
+        """The storage row that the next :meth:`commit` makes newest (a view), or ``None``.
+
+        Parameters
+        ----------
+        name : str
+            Column name.
+        """
         col = self._cols.get(name)
         return None if col is None else col[self._next]
 
@@ -262,7 +278,13 @@ class RingBuffer:
         self._count = min(self._count + 1, self.capacity)
 
     def append(self, **values: Any) -> None:
-        """Write one row: a value for every column (copied into the preallocated row)."""
+        """Write one row: a value for every column (copied into the preallocated row).
+
+        Parameters
+        ----------
+        **values
+            One value per column, by name.
+        """
         i = self._next
         for name, col in self._cols.items():
             col[i] = values[name]
@@ -276,7 +298,13 @@ class RingBuffer:
         self._next = self._count = 0
 
     def column(self, name: str) -> np.ndarray:
-        """Values of one column, oldest first (a copy), shape ``(len(self), *row shape)``."""
+        """Values of one column, oldest first (a copy), shape ``(len(self), *row shape)``.
+
+        Parameters
+        ----------
+        name : str
+            Column name.
+        """
         src = self._cols.get(name)
         if src is None:
             raise KeyError(f"unknown column {name!r}; known: {self.names}")
@@ -327,7 +355,13 @@ class History:
         self._arrays = (*VECTOR_FIELDS, *(PLAN_FIELDS if self.plans else ()))
 
     def append(self, rec: StepRecord) -> None:
-        """Copy one record into the next row (the oldest is overwritten when full)."""
+        """Copy one record into the next row (the oldest is overwritten when full).
+
+        Parameters
+        ----------
+        rec : StepRecord
+            The record of the step just taken.
+        """
         buf = self._buf
         i = buf._next
         for name, col in self._scalars:
@@ -364,6 +398,11 @@ class History:
         """Values of one field, oldest first (a copy): shape ``(len(self), *field shape)``.
 
         A vector field no record has carried yet gives shape ``(len(self), 0)``.
+
+        Parameters
+        ----------
+        name : str
+            A field of :class:`StepRecord`.
         """
         if name in self._buf._cols:
             return self._buf.column(name)

@@ -142,7 +142,13 @@ class Scenario:
 
     def controller_config(self, base: TubeMPCConfig | None = None) -> TubeMPCConfig:
         """``base`` (default :class:`TubeMPCConfig`) with this scenario's ``dt``, ``alpha``
-        and ``omega_bar``."""
+        and ``omega_bar``.
+
+        Parameters
+        ----------
+        base : TubeMPCConfig, optional
+            The settings to start from.
+        """
         base = TubeMPCConfig() if base is None else base
         if not isinstance(base, TubeMPCConfig):
             raise TypeError(f"base must be a TubeMPCConfig or None, got {type(base).__name__}")
@@ -154,7 +160,13 @@ class Scenario:
         return model.vehicle_state(self.initial_error, self.path.reference(0.0))
 
     def replace(self, **changes) -> Scenario:
-        """A copy with some fields changed (validated), e.g. ``duration=5.0``."""
+        """A copy with some fields changed (validated), e.g. ``duration=5.0``.
+
+        Parameters
+        ----------
+        **changes
+            Field values to change, by name.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -250,6 +262,11 @@ def names() -> list[str]:
 
 def get(name: str) -> Scenario:
     """A fresh :class:`Scenario` by name.
+
+    Parameters
+    ----------
+    name : str
+        A scenario name (:func:`names`), e.g. ``"paper-w1"``.
 
     Raises
     ------

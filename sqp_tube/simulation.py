@@ -189,7 +189,13 @@ class SimResult:
 
     def metrics(self, approach_time: float = 2.0) -> dict:
         """All metrics of :func:`sqp_tube.metrics.summarize` for this run, with the
-        scenario, controller and back-end names first."""
+        scenario, controller and back-end names first.
+
+        Parameters
+        ----------
+        approach_time : float, optional
+            End of the approach stage (s): the ``*_after_2s`` metrics start here.
+        """
         out: dict[str, Any] = {
             "scenario": self.scenario,
             "controller": self.controller,
@@ -360,7 +366,13 @@ class SimResult:
     # -- persistence -------------------------------------------------------------------
     def save(self, directory: str | FilePath) -> FilePath:
         """Write ``result.npz`` (all arrays and columns) and ``metrics.json`` into
-        ``directory`` (created if needed); returns the directory."""
+        ``directory`` (created if needed); returns the directory.
+
+        Parameters
+        ----------
+        directory : path
+            Where to write (created if needed).
+        """
         d = FilePath(directory)
         d.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in (*_ARRAYS, *_SETTINGS)}

@@ -88,6 +88,11 @@ class BaselineController:
 
         Before the first measurement there is nothing to prepare; the first
         :meth:`feedback` then prepares itself.
+
+        Parameters
+        ----------
+        t : float, optional
+            The sampling instant being prepared (s); default the last one plus δ.
         """
         t = self.expected_time if t is None else self._check_time(t)
         if t is None or not self._started:
@@ -99,7 +104,15 @@ class BaselineController:
         self._prepared_t = t
 
     def feedback(self, t: float, x) -> np.ndarray:
-        """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,)."""
+        """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         t_start = time.perf_counter_ns()
         rec = self._rec
         try:
@@ -142,7 +155,15 @@ class BaselineController:
         return tau_sat
 
     def step(self, t: float, x) -> np.ndarray:
-        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust."""
+        """One sampling instant: :meth:`prepare` then :meth:`feedback`; returns the thrust.
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         return self.feedback(t, x)
 
     # -- internals ---------------------------------------------------------------------

@@ -81,7 +81,29 @@ def _real(obj: Any, names: tuple[str, ...], positive: bool) -> None:
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """QP and SQP settings shared by the comparison controllers (SPEC §10)."""
+    """QP and SQP settings shared by the comparison controllers (SPEC §10).
+
+    Attributes
+    ----------
+    sqp_iterations : int
+        1 = real-time iteration (one QP per step); > 1 = full SQP with a merit line search.
+    sqp_tol : float
+        Step-size tolerance that ends a full SQP early.
+    qp_eps_abs : float
+        Absolute QP tolerance.
+    qp_eps_rel : float
+        Relative QP tolerance.
+    qp_max_iter : int
+        Iteration cap of each QP solve.
+    qp_time_limit : float | None
+        Time limit (s) of each QP solve, or ``None``; bounds the step latency.
+    qp_options : dict
+        Extra back-end options (passed through to the solver).
+    on_bad_measurement : {'raise', 'hold'}
+        Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
+    history_size : int
+        Capacity of ``controller.history`` (a ring buffer of step records).
+    """
 
     sqp_iterations: int = 1
     """1 = real-time iteration (one QP per step); > 1 = full SQP with a merit line search."""
@@ -129,7 +151,13 @@ class SolverSettings:
         return {f.name: getattr(self, f.name) for f in fields(SolverSettings)}
 
     def replace(self, **changes):
-        """A copy with some fields changed (validated)."""
+        """A copy with some fields changed (validated).
+
+        Parameters
+        ----------
+        **changes
+            Field values to change, by name.
+        """
         values = {f.name: getattr(self, f.name) for f in fields(self)}
         unknown = set(changes) - set(values)
         if unknown:
@@ -239,7 +267,35 @@ class _NominalSettings(SolverSettings):
 class ErrorModelMPCConfig(_NominalSettings):
     """Settings of MPC1 (:class:`~sqp_tube.baselines.ErrorModelMPC`): Problem 1's
     formulation (SPEC §8) re-solved each step from the measured error state with
-    the actual thrust limits (α = 1). Defaults: SPEC §8 ("weights as Problem 1")."""
+    the actual thrust limits (α = 1). Defaults: SPEC §8 ("weights as Problem 1").
+
+    Attributes
+    ----------
+    dt : float
+        Sampling interval δ (s).
+    Q : ndarray
+        Problem 1 stage weight on the error state (6×6, positive definite).
+    R : ndarray
+        Problem 1 stage weight on the error input (3×3, positive semidefinite).
+    terminal_weight : ndarray
+        Q_f of Problem 1's terminal cost ``½ X_Nᵀ Q_f X_N`` (not multiplied by δ).
+    sigma : float
+        Radius σ of the (soft) terminal set ``‖X_N‖ ≤ σ``.
+    varsigma : float
+        Radius ς of the (soft) state set ``‖X_k‖ ≤ ς``.
+    local_gain : ndarray
+        Local controller ``V^L = K X`` (3×6): first guess, plan extension, long-fallback
+        feedback.
+    slack_l1 : float
+        Exact L1 penalty weight of soft-constraint slacks (slacks stored scaled by it).
+    slack_l2 : float
+        L2 penalty weight of soft-constraint slacks.
+    norm_mode : {'auto', 'linearized', 'soc'}
+        Problem 1's norm constraints as cut + box (any back-end) or exact second-order cones
+        (Clarabel); ``"auto"``: exact cones where the back-end takes them.
+    horizon : int
+        Prediction horizon N (stages), Problem 1's N1.
+    """
 
     horizon: int = 7
     """Prediction horizon N (stages), Problem 1's N1."""
@@ -263,7 +319,43 @@ class AncillaryTubeNMPCConfig(_NominalSettings):
     """Settings of MPC2 (:class:`~sqp_tube.baselines.AncillaryTubeNMPC`, Mayne et al.):
     the nominal Problem 1 (SPEC §8) and an ancillary NMPC tracking its plan
     ``min Σ δ(‖X_k − Z̄_k‖²_Q' + ‖U_k − V̄_k‖²_R')`` with the actual thrust limits and
-    a soft terminal equality ``X_N2 = Z̄_N2`` (SPEC §12). Defaults: SPEC §8–9."""
+    a soft terminal equality ``X_N2 = Z̄_N2`` (SPEC §12). Defaults: SPEC §8–9.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling interval δ (s).
+    Q : ndarray
+        Problem 1 stage weight on the error state (6×6, positive definite).
+    R : ndarray
+        Problem 1 stage weight on the error input (3×3, positive semidefinite).
+    terminal_weight : ndarray
+        Q_f of Problem 1's terminal cost ``½ X_Nᵀ Q_f X_N`` (not multiplied by δ).
+    sigma : float
+        Radius σ of the (soft) terminal set ``‖X_N‖ ≤ σ``.
+    varsigma : float
+        Radius ς of the (soft) state set ``‖X_k‖ ≤ ς``.
+    local_gain : ndarray
+        Local controller ``V^L = K X`` (3×6): first guess, plan extension, long-fallback
+        feedback.
+    slack_l1 : float
+        Exact L1 penalty weight of soft-constraint slacks (slacks stored scaled by it).
+    slack_l2 : float
+        L2 penalty weight of soft-constraint slacks.
+    norm_mode : {'auto', 'linearized', 'soc'}
+        Problem 1's norm constraints as cut + box (any back-end) or exact second-order cones
+        (Clarabel); ``"auto"``: exact cones where the back-end takes them.
+    n1 : int
+        Horizon N1 of the nominal Problem 1.
+    n2 : int
+        Horizon N2 of the ancillary problem; N2 ≤ N1.
+    alpha : float
+        Scaling α ∈ (0, 1] of the nominal thrust limits (the scenario's α).
+    Q2 : ndarray
+        Q' of the ancillary problem: weight on ``X_k − Z̄_k`` (6×6, positive definite).
+    R2 : ndarray
+        R' of the ancillary problem: weight on ``U_k − V̄_k`` (3×3, positive semidefinite).
+    """
 
     n1: int = 7
     """Horizon N1 of the nominal Problem 1."""
@@ -304,6 +396,35 @@ class LyapunovMPCConfig(SolverSettings):
     ``x = [x, y, ψ, u, v, r]``, input τ); the cost is
     ``Σ_{k<N} (‖x_k − x_ref,k‖²_Q + ‖τ_k‖²_R) + ‖x_N − x_ref,N‖²_{Q_f}`` exactly as
     SPEC §12 writes it (no δ factor, no ½). Defaults: SPEC §12.
+
+    Attributes
+    ----------
+    dt : float
+        Sampling interval δ (s).
+    horizon : int
+        Prediction horizon N (stages).
+    Q : ndarray
+        Stage weight on ``x_k − x_ref,k`` (6×6, positive semidefinite).
+    R : ndarray
+        Stage weight on the thrust τ_k (3×3, positive definite), in (N, N, N m)⁻².
+    Q_f : ndarray
+        Terminal weight on ``x_N − x_ref,N`` (6×6, positive semidefinite).
+    Lambda : ndarray
+        Λ of the backstepping law, ``η̇_r = η̇_d − Λ η̃`` (3×3, positive definite).
+    K_p : ndarray
+        K_p of the backstepping law and of ``V = ½ sᵀM*s + ½ η̃ᵀK_pη̃`` (3×3, positive
+        definite).
+    K_d : ndarray
+        K_d of the backstepping law (3×3, positive definite).
+    contraction : bool
+        Impose the contraction constraint ``V̇(x, τ_0) ≤ V̇(x, τ_aux(x))`` on the first
+        move.
+    saturate_auxiliary : bool
+        Saturate ``τ_aux`` to the thrust box before it enters the contraction constraint, so
+        that the constraint and the box always have a common point (τ_aux itself); without
+        it the QP is infeasible whenever the auxiliary law asks for more thrust than exists.
+    substeps : int
+        RK4 steps per interval of the vehicle prediction (thrust held).
     """
 
     dt: float = 0.1
@@ -348,7 +469,15 @@ class LyapunovMPCConfig(SolverSettings):
 @dataclass(frozen=True)
 class LyapunovMPCESOConfig(LyapunovMPCConfig):
     """Settings of MPC3 (:class:`~sqp_tube.baselines.LyapunovMPCESO`): LMPC plus a linear
-    extended state observer per velocity channel (SPEC §12). Defaults: SPEC §12."""
+    extended state observer per velocity channel (SPEC §12). Defaults: SPEC §12.
+
+    Attributes
+    ----------
+    observer_bandwidth : float
+        ESO bandwidth ω_o (rad/s): gains ``β1 = 2ω_o``, ``β2 = ω_o²`` (double pole at −ω_o).
+    observer_substeps : int
+        RK4 steps per interval of the observer (the measured ν interpolated linearly).
+    """
 
     observer_bandwidth: float = 3.0
     """ESO bandwidth ω_o (rad/s): gains ``β1 = 2ω_o``, ``β2 = ω_o²`` (double pole at −ω_o)."""

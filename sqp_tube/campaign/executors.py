@@ -44,7 +44,15 @@ class Executor:
     workers = 1
 
     def imap_unordered(self, fn: Callable[[Any], Any], items: Iterable[Any]) -> Iterator[tuple[Any, Any]]:
-        """Yield ``(item, fn(item))`` for every item, in completion order."""
+        """Yield ``(item, fn(item))`` for every item, in completion order.
+
+        Parameters
+        ----------
+        fn : callable
+            Called with each item (must be picklable for a process pool or Dask).
+        items : iterable
+            The work items.
+        """
         raise NotImplementedError
 
     def describe(self) -> str:
@@ -221,7 +229,15 @@ class DaskExecutor(Executor):
 def make_executor(workers: int | None = None, dask: str | None = None) -> Executor:
     """The executor the command line asks for: Dask if ``dask`` is given (an
     address or ``"local"``), else a process pool of ``workers`` (``workers = 0``:
-    serial, in this process)."""
+    serial, in this process).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Processes (``0``: serial; default: one per core).
+    dask : str, optional
+        A Dask scheduler address, or ``"local"`` for a local cluster.
+    """
     if dask is not None:
         return DaskExecutor(dask, workers=workers or None)
     if workers == 0:

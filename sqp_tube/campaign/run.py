@@ -108,7 +108,13 @@ def execute(run: RunSpec) -> dict[str, Any]:
     """Simulate ``run`` and return its row: the run's parameters, ``status``
     (``"ok"`` / ``"error"``), ``error`` (message or ``""``), the metrics of
     :func:`flatten_metrics`, ``run_wall_s`` and ``run_cpu_s`` (wall and CPU time of
-    the run in its process) and ``worker`` (host:pid)."""
+    the run in its process) and ``worker`` (host:pid).
+
+    Parameters
+    ----------
+    run : RunSpec
+        One run of the plan.
+    """
     from sqp_tube.simulation import json_ready, simulate
 
     row = run.to_row()
@@ -129,5 +135,11 @@ def execute(run: RunSpec) -> dict[str, Any]:
 
 def deterministic_part(row: dict) -> dict:
     """``row`` without the columns of :data:`NONDETERMINISTIC_PREFIXES` (what must be
-    identical whatever the executor)."""
+    identical whatever the executor).
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`execute`.
+    """
     return {k: v for k, v in row.items() if not k.startswith(NONDETERMINISTIC_PREFIXES)}

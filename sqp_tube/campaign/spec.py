@@ -202,7 +202,13 @@ class CampaignSpec:
         return cls(**kw)
 
     def replace(self, **changes) -> CampaignSpec:
-        """A copy with some fields changed (validated)."""
+        """A copy with some fields changed (validated).
+
+        Parameters
+        ----------
+        **changes
+            Field values to change, by name.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -212,6 +218,37 @@ class RunSpec:
 
     Plain data (picklable, JSON-ready through :meth:`to_row`), so that it can be
     sent to any worker and stored beside its result.
+
+    Attributes
+    ----------
+    run_id : int
+        ``draw · C + j`` for the j-th (controller, back-end) pair (:func:`plan`).
+    draw : int
+        Index of the draw.
+    seed : int
+        The draw's seed (:func:`draw_seed`).
+    scenario : str
+        Name of the base scenario (its path).
+    controller, backend : str
+        The controller and QP back-end of the run.
+    duration : float
+        Simulated time (s).
+    initial_error : tuple of 6 float
+        Initial error state ``X_e(0)``.
+    mismatch : tuple of float
+        Relative perturbation of each parameter of :data:`PERTURBED_PARAMETERS` (plant = nominal · (1 + m)).
+    disturbance_bound : tuple of 3 float
+        Bound ω̄ of the random disturbance (N, N, N m).
+    disturbance_seed : int
+        Seed of the disturbance signal.
+    disturbance_bandwidth : float
+        Highest frequency of the disturbance's modes (rad/s).
+    disturbance_modes : int
+        Sinusoids per axis of the disturbance.
+    norm_mode : str
+        The controllers' norm treatment (``"auto"``, ``"linearized"``, ``"soc"``).
+    qp_time_limit : float or None
+        Time limit of each QP solve (s).
     """
 
     run_id: int
@@ -262,7 +299,15 @@ class RunSpec:
 
 
 def draw_seed(campaign_seed: int, draw: int) -> int:
-    """The seed of draw ``draw``: 63 bits of ``SeedSequence(campaign_seed, spawn_key=(draw,))``."""
+    """The seed of draw ``draw``: 63 bits of ``SeedSequence(campaign_seed, spawn_key=(draw,))``.
+
+    Parameters
+    ----------
+    campaign_seed : int
+        ``CampaignSpec.seed``.
+    draw : int
+        Index of the draw (0-based).
+    """
     ss = np.random.SeedSequence(int(campaign_seed), spawn_key=(int(draw),))
     return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
@@ -298,7 +343,13 @@ def _draw(spec: CampaignSpec, draw: int, omega_bars: dict[str, np.ndarray]) -> d
 
 def plan(spec: CampaignSpec) -> list[RunSpec]:
     """All runs of ``spec`` in run-id order: ``run_id = draw · C + j`` for the j-th
-    ``(controller, backend)`` pair of :attr:`CampaignSpec.combinations`."""
+    ``(controller, backend)`` pair of :attr:`CampaignSpec.combinations`.
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        The campaign.
+    """
     if not isinstance(spec, CampaignSpec):
         raise TypeError(f"spec must be a CampaignSpec, got {type(spec).__name__}")
     combos = spec.combinations

@@ -136,7 +136,13 @@ class CampaignStore:
         return {int(r["run_id"]) for r in self.rows()}
 
     def append(self, row: dict[str, Any]) -> None:
-        """Store one finished run (one line, flushed and synced to disk)."""
+        """Store one finished run (one line, flushed and synced to disk).
+
+        Parameters
+        ----------
+        row : dict
+            The run's row (JSON-serialisable, finite floats).
+        """
         line = json.dumps(row, allow_nan=False, separators=(",", ":"))
         with open(self.rows_path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
@@ -144,7 +150,13 @@ class CampaignStore:
             os.fsync(fh.fileno())
 
     def log_session(self, info: dict[str, Any]) -> None:
-        """Append one session record to ``sessions.jsonl``."""
+        """Append one session record to ``sessions.jsonl``.
+
+        Parameters
+        ----------
+        info : dict
+            What the session did (JSON-serialisable).
+        """
         with open(self.directory / SESSIONS_FILE, "a", encoding="utf-8") as fh:
             fh.write(json.dumps(info) + "\n")
 
@@ -171,7 +183,17 @@ def _columns(rows: Iterable[dict]) -> list[str]:
 def write_table(rows: list[dict[str, Any]], directory: str | FilePath, fmt: str = "auto") -> FilePath:
     """Write ``rows`` (sorted by ``run_id``) as ``results.parquet`` (pyarrow) or
     ``results.csv``; ``fmt`` is ``"parquet"``, ``"csv"`` or ``"auto"`` (Parquet if
-    pyarrow is installed). Missing values are nulls / empty cells."""
+    pyarrow is installed). Missing values are nulls / empty cells.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of the runs.
+    directory : path
+        Where to write the table.
+    fmt : {"auto", "parquet", "csv"}, optional
+        File format.
+    """
     if fmt not in ("auto", "parquet", "csv"):
         raise ValueError(f"fmt must be 'auto', 'parquet' or 'csv', got {fmt!r}")
     if fmt == "auto":
@@ -197,7 +219,13 @@ def write_table(rows: list[dict[str, Any]], directory: str | FilePath, fmt: str 
 
 
 def read_table(path: str | FilePath) -> list[dict[str, Any]]:
-    """Rows of a ``results.parquet`` (values as written) or ``results.csv`` (strings)."""
+    """Rows of a ``results.parquet`` (values as written) or ``results.csv`` (strings).
+
+    Parameters
+    ----------
+    path : path
+        A ``results.parquet`` or ``results.csv``.
+    """
     path = FilePath(path)
     if path.suffix == ".parquet":
         import pyarrow.parquet as pq
