@@ -136,9 +136,10 @@ def _common(p: argparse.ArgumentParser, name: str, *, steps: bool = True, repeat
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
-        choices=("linearized", "soc"),
-        default="linearized",
-        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+        choices=("auto", "linearized", "soc"),
+        default="auto",
+        help="norm constraints: auto (default, as the library: exact cones where the back-end takes them), "
+        "cut + box (any back-end) or exact cones (clarabel)",
     )
 
 

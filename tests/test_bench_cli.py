@@ -184,3 +184,26 @@ def test_peer_command(tmp_path):
     (row,) = data["comparison"]
     assert row["speedup_median"] > 0 and row["cost_peer"] > 0
     assert data["peer_build_time_s"]["casadi-ipopt"][0] > 0
+
+
+def test_bench_defaults_are_the_librarys_norm_mode(tmp_path):
+    from sqp_tube import TubeMPC, paths
+    from sqp_tube.controller import DEFAULT_BACKEND
+
+    library = TubeMPC(paths.Sinusoid()).config.norm_mode  # what a user gets by default
+    out = tmp_path / "lat"
+    assert _bench("latency", "--steps", "3", "--no-plot", "--out", str(out), *TINY) == 0
+    (run,) = _load(out / "latency.json")["runs"]
+    assert (run["backend"], run["norm_mode"]) == (DEFAULT_BACKEND, library)
+    assert run["controller_backend"] == TubeMPC(paths.Sinusoid()).backend_name
+    assert common.RunSpec(backend="osqp").norm_mode == "linearized"  # auto on a back-end without cones
+    assert _bench("latency", "--norm-mode", "auto", "--backend", "osqp", "--steps", "3", "--out", str(out), *TINY) == 0
+    assert _load(out / "latency.json")["runs"][0]["norm_mode"] == "linearized"
+
+
+def test_blas_threads_limit_applies_with_threadpoolctl(tmp_path):
+    pytest.importorskip("threadpoolctl")
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "3", "--no-plot", "--out", str(out), *TINY) == 0
+    env = _load(out / "latency.json")["environment"]
+    assert env["blas_threads_limit"] == 1

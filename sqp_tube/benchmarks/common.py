@@ -241,15 +241,30 @@ def scenario_info(sc: scenarios.Scenario) -> dict:
 # --------------------------------------------------------------------------- runs
 @dataclasses.dataclass(frozen=True)
 class RunSpec:
-    """One closed-loop benchmark configuration of the tube MPC."""
+    """One closed-loop benchmark configuration of the tube MPC.
+
+    ``norm_mode="auto"`` (the library's default) is resolved here as the
+    controller resolves it — exact cones on a back-end that takes them, the cut
+    elsewhere — so that labels and results name the treatment measured.
+    """
 
     scenario: str = "paper-w1"
     backend: str = "clarabel"
-    norm_mode: str = "linearized"
+    norm_mode: str = "auto"
     prediction_hold: str = "error_input"
     steps: int | None = None
     n1: int | None = None
     n2: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.norm_mode == "auto":
+            import solvers
+
+            try:
+                cones = solvers.get(self.backend).supports_cones
+            except (ValueError, ImportError) as exc:
+                raise BenchError(f"unknown or unavailable back-end {self.backend!r}: {exc}") from None
+            object.__setattr__(self, "norm_mode", "soc" if cones else "linearized")
 
     @property
     def label(self) -> str:

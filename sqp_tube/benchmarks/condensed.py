@@ -117,7 +117,7 @@ def capture(n: int, steps: int, scenario: str = "paper-w1"):
     from sqp_tube.controller import TubeMPC
     from sqp_tube.simulation import simulate
 
-    spec = RunSpec(scenario, "clarabel", steps=steps, n1=n, n2=n)
+    spec = RunSpec(scenario, "clarabel", "linearized", steps=steps, n1=n, n2=n)  # dense solvers take no cones
     sc = spec.build_scenario()
     cfg = spec.build_config(sc)
     recorders: list[RecordingBackend] = []
