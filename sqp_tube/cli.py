@@ -264,6 +264,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         f"controllers {', '.join(f'`{c}`' for c in controllers)}. "
         "Per-run arrays and metrics are in the `<scenario>_<controller>_<backend>/` folders "
         "(`result.npz`, `metrics.json`)."
+        + (" LMPC and MPC3 run one QP per step (RTI) with their QP tolerances of 1e-8, where they track "
+           "as their SQP iterated to convergence does (README, \"What the reproduction shows\")."
+           if {"lmpc", "mpc3"} & set(controllers) else "")
     ]
     if len(controllers) > 1:
         from sqp_tube.report import comparison_section

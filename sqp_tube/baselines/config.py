@@ -425,6 +425,11 @@ class LyapunovMPCConfig(SolverSettings):
         it the QP is infeasible whenever the auxiliary law asks for more thrust than exists.
     substeps : int
         RK4 steps per interval of the vehicle prediction (thrust held).
+    qp_eps_abs, qp_eps_rel : float
+        QP tolerances, 1e-8 (not the tube MPC's 1e-5, and not taken from a
+        TubeMPCConfig): under the 10⁵ position weights a 1e-5 solve tracks 1.6–2.3×
+        worse than the converged controller; at 1e-8 one QP per step (RTI) tracks as
+        the converged SQP does.
     """
 
     dt: float = 0.1
@@ -451,6 +456,16 @@ class LyapunovMPCConfig(SolverSettings):
     the QP is infeasible whenever the auxiliary law asks for more thrust than exists."""
     substeps: int = 1
     """RK4 steps per interval of the vehicle prediction (thrust held)."""
+    qp_eps_abs: float = 1e-8
+    """Absolute QP tolerance; tighter than the tube MPC's 1e-5: under the 10⁵ position
+    weights a 1e-5 solve leaves the thrust far enough from the optimum that the closed
+    loop tracks 1.6–2.3× worse than the converged controller, at 1e-8 one QP per step
+    (RTI) tracks as the converged SQP does."""
+    qp_eps_rel: float = 1e-8
+    """Relative QP tolerance (see ``qp_eps_abs``)."""
+
+    #: The QP tolerances are not taken from a TubeMPCConfig (see ``qp_eps_abs``).
+    _TUBE_FIELDS = tuple(f for f in SolverSettings._TUBE_FIELDS if f not in ("qp_eps_abs", "qp_eps_rel"))
 
     def __post_init__(self) -> None:
         super().__post_init__()
