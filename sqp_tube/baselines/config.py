@@ -95,7 +95,7 @@ class SolverSettings:
         Relative QP tolerance.
     qp_max_iter : int
         Iteration cap of each QP solve.
-    qp_time_limit : float | None
+    qp_time_limit : float or None
         Time limit (s) of each QP solve, or ``None``; bounds the step latency.
     qp_options : dict
         Extra back-end options (passed through to the solver).

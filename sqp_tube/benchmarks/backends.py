@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         "",
         tables.latency_table(order),
         "",
-        "## Targets (issue 6)",
+        "## Targets",
         "",
         common.targets_markdown(payload["targets"]),
         "",

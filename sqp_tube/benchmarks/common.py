@@ -64,7 +64,7 @@ __all__ = [
 #: Extra distributions recorded beside :data:`sqp_tube.provenance.LIBRARIES`.
 EXTRA_LIBRARIES = ("proxsuite", "piqp", "daqp", "quadprog", "casadi", "threadpoolctl")
 
-#: Targets of issue 6 (ms, or a share), checked by :func:`evaluate_targets`.
+#: Latency targets of the project (ms, or a share), checked by :func:`evaluate_targets`.
 TARGETS: dict[str, tuple[str, float]] = {
     "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.5),
     "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 1.5),

@@ -95,7 +95,7 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
             f"cold first step {', '.join(f'{c:.1f}' for c in r['cold_first_step_ms'])} ms (excluded).",
             "",
         ]
-    md += ["## Targets (issue 6)", "", common.targets_markdown(payload["targets"]), ""]
+    md += ["## Targets", "", common.targets_markdown(payload["targets"]), ""]
     md += ["## Provenance", "", common.environment_markdown(payload["environment"], payload["load_after"]), ""]
     path = out / "latency.md"
     path.write_text("\n".join(md), encoding="utf-8")
