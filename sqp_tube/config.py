@@ -48,6 +48,98 @@ class TubeMPCConfig:
 
     Matrices may be given as arrays or nested lists; they are converted to
     float arrays and validated at construction (``ValueError`` naming the field).
+
+    Attributes
+    ----------
+    dt : float
+        Sampling interval δ (s).
+    n1 : int
+        Horizon N1 of Problem 1 (nominal MPC).
+    n2 : int
+        Horizon N2 of Problem 2 (ancillary tube MPC); N2 ≤ N1.
+    Q : ndarray
+        Stage weight on the nominal error state Z (6×6, positive definite).
+    R : ndarray
+        Stage weight on the nominal error input V (3×3, positive semidefinite).
+    terminal_weight : ndarray
+        Q_f of Problem 1's terminal cost ``½ Z_Nᵀ Q_f Z_N`` (not multiplied by δ).
+    sigma : float
+        Radius σ of the terminal set ``‖Z_N‖ ≤ σ``.
+    varsigma : float
+        Radius ς of the state set ``‖Z_k‖ ≤ ς``.
+    alpha : float
+        Scaling α ∈ (0, 1] of the nominal thrust limits (Remark 1: 𝕍_e = α 𝕌_e).
+    local_gain : ndarray
+        Local controller ``V^L = K Z`` (3×6), ``K = [0.5 I3, −I3]``; extends the plan.
+    Q2 : ndarray
+        Q' of Problem 2: weight on ``X_k − Z̄_k`` (6×6, positive definite).
+    R2 : ndarray
+        R' of Problem 2: weight on U (3×3, positive semidefinite).
+    P_tube : ndarray
+        P' of Problem 2: weight on ``E_k = [S_k, γ_k]`` (2×2, positive definite).
+    Qbar : ndarray
+        Shape Q̄ of the tube ``‖X − Z̄‖_Q̄ ≤ S`` and of 𝕏_e (6×6, positive definite).
+    L_x : float
+        Lipschitz constant L_x of Assumption 1.
+    L_omega : float
+        Lipschitz constant L_ω of Assumption 1 (per unit of force).
+    omega_bar : ndarray
+        Declared disturbance bound ω̄ per axis (N, N, N m); default ω̄1.
+    S_max : float
+        Upper bound S̄ of the tube size.
+    gamma_max : float
+        Upper bound γ̄ of the tube growth rate γ = Ṡ (γ has no lower bound).
+    c : float
+        Radius c of the set 𝕏_e = {‖X − Z̄_{N2}‖_Q̄ ≤ c}.
+    initial_tube_size : float or {'auto'}
+        S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (SPEC §9), or a number (0 = paper).
+    prediction_hold : {'error_input', 'thrust'}
+        What the prediction holds over an interval: the paper's error input V, or the thrust
+        τ as the vehicle does (SPEC §7).
+    rk4_substeps : int
+        RK4 steps per stage of Problem 2's thrust-hold prediction
+        (``prediction_hold="thrust"``); 1 = one step of δ (SPEC §7). With the plant's own 10
+        the one-step prediction matches the undisturbed plant to ≈1e-8; one step to ≈1e-3 on
+        the paper's scenario. Values > 1 evaluate the path at the substep times
+        (``AncillaryProblem(..., path=...)``).
+    slack_l1 : float
+        Exact L1 penalty weight of soft-constraint slacks.
+    slack_l2 : float
+        L2 penalty weight of soft-constraint slacks.
+    norm_mode : {'auto', 'linearized', 'soc'}
+        Norm constraints as cut + box (``"linearized"``, any back-end) or exact second-order
+        cones (``"soc"``, Clarabel); ``"auto"``: exact cones where the back-end takes them
+        (the controller's ``config`` then holds the choice made).
+    sqp_iterations : int
+        1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies).
+    sqp_tol : float
+        Step-size tolerance that ends a full SQP early.
+    cold_start_iterations : int
+        SQP iterations on a cold start (the first step, and after a reset of the warm
+        start): RTI needs a good guess, and the first nominal plan is kept for good.
+    nominal_reiterate_tol : float or None
+        Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
+        previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
+        ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan either needed slack (the set
+        was out of reach: once it comes within reach the optimum jumps — under ω2 the
+        nominal cost is 880 at t = 0 and 22 at t = δ — and one linearisation cannot follow)
+        or is not converged. The default, 0.3 % of σ, lets pass the lag of the linearised
+        cut (RTI plans leave the terminal set by ~1e-4). Problem 1 runs in the preparation
+        phase: no feedback latency.
+    qp_eps_abs : float
+        Absolute QP tolerance.
+    qp_eps_rel : float
+        Relative QP tolerance.
+    qp_max_iter : int
+        Iteration cap of each QP solve.
+    qp_time_limit : float or None
+        Time limit (s) of each QP solve, or ``None``; bounds the step latency.
+    qp_options : dict
+        Extra back-end options (passed through to the solver).
+    on_bad_measurement : {'raise', 'hold'}
+        Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
+    history_size : int
+        Capacity of ``controller.history`` (a ring buffer of step records).
     """
 
     dt: float = 0.1

@@ -141,3 +141,14 @@ def test_api_reference_builds_without_warnings(tmp_path):
     assert "sqp_tube" in html and (tmp_path / "api" / "sqp_tube" / "records.html").exists()
     page = (tmp_path / "api" / "sqp_tube" / "records.html").read_text(encoding="utf-8")
     assert "to_pandas" in page and "tau_u" in page
+
+
+def test_help_shows_the_config_fields():
+    import pydoc
+
+    from sqp_tube.config import TubeMPCConfig
+
+    text = pydoc.render_doc(TubeMPCConfig, renderer=pydoc.plaintext)
+    for f in dataclasses.fields(TubeMPCConfig):
+        assert f"{f.name} : " in text, f.name
+    assert "Horizon N1 of Problem 1 (nominal MPC)." in text
