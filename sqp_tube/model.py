@@ -40,14 +40,30 @@ TWO_PI = 2.0 * math.pi
 
 
 def wrap_angle(a: ArrayLike) -> np.ndarray:
-    """Wrap angle(s) into (−π, π]."""
+    """Wrap angle(s) into (−π, π].
+
+    Parameters
+    ----------
+    a : array_like
+        Angle(s) (rad).
+    """
     a = np.asarray(a, dtype=float)
     return np.pi - np.mod(np.pi - a, TWO_PI)
 
 
 def check_state(x: ArrayLike, name: str = "x", size: int = 6) -> np.ndarray:
     """Return ``x`` as a float array of shape (..., size), or raise a ``ValueError``
-    naming ``name`` (wrong shape, non-numeric, NaN or inf)."""
+    naming ``name`` (wrong shape, non-numeric, NaN or inf).
+
+    Parameters
+    ----------
+    x : array_like
+        The value to check.
+    name : str, optional
+        Argument name used in the error message.
+    size : int, optional
+        Length of the last axis.
+    """
     try:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -105,6 +121,13 @@ def vehicle_jacobians(
 
     The additive disturbance does not enter ``∂f/∂x`` (it is an input). The
     damping terms use ``d(s|s|)/ds = 2|s|``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 6)
+        Vehicle state ``[x, y, ψ, u, v, r]``.
+    params : AUVParams, optional
+        Vehicle parameters (default ``AUVParams()``).
     """
     p = params or _DEFAULT
     x = np.asarray(x, dtype=float)
@@ -137,6 +160,13 @@ def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
     """Error state ``Z`` of vehicle state ``x`` against ``ref`` (SPEC §3, paper eqs. 5, 7).
 
     ``ψ_e = wrap(ψ_m − ψ)`` lies in (−π, π], whatever branch ``ψ`` is reported on.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 6)
+        Vehicle state ``[x, y, ψ, u, v, r]``.
+    ref : Reference
+        The reference at the same time(s).
     """
     x = np.asarray(x, dtype=float)
     psi = x[..., 2]
@@ -160,6 +190,13 @@ def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
     The heading is returned as ``ψ = ψ_m − ψ_e``, i.e. on the branch nearest the
     (continuous) reference heading; the round trip is exact, with ``ψ`` equal
     modulo 2π.
+
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+        Error state ``[x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+    ref : Reference
+        The reference at the same time(s).
     """
     Z = np.asarray(Z, dtype=float)
     psi = ref.psi_m - Z[..., 2]
@@ -199,6 +236,10 @@ def error_rhs(
         Supplies ``r_m``; or pass ``r_m`` directly (the only reference quantity used).
     omega : array_like, shape (..., 3), optional
         Disturbance in force units; requires ``params`` for ``M`` (defaults otherwise).
+    r_m : array_like, optional
+        Reference yaw rate, instead of ``ref``.
+    params : AUVParams, optional
+        Vehicle parameters (default ``AUVParams()``).
     """
     Z = np.asarray(Z, dtype=float)
     V = np.asarray(V, dtype=float)
@@ -223,6 +264,15 @@ def error_jacobians(
     Nonzeros of ``A``: ``A[0,1] = r_e + r_m``, ``A[0,3] = −1``, ``A[0,5] = y_e``,
     ``A[1,0] = −(r_e + r_m)``, ``A[1,4] = −1``, ``A[1,5] = −x_e``, ``A[2,5] = −1``;
     ``B = [0; I3]``.
+
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+        Error state ``[x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+    ref : Reference, optional
+        Supplies ``r_m``; or pass ``r_m``.
+    r_m : array_like, optional
+        Reference yaw rate.
     """
     Z = np.asarray(Z, dtype=float)
     rm = ref.r_m if r_m is None else r_m
@@ -261,6 +311,15 @@ def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None)
         F0_v =  M_x ū r̄ + (Y_v + D_v|v̄|) v̄ + M_y (u̇_m sψ_e − u_m cψ_e r_e + v̇_m cψ_e + v_m sψ_e r_e)
         F0_r = −(M_x − M_y) ū v̄ + (N_r + D_r|r̄|) r̄ + M_ψ ṙ_m
 
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+        Error state ``[x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+    ref : Reference
+        The reference at the same time(s).
+    params : AUVParams, optional
+        Vehicle parameters (default ``AUVParams()``).
+
     Returns
     -------
     ndarray, shape (..., 3)
@@ -289,7 +348,19 @@ def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None)
 def thrust(
     Z: ArrayLike, V: ArrayLike, ref: Reference, params: AUVParams | None = None
 ) -> np.ndarray:
-    """Thrust ``F(Z, t, V) = F0(Z, t) + M V`` (paper eq. 10), shape (..., 3)."""
+    """Thrust ``F(Z, t, V) = F0(Z, t) + M V`` (paper eq. 10), shape (..., 3).
+
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+        Error state ``[x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+    V : array_like, shape (..., 3)
+        Error input.
+    ref : Reference
+        The reference at the same time(s).
+    params : AUVParams, optional
+        Vehicle parameters (default ``AUVParams()``).
+    """
     p = params or _DEFAULT
     return thrust_offset(Z, ref, p) + p.mass_matrix_diag * np.asarray(V, dtype=float)
 
@@ -301,6 +372,15 @@ def thrust_offset_jacobian(
 
     With ``∂ū/∂ψ_e = −u_m sψ_e − v_m cψ_e``, ``∂v̄/∂ψ_e = u_m cψ_e − v_m sψ_e`` and
     ``d(s|s|)/ds = 2|s|``.
+
+    Parameters
+    ----------
+    Z : array_like, shape (..., 6)
+        Error state ``[x_e, y_e, ψ_e, u_e, v_e, r_e]``.
+    ref : Reference
+        The reference at the same time(s).
+    params : AUVParams, optional
+        Vehicle parameters (default ``AUVParams()``).
     """
     p = params or _DEFAULT
     Z = np.asarray(Z, dtype=float)

@@ -71,7 +71,13 @@ class Reference:
     dr_m: np.ndarray | float
 
     def at(self, i: int) -> Reference:
-        """The scalar reference at index ``i`` of an array-valued reference."""
+        """The scalar reference at index ``i`` of an array-valued reference.
+
+        Parameters
+        ----------
+        i : int
+            Index into the time array.
+        """
         return Reference(*(float(np.asarray(getattr(self, f))[i]) for f in _REF_FIELDS))
 
     def velocity(self) -> np.ndarray:
@@ -155,7 +161,13 @@ class Path(ABC):
 
     @abstractmethod
     def derivatives(self, t: np.ndarray) -> Derivatives:
-        """``p, ṗ, p̈, p⃛`` at times ``t`` (shape (n,)), each of shape (2, n)."""
+        """``p, ṗ, p̈, p⃛`` at times ``t`` (shape (n,)), each of shape (2, n).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Times (s).
+        """
 
     # -- heading branch ---------------------------------------------------------------
     def _heading_table(self, t_lo: float, t_hi: float) -> None:
@@ -200,7 +212,15 @@ class Path(ABC):
         self._branch_times, self._branch_psi = times, psi
 
     def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        """Continuous heading at times ``t`` given its wrapped value ``raw``."""
+        """Continuous heading at times ``t`` given its wrapped value ``raw``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Times (s).
+        raw : ndarray, shape (n,)
+            ``atan2(ẏ_m, ẋ_m)`` at ``t``, in (−π, π].
+        """
         self._heading_table(float(np.min(t)), float(np.max(t)))
         approx = np.interp(t, self._branch_times, self._branch_psi)
         return raw + 2.0 * math.pi * np.round((approx - raw) / (2.0 * math.pi))
@@ -247,7 +267,13 @@ class Path(ABC):
         return arrs[0], arrs[1], arrs[2], arrs[3]
 
     def position(self, t: ArrayLike) -> np.ndarray:
-        """``p_m(t)``, shape (2,) or (2, n)."""
+        """``p_m(t)``, shape (2,) or (2, n).
+
+        Parameters
+        ----------
+        t : float or array_like, shape (n,)
+            Time(s) (s).
+        """
         times, scalar = _as_times(t)
         p = self._checked_derivatives(times)[0]
         return p[:, 0] if scalar else p
@@ -392,6 +418,15 @@ class Sinusoid(Path):
     """The paper's path ``x_m = speed·t``, ``y_m = amplitude·sin(frequency·t)``.
 
     Defaults give the paper's ``x_m = t, y_m = sin t`` (SPEC §11).
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        Amplitude of ``y_m`` (m).
+    frequency : float, optional
+        Angular frequency (rad/s), positive.
+    speed : float, optional
+        ``ẋ_m`` (m/s), positive.
     """
 
     name = "sinusoid"
@@ -421,7 +456,19 @@ class Sinusoid(Path):
 
 class Circle(Path):
     """A circle of ``radius`` about ``center``, travelled at ``speed`` (counter-clockwise
-    for positive speed, clockwise for negative), starting at angle ``phase``."""
+    for positive speed, clockwise for negative), starting at angle ``phase``.
+
+    Parameters
+    ----------
+    radius : float, optional
+        Radius (m), positive.
+    speed : float, optional
+        Speed along the circle (m/s), non-zero; its sign gives the direction.
+    center : array_like, shape (2,), optional
+        Centre (m).
+    phase : float, optional
+        Angle of the start point about the centre (rad).
+    """
 
     name = "circle"
 
@@ -461,7 +508,17 @@ class Circle(Path):
 
 class Lemniscate(Path):
     """A figure eight (lemniscate of Gerono): ``x = a sin(ωt)``, ``y = (a/2) sin(2ωt)``
-    about ``center``, with ``ω = frequency``. Its speed never vanishes."""
+    about ``center``, with ``ω = frequency``. Its speed never vanishes.
+
+    Parameters
+    ----------
+    size : float, optional
+        ``a`` (m), positive.
+    frequency : float, optional
+        ω (rad/s), positive.
+    center : array_like, shape (2,), optional
+        Centre (m).
+    """
 
     name = "lemniscate"
 
@@ -485,7 +542,17 @@ class Lemniscate(Path):
 
 
 class Line(Path):
-    """A straight line from ``start`` along ``heading`` (rad) at ``speed``."""
+    """A straight line from ``start`` along ``heading`` (rad) at ``speed``.
+
+    Parameters
+    ----------
+    start : array_like, shape (2,), optional
+        Position at t = 0 (m).
+    heading : float, optional
+        Direction (rad).
+    speed : float, optional
+        Speed (m/s), positive.
+    """
 
     name = "line"
 

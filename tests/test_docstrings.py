@@ -19,7 +19,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-MODULES = runpy.run_path(str(ROOT / "docs" / "build_api.py"))["MODULES"]
+_BUILD = runpy.run_path(str(ROOT / "docs" / "build_api.py"))
+#: The reference's modules, with the submodules a package lists in ``__all__`` (sqp_tube.model, .paths).
+MODULES = tuple(_BUILD["MODULES"]) + tuple(
+    f"{pkg}.{name}"
+    for pkg in _BUILD["MODULES"]
+    for name in getattr(importlib.import_module(pkg), "__all__", ())
+    if inspect.ismodule(getattr(importlib.import_module(pkg), name, None)) and f"{pkg}.{name}" not in _BUILD["MODULES"]
+)
 PROJECT = ("sqp_tube", "solvers")
 SECTION = re.compile(r"^(\w[\w ]*)\n-{3,}\n", re.M)
 
