@@ -94,7 +94,13 @@ def available() -> list[str]:
 
 def installed(name: str) -> bool:
     """Whether :func:`get` can create ``name`` now (a native name is checked without
-    importing qpsolvers, which is slow)."""
+    importing qpsolvers, which is slow).
+
+    Parameters
+    ----------
+    name : str
+        A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:<solver>"``).
+    """
     entry = _BACKENDS.get(name)
     if entry is not None:
         return _importable(entry.requires)
@@ -104,6 +110,12 @@ def installed(name: str) -> bool:
 def supports_cones(name: str) -> bool:
     """Whether the back-end ``name`` takes second-order cones, from the registry alone
     (nothing is imported or constructed).
+
+
+    Parameters
+    ----------
+    name : str
+        A registry name.
 
     Raises
     ------

@@ -411,7 +411,13 @@ class QPBackend(abc.ABC):
         """:meth:`update` without the boundary checks, for a caller that keeps the
         invariants itself (the controller's hot path): float64 arrays of the right
         sizes, bounds that keep the frozen pattern — entries infinite at setup still
-        infinite, equality rows with ``l == u``. Nothing is validated or converted."""
+        infinite, equality rows with ``l == u``. Nothing is validated or converted.
+
+        Parameters
+        ----------
+        q, l, u, P_data, A_data, cone_data, cone_offset : ndarray, optional
+            As for :meth:`update`.
+        """
         bounds = l is not None or u is not None
         if l is not None:
             np.copyto(self._l, l)
@@ -423,6 +429,12 @@ class QPBackend(abc.ABC):
         """Wall-clock limit of the following solves in seconds (``None``: back to
         ``settings.time_limit``). A solve that reaches it returns ``TIME_LIMIT`` with
         its last iterate, within about one solver iteration of the limit.
+
+
+        Parameters
+        ----------
+        seconds : float or None
+            The limit (s).
 
         Raises
         ------
@@ -437,13 +449,26 @@ class QPBackend(abc.ABC):
         raise NotImplementedError
 
     def warm_start_trusted(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
-        """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m)."""
+        """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m).
+
+        Parameters
+        ----------
+        z, y : ndarray or None
+            As for :meth:`warm_start`.
+        """
         self._warm_start(z, y)
 
     def warm_start(self, z: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
         """Set the primal (``z``, shape (n,)) and/or row-dual (``y``, shape (m,)) start.
 
         Back-ends that cannot warm start accept and ignore the call (see each).
+
+        Parameters
+        ----------
+        z : ndarray, shape (n,), optional
+            Primal start.
+        y : ndarray, shape (m,), optional
+            Row-dual start.
         """
         self._require_setup()
         if z is not None:

@@ -154,9 +154,10 @@ def _budget(p: argparse.ArgumentParser) -> None:
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
-        choices=("linearized", "soc"),
-        default="linearized",
-        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+        choices=("auto", "linearized", "soc"),
+        default="auto",
+        help="norm constraints: auto (default, as the library: exact cones where the back-end takes them), "
+        "cut + box (any back-end) or exact cones (clarabel)",
     )
 
 

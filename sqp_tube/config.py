@@ -53,115 +53,165 @@ class TubeMPCConfig:
 
     Matrices may be given as arrays or nested lists; they are converted to
     float arrays and validated at construction (``ValueError`` naming the field).
+
+    Attributes
+    ----------
+    dt : float
+        Sampling interval δ (s).
+    n1 : int
+        Horizon N1 of Problem 1 (nominal MPC).
+    n2 : int
+        Horizon N2 of Problem 2 (ancillary tube MPC); N2 ≤ N1.
+    Q : ndarray
+        Stage weight on the nominal error state Z (6×6, positive definite).
+    R : ndarray
+        Stage weight on the nominal error input V (3×3, positive semidefinite).
+    terminal_weight : ndarray
+        Q_f of Problem 1's terminal cost ``½ Z_Nᵀ Q_f Z_N`` (not multiplied by δ).
+    sigma : float
+        Radius σ of the terminal set ``‖Z_N‖ ≤ σ``.
+    varsigma : float
+        Radius ς of the state set ``‖Z_k‖ ≤ ς``.
+    alpha : float
+        Scaling α ∈ (0, 1] of the nominal thrust limits (Remark 1: 𝕍_e = α 𝕌_e).
+    local_gain : ndarray
+        Local controller ``V^L = K Z`` (3×6), ``K = [0.5 I3, −I3]``; extends the plan.
+    Q2 : ndarray
+        Q' of Problem 2: weight on ``X_k − Z̄_k`` (6×6, positive definite).
+    R2 : ndarray
+        R' of Problem 2: weight on U (3×3, positive semidefinite).
+    P_tube : ndarray
+        P' of Problem 2: weight on ``E_k = [S_k, γ_k]`` (2×2, positive definite).
+    Qbar : ndarray
+        Shape Q̄ of the tube ``‖X − Z̄‖_Q̄ ≤ S`` and of 𝕏_e (6×6, positive definite).
+    L_x : float or {'auto'}
+        Lipschitz constant L_x of Assumption 1; ``"auto"``: computed by the tube design
+        (:func:`sqp_tube.tube.design`) over ``design_radius``.
+    L_omega : float or {'auto'}
+        Lipschitz constant L_ω of Assumption 1 (per unit of force); ``"auto"``: computed.
+    omega_bar : ndarray
+        Declared disturbance bound ω̄ per axis (N, N, N m); default ω̄1.
+    S_max : float
+        Upper bound S̄ of the tube size.
+    gamma_max : float
+        Upper bound γ̄ of the tube growth rate γ = Ṡ (γ has no lower bound).
+    c : float
+        Radius c of the set 𝕏_e = {‖X − Z̄_{N2}‖_Q̄ ≤ c}.
+    initial_tube_size : float or {'auto'}
+        S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (design §9), or a number (0 = paper).
+    prediction_hold : {'error_input', 'thrust'}
+        What the prediction holds over an interval: the paper's error input V, or the thrust
+        τ as the vehicle does (design §7).
+    rk4_substeps : int
+        RK4 steps per stage of Problem 2's thrust-hold prediction
+        (``prediction_hold="thrust"``); 1 = one step of δ (design §7). With the plant's own 10
+        the one-step prediction matches the undisturbed plant to ≈1e-8; one step to ≈1e-3 on
+        the paper's scenario. Values > 1 evaluate the path at the substep times
+        (``AncillaryProblem(..., path=...)``).
+    slack_l1 : float
+        Exact L1 penalty weight of soft-constraint slacks.
+    slack_l2 : float
+        L2 penalty weight of soft-constraint slacks.
+    norm_mode : {'auto', 'linearized', 'soc'}
+        Norm constraints as cut + box (``"linearized"``, any back-end) or exact second-order
+        cones (``"soc"``, Clarabel); ``"auto"``: exact cones where the back-end takes them
+        (the controller's ``config`` then holds the choice made).
+    sqp_iterations : int
+        1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies).
+    sqp_tol : float
+        Step-size tolerance that ends a full SQP early.
+    cold_start_iterations : int
+        SQP iterations on a cold start (the first step, and after a reset of the warm
+        start): RTI needs a good guess, and the first nominal plan is kept for good.
+    nominal_reiterate_tol : float or None
+        Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
+        previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
+        ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan either needed slack (the set
+        was out of reach: once it comes within reach the optimum jumps — under ω2 the
+        nominal cost is 880 at t = 0 and 22 at t = δ — and one linearisation cannot follow)
+        or is not converged. The default, 0.3 % of σ, lets pass the lag of the linearised
+        cut (RTI plans leave the terminal set by ~1e-4). Problem 1 runs in the preparation
+        phase: no feedback latency.
+    qp_eps_abs : float
+        Absolute QP tolerance.
+    qp_eps_rel : float
+        Relative QP tolerance.
+    qp_max_iter : int
+        Iteration cap of each QP solve.
+    qp_time_limit : float or None
+        Time limit (s) of each QP solve, or ``None``; bounds the step latency.
+    qp_options : dict
+        Extra back-end options (passed through to the solver).
+    on_bad_measurement : {'raise', 'hold'}
+        Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
+    history_size : int
+        Capacity of ``controller.history`` (a ring buffer of step records).
+    tightening_kind : {'lipschitz', 'contraction'}
+        μ_k of the tube: the paper's ``L_ω ‖ω̄‖ kδ e^{L_x kδ}`` or the contraction-based ``w̄ (1
+        − ρ^k)/(1 − ρ)`` (:mod:`sqp_tube.tube.contraction`).
+    contraction_rate : float or {'auto'}
+        ρ ∈ (0, 1) of the contraction tightening; ``"auto"``: computed.
+    contraction_step : float or {'auto'}
+        w̄ (Q̄-norm) of the contraction tightening; ``"auto"``: computed.
+    design_radius : float or None
+        Radius of the ball ``‖Z‖_Q̄ ≤ ρ`` on which ``"auto"`` constants are computed
+        (:func:`sqp_tube.tube.design`); ``None``: the state set ς.
+    step_budget : float or None
+        Longest a call may take (s), measurement in to thrust out: ``step()``, or each of
+        ``prepare()`` and ``feedback()`` when the phases are split; ``None``: no budget (design
+        §10.4). QP time limits and SQP iterations then come from the time left, a solve that
+        runs out keeps its last usable iterate or falls back (flagged ``cut_short``, reason
+        ``budget``), and without :meth:`TubeMPC.initialize` the cold start runs across the first
+        steps while the local law is applied. Needs back-ends that stop a solve at a time limit
+        (OSQP, Clarabel).
+    cold_start_converge_iterations : int
+        SQP iterations of a converged cold start: :meth:`TubeMPC.initialize`, and the cold start
+        spread over the first steps under a ``step_budget`` (each ends early at ``sqp_tol``).
     """
 
     dt: float = 0.1
-    """Sampling interval δ (s)."""
     n1: int = 7
-    """Horizon N1 of Problem 1 (nominal MPC)."""
     n2: int = 7
-    """Horizon N2 of Problem 2 (ancillary tube MPC); N2 ≤ N1."""
     Q: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Stage weight on the nominal error state Z (6×6, positive definite)."""
     R: np.ndarray = _diag(0.1, 0.1, 0.1)
-    """Stage weight on the nominal error input V (3×3, positive semidefinite)."""
     terminal_weight: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Q_f of Problem 1's terminal cost ``½ Z_Nᵀ Q_f Z_N`` (not multiplied by δ)."""
     sigma: float = 0.33
-    """Radius σ of the terminal set ``‖Z_N‖ ≤ σ``."""
     varsigma: float = 5.0
-    """Radius ς of the state set ``‖Z_k‖ ≤ ς``."""
     alpha: float = 0.95
-    """Scaling α ∈ (0, 1] of the nominal thrust limits (Remark 1: 𝕍_e = α 𝕌_e)."""
     local_gain: np.ndarray = field(default_factory=_local_gain)
-    """Local controller ``V^L = K Z`` (3×6), ``K = [0.5 I3, −I3]``; extends the plan."""
     Q2: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Q' of Problem 2: weight on ``X_k − Z̄_k`` (6×6, positive definite)."""
     R2: np.ndarray = _diag(0.1, 0.1, 0.1)
-    """R' of Problem 2: weight on U (3×3, positive semidefinite)."""
     P_tube: np.ndarray = _diag(0.8, 0.2)
-    """P' of Problem 2: weight on ``E_k = [S_k, γ_k]`` (2×2, positive definite)."""
     Qbar: np.ndarray = _diag(1, 1, 1, 1, 1, 1)
-    """Shape Q̄ of the tube ``‖X − Z̄‖_Q̄ ≤ S`` and of 𝕏_e (6×6, positive definite)."""
     L_x: float | Literal["auto"] = 1.8
-    """Lipschitz constant L_x of Assumption 1; ``"auto"``: computed by :mod:`sqp_tube.tube`."""
     L_omega: float | Literal["auto"] = 0.001
-    """Lipschitz constant L_ω of Assumption 1 (per unit of force); ``"auto"``: computed."""
     tightening_kind: Literal["lipschitz", "contraction"] = "lipschitz"
-    """μ_k of the tube: the paper's ``L_ω ‖ω̄‖ kδ e^{L_x kδ}`` or the contraction-based
-    ``w̄ (1 − ρ^k)/(1 − ρ)`` (:mod:`sqp_tube.tube.contraction`)."""
     contraction_rate: float | Literal["auto"] = "auto"
-    """ρ ∈ (0, 1) of the contraction tightening; ``"auto"``: computed."""
     contraction_step: float | Literal["auto"] = "auto"
-    """w̄ (Q̄-norm) of the contraction tightening; ``"auto"``: computed."""
     design_radius: float | None = None
-    """Radius of the ball ``‖Z‖_Q̄ ≤ ρ`` on which ``"auto"`` constants are computed
-    (:func:`sqp_tube.tube.design`); ``None``: the state set ς."""
     omega_bar: np.ndarray = field(default_factory=lambda: np.array([90.0, 250.0, 10.0]))
-    """Declared disturbance bound ω̄ per axis (N, N, N m); default ω̄1."""
     S_max: float = 2.0
-    """Upper bound S̄ of the tube size."""
     gamma_max: float = 0.1
-    """Upper bound γ̄ of the tube growth rate γ = Ṡ (γ has no lower bound)."""
     c: float = 5.0
-    """Radius c of the set 𝕏_e = {‖X − Z̄_{N2}‖_Q̄ ≤ c}."""
     initial_tube_size: float | Literal["auto"] = "auto"
-    """S(0): ``"auto"`` = clip(μ_{N2} − N2 δ γ̄, 0, S̄) (design §9.2), or a number (0 = paper)."""
     prediction_hold: Literal["error_input", "thrust"] = "error_input"
-    """What the prediction holds over an interval: the paper's error input V, or
-    the thrust τ as the vehicle does (design §7)."""
     rk4_substeps: int = 1
-    """RK4 steps per stage of Problem 2's thrust-hold prediction (``prediction_hold="thrust"``);
-    1 = one step of δ (design §7). With the plant's own 10 the one-step prediction matches
-    the undisturbed plant to ≈1e-8; one step to ≈1e-3 on the paper's scenario. Values > 1
-    evaluate the path at the substep times (``AncillaryProblem(..., path=...)``)."""
     slack_l1: float = 1e4
-    """Exact L1 penalty weight of soft-constraint slacks."""
     slack_l2: float = 1.0
-    """L2 penalty weight of soft-constraint slacks."""
     norm_mode: Literal["auto", "linearized", "soc"] = "auto"
-    """Norm constraints as cut + box (``"linearized"``, any back-end) or exact second-order
-    cones (``"soc"``, Clarabel); ``"auto"``: exact cones where the back-end takes them
-    (the controller's ``config`` then holds the choice made)."""
     sqp_iterations: int = 1
-    """1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies)."""
     sqp_tol: float = 1e-8
-    """Step-size tolerance that ends a full SQP early."""
     cold_start_iterations: int = 10
-    """SQP iterations on a cold start (the first step, and after a reset of the warm
-    start): RTI needs a good guess, and the first nominal plan is kept for good."""
     nominal_reiterate_tol: float | None = 1e-3
-    """Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
-    previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
-    ‖Z̄_k‖ − ς)`` (``None``: always one QP). Such a plan needed slack or is not converged
-    (design §8; the observations behind the default: ``docs/results/nominal-reiteration.md``).
-    Problem 1 runs in the preparation phase: no feedback latency."""
     qp_eps_abs: float = 1e-5
-    """Absolute QP tolerance."""
     qp_eps_rel: float = 1e-5
-    """Relative QP tolerance."""
     qp_max_iter: int = 4000
-    """Iteration cap of each QP solve."""
     qp_time_limit: float | None = 0.05
-    """Time limit (s) of each QP solve, or ``None``; bounds the step latency."""
     qp_options: dict = field(default_factory=dict)
-    """Extra back-end options (passed through to the solver)."""
     on_bad_measurement: Literal["raise", "hold"] = "raise"
-    """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
-    """Capacity of ``controller.history`` (a ring buffer of step records)."""
     step_budget: float | None = None
-    """Longest a call may take (s), measurement in to thrust out: ``step()``, or each of
-    ``prepare()`` and ``feedback()`` when the phases are split; ``None``: no budget
-    (design §10.4). QP time limits and SQP iterations then come from the time left, a
-    solve that runs out keeps its last usable iterate or falls back (flagged
-    ``cut_short``, reason ``budget``), and without :meth:`TubeMPC.initialize` the cold
-    start runs across the first steps while the local law is applied. Needs back-ends
-    that stop a solve at a time limit (OSQP, Clarabel)."""
     cold_start_converge_iterations: int = 100
-    """SQP iterations of a converged cold start: :meth:`TubeMPC.initialize`, and the cold
-    start spread over the first steps under a ``step_budget`` (each ends early at
-    ``sqp_tol``)."""
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -293,5 +343,11 @@ class TubeMPCConfig:
         }
 
     def replace(self, **changes) -> TubeMPCConfig:
-        """A copy with some fields changed (validated): :func:`dataclasses.replace`."""
+        """A copy with some fields changed (validated): :func:`dataclasses.replace`.
+
+        Parameters
+        ----------
+        **changes
+            Field values to change, by name.
+        """
         return dataclasses.replace(self, **changes)

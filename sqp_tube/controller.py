@@ -61,6 +61,13 @@ def make_backends(backend: BackendSpec, count: int) -> list:
     A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:proxqp"``) is used for
     every problem; a callable is called once per problem (a factory, e.g. a
     fault-injecting wrapper); a sequence gives one back-end instance per problem.
+
+    Parameters
+    ----------
+    backend : str, callable or sequence of back-ends
+        A registry name, a factory, or one instance per problem.
+    count : int
+        Number of problems (back-ends) wanted.
     """
     if isinstance(backend, str):
         return [backend] * count
@@ -102,7 +109,7 @@ class TubeMPC(ControllerBase):
     last : StepRecord
         Record of the latest step (timings, QP statuses, tube size, plans, fallback).
     history : History
-        Ring buffer of the scalar fields of the last ``config.history_size`` records.
+        The last ``config.history_size`` records (scalars, vectors, plans); ``to_pandas()``.
 
     Examples
     --------
@@ -206,6 +213,14 @@ class TubeMPC(ControllerBase):
         Problem 2 at ``x0``, and the controller is left prepared for ``t0``. The first
         ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
 
+
+        Parameters
+        ----------
+        t0 : float
+            The first sampling instant (s).
+        x0 : array_like, shape (6,)
+            The measured vehicle state at ``t0``.
+
         Raises
         ------
         ValueError
@@ -273,6 +288,11 @@ class TubeMPC(ControllerBase):
         there is no nominal state yet; the first :meth:`feedback` then prepares
         itself. With ``on_bad_measurement="hold"`` a bad ``t`` or path does not raise
         here: :meth:`feedback` then holds the thrust and flags the step.
+
+        Parameters
+        ----------
+        t : float, optional
+            The sampling instant being prepared (s); default the last one plus δ.
         """
         self._prepared_t = None
         budget = self._budget
@@ -376,6 +396,13 @@ class TubeMPC(ControllerBase):
         ``x = [x, y, ψ, u, v, r]`` with ψ as the vehicle reports it (wrapped or
         not). If :meth:`prepare` was not called for ``t``, it is run first (its
         time is then part of this step's preparation time).
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
         """
         t_start = time.perf_counter_ns()
         budget = self._budget

@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from sqp_tube.control_base import ControllerBase
-from sqp_tube.records import StepRecord
+from sqp_tube.records import RingBuffer, StepRecord
 
 __all__ = ["BaselineController", "RingLog", "backend_label"]
 
@@ -36,41 +36,8 @@ def backend_label(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "name", type(spec).__name__)
 
 
-class RingLog:
-    """Preallocated ring buffer of named float columns (fixed width each).
-
-    >>> log = RingLog(2, {"t": 1, "d": 3})
-    >>> for k in range(3):
-    ...     log.append(t=k, d=[k, k, k])
-    >>> log.column("t").tolist()
-    [1.0, 2.0]
-    """
-
-    def __init__(self, capacity: int, widths: dict[str, int]) -> None:
-        self.capacity = int(capacity)
-        self._cols = {name: np.zeros((self.capacity, w)) for name, w in widths.items()}
-        self._next = 0
-        self._count = 0
-
-    def append(self, **values) -> None:
-        i = self._next
-        for name, col in self._cols.items():
-            col[i] = values[name]
-        self._next = (i + 1) % self.capacity
-        self._count = min(self._count + 1, self.capacity)
-
-    def __len__(self) -> int:
-        return self._count
-
-    def clear(self) -> None:
-        self._next = self._count = 0
-
-    def column(self, name: str) -> np.ndarray:
-        """Values of one column, oldest first (a copy); width-1 columns are 1-D."""
-        src = self._cols[name]
-        data = src[: self._count] if self._count < self.capacity else np.roll(src, -self._next, axis=0)
-        data = np.array(data)
-        return data[:, 0] if data.shape[1] == 1 else data
+#: The comparison controllers' logs are the step history's ring buffer.
+RingLog = RingBuffer
 
 
 class BaselineController(ControllerBase):
@@ -92,6 +59,11 @@ class BaselineController(ControllerBase):
         :meth:`feedback` then prepares itself. With ``on_bad_measurement="hold"`` a
         bad ``t`` does not raise here: :meth:`feedback` then holds the thrust and
         flags the step (as :meth:`sqp_tube.TubeMPC.prepare`).
+
+        Parameters
+        ----------
+        t : float, optional
+            The sampling instant being prepared (s); default the last one plus δ.
         """
         self._prepared_t = None
         try:
@@ -108,7 +80,15 @@ class BaselineController(ControllerBase):
         self._prepared_t = t
 
     def feedback(self, t: float, x) -> np.ndarray:
-        """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,)."""
+        """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         t_start = time.perf_counter_ns()
         rec = self._rec
         try:

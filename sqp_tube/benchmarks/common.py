@@ -65,7 +65,7 @@ __all__ = [
 #: Extra distributions recorded beside :data:`sqp_tube.provenance.LIBRARIES`.
 EXTRA_LIBRARIES = ("proxsuite", "piqp", "daqp", "quadprog", "casadi", "threadpoolctl")
 
-#: Targets of issue 6 (ms, or a share), checked by :func:`evaluate_targets`.
+#: Latency targets of the project (ms, or a share), checked by :func:`evaluate_targets`.
 TARGETS: dict[str, tuple[str, float]] = {
     "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.5),
     "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 1.5),
@@ -231,16 +231,31 @@ def scenario_info(sc: scenarios.Scenario) -> dict:
 @dataclasses.dataclass(frozen=True)
 class BenchmarkSpec:
     """One closed-loop benchmark configuration of the tube MPC (a campaign's run is
-    :class:`sqp_tube.campaign.spec.RunSpec`)."""
+    :class:`sqp_tube.campaign.spec.RunSpec`).
+
+    ``norm_mode="auto"`` (the library's default) is resolved here as the
+    controller resolves it — exact cones on a back-end that takes them, the cut
+    elsewhere — so that labels and results name the treatment measured.
+    """
 
     scenario: str = "paper-w1"
     backend: str = "clarabel"
-    norm_mode: str = "linearized"
+    norm_mode: str = "auto"
     prediction_hold: str = "error_input"
     steps: int | None = None
     n1: int | None = None
     n2: int | None = None
     step_budget: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.norm_mode == "auto":
+            import solvers
+
+            try:
+                cones = solvers.get(self.backend).supports_cones
+            except (ValueError, ImportError) as exc:
+                raise BenchError(f"unknown or unavailable back-end {self.backend!r}: {exc}") from None
+            object.__setattr__(self, "norm_mode", "soc" if cones else "linearized")
 
     @property
     def label(self) -> str:

@@ -41,6 +41,7 @@ __all__ = [
     "read_sessions",
     "write_table",
     "read_table",
+    "load",
 ]
 
 CAMPAIGN_FILE = "campaign.json"
@@ -135,7 +136,13 @@ class CampaignStore:
         return {int(r["run_id"]) for r in self.rows()}
 
     def append(self, row: dict[str, Any]) -> None:
-        """Store one finished run (one line, flushed and synced to disk)."""
+        """Store one finished run (one line, flushed and synced to disk).
+
+        Parameters
+        ----------
+        row : dict
+            The run's row (JSON-serialisable, finite floats).
+        """
         line = json.dumps(row, allow_nan=False, separators=(",", ":"))
         with open(self.rows_path, "a", encoding="utf-8") as fh:
             fh.write(line + "\n")
@@ -143,7 +150,13 @@ class CampaignStore:
             os.fsync(fh.fileno())
 
     def log_session(self, info: dict[str, Any]) -> None:
-        """Append one session record to ``sessions.jsonl``."""
+        """Append one session record to ``sessions.jsonl``.
+
+        Parameters
+        ----------
+        info : dict
+            What the session did (JSON-serialisable).
+        """
         with open(self.directory / SESSIONS_FILE, "a", encoding="utf-8") as fh:
             fh.write(json.dumps(info) + "\n")
 
@@ -170,7 +183,17 @@ def _columns(rows: Iterable[dict]) -> list[str]:
 def write_table(rows: list[dict[str, Any]], directory: str | FilePath, fmt: str = "auto") -> FilePath:
     """Write ``rows`` (sorted by ``run_id``) as ``results.parquet`` (pyarrow) or
     ``results.csv``; ``fmt`` is ``"parquet"``, ``"csv"`` or ``"auto"`` (Parquet if
-    pyarrow is installed). Missing values are nulls / empty cells."""
+    pyarrow is installed). Missing values are nulls / empty cells.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The rows of the runs.
+    directory : path
+        Where to write the table.
+    fmt : {"auto", "parquet", "csv"}, optional
+        File format.
+    """
     if fmt not in ("auto", "parquet", "csv"):
         raise ValueError(f"fmt must be 'auto', 'parquet' or 'csv', got {fmt!r}")
     if fmt == "auto":
@@ -196,7 +219,13 @@ def write_table(rows: list[dict[str, Any]], directory: str | FilePath, fmt: str 
 
 
 def read_table(path: str | FilePath) -> list[dict[str, Any]]:
-    """Rows of a ``results.parquet`` (values as written) or ``results.csv`` (strings)."""
+    """Rows of a ``results.parquet`` (values as written) or ``results.csv`` (strings).
+
+    Parameters
+    ----------
+    path : path
+        A ``results.parquet`` or ``results.csv``.
+    """
     path = FilePath(path)
     if path.suffix == ".parquet":
         import pyarrow.parquet as pq
@@ -204,3 +233,48 @@ def read_table(path: str | FilePath) -> list[dict[str, Any]]:
         return pq.read_table(path).to_pylist()
     with open(path, newline="", encoding="utf-8") as fh:
         return list(csv.DictReader(fh))
+
+
+def load(directory: str | FilePath):
+    """The results table of a campaign directory as a ``pandas.DataFrame``.
+
+    Reads ``DIR/results.parquet`` (or ``results.csv``), one row per run sorted
+    by ``run_id``, with the columns the campaign wrote (run settings, the
+    draw's perturbations and initial error ``x_e0`` …, and the metrics of
+    :meth:`sqp_tube.simulation.SimResult.metrics`). Without a table (a campaign
+    interrupted before it wrote one) the rows are read from ``runs.jsonl``.
+
+    Parameters
+    ----------
+    directory : path
+        A directory written by ``sqp-tube campaign`` or
+        :func:`~sqp_tube.campaign.run_campaign`.
+
+    Returns
+    -------
+    pandas.DataFrame
+
+    Raises
+    ------
+    FileNotFoundError
+        If ``directory`` holds neither a results table nor ``runs.jsonl``.
+    ImportError
+        If pandas is not installed.
+    """
+    from sqp_tube.records import require_pandas
+
+    pd = require_pandas()
+    d = FilePath(directory)
+    parquet, table_csv, rows = d / "results.parquet", d / "results.csv", d / ROWS_FILE
+    if parquet.exists():
+        return pd.read_parquet(parquet)
+    if table_csv.exists():
+        return pd.read_csv(table_csv)
+    if rows.exists():
+        by_id: dict[int, dict] = {}
+        for line in rows.read_text(encoding="utf-8").splitlines():
+            if line.strip():
+                row = json.loads(line)
+                by_id[int(row["run_id"])] = row
+        return pd.DataFrame([by_id[k] for k in sorted(by_id)])
+    raise FileNotFoundError(f"{d} holds no campaign results (results.parquet, results.csv or {ROWS_FILE})")

@@ -16,6 +16,15 @@ class Sinusoid(Path):
     """The paper's path ``x_m = speed·t``, ``y_m = amplitude·sin(frequency·t)``.
 
     Defaults give the paper's ``x_m = t, y_m = sin t`` (design §11).
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        Amplitude of ``y_m`` (m).
+    frequency : float, optional
+        Angular frequency (rad/s), positive.
+    speed : float, optional
+        ``ẋ_m`` (m/s), positive.
     """
 
     name = "sinusoid"
@@ -46,7 +55,19 @@ class Sinusoid(Path):
 
 class Circle(Path):
     """A circle of ``radius`` about ``center``, travelled at ``speed`` (counter-clockwise
-    for positive speed, clockwise for negative), starting at angle ``phase``."""
+    for positive speed, clockwise for negative), starting at angle ``phase``.
+
+    Parameters
+    ----------
+    radius : float, optional
+        Radius (m), positive.
+    speed : float, optional
+        Speed along the circle (m/s), non-zero; its sign gives the direction.
+    center : array_like, shape (2,), optional
+        Centre (m).
+    phase : float, optional
+        Angle of the start point about the centre (rad).
+    """
 
     name = "circle"
     precomputable = True
@@ -87,7 +108,17 @@ class Circle(Path):
 
 class Lemniscate(Path):
     """A figure eight (lemniscate of Gerono): ``x = a sin(ωt)``, ``y = (a/2) sin(2ωt)``
-    about ``center``, with ``ω = frequency``. Its speed never vanishes."""
+    about ``center``, with ``ω = frequency``. Its speed never vanishes.
+
+    Parameters
+    ----------
+    size : float, optional
+        ``a`` (m), positive.
+    frequency : float, optional
+        ω (rad/s), positive.
+    center : array_like, shape (2,), optional
+        Centre (m).
+    """
 
     name = "lemniscate"
     precomputable = True
@@ -112,7 +143,17 @@ class Lemniscate(Path):
 
 
 class Line(Path):
-    """A straight line from ``start`` along ``heading`` (rad) at ``speed``."""
+    """A straight line from ``start`` along ``heading`` (rad) at ``speed``.
+
+    Parameters
+    ----------
+    start : array_like, shape (2,), optional
+        Position at t = 0 (m).
+    heading : float, optional
+        Direction (rad).
+    speed : float, optional
+        Speed (m/s), positive.
+    """
 
     name = "line"
     precomputable = True

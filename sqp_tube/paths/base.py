@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sqp_tube import _differentiate
+
 __all__ = ["Derivatives", "FromFunction", "MIN_SPEED", "Path", "Reference", "reference_from_derivatives"]
 
 Derivatives = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -60,7 +62,13 @@ class Reference:
     dr_m: np.ndarray | float
 
     def at(self, i: int) -> Reference:
-        """The scalar reference at index ``i`` of an array-valued reference."""
+        """The scalar reference at index ``i`` of an array-valued reference.
+
+        Parameters
+        ----------
+        i : int
+            Index into the time array.
+        """
         return Reference(*(float(np.asarray(getattr(self, f))[i]) for f in _REF_FIELDS))
 
     def velocity(self) -> np.ndarray:
@@ -151,7 +159,13 @@ class Path(ABC):
 
     @abstractmethod
     def derivatives(self, t: np.ndarray) -> Derivatives:
-        """``p, ṗ, p̈, p⃛`` at times ``t`` (shape (n,)), each of shape (2, n)."""
+        """``p, ṗ, p̈, p⃛`` at times ``t`` (shape (n,)), each of shape (2, n).
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Times (s).
+        """
 
     # -- heading branch ---------------------------------------------------------------
     def _heading_table(self, t_lo: float, t_hi: float) -> None:
@@ -196,7 +210,15 @@ class Path(ABC):
         self._branch_times, self._branch_psi = times, psi
 
     def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
-        """Continuous heading at times ``t`` given its wrapped value ``raw``."""
+        """Continuous heading at times ``t`` given its wrapped value ``raw``.
+
+        Parameters
+        ----------
+        t : ndarray, shape (n,)
+            Times (s).
+        raw : ndarray, shape (n,)
+            ``atan2(ẏ_m, ẋ_m)`` at ``t``, in (−π, π].
+        """
         self._heading_table(float(np.min(t)), float(np.max(t)))
         approx = np.interp(t, self._branch_times, self._branch_psi)
         return raw + 2.0 * math.pi * np.round((approx - raw) / (2.0 * math.pi))
@@ -243,44 +265,106 @@ class Path(ABC):
         return arrs[0], arrs[1], arrs[2], arrs[3]
 
     def position(self, t: ArrayLike) -> np.ndarray:
-        """``p_m(t)``, shape (2,) or (2, n)."""
+        """``p_m(t)``, shape (2,) or (2, n).
+
+        Parameters
+        ----------
+        t : float or array_like, shape (n,)
+            Time(s) (s).
+        """
         times, scalar = _as_times(t)
         p = self._checked_derivatives(times)[0]
         return p[:, 0] if scalar else p
 
 
 class FromFunction(Path):
-    """A user path from a function ``fn(t) -> (p, ṗ, p̈, p⃛)``.
+    """A user path from ``fn(t) -> p`` (position only) or ``fn(t) -> (p, ṗ, p̈, p⃛)``.
+
+    Hand-given derivatives win when ``fn`` returns all four; from the position
+    alone the derivatives are computed by :mod:`sqp_tube._differentiate`:
+    ``method="complex"`` (Cauchy's formula on a complex circle, for analytic
+    ``fn`` that accept complex arrays: relative errors ≤ 1e-11 on the paper's
+    paths) or ``"finite-difference"`` (a 7-point central stencil: ≤ 1e-10 on ṗ,
+    1e-8 on p̈, 2e-6 on p⃛).
 
     Parameters
     ----------
     fn : callable
-        Called with a float or with an array of shape (n,); returns four arrays
-        of shape (2,) (scalar time) or (2, n). If ``fn`` does not accept arrays
+        Called with a float or with an array of shape (n,); returns an array of
+        shape (2,) / (2, n), or four of them. If ``fn`` does not accept arrays
         it is called once per time (slower).
     name : str, optional
         Label used in reports.
+    method : {"auto", "complex", "finite-difference"}, optional
+        How to differentiate a position-only ``fn``; ``"auto"`` takes
+        ``"complex"`` if ``fn`` returns complex values for complex times, else
+        ``"finite-difference"``. Ignored when ``fn`` gives the derivatives.
+    step : float, optional
+        Step h (s) of the finite-difference stencil.
+    radius : float, optional
+        Radius r (s) of the circle of the complex scheme.
+
+    Attributes
+    ----------
+    method : str
+        ``"given"``, ``"complex"`` or ``"finite-difference"``: what is in use.
 
     Examples
     --------
     >>> import numpy as np
-    >>> spiral = FromFunction(lambda t: (np.array([t, 0.1 * t**2]), np.array([1.0, 0.2 * t]),
-    ...                                  np.array([0.0, 0.2]), np.array([0.0, 0.0])))
-    >>> round(spiral.reference(0.0).u_m, 6)
-    1.0
+    >>> spiral = FromFunction(lambda t: np.array([t, 0.1 * t**2]))
+    >>> spiral.method, round(spiral.reference(1.0).u_m, 12)
+    ('complex', 1.019803902719)
+    >>> given = FromFunction(lambda t: (np.array([t, 0.1 * t**2]), np.array([1.0, 0.2 * t]),
+    ...                                 np.array([0.0, 0.2]), np.array([0.0, 0.0])))
+    >>> given.method
+    'given'
     """
 
     def __init__(
-        self, fn: Callable[[np.ndarray | float], Sequence[ArrayLike]], name: str = "custom"
+        self,
+        fn: Callable[[np.ndarray | float], ArrayLike | Sequence[ArrayLike]],
+        name: str = "custom",
+        *,
+        method: str = "auto",
+        step: float = 1e-2,
+        radius: float = 0.5,
     ):
         if not callable(fn):
             raise TypeError(f"fn must be callable, got {type(fn).__name__}")
+        if method not in ("auto", *_differentiate.METHODS):
+            raise ValueError(f"method must be 'auto', 'complex' or 'finite-difference', got {method!r}")
         super().__init__()
         self._fn = fn
         self.name = name
         self._vectorised: bool | None = None
+        self._step, self._radius = _positive("step", step), _positive("radius", radius)
+        first = fn(0.0)
+        if isinstance(first, tuple | list) and len(first) == 4:
+            self.method = "given"
+        else:
+            if np.shape(first) != (2,):
+                raise ValueError(f"fn(0.0) must return a position of shape (2,) or four arrays, got {first!r}")
+            ok = _differentiate.accepts_complex(self._position, radius=self._radius)
+            if method == "complex" and not ok:
+                raise ValueError("method='complex' needs fn to take complex times; use 'finite-difference'")
+            self.method = method if method != "auto" else ("complex" if ok else "finite-difference")
+
+    def _position(self, t: np.ndarray) -> np.ndarray:
+        """``fn`` at an array of times, shape (2, n) (per time if ``fn`` takes scalars only)."""
+        try:
+            out = np.asarray(self._fn(t))
+            if out.shape == (2, t.size):
+                return out
+        except (TypeError, ValueError, IndexError):
+            pass
+        return np.stack([np.asarray(self._fn(ti)) for ti in t], axis=1)
 
     def derivatives(self, t: np.ndarray) -> Derivatives:
+        if self.method != "given":
+            return _differentiate.position_derivatives(
+                self._position, t, self.method, radius=self._radius, step=self._step
+            )
         n = t.shape[0]
         if n == 1:
             return self._call(float(t[0]), 1)
