@@ -220,6 +220,11 @@ class QPResult:
     objective: float
 
 
+def all_finite(a: np.ndarray) -> bool:
+    """Every entry finite (a finite sum decides it at once, the entries only otherwise)."""
+    return bool(np.isfinite(a.sum())) or bool(np.all(np.isfinite(a)))
+
+
 def _vector(value: Any, size: int, name: str) -> np.ndarray:
     """Float view of ``value`` with shape ``(size,)`` or ValueError naming ``name``."""
     arr = np.asarray(value, dtype=float)
@@ -503,7 +508,7 @@ class QPBackend(abc.ABC):
         objective: float,
     ) -> QPResult:
         """Assemble a result; a non-finite ``z`` never leaves as usable."""
-        if status.usable and not np.all(np.isfinite(z)):
+        if status.usable and not all_finite(z):
             status = QPStatus.NUMERICAL_ERROR
         return QPResult(
             z=z,

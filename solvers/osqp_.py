@@ -135,9 +135,9 @@ class OSQPBackend(QPBackend):
     ) -> None:
         if q is not None:
             np.copyto(self._q, q)
-        if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf
-            np.clip(self._l, -self._infinity, self._infinity, out=self._l_osqp)
-            np.clip(self._u, -self._infinity, self._infinity, out=self._u_osqp)
+        if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf (l is never +inf, u never −inf)
+            np.maximum(self._l, -self._infinity, out=self._l_osqp)
+            np.minimum(self._u, self._infinity, out=self._u_osqp)
         if q is not None or bounds:
             self._ext.update_data_vec(
                 q=None if q is None else self._q,

@@ -22,6 +22,7 @@ import scipy.sparse as sp
 
 import solvers
 from solvers import QPBackend, QPStatus, SOCBlocks
+from solvers.base import all_finite
 
 __all__ = ["QPWorkspace", "SolveInfo", "INF"]
 
@@ -199,10 +200,10 @@ class QPWorkspace:
         info.solver_time_s = float(res.solve_time_s)
         info.error = ""
         z = res.z
-        finite = z is not None and z.shape == (self.n,) and bool(np.all(np.isfinite(z)))
+        finite = z is not None and z.shape == (self.n,) and all_finite(z)
         info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
         info.z = np.array(z, dtype=float) if finite else None
-        if res.y is not None and np.all(np.isfinite(res.y)):
+        if res.y is not None and all_finite(res.y):
             info.y = np.array(res.y, dtype=float)
         else:
             info.y = None
