@@ -4,15 +4,17 @@ For each back-end (``--backends``, default all available) and each horizon of
 ``--horizons`` (default 5, 7, 10, 20, 40) one closed-loop run (or more with
 ``--repeats``) on the scenario; reported are the percentiles of the step and
 its growth per added stage: the least-squares slope of the median (and p99)
-over all horizons, and the slope between consecutive horizons. Long horizons
-make the tube tightening ``μ_k`` (which grows like ``e^{L_x kδ}``) exceed
-``S̄``: the soft tube constraint is then absorbed by slacks, which the table
-shows. Writes ``horizon.json``, ``horizon.md``, ``horizon.png``.
+over all horizons, and the slope between consecutive horizons. A horizon the
+tube design refuses (the tightening ``μ_k``, which grows like ``e^{L_x kδ}``,
+exceeds ``S̄`` within N2: :func:`sqp_tube.tube.check_tightening`, design §9.2) is
+skipped, with the design's reason in the JSON and the Markdown. Writes
+``horizon.json``, ``horizon.md``, ``horizon.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -21,7 +23,8 @@ from sqp_tube.benchmarks import common, plots
 from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec, fmt, md_table
 from sqp_tube.benchmarks.latency import check_backends, measure
 
-__all__ = ["growth", "parse_horizons", "run"]
+__all__ = ["growth", "parse_horizons", "refused_horizons", "run"]
+
 
 def parse_horizons(text: str) -> list[int]:
     """``"5,7,10"`` → ``[5, 7, 10]`` (positive integers, BenchError otherwise)."""
@@ -46,12 +49,40 @@ def growth(n: list[int], ms: list[float]) -> dict:
     return {"slope_ms_per_stage": slope, "between": pairs}
 
 
+def refused_horizons(spec: BenchmarkSpec, horizons: list[int]) -> dict[int, str]:
+    """The horizons of ``horizons`` whose configuration ``TubeMPC`` refuses, with the reason.
+
+    Each ``N1 = N2 = N`` configuration of ``spec`` is resolved as the controller does
+    at construction (:func:`sqp_tube.tube.resolve_config`); a ``ValueError`` (the
+    tightened tube cannot hold) marks the horizon refused.
+    """
+    from sqp_tube.params import AUVParams
+    from sqp_tube.tube import resolve_config
+
+    sc = spec.build_scenario()
+    out: dict[int, str] = {}
+    for n in horizons:
+        cfg = BenchmarkSpec(spec.scenario, spec.backend, spec.norm_mode, spec.prediction_hold, spec.steps, n, n)
+        try:
+            resolve_config(cfg.build_config(sc), AUVParams(), sc.path)
+        except ValueError as exc:
+            out[n] = str(exc)
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``sqp-tube bench horizon``."""
     import solvers
 
     names = check_backends(args.backends.split(",")) if args.backends else solvers.available()
-    horizons = parse_horizons(args.horizons)
+    requested = parse_horizons(args.horizons)
+    probe = BenchmarkSpec(args.scenario, names[0], args.norm_mode, args.prediction_hold, args.steps)
+    refused = refused_horizons(probe, requested)
+    for n, why in refused.items():
+        print(f"bench horizon: skipping N = {n}: {why}", file=sys.stderr)
+    horizons = [n for n in requested if n not in refused]
+    if not horizons:
+        raise BenchError(f"the tube design refuses every horizon of {requested} (see the messages above)")
     env = common.environment()
     specs = [
         BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, n, n)
@@ -74,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         "benchmark": "horizon",
         "scenario": common.scenario_info(sc),
         "horizons": horizons,
+        "skipped": [{"n": n, "reason": why} for n, why in refused.items()],
         "settings": {
             "repeats": args.repeats,
             "warmup_steps_excluded_per_run": args.warmup,
@@ -118,9 +150,10 @@ def run(args: argparse.Namespace) -> int:
         f"# Step time against the horizon — scenario `{sc.name}`",
         "",
         f"N1 = N2 ∈ {horizons}; {sc.n_steps} steps per run, {args.repeats} run(s), first {args.warmup} "
-        f"step(s) excluded; norms {args.norm_mode}. At long horizons the tightening μ_k exceeds S̄ = 2 "
-        "and the tube constraint is carried by its slack (see 'max slack').",
+        f"step(s) excluded; norms {args.norm_mode}.",
         "",
+        *(["Skipped (the tube design refuses them: the tightening μ_k exceeds S̄ within N2):", "",
+           *(f"* N = {n}: {why}" for n, why in refused.items()), ""] if refused else []),
         md_table(
             [
                 "back-end",
@@ -152,6 +185,6 @@ def run(args: argparse.Namespace) -> int:
     files.append(out / "horizon.md")
     if not args.no_plot and plots.have_matplotlib():
         files.append(plots.plot_horizon(summaries, out / "horizon.png", f"step time vs horizon — {sc.name}"))
-    print("\n".join(md[4:9]))
+    print("\n".join(md[2:md.index("## Provenance")]))
     print("wrote: " + ", ".join(str(f) for f in files))
     return 0

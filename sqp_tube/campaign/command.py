@@ -1,7 +1,7 @@
 """The ``sqp-tube campaign`` sub-command (registered by :func:`sqp_tube.cli.build_parser`).
 
 ``sqp-tube campaign --runs N --workers W [--dask ADDRESS|local] [--controllers tube,mpc1,...]
-[--backend clarabel,...] [--scenarios ...] [--mismatch 20] [--duration 20] --out DIR``
+[--backend clarabel,...] [--scenarios ...] [--mismatch 20] [--duration 20] [--config JSON] --out DIR``
 
 runs (or resumes) the campaign into ``DIR`` with a progress bar on stderr, then
 writes the results table, ``summary.json``, the figures and ``DIR/report.md``.
@@ -12,6 +12,7 @@ campaign in the same ``DIR`` is refused (exit code 2).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from typing import Any
 
@@ -94,6 +95,13 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="QP time limit (s); default none, so that results do not depend on the load",
     )
     p.add_argument(
+        "--config",
+        default=None,
+        metavar="JSON",
+        help='TubeMPCConfig field changes for every controller, a JSON object, e.g. '
+        '\'{"tightening_kind": "contraction", "design_radius": 1.0, "n2": 5}\'',
+    )
+    p.add_argument(
         "--max-runs",
         type=int,
         default=None,
@@ -118,6 +126,12 @@ def _spec(args: argparse.Namespace):
 
     controllers = check_controllers(_csv(args.controllers))
     backends = [check_backend(b) for b in (_csv(args.backends) if args.backends else [None])]
+    config = None
+    if args.config is not None:
+        try:
+            config = json.loads(args.config)
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"--config must be a JSON object: {exc}") from None
     try:
         return CampaignSpec(
             runs=args.runs,
@@ -130,6 +144,7 @@ def _spec(args: argparse.Namespace):
             seed=args.seed,
             norm_mode=args.norm_mode,
             qp_time_limit=args.qp_time_limit,
+            config=config,
         )
     except (TypeError, ValueError) as exc:
         raise UsageError(str(exc)) from None

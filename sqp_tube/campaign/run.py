@@ -41,7 +41,8 @@ def build(run: RunSpec):
     """``(controller, scenario, plant)`` of ``run``, freshly constructed.
 
     The controller keeps the nominal :class:`~sqp_tube.params.AUVParams`; the
-    plant's are perturbed by the run's mismatch factors.
+    plant's are perturbed by the run's mismatch factors. Its configuration is the
+    scenario's with the run's ``norm_mode``, ``qp_time_limit`` and ``config`` changes.
     """
     from sqp_tube import scenarios
     from sqp_tube.config import TubeMPCConfig
@@ -71,7 +72,8 @@ def build(run: RunSpec):
         nominal, **{n: getattr(nominal, n) * f for n, f in zip(PERTURBED_PARAMETERS, run.mismatch, strict=True)}
     )
     plant = Plant(plant_params, sc.disturbance, sc.plant_substeps)
-    config = sc.controller_config(TubeMPCConfig(norm_mode=run.norm_mode, qp_time_limit=run.qp_time_limit))
+    changes = json.loads(run.config) if run.config else {}  # CampaignSpec.config
+    config = sc.controller_config(TubeMPCConfig(norm_mode=run.norm_mode, qp_time_limit=run.qp_time_limit, **changes))
     controller = CONTROLLERS[run.controller](sc.path, nominal, config, run.backend)
     return controller, sc, plant
 

@@ -31,7 +31,9 @@ True
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -83,6 +85,34 @@ def _names(name: str, value: Any) -> tuple[str, ...]:
     return items
 
 
+#: TubeMPCConfig fields a campaign's ``config`` must not set (the scenario's or the spec's own).
+_CONFIG_RESERVED = {"dt": "the scenario", "alpha": "the scenario", "omega_bar": "the scenario",
+                    "norm_mode": "CampaignSpec.norm_mode", "qp_time_limit": "CampaignSpec.qp_time_limit"}
+
+
+def _config_changes(value: Any) -> dict[str, Any]:
+    """``CampaignSpec.config`` validated: TubeMPCConfig fields with JSON values, as a plain dict."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise TypeError(f"CampaignSpec.config must be a mapping of TubeMPCConfig fields, got {value!r}")
+    fields = {f.name for f in dataclasses.fields(TubeMPCConfig)}
+    for key in value:
+        if key not in fields:
+            raise ValueError(f"CampaignSpec.config: {key!r} is not a TubeMPCConfig field")
+        if key in _CONFIG_RESERVED:
+            raise ValueError(f"CampaignSpec.config: {key!r} is set by {_CONFIG_RESERVED[key]}, not by config")
+    try:
+        changes = json.loads(json.dumps(dict(value), sort_keys=True, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"CampaignSpec.config must hold JSON values (numbers, strings, lists): {exc}") from None
+    try:
+        TubeMPCConfig(**changes)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"CampaignSpec.config: {exc}") from None
+    return changes
+
+
 @dataclass(frozen=True)
 class CampaignSpec:
     """Everything that defines a campaign's runs (stored as ``campaign.json``).
@@ -122,6 +152,12 @@ class CampaignSpec:
         QP time limit (s). Default ``None``: with a time limit, whether a QP
         finishes depends on the machine's load, and per-run results would
         depend on the executor; latencies are still measured.
+    config : mapping, optional
+        :class:`~sqp_tube.config.TubeMPCConfig` field changes for every controller of
+        the campaign, JSON values (e.g. ``{"tightening_kind": "contraction",
+        "design_radius": 1.0, "n2": 5}``; ``"auto"`` constants are computed from the
+        model at each controller's construction). Not ``dt``, ``alpha``, ``omega_bar``
+        (the scenario's), ``norm_mode`` or ``qp_time_limit`` (fields of the spec).
     """
 
     runs: int
@@ -137,6 +173,10 @@ class CampaignSpec:
     seed: int = 0
     norm_mode: str = "auto"
     qp_time_limit: float | None = None
+    config: Mapping[str, Any] | None = None
+
+    def __hash__(self) -> int:
+        return hash(json.dumps(self.to_dict(), sort_keys=True))
 
     def __post_init__(self) -> None:
         for name in ("runs", "seed", "disturbance_modes"):
@@ -170,6 +210,12 @@ class CampaignSpec:
             )
         if self.qp_time_limit is not None:
             object.__setattr__(self, "qp_time_limit", _real("qp_time_limit", self.qp_time_limit, positive=True))
+        object.__setattr__(self, "config", _config_changes(self.config))
+
+    @property
+    def config_json(self) -> str:
+        """:attr:`config` as canonical JSON (``""`` when empty): what each :class:`RunSpec` carries."""
+        return json.dumps(self.config, sort_keys=True) if self.config else ""
 
     @property
     def combinations(self) -> list[tuple[str, str]]:
@@ -188,12 +234,16 @@ class CampaignSpec:
         return float(min(cfg.varsigma, cfg.c))
 
     def to_dict(self) -> dict:
-        """JSON-ready dictionary of the fields (tuples as lists)."""
-        return {
+        """JSON-ready dictionary of the fields (tuples as lists; ``config`` only when set,
+        so that a campaign stored before the field existed resumes)."""
+        out = {
             f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
             for f in dataclasses.fields(self)
             if f.init
         }
+        if not out["config"]:
+            del out["config"]
+        return out
 
     @classmethod
     def from_dict(cls, data: dict) -> CampaignSpec:
@@ -229,6 +279,7 @@ class RunSpec:
     disturbance_modes: int
     norm_mode: str = "auto"
     qp_time_limit: float | None = None
+    config: str = ""
 
     def to_row(self) -> dict:
         """Flat dictionary: scalars as they are, vectors one column per component."""
@@ -317,6 +368,7 @@ def plan(spec: CampaignSpec) -> list[RunSpec]:
                     disturbance_modes=spec.disturbance_modes,
                     norm_mode=spec.norm_mode,
                     qp_time_limit=spec.qp_time_limit,
+                    config=spec.config_json,
                     **d,
                 )
             )
