@@ -172,3 +172,31 @@ def test_budgeted_cold_start_applies_a_local_law_then_takes_the_plan_up():
     rms = np.sqrt(np.mean(errs[tail, :3] ** 2, axis=0)).sum()
     rms_ref = np.sqrt(np.mean(err_ref[tail, :3] ** 2, axis=0)).sum()
     assert rms <= 1.05 * rms_ref + 1e-3
+
+
+@pytest.mark.parametrize("name", ["mpc1", "mpc2", "lmpc", "mpc3"])
+def test_comparison_controllers_take_the_same_budget(name):
+    """``step_budget`` means the same for the comparison controllers: their QP time limits
+    come from the time left, a solve that runs out is flagged ``budget``, the thrust stays
+    finite and inside the limits, and a back-end without time limits is refused."""
+    from sqp_tube.registry import CONTROLLERS
+
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(step_budget=BUDGET)
+    made: list[LimitRecorder] = []
+
+    def factory():
+        made.append(LimitRecorder(solvers.get("osqp", time_limit=0.05), rate=0.2, seed=len(made)))
+        return made[-1]
+
+    ctrl = CONTROLLERS[name](sc.path, None, cfg, factory)
+    assert ctrl.config.step_budget == BUDGET
+    recs, _ = _run(ctrl, sc, 40)
+    limits = [lim for b in made for lim in b.limits]
+    assert limits and max(limits) <= BUDGET
+    faulty = [r for r in recs if r.fallback and "budget" in r.fallback_reason]
+    assert faulty and all(r.cut_short for r in faulty)
+    assert all(r.budget_s == BUDGET for r in recs)
+    pytest.importorskip("daqp")
+    with pytest.raises(ValueError, match="step_budget.*time limit"):
+        CONTROLLERS[name](sc.path, None, cfg, "qpsolvers:daqp")

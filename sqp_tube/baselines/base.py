@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from sqp_tube.budget import StepBudget
 from sqp_tube.control_base import ControllerBase
 from sqp_tube.records import RingBuffer, StepRecord
 
@@ -51,6 +52,32 @@ class BaselineController(ControllerBase):
         self._started = False
         super().reset()
 
+    def _init_budget(self, *problems) -> None:
+        """The step budget of ``config.step_budget`` (None without one), refused at
+        construction for a back-end that cannot stop a solve at a time limit."""
+        self._budget: StepBudget | None = None
+        self._deadline_ns: int | None = None
+        seconds = self.config.step_budget
+        if seconds is None:
+            return
+        for prob in problems:
+            backend = prob.ws.backend
+            if not backend.supports_time_limit:
+                raise ValueError(
+                    f"{type(self.config).__name__}.step_budget={seconds}: the back-end {backend.name!r} cannot "
+                    "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
+                )
+        self._budget = StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6)
+
+    def _solve_limits(self, last: bool) -> dict:
+        """Keywords of a budgeted solve: the deadline and what must still follow it (the
+        record for the last solve of the step; the rest of the step for an earlier one)."""
+        budget = self._budget
+        if budget is None or self._deadline_ns is None:
+            return {}
+        reserve = budget.reserve_for_tail() if last else budget.reserve_for_p2()
+        return {"deadline_ns": self._deadline_ns, "reserve_s": reserve}
+
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
         """Preparation phase for the sampling instant ``t`` (default: last t + δ).
@@ -75,7 +102,15 @@ class BaselineController(ControllerBase):
         if t is None or not self._started:
             return
         t0 = time.perf_counter_ns()
-        self._prepare(t, self._rec)
+        budget = self._budget
+        if budget is not None:
+            self._deadline_ns = budget.deadline(t0)
+            budget.hold_collector()
+        try:
+            self._prepare(t, self._rec)
+        finally:
+            if budget is not None:
+                budget.release_collector()
         self._rec.preparation_s = (time.perf_counter_ns() - t0) * 1e-9
         self._prepared_t = t
 
@@ -90,11 +125,24 @@ class BaselineController(ControllerBase):
             Measured vehicle state ``[x, y, ψ, u, v, r]``.
         """
         t_start = time.perf_counter_ns()
+        budget = self._budget
+        if budget is None:
+            return self._feedback_call(t, x, t_start)
+        budget.hold_collector()
+        try:
+            return self._feedback_call(t, x, t_start)
+        finally:
+            budget.release_collector()
+
+    def _feedback_call(self, t, x, t_start: int) -> np.ndarray:
         rec = self._rec
+        budget = self._budget
         try:
             t, x = self._check_step(t, x)
         except ValueError as exc:
             return self._bad_step(t, exc, t_start)
+        if budget is not None:
+            self._deadline_ns = budget.deadline(t_start)
         prepared_here = False
         if not self._started or self._prepared_t is None or abs(self._prepared_t - t) > 1e-9:
             if not self._started:
@@ -121,7 +169,13 @@ class BaselineController(ControllerBase):
         self._t_last = t
         self._tau_safe = tau_sat
         self._prepared_t = None
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        end = time.perf_counter_ns()
+        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        if budget is not None:
+            rec.budget_s = budget.budget
+            rec.budget_left_s = (self._deadline_ns - end) * 1e-9
+            rec.cut_short = bool(rec.cut_short or "budget" in rec.fallback_reason)
+            budget.tail.add((end - t1) * 1e-9)
         self._finish(rec)
         return tau_sat
 

@@ -103,6 +103,10 @@ class SolverSettings:
         Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
     history_size : int
         Capacity of ``controller.history`` (a ring buffer of step records).
+    step_budget : float or None
+        Longest a call may take (s), as :attr:`sqp_tube.TubeMPCConfig.step_budget`:
+        QP time limits and SQP iterations from the time left, cut-short solves flagged
+        (reason ``budget``); needs back-ends that stop a solve at a time limit.
     """
 
     sqp_iterations: int = 1
@@ -123,9 +127,13 @@ class SolverSettings:
     """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
+    step_budget: float | None = None
+    """Longest a call may take (s); ``None``: no budget (see :attr:`TubeMPCConfig.step_budget`)."""
 
     def __post_init__(self) -> None:
         _positive_int(self, "sqp_iterations", "qp_max_iter", "history_size")
+        if self.step_budget is not None:
+            _real(self, ("step_budget",), positive=True)
         _real(self, ("qp_eps_abs",), positive=True)
         _real(self, ("qp_eps_rel", "sqp_tol"), positive=False)
         if self.qp_time_limit is not None:
@@ -189,6 +197,7 @@ class SolverSettings:
         "qp_options",
         "on_bad_measurement",
         "history_size",
+        "step_budget",
         "dt",
     )
 

@@ -285,6 +285,7 @@ class LyapunovMPC(BaselineController):
         self.contraction_log = RingLog(cfg.history_size, self._LOG)
         ref0 = HorizonReference.evaluate(path, 0.0, cfg.dt, cfg.horizon)
         self.problem.setup(ref0, vehicle_state(np.zeros(6), ref0.grid.at(0)))
+        self._init_budget(self.problem)
         self.reset()
 
     @property
@@ -327,7 +328,7 @@ class LyapunovMPC(BaselineController):
         bound = float(sigma @ tau_a)
         w, y = self._w, self._y
         p.insert_measurement(w, x0, sigma, bound, d_hat)
-        p.solve_from(w, y, linearized=True)
+        p.solve_from(w, y, linearized=True, **self._solve_limits(last=True))
         timing = p.timing
         if timing.usable:
             tau = p.z[p.T[0]] * self._mass
@@ -338,7 +339,7 @@ class LyapunovMPC(BaselineController):
             tau = w[p.T[0]] * self._mass if self._failures <= p.N else tau_a
             p.z, p.y = w, None
             rec.p1_fallback = True
-            rec.fallback_reason = f"QP {timing.status}"
+            rec.fallback_reason = "QP budget" if timing.cut_short else f"QP {timing.status}"
         tau = np.clip(tau, p.tau_min, p.tau_max)
         violation_qp = float(sigma @ (tau - tau_a))
         if cfg.contraction and np.all(np.isfinite(tau)):

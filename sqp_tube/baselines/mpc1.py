@@ -99,6 +99,7 @@ class ErrorModelMPC(BaselineController):
         self.backend_name = backend_label(b) + ("+soc" if soc else "")
         self._mass = self.params.mass_matrix_diag
         self.problem.setup(HorizonReference.evaluate(path, 0.0, cfg.dt, cfg.horizon))
+        self._init_budget(self.problem)
         self.reset()
 
     def _reset_state(self) -> None:
@@ -126,7 +127,7 @@ class ErrorModelMPC(BaselineController):
         F0 = thrust_offset(x_err, ref0, self.params)
         w, y = self._w, self._y
         p.insert_measurement(w, x_err, F0)
-        p.solve_from(w, y, linearized=True)
+        p.solve_from(w, y, linearized=True, **self._solve_limits(last=True))
         timing = p.timing
         if timing.usable:
             u0 = p.z[p.V[0]]
@@ -137,7 +138,7 @@ class ErrorModelMPC(BaselineController):
             u0 = w[p.V[0]] if self._failures <= p.N else self.config.local_gain @ x_err
             p.z, p.y = w, None
             rec.p1_fallback = True
-            rec.fallback_reason = f"QP {timing.status}"
+            rec.fallback_reason = "QP budget" if timing.cut_short else f"QP {timing.status}"
         rec.p1_feedback_s = (time.perf_counter_ns() - t0) * 1e-9
         rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
         rec.p1_status, rec.p1_iterations = timing.status, timing.iterations

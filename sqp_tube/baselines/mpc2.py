@@ -231,6 +231,7 @@ class AncillaryTubeNMPC(BaselineController):
         self.p1.setup(ref0)
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar)
+        self._init_budget(self.p1, self.p2)
         self.reset()
 
     def _reset_state(self) -> None:
@@ -238,6 +239,7 @@ class AncillaryTubeNMPC(BaselineController):
         self._cold1 = self._cold2 = True
         self._p2_failures = 0
         self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
+        self.p1._cold_plan = []
 
     def _start(self, t: float, x: np.ndarray) -> None:
         self.nominal_state = error_state(x, self.path.reference(t))  # Z_nom(0) = X̃_e(0)
@@ -249,10 +251,14 @@ class AncillaryTubeNMPC(BaselineController):
         cold1 = self._cold1
         w1, y1 = p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
+        limits = self._solve_limits(last=False)
         if cold1:  # same cold start as the tube MPC's Problem 1 (terminal-radius homotopy)
-            p1.solve_cold(w1, y1, max(p1.cfg.sqp_iterations, p1.cfg.cold_start_iterations))
+            p1.start_cold(w1, max(p1.cfg.sqp_iterations, p1.cfg.cold_start_iterations))
+            p1.advance_cold(w1, y1, **limits)  # under a budget: what fits, the last usable iterate kept
+            if p1._cold_info is not None:
+                p1.timing.usable, p1.timing.status = p1._cold_info.usable, p1._cold_info.status
         else:
-            p1.solve_warm(w1, y1)
+            p1.solve_warm(w1, y1, **limits)
         timing1 = p1.timing
         rec.p1_fallback = not timing1.usable
         if rec.p1_fallback:  # keep the shifted plan, reset the warm start
@@ -276,7 +282,7 @@ class AncillaryTubeNMPC(BaselineController):
         F0 = thrust_offset(x_err, ref0, self.params)
         w2, y2 = self._w2, self._y2
         p2.insert_measurement(w2, x_err, F0)
-        p2.solve_from(w2, y2, linearized=True)
+        p2.solve_from(w2, y2, linearized=True, **self._solve_limits(last=True))
         timing2 = p2.timing
         if timing2.usable:
             u0 = p2.z[p2.U[0]]
@@ -292,8 +298,8 @@ class AncillaryTubeNMPC(BaselineController):
             p2.z, p2.y = w2, None
             rec.p2_fallback = True
         rec.fallback_reason = (
-            ("P1 " + p1.timing.status + " " if rec.p1_fallback else "")
-            + ("P2 " + timing2.status if rec.p2_fallback else "")
+            ("P1 " + ("budget" if p1.timing.cut_short else p1.timing.status) + " " if rec.p1_fallback else "")
+            + ("P2 " + ("budget" if timing2.cut_short else timing2.status) if rec.p2_fallback else "")
         ).strip()
         rec.p2_feedback_s = (time.perf_counter_ns() - t0) * 1e-9
         rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
