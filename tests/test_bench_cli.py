@@ -123,7 +123,7 @@ def test_timing_breakdown_and_targets():
             "backend": backend,
             "norm_mode": "linearized",
             "fallbacks": fallbacks,
-            "latency_ms": {"total": lat, "feedback": {"median": median / 2}},
+            "latency_ms": {"total": lat, "feedback": {"median": median / 2, "p99": median}},
             "python_share": 0.4,
         }
 

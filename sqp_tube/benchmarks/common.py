@@ -67,12 +67,14 @@ EXTRA_LIBRARIES = ("proxsuite", "piqp", "daqp", "quadprog", "casadi", "threadpoo
 
 #: Latency targets of the project (ms, or a share), checked by :func:`evaluate_targets`.
 TARGETS: dict[str, tuple[str, float]] = {
-    "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.5),
-    "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 1.5),
-    "osqp_step_median_ms": ("step (P1+P2) median, OSQP", 1.0),
-    "osqp_step_p99_ms": ("step (P1+P2) p99, OSQP", 2.0),
-    "fastest_feedback_median_ms": ("feedback phase median, fastest back-end", 0.3),
-    "fastest_python_share": ("our Python share of the step, fastest back-end", 0.5),
+    "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.3),
+    "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 0.6),
+    "osqp_step_median_ms": ("step (P1+P2) median, OSQP", 0.5),
+    "osqp_step_p99_ms": ("step (P1+P2) p99, OSQP", 1.0),
+    "clarabel_soc_step_median_ms": ("step (P1+P2) median, Clarabel with exact cones", 1.2),
+    "fastest_feedback_median_ms": ("feedback phase median, fastest back-end", 0.1),
+    "fastest_feedback_p99_ms": ("feedback phase p99, fastest back-end", 0.25),
+    "fastest_python_share": ("time outside the QP solvers' calls, fastest back-end", 0.3),
 }
 
 
@@ -441,12 +443,16 @@ def evaluate_targets(runs: Sequence[Mapping[str, Any]]) -> list[dict]:
     fastest = min(clean, key=lambda r: r["latency_ms"]["total"]["median"])
     osqp = [r for r in runs if r["backend"] == "osqp" and r["norm_mode"] == "linearized"]
     o = osqp[0] if osqp else None
+    soc = [r for r in runs if r["backend"] == "clarabel" and r["norm_mode"] == "soc"]
+    c = soc[0] if soc else None
     values = {
         "fastest_step_median_ms": (fastest, fastest["latency_ms"]["total"]["median"]),
         "fastest_step_p99_ms": (fastest, fastest["latency_ms"]["total"]["p99"]),
         "osqp_step_median_ms": (o, None if o is None else o["latency_ms"]["total"]["median"]),
         "osqp_step_p99_ms": (o, None if o is None else o["latency_ms"]["total"]["p99"]),
+        "clarabel_soc_step_median_ms": (c, None if c is None else c["latency_ms"]["total"]["median"]),
         "fastest_feedback_median_ms": (fastest, fastest["latency_ms"]["feedback"]["median"]),
+        "fastest_feedback_p99_ms": (fastest, fastest["latency_ms"]["feedback"]["p99"]),
         "fastest_python_share": (fastest, fastest["python_share"]),
     }
     out = []
