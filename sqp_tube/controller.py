@@ -342,7 +342,7 @@ class TubeMPC(ControllerBase):
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
-            p1.z, p1.y = w1, np.zeros(p1.m)
+            p1.z, p1.y = self._after_failure(p1, w1, y1, timing1)
             self._cold1 = False
             p1._cold_plan = []
             rec.p1_fallback = True
@@ -478,7 +478,7 @@ class TubeMPC(ControllerBase):
                 z_bar0, v_bar0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
-            p2.z, p2.y = w2, np.zeros(p2.m)  # zero duals: OSQP keeps its own on y=None
+            p2.z, p2.y = self._after_failure(p2, w2, y2, timing2)
             self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
         saturated, finite = _kstep.saturated_thrust(
@@ -533,6 +533,18 @@ class TubeMPC(ControllerBase):
         if v0 is not None:  # the plan is taken up: the nominal follows it
             self._advance_nominal(v0[None])
         return self._finish_step(t, rec, t_start, t2, prepared_here)
+
+    @staticmethod
+    def _after_failure(prob, w, y, timing) -> tuple[np.ndarray, np.ndarray]:
+        """The iterate a failed solve leaves for the next instant's warm start: the shifted
+        plan with zero duals (OSQP keeps its own on y=None) — or, when the budget stopped
+        the QP, the QP's last iterate and multipliers, so that the next instant goes on
+        from where the solver stopped instead of from the same start again (the thrust
+        of this instant is the fallback's, never this iterate's)."""
+        last = prob.ws.last
+        if timing.cut_short and last.z is not None and last.y is not None:
+            return last.z.copy(), last.y.copy()
+        return w, np.zeros(prob.m)
 
     def _advance_nominal(self, v0: np.ndarray) -> None:
         """``Z_nom(t0+δ) = Φ(Z_nom, V_0)`` with the reference of this instant."""
