@@ -314,6 +314,7 @@ class NominalProblem(ShootingProblem):
             info = self.solve_from(
                 w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s,
                 tol=tol if item[1] > 1 else None, resume_qp=self._cold_resume_qp, until=until,
+                continued=self._cold_sqp_done > 0 and y is not None,
             )  # fmt: skip
             if len(self._cold_plan) == 1 and info.usable:
                 self._cold_sqp_done += self.timing.sqp_iterations

@@ -217,6 +217,7 @@ class ShootingProblem:
         tol: float | None = None,
         resume_qp: bool = False,
         until=None,
+        continued: bool = False,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -234,6 +235,9 @@ class ShootingProblem:
         QP of ``(w, y)`` from a solve that ran out of time; its first QP continues from the
         solver's own iterate (no new data, no warm start: an ADMM solve spread over calls).
         ``until(w, k)``, if given, ends the SQP after its ``k``-th iteration when true.
+        ``continued``: the call goes on with an SQP of an earlier call (``y`` its last
+        multipliers), so its first linearisation takes the norms' curvature at ``y`` as
+        every later iteration does.
         """
         sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
@@ -265,7 +269,7 @@ class ShootingProblem:
             resumed = resume_qp and it == 0
             if (it > 0 or not linearized) and not resumed:
                 # later SQP iterations: norm curvature with the last QP's multipliers
-                self.y_lin = y if it > 0 else None
+                self.y_lin = y if (it > 0 or continued) else None
                 t_lin = time.perf_counter_ns()
                 self._linearize(w)
                 self._push()
