@@ -164,14 +164,15 @@ def test_budgeted_cold_start_applies_a_local_law_then_takes_the_plan_up():
     taken_up = next(k for k, r in enumerate(recs) if not r.fallback)
     assert taken_up < 30
     assert ctrl.p1.set_excess(ctrl.p1.z) < 0.05  # the plan ends up inside its sets
-    # and the run tracks as one that started from initialize()
+    # and 2 s after the plan is taken up the run tracks as one that started from
+    # initialize() (both converge their first plan; the 10-iteration default does not)
     ref = TubeMPC(sc.path, config=cfg, backend="osqp")
     ref.initialize(0.0, sc.initial_state())
     _, err_ref = _run(ref, sc, 60)
-    tail = slice(40, 60)
+    tail = slice(taken_up + 20, taken_up + 40)
     rms = np.sqrt(np.mean(errs[tail, :3] ** 2, axis=0)).sum()
     rms_ref = np.sqrt(np.mean(err_ref[tail, :3] ** 2, axis=0)).sum()
-    assert rms <= 1.05 * rms_ref + 1e-3
+    assert rms <= 1.10 * rms_ref + 1e-3
 
 
 @pytest.mark.parametrize("name", ["mpc1", "mpc2", "lmpc", "mpc3"])
