@@ -186,6 +186,16 @@ def _rows(a: np.ndarray, shape: tuple[int, ...], width: int) -> np.ndarray:
     return np.ascontiguousarray(np.broadcast_to(a, shape + (width,)).reshape(-1, width), dtype=float)
 
 
+def _on_rows(kernel, Z: ArrayLike, ref: Reference, tail: tuple[int, ...], *extra) -> np.ndarray:
+    """``kernel(rows of Z, reference table, *extra, out)`` over the broadcast of ``Z``'s leading
+    axes with the reference's, the result reshaped to ``shape + tail``."""
+    Z = np.asarray(Z, dtype=float)
+    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
+    out = np.empty((int(np.prod(shape)),) + tail)
+    kernel(_rows(Z, shape, 6), reference_table(ref, shape), *extra, out)
+    return out.reshape(shape + tail)
+
+
 def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
     """Error state ``Z`` of vehicle state ``x`` against ``ref`` (design §3, paper eqs. 5, 7).
 
@@ -201,11 +211,7 @@ def error_state(x: ArrayLike, ref: Reference) -> np.ndarray:
     ref : Reference
         The reference at the same time(s).
     """
-    x = np.asarray(x, dtype=float)
-    shape = np.broadcast_shapes(x.shape[:-1], np.shape(ref.u_m))
-    out = np.empty((int(np.prod(shape)), 6))
-    _km.error_state_rows(_rows(x, shape, 6), reference_table(ref, shape), out)
-    return out.reshape(shape + (6,))
+    return _on_rows(_km.error_state_rows, x, ref, (6,))
 
 
 def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
@@ -222,11 +228,7 @@ def vehicle_state(Z: ArrayLike, ref: Reference) -> np.ndarray:
     ref : Reference
         The reference at the same time(s).
     """
-    Z = np.asarray(Z, dtype=float)
-    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
-    out = np.empty((int(np.prod(shape)), 6))
-    _km.vehicle_state_rows(_rows(Z, shape, 6), reference_table(ref, shape), out)
-    return out.reshape(shape + (6,))
+    return _on_rows(_km.vehicle_state_rows, Z, ref, (6,))
 
 
 # ------------------------------------------------------------------- error dynamics
@@ -326,12 +328,7 @@ def thrust_offset(Z: ArrayLike, ref: Reference, params: AUVParams | None = None)
     -------
     ndarray, shape (..., 3)
     """
-    p = params or _DEFAULT
-    Z = np.asarray(Z, dtype=float)
-    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
-    out = np.empty((int(np.prod(shape)), 3))
-    _km.thrust_offset_rows(_rows(Z, shape, 6), reference_table(ref, shape), p.kernel_vector, out)
-    return out.reshape(shape + (3,))
+    return _on_rows(_km.thrust_offset_rows, Z, ref, (3,), (params or _DEFAULT).kernel_vector)
 
 
 def thrust(
@@ -371,12 +368,7 @@ def thrust_offset_jacobian(
     params : AUVParams, optional
         Vehicle parameters (default ``AUVParams()``).
     """
-    p = params or _DEFAULT
-    Z = np.asarray(Z, dtype=float)
-    shape = np.broadcast_shapes(Z.shape[:-1], np.shape(ref.u_m))
-    J = np.empty((int(np.prod(shape)), 3, 6))
-    _km.thrust_offset_jacobian_rows(_rows(Z, shape, 6), reference_table(ref, shape), p.kernel_vector, J)
-    return J.reshape(shape + (3, 6))
+    return _on_rows(_km.thrust_offset_jacobian_rows, Z, ref, (3, 6), (params or _DEFAULT).kernel_vector)
 
 
 _DEFAULT = AUVParams()

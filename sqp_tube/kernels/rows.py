@@ -119,6 +119,21 @@ def thrust_rows(thx, trows, Xh, F0, J, m_inv, f_min, f_max, A_data, l, u):
 
 
 @jit
+def _q_form(x_hat, center, k, Qbar, d, Qd):
+    """``d = x̂_k − c_k``, ``Qd = dᵀQ̄`` (into the work arrays) and ``dᵀQ̄d``."""
+    for i in range(6):
+        d[i] = x_hat[k, i] - center[k, i]
+    sq = 0.0
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += d[j] * Qbar[j, i]
+        Qd[i] = acc
+        sq += d[i] * acc
+    return sq
+
+
+@jit
 def norm_rows(x_hat, center, beta, Qbar, box_w, L, soc, cut_x, cut_rows, box, cone, A_data, u, g):
     """A norm family's per-step data at ``x_hat`` (K, 6): the cut and box rows, or the cone
     offsets ``[β; −L c]``."""
@@ -135,15 +150,7 @@ def norm_rows(x_hat, center, beta, Qbar, box_w, L, soc, cut_x, cut_rows, box, co
     d = np.empty(6)
     Qd = np.empty(6)
     for k in range(K):
-        for i in range(6):
-            d[i] = x_hat[k, i] - center[k, i]
-        sq = 0.0
-        for i in range(6):
-            acc = 0.0
-            for j in range(6):
-                acc += d[j] * Qbar[j, i]
-            Qd[i] = acc
-            sq += d[i] * acc
+        sq = _q_form(x_hat, center, k, Qbar, d, Qd)
         nrm = math.sqrt(max(sq, 0.0))
         scale = 1.0 / max(nrm, _TINY) if nrm > _TINY else 0.0
         nc = 0.0
@@ -174,15 +181,7 @@ def norm_curvature(x_hat, center, Qbar, lam, floor, curv, x_idx, P_data, q_curv,
     Qd = np.empty(6)
     for k in range(K):
         lk = max(lam[k], 0.0)
-        for i in range(6):
-            d[i] = x_hat[k, i] - center[k, i]
-        sq = 0.0
-        for i in range(6):
-            acc = 0.0
-            for j in range(6):
-                acc += d[j] * Qbar[j, i]
-            Qd[i] = acc
-            sq += d[i] * acc
+        sq = _q_form(x_hat, center, k, Qbar, d, Qd)
         nrm = max(math.sqrt(max(sq, 0.0)), floor)
         nrm2 = nrm**2
         s = lk / nrm
