@@ -92,6 +92,9 @@ class ClarabelBackend(QPBackend):
     supports_cones = True
     stateful = True
     supports_time_limit = True
+    #: Clarabel checks the settings' time limit itself (False once :meth:`set_time_limit`
+    #: hands the limit to our clock: the solver is then rebuilt without one)
+    _native_limit = True
 
     def _settings(self) -> Any:
         import clarabel
@@ -101,7 +104,7 @@ class ClarabelBackend(QPBackend):
         values: dict[str, Any] = {
             "verbose": bool(s.verbose),
             "max_iter": int(s.max_iter),
-            "time_limit": float("inf") if s.time_limit is None else float(s.time_limit),
+            "time_limit": float("inf") if s.time_limit is None or not self._native_limit else float(s.time_limit),
             "tol_gap_abs": s.eps_abs,
             "tol_gap_rel": s.eps_rel,
             "tol_feas": s.eps_abs,
@@ -185,7 +188,7 @@ class ClarabelBackend(QPBackend):
         solver is rebuilt from the current data (the CSC matrices are reused; about
         one setup every few thousand solves)."""
         limit = self.settings.time_limit
-        if limit is None:
+        if limit is None or not self._native_limit:  # no native limit to run out
             return
         if self._drift0 is None:  # first solve of this solver object: the setup time's share
             self._drift0 = drift_s
@@ -236,11 +239,15 @@ class ClarabelBackend(QPBackend):
         clock at every interior-point iteration (Clarabel's own ``time_limit`` is checked
         against a timer that accumulates over solves; see :meth:`_refresh_timer_if_drifted`)."""
         if seconds is None or seconds == self.settings.time_limit:
-            if self._limit_ns is not None:
-                self._solver.unset_termination_callback()
-            self._limit_ns = None
+            if self._limit_ns is not None:  # back to Clarabel's own limit
+                self._limit_ns = None
+                self._native_limit = True
+                self._build_solver()
             return
         if self._limit_ns is None:
+            # our clock from now on: Clarabel's own (drifting) limit is switched off, once
+            self._native_limit = False
+            self._build_solver()
             self._solver.set_termination_callback(self._past_deadline)
         self._limit_ns = max(int(seconds * 1e9), 0)
 

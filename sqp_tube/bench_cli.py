@@ -149,6 +149,11 @@ def _budget(p: argparse.ArgumentParser) -> None:
         default=None,
         help="TubeMPCConfig.step_budget in seconds (e.g. 0.002); reports the steps over it",
     )
+    p.add_argument(
+        "--initialize",
+        action="store_true",
+        help="run TubeMPC.initialize() before each run (the cold start outside the loop and the budget)",
+    )
 
 
 def _norm(p: argparse.ArgumentParser) -> None:

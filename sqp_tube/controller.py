@@ -196,6 +196,8 @@ class TubeMPC(ControllerBase):
                     f"TubeMPCConfig.step_budget={seconds}: the back-end of {label}, {backend.name!r}, cannot "
                     "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
                 )
+        for prob in (self.p1, self.p2):  # per-solve limits from now on (a back-end may rebuild once)
+            prob.ws.set_time_limit(seconds)
         z2 = self.p2.cold_guess(self.tube_size if hasattr(self, "tube_size") else self.config.initial_tube())
         start = time.perf_counter_ns()
         self.p2._linearize(z2)

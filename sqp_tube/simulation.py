@@ -452,6 +452,7 @@ def simulate(
     *,
     progress: bool | Callable[[int, int], None] = False,
     plant: Plant | None = None,
+    initialize: bool = False,
 ) -> SimResult:
     """Run ``controller`` in closed loop on ``scenario``.
 
@@ -468,6 +469,10 @@ def simulate(
     plant : Plant, optional
         The simulated vehicle; default ``Plant(controller.params,
         scenario.disturbance, scenario.plant_substeps)``.
+    initialize : bool, optional
+        Call ``controller.initialize(0, x0)`` before the loop (the cold start solved
+        outside the loop and any step budget, :meth:`sqp_tube.TubeMPC.initialize`);
+        controllers without the method start cold as always.
 
     Returns
     -------
@@ -501,6 +506,8 @@ def simulate(
 
     controller.reset()
     x = scenario.initial_state()
+    if initialize and hasattr(controller, "initialize"):
+        controller.initialize(0.0, x)
     t_wall = time.perf_counter()
     try:
         for k in range(n):

@@ -248,6 +248,7 @@ class BenchmarkSpec:
     n1: int | None = None
     n2: int | None = None
     step_budget: float | None = None
+    initialize: bool = False
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -263,7 +264,8 @@ class BenchmarkSpec:
     def label(self) -> str:
         horizon = "" if self.n1 is None else f" N={self.n1}/{self.n2}"
         budget = "" if self.step_budget is None else f" budget {self.step_budget * 1e3:g} ms"
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}"
+        init = " initialize()" if self.initialize else ""
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}"
 
     def build_scenario(self) -> scenarios.Scenario:
         try:
@@ -307,12 +309,12 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
     sc = spec.build_scenario()
     if prime_steps > 0:
         prime = sc.replace(duration=min(prime_steps, sc.n_steps) * sc.dt)
-        simulate(build_controller(spec, prime), prime)
+        simulate(build_controller(spec, prime), prime, initialize=spec.initialize)
     results = []
     for _ in range(max(1, repeats)):
         ctrl = build_controller(spec, sc)
         mon = LoadMonitor()
-        res = simulate(ctrl, sc)
+        res = simulate(ctrl, sc, initialize=spec.initialize)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
         results.append(res)
     return results

@@ -120,7 +120,10 @@ def run(args: argparse.Namespace) -> int:
     """Entry point of ``sqp-tube bench latency``."""
     backends = check_backends(args.backend or [_default_backend()])
     specs = [
-        BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, step_budget=args.step_budget)
+        BenchmarkSpec(
+            args.scenario, b, args.norm_mode, args.prediction_hold, args.steps,
+            step_budget=args.step_budget, initialize=args.initialize,
+        )  # fmt: skip
         for b in backends
     ]
     env = common.environment()

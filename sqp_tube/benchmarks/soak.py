@@ -91,6 +91,8 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     reasons: list[Counter] = [Counter() for _ in range(WINDOWS + 1)]  # fallback reasons per window
     gc.collect()
     x = sc.initial_state()
+    if spec.initialize:
+        ctrl.initialize(0.0, x)
     dt = sc.dt
     mon = common.LoadMonitor()
     t_wall = time.perf_counter()
@@ -309,7 +311,10 @@ def run(args: argparse.Namespace) -> int:
     from sqp_tube.benchmarks.latency import check_backends
 
     check_backends([backend])
-    spec = BenchmarkSpec(args.scenario, backend, args.norm_mode, args.prediction_hold, step_budget=args.step_budget)
+    spec = BenchmarkSpec(
+        args.scenario, backend, args.norm_mode, args.prediction_hold,
+        step_budget=args.step_budget, initialize=args.initialize,
+    )  # fmt: skip
     env = common.environment()
     data = soak(spec, args.steps, args.checkpoints, not args.no_tracemalloc, args.quiet)
     result = analyse(data, args.steps, spec.build_scenario().dt, args.step_budget)
