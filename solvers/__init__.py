@@ -11,6 +11,7 @@ A new back-end is one module in this package plus one line in ``_BACKENDS``.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 from dataclasses import dataclass
@@ -25,8 +26,10 @@ __all__ = [
     "QPStatus",
     "SOCBlocks",
     "available",
+    "failing",
     "get",
     "installed",
+    "self_check",
     "supports_cones",
 ]
 
@@ -85,20 +88,44 @@ def _qpsolvers_available() -> list[str]:
     return sorted(qpsolvers.available_solvers)
 
 
-def available() -> list[str]:
-    """Names of the back-ends whose solver packages are importable now."""
+def available(include_failing: bool = False) -> list[str]:
+    """Names of the back-ends whose solver packages are importable now and that pass
+    the self-check on an MPC-structured QP of this project (:func:`solvers.selfcheck.self_check`;
+    ``qpsolvers:quadprog`` does not: it needs a positive definite Hessian).
+    ``include_failing=True``: every importable back-end, checked or not."""
     names = [name for name, e in _BACKENDS.items() if _importable(e.requires)]
     names += [_QPSOLVERS_PREFIX + s for s in _qpsolvers_available()]
-    return names
+    if include_failing:
+        return names
+    return [name for name in names if self_check(name) is None]
+
+
+def failing() -> dict[str, str]:
+    """The importable back-ends that fail the self-check, with the reason each fails."""
+    return {name: why for name in available(include_failing=True) if (why := self_check(name)) is not None}
+
+
+@functools.lru_cache(maxsize=None)
+def self_check(name: str) -> str | None:
+    """``None`` if back-end ``name`` solves an MPC-structured QP of this project (dynamics
+    equalities, boxes, L1-penalised soft rows, a semidefinite Hessian:
+    :mod:`solvers.selfcheck`), else why not; cached per process.
+
+    >>> self_check("clarabel") is None
+    True
+    """
+    from solvers.selfcheck import check_backend
+
+    return check_backend(functools.partial(get, name))
 
 
 def installed(name: str) -> bool:
     """Whether :func:`get` can create ``name`` now (a native name is checked without
-    importing qpsolvers, which is slow)."""
+    importing qpsolvers, which is slow); self-check failures are installed too."""
     entry = _BACKENDS.get(name)
     if entry is not None:
         return _importable(entry.requires)
-    return name in available()
+    return name in available(include_failing=True)
 
 
 def supports_cones(name: str) -> bool:
@@ -123,7 +150,7 @@ def supports_cones(name: str) -> bool:
 
 def _missing(name: str, hint: str) -> ValueError:
     return ValueError(
-        f"QP back-end {name!r} is not available ({hint}). Available: {available()}"
+        f"QP back-end {name!r} is not available ({hint}). Available: {available(include_failing=True)}"
     )
 
 

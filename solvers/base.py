@@ -263,10 +263,15 @@ class QPBackend(abc.ABC):
 
     def __init__(self, settings: QPSettings | None = None, **overrides: Any) -> None:
         self.settings = QPSettings.build(settings, **overrides)
+        self._check_options()
         self._ready = False
         self._n = 0
         self._m = 0
         self._k = 0
+
+    def _check_options(self) -> None:
+        """Check ``settings.options`` against the solver's own settings (names and types;
+        :func:`solvers.options.check_against`) at construction; no check by default."""
 
     # -- dimensions ---------------------------------------------------------
     @property

@@ -86,6 +86,13 @@ class ClarabelBackend(QPBackend):
     supports_cones = True
     stateful = True
 
+    def _check_options(self) -> None:
+        import clarabel
+
+        from solvers.options import check_against
+
+        check_against(clarabel.DefaultSettings(), self.settings.options, "Clarabel")
+
     def _settings(self) -> Any:
         import clarabel
 

@@ -79,6 +79,13 @@ class OSQPBackend(QPBackend):
     supports_cones = False
     stateful = True
 
+    def _check_options(self) -> None:
+        from osqp.ext_builtin import OSQPSettings
+
+        from solvers.options import check_against
+
+        check_against(OSQPSettings(), self.settings.options, "OSQP")
+
     def _solver_settings(self) -> dict[str, Any]:
         s = self.settings
         opts: dict[str, Any] = dict(MPC_DEFAULTS)

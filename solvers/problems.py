@@ -127,12 +127,16 @@ def mpc_qp(
     n_soft: int = 15,
     u_max: float = 1.0,
     slack_l1: float = 100.0,
+    terminal_weight: float = 1.0,
 ) -> QPProblem:
     """A linear MPC QP: dynamics equalities, input boxes and rates, state boxes, soft rows.
 
     Variables ``[x_0..x_N, u_0..u_{N-1}, s]``; with the defaults 84 variables and
     159 rows (48 dynamics incl. ``x_0 = x_init``, 21 input boxes, 12 input-rate
     rows, 48 state boxes, 15 soft rows ``c'x_k - s_j <= d_j``, 15 ``s >= 0``).
+    ``terminal_weight`` scales the Hessian of ``x_N``; 0 gives the positive
+    *semi*definite Hessian of the tube MPC's Problem 2 (its terminal state is held
+    by constraints only).
     """
     rng = np.random.default_rng(seed)
     N = horizon
@@ -197,6 +201,7 @@ def mpc_qp(
         pattern[r_i, ix(k)] = True
         pattern[r_i, iu(k)] = True
     Hd = np.concatenate([np.ones(nX), 0.1 * np.ones(nU), np.ones(n_soft)])
+    Hd[N * nx : nX] *= terminal_weight
     ref = np.zeros(nX)
     for k in range(N + 1):
         ref[ix(k)][: nx // 2] = 0.3 * k

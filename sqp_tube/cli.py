@@ -107,8 +107,12 @@ def _summary(result: SimResult) -> str:
     share = m["tube_containment_share"]
     lat = m.get("latency_total_ms") or {}
     rms = ", ".join(fmt(m[f"rms_{a}_after_2s"], ".4f") for a in ("x_e", "y_e", "psi_e"))
+    degraded = (
+        f"DEGRADED: fell back on {100 * m['fallback_share']:.1f} % of steps, the figures are not "
+        f"the controller's; " if m["degraded"] else ""
+    )
     return (
-        f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
+        f"{result.scenario} / {result.label}: {degraded}RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
         f"tube containment {'n/a' if share is None else f'{100 * share:.1f} %'}; "
         f"fallbacks {m['fallbacks']}; thrust within limits {m['thrust_within_limits']}; "
         f"step time median {fmt(lat.get('median'), '.2f')} ms, "

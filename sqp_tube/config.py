@@ -150,6 +150,17 @@ class TubeMPCConfig:
     """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
+    degraded_after: int = 5
+    """Consecutive fallbacks after which a second :class:`~sqp_tube.health.ControllerDegraded`
+    warning is issued (the first comes at the onset of fallbacks; design §10)."""
+    hold_limit_s: float = 3.0
+    """With ``on_bad_measurement="hold"``: a thrust held longer than this (consecutive held
+    steps × δ) is replaced by zero thrust, with a ControllerDegraded warning, until a good step."""
+    on_time_gap: Literal["raise", "reanchor"] = "raise"
+    """A step time off the grid ``t_last + δ`` (beyond 1e-6 δ, e.g. a 5 s gap or 0 → 0.137):
+    ``"raise"`` a ValueError naming ``t`` and the expected time, or ``"reanchor"``: the nominal
+    state restarts from the measurement and the step is flagged (``StepRecord.off_grid``). In
+    hold mode an off-grid time is always re-anchored (holding would never catch up)."""
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -159,14 +170,15 @@ class TubeMPCConfig:
         wb.setflags(write=False)
         object.__setattr__(self, "omega_bar", wb)
         for name in ("n1", "n2", "rk4_substeps", "sqp_iterations", "cold_start_iterations", "qp_max_iter",
-                     "history_size"):
+                     "history_size", "degraded_after"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
                 raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
             object.__setattr__(self, name, int(v))
         if self.n2 > self.n1:
             raise ValueError(f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)")
-        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1"):
+        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1",
+                     "hold_limit_s"):
             v = _real(self, name)
             if not math.isfinite(v) or v <= 0.0:
                 raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {v!r}")
@@ -196,7 +208,8 @@ class TubeMPCConfig:
         for name, allowed in (("prediction_hold", ("error_input", "thrust")),
                               ("tightening_kind", ("lipschitz", "contraction")),
                               ("norm_mode", ("auto", "linearized", "soc")),
-                              ("on_bad_measurement", ("raise", "hold"))):
+                              ("on_bad_measurement", ("raise", "hold")),
+                              ("on_time_gap", ("raise", "reanchor"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.qp_time_limit is not None:

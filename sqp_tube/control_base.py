@@ -11,8 +11,15 @@ owns everything a step does that does not depend on the control law:
   (:func:`check_measurement`: real numbers only, finite, shape (6,));
 * what a bad step does: ``ValueError`` or, with ``on_bad_measurement="hold"``, the
   last safe thrust held and the step flagged (:meth:`ControllerBase._hold`);
-* the step record and history (:meth:`ControllerBase._finish`), ``reset`` of the
-  step state, :attr:`ControllerBase.expected_time` and ``step = feedback``.
+* the sampling grid: a step time off ``t_last + δ`` is a ValueError naming ``t`` and
+  the expected time, or accepted and flagged (``on_time_gap="reanchor"``, and always in
+  hold mode: :meth:`ControllerBase._check_time`);
+* a hold that lasts longer than ``hold_limit_s`` gives way to zero thrust, with a
+  :class:`~sqp_tube.health.ControllerDegraded` warning (:meth:`ControllerBase._hold`); a
+  failing path is held as such (``"bad path: …"``), not as a bad measurement;
+* the step record and history (:meth:`ControllerBase._finish`), the run's
+  :attr:`ControllerBase.health` (fallback counts and the warnings of design §10),
+  ``reset`` of the step state, :attr:`ControllerBase.expected_time` and ``step = feedback``.
 
 A subclass implements ``prepare``, ``feedback`` (calling :meth:`_check_step`
 first and :meth:`_bad_step` on a ``ValueError``) and ``_reset_state``.
@@ -25,14 +32,24 @@ import time
 
 import numpy as np
 
+from sqp_tube.health import Health
 from sqp_tube.model import check_state
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.records import History, StepRecord
 
-__all__ = ["ControllerBase", "check_measurement", "check_sample_time"]
+__all__ = ["ControllerBase", "PathError", "check_measurement", "check_sample_time", "GRID_TOL"]
 
 _REAL_TYPES = (int, float, np.integer, np.floating)
+
+#: Tolerance of the sampling grid, as a fraction of δ: a step at ``t`` with
+#: ``|t − (t_last + δ)| > GRID_TOL δ`` is off the grid.
+GRID_TOL = 1e-6
+
+
+class PathError(ValueError):
+    """The path's reference cannot be used at a step (not finite, or not defined there):
+    the path failed, not the measurement."""
 
 
 def check_sample_time(t, t_last: float | None) -> float:
@@ -88,6 +105,9 @@ class ControllerBase:
         Record of the latest step.
     history : History
         Ring buffer of the scalar fields of the last ``config.history_size`` records.
+    health : Health
+        Fallback counters of the run (``fallbacks``, ``consecutive``, ``last_reason``);
+        it issues the :class:`~sqp_tube.health.ControllerDegraded` warnings.
     """
 
     name = "controller"
@@ -106,6 +126,7 @@ class ControllerBase:
         self.path, self.params, self.config = path, params, config
         self._tau_min, self._tau_max = params.tau_min, params.tau_max
         self.history = History(config.history_size)
+        self.health = Health(self.name, config.degraded_after)
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -116,6 +137,8 @@ class ControllerBase:
         self._tau_safe = np.zeros(3)
         self._prepared_t: float | None = None
         self._rec = StepRecord()
+        self._held_steps = 0
+        self.health.reset()
         self._reset_state()
 
     def _reset_state(self) -> None:  # pragma: no cover - abstract
@@ -136,8 +159,21 @@ class ControllerBase:
 
     # -- validation --------------------------------------------------------------------
     def _check_time(self, t) -> float:
-        """``t`` checked against the last step's time (:func:`check_sample_time`)."""
-        return check_sample_time(t, self._t_last)
+        """``t`` checked against the last step's time (:func:`check_sample_time`) and the
+        sampling grid: off ``t_last + δ`` by more than :data:`GRID_TOL` δ it is a ValueError
+        naming ``t`` and the expected time, or (``on_time_gap="reanchor"``, or hold mode)
+        accepted with ``off_grid`` set in the step record."""
+        t = check_sample_time(t, self._t_last)
+        expected = self.expected_time
+        if expected is not None and abs(t - expected) > GRID_TOL * self.config.dt:
+            if self.config.on_time_gap == "raise" and not self._holds_bad_steps():
+                raise ValueError(
+                    f"t = {t:.9g} s is off the sampling grid: expected t = {expected:.9g} s "
+                    f"(last step {self._t_last:.9g} s + δ = {self.config.dt:g} s); "
+                    "set on_time_gap='reanchor' to accept such steps"
+                )
+            self._rec.off_grid = True
+        return t
 
     def _check_step(self, t, x) -> tuple[float, np.ndarray]:
         """The step's ``(t, x)``, checked (:func:`check_sample_time`, :func:`check_measurement`)."""
@@ -146,28 +182,43 @@ class ControllerBase:
     def _holds_bad_steps(self) -> bool:
         return self.config.on_bad_measurement == "hold"
 
-    def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
-        """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,
-        else ``exc`` re-raised."""
-        if self._holds_bad_steps():
-            return self._hold(t, str(exc), t_start)
-        raise exc
-
     # -- records -----------------------------------------------------------------------
     def _finish(self, rec: StepRecord) -> None:
         self.last = rec
         self.history.append(rec)
         self._rec = StepRecord()
+        if not (rec.bad_measurement or rec.fallback_reason.startswith("bad path")):
+            self._held_steps = 0
+        self.health.record(rec.t, rec.fallback, rec.fallback_reason)
 
-    def _hold(self, t, reason: str, t_start: int) -> np.ndarray:
-        """Hold the last safe thrust and record the step as a bad measurement."""
+    def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
+        """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,
+        else ``exc`` re-raised."""
+        if self._holds_bad_steps():
+            return self._hold(t, str(exc), t_start, path=isinstance(exc, PathError))
+        raise exc
+
+    def _hold(self, t, reason: str, t_start: int, path: bool = False) -> np.ndarray:
+        """Hold the last safe thrust and record the step as a bad measurement (or, for
+        ``path=True``, a bad path). Past ``hold_limit_s`` of consecutive held steps (× δ)
+        the thrust is zero instead, with one ControllerDegraded warning."""
         rec = self._rec
         real = isinstance(t, _REAL_TYPES) and not isinstance(t, bool)
         rec.t = float(t) if real and math.isfinite(float(t)) else float("nan")
-        rec.tau = self._tau_safe.copy()
-        rec.bad_measurement = True
+        self._held_steps += 1
+        held_s = self._held_steps * self.config.dt
+        limit = self.config.hold_limit_s
+        tau = self._tau_safe
+        note = ""
+        if held_s > limit:
+            if (self._held_steps - 1) * self.config.dt <= limit:  # the step that crosses the limit
+                self.health.hold_expired(rec.t, held_s, limit)
+            tau = np.clip(np.zeros(3), self._tau_min, self._tau_max)
+            note = f" (held > hold_limit_s = {limit:g} s: zero thrust)"
+        rec.tau = tau.copy()
+        rec.bad_measurement = not path
         rec.fallback = True
-        rec.fallback_reason = f"bad measurement: {reason}"
+        rec.fallback_reason = f"{'bad path' if path else 'bad measurement'}: {reason}{note}"
         rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
         self._finish(rec)
-        return self._tau_safe.copy()
+        return tau.copy()

@@ -28,7 +28,7 @@ import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.config import TubeMPCConfig
-from sqp_tube.control_base import ControllerBase, check_sample_time
+from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
@@ -173,7 +173,7 @@ class TubeMPC(ControllerBase):
             return self._refs.at(t)
         except ValueError as exc:
             cfg = self.config
-            raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
+            raise PathError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
 
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
@@ -241,6 +241,9 @@ class TubeMPC(ControllerBase):
         rec = self._rec
         try:
             t, x = self._check_step(t, x)
+            if rec.off_grid:  # accepted off the grid: the nominal restarts from the measurement
+                self.nominal_state = None
+            rec.reprepared = self._prepared_t is not None and abs(self._prepared_t - t) > 1e-9
             prepared_here = False
             if (
                 self.nominal_state is None

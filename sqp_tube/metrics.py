@@ -19,6 +19,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from sqp_tube.health import DEGRADED_SHARE, is_degraded
 from sqp_tube.model import thrust_offset
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Reference
@@ -376,6 +377,10 @@ def summarize(
     out.update(terminal_entry(t[:n], nominal_states, sigma))
     out["closed_loop_cost"] = closed_loop_cost(X[:n], error_inputs, Q, R, dt)
     out["fallbacks"] = int(np.sum(np.asarray(columns.get("fallback", []), dtype=bool)))
+    # a run that fell back on more than DEGRADED_SHARE of its steps did not run its control
+    # law: its containment and errors are not the controller's (sqp_tube.health)
+    out["fallback_share"] = out["fallbacks"] / n if n else 0.0
+    out["degraded"] = is_degraded(out["fallback_share"], DEGRADED_SHARE)
     out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))

@@ -39,6 +39,8 @@ class StepRecord:
     fallback_reason: str = ""
     bad_measurement: bool = False
     saturated: bool = False
+    off_grid: bool = False
+    reprepared: bool = False
     preparation_s: float = 0.0
     feedback_s: float = 0.0
     total_s: float = 0.0

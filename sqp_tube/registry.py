@@ -137,4 +137,10 @@ def check_backend(name: str | None) -> str:
         raise UsageError(
             f"unknown or unavailable QP back-end {name!r}; available back-ends: {', '.join(solvers.available())}"
         )
+    why = solvers.failing().get(name)
+    if why is not None:
+        raise UsageError(
+            f"QP back-end {name!r} fails the self-check on this project's QPs ({why}); "
+            f"available back-ends: {', '.join(solvers.available())}"
+        )
     return name

@@ -79,6 +79,7 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
     ("nominal stays in ‖Z‖ ≤ σ from (s)", "terminal_stays_after_s", _num),
     ("closed-loop cost Σ δ(XᵀQX + UᵀRU)", "closed_loop_cost", _num),
     ("fallback steps", "fallbacks", _num),
+    ("degraded (fallbacks on > 5 % of steps: not the controller's figures)", "degraded", _num),
     ("saturated steps", "saturated_steps", _num),
     ("largest slack", "max_slack", _num),
     ("largest slack, k ≥ 1", "max_slack_excl0", _num),
@@ -252,7 +253,8 @@ def comparison_table(results: Sequence[SimResult], metrics: Sequence[dict] | Non
     excluded) and fallbacks — the table of the paper's comparison (Figs. 3, 6, 7, 10)."""
     ms = [r.metrics() for r in results] if metrics is None else list(metrics)
     rows = [
-        [f"{r.controller} ({r.backend})", *(_num(_metric(m, key), 3) for _, key in COMPARISON_COLUMNS)]
+        [f"{r.controller} ({r.backend}){' — **degraded**' if m.get('degraded') else ''}",
+         *(_num(_metric(m, key), 3) for _, key in COMPARISON_COLUMNS)]
         for r, m in zip(results, ms, strict=True)
     ]
     return markdown_table(["controller", *(h for h, _ in COMPARISON_COLUMNS)], rows)

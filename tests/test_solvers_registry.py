@@ -13,7 +13,10 @@ def test_available_lists_importable_backends():
     assert "osqp" in names and "clarabel" in names
     import qpsolvers
 
-    assert {f"qpsolvers:{s}" for s in qpsolvers.available_solvers} <= set(names)
+    everything = solvers.available(include_failing=True)
+    assert {f"qpsolvers:{s}" for s in qpsolvers.available_solvers} <= set(everything)
+    # available() keeps only the back-ends that pass the self-check, and says why the others fail
+    assert set(names) == set(everything) - set(solvers.failing())
 
 
 @pytest.mark.parametrize("name", solvers.available())

@@ -115,6 +115,7 @@ class BaselineController(ControllerBase):
             t, x = self._check_step(t, x)
         except ValueError as exc:
             return self._bad_step(t, exc, t_start)
+        rec.reprepared = self._prepared_t is not None and abs(self._prepared_t - t) > 1e-9
         prepared_here = False
         if not self._started or self._prepared_t is None or abs(self._prepared_t - t) > 1e-9:
             if not self._started:

@@ -101,9 +101,24 @@ class SolverSettings:
     """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
+    degraded_after: int = 5
+    """Consecutive fallbacks after which a second :class:`~sqp_tube.health.ControllerDegraded`
+    warning is issued (the first comes at the onset of fallbacks)."""
+    hold_limit_s: float = 3.0
+    """With ``on_bad_measurement="hold"``: a thrust held longer than this (consecutive held
+    steps × δ) is replaced by zero thrust, with a ControllerDegraded warning, until a good step."""
+    on_time_gap: Literal["raise", "reanchor"] = "raise"
+    """A step time off the grid ``t_last + δ`` (beyond 1e-6 δ): ``"raise"`` a ValueError naming
+    ``t`` and the expected time, or ``"reanchor"``: accept it and flag the step
+    (``StepRecord.off_grid``). In hold mode an off-grid time is always re-anchored."""
 
     def __post_init__(self) -> None:
-        _positive_int(self, "sqp_iterations", "qp_max_iter", "history_size")
+        _positive_int(self, "sqp_iterations", "qp_max_iter", "history_size", "degraded_after")
+        _real(self, ("hold_limit_s",), positive=True)
+        if self.on_time_gap not in ("raise", "reanchor"):
+            raise ValueError(
+                f"{type(self).__name__}.on_time_gap must be 'raise' or 'reanchor', got {self.on_time_gap!r}"
+            )
         _real(self, ("qp_eps_abs",), positive=True)
         _real(self, ("qp_eps_rel", "sqp_tol"), positive=False)
         if self.qp_time_limit is not None:
@@ -161,6 +176,9 @@ class SolverSettings:
         "qp_options",
         "on_bad_measurement",
         "history_size",
+        "degraded_after",
+        "hold_limit_s",
+        "on_time_gap",
         "dt",
     )
 

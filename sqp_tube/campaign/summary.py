@@ -12,7 +12,8 @@ From the result rows (:func:`sqp_tube.campaign.run.execute`), per
   reported as a check);
 * tube containment: mean share of instants inside the tube, and the share of runs
   inside at every instant (``None`` for controllers without a tube);
-* fallbacks: total steps and share of runs with any;
+* fallbacks: total steps and share of runs with any; runs *degraded* (fallbacks on more
+  than :data:`sqp_tube.health.DEGRADED_SHARE` of their steps);
 * latency of the whole step: mean of the per-run medians, 95th percentile of the
   per-run p99, largest step.
 
@@ -92,6 +93,9 @@ def summarize_runs(rows: Sequence[dict]) -> dict[str, dict[str, Any]]:
         falls = _values(ok, "fallbacks")
         s["fallback_steps"] = int(np.sum(falls)) if falls.size else 0
         s["runs_with_fallback_share"] = float(np.mean(falls > 0)) if falls.size else None
+        # runs that fell back on > DEGRADED_SHARE of their steps (sqp_tube.health): their
+        # containment and errors are not the controller's
+        s["degraded_runs"] = int(sum(_bool(r.get("degraded")) for r in ok))
         s["latency_median_ms_mean"] = _mean(_values(ok, "latency_total_ms_median"))
         s["latency_p99_ms_p95"] = _p95(_values(ok, "latency_total_ms_p99"))
         mx = _values(ok, "latency_total_ms_max")
@@ -147,7 +151,7 @@ def summary_table(summary: dict[str, dict[str, Any]]) -> str:
     header = (
         "| controller | back-end | runs | failed | RMS pos. error mean (m) | RMS pos. error p95 (m) "
         "| RMS after 2 s mean / p95 (m) | RMS ψ_e mean (rad) | thrust within limits | tube containment mean "
-        "| runs fully in tube | fallback steps | step time median (ms) | step p99 p95 (ms) | step max (ms) "
+        "| runs fully in tube | fallback steps | degraded runs | step time median (ms) | step p99 p95 (ms) | step max (ms) "
         "| steps over δ |"
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
@@ -168,6 +172,7 @@ def summary_table(summary: dict[str, dict[str, Any]]) -> str:
                     _pct(s["tube_containment_mean"]),
                     _pct(s["tube_fully_contained_runs_share"]),
                     str(s["fallback_steps"]),
+                    str(s["degraded_runs"]) if s["degraded_runs"] == 0 else f"**{s['degraded_runs']}**",
                     _f(s["latency_median_ms_mean"], ".2f"),
                     _f(s["latency_p99_ms_p95"], ".2f"),
                     _f(s["latency_max_ms"], ".2f"),

@@ -72,8 +72,9 @@ NEEDS_PD = frozenset({"qpsolvers:quadprog"})
 
 
 def backend_params(names: tuple[str, ...] = ALL_BACKENDS) -> list:
-    """``pytest.param`` per back-end, skipped when not installed."""
-    have = set(solvers.available())
+    """``pytest.param`` per back-end, skipped when not installed (self-check failures
+    included: the solver tests check each one on the QPs it can take)."""
+    have = set(solvers.available(include_failing=True))
     return [
         pytest.param(name, id=name,
                      marks=() if name in have else pytest.mark.skip(reason=f"{name} not installed"))

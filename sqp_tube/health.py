@@ -1,0 +1,140 @@
+"""Controller health: a controller that has stopped controlling says so (design §10).
+
+A step *falls back* when a QP failed (the shifted plan or the local law was applied),
+the thrust was not finite, or the input was bad and the last safe thrust was held. The
+thrust that leaves the controller is finite and inside the limits either way, so a
+run that falls back on most steps looks like a working run unless someone says so:
+
+* :class:`Health` counts the fallbacks of a run (``fallbacks``, ``consecutive``,
+  ``last_reason``) and issues a :class:`ControllerDegraded` warning **once at the onset**
+  of each run of fallbacks (the first fallback after a good step) and **once more** when
+  ``degraded_after`` steps in a row have fallen back (the config field of that name);
+  a hold that lasts longer than the config's ``hold_limit_s`` warns once when the
+  controller gives up holding (:meth:`Health.hold_expired`).
+* :func:`is_degraded` is the run-level verdict used by the metrics, the report, the
+  command line and the campaigns: a run whose fallback share is above
+  :data:`DEGRADED_SHARE` did not run the tube MPC and its containment figures are not
+  the tube MPC's.
+
+>>> import warnings
+>>> h = Health("tube", degraded_after=3)
+>>> with warnings.catch_warnings(record=True) as seen:
+...     warnings.simplefilter("always")
+...     for fb in (False, True, True, True, True, False):
+...         h.record(0.0, fb, "P2 max_iter" if fb else "")
+>>> len(seen), h.fallbacks, h.consecutive, h.longest, h.last_reason
+(2, 4, 0, 4, 'P2 max_iter')
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+__all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "is_degraded"]
+
+#: Fallback share of a run above which it is flagged *degraded* (metrics, report, CLI,
+#: campaigns). The paper's runs with the default settings have none; 5 % of a 200-step
+#: run is 10 steps on which the tube MPC did not solve its problem.
+DEGRADED_SHARE = 0.05
+
+
+class ControllerDegraded(RuntimeWarning):
+    """The controller is not running its control law: its QPs fail (it applies the
+    shifted plan or the local law), or it holds a thrust because its input is bad."""
+
+
+def is_degraded(fallback_share: float, threshold: float = DEGRADED_SHARE) -> bool:
+    """Whether a run with this share of fallback steps is *degraded* (share > threshold).
+
+    >>> is_degraded(0.0), is_degraded(0.5)
+    (False, True)
+    """
+    return bool(fallback_share > threshold)
+
+
+def _advice(reason: str) -> str:
+    """What to try for a fallback reason."""
+    if reason.startswith("bad measurement"):
+        return "check the measurement and the sampling times passed to step()"
+    if reason.startswith("bad path"):
+        return "check the path: its reference must be finite over every horizon of the run"
+    if "time_limit" in reason:
+        return "raise qp_time_limit, or shorten the horizons n1/n2"
+    if "infeasible" in reason:
+        return ("the QP has no solution: try a back-end that solves these QPs (solvers.available(); "
+                "clarabel is the default), shorter horizons, or a smaller omega_bar")
+    if "max_iter" in reason:
+        return "raise qp_max_iter, or try the default back-end clarabel"
+    return "try the default back-end clarabel (solvers.available() lists the back-ends that pass the self-check)"
+
+
+@dataclass
+class Health:
+    """Fallback counters of one run and the warnings they trigger (module docstring).
+
+    Parameters
+    ----------
+    controller : str
+        The controller's name (for the messages).
+    degraded_after : int
+        Consecutive fallbacks that trigger the second warning.
+
+    Attributes
+    ----------
+    steps, fallbacks : int
+        Steps recorded and those that fell back.
+    consecutive, longest : int
+        Current and longest run of consecutive fallbacks.
+    last_reason : str
+        The reason of the latest fallback ('' before any).
+    """
+
+    controller: str = "controller"
+    degraded_after: int = 5
+    steps: int = 0
+    fallbacks: int = 0
+    consecutive: int = 0
+    longest: int = 0
+    last_reason: str = ""
+
+    def reset(self) -> None:
+        """Forget the run."""
+        self.steps = self.fallbacks = self.consecutive = self.longest = 0
+        self.last_reason = ""
+
+    @property
+    def fallback_share(self) -> float:
+        """Fallbacks per step recorded (0 before the first step)."""
+        return self.fallbacks / self.steps if self.steps else 0.0
+
+    @property
+    def degraded(self) -> bool:
+        """:func:`is_degraded` of the run so far."""
+        return is_degraded(self.fallback_share)
+
+    def record(self, t: float, fallback: bool, reason: str) -> None:
+        """Count one step; warn at the onset of fallbacks and at ``degraded_after`` in a row."""
+        self.steps += 1
+        if not fallback:
+            self.consecutive = 0
+            return
+        self.fallbacks += 1
+        self.consecutive += 1
+        self.longest = max(self.longest, self.consecutive)
+        self.last_reason = reason
+        if self.consecutive == 1:
+            self._warn(f"{self.controller}: fell back at t = {t:.6g} s ({reason}); "
+                       f"the thrust is not the control law's. {_advice(reason)}")
+        if self.consecutive == self.degraded_after:
+            self._warn(f"{self.controller}: {self.consecutive} consecutive steps have fallen back "
+                       f"(t = {t:.6g} s, last: {reason}); the controller is not controlling. {_advice(reason)}")
+
+    def hold_expired(self, t: float, held_s: float, limit_s: float) -> None:
+        """Warn that a thrust held for ``held_s`` > ``limit_s`` is given up (zero thrust)."""
+        self._warn(f"{self.controller}: thrust held for {held_s:.3g} s > hold_limit_s = {limit_s:.3g} s "
+                   f"at t = {t:.6g} s ({self.last_reason}); applying zero thrust until a good step")
+
+    @staticmethod
+    def _warn(message: str) -> None:
+        warnings.warn(message, ControllerDegraded, stacklevel=5)
