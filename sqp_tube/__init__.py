@@ -8,9 +8,10 @@ model functions in :mod:`sqp_tube.model` and :func:`simulate`.
 from sqp_tube import model, paths
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.controller import TubeMPC
+from sqp_tube.health import ControllerDegraded
 from sqp_tube.params import AUVParams
 
-__all__ = ["AUVParams", "TubeMPC", "TubeMPCConfig", "model", "paths", "simulate"]
+__all__ = ["AUVParams", "ControllerDegraded", "TubeMPC", "TubeMPCConfig", "model", "paths", "simulate"]
 __version__ = "0.1.0"
 
 

@@ -29,6 +29,7 @@ import numpy as np
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
+from sqp_tube.feasibility import check_disturbance_margin, check_sampling_interval, check_time_limit
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
@@ -60,11 +61,17 @@ def make_backends(backend: BackendSpec, count: int) -> list:
     A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:proxqp"``) is used for
     every problem; a callable is called once per problem (a factory, e.g. a
     fault-injecting wrapper); a sequence gives one back-end instance per problem.
+    Anything else is a ``TypeError`` naming ``backend``.
     """
     if isinstance(backend, str):
         return [backend] * count
     if callable(backend):
         return [backend() for _ in range(count)]
+    if not isinstance(backend, Sequence) or isinstance(backend, bytes):
+        raise TypeError(
+            "backend must be a back-end name (str, e.g. 'clarabel'), a factory (callable) or "
+            f"{count} back-end instances, got {type(backend).__name__}"
+        )
     items = list(backend)
     if len(items) != count:
         raise ValueError(
@@ -92,6 +99,10 @@ class TubeMPC(ControllerBase):
         QP back-end: a :func:`solvers.get` name (default :data:`DEFAULT_BACKEND`,
         ``"clarabel"``), a factory called once per problem, or two instances
         (Problem 1, Problem 2).
+    duration : float, optional
+        Time span of the run (s; default :data:`DEFAULT_DURATION`, 60 s): the path's
+        feed-forward thrust, the sampling interval and the disturbance bound are checked
+        over ``[0, duration]`` at construction (:mod:`sqp_tube.feasibility`).
 
     Attributes
     ----------
@@ -122,11 +133,15 @@ class TubeMPC(ControllerBase):
         params: AUVParams | None = None,
         config: TubeMPCConfig | None = None,
         backend: BackendSpec = DEFAULT_BACKEND,
+        duration: float | None = None,
     ) -> None:
         super().__init__(path, params, config)  # argument checks, history
         params, config = self.params, self.config
-        check_feedforward(path, params, config.alpha)
+        span = check_duration(duration)
+        check_feedforward(path, params, config.alpha, span)
         config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
+        check_sampling_interval(path, params, config.dt, span, "TubeMPCConfig")
+        check_disturbance_margin(path, params, config.omega_bar, span, "TubeMPCConfig")
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
         self.config = config = with_resolved_norm_mode(config, (b1, b2))
@@ -139,6 +154,11 @@ class TubeMPC(ControllerBase):
         self._chol_qbar = np.linalg.cholesky(config.Qbar).T
         ref0 = HorizonReference.evaluate(path, 0.0, config.dt, config.n1)
         self.p1.setup(ref0)
+        if config.qp_time_limit is not None and isinstance(b1, str):  # one iteration must fit the limit
+            probe = NominalProblem(params, config.replace(qp_time_limit=None), b1)
+            probe.setup(ref0)
+            start = probe.cold_guess(np.zeros(6))
+            check_time_limit(probe, start, config.qp_time_limit, b1, "TubeMPCConfig")
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
         # a path that is a fixed function of time is evaluated 100 instants ahead at once
@@ -367,18 +387,42 @@ class TubeMPC(ControllerBase):
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
 
 
+#: Time span (s) over which the constructor checks the path when no ``duration`` is given.
+DEFAULT_DURATION = 60.0
+
+
+def check_duration(duration) -> float:
+    """``duration`` (None: :data:`DEFAULT_DURATION`) as a positive finite float; a
+    ValueError naming ``duration`` otherwise."""
+    if duration is None:
+        return DEFAULT_DURATION
+    if isinstance(duration, bool) or not isinstance(duration, int | float | np.integer | np.floating):
+        raise ValueError(f"duration must be a number of seconds or None, got {duration!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be positive and finite, got {duration!r}")
+    return float(duration)
+
+
 def check_feedforward(
-    path: Path, params: AUVParams, alpha: float, horizon: float = 60.0, n: int = 601
+    path: Path, params: AUVParams, alpha: float, horizon: float = DEFAULT_DURATION, n: int | None = None
 ) -> None:
     """Reject thrust limits that cannot hold the path's own feed-forward thrust.
 
     ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;
-    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]``, Problem 1
-    cannot track the path.
+    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]`` (``n`` instants,
+    default every 0.1 s), Problem 1 cannot track the path. A path that cannot be
+    evaluated there is a ValueError naming the first time it fails.
     """
-    times = np.linspace(0.0, horizon, n)
-    ref = path.reference(times)
-    F = thrust_offset(np.zeros((n, 6)), ref, params)
+    times = np.linspace(0.0, horizon, n or max(2, int(round(10 * horizon)) + 1))
+    try:
+        ref = path.reference(times)
+    except ValueError as exc:
+        bad = next((float(ti) for ti in times if not _evaluates(path, ti)), float(times[-1]))
+        raise ValueError(
+            f"the path cannot be evaluated at t = {bad:.6g} s (checked over [0, {horizon:g}] s; pass "
+            f"duration= for a shorter run): {exc}"
+        ) from exc
+    F = thrust_offset(np.zeros((times.size, 6)), ref, params)
     lo, hi = alpha * params.tau_min, alpha * params.tau_max
     bad = (F < lo) | (F > hi)
     if np.any(bad):
@@ -388,3 +432,11 @@ def check_feedforward(
             f"F0[{'uvr'[axis]}] = {F[k, axis]:.1f} at t = {times[k]:.2f} s is outside "
             f"alpha*[F_min, F_max] = [{lo[axis]:.1f}, {hi[axis]:.1f}] (alpha = {alpha})"
         )
+
+
+def _evaluates(path: Path, t: float) -> bool:
+    try:
+        path.reference(np.array([t]))
+    except ValueError:
+        return False
+    return True

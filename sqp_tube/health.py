@@ -28,6 +28,8 @@ run that falls back on most steps looks like a working run unless someone says s
 
 from __future__ import annotations
 
+import os
+import sys
 import warnings
 from dataclasses import dataclass
 
@@ -137,4 +139,16 @@ class Health:
 
     @staticmethod
     def _warn(message: str) -> None:
-        warnings.warn(message, ControllerDegraded, stacklevel=5)
+        warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def _caller_level() -> int:
+    """``stacklevel`` of the first frame outside this package (the user's call to
+    ``step``/``feedback``), so that the warning points at the user's code."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+        frame, level = frame.f_back, level + 1
+    return level
