@@ -105,7 +105,7 @@ def failing() -> dict[str, str]:
     return {name: why for name in available(include_failing=True) if (why := self_check(name)) is not None}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def self_check(name: str) -> str | None:
     """``None`` if back-end ``name`` solves an MPC-structured QP of this project (dynamics
     equalities, boxes, L1-penalised soft rows, a semidefinite Hessian:

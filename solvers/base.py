@@ -272,6 +272,7 @@ class QPBackend(abc.ABC):
     def _check_options(self) -> None:
         """Check ``settings.options`` against the solver's own settings (names and types;
         :func:`solvers.options.check_against`) at construction; no check by default."""
+        return None
 
     # -- dimensions ---------------------------------------------------------
     @property

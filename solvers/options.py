@@ -26,7 +26,9 @@ __all__ = ["check_against"]
 def check_against(settings_obj: Any, options: dict[str, Any], solver: str) -> None:
     """Set every ``options`` entry on ``settings_obj`` (a throw-away settings object of
     ``solver``); the first bad one raises, naming it."""
-    known = sorted(a for a in dir(settings_obj) if not a.startswith("_") and not callable(getattr(settings_obj, a)))
+    known = sorted(
+        a for a in dir(settings_obj) if not a.startswith("_") and not callable(getattr(settings_obj, a))
+    )
     for key, value in options.items():
         if not isinstance(key, str) or key not in known:
             raise ValueError(f"qp_options: unknown {solver} setting {key!r}; known: {', '.join(known)}")

@@ -151,8 +151,8 @@ def summary_table(summary: dict[str, dict[str, Any]]) -> str:
     header = (
         "| controller | back-end | runs | failed | RMS pos. error mean (m) | RMS pos. error p95 (m) "
         "| RMS after 2 s mean / p95 (m) | RMS ψ_e mean (rad) | thrust within limits | tube containment mean "
-        "| runs fully in tube | fallback steps | degraded runs | step time median (ms) | step p99 p95 (ms) | step max (ms) "
-        "| steps over δ |"
+        "| runs fully in tube | fallback steps | degraded runs | step time median (ms) | step p99 p95 (ms) "
+        "| step max (ms) | steps over δ |"
     )
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for s in summary.values():
