@@ -33,7 +33,10 @@ def _lazy(module: str) -> Callable[[argparse.Namespace], int]:
         import importlib
 
         from sqp_tube.benchmarks.common import BenchError
+        from sqp_tube.cli_checks import check_out_dir
 
+        if getattr(args, "out", None) is not None:  # before the benchmark runs, not after
+            check_out_dir(args.out)
         try:
             with _blas_threads(getattr(args, "blas_threads", 0)):
                 return int(importlib.import_module(f"sqp_tube.benchmarks.{module}").run(args))

@@ -17,7 +17,11 @@ Controllers are created through the registry :data:`sqp_tube.registry.CONTROLLER
 :class:`~sqp_tube.registry.UsageError`); the paper's comparison controllers
 ``mpc1``, ``mpc2``, ``mpc3`` and ``lmpc`` (:mod:`sqp_tube.baselines`, design §12)
 are registered there.
-Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2.
+Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2;
+so does every other usage error, as one line ``sqp-tube: error: …`` naming the option:
+``--out`` is checked writable and ``--duration`` against δ and a memory bound before any
+work starts (:mod:`sqp_tube.cli_checks`). A run that fell back on more than 5 % of its
+steps is summarised as ``DEGRADED`` (:mod:`sqp_tube.health`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
-from sqp_tube import scenarios
+from sqp_tube import __version__, scenarios
+from sqp_tube.cli_checks import check_duration, check_out_dir
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.markdown import fmt
 from sqp_tube.params import AUVParams
@@ -70,7 +75,7 @@ def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
     if duration is not None:
         if not duration > 0.0:
             raise UsageError(f"--duration must be positive, got {duration}")
-        sc = sc.replace(duration=duration)
+        sc = sc.replace(duration=check_duration(duration, sc.dt))
     return sc
 
 
@@ -161,7 +166,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     (controller,) = check_controllers([args.controller])
     if args.plot:
         _require_matplotlib("simulate --plot")
-    out = FilePath(args.out)
+    out = check_out_dir(args.out)
     result = _run(sc, controller, backend, args)
     result.save(out)
     print(_summary(result))
@@ -186,7 +191,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if not controllers:
         raise UsageError("--controllers lists no controller")
     _require_matplotlib("reproduce")
-    out = FilePath(args.out)
+    out = check_out_dir(args.out)
     figdir = out / "figures"
     results: list[SimResult] = []
     figures: list[FilePath] = []
@@ -299,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
+    parser.add_argument("--version", action="version", version=f"sqp-tube {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign,tube-design}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
@@ -362,4 +368,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(func(args))
     except UsageError as exc:
         print(f"sqp-tube: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. the output folder went away or filled up while writing
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"sqp-tube: error: cannot write the output ({where}{exc.strerror or exc})", file=sys.stderr)
         return 2

@@ -165,14 +165,14 @@ class ControllerBase:
         accepted with ``off_grid`` set in the step record."""
         t = check_sample_time(t, self._t_last)
         expected = self.expected_time
-        if expected is not None and abs(t - expected) > GRID_TOL * self.config.dt:
-            if self.config.on_time_gap == "raise" and not self._holds_bad_steps():
-                raise ValueError(
-                    f"t = {t:.9g} s is off the sampling grid: expected t = {expected:.9g} s "
-                    f"(last step {self._t_last:.9g} s + δ = {self.config.dt:g} s); "
-                    "set on_time_gap='reanchor' to accept such steps"
-                )
-            self._rec.off_grid = True
+        off = expected is not None and abs(t - expected) > GRID_TOL * self.config.dt
+        if off and self.config.on_time_gap == "raise" and not self._holds_bad_steps():
+            raise ValueError(
+                f"t = {t:.9g} s is off the sampling grid: expected t = {expected:.9g} s "
+                f"(last step {self._t_last:.9g} s + δ = {self.config.dt:g} s); "
+                "set on_time_gap='reanchor' to accept such steps"
+            )
+        self._rec.off_grid = off  # the feedback's own time decides, not a prepare()'s
         return t
 
     def _check_step(self, t, x) -> tuple[float, np.ndarray]:

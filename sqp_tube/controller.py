@@ -139,9 +139,9 @@ class TubeMPC(ControllerBase):
         params, config = self.params, self.config
         span = check_duration(duration)
         check_feedforward(path, params, config.alpha, span)
-        config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
         check_sampling_interval(path, params, config.dt, span, "TubeMPCConfig")
         check_disturbance_margin(path, params, config.omega_bar, span, "TubeMPCConfig")
+        config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
         self.config = config = with_resolved_norm_mode(config, (b1, b2))

@@ -64,6 +64,9 @@ BAD_VALUES: dict[str, list] = {
     "qp_options": [None, 3, "verbose"],
     "on_bad_measurement": ["ignore", None],
     "history_size": [0, -5, 2.0],
+    "degraded_after": [0, -1, 2.5, True],
+    "hold_limit_s": [0.0, -1.0, float("inf"), "1"],
+    "on_time_gap": ["skip", None],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.

@@ -12,6 +12,7 @@ campaign in the same ``DIR`` is refused (exit code 2).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Any
 
@@ -113,11 +114,21 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _spec(args: argparse.Namespace):
+    from sqp_tube import scenarios
     from sqp_tube.campaign.spec import CampaignSpec
+    from sqp_tube.cli_checks import check_duration
     from sqp_tube.registry import UsageError, check_backend, check_controllers
 
     controllers = check_controllers(_csv(args.controllers))
     backends = [check_backend(b) for b in (_csv(args.backends) if args.backends else [None])]
+    if not math.isfinite(args.duration) or args.duration <= 0.0:
+        raise UsageError(f"--duration must be a positive finite number of seconds, got {args.duration}")
+    for name in _csv(args.scenarios):
+        try:
+            dt = scenarios.get(name).dt
+        except ValueError as exc:
+            raise UsageError(f"--scenarios: {exc}") from None
+        check_duration(args.duration, dt)
     try:
         return CampaignSpec(
             runs=args.runs,
@@ -149,6 +160,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 0:
         raise UsageError(f"--max-runs must be >= 0, got {args.max_runs}")
+    from sqp_tube.cli_checks import check_out_dir
+
+    check_out_dir(args.out)  # before the executor starts and any run is computed
     bar: list[ProgressBar] = []
 
     def progress(done: int, total: int) -> None:
