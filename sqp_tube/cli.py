@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import Any
@@ -36,6 +37,7 @@ from typing import Any
 from sqp_tube import __version__, scenarios
 from sqp_tube.cli_checks import check_duration, check_out_dir
 from sqp_tube.config import TubeMPCConfig
+from sqp_tube.health import ControllerDegraded
 from sqp_tube.markdown import fmt
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import (
@@ -353,6 +355,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A controller's ControllerDegraded warning as one line ``sqp-tube: warning: …``."""
+    if issubclass(category, ControllerDegraded):
+        print(f"sqp-tube: warning: {message}", file=sys.stderr)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sqp-tube``; returns the exit code (2 for usage errors)."""
     parser = build_parser()
@@ -365,7 +378,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(func(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(func(args))
     except UsageError as exc:
         print(f"sqp-tube: error: {exc}", file=sys.stderr)
         return 2

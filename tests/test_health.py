@@ -177,3 +177,24 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
     assert "| degraded runs |" in summary_table(summarize_runs(rows)) and "| **1** |" in summary_table(
         summarize_runs(rows)
     )
+
+
+def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monkeypatch, capsys, tmp_path):
+    """``sqp-tube simulate`` with a controller whose Problem 2 always fails (every QP a
+    max_iter fault): exit 0, one ``sqp-tube: warning:`` line per warning, and the summary
+    says DEGRADED."""
+    from sqp_tube import cli, registry
+
+    def faulty(path, params, config, backend):
+        def factory():
+            return FaultInjectingBackend(solvers.get(backend), rate=1.0, seed=0, modes=("max_iter",))
+
+        return TubeMPC(path, params, config, backend=factory)
+
+    monkeypatch.setitem(registry.CONTROLLERS, "faulty", faulty)
+    code = cli.main(["simulate", "--controller", "faulty", "--duration", "1", "--out", str(tmp_path), "--quiet"])
+    captured = capsys.readouterr()
+    assert code == 0
+    warn_lines = [ln for ln in captured.err.splitlines() if ln.startswith("sqp-tube: warning: ")]
+    assert len(warn_lines) == 2 and "fell back at t = 0 s" in warn_lines[0] and "5 consecutive" in warn_lines[1]
+    assert "DEGRADED: fell back on 100.0 % of steps" in captured.out

@@ -21,11 +21,13 @@ import os
 import socket
 import time
 import traceback
+import warnings
 from typing import Any
 
 import numpy as np
 
 from sqp_tube.campaign.spec import PERTURBED_PARAMETERS, RunSpec
+from sqp_tube.health import ControllerDegraded
 
 __all__ = ["NONDETERMINISTIC_PREFIXES", "build", "execute", "flatten_metrics", "deterministic_part"]
 
@@ -115,7 +117,9 @@ def execute(run: RunSpec) -> dict[str, Any]:
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         controller, sc, plant = build(run)
-        result = simulate(controller, sc, plant=plant)
+        with warnings.catch_warnings():  # the row says it: fallbacks, fallback_share, degraded
+            warnings.simplefilter("ignore", ControllerDegraded)
+            result = simulate(controller, sc, plant=plant)
         row.update(status="ok", error="")
         row.update(flatten_metrics(result.metrics()))
     except Exception as exc:  # noqa: BLE001 - one failing run must not end a campaign
