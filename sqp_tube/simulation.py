@@ -138,6 +138,15 @@ class SimResult:
         return int(np.sum(self.columns.get("fallback", np.zeros(0)) != 0))
 
     @property
+    def degraded(self) -> bool:
+        """Whether the controller fell back on more than
+        :data:`~sqp_tube.health.DEGRADED_SHARE` of the steps: its figures are then not the
+        control law's (also ``metrics()["degraded"]``)."""
+        from sqp_tube.health import is_degraded
+
+        return is_degraded(self.fallbacks / self.n_steps if self.n_steps else 0.0)
+
+    @property
     def has_tube(self) -> bool:
         """Whether the controller recorded a tube size (a tube MPC)."""
         return bool(np.any(np.isfinite(self.tube_sizes)))

@@ -163,6 +163,7 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
     good = simulate(TubeMPC(sc.path, PARAMS, sc.controller_config()), sc, progress=False)
     bad = _degraded_result()
     assert bad.metrics()["fallback_share"] == pytest.approx(0.7) and bad.metrics()["degraded"]
+    assert bad.degraded and not good.degraded
     assert "DEGRADED: fell back on 70.0 % of steps" in _summary(bad)
     assert "DEGRADED" not in _summary(good)
     table = comparison_table([good, bad])
