@@ -41,7 +41,7 @@ def _lazy(module: str) -> Callable[[argparse.Namespace], int]:
             with _blas_threads(getattr(args, "blas_threads", 0)):
                 return int(importlib.import_module(f"sqp_tube.benchmarks.{module}").run(args))
         except BenchError as exc:
-            print(f"sqp-tube bench {module}: error: {exc}", file=sys.stderr)
+            print(f"sqp-tube: error: bench {module}: {exc}", file=sys.stderr)
             return 2
 
     call.__name__ = f"bench_{module}"

@@ -257,7 +257,7 @@ def _prediction_hold_section(
 
 def _bench_missing(args: argparse.Namespace) -> int:
     print(
-        "sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
+        "sqp-tube: error: bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
         file=sys.stderr,
     )
     return 2
@@ -301,9 +301,19 @@ def _add_bench(subparsers: Any) -> None:
     p.set_defaults(func=_bench_missing)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line ``sqp-tube: error: …`` (exit code 2);
+    ``--help`` shows the usage."""
+
+    def error(self, message: str):  # type: ignore[override]
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        print(f"sqp-tube: error: {command}{message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``sqp-tube`` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
     parser.add_argument("--version", action="version", version=f"sqp-tube {__version__}")

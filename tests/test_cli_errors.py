@@ -110,3 +110,17 @@ def test_oserror_while_writing_is_one_line(monkeypatch, capsys, tmp_path):
     assert cli.main(["simulate", "--duration", "0.2", "--out", str(tmp_path), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == [f"sqp-tube: error: cannot write the output ({tmp_path / 'result.npz'}: No space left on device)"]
+
+
+def test_argparse_errors_are_one_line_naming_the_option():
+    assert_one_line_error(run_cli("simulate", "--duration", "abc", "--out", "x"), "simulate: argument --duration")
+    assert_one_line_error(run_cli("bench", "latency", "--steps", "0"), "bench latency: argument --steps")
+
+
+def test_in_process_errors_are_one_line(capsys, tmp_path):
+    assert cli.main(["simulate", "--out", str(tmp_path), "--backend", "nosuch"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sqp-tube: error: unknown or unavailable QP back-end 'nosuch'")
+    assert cli.main(["bench", "latency", "--backend", "nosuch", "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sqp-tube: error: bench latency: unknown or unavailable QP back-end")
