@@ -157,7 +157,7 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
     from sqp_tube.campaign.run import flatten_metrics
     from sqp_tube.campaign.summary import summarize_runs, summary_table
     from sqp_tube.cli import _summary
-    from sqp_tube.report import comparison_table
+    from sqp_tube.report import comparison_table, metrics_table
 
     sc = scenarios.paper_w1().replace(duration=1.0)
     good = simulate(TubeMPC(sc.path, PARAMS, sc.controller_config()), sc, progress=False)
@@ -168,6 +168,8 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
     assert "DEGRADED" not in _summary(good)
     table = comparison_table([good, bad])
     assert table.count("**degraded**") == 1
+    (row,) = [ln for ln in metrics_table([good, bad]).splitlines() if ln.startswith("| degraded")]
+    assert row.endswith("| no | **yes** |")
     rows = []
     for i, r in enumerate((good, bad)):
         row = flatten_metrics(r.metrics())
