@@ -179,6 +179,13 @@ def test_failing_path_in_hold_mode_is_the_paths_fault_and_a_long_hold_escalates(
     assert "check the path" in msgs[0]
 
 
+def test_path_that_turns_nan_inside_the_runs_duration_is_refused_naming_the_time():
+    path = _turns_nan(65.0)
+    with pytest.raises(ValueError, match=r"path cannot be evaluated at t = 65 s \(checked over \[0, 70\] s"):
+        TubeMPC(path, PARAMS, duration=70.0)
+    TubeMPC(path, PARAMS)  # the default 60 s do not reach it: in hold mode the run holds there (above)
+
+
 def test_hold_limit_counts_consecutive_holds_only():
     ctrl = TubeMPC(W1.path, PARAMS, W1.controller_config().replace(on_bad_measurement="hold", hold_limit_s=0.25))
     tau0 = ctrl.step(0.0, x0())
