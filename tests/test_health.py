@@ -201,3 +201,17 @@ def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monk
     warn_lines = [ln for ln in captured.err.splitlines() if ln.startswith("sqp-tube: warning: ")]
     assert len(warn_lines) == 2 and "fell back at t = 0 s" in warn_lines[0] and "5 consecutive" in warn_lines[1]
     assert "DEGRADED: fell back on 100.0 % of steps" in captured.out
+
+
+def test_comparison_controllers_share_the_health_tracker():
+    sc = scenarios.paper_w1()
+    cfg = ErrorModelMPCConfig.from_tube_config(sc.controller_config().replace(on_bad_measurement="hold"))
+    assert cfg.degraded_after == 5 and cfg.hold_limit_s == 3.0 and cfg.on_time_gap == "raise"
+    ctrl = ErrorModelMPC(sc.path, PARAMS, cfg)
+    tau0 = ctrl.step(0.0, sc.initial_state())
+    with pytest.warns(ControllerDegraded, match=r"mpc1: fell back at t = 0\.1 s \(bad measurement"):
+        held = ctrl.step(0.1, np.full(6, np.nan))
+    np.testing.assert_array_equal(held, tau0)
+    assert (ctrl.health.fallbacks, ctrl.health.consecutive) == (1, 1)
+    ctrl.reset()
+    assert ctrl.health.steps == 0
