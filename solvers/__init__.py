@@ -92,7 +92,13 @@ def available(include_failing: bool = False) -> list[str]:
     """Names of the back-ends whose solver packages are importable now and that pass
     the self-check on an MPC-structured QP of this project (:func:`solvers.selfcheck.self_check`;
     ``qpsolvers:quadprog`` does not: it needs a positive definite Hessian).
-    ``include_failing=True``: every importable back-end, checked or not."""
+    ``include_failing=True``: every importable back-end, checked or not.
+
+    Parameters
+    ----------
+    include_failing : bool
+        Also list the back-ends that fail the self-check.
+    """
     names = [name for name, e in _BACKENDS.items() if _importable(e.requires)]
     names += [_QPSOLVERS_PREFIX + s for s in _qpsolvers_available()]
     if include_failing:
@@ -121,7 +127,13 @@ def self_check(name: str) -> str | None:
 
 def installed(name: str) -> bool:
     """Whether :func:`get` can create ``name`` now (a native name is checked without
-    importing qpsolvers, which is slow); self-check failures are installed too."""
+    importing qpsolvers, which is slow); self-check failures are installed too.
+
+    Parameters
+    ----------
+    name : str
+        A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:<solver>"``).
+    """
     entry = _BACKENDS.get(name)
     if entry is not None:
         return _importable(entry.requires)
@@ -131,6 +143,12 @@ def installed(name: str) -> bool:
 def supports_cones(name: str) -> bool:
     """Whether the back-end ``name`` takes second-order cones, from the registry alone
     (nothing is imported or constructed).
+
+
+    Parameters
+    ----------
+    name : str
+        A registry name.
 
     Raises
     ------

@@ -220,6 +220,11 @@ class QPResult:
     objective: float
 
 
+def all_finite(a: np.ndarray) -> bool:
+    """Every entry finite (a finite sum decides it at once, the entries only otherwise)."""
+    return bool(np.isfinite(a.sum())) or bool(np.all(np.isfinite(a)))
+
+
 def _vector(value: Any, size: int, name: str) -> np.ndarray:
     """Float view of ``value`` with shape ``(size,)`` or ValueError naming ``name``."""
     arr = np.asarray(value, dtype=float)
@@ -260,6 +265,9 @@ class QPBackend(abc.ABC):
     name: ClassVar[str] = "abstract"
     supports_cones: ClassVar[bool] = False
     stateful: ClassVar[bool] = True
+    #: The back-end can stop a solve at a time limit set per solve
+    #: (:meth:`set_time_limit`); only such back-ends can run under a step budget.
+    supports_time_limit: ClassVar[bool] = False
 
     def __init__(self, settings: QPSettings | None = None, **overrides: Any) -> None:
         self.settings = QPSettings.build(settings, **overrides)
@@ -414,7 +422,13 @@ class QPBackend(abc.ABC):
         """:meth:`update` without the boundary checks, for a caller that keeps the
         invariants itself (the controller's hot path): float64 arrays of the right
         sizes, bounds that keep the frozen pattern — entries infinite at setup still
-        infinite, equality rows with ``l == u``. Nothing is validated or converted."""
+        infinite, equality rows with ``l == u``. Nothing is validated or converted.
+
+        Parameters
+        ----------
+        q, l, u, P_data, A_data, cone_data, cone_offset : ndarray, optional
+            As for :meth:`update`.
+        """
         bounds = l is not None or u is not None
         if l is not None:
             np.copyto(self._l, l)
@@ -422,14 +436,50 @@ class QPBackend(abc.ABC):
             np.copyto(self._u, u)
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
 
+    def set_time_limit(self, seconds: float | None) -> None:
+        """Wall-clock limit of the following solves in seconds (``None``: back to
+        ``settings.time_limit``). A solve that reaches it returns ``TIME_LIMIT`` with
+        its last iterate, within about one solver iteration of the limit.
+
+
+        Parameters
+        ----------
+        seconds : float or None
+            The limit (s).
+
+        Raises
+        ------
+        NotImplementedError
+            If the back-end cannot stop a solve at a limit (``supports_time_limit``).
+        """
+        if not self.supports_time_limit:
+            raise NotImplementedError(f"back-end {self.name!r} cannot stop a solve at a time limit")
+        self._set_time_limit(self.settings.time_limit if seconds is None else float(seconds))
+
+    def _set_time_limit(self, seconds: float | None) -> None:  # pragma: no cover - per back-end
+        raise NotImplementedError
+
     def warm_start_trusted(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
-        """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m)."""
+        """:meth:`warm_start` without the shape checks (float64 arrays of sizes n, m).
+
+        Parameters
+        ----------
+        z, y : ndarray or None
+            As for :meth:`warm_start`.
+        """
         self._warm_start(z, y)
 
     def warm_start(self, z: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
         """Set the primal (``z``, shape (n,)) and/or row-dual (``y``, shape (m,)) start.
 
         Back-ends that cannot warm start accept and ignore the call (see each).
+
+        Parameters
+        ----------
+        z : ndarray, shape (n,), optional
+            Primal start.
+        y : ndarray, shape (m,), optional
+            Row-dual start.
         """
         self._require_setup()
         if z is not None:
@@ -464,7 +514,7 @@ class QPBackend(abc.ABC):
         objective: float,
     ) -> QPResult:
         """Assemble a result; a non-finite ``z`` never leaves as usable."""
-        if status.usable and not np.all(np.isfinite(z)):
+        if status.usable and not all_finite(z):
             status = QPStatus.NUMERICAL_ERROR
         return QPResult(
             z=z,

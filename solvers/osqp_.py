@@ -78,6 +78,7 @@ class OSQPBackend(QPBackend):
     name = "osqp"
     supports_cones = False
     stateful = True
+    supports_time_limit = True
 
     def _check_options(self) -> None:
         from osqp.ext_builtin import OSQPSettings
@@ -126,6 +127,8 @@ class OSQPBackend(QPBackend):
         self._ext = self._solver._solver
         self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._l_osqp = np.clip(self._l, -self._infinity, self._infinity)
+        self._osqp_settings = self._solver.settings
+        self._time_limit = self._osqp_settings.time_limit
         self._u_osqp = np.clip(self._u, -self._infinity, self._infinity)
 
     def _update(
@@ -139,9 +142,9 @@ class OSQPBackend(QPBackend):
     ) -> None:
         if q is not None:
             np.copyto(self._q, q)
-        if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf
-            np.clip(self._l, -self._infinity, self._infinity, out=self._l_osqp)
-            np.clip(self._u, -self._infinity, self._infinity, out=self._u_osqp)
+        if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf (l is never +inf, u never −inf)
+            np.maximum(self._l, -self._infinity, out=self._l_osqp)
+            np.minimum(self._u, self._infinity, out=self._u_osqp)
         if q is not None or bounds:
             self._ext.update_data_vec(
                 q=None if q is None else self._q,
@@ -157,6 +160,12 @@ class OSQPBackend(QPBackend):
                 P_x=None if P_data is None else self._Px, P_i=None,
                 A_x=None if A_data is None else self._Ax, A_i=None,
             )  # fmt: skip
+
+    def _set_time_limit(self, seconds: float | None) -> None:
+        limit = 1e10 if seconds is None else max(float(seconds), 1e-7)  # OSQP: > 0; 1e10 = none
+        if limit != self._time_limit:
+            self._time_limit = self._osqp_settings.time_limit = limit
+            self._ext.update_settings(self._osqp_settings)
 
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         self._ext.warm_start(z, y)

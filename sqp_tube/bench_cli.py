@@ -4,10 +4,9 @@
 ``bench backends``   every available QP back-end and norm mode, ranked;
 ``bench horizon``    step time against N1 = N2 ∈ {5, 7, 10, 20, 40};
 ``bench soak``       100 000 steps: memory growth and latency drift;
-``bench peer``       the same problems as NLPs in CasADi (IPOPT; one sqpmethod
-                     iteration), measured in the same run as ours;
-``bench condensed``  a dense condensed form of the QPs for dense active-set
-                     solvers, against the sparse form.
+``bench peer``       the same problems as NLPs in CasADi (IPOPT, fatrop; one
+                     sqpmethod iteration with qpOASES, HPIPM, qrqp), measured in
+                     the same run as ours.
 
 Each writes JSON + Markdown (+ PNG figures when matplotlib is installed) into
 ``--out``; :doc:`bench/README.md` explains how to read them. The work is done
@@ -136,19 +135,39 @@ def _common(p: argparse.ArgumentParser, name: str, *, steps: bool = True, repeat
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not (value > 0.0 and value < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text}")
+    return value
+
+
+def _budget(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--step-budget",
+        type=_positive_float,
+        default=None,
+        help="TubeMPCConfig.step_budget in seconds (e.g. 0.002); reports the steps over it",
+    )
+
+
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
-        choices=("linearized", "soc"),
-        default="linearized",
-        help="norm constraints as cut + box (any back-end) or exact cones (clarabel)",
+        choices=("auto", "linearized", "soc"),
+        default="auto",
+        help="norm constraints: auto (default, as the library: exact cones where the back-end takes them), "
+        "cut + box (any back-end) or exact cones (clarabel)",
     )
 
 
 def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``bench`` with its sub-commands to ``subparsers`` (of ``sqp-tube``)."""
-    bench = subparsers.add_parser("bench", help="latency, back-end, horizon, soak, peer and condensing benchmarks")
-    sub = bench.add_subparsers(dest="bench_command", metavar="{latency,backends,horizon,soak,peer,condensed}")
+    bench = subparsers.add_parser("bench", help="latency, back-end, horizon, soak and peer benchmarks")
+    sub = bench.add_subparsers(dest="bench_command", metavar="{latency,backends,horizon,soak,peer}")
     bench.set_defaults(func=lambda args: (bench.print_help(sys.stderr), 2)[1])
 
     p = sub.add_parser("latency", help="step-time distribution of the controller (P1 + P2), phase by phase")
@@ -159,6 +178,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="QP back-end (repeatable; default: sqp_tube.controller.DEFAULT_BACKEND)",
     )
     _norm(p)
+    _budget(p)
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 
@@ -180,23 +200,26 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--checkpoints", type=_positive_int, default=100, help="memory samples over the run (default 100)")
     p.add_argument("--no-tracemalloc", action="store_true", help="RSS only (tracemalloc slows every allocation)")
     _norm(p)
+    _budget(p)
     _common(p, "soak", steps=False)
     p.set_defaults(func=_lazy("soak"))
 
-    p = sub.add_parser("peer", help="the same problems as NLPs in CasADi (IPOPT, one sqpmethod iteration)")
+    p = sub.add_parser("peer", help="the same problems in CasADi: IPOPT, fatrop, one sqpmethod iteration (RTI)")
     p.add_argument(
         "--backends", default=None, help="our back-ends (comma-separated; default: clarabel,osqp,qpsolvers:daqp)"
     )
-    p.add_argument("--peers", default="ipopt,sqpmethod", help="peers to run (default: ipopt,sqpmethod)")
-    p.add_argument("--sqp-qpsol", default="qrqp", help="QP solver of the sqpmethod peer (default: qrqp)")
-    _common(p, "peer", repeats=1)
-    p.set_defaults(func=_lazy("peer"))
-
-    p = sub.add_parser("condensed", help="dense condensed QPs (daqp, quadprog, proxqp dense) vs the sparse form")
-    p.add_argument("--horizons", default="5,7,10,20,40", help="comma-separated horizons (default 5,7,10,20,40)")
     p.add_argument(
-        "--steps", type=_positive_int, default=60, help="closed-loop steps whose QPs are captured (default 60)"
+        "--peers",
+        default=None,
+        help="comma-separated peers (default: all: ipopt,fatrop,rti-qpoases,rti-hpipm,rti-qrqp)",
     )
-    _common(p, "condensed", steps=False)
-    p.set_defaults(func=_lazy("condensed"))
+    p.add_argument(
+        "--no-reference", action="store_true", help="skip our SQP to convergence with cones (the NLP reference)"
+    )
+    _common(p, "peer", repeats=1)
+    p.set_defaults(func=_lazy("peer"), scenario="paper-w1,paper-w2")
+    for action in p._actions:
+        if action.dest == "scenario":
+            action.help = "comma-separated scenario names (default: paper-w1,paper-w2)"
+
     return bench

@@ -56,6 +56,14 @@ def check_sample_time(t, t_last: float | None) -> float:
     """``t`` as a float, checked: a finite real number, later than ``t_last`` (the last
     step's time, or None before the first); a ValueError naming ``t`` otherwise.
 
+
+    Parameters
+    ----------
+    t : float
+        The sampling instant (s).
+    t_last : float or None
+        The last step's time.
+
     >>> check_sample_time(0.1, 0.0)
     0.1
     >>> check_sample_time(0.0, 0.1)
@@ -151,10 +159,27 @@ class ControllerBase:
         return None if self._t_last is None else self._t_last + self.config.dt
 
     def step(self, t: float, x) -> np.ndarray:
-        """One sampling instant: ``prepare`` then ``feedback``; returns the thrust."""
+        """One sampling instant: ``prepare`` then ``feedback``; returns the thrust.
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s); times must increase.
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         return self.feedback(t, x)
 
     def feedback(self, t: float, x) -> np.ndarray:  # pragma: no cover - abstract
+        """Feedback phase: measured state ``x`` at time ``t`` → thrust ``[F_u, F_v, F_r]``.
+
+        Parameters
+        ----------
+        t : float
+            Sampling instant (s).
+        x : array_like, shape (6,)
+            Measured vehicle state ``[x, y, ψ, u, v, r]``.
+        """
         raise NotImplementedError
 
     # -- validation --------------------------------------------------------------------

@@ -220,23 +220,107 @@ class NominalProblem(ShootingProblem):
 
         From the local-controller roll-out the first QP is nearly infeasible
         (the terminal set must be reached in N1 δ under the scaled thrust
-        limits). The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ``
-        over the first half of the iterations (full steps, each QP warm-started
-        from the last); the rest are SQP iterations at ``σ`` with the merit line
-        search (design §8; observations: ``docs/results/nominal-reiteration.md``).
+        limits), which ADMM back-ends cannot solve in thousands of iterations.
+        The radius shrinks geometrically from ``max(‖Ẑ_N‖, σ)`` to ``σ`` over the
+        first half of the iterations (full steps, each QP warm-started from the
+        last); the rest are SQP iterations at ``σ`` with the merit line search.
+        Full steps alone stall far from the NLP's solution (see
+        ``docs/results/nominal-reiteration.md``), and that plan is the warm start
+        of the first RTI step.
         """
+        self.start_cold(w, iterations)
+        self.advance_cold(w, y)
+        return self._cold_info
+
+    def start_cold(self, w: np.ndarray, iterations: int, converge_iterations: int | None = None) -> None:
+        """Lay out the cold start's schedule (see :meth:`solve_cold`) from the guess ``w``:
+        ``iterations // 2`` homotopy steps, then the rest of ``iterations`` — or
+        ``converge_iterations``, for a cold start that runs until its SQP converges — as SQP
+        at ``σ``; :meth:`advance_cold` runs it, at once or across sampling instants."""
         sigma = self.cfg.sigma
         n = max(1, int(iterations))
         n_h = n // 2
+        n_sqp = n - n_h if converge_iterations is None else max(1, int(converge_iterations))
         r0 = max(float(np.linalg.norm(w[self.Z[self.N]])), sigma)
         # the homotopy takes full steps; at σ, the rest is SQP with the line search
-        plan = [(r, 1) for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [(sigma, n - n_h)]
+        self._cold_plan = [[float(r), 1] for r in np.geomspace(r0, sigma, n_h + 1)[:-1]] + [[sigma, n_sqp]]
+        self._cold_resume_qp = False
+        self._cold_sqp_done = 0  # SQP iterations done at σ
+        self._cold_info: SolveInfo | None = None
+
+    def retime(self, w: np.ndarray, m: int, t0: float, ref: HorizonReference, path) -> np.ndarray:
+        """The plan ``w`` of instant ``t0`` as a plan of the instant ``m`` steps later: shifted
+        by ``m`` stages and extended with the local law ``V = K Z`` (the reference ``ref`` of
+        the new instant; for ``m > N1`` the gap is rolled out over the path's reference).
+        Slacks are reset."""
+        N, K, dt = self.N, self.cfg.local_gain, self.cfg.dt
+        Z, V = w[self.Z], w[self.V]
+        Zs, Vs = np.empty((N + 1, 6)), np.empty((N, 3))
+        if m <= N:
+            Zs[: N + 1 - m], Vs[: N - m] = Z[m:], V[m:]
+            start = N - m
+        else:  # the old plan ends before the new instant: the local law over the gap
+            z = Z[N]
+            r_gap = HorizonReference.evaluate(path, t0 + N * dt, dt, m - N).half.r_m
+            for j in range(m - N):
+                z = rk4_error_input(z[None], (K @ z)[None], r_gap[2 * j : 2 * j + 3], dt, False)[0][0]
+            Zs[0] = z
+            start = 0
+        r_half = ref.half.r_m
+        for k in range(start, N):
+            Vs[k] = K @ Zs[k]
+            Zs[k + 1] = rk4_error_input(Zs[k][None], Vs[k][None], r_half[2 * k : 2 * k + 3], dt, False)[0][0]
+        out = np.zeros(self.n)
+        out[self.Z], out[self.V] = Zs, Vs
+        return out
+
+    @property
+    def cold_pending(self) -> bool:
+        """A cold start was laid out and has iterations left."""
+        return bool(getattr(self, "_cold_plan", None))
+
+    def advance_cold(
+        self,
+        w: np.ndarray,
+        y: np.ndarray | None,
+        deadline_ns: int | None = None,
+        reserve_s: float = 0.0,
+        tol: float | None = None,
+        done_when_inside: int | None = None,
+    ) -> bool:
+        """Run the cold start's remaining iterations from ``(w, y)``, until done or until the
+        deadline (see :meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from`); True when
+        the schedule is complete. ``tol`` overrides ``sqp_tol`` for its SQP at σ (a cold
+        start spread over sampling instants chases a moving initial state: it ends at a
+        looser step size). With ``done_when_inside = k``, the SQP at σ also ends once it has
+        run ``k`` iterations and its plan lies inside its sets (:meth:`set_excess` ≤
+        ``nominal_reiterate_tol``, or 1e-3). ``timing`` sums this call's solves."""
+        set_tol = self.cfg.nominal_reiterate_tol if self.cfg.nominal_reiterate_tol is not None else 1e-3
+        sigma = self.cfg.sigma
         wall = solver = 0.0
         qp_iters = sqp_iters = 0
-        info = None
-        for radius, its in plan:
-            self._beta_term[0] = radius
-            info = self.solve_from(w, y, iterations=its)  # re-linearises with this radius
+        info = self._cold_info
+        cut = False
+        while self._cold_plan:
+            item = self._cold_plan[0]
+            self._beta_term[0] = item[0]
+            until = None
+            if done_when_inside is not None and len(self._cold_plan) == 1:
+                done0 = self._cold_sqp_done
+
+                def until(wk, k, done0=done0):
+                    return done0 + k >= done_when_inside and self.set_excess(wk) <= set_tol
+
+            info = self.solve_from(
+                w, y, iterations=item[1], deadline_ns=deadline_ns, reserve_s=reserve_s,
+                tol=tol if item[1] > 1 else None, resume_qp=self._cold_resume_qp, until=until,
+            )  # fmt: skip
+            if len(self._cold_plan) == 1 and info.usable:
+                self._cold_sqp_done += self.timing.sqp_iterations
+            # a first QP out of time with nothing accepted: the next call continues that QP
+            self._cold_resume_qp = bool(
+                self.timing.cut_short and not info.usable and info.status == "time_limit" and info.iterations > 0
+            )
             wall += self.timing.qp_wall_s
             solver += self.timing.qp_solver_s
             qp_iters += self.timing.iterations
@@ -245,12 +329,24 @@ class NominalProblem(ShootingProblem):
                 w, y = self.z, self.y
             else:  # a failed solve resets the dual warm start
                 y = None
+            if self.timing.cut_short:
+                cut = True
+                if info.usable:  # the iterations done count; the rest go to the next instant
+                    item[1] -= self.timing.sqp_iterations
+                if item[1] <= 0:
+                    self._cold_plan.pop(0)
+                break
+            self._cold_plan.pop(0)
         self._beta_term[0] = sigma
+        self._cold_info = info
         self.timing.qp_wall_s, self.timing.qp_solver_s = wall, solver
         self.timing.iterations, self.timing.sqp_iterations = qp_iters, sqp_iters
-        return info
+        self.timing.cut_short = cut
+        return not self._cold_plan
 
-    def solve_warm(self, w: np.ndarray, y: np.ndarray | None) -> SolveInfo:
+    def solve_warm(
+        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+    ) -> SolveInfo:
         """A warm step from the prepared ``(w, y)``: one QP (RTI), or, if the previous
         plan left its sets by more than ``nominal_reiterate_tol``, SQP iterations as on
         a cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
@@ -258,7 +354,8 @@ class NominalProblem(ShootingProblem):
         tol = cfg.nominal_reiterate_tol
         if tol is not None and self.z is not None and self.set_excess(self.z) > tol:
             iterations = max(cfg.sqp_iterations, cfg.cold_start_iterations)
-        return self.solve_from(w, y, linearized=True, iterations=iterations)
+        return self.solve_from(w, y, linearized=True, iterations=iterations, deadline_ns=deadline_ns,
+                               reserve_s=reserve_s)  # fmt: skip
 
     def set_excess(self, w: np.ndarray) -> float:
         """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1

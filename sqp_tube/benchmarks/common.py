@@ -65,14 +65,16 @@ __all__ = [
 #: Extra distributions recorded beside :data:`sqp_tube.provenance.LIBRARIES`.
 EXTRA_LIBRARIES = ("proxsuite", "piqp", "daqp", "quadprog", "casadi", "threadpoolctl")
 
-#: Targets of issue 6 (ms, or a share), checked by :func:`evaluate_targets`.
+#: Latency targets of the project (ms, or a share), checked by :func:`evaluate_targets`.
 TARGETS: dict[str, tuple[str, float]] = {
-    "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.5),
-    "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 1.5),
-    "osqp_step_median_ms": ("step (P1+P2) median, OSQP", 1.0),
-    "osqp_step_p99_ms": ("step (P1+P2) p99, OSQP", 2.0),
-    "fastest_feedback_median_ms": ("feedback phase median, fastest back-end", 0.3),
-    "fastest_python_share": ("our Python share of the step, fastest back-end", 0.5),
+    "fastest_step_median_ms": ("step (P1+P2) median, fastest back-end", 0.3),
+    "fastest_step_p99_ms": ("step (P1+P2) p99, fastest back-end", 0.6),
+    "osqp_step_median_ms": ("step (P1+P2) median, OSQP", 0.5),
+    "osqp_step_p99_ms": ("step (P1+P2) p99, OSQP", 1.0),
+    "clarabel_soc_step_median_ms": ("step (P1+P2) median, Clarabel with exact cones", 1.2),
+    "fastest_feedback_median_ms": ("feedback phase median, fastest back-end", 0.1),
+    "fastest_feedback_p99_ms": ("feedback phase p99, fastest back-end", 0.25),
+    "fastest_python_share": ("time outside the QP solvers' calls, fastest back-end", 0.3),
 }
 
 
@@ -231,20 +233,37 @@ def scenario_info(sc: scenarios.Scenario) -> dict:
 @dataclasses.dataclass(frozen=True)
 class BenchmarkSpec:
     """One closed-loop benchmark configuration of the tube MPC (a campaign's run is
-    :class:`sqp_tube.campaign.spec.RunSpec`)."""
+    :class:`sqp_tube.campaign.spec.RunSpec`).
+
+    ``norm_mode="auto"`` (the library's default) is resolved here as the
+    controller resolves it — exact cones on a back-end that takes them, the cut
+    elsewhere — so that labels and results name the treatment measured.
+    """
 
     scenario: str = "paper-w1"
     backend: str = "clarabel"
-    norm_mode: str = "linearized"
+    norm_mode: str = "auto"
     prediction_hold: str = "error_input"
     steps: int | None = None
     n1: int | None = None
     n2: int | None = None
+    step_budget: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.norm_mode == "auto":
+            import solvers
+
+            try:
+                cones = solvers.get(self.backend).supports_cones
+            except (ValueError, ImportError) as exc:
+                raise BenchError(f"unknown or unavailable back-end {self.backend!r}: {exc}") from None
+            object.__setattr__(self, "norm_mode", "soc" if cones else "linearized")
 
     @property
     def label(self) -> str:
         horizon = "" if self.n1 is None else f" N={self.n1}/{self.n2}"
-        return f"{self.backend} ({self.norm_mode}){horizon}"
+        budget = "" if self.step_budget is None else f" budget {self.step_budget * 1e3:g} ms"
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}"
 
     def build_scenario(self) -> scenarios.Scenario:
         try:
@@ -258,7 +277,7 @@ class BenchmarkSpec:
         return sc
 
     def build_config(self, sc: scenarios.Scenario) -> TubeMPCConfig:
-        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold}
+        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold, "step_budget": self.step_budget}
         if self.n1 is not None:
             base.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
         try:
@@ -343,6 +362,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "qp_share": float(np.sum(timing["qp"]) / np.sum(total)) if np.sum(total) > 0 else None,
         "deadline_s": dt,
         "deadline_misses": int(np.sum(total > dt)),
+        **budget_misses(spec.step_budget, results),
         "cold_first_step_ms": cold,
         "qp_iterations": {
             "p1_median": float(np.median(it1)),
@@ -364,6 +384,27 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "wall_time_s": float(sum(r.wall_time_s for r in results)),
         "cpu_during_runs": [getattr(r, "bench_cpu", None) for r in results],
         "others_cores_max": _max_others(results),
+    }
+
+
+#: Allowance (s) over the step budget within which a step is not counted a miss.
+BUDGET_ALLOWANCE_S = 0.2e-3
+
+
+def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
+    """Steps over the step budget, all steps (the first included): the count over the
+    budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, and the largest step."""
+    if budget is None:
+        return {"step_budget_s": None}
+    total = np.concatenate([timing_columns(r.columns)["total"] for r in results])
+    return {
+        "step_budget_s": budget,
+        "budget_misses": int(np.sum(total > budget)),
+        "budget_misses_beyond_allowance": int(np.sum(total > budget + BUDGET_ALLOWANCE_S)),
+        "budget_max_step_ms": float(np.max(total) * 1e3),
+        "budget_p999_step_ms": float(np.percentile(total, 99.9) * 1e3),
+        "budget_median_step_ms": float(np.median(total) * 1e3),
+        "cut_short_steps": int(sum(np.sum(r.columns["cut_short"]) for r in results)),
     }
 
 
@@ -402,12 +443,16 @@ def evaluate_targets(runs: Sequence[Mapping[str, Any]]) -> list[dict]:
     fastest = min(clean, key=lambda r: r["latency_ms"]["total"]["median"])
     osqp = [r for r in runs if r["backend"] == "osqp" and r["norm_mode"] == "linearized"]
     o = osqp[0] if osqp else None
+    soc = [r for r in runs if r["backend"] == "clarabel" and r["norm_mode"] == "soc"]
+    c = soc[0] if soc else None
     values = {
         "fastest_step_median_ms": (fastest, fastest["latency_ms"]["total"]["median"]),
         "fastest_step_p99_ms": (fastest, fastest["latency_ms"]["total"]["p99"]),
         "osqp_step_median_ms": (o, None if o is None else o["latency_ms"]["total"]["median"]),
         "osqp_step_p99_ms": (o, None if o is None else o["latency_ms"]["total"]["p99"]),
+        "clarabel_soc_step_median_ms": (c, None if c is None else c["latency_ms"]["total"]["median"]),
         "fastest_feedback_median_ms": (fastest, fastest["latency_ms"]["feedback"]["median"]),
+        "fastest_feedback_p99_ms": (fastest, fastest["latency_ms"]["feedback"]["p99"]),
         "fastest_python_share": (fastest, fastest["python_share"]),
     }
     out = []

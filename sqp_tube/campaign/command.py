@@ -1,7 +1,7 @@
 """The ``sqp-tube campaign`` sub-command (registered by :func:`sqp_tube.cli.build_parser`).
 
 ``sqp-tube campaign --runs N --workers W [--dask ADDRESS|local] [--controllers tube,mpc1,...]
-[--backend clarabel,...] [--scenarios ...] [--mismatch 20] [--duration 20] --out DIR``
+[--backend clarabel,...] [--scenarios ...] [--mismatch 20] [--duration 20] [--config JSON] --out DIR``
 
 runs (or resumes) the campaign into ``DIR`` with a progress bar on stderr, then
 writes the results table, ``summary.json``, the figures and ``DIR/report.md``.
@@ -12,6 +12,7 @@ campaign in the same ``DIR`` is refused (exit code 2).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 from typing import Any
@@ -95,6 +96,13 @@ def add_campaign_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="QP time limit (s); default none, so that results do not depend on the load",
     )
     p.add_argument(
+        "--config",
+        default=None,
+        metavar="JSON",
+        help='TubeMPCConfig field changes for every controller, a JSON object, e.g. '
+        '\'{"tightening_kind": "contraction", "design_radius": 1.0, "n2": 5}\'',
+    )
+    p.add_argument(
         "--max-runs",
         type=int,
         default=None,
@@ -129,6 +137,12 @@ def _spec(args: argparse.Namespace):
         except ValueError as exc:
             raise UsageError(f"--scenarios: {exc}") from None
         check_duration(args.duration, dt)
+    config = None
+    if args.config is not None:
+        try:
+            config = json.loads(args.config)
+        except json.JSONDecodeError as exc:
+            raise UsageError(f"--config must be a JSON object: {exc}") from None
     try:
         return CampaignSpec(
             runs=args.runs,
@@ -141,6 +155,7 @@ def _spec(args: argparse.Namespace):
             seed=args.seed,
             norm_mode=args.norm_mode,
             qp_time_limit=args.qp_time_limit,
+            config=config,
         )
     except (TypeError, ValueError) as exc:
         raise UsageError(str(exc)) from None
@@ -152,8 +167,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from sqp_tube.campaign.executors import make_executor
     from sqp_tube.campaign.report import write_outputs
     from sqp_tube.campaign.storage import SpecMismatchError, read_sessions
+    from sqp_tube.progress import progress_bar
     from sqp_tube.registry import UsageError
-    from sqp_tube.simulation import ProgressBar
 
     spec = _spec(args)
     if args.workers is not None and args.workers < 0:
@@ -163,13 +178,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     from sqp_tube.cli_checks import check_out_dir
 
     check_out_dir(args.out)  # before the executor starts and any run is computed
-    bar: list[ProgressBar] = []
+    bar: list[Any] = []
 
     def progress(done: int, total: int) -> None:
         if args.quiet:
             return
         if not bar:
-            bar.append(ProgressBar(total, "campaign"))
+            bar.append(progress_bar(total, "campaign"))
         if done:
             bar[0].update()
 

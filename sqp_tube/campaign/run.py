@@ -43,7 +43,8 @@ def build(run: RunSpec):
     """``(controller, scenario, plant)`` of ``run``, freshly constructed.
 
     The controller keeps the nominal :class:`~sqp_tube.params.AUVParams`; the
-    plant's are perturbed by the run's mismatch factors.
+    plant's are perturbed by the run's mismatch factors. Its configuration is the
+    scenario's with the run's ``norm_mode``, ``qp_time_limit`` and ``config`` changes.
     """
     from sqp_tube import scenarios
     from sqp_tube.config import TubeMPCConfig
@@ -73,7 +74,8 @@ def build(run: RunSpec):
         nominal, **{n: getattr(nominal, n) * f for n, f in zip(PERTURBED_PARAMETERS, run.mismatch, strict=True)}
     )
     plant = Plant(plant_params, sc.disturbance, sc.plant_substeps)
-    config = sc.controller_config(TubeMPCConfig(norm_mode=run.norm_mode, qp_time_limit=run.qp_time_limit))
+    changes = json.loads(run.config) if run.config else {}  # CampaignSpec.config
+    config = sc.controller_config(TubeMPCConfig(norm_mode=run.norm_mode, qp_time_limit=run.qp_time_limit, **changes))
     controller = CONTROLLERS[run.controller](sc.path, nominal, config, run.backend)
     return controller, sc, plant
 
@@ -110,7 +112,13 @@ def execute(run: RunSpec) -> dict[str, Any]:
     """Simulate ``run`` and return its row: the run's parameters, ``status``
     (``"ok"`` / ``"error"``), ``error`` (message or ``""``), the metrics of
     :func:`flatten_metrics`, ``run_wall_s`` and ``run_cpu_s`` (wall and CPU time of
-    the run in its process) and ``worker`` (host:pid)."""
+    the run in its process) and ``worker`` (host:pid).
+
+    Parameters
+    ----------
+    run : RunSpec
+        One run of the plan.
+    """
     from sqp_tube.simulation import json_ready, simulate
 
     row = run.to_row()
@@ -133,5 +141,11 @@ def execute(run: RunSpec) -> dict[str, Any]:
 
 def deterministic_part(row: dict) -> dict:
     """``row`` without the columns of :data:`NONDETERMINISTIC_PREFIXES` (what must be
-    identical whatever the executor)."""
+    identical whatever the executor).
+
+    Parameters
+    ----------
+    row : dict
+        A row of :func:`execute`.
+    """
     return {k: v for k, v in row.items() if not k.startswith(NONDETERMINISTIC_PREFIXES)}

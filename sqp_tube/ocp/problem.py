@@ -11,6 +11,7 @@ and the optional full SQP with a merit-function line search
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +20,17 @@ from sqp_tube.kernels import step as _kstep
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 from sqp_tube.ocp.structure import Slot, SparsityBuilder
 
-__all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries"]
+__all__ = ["ShootingProblem", "PhaseTiming", "quadratic_entries", "MIN_QP_S"]
+
+#: The shortest time (s) worth giving a QP under a step budget: below it the solve is
+#: not started (a QP of these problems takes 0.05–1 ms).
+MIN_QP_S = 30e-6
+#: First estimate (s) of an SQP iteration's work after its QP under a budget (the line
+#: search and the next linearisation), before it is measured.
+SQP_POST_QP_S = 200e-6
+#: Cap (s) of the overshoot of a QP time limit that the budget plans for (one solver
+#: iteration: ~5 µs for OSQP, ~0.1 ms for Clarabel on these problems).
+MAX_OVERSHOOT_S = 0.3e-3
 
 
 @dataclass(slots=True)
@@ -35,6 +46,8 @@ class PhaseTiming:
     sqp_iterations: int = 0
     usable: bool = False
     error: str = ""
+    #: the step budget ended the solve early (fewer SQP iterations, or a QP at its limit)
+    cut_short: bool = False
     extra: dict = field(default_factory=dict)
 
 
@@ -66,6 +79,11 @@ class ShootingProblem:
         P, A, G, self.slots = b.build()
         self.n, self.m = b.n, b.m
         self.ws = QPWorkspace(P, A, backend, G=G, cone_sizes=tuple(b.cone_sizes), settings=settings)
+        self._linearize_s = 0.0  # the last linearisation + push (s), for the budget's estimates
+        self._qp_overshoot_s = 0.0  # the largest measured overshoot of a QP time limit (s)
+        self._deadline_ns: int | None = None  # the line search's, during a budgeted solve
+        limit = settings.get("time_limit")
+        self._qp_limit = float("inf") if limit is None else float(limit)  # cap of budgeted QPs
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
@@ -194,6 +212,11 @@ class ShootingProblem:
         *,
         linearized: bool = False,
         iterations: int | None = None,
+        deadline_ns: int | None = None,
+        reserve_s: float = 0.0,
+        tol: float | None = None,
+        resume_qp: bool = False,
+        until=None,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -201,27 +224,65 @@ class ShootingProblem:
         iterates to convergence on a cold start, where the guess is poor).
         Returns the QP outcome; on success ``self.z`` / ``self.y`` hold the new
         iterate (full step for RTI; line-searched steps for full SQP).
+
+        With a ``deadline_ns`` (``perf_counter_ns`` time) the solve ends ``reserve_s``
+        before it: each QP's time limit is the time left (capped by the settings'), and
+        another SQP iteration starts only if the last one would still fit; a solve cut
+        short keeps its last accepted iterate (``timing.cut_short``), and one with no time
+        for even its first QP fails with status ``time_limit``. ``tol`` overrides
+        ``sqp_tol``, the step size that ends the SQP. ``resume_qp``: the back-end holds the
+        QP of ``(w, y)`` from a solve that ran out of time; its first QP continues from the
+        solver's own iterate (no new data, no warm start: an ADMM solve spread over calls).
+        ``until(w, k)``, if given, ends the SQP after its ``k``-th iteration when true.
         """
+        sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
         t_qp_wall = 0.0
         t_qp_solver = 0.0
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
+        self.timing.cut_short = False
         # the merit penalty is monotone within one solve, not across sampling instants
         self._merit_nu = 1.0
         good_status = None
+        last_iter_s = 0.0
+        # an SQP iteration's work after its QP (line search, next linearisation); the first
+        # iteration's estimate is replaced by the measured one
+        post_qp_s = SQP_POST_QP_S if n_iter > 1 else 0.0
         for it in range(n_iter):
-            if it > 0 or not linearized:
+            t_it = time.perf_counter_ns()
+            if deadline_ns is not None:
+                left = (deadline_ns - t_it) * 1e-9 - reserve_s
+                if left < max(MIN_QP_S + post_qp_s, last_iter_s if it > 0 else 0.0):
+                    self.timing.cut_short = True
+                    if good_status is None:
+                        info = self._out_of_time()
+                    break
+                limit = min(left - post_qp_s - self._qp_overshoot_s, self._qp_limit)
+                self.ws.set_time_limit(limit)
+                self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
+            resumed = resume_qp and it == 0
+            if (it > 0 or not linearized) and not resumed:
                 # later SQP iterations: norm curvature with the last QP's multipliers
                 self.y_lin = y if it > 0 else None
+                t_lin = time.perf_counter_ns()
                 self._linearize(w)
                 self._push()
-            self.ws.warm_start(w, y)
+                self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
+            if not resumed:
+                self.ws.warm_start(w, y)
             info = self.ws.solve()
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations
+            if deadline_ns is not None:
+                if info.status == "time_limit":
+                    self.timing.cut_short = True
+                # a solver stops at its limit after the iteration in progress: plan for one
+                # iteration's time (a decaying maximum over the recent solves)
+                per_iter = info.wall_time_s / max(info.iterations, 1)
+                self._qp_overshoot_s = min(max(0.9 * self._qp_overshoot_s, per_iter), MAX_OVERSHOOT_S)
             if not info.usable:
                 if good_status is not None:  # a later SQP iteration failed: keep the accepted iterate w
                     info.error = f"SQP iteration {it + 1} failed ({info.status}); kept iterate {it}"
@@ -230,18 +291,23 @@ class ShootingProblem:
                 break
             good_status = info.status
             dw = info.z - w
-            if n_iter <= 1 or float(np.max(np.abs(dw))) < self.sqp_tol:
+            if n_iter <= 1 or float(np.max(np.abs(dw))) < sqp_tol:
                 w, y = info.z, info.y
                 self.timing.sqp_iterations = it + 1
                 break
+            t_post = time.perf_counter_ns()
             step = self._line_search(w, dw, info.y, info.y_cone)
             y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
             w = w + step * dw
             y = y_new
             self.timing.sqp_iterations = it + 1
-            if step * float(np.max(np.abs(dw))) < self.sqp_tol:
+            if step * float(np.max(np.abs(dw))) < sqp_tol or (until is not None and until(w, it + 1)):
                 break
+            now = time.perf_counter_ns()
+            last_iter_s = (now - t_it) * 1e-9
+            post_qp_s = max(post_qp_s if it > 0 else 0.0, (now - t_post) * 1e-9 + self._linearize_s)
         self.y_lin = None
+        self._deadline_ns = None
         if info is not None and info.usable:
             self.z, self.y = w, y
         self.timing.qp_wall_s = t_qp_wall
@@ -251,6 +317,10 @@ class ShootingProblem:
         self.timing.usable = bool(info is not None and info.usable)
         self.timing.error = info.error if info is not None else ""
         return info
+
+    def _out_of_time(self) -> SolveInfo:
+        """The outcome of a solve that had no time for its first QP."""
+        return SolveInfo(usable=False, status="time_limit", error="step budget: no time left for a QP")
 
     def _line_search(
         self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None, y_cone: np.ndarray | None = None
@@ -268,7 +338,11 @@ class ShootingProblem:
         phi0 = self.cost(w) + nu * viol0
         slope = float(self.cost_gradient(w) @ dw) - nu * viol0
         step = 1.0
+        deadline = self._deadline_ns
         for _ in range(30):
+            if deadline is not None and time.perf_counter_ns() > deadline:
+                self.timing.cut_short = True  # the budget ends the search: the last trial stands
+                return step
             trial = w + step * dw
             if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(
                 slope, 0.0

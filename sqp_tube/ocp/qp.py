@@ -22,6 +22,7 @@ import scipy.sparse as sp
 
 import solvers
 from solvers import QPBackend, QPStatus, SOCBlocks
+from solvers.base import all_finite
 
 __all__ = ["QPWorkspace", "SolveInfo", "INF"]
 
@@ -167,6 +168,11 @@ class QPWorkspace:
         else:
             self._update(l=self.l, u=self.u)
 
+    def set_time_limit(self, seconds: float | None) -> None:
+        """Time limit of the next solves (``None``: the settings'), see
+        :meth:`solvers.base.QPBackend.set_time_limit`."""
+        self.backend.set_time_limit(seconds)
+
     def warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """Warm-start the back-end (a no-op where the solver cannot).
 
@@ -194,10 +200,10 @@ class QPWorkspace:
         info.solver_time_s = float(res.solve_time_s)
         info.error = ""
         z = res.z
-        finite = z is not None and z.shape == (self.n,) and bool(np.all(np.isfinite(z)))
+        finite = z is not None and z.shape == (self.n,) and all_finite(z)
         info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
         info.z = np.array(z, dtype=float) if finite else None
-        if res.y is not None and np.all(np.isfinite(res.y)):
+        if res.y is not None and all_finite(res.y):
             info.y = np.array(res.y, dtype=float)
         else:
             info.y = None
