@@ -96,6 +96,13 @@ class ClarabelBackend(QPBackend):
     #: hands the limit to our clock: the solver is then rebuilt without one)
     _native_limit = True
 
+    def _check_options(self) -> None:
+        import clarabel
+
+        from solvers.options import check_against
+
+        check_against(clarabel.DefaultSettings(), self.settings.options, "Clarabel")
+
     def _settings(self) -> Any:
         import clarabel
 

@@ -32,12 +32,15 @@ def _lazy(module: str) -> Callable[[argparse.Namespace], int]:
         import importlib
 
         from sqp_tube.benchmarks.common import BenchError
+        from sqp_tube.cli_checks import check_out_dir
 
+        if getattr(args, "out", None) is not None:  # before the benchmark runs, not after
+            check_out_dir(args.out)
         try:
             with _blas_threads(getattr(args, "blas_threads", 0)):
                 return int(importlib.import_module(f"sqp_tube.benchmarks.{module}").run(args))
         except BenchError as exc:
-            print(f"sqp-tube bench {module}: error: {exc}", file=sys.stderr)
+            print(f"sqp-tube: error: bench {module}: {exc}", file=sys.stderr)
             return 2
 
     call.__name__ = f"bench_{module}"

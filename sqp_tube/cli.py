@@ -17,7 +17,11 @@ Controllers are created through the registry :data:`sqp_tube.registry.CONTROLLER
 :class:`~sqp_tube.registry.UsageError`); the paper's comparison controllers
 ``mpc1``, ``mpc2``, ``mpc3`` and ``lmpc`` (:mod:`sqp_tube.baselines`, design §12)
 are registered there.
-Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2.
+Bad names of scenarios, back-ends or controllers print the valid ones and exit with code 2;
+so does every other usage error, as one line ``sqp-tube: error: …`` naming the option:
+``--out`` is checked writable and ``--duration`` against δ and a memory bound before any
+work starts (:mod:`sqp_tube.cli_checks`). A run that fell back on more than 5 % of its
+steps is summarised as ``DEGRADED`` (:mod:`sqp_tube.health`).
 """
 
 from __future__ import annotations
@@ -25,12 +29,15 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import Any
 
-from sqp_tube import scenarios
+from sqp_tube import __version__, scenarios
+from sqp_tube.cli_checks import check_duration, check_out_dir
 from sqp_tube.config import TubeMPCConfig
+from sqp_tube.health import ControllerDegraded
 from sqp_tube.markdown import fmt
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import (
@@ -70,7 +77,7 @@ def _scenario(name: str, duration: float | None) -> scenarios.Scenario:
     if duration is not None:
         if not duration > 0.0:
             raise UsageError(f"--duration must be positive, got {duration}")
-        sc = sc.replace(duration=duration)
+        sc = sc.replace(duration=check_duration(duration, sc.dt))
     return sc
 
 
@@ -107,8 +114,12 @@ def _summary(result: SimResult) -> str:
     share = m["tube_containment_share"]
     lat = m.get("latency_total_ms") or {}
     rms = ", ".join(fmt(m[f"rms_{a}_after_2s"], ".4f") for a in ("x_e", "y_e", "psi_e"))
+    degraded = (
+        f"DEGRADED: fell back on {100 * m['fallback_share']:.1f} % of steps, the figures are not "
+        f"the controller's; " if m["degraded"] else ""
+    )
     return (
-        f"{result.scenario} / {result.label}: RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
+        f"{result.scenario} / {result.label}: {degraded}RMS (x_e, y_e, psi_e) after 2 s = ({rms}); "
         f"tube containment {'n/a' if share is None else f'{100 * share:.1f} %'}; "
         f"fallbacks {m['fallbacks']}; thrust within limits {m['thrust_within_limits']}; "
         f"step time median {fmt(lat.get('median'), '.2f')} ms, "
@@ -157,7 +168,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     (controller,) = check_controllers([args.controller])
     if args.plot:
         _require_matplotlib("simulate --plot")
-    out = FilePath(args.out)
+    out = check_out_dir(args.out)
     result = _run(sc, controller, backend, args)
     result.save(out)
     print(_summary(result))
@@ -182,7 +193,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if not controllers:
         raise UsageError("--controllers lists no controller")
     _require_matplotlib("reproduce")
-    out = FilePath(args.out)
+    out = check_out_dir(args.out)
     figdir = out / "figures"
     results: list[SimResult] = []
     figures: list[FilePath] = []
@@ -249,7 +260,7 @@ def _prediction_hold_section(
 
 def _bench_missing(args: argparse.Namespace) -> int:
     print(
-        "sqp-tube bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
+        "sqp-tube: error: bench: the benchmark commands (sqp_tube.bench_cli) are not installed in this build",
         file=sys.stderr,
     )
     return 2
@@ -293,11 +304,22 @@ def _add_bench(subparsers: Any) -> None:
     p.set_defaults(func=_bench_missing)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors as one line ``sqp-tube: error: …`` (exit code 2);
+    ``--help`` shows the usage."""
+
+    def error(self, message: str):  # type: ignore[override]
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        print(f"sqp-tube: error: {command}{message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``sqp-tube`` argument parser."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="sqp-tube", description="Real-time tube-based NMPC for AUV trajectory tracking."
     )
+    parser.add_argument("--version", action="version", version=f"sqp-tube {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="{simulate,reproduce,bench,campaign,tube-design}")
 
     p = sub.add_parser("simulate", help="run one scenario in closed loop")
@@ -346,6 +368,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A controller's ControllerDegraded warning as one line ``sqp-tube: warning: …``."""
+    if issubclass(category, ControllerDegraded):
+        print(f"sqp-tube: warning: {message}", file=sys.stderr)
+    else:
+        _SHOW_WARNING(message, category, filename, lineno, file, line)
+
+
+_SHOW_WARNING = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``sqp-tube``; returns the exit code (2 for usage errors)."""
     parser = build_parser()
@@ -358,7 +391,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help(sys.stderr)
         return 2
     try:
-        return int(func(args))
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            return int(func(args))
     except UsageError as exc:
         print(f"sqp-tube: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # e.g. the output folder went away or filled up while writing
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"sqp-tube: error: cannot write the output ({where}{exc.strerror or exc})", file=sys.stderr)
         return 2

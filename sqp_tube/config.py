@@ -146,6 +146,19 @@ class TubeMPCConfig:
         Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
     history_size : int
         Capacity of ``controller.history`` (a ring buffer of step records).
+    degraded_after : int
+        Consecutive fallbacks after which a second :class:`~sqp_tube.health.ControllerDegraded`
+        warning is issued (the first comes at the onset of fallbacks; design §10.5).
+    hold_limit_s : float
+        With ``on_bad_measurement="hold"``: a thrust held longer than this (consecutive held
+        steps × δ) is replaced by zero thrust, with a ControllerDegraded warning, until a good
+        step.
+    on_time_gap : {'raise', 'reanchor'}
+        A step time off the grid ``t_last + δ`` (beyond 1e-6 δ, e.g. a 5 s gap or 0 → 0.137):
+        ``"raise"`` a ValueError naming ``t`` and the expected time, or ``"reanchor"``: the
+        nominal state restarts from the measurement and the step is flagged
+        (``StepRecord.off_grid``). In hold mode an off-grid time is always re-anchored (holding
+        would never catch up).
     tightening_kind : {'lipschitz', 'contraction'}
         μ_k of the tube: the paper's ``L_ω ‖ω̄‖ kδ e^{L_x kδ}`` or the contraction-based ``w̄ (1
         − ρ^k)/(1 − ρ)`` (:mod:`sqp_tube.tube.contraction`).
@@ -210,6 +223,9 @@ class TubeMPCConfig:
     qp_options: dict = field(default_factory=dict)
     on_bad_measurement: Literal["raise", "hold"] = "raise"
     history_size: int = 10_000
+    degraded_after: int = 5
+    hold_limit_s: float = 3.0
+    on_time_gap: Literal["raise", "reanchor"] = "raise"
     step_budget: float | None = None
     cold_start_converge_iterations: int = 100
 
@@ -221,14 +237,15 @@ class TubeMPCConfig:
         wb.setflags(write=False)
         object.__setattr__(self, "omega_bar", wb)
         for name in ("n1", "n2", "rk4_substeps", "sqp_iterations", "cold_start_iterations", "qp_max_iter",
-                     "history_size"):
+                     "history_size", "degraded_after"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
                 raise ValueError(f"TubeMPCConfig.{name} must be a positive integer, got {v!r}")
             object.__setattr__(self, name, int(v))
         if self.n2 > self.n1:
             raise ValueError(f"TubeMPCConfig: N2 ({self.n2}) must not exceed N1 ({self.n1}) (paper §IV-B)")
-        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1"):
+        for name in ("dt", "sigma", "varsigma", "S_max", "c", "gamma_max", "qp_eps_abs", "slack_l1",
+                     "hold_limit_s"):
             v = _real(self, name)
             if not math.isfinite(v) or v <= 0.0:
                 raise ValueError(f"TubeMPCConfig.{name} must be positive and finite, got {v!r}")
@@ -258,7 +275,8 @@ class TubeMPCConfig:
         for name, allowed in (("prediction_hold", ("error_input", "thrust")),
                               ("tightening_kind", ("lipschitz", "contraction")),
                               ("norm_mode", ("auto", "linearized", "soc")),
-                              ("on_bad_measurement", ("raise", "hold"))):
+                              ("on_bad_measurement", ("raise", "hold")),
+                              ("on_time_gap", ("raise", "reanchor"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.step_budget is not None:

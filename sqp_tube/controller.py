@@ -29,7 +29,8 @@ import numpy as np
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import StepBudget, freeze_heap
 from sqp_tube.config import TubeMPCConfig
-from sqp_tube.control_base import ControllerBase, check_sample_time
+from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
+from sqp_tube.feasibility import check_disturbance_margin, check_sampling_interval, check_time_limit
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
@@ -61,6 +62,7 @@ def make_backends(backend: BackendSpec, count: int) -> list:
     A registry name (``"osqp"``, ``"clarabel"``, ``"qpsolvers:proxqp"``) is used for
     every problem; a callable is called once per problem (a factory, e.g. a
     fault-injecting wrapper); a sequence gives one back-end instance per problem.
+    Anything else is a ``TypeError`` naming ``backend``.
 
     Parameters
     ----------
@@ -73,6 +75,11 @@ def make_backends(backend: BackendSpec, count: int) -> list:
         return [backend] * count
     if callable(backend):
         return [backend() for _ in range(count)]
+    if not isinstance(backend, Sequence) or isinstance(backend, bytes):
+        raise TypeError(
+            "backend must be a back-end name (str, e.g. 'clarabel'), a factory (callable) or "
+            f"{count} back-end instances, got {type(backend).__name__}"
+        )
     items = list(backend)
     if len(items) != count:
         raise ValueError(
@@ -100,6 +107,10 @@ class TubeMPC(ControllerBase):
         QP back-end: a :func:`solvers.get` name (default :data:`DEFAULT_BACKEND`,
         ``"clarabel"``), a factory called once per problem, or two instances
         (Problem 1, Problem 2).
+    duration : float, optional
+        Time span of the run (s; default :data:`DEFAULT_DURATION`, 60 s): the path's
+        feed-forward thrust, the sampling interval and the disturbance bound are checked
+        over ``[0, duration]`` at construction (:mod:`sqp_tube.feasibility`).
 
     Attributes
     ----------
@@ -130,10 +141,14 @@ class TubeMPC(ControllerBase):
         params: AUVParams | None = None,
         config: TubeMPCConfig | None = None,
         backend: BackendSpec = DEFAULT_BACKEND,
+        duration: float | None = None,
     ) -> None:
         super().__init__(path, params, config)  # argument checks, history
         params, config = self.params, self.config
-        check_feedforward(path, params, config.alpha)
+        span = check_duration(duration)
+        check_feedforward(path, params, config.alpha, span)
+        check_sampling_interval(path, params, config.dt, span, "TubeMPCConfig")
+        check_disturbance_margin(path, params, config.omega_bar, span, "TubeMPCConfig")
         config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
@@ -147,6 +162,11 @@ class TubeMPC(ControllerBase):
         self._chol_qbar = np.linalg.cholesky(config.Qbar).T
         ref0 = HorizonReference.evaluate(path, 0.0, config.dt, config.n1)
         self.p1.setup(ref0)
+        if config.qp_time_limit is not None and isinstance(b1, str):  # one solve of the first QP must fit
+            probe = NominalProblem(params, config.replace(qp_time_limit=None), b1)
+            probe.setup(ref0)
+            start = probe.cold_guess(np.zeros(6))
+            check_time_limit(probe, start, config.qp_time_limit, b1, "TubeMPCConfig")
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
         # a path that is a fixed function of time is evaluated 100 instants ahead at once
@@ -280,7 +300,7 @@ class TubeMPC(ControllerBase):
             return self._refs.at(t)
         except ValueError as exc:
             cfg = self.config
-            raise ValueError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
+            raise PathError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
 
     # -- phases ------------------------------------------------------------------------
     def prepare(self, t: float | None = None) -> None:
@@ -420,6 +440,9 @@ class TubeMPC(ControllerBase):
         rec = self._rec
         try:
             t, x = self._check_step(t, x)
+            if rec.off_grid:  # accepted off the grid: the nominal restarts from the measurement
+                self.nominal_state = None
+            rec.reprepared = self._prepared_t is not None and abs(self._prepared_t - t) > 1e-9
             prepared_here = False
             if (
                 self.nominal_state is None
@@ -616,6 +639,28 @@ class TubeMPC(ControllerBase):
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
 
 
+#: Time span (s) over which the constructor checks the path when no ``duration`` is given.
+DEFAULT_DURATION = 60.0
+
+
+def check_duration(duration) -> float:
+    """``duration`` (None: :data:`DEFAULT_DURATION`) as a positive finite float; a
+    ValueError naming ``duration`` otherwise.
+
+    Parameters
+    ----------
+    duration : float or None
+        Time span of the run (s).
+    """
+    if duration is None:
+        return DEFAULT_DURATION
+    if isinstance(duration, bool) or not isinstance(duration, int | float | np.integer | np.floating):
+        raise ValueError(f"duration must be a number of seconds or None, got {duration!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be positive and finite, got {duration!r}")
+    return float(duration)
+
+
 #: Step size that ends the SQP of a cold start spread over sampling instants (what the
 #: first RTI step needs; the strict ``sqp_tol`` is for :meth:`TubeMPC.initialize`).
 BUDGETED_COLD_TOL = 1e-4
@@ -645,17 +690,25 @@ def _reason(timing) -> str:
 
 
 def check_feedforward(
-    path: Path, params: AUVParams, alpha: float, horizon: float = 60.0, n: int = 601
+    path: Path, params: AUVParams, alpha: float, horizon: float = DEFAULT_DURATION, n: int | None = None
 ) -> None:
     """Reject thrust limits that cannot hold the path's own feed-forward thrust.
 
     ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;
-    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]``, Problem 1
-    cannot track the path.
+    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]`` (``n`` instants,
+    default every 0.1 s), Problem 1 cannot track the path. A path that cannot be
+    evaluated there is a ValueError naming the first time it fails.
     """
-    times = np.linspace(0.0, horizon, n)
-    ref = path.reference(times)
-    F = thrust_offset(np.zeros((n, 6)), ref, params)
+    times = np.linspace(0.0, horizon, n or max(2, int(round(10 * horizon)) + 1))
+    try:
+        ref = path.reference(times)
+    except ValueError as exc:
+        bad = next((float(ti) for ti in times if not _evaluates(path, ti)), float(times[-1]))
+        raise ValueError(
+            f"the path cannot be evaluated at t = {bad:.6g} s (checked over [0, {horizon:g}] s; pass "
+            f"duration= for a shorter run): {exc}"
+        ) from exc
+    F = thrust_offset(np.zeros((times.size, 6)), ref, params)
     lo, hi = alpha * params.tau_min, alpha * params.tau_max
     bad = (F < lo) | (F > hi)
     if np.any(bad):
@@ -665,3 +718,11 @@ def check_feedforward(
             f"F0[{'uvr'[axis]}] = {F[k, axis]:.1f} at t = {times[k]:.2f} s is outside "
             f"alpha*[F_min, F_max] = [{lo[axis]:.1f}, {hi[axis]:.1f}] (alpha = {alpha})"
         )
+
+
+def _evaluates(path: Path, t: float) -> bool:
+    try:
+        path.reference(np.array([t]))
+    except ValueError:
+        return False
+    return True

@@ -75,6 +75,12 @@ class StepRecord:
         (``on_bad_measurement="hold"``).
     saturated : bool
         Clipping to ``[τ_min, τ_max]`` moved the thrust.
+    off_grid : bool
+        The step's time was off the grid ``t_last + δ`` and accepted
+        (``on_time_gap="reanchor"`` or hold mode; design §10.5).
+    reprepared : bool
+        ``feedback(t)`` followed a ``prepare(t')`` with ``t' ≠ t``: the preparation was redone
+        inside the feedback phase (its time counts there).
     preparation_s : float
         The controller's preparation phase (all of Problem 1 plus Problem 2's
         preparation).
@@ -147,6 +153,8 @@ class StepRecord:
     fallback_reason: str = ""
     bad_measurement: bool = False
     saturated: bool = False
+    off_grid: bool = False
+    reprepared: bool = False
     preparation_s: float = 0.0
     feedback_s: float = 0.0
     total_s: float = 0.0

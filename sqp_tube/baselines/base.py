@@ -141,6 +141,7 @@ class BaselineController(ControllerBase):
             t, x = self._check_step(t, x)
         except ValueError as exc:
             return self._bad_step(t, exc, t_start)
+        rec.reprepared = self._prepared_t is not None and abs(self._prepared_t - t) > 1e-9
         if budget is not None:
             self._deadline_ns = budget.deadline(t_start)
         prepared_here = False

@@ -107,6 +107,17 @@ class SolverSettings:
         Longest a call may take (s), as :attr:`sqp_tube.TubeMPCConfig.step_budget`:
         QP time limits and SQP iterations from the time left, cut-short solves flagged
         (reason ``budget``); needs back-ends that stop a solve at a time limit.
+    degraded_after : int
+        Consecutive fallbacks after which a second :class:`~sqp_tube.health.ControllerDegraded`
+        warning is issued (the first comes at the onset of fallbacks).
+    hold_limit_s : float
+        With ``on_bad_measurement="hold"``: a thrust held longer than this (consecutive held
+        steps × δ) is replaced by zero thrust, with a ControllerDegraded warning, until a good
+        step.
+    on_time_gap : {'raise', 'reanchor'}
+        A step time off the grid ``t_last + δ`` (beyond 1e-6 δ): ``"raise"`` a ValueError naming
+        ``t`` and the expected time, or ``"reanchor"``: accept it and flag the step
+        (``StepRecord.off_grid``). In hold mode an off-grid time is always re-anchored.
     """
 
     sqp_iterations: int = 1
@@ -127,11 +138,19 @@ class SolverSettings:
     """Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag."""
     history_size: int = 10_000
     """Capacity of ``controller.history`` (a ring buffer of step records)."""
+    degraded_after: int = 5
+    hold_limit_s: float = 3.0
+    on_time_gap: Literal["raise", "reanchor"] = "raise"
     step_budget: float | None = None
     """Longest a call may take (s); ``None``: no budget (see :attr:`TubeMPCConfig.step_budget`)."""
 
     def __post_init__(self) -> None:
-        _positive_int(self, "sqp_iterations", "qp_max_iter", "history_size")
+        _positive_int(self, "sqp_iterations", "qp_max_iter", "history_size", "degraded_after")
+        _real(self, ("hold_limit_s",), positive=True)
+        if self.on_time_gap not in ("raise", "reanchor"):
+            raise ValueError(
+                f"{type(self).__name__}.on_time_gap must be 'raise' or 'reanchor', got {self.on_time_gap!r}"
+            )
         if self.step_budget is not None:
             _real(self, ("step_budget",), positive=True)
         _real(self, ("qp_eps_abs",), positive=True)
@@ -197,6 +216,9 @@ class SolverSettings:
         "qp_options",
         "on_bad_measurement",
         "history_size",
+        "degraded_after",
+        "hold_limit_s",
+        "on_time_gap",
         "step_budget",
         "dt",
     )

@@ -299,6 +299,9 @@ class RunSpec:
         The controllers' norm treatment (``"auto"``, ``"linearized"``, ``"soc"``).
     qp_time_limit : float or None
         Time limit of each QP solve (s).
+    config : str
+        :class:`~sqp_tube.config.TubeMPCConfig` field changes of the run as JSON
+        (``CampaignSpec.config``; ``""``: none).
     """
 
     run_id: int
