@@ -28,14 +28,20 @@ import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import StepBudget, freeze_heap
+from sqp_tube.cold_start import ColdStart, ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
-from sqp_tube.feasibility import check_disturbance_margin, check_sampling_interval, check_time_limit
+from sqp_tube.feasibility import (
+    check_disturbance_margin,
+    check_duration,
+    check_feedforward,
+    check_sampling_interval,
+    check_time_limit,
+)
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
-from sqp_tube.model import error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
@@ -92,7 +98,7 @@ def _name_of(spec) -> str:
     return spec if isinstance(spec, str) else getattr(spec, "name", type(spec).__name__)
 
 
-class TubeMPC(ControllerBase):
+class TubeMPC(ColdStartSteps, ControllerBase):
     """Improved tube-based nonlinear MPC for AUV trajectory tracking.
 
     Parameters
@@ -228,56 +234,6 @@ class TubeMPC(ControllerBase):
         freeze_heap()
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
 
-    def initialize(self, t0: float, x0) -> None:
-        """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
-        measured state ``x0``: Problem 1 iterated to convergence (up to
-        ``cold_start_converge_iterations`` SQP iterations, ending at ``sqp_tol``), then
-        Problem 2 at ``x0``, and the controller is left prepared for ``t0``. The first
-        ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
-
-
-        Parameters
-        ----------
-        t0 : float
-            The first sampling instant (s).
-        x0 : array_like, shape (6,)
-            The measured vehicle state at ``t0``.
-
-        Raises
-        ------
-        ValueError
-            For a bad ``t0`` or ``x0``, or if the controller has already stepped.
-        """
-        if self._t_last is not None:
-            raise ValueError("initialize() is for before the first step: call reset() first")
-        t0, x0 = self._check_step(t0, x0)
-        cfg, p1, p2 = self.config, self.p1, self.p2
-        self._start_if_needed(t0, x0)
-        self._ref = ref = self._horizon_reference(t0)
-        w1, y1 = p1.prepare(ref, self.nominal_state, True)
-        p1.start_cold(w1, self._iterations(True), cfg.cold_start_converge_iterations)
-        p1.advance_cold(w1, y1)
-        if p1._cold_info is None or not p1._cold_info.usable:  # the first step cold-starts as without it
-            p1.z = p1.y = None
-            return
-        self._cold1 = False
-        p1._cold_plan = []
-        z_bar, v_bar = p1.unpack(p1.z)
-        w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
-        p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
-        p2.solve_from(w2, y2, linearized=True, iterations=cfg.cold_start_converge_iterations)
-        rec = self._rec
-        rec.p1_status, rec.p1_iterations = p1.timing.status, p1.timing.iterations
-        rec.p1_sqp_iterations, rec.p1_fallback = p1.timing.sqp_iterations, False
-        if p2.timing.usable:
-            self._cold2 = False
-            self._w2, self._y2 = p2.prepare_again()
-        else:
-            p2.z = p2.y = None
-            self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
-        self._prepared_t = t0
-
-    # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the run: nominal state, tube size, warm starts, history."""
         super().reset()
@@ -382,35 +338,6 @@ class TubeMPC(ControllerBase):
         rec.p2_preparation_s = (t4 - t3) * 1e-9
         rec.preparation_s = (t4 - t_start) * 1e-9
         self._prepared_t = t
-
-    def _prepare_cold(self, t, ref, w1, y1, deadline_ns: int, reserve_s: float) -> None:
-        """One step of the budgeted cold start (design §10.4). The cold start solves Problem 1
-        of the instant it began at (its nominal state and reference kept, so its SQP converges
-        on a fixed problem); meanwhile the vehicle gets the local law around that instant's
-        current iterate. Once converged, the plan is re-timed to this instant (shifted by the
-        steps that passed, extended by the local law) and taken up."""
-        p1, budget = self.p1, self._budget
-        if not p1.cold_pending:
-            p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
-            self._cold_start = ColdStart(t, ref, self.nominal_state)
-        tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
-        n_sqp = self._iterations(True) - self._iterations(True) // 2  # as many as the default cold start
-        done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL, done_when_inside=n_sqp)
-        cs = self._cold_start
-        cs.offset = int(round((t - cs.t0) / self.config.dt))
-        info = p1._cold_info
-        if done and info is not None and info.usable:  # take the plan up at this instant
-            p1.z, p1.y = p1.retime(p1.z, cs.offset, cs.t0, ref, self.path), None
-            p1.ref, p1.z_nom0 = ref, p1.z[p1.Z[0]].copy()
-            self.nominal_state = p1.z_nom0.copy()
-            self._cold1 = False
-            # without the time for Problem 2 in this call, the plan's local law applies once more
-            self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s
-            return
-        if done:  # a failed cold start begins again at the next instant
-            p1._cold_plan = []
-        self._cold_phase = True
-        cs.iterate = p1.z if p1.z is not None else w1
 
     def feedback(self, t: float, x) -> np.ndarray:
         """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
@@ -520,45 +447,6 @@ class TubeMPC(ControllerBase):
             self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
         return self._finish_step(t, rec, t_start, t2, prepared_here)
 
-    def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:
-        """A step of the budgeted cold start: no plan yet, so the local law ``U = K X̃`` is
-        applied (saturated) and the nominal state follows ``Z⁺ = Φ(Z, K Z)``; flagged."""
-        cfg, p1 = self.config, self.p1
-        _km.thrust_offset_row(self._x_err2d, 0, self._ref.table, 0, self._P, self._F0_2d, 0)
-        z_nom = self.nominal_state
-        K = cfg.local_gain
-        if self._cold1:  # the local law around the cold start's iterate, at this step's stage
-            cs = self._cold_start
-            plan = p1.retime(cs.iterate, cs.offset, cs.t0, self._ref, self.path)  # the iterate, re-timed
-            z_k, v_k = plan[p1.Z[0]], plan[p1.V[0]]
-            u0, v0 = v_k + K @ (x_err - z_k), None
-            self.nominal_state = z_nom = z_k.copy()  # where the cold start's plan has the nominal
-            reason = "budget: cold start in progress (local law around its iterate)"
-        else:  # the plan is ready, Problem 2 not yet: U = V̄_0 + K (X̃ − Z̄_0)
-            z_bar0, v0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
-            u0 = v0 + K @ (x_err - z_bar0)
-            reason = "budget: plan ready, Problem 2 from the next step (local law around the plan)"
-        saturated, _ = _kstep.saturated_thrust(
-            self._F0_2d[0], self._mass, u0, self._tau_min, self._tau_max, self._tau_safe, self._tau, self._tau_sat
-        )
-        t2 = time.perf_counter_ns()
-        rec.saturated = bool(saturated)
-        rec.t, rec.tau = t, self._tau_sat.copy()
-        rec.fallback = rec.p2_fallback = True
-        rec.fallback_reason = reason
-        rec.bad_measurement = False
-        rec.p2_status, rec.p2_iterations, rec.p2_sqp_iterations = "unsolved", 0, 0
-        rec.p2_feedback_s = rec.feedback_s = (t2 - t0) * 1e-9
-        rec.p2_qp_wall_s = rec.p2_qp_solver_s = 0.0
-        rec.error_state, rec.nominal_state = x_err.copy(), z_nom.copy()
-        rec.tube_size = rec.tube_size_next = self.tube_size
-        rec.tube_distance, _, _ = _kstep.tube_summary(x_err, z_nom, z_nom, self._L_qbar)
-        rec.tube_violation = rec.tube_distance - self.tube_size
-        rec.cut_short = True
-        if v0 is not None:  # the plan is taken up: the nominal follows it
-            self._advance_nominal(v0[None])
-        return self._finish_step(t, rec, t_start, t2, prepared_here)
-
     @staticmethod
     def _after_failure(prob, w, y, timing) -> tuple[np.ndarray, np.ndarray]:
         """The iterate a failed solve leaves for the next instant's warm start: the shifted
@@ -639,90 +527,8 @@ class TubeMPC(ControllerBase):
         return max(cfg.sqp_iterations, cfg.cold_start_iterations) if cold else cfg.sqp_iterations
 
 
-#: Time span (s) over which the constructor checks the path when no ``duration`` is given.
-DEFAULT_DURATION = 60.0
-
-
-def check_duration(duration) -> float:
-    """``duration`` (None: :data:`DEFAULT_DURATION`) as a positive finite float; a
-    ValueError naming ``duration`` otherwise.
-
-    Parameters
-    ----------
-    duration : float or None
-        Time span of the run (s).
-    """
-    if duration is None:
-        return DEFAULT_DURATION
-    if isinstance(duration, bool) or not isinstance(duration, int | float | np.integer | np.floating):
-        raise ValueError(f"duration must be a number of seconds or None, got {duration!r}")
-    if not (np.isfinite(duration) and duration > 0):
-        raise ValueError(f"duration must be positive and finite, got {duration!r}")
-    return float(duration)
-
-
-#: Step size that ends the SQP of a cold start spread over sampling instants (what the
-#: first RTI step needs; the strict ``sqp_tol`` is for :meth:`TubeMPC.initialize`).
-BUDGETED_COLD_TOL = 1e-4
-
-
-class ColdStart:
-    """A budgeted cold start in progress: the instant it solves Problem 1 for (``t0``, its
-    reference and nominal state), the steps since (``offset``) and the current iterate."""
-
-    def __init__(self, t0: float, ref: HorizonReference, z0: np.ndarray) -> None:
-        self.t0 = t0
-        self.ref = HorizonReference(t0, ref.table.copy())  # the window's buffers are reused
-        self.z0 = z0.copy()
-        self.offset = 0
-        self.iterate: np.ndarray | None = None
-
-    def resume(self, p1) -> tuple[np.ndarray, np.ndarray | None]:
-        """Problem 1 back on the cold start's own instant, from its last iterate."""
-        p1.ref, p1.z_nom0 = self.ref, self.z0
-        w = p1.z if p1.z is not None else self.iterate
-        return w.copy(), p1.y
-
-
 def _reason(timing) -> str:
     """A failed solve's reason for the record: ``budget`` if the step budget cut it short."""
     return "budget" if timing.cut_short else timing.status
 
 
-def check_feedforward(
-    path: Path, params: AUVParams, alpha: float, horizon: float = DEFAULT_DURATION, n: int | None = None
-) -> None:
-    """Reject thrust limits that cannot hold the path's own feed-forward thrust.
-
-    ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;
-    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]`` (``n`` instants,
-    default every 0.1 s), Problem 1 cannot track the path. A path that cannot be
-    evaluated there is a ValueError naming the first time it fails.
-    """
-    times = np.linspace(0.0, horizon, n or max(2, int(round(10 * horizon)) + 1))
-    try:
-        ref = path.reference(times)
-    except ValueError as exc:
-        bad = next((float(ti) for ti in times if not _evaluates(path, ti)), float(times[-1]))
-        raise ValueError(
-            f"the path cannot be evaluated at t = {bad:.6g} s (checked over [0, {horizon:g}] s; pass "
-            f"duration= for a shorter run): {exc}"
-        ) from exc
-    F = thrust_offset(np.zeros((times.size, 6)), ref, params)
-    lo, hi = alpha * params.tau_min, alpha * params.tau_max
-    bad = (F < lo) | (F > hi)
-    if np.any(bad):
-        k, axis = np.argwhere(bad)[0]
-        raise ValueError(
-            f"thrust limits cannot hold the path's own feed-forward thrust: "
-            f"F0[{'uvr'[axis]}] = {F[k, axis]:.1f} at t = {times[k]:.2f} s is outside "
-            f"alpha*[F_min, F_max] = [{lo[axis]:.1f}, {hi[axis]:.1f}] (alpha = {alpha})"
-        )
-
-
-def _evaluates(path: Path, t: float) -> bool:
-    try:
-        path.reference(np.array([t]))
-    except ValueError:
-        return False
-    return True

@@ -34,7 +34,8 @@ from sqp_tube.model import thrust_offset, vehicle_jacobians, vehicle_state
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 
-__all__ = ["RK4_REAL_STABILITY", "check_disturbance_margin", "check_sampling_interval", "check_time_limit",
+__all__ = ["RK4_REAL_STABILITY", "DEFAULT_DURATION", "check_duration", "check_feedforward", "check_disturbance_margin",
+           "check_sampling_interval", "check_time_limit",
            "fastest_mode"]
 
 #: RK4's stability interval on the negative real axis: ``|λ δ| ≤ 2.785``.
@@ -101,3 +102,64 @@ def check_time_limit(problem, start: np.ndarray, time_limit: float, backend: str
             f"on {backend} ({best * 1e3:.3g} ms, measured at construction): every solve would stop at the limit"
         )
     return float(best)
+
+
+#: Time span (s) over which the constructor checks the path when no ``duration`` is given.
+DEFAULT_DURATION = 60.0
+
+
+def check_duration(duration) -> float:
+    """``duration`` (None: :data:`DEFAULT_DURATION`) as a positive finite float; a
+    ValueError naming ``duration`` otherwise.
+
+    Parameters
+    ----------
+    duration : float or None
+        Time span of the run (s).
+    """
+    if duration is None:
+        return DEFAULT_DURATION
+    if isinstance(duration, bool) or not isinstance(duration, int | float | np.integer | np.floating):
+        raise ValueError(f"duration must be a number of seconds or None, got {duration!r}")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be positive and finite, got {duration!r}")
+    return float(duration)
+
+
+def check_feedforward(
+    path: Path, params: AUVParams, alpha: float, horizon: float = DEFAULT_DURATION, n: int | None = None
+) -> None:
+    """Reject thrust limits that cannot hold the path's own feed-forward thrust.
+
+    ``F0(0, t)`` is the thrust that keeps a vehicle exactly on the reference;
+    if it leaves ``α [F_min, F_max]`` somewhere in ``[0, horizon]`` (``n`` instants,
+    default every 0.1 s), Problem 1 cannot track the path. A path that cannot be
+    evaluated there is a ValueError naming the first time it fails.
+    """
+    times = np.linspace(0.0, horizon, n or max(2, int(round(10 * horizon)) + 1))
+    try:
+        ref = path.reference(times)
+    except ValueError as exc:
+        bad = next((float(ti) for ti in times if not _evaluates(path, ti)), float(times[-1]))
+        raise ValueError(
+            f"the path cannot be evaluated at t = {bad:.6g} s (checked over [0, {horizon:g}] s; pass "
+            f"duration= for a shorter run): {exc}"
+        ) from exc
+    F = thrust_offset(np.zeros((times.size, 6)), ref, params)
+    lo, hi = alpha * params.tau_min, alpha * params.tau_max
+    bad = (F < lo) | (F > hi)
+    if np.any(bad):
+        k, axis = np.argwhere(bad)[0]
+        raise ValueError(
+            f"thrust limits cannot hold the path's own feed-forward thrust: "
+            f"F0[{'uvr'[axis]}] = {F[k, axis]:.1f} at t = {times[k]:.2f} s is outside "
+            f"alpha*[F_min, F_max] = [{lo[axis]:.1f}, {hi[axis]:.1f}] (alpha = {alpha})"
+        )
+
+
+def _evaluates(path: Path, t: float) -> bool:
+    try:
+        path.reference(np.array([t]))
+    except ValueError:
+        return False
+    return True
