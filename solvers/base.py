@@ -437,9 +437,10 @@ class QPBackend(abc.ABC):
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
 
     def set_time_limit(self, seconds: float | None) -> None:
-        """Wall-clock limit of the following solves in seconds (``None``: back to
-        ``settings.time_limit``). A solve that reaches it returns ``TIME_LIMIT`` with
-        its last iterate, within about one solver iteration of the limit.
+        """Wall-clock limit of the following solves in seconds (``inf``: none; ``None``: back
+        to ``settings.time_limit``, checked as the solver checks it). A solve that reaches
+        it returns ``TIME_LIMIT`` with its last iterate, within about one solver iteration
+        of the limit.
 
 
         Parameters
@@ -454,7 +455,7 @@ class QPBackend(abc.ABC):
         """
         if not self.supports_time_limit:
             raise NotImplementedError(f"back-end {self.name!r} cannot stop a solve at a time limit")
-        self._set_time_limit(self.settings.time_limit if seconds is None else float(seconds))
+        self._set_time_limit(None if seconds is None else float(seconds))
 
     def _set_time_limit(self, seconds: float | None) -> None:  # pragma: no cover - per back-end
         raise NotImplementedError

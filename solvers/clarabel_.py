@@ -245,7 +245,7 @@ class ClarabelBackend(QPBackend):
         """Per-solve limit through Clarabel's termination callback, checked against our own
         clock at every interior-point iteration (Clarabel's own ``time_limit`` is checked
         against a timer that accumulates over solves; see :meth:`_refresh_timer_if_drifted`)."""
-        if seconds is None or seconds == self.settings.time_limit:
+        if seconds is None:
             if self._limit_ns is not None:  # back to Clarabel's own limit
                 self._limit_ns = None
                 self._native_limit = True
@@ -256,7 +256,7 @@ class ClarabelBackend(QPBackend):
             self._native_limit = False
             self._build_solver()
             self._solver.set_termination_callback(self._past_deadline)
-        self._limit_ns = max(int(seconds * 1e9), 0)
+        self._limit_ns = max(int(min(seconds, 1e9) * 1e9), 0)
 
     def _past_deadline(self, info: Any) -> bool:
         return self._clock() > self._deadline_ns

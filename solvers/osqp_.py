@@ -7,6 +7,7 @@ with ``solve(raise_error=False)``.  No re-setup per step.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -162,7 +163,10 @@ class OSQPBackend(QPBackend):
             )  # fmt: skip
 
     def _set_time_limit(self, seconds: float | None) -> None:
-        limit = 1e10 if seconds is None else max(float(seconds), 1e-7)  # OSQP: > 0; 1e10 = none
+        if seconds is None:  # the settings' limit again
+            seconds = self.settings.time_limit
+        # OSQP takes a positive limit; 1e10 s is its "none"
+        limit = 1e10 if seconds is None or not math.isfinite(seconds) else max(float(seconds), 1e-7)
         if limit != self._time_limit:
             self._time_limit = self._osqp_settings.time_limit = limit
             self._ext.update_settings(self._osqp_settings)

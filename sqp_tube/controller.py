@@ -222,8 +222,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                     f"TubeMPCConfig.step_budget={seconds}: the back-end of {label}, {backend.name!r}, cannot "
                     "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
                 )
-        for prob in (self.p1, self.p2):  # per-solve limits from now on (a back-end may rebuild once)
-            prob.ws.set_time_limit(seconds)
+        # per-solve limits from now on (a back-end may rebuild once, here); solves without a
+        # deadline (initialize()) keep the configured qp_time_limit
+        for prob in (self.p1, self.p2):
+            prob.ws.set_time_limit(prob._qp_limit)
         z2 = self.p2.cold_guess(self.tube_size if hasattr(self, "tube_size") else self.config.initial_tube())
         start = time.perf_counter_ns()
         self.p2._linearize(z2)

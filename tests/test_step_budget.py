@@ -80,10 +80,13 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
 
     ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
                    backend=factory)  # fmt: skip
-    ctrl.initialize(0.0, sc.initial_state())
+    ctrl.initialize(0.0, sc.initial_state())  # outside the budget: the configured qp_time_limit
+    assert all(b.limits == [0.05] for b in made)
+    for b in made:
+        b.limits.clear()
     recs, _ = _run(ctrl, sc, 30)
     for b in made:
-        assert b.limits and max(b.limits) <= BUDGET  # never more than the whole budget
+        assert b.limits and max(b.limits) <= BUDGET  # inside a step never more than the budget
         assert all(lim > 0 for lim in b.limits)
         assert b.gc_during_solve and not any(b.gc_during_solve[-25:])  # no collector inside a step
     assert gc.isenabled()  # switched back on after the step

@@ -31,6 +31,8 @@ SQP_POST_QP_S = 200e-6
 #: Cap (s) of the overshoot of a QP time limit that the budget plans for (one solver
 #: iteration: ~5 µs for OSQP, ~0.1 ms for Clarabel on these problems).
 MAX_OVERSHOOT_S = 0.3e-3
+#: The QP time limit leaves this multiple of the measured time of one solver iteration.
+OVERSHOOT_SAFETY = 1.5
 
 
 @dataclass(slots=True)
@@ -263,7 +265,7 @@ class ShootingProblem:
                     if good_status is None:
                         info = self._out_of_time()
                     break
-                limit = min(left - post_qp_s - self._qp_overshoot_s, self._qp_limit)
+                limit = min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
                 self.ws.set_time_limit(limit)
                 self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
             resumed = resume_qp and it == 0
