@@ -307,6 +307,15 @@ class AncillaryProblem(ShootingProblem):
         self.ws.push_bounds()
         return F0
 
+    def first_input(self, w: np.ndarray | None = None) -> np.ndarray:
+        """``U_0`` of the plan ``w`` (default: the last accepted one)."""
+        return (self.z if w is None else w)[self.U[0]]
+
+    def next_tube_size(self) -> float:
+        """``S(t0+δ) = S_1`` of the last accepted plan, clipped into ``[0, S̄]`` (the tube is
+        carried, design §9)."""
+        return min(max(float(self.z[self.S[1]]), 0.0), self.cfg.S_max)
+
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Unscaled slack values (all of them, or the variables ``which``)."""
         return w[self.slacks if which is None else which] / self.kappa

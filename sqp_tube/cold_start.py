@@ -119,7 +119,7 @@ class ColdStartSteps:
         info = p1._cold_info
         if done and info is not None and info.usable:  # take the plan up at this instant
             p1.z, p1.y = p1.retime(p1.z, cs.offset, cs.t0, ref, self.path), None
-            p1.ref, p1.z_nom0 = ref, p1.z[p1.Z[0]].copy()
+            p1.ref, p1.z_nom0 = ref, p1.first_stage()[0].copy()
             self.nominal_state = p1.z_nom0.copy()
             self._cold1 = False
             # without the time for Problem 2 in this call, the plan's local law applies once more
@@ -140,12 +140,12 @@ class ColdStartSteps:
         if self._cold1:  # the local law around the cold start's iterate, at this step's stage
             cs = self._cold_start
             plan = p1.retime(cs.iterate, cs.offset, cs.t0, self._ref, self.path)  # the iterate, re-timed
-            z_k, v_k = plan[p1.Z[0]], plan[p1.V[0]]
+            z_k, v_k = p1.first_stage(plan)
             u0, v0 = v_k + K @ (x_err - z_k), None
             self.nominal_state = z_nom = z_k.copy()  # where the cold start's plan has the nominal
             reason = "budget: cold start in progress (local law around its iterate)"
         else:  # the plan is ready, Problem 2 not yet: U = V̄_0 + K (X̃ − Z̄_0)
-            z_bar0, v0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
+            z_bar0, v0 = p1.first_stage()
             u0 = v0 + K @ (x_err - z_bar0)
             reason = "budget: plan ready, Problem 2 from the next step (local law around the plan)"
         saturated, _ = _kstep.saturated_thrust(

@@ -322,7 +322,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
-            p1.z, p1.y = self._after_failure(p1, w1, y1, timing1)
+            p1.reject(w1, y1)
             self._cold1 = False
             p1._cold_plan = []
             rec.p1_fallback = True
@@ -418,21 +418,20 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         )
         timing2 = p2.timing
         if timing2.usable:
-            z2 = p2.z
-            u0 = z2[p2.U[0]]
-            s_next = min(max(float(z2[p2.S[1]]), 0.0), cfg.S_max)
+            u0 = p2.first_input()
+            s_next = p2.next_tube_size()
             rec.p2_fallback = False
             self._cold2 = False
             self._p2_failures = 0
         else:  # shifted previous plan, re-saturated; warm start reset
             self._p2_failures += 1
             if self._p2_failures <= p2.N:
-                u0 = w2[p2.U[0]]
+                u0 = p2.first_input(w2)
             else:  # the plan is used up: local feedback around the nominal, U = V̄_0 + K (X̃ − Z̄_0)
-                z_bar0, v_bar0 = p1.z[p1.Z[0]], p1.z[p1.V[0]]
+                z_bar0, v_bar0 = p1.first_stage()
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
-            p2.z, p2.y = self._after_failure(p2, w2, y2, timing2)
+            p2.reject(w2, y2)
             self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
         saturated, finite = _kstep.saturated_thrust(
@@ -448,18 +447,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if self._budget is not None:
             self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
         return self._finish_step(t, rec, t_start, t2, prepared_here)
-
-    @staticmethod
-    def _after_failure(prob, w, y, timing) -> tuple[np.ndarray, np.ndarray]:
-        """The iterate a failed solve leaves for the next instant's warm start: the shifted
-        plan with zero duals (OSQP keeps its own on y=None) — or, when the budget stopped
-        the QP, the QP's last iterate and multipliers, so that the next instant goes on
-        from where the solver stopped instead of from the same start again (the thrust
-        of this instant is the fallback's, never this iterate's)."""
-        last = prob.ws.last
-        if timing.cut_short and last.z is not None and last.y is not None:
-            return last.z.copy(), last.y.copy()
-        return w, np.zeros(prob.m)
 
     def _advance_nominal(self, v0: np.ndarray) -> None:
         """``Z_nom(t0+δ) = Φ(Z_nom, V_0)`` with the reference of this instant."""

@@ -121,6 +121,11 @@ class NominalProblem(ShootingProblem):
         self.ws.setup()
 
     # -- per step ----------------------------------------------------------------------
+    def first_stage(self, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(Z̄_0, V̄_0)`` of the plan ``w`` (default: the last accepted one)."""
+        w = self.z if w is None else w
+        return w[self.Z[0]], w[self.V[0]]
+
     def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(Z̄ (N+1, 6), V̄ (N, 3))`` of a primal vector."""
         return w[self.Z], w[self.V]

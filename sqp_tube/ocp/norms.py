@@ -109,8 +109,7 @@ class SoftNormConstraints:
         self.Qbar = np.ascontiguousarray(shape, dtype=float)
         self.L = np.ascontiguousarray(np.linalg.cholesky(self.Qbar).T)  # Q̄ = LᵀL, L upper triangular
         self.box_w = np.ascontiguousarray(np.sqrt(np.diag(np.linalg.inv(self.Qbar))))
-        self.x_idx, self.v_idx = x, rhs_vars
-        r = rhs_vars.shape[1]
+        self.x_idx = x
         if self.mode is NormMode.LINEARIZED:
             self.cut_rows = builder.rows(f"{name}.cut", self.K)
             self.box_rows = builder.rows(f"{name}.box", (self.K, 2, dim))  # [+, −] × components
@@ -127,7 +126,7 @@ class SoftNormConstraints:
             self.cone_rows = np.stack([builder.cone_block(1 + dim) for _ in range(self.K)])
             self.h_soc_v = builder.g_entries(self.cone_rows[:, :1], rhs_vars)
             self.h_soc_x = builder.g_entries(self.cone_rows[:, 1 + rows_L], x[:, cols_L])
-        self._dim, self._r = dim, r
+        self._dim = dim
 
     def index_blocks(self, slots) -> dict[str, np.ndarray]:
         """Where this family's per-step numbers go, for the compiled linearisation

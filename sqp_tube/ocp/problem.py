@@ -12,7 +12,7 @@ and the optional full SQP with a merit-function line search
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,8 +39,6 @@ OVERSHOOT_SAFETY = 1.5
 class PhaseTiming:
     """Per-problem timings of one sampling instant, in seconds, and the QP outcome."""
 
-    preparation_s: float = 0.0
-    feedback_s: float = 0.0
     qp_wall_s: float = 0.0
     qp_solver_s: float = 0.0
     status: str = "unsolved"
@@ -50,7 +48,6 @@ class PhaseTiming:
     error: str = ""
     #: the step budget ended the solve early (fewer SQP iterations, or a QP at its limit)
     cut_short: bool = False
-    extra: dict = field(default_factory=dict)
 
 
 def quadratic_entries(
@@ -190,6 +187,18 @@ class ShootingProblem:
             self._p_cols, weights=d * w[self._p_rows] * self._p_offdiag, minlength=self.n
         )
         return g + self.ws.q
+
+    def reject(self, w: np.ndarray, y: np.ndarray | None) -> None:
+        """After a failed solve from ``(w, y)``: the iterate the next instant's warm start
+        shifts. The shifted plan ``w`` with zero duals (OSQP keeps its own on y=None) — or,
+        when the step budget stopped the QP, the QP's last iterate and multipliers, so that
+        the next instant goes on from where the solver stopped (the thrust of this instant
+        is the fallback's, never this iterate's)."""
+        last = self.ws.last
+        if self.timing.cut_short and last.z is not None and last.y is not None:
+            self.z, self.y = last.z.copy(), last.y.copy()
+        else:
+            self.z, self.y = w, np.zeros(self.m)
 
     def max_slack(self, w: np.ndarray) -> float:
         """The largest unscaled slack of the iterate ``w`` (``slacks`` stored as ``κ s``)."""

@@ -115,7 +115,6 @@ class QPWorkspace:
         b = self.backend
         self._update = _hot(b, "update", "update_trusted")
         self._warm_start = _hot(b, "warm_start", "warm_start_trusted")
-        self.is_setup = False
         #: ``P_data`` holds constraint curvature on top of the cost Hessian
         self.P_curved = False
         #: ``P_data`` changed since the last :meth:`push` (sent with the next one)
@@ -141,7 +140,6 @@ class QPWorkspace:
             self.u.copy(),
             cones=cones,
         )
-        self.is_setup = True
 
     def push(self) -> None:
         """Send all time-varying values (``q``, ``l``, ``u``, ``A_data``, cone data, and

@@ -76,10 +76,6 @@ class ShootingDynamics:
             _c(x_hat), _c(u_hat), _c(x_next), _c(Ad), _c(Bd), A_data, l, u,
         )  # fmt: skip
 
-    def defect(self, x: np.ndarray, x_next_of_x: np.ndarray) -> np.ndarray:
-        """Nonlinear defect ``Φ(X_k, U_k) − X_{k+1}`` given ``x`` (N+1, nx)."""
-        return x_next_of_x - x[1:]
-
 
 class ThrustRows:
     """Linearised, ``M⁻¹``-scaled thrust constraint rows for N stages.
