@@ -89,8 +89,8 @@ class ColdStartSteps:
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
         p2.solve_from(w2, y2, linearized=True, iterations=cfg.cold_start_converge_iterations)
         rec = self._rec
-        rec.p1_status, rec.p1_iterations = p1.timing.status, p1.timing.iterations
-        rec.p1_sqp_iterations, rec.p1_fallback = p1.timing.sqp_iterations, False
+        rec.set_solve(1, p1.timing)
+        rec.p1_fallback = False
         if p2.timing.usable:
             self._cold2 = False
             self._w2, self._y2 = p2.prepare_again()

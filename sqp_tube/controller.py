@@ -329,9 +329,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         t3 = time.perf_counter_ns()
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
-        rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing1.qp_wall_s, timing1.qp_solver_s
-        rec.p1_status, rec.p1_iterations = timing1.status, timing1.iterations
-        rec.p1_sqp_iterations = timing1.sqp_iterations
+        rec.set_solve(1, timing1)
         # Problem 2: preparation (none while the cold start runs: there is no plan to track)
         if not self._cold_phase:
             z_bar, v_bar = p1.unpack(p1.z)
@@ -486,9 +484,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         ).strip()
         rec.bad_measurement = False
         rec.p2_feedback_s = (t2 - t0) * 1e-9
-        rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
-        rec.p2_status, rec.p2_iterations = timing2.status, timing2.iterations
-        rec.p2_sqp_iterations = timing2.sqp_iterations
+        rec.set_solve(2, timing2)
         rec.feedback_s = (t2 - t0) * 1e-9
         rec.error_state = x_err.copy()
         rec.nominal_state = z_nom.copy()

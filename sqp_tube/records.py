@@ -192,6 +192,27 @@ class StepRecord:
     ancillary_inputs: np.ndarray | None = None
     tube_plan: np.ndarray | None = None
 
+    def set_solve(self, problem: int, timing) -> None:
+        """The outcome of problem ``problem``'s (1 or 2) solve: ``p{n}_qp_wall_s``,
+        ``p{n}_qp_solver_s``, ``p{n}_status``, ``p{n}_iterations``, ``p{n}_sqp_iterations``
+        from its :class:`~sqp_tube.ocp.problem.PhaseTiming` (one place for the columns).
+
+        Parameters
+        ----------
+        problem : {1, 2}
+            Problem 1 (nominal) or Problem 2 (ancillary).
+        timing : PhaseTiming
+            The problem's timing of this instant.
+        """
+        if problem == 1:
+            self.p1_qp_wall_s, self.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
+            self.p1_status, self.p1_iterations = timing.status, timing.iterations
+            self.p1_sqp_iterations = timing.sqp_iterations
+        else:
+            self.p2_qp_wall_s, self.p2_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
+            self.p2_status, self.p2_iterations = timing.status, timing.iterations
+            self.p2_sqp_iterations = timing.sqp_iterations
+
 
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}
 #: Numeric fields (float, int, bool) of :class:`StepRecord`.

@@ -140,8 +140,10 @@ def test_path_returning_nan_in_the_horizon_raises_and_names_the_path():
 
 def test_nan_in_the_heading_table_is_rejected_up_front():
     """A path with NaN derivatives at 100 < t < 101 would poison the unwrapped heading
-    for every later t; the heading table (built over [0, 200] s) rejects it with the
-    time of the first bad value, so the controller cannot even be built on it."""
+    for every later t; the heading table rejects it with the time of the first bad
+    value, so a controller whose run reaches that time cannot even be built on it (one
+    whose run ends before it can: the table covers what is asked, see
+    tests/test_path_span.py)."""
 
     def fn(t):
         t = np.asarray(t, dtype=float)
@@ -154,7 +156,7 @@ def test_nan_in_the_heading_table_is_rejected_up_front():
     with pytest.raises(ValueError, match=r"non-finite velocity at t = 100\.0"):
         path.reference(150.0)
     with pytest.raises(ValueError, match="non-finite velocity"):
-        TubeMPC(paths.FromFunction(fn), PARAMS, HOLD)
+        TubeMPC(paths.FromFunction(fn), PARAMS, HOLD, duration=150.0)
 
 
 def test_a_failed_first_step_does_not_start_the_run():

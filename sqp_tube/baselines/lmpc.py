@@ -345,9 +345,7 @@ class LyapunovMPC(BaselineController):
         if cfg.contraction and np.all(np.isfinite(tau)):
             tau = project_contraction(tau, sigma, bound, p.tau_min, p.tau_max)
         rec.p1_feedback_s = (time.perf_counter_ns() - t0) * 1e-9
-        rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
-        rec.p1_status, rec.p1_iterations = timing.status, timing.iterations
-        rec.p1_sqp_iterations = timing.sqp_iterations
+        rec.set_solve(1, timing)
         self._step_data = (ref0, x0, terms, tau_a, violation_qp, d_hat)
         return tau
 

@@ -140,9 +140,7 @@ class ErrorModelMPC(BaselineController):
             rec.p1_fallback = True
             rec.fallback_reason = "QP budget" if timing.cut_short else f"QP {timing.status}"
         rec.p1_feedback_s = (time.perf_counter_ns() - t0) * 1e-9
-        rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
-        rec.p1_status, rec.p1_iterations = timing.status, timing.iterations
-        rec.p1_sqp_iterations = timing.sqp_iterations
+        rec.set_solve(1, timing)
         rec.p1_preparation_s = rec.preparation_s
         rec.error_state = x_err
         return F0 + self._mass * u0

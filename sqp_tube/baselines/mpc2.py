@@ -268,9 +268,7 @@ class AncillaryTubeNMPC(BaselineController):
         t3 = time.perf_counter_ns()
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
-        rec.p1_qp_wall_s, rec.p1_qp_solver_s = timing1.qp_wall_s, timing1.qp_solver_s
-        rec.p1_status, rec.p1_iterations = timing1.status, timing1.iterations
-        rec.p1_sqp_iterations = timing1.sqp_iterations
+        rec.set_solve(1, timing1)
         self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self._cold2)
         rec.p2_preparation_s = (time.perf_counter_ns() - t3) * 1e-9
 
@@ -302,9 +300,7 @@ class AncillaryTubeNMPC(BaselineController):
             + ("P2 " + ("budget" if timing2.cut_short else timing2.status) if rec.p2_fallback else "")
         ).strip()
         rec.p2_feedback_s = (time.perf_counter_ns() - t0) * 1e-9
-        rec.p2_qp_wall_s, rec.p2_qp_solver_s = timing2.qp_wall_s, timing2.qp_solver_s
-        rec.p2_status, rec.p2_iterations = timing2.status, timing2.iterations
-        rec.p2_sqp_iterations = timing2.sqp_iterations
+        rec.set_solve(2, timing2)
         rec.error_state = x_err
         return F0 + self._mass * u0
 

@@ -177,10 +177,12 @@ class Path(ABC):
         if self._branch_times is not None:
             lo = min(lo, self._branch_times[0])
             hi = max(hi, 2.0 * self._branch_times[-1] - self._branch_times[0])
-        n = int(math.ceil((hi - lo) / self._branch_dt)) + 1
-        times = np.linspace(lo, hi, n)
-        _, dp, _, _ = self.derivatives(times)
+        times, dp = self._branch_samples(lo, hi)
         bad = ~np.all(np.isfinite(dp), axis=0)
+        if np.any(bad) and hi > t_hi:  # the path may be defined only as far as asked: try that
+            times, dp = self._branch_samples(lo, t_hi, strict=True)
+            hi = t_hi
+            bad = ~np.all(np.isfinite(dp), axis=0)
         if np.any(bad):  # a NaN would poison the unwrapped heading at every later time
             raise ValueError(
                 f"path returned non-finite velocity at t = {times[np.argmax(bad)]:.3f} s "
@@ -208,6 +210,20 @@ class Path(ABC):
         i0 = int(np.argmin(np.abs(times)))
         psi -= 2.0 * math.pi * round((psi[i0] - raw[i0]) / (2.0 * math.pi))
         self._branch_times, self._branch_psi = times, psi
+
+    def _branch_samples(self, lo: float, hi: float, strict: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Times of the heading table over ``[lo, hi]`` and ``ṗ_m`` there; unless ``strict``,
+        a path that raises a ValueError over the span gives NaN (the caller then tries the
+        span it was asked for)."""
+        n = int(math.ceil((hi - lo) / self._branch_dt)) + 1
+        times = np.linspace(lo, hi, n)
+        try:
+            _, dp, _, _ = self.derivatives(times)
+        except ValueError:
+            if strict:
+                raise
+            return times, np.full((2, n), np.nan)
+        return times, np.asarray(dp, dtype=float)
 
     def heading(self, t: np.ndarray, raw: np.ndarray) -> np.ndarray:
         """Continuous heading at times ``t`` given its wrapped value ``raw``.
