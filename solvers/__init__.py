@@ -144,7 +144,6 @@ def supports_cones(name: str) -> bool:
     """Whether the back-end ``name`` takes second-order cones, from the registry alone
     (nothing is imported or constructed).
 
-
     Parameters
     ----------
     name : str

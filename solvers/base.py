@@ -442,7 +442,6 @@ class QPBackend(abc.ABC):
         it returns ``TIME_LIMIT`` with its last iterate, within about one solver iteration
         of the limit.
 
-
         Parameters
         ----------
         seconds : float or None

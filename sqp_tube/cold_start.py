@@ -57,7 +57,6 @@ class ColdStartSteps:
         Problem 2 at ``x0``, and the controller is left prepared for ``t0``. The first
         ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
 
-
         Parameters
         ----------
         t0 : float

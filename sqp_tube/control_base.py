@@ -56,7 +56,6 @@ def check_sample_time(t, t_last: float | None) -> float:
     """``t`` as a float, checked: a finite real number, later than ``t_last`` (the last
     step's time, or None before the first); a ValueError naming ``t`` otherwise.
 
-
     Parameters
     ----------
     t : float

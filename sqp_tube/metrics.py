@@ -329,7 +329,6 @@ def percentiles_ms(seconds: ArrayLike) -> dict[str, float | int | None]:
     """Median, p90, p99, p99.9, max and mean of a timing in ms (its finite values), and
     the sample size ``n``; None for each statistic of an empty sample.
 
-
     Parameters
     ----------
     seconds : array_like

@@ -448,25 +448,6 @@ class History:
             return np.full((len(self), 0), np.nan)
         raise KeyError(f"unknown step-record field {name!r}; known: {(*self._buf.names, *self._arrays)}")
 
-    def percentiles(self, name: str, q=(50, 90, 99, 99.9, 100)) -> dict[str, float]:
-        """Percentiles of a timing field, e.g. ``{"p50": …, "p99": …, "max": …}``.
-
-        Parameters
-        ----------
-        name : str
-            A scalar field, e.g. ``"feedback_s"``.
-        q : sequence of float, optional
-            Percentiles; 100 is reported as ``"max"``.
-        """
-        data = self.column(name).astype(float)
-        if data.size == 0:
-            return {}
-        out = {}
-        for qi in q:
-            key = "max" if qi == 100 else f"p{qi:g}"
-            out[key] = float(np.percentile(data, qi))
-        return out
-
     def to_pandas(self):
         """The kept records as a ``pandas.DataFrame``, oldest first, one row per step.
 
