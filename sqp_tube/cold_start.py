@@ -41,7 +41,7 @@ class ColdStart:
 
     def resume(self, p1) -> tuple[np.ndarray, np.ndarray | None]:
         """Problem 1 back on the cold start's own instant, from its last iterate."""
-        p1.ref, p1.z_nom0 = self.ref, self.z0
+        p1.set_instant(self.ref, self.z0)
         w = p1.z if p1.z is not None else self.iterate
         return w.copy(), p1.y
 
@@ -78,11 +78,11 @@ class ColdStartSteps:
         w1, y1 = p1.prepare(ref, self.nominal_state, True)
         p1.start_cold(w1, self._iterations(True), cfg.cold_start_converge_iterations)
         p1.advance_cold(w1, y1)
-        if p1._cold_info is None or not p1._cold_info.usable:  # the first step cold-starts as without it
-            p1.z = p1.y = None
+        if p1.cold_result is None or not p1.cold_result.usable:  # the first step cold-starts as without it
+            p1.reset_warm_start()
             return
         self._cold1 = False
-        p1._cold_plan = []
+        p1.cancel_cold()
         z_bar, v_bar = p1.unpack(p1.z)
         w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
@@ -94,7 +94,7 @@ class ColdStartSteps:
             self._cold2 = False
             self._w2, self._y2 = p2.prepare_again()
         else:
-            p2.z = p2.y = None
+            p2.reset_warm_start()
             self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         self._prepared_t = t0
 
@@ -115,17 +115,17 @@ class ColdStartSteps:
         done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL, done_when_inside=n_sqp)
         cs = self._cold_start
         cs.offset = int(round((t - cs.t0) / self.config.dt))
-        info = p1._cold_info
+        info = p1.cold_result
         if done and info is not None and info.usable:  # take the plan up at this instant
-            p1.z, p1.y = p1.retime(p1.z, cs.offset, cs.t0, ref, self.path), None
-            p1.ref, p1.z_nom0 = ref, p1.first_stage()[0].copy()
+            p1.adopt(p1.retime(p1.z, cs.offset, cs.t0, ref, self.path))
+            p1.set_instant(ref, p1.first_stage()[0].copy())
             self.nominal_state = p1.z_nom0.copy()
             self._cold1 = False
             # without the time for Problem 2 in this call, the plan's local law applies once more
             self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s
             return
         if done:  # a failed cold start begins again at the next instant
-            p1._cold_plan = []
+            p1.cancel_cold()
         self._cold_phase = True
         cs.iterate = p1.z if p1.z is not None else w1
 

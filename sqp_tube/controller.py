@@ -248,8 +248,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._cold_start: ColdStart | None = None
         self._deadline_ns: int | None = None
-        self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
-        self.p1._cold_plan = []
+        self.p1.reset_warm_start()
+        self.p2.reset_warm_start()
 
     def _horizon_reference(self, t: float) -> HorizonReference:
         """The reference over the horizon from ``t``, checked finite (a bad path must not
@@ -324,7 +324,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
             p1.reject(w1, y1)
             self._cold1 = False
-            p1._cold_plan = []
+            p1.cancel_cold()
             rec.p1_fallback = True
         t3 = time.perf_counter_ns()
         rec.p1_preparation_s = (t2 - t1) * 1e-9

@@ -279,6 +279,24 @@ class NominalProblem(ShootingProblem):
         out[self.Z], out[self.V] = Zs, Vs
         return out
 
+    def reset_warm_start(self) -> None:
+        """Forget the last accepted iterate and any cold start in progress."""
+        super().reset_warm_start()
+        self._cold_plan = []
+
+    def cancel_cold(self) -> None:
+        """Drop what is left of a cold start's schedule."""
+        self._cold_plan = []
+
+    @property
+    def cold_result(self) -> SolveInfo | None:
+        """The outcome of the cold start's last solve (None before one)."""
+        return getattr(self, "_cold_info", None)
+
+    def set_instant(self, ref: HorizonReference, z_nom0: np.ndarray) -> None:
+        """The instant the problem is posed at: its reference and nominal initial state."""
+        self.ref, self.z_nom0 = ref, z_nom0
+
     @property
     def cold_pending(self) -> bool:
         """A cold start was laid out and has iterations left."""

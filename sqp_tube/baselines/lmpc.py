@@ -295,7 +295,7 @@ class LyapunovMPC(BaselineController):
         return float(np.max(v)) if v.size else 0.0
 
     def _reset_state(self) -> None:
-        self.problem.z = self.problem.y = None
+        self.problem.reset_warm_start()
         self.problem.d_hat = np.zeros(3)
         self._cold = True
         self._failures = 0
@@ -337,7 +337,7 @@ class LyapunovMPC(BaselineController):
         else:  # shifted previous plan; once used up, the auxiliary law
             self._failures += 1
             tau = w[p.T[0]] * self._mass if self._failures <= p.N else tau_a
-            p.z, p.y = w, None
+            p.adopt(w)
             rec.p1_fallback = True
             rec.fallback_reason = "QP budget" if timing.cut_short else f"QP {timing.status}"
         tau = np.clip(tau, p.tau_min, p.tau_max)

@@ -106,7 +106,7 @@ class ErrorModelMPC(BaselineController):
         self._cold = True
         self._failures = 0
         self._x_start = np.zeros(6)
-        self.problem.z = self.problem.y = None
+        self.problem.reset_warm_start()
 
     def _start(self, t: float, x: np.ndarray) -> None:
         self._x_start = error_state(x, self.path.reference(t))
@@ -136,7 +136,7 @@ class ErrorModelMPC(BaselineController):
         else:  # shifted previous plan (re-saturated below); then local feedback U = K X̃
             self._failures += 1
             u0 = w[p.V[0]] if self._failures <= p.N else self.config.local_gain @ x_err
-            p.z, p.y = w, None
+            p.adopt(w)
             rec.p1_fallback = True
             rec.fallback_reason = "QP budget" if timing.cut_short else f"QP {timing.status}"
         rec.p1_feedback_s = (time.perf_counter_ns() - t0) * 1e-9

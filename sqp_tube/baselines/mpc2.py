@@ -238,8 +238,8 @@ class AncillaryTubeNMPC(BaselineController):
         self.nominal_state: np.ndarray | None = None
         self._cold1 = self._cold2 = True
         self._p2_failures = 0
-        self.p1.z = self.p1.y = self.p2.z = self.p2.y = None
-        self.p1._cold_plan = []
+        self.p1.reset_warm_start()
+        self.p2.reset_warm_start()
 
     def _start(self, t: float, x: np.ndarray) -> None:
         self.nominal_state = error_state(x, self.path.reference(t))  # Z_nom(0) = X̃_e(0)
@@ -255,14 +255,14 @@ class AncillaryTubeNMPC(BaselineController):
         if cold1:  # same cold start as the tube MPC's Problem 1 (terminal-radius homotopy)
             p1.start_cold(w1, max(p1.cfg.sqp_iterations, p1.cfg.cold_start_iterations))
             p1.advance_cold(w1, y1, **limits)  # under a budget: what fits, the last usable iterate kept
-            if p1._cold_info is not None:
-                p1.timing.usable, p1.timing.status = p1._cold_info.usable, p1._cold_info.status
+            if p1.cold_result is not None:
+                p1.timing.usable, p1.timing.status = p1.cold_result.usable, p1.cold_result.status
         else:
             p1.solve_warm(w1, y1, **limits)
         timing1 = p1.timing
         rec.p1_fallback = not timing1.usable
         if rec.p1_fallback:  # keep the shifted plan, reset the warm start
-            p1.z, p1.y = w1, None
+            p1.adopt(w1)
         self._cold1 = False
         z_bar, v_bar = p1.unpack(p1.z)
         t3 = time.perf_counter_ns()
@@ -293,7 +293,7 @@ class AncillaryTubeNMPC(BaselineController):
                 u0 = w2[p2.U[0]]
             else:
                 u0 = p1.z[p1.V[0]] + self.config.local_gain @ (x_err - p1.z[p1.Z[0]])
-            p2.z, p2.y = w2, None
+            p2.adopt(w2)
             rec.p2_fallback = True
         rec.fallback_reason = (
             ("P1 " + ("budget" if p1.timing.cut_short else p1.timing.status) + " " if rec.p1_fallback else "")

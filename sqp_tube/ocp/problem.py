@@ -188,6 +188,14 @@ class ShootingProblem:
         )
         return g + self.ws.q
 
+    def reset_warm_start(self) -> None:
+        """Forget the last accepted iterate: the next preparation starts cold."""
+        self.z = self.y = None
+
+    def adopt(self, w: np.ndarray, y: np.ndarray | None = None) -> None:
+        """Take ``(w, y)`` as the last accepted iterate (the next warm start shifts it)."""
+        self.z, self.y = w, y
+
     def reject(self, w: np.ndarray, y: np.ndarray | None) -> None:
         """After a failed solve from ``(w, y)``: the iterate the next instant's warm start
         shifts. The shifted plan ``w`` with zero duals (OSQP keeps its own on y=None) — or,
