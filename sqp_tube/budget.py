@@ -18,12 +18,13 @@ the step) stay short.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import time
 
 import numpy as np
 
-__all__ = ["StepBudget", "RollingMax", "freeze_heap", "WINDOW", "SAFETY", "P2_SHARE"]
+__all__ = ["StepBudget", "RollingMax", "freeze_heap", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE"]
 
 #: Steps over which a reserve's largest duration is kept.
 WINDOW = 32
@@ -87,16 +88,21 @@ class StepBudget:
         return (deadline_ns - time.perf_counter_ns()) * 1e-9
 
     # -- the collector -----------------------------------------------------------------
-    def hold_collector(self) -> None:
-        """Switch automatic garbage collection off for the call."""
+    def __enter__(self) -> StepBudget:
+        """A budgeted call: automatic garbage collection off for its duration."""
         self._gc_was_enabled = gc.isenabled()
         if self._gc_was_enabled:
             gc.disable()
+        return self
 
-    def release_collector(self) -> None:
-        """Switch it back on if it was on (a due collection then runs outside the call)."""
+    def __exit__(self, *exc) -> None:
+        """Collection back on if it was on (a due collection then runs outside the call)."""
         if self._gc_was_enabled:
             gc.enable()
+
+
+#: The context of a call without a budget (nothing held).
+NO_BUDGET = contextlib.nullcontext()
 
 
 def freeze_heap() -> None:

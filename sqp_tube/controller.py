@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
-from sqp_tube.budget import StepBudget, freeze_heap
+from sqp_tube.budget import NO_BUDGET, StepBudget, freeze_heap
 from sqp_tube.cold_start import ColdStart, ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
@@ -277,21 +277,18 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._prepared_t = None
         budget = self._budget
         start = time.perf_counter_ns()
-        if budget is not None:  # this call's own budget; Problem 2's preparation follows P1
-            budget.hold_collector()
-        try:
-            t = self.expected_time if t is None else self._check_time(t)
-            if t is None or self.nominal_state is None:
-                return
-            deadline = None if budget is None else budget.deadline(start)
-            reserve = 0.0 if budget is None else budget.reserve_for_tail()
-            self._prepare(t, self._rec, deadline, reserve)
-        except ValueError:
-            if not self._holds_bad_steps():
-                raise
-        finally:
-            if budget is not None:
-                budget.release_collector()
+        # this call's own budget; Problem 2's preparation follows Problem 1
+        with budget or NO_BUDGET:
+            try:
+                t = self.expected_time if t is None else self._check_time(t)
+                if t is None or self.nominal_state is None:
+                    return
+                deadline = None if budget is None else budget.deadline(start)
+                reserve = 0.0 if budget is None else budget.reserve_for_tail()
+                self._prepare(t, self._rec, deadline, reserve)
+            except ValueError:
+                if not self._holds_bad_steps():
+                    raise
 
     def _prepare(self, t: float, rec: StepRecord, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         t_start = time.perf_counter_ns()
@@ -357,11 +354,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         budget = self._budget
         if budget is None:
             return self._feedback_call(t, x, t_start, None)
-        budget.hold_collector()
-        try:
+        with budget:
             return self._feedback_call(t, x, t_start, budget.deadline(t_start))
-        finally:
-            budget.release_collector()
 
     def _feedback_call(self, t, x, t_start: int, deadline_ns: int | None) -> np.ndarray:
         rec = self._rec

@@ -58,10 +58,7 @@ def rk4_error_input(
     """
     Z = np.ascontiguousarray(Z, dtype=float)
     V = np.ascontiguousarray(V, dtype=float)
-    n = Z.shape[0]
-    Z_next = np.empty((n, 6))
-    Ad = np.empty((n, 6, 6)) if sensitivities else _NO_SENS6
-    Bd = np.empty((n, 6, 3)) if sensitivities else _NO_SENS3
+    Z_next, Ad, Bd = _outputs(Z.shape[0], sensitivities)
     rk4_error_input_into(Z, V, np.ascontiguousarray(r_m_half, dtype=float), float(h), Z_next, Ad, Bd, sensitivities)
     if not sensitivities:
         return Z_next, None, None
@@ -70,6 +67,13 @@ def rk4_error_input(
 
 _NO_SENS6 = np.empty((0, 6, 6))
 _NO_SENS3 = np.empty((0, 6, 3))
+
+
+def _outputs(n: int, sensitivities: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The next states (n, 6) and, if asked, ``Ad`` (n, 6, 6) and ``Bd`` (n, 6, 3) to fill."""
+    if not sensitivities:
+        return np.empty((n, 6)), _NO_SENS6, _NO_SENS3
+    return np.empty((n, 6)), np.empty((n, 6, 6)), np.empty((n, 6, 3))
 
 
 # ---------------------------------------------------------------- thrust held (design §7)
@@ -122,10 +126,7 @@ def rk4_thrust_hold(
     """
     X = np.ascontiguousarray(X, dtype=float)
     U = np.ascontiguousarray(U, dtype=float)
-    n = X.shape[0]
-    X_next = np.empty((n, 6))
-    Ad = np.empty((n, 6, 6)) if sensitivities else _NO_SENS6
-    Bd = np.empty((n, 6, 3)) if sensitivities else _NO_SENS3
+    X_next, Ad, Bd = _outputs(X.shape[0], sensitivities)
     R = reference_table(ref_half)
     m_inv = 1.0 / params.mass_matrix_diag
     rk4_thrust_hold_into(

@@ -42,14 +42,16 @@ class LimitRecorder(FaultInjectingBackend):
         return super().solve()
 
 
-def _run(ctrl, sc, steps, fault_steps=(), backends=()):
+def _run(ctrl, sc, steps, before_step=None):
+    """``steps`` closed-loop steps (``before_step(k)`` called first); the records and error
+    states, every thrust checked finite and inside the limits."""
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     x = sc.initial_state()
     recs, errs = [], []
     for k in range(steps):
         t = k * sc.dt
-        for b in backends:
-            b.enabled = k in fault_steps
+        if before_step is not None:
+            before_step(k)
         tau = ctrl.step(t, x)
         recs.append(ctrl.last)
         assert np.all(np.isfinite(tau))
@@ -111,26 +113,12 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
     ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
     ctrl.initialize(0.0, sc.initial_state())
     burst = range(40, 50)  # rate 1.0 for these 10 steps: every solve runs out of time
-    plant_steps = 120
 
     def faulty(k):
         for b in made:
             b.rate = 1.0 if k in burst else 0.1
 
-    recs = []
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    errs = []
-    for k in range(plant_steps):
-        faulty(k)
-        t = k * sc.dt
-        tau = ctrl.step(t, x)
-        recs.append(ctrl.last)
-        assert np.all(np.isfinite(tau))
-        assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
-        errs.append(error_state(x, sc.path.reference(t)))
-        x = plant.step(x, tau, t, sc.dt)
-    errs = np.array(errs)
+    recs, errs = _run(ctrl, sc, 120, before_step=faulty)
     assert sum(b.counts["spend_time_limit"] for b in made) > 20
     in_burst = [recs[k] for k in burst]
     assert all(r.fallback and "budget" in r.fallback_reason for r in in_burst)

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from sqp_tube.budget import StepBudget
+from sqp_tube.budget import NO_BUDGET, StepBudget
 from sqp_tube.control_base import ControllerBase
 from sqp_tube.records import RingBuffer, StepRecord
 
@@ -105,12 +105,8 @@ class BaselineController(ControllerBase):
         budget = self._budget
         if budget is not None:
             self._deadline_ns = budget.deadline(t0)
-            budget.hold_collector()
-        try:
+        with budget or NO_BUDGET:
             self._prepare(t, self._rec)
-        finally:
-            if budget is not None:
-                budget.release_collector()
         self._rec.preparation_s = (time.perf_counter_ns() - t0) * 1e-9
         self._prepared_t = t
 
@@ -126,13 +122,8 @@ class BaselineController(ControllerBase):
         """
         t_start = time.perf_counter_ns()
         budget = self._budget
-        if budget is None:
+        with budget or NO_BUDGET:
             return self._feedback_call(t, x, t_start)
-        budget.hold_collector()
-        try:
-            return self._feedback_call(t, x, t_start)
-        finally:
-            budget.release_collector()
 
     def _feedback_call(self, t, x, t_start: int) -> np.ndarray:
         rec = self._rec
