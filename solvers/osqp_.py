@@ -18,11 +18,18 @@ from solvers.base import QPBackend, QPResult, QPStatus, SOCBlocks
 __all__ = ["OSQPBackend", "osqp_status"]
 
 #: Deterministic MPC defaults (overridable through ``QPSettings.options``).
+#:
+#: ``scaling=3`` (OSQP's default is 10 Ruiz passes): OSQP re-runs its equilibration on
+#: every matrix update, i.e. on every SQP linearisation, and 3 passes condition the tube
+#: MPC's QPs as well or better — measured on all six scenarios, 300 steps each: Problem 2
+#: needs 7-36 % fewer ADMM iterations (78.6 → 50.4 on paper-w2) and each
+#: ``update_data_mat`` costs 41 instead of 78 µs (docs/results/osqp-scaling.md).
 MPC_DEFAULTS: dict[str, Any] = {
     "adaptive_rho_interval": 25,
     "check_termination": 5,
     "polishing": False,
     "warm_starting": True,
+    "scaling": 3,
 }
 
 
@@ -64,8 +71,9 @@ class OSQPBackend(QPBackend):
     Settings map: ``eps_abs``, ``eps_rel``, ``max_iter``, ``verbose`` as is;
     ``time_limit`` to OSQP's ``time_limit`` (``None`` leaves OSQP's default 1e10 s:
     OSQP 1.x rejects 0 at setup, unlike 0.6 where 0 meant "no limit").
-    Defaults for MPC determinism: ``adaptive_rho_interval=25``,
-    ``check_termination=5``, ``polishing=False``, ``warm_starting=True``;
+    Defaults for MPC determinism and speed: ``adaptive_rho_interval=25``,
+    ``check_termination=5``, ``polishing=False``, ``warm_starting=True``,
+    ``scaling=3`` (see :data:`MPC_DEFAULTS`);
     ``options`` override them (any OSQP setting name).
 
     ``solve_time_s`` is OSQP's ``info.solve_time`` (+ ``polish_time``), the

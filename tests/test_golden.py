@@ -1,8 +1,10 @@
 """Golden closed-loop runs: the controller's behaviour, step by step, is pinned.
 
 Recorded from the implementation before the compiled hot path (``python
-tests/test_golden.py --record`` re-records them; a deliberate change of behaviour
-does so in its own commit that says why). Each case is a 20 s paper scenario
+tests/test_golden.py --record [CASE-SUBSTRING]`` re-records them, or those whose
+name contains the substring; a deliberate change of behaviour does so in its own
+commit that says why: the OSQP cases were re-recorded when OSQP's equilibration
+went from 10 to 3 passes, ``solvers.osqp_.MPC_DEFAULTS``). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -97,9 +99,12 @@ def test_golden_run(scenario: str, backend: str, hold: str) -> None:
     assert np.array_equal(got["fallback"], ref["fallback"]), "fallback steps differ"
 
 
-def record() -> None:
+def record(only: str = "") -> None:
+    """Re-record the golden runs whose case name contains ``only`` (all by default)."""
     GOLDEN_DIR.mkdir(exist_ok=True)
     for case in CASES:
+        if only not in case_name(*case):
+            continue
         out = run_case(*case)
         np.savez_compressed(GOLDEN_DIR / f"{case_name(*case)}.npz", **out)
         print(case_name(*case), "fallbacks", int(out["fallback"].sum()))
@@ -107,6 +112,7 @@ def record() -> None:
 
 if __name__ == "__main__":
     if "--record" in sys.argv:
-        record()
+        rest = sys.argv[sys.argv.index("--record") + 1 :]
+        record(rest[0] if rest else "")
     else:
-        print("usage: python tests/test_golden.py --record")
+        print("usage: python tests/test_golden.py --record [CASE-SUBSTRING]")

@@ -1,0 +1,86 @@
+"""OSQP's equilibration passes against ADMM iterations and step time (not a test).
+
+Usage: ``python bench/osqp_scaling.py [--steps 300] [--passes 1,2,3,5,10] [--out FILE]``
+
+OSQP re-runs its Ruiz equilibration (``scaling`` passes, OSQP's default 10) on
+every ``update_data_mat``, i.e. on every SQP linearisation of the tube MPC.
+For each scenario and each number of passes this runs the closed loop (OSQP,
+linearised norms, the scenario's configuration) and reports per step: mean
+ADMM iterations of Problems 1 and 2 (for each prediction hold), fallbacks, the RMS of the position and
+heading error after 2 s, and the median step and matrix-update times. It
+chose the back-end's default (``solvers.osqp_.MPC_DEFAULTS``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+import numpy as np  # noqa: E402
+
+from sqp_tube import scenarios  # noqa: E402
+from sqp_tube.controller import TubeMPC  # noqa: E402
+from sqp_tube.plant import Plant  # noqa: E402
+
+
+def run(name: str, passes: int, steps: int, hold: str = "error_input") -> dict[str, float]:
+    """One closed loop with ``scaling=passes``: iterations, fallbacks, RMS and times."""
+    sc = scenarios.get(name)
+    cfg = sc.controller_config().replace(qp_options={"scaling": passes}, prediction_hold=hold)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)]
+    x = sc.initial_state()
+    step_ns, update_us = [], []
+    for k in range(min(sc.n_steps, steps)):
+        t = k * sc.dt
+        t0 = time.perf_counter_ns()
+        tau = ctrl.step(t, x)
+        step_ns.append(time.perf_counter_ns() - t0)
+        update_us.append(sum(e.info.update_time for e in exts) * 1e6)
+        x = plant.step(x, tau, t, sc.dt)
+    h = ctrl.history
+    e = h.column("error_state")[int(round(2.0 / sc.dt)) :, :3]
+    return {
+        "p1_iter": float(h.column("p1_iterations")[1:].mean()),
+        "p2_iter": float(h.column("p2_iterations")[1:].mean()),
+        "fallbacks": int(h.column("fallback").sum()),
+        "rms": float(np.sqrt((e**2).sum(axis=1).mean())),
+        "step_us": float(np.median(step_ns[1:]) / 1e3),
+        "update_us": float(np.median(update_us[1:])),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--passes", default="1,2,3,5,10")
+    ap.add_argument("--holds", default="error_input,thrust", help="prediction holds to run")
+    ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
+    args = ap.parse_args(argv)
+    passes = [int(p) for p in args.passes.split(",")]
+    lines = [
+        "| scenario | prediction hold | scaling | P1 / P2 ADMM iterations (mean) | fallbacks | RMS x+y+ψ after 2 s "
+        "| step median µs | matrix updates µs (P1 + P2) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in scenarios.names():
+        for hold in args.holds.split(","):
+            for s in passes:
+                r = run(name, s, args.steps, hold)
+                lines.append(
+                    f"| {name} | {hold} | {s} | {r['p1_iter']:.1f} / {r['p2_iter']:.1f} | {r['fallbacks']} | "
+                    f"{r['rms']:.4f} | {r['step_us']:.0f} | {r['update_us']:.0f} |"
+                )
+                print(lines[-1], flush=True)
+    if args.out is not None:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
