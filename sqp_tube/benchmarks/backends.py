@@ -38,7 +38,11 @@ def run(args: argparse.Namespace) -> int:
 
     names = check_backends(args.backends.split(",")) if args.backends else solvers.available()
     specs = [
-        BenchmarkSpec(args.scenario, b, mode, args.prediction_hold, args.steps) for b in names for mode in norm_modes(b)
+        BenchmarkSpec(
+            scenario=args.scenario, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps
+        )
+        for b in names
+        for mode in norm_modes(b)
     ]
     env = common.environment()
     sc = specs[0].build_scenario()

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from sqp_tube import provenance, scenarios
+from sqp_tube.closed_loop import ClosedLoopSpec
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.markdown import fmt
 from sqp_tube.markdown import markdown_table as md_table
@@ -231,18 +232,30 @@ def scenario_info(sc: scenarios.Scenario) -> dict:
 
 # --------------------------------------------------------------------------- runs
 @dataclasses.dataclass(frozen=True)
-class BenchmarkSpec:
-    """One closed-loop benchmark configuration of the tube MPC (a campaign's run is
-    :class:`sqp_tube.campaign.spec.RunSpec`).
+class BenchmarkSpec(ClosedLoopSpec):
+    """One closed-loop benchmark configuration: a :class:`~sqp_tube.closed_loop.ClosedLoopSpec`
+    (scenario, controller, back-end, norm treatment, as for a campaign's
+    :class:`sqp_tube.campaign.spec.RunSpec`) with the settings the benchmarks vary.
 
     ``norm_mode="auto"`` (the library's default) is resolved here as the
     controller resolves it — exact cones on a back-end that takes them, the cut
-    elsewhere — so that labels and results name the treatment measured.
+    elsewhere — so that labels and results name the treatment measured. Bad
+    settings raise :class:`BenchError`.
+
+    Attributes
+    ----------
+    prediction_hold : str
+        ``TubeMPCConfig.prediction_hold``.
+    steps : int or None
+        Closed-loop steps (default: the scenario's duration).
+    n1, n2 : int or None
+        Horizons of Problems 1 and 2 (default: the configuration's; ``n2`` defaults to ``n1``).
+    step_budget : float or None
+        ``TubeMPCConfig.step_budget`` (s).
+    initialize : bool
+        Whether the closed loop calls ``initialize()`` before the first step.
     """
 
-    scenario: str = "paper-w1"
-    backend: str = "clarabel"
-    norm_mode: str = "auto"
     prediction_hold: str = "error_input"
     steps: int | None = None
     n1: int | None = None
@@ -267,9 +280,17 @@ class BenchmarkSpec:
         init = " initialize()" if self.initialize else ""
         return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}"
 
+    def config_changes(self) -> dict[str, Any]:
+        """The norm treatment, the prediction hold, the step budget and the horizons."""
+        out = {**super().config_changes(), "prediction_hold": self.prediction_hold, "step_budget": self.step_budget}
+        if self.n1 is not None:
+            out.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
+        return out
+
     def build_scenario(self) -> scenarios.Scenario:
+        """The scenario, shortened to :attr:`steps` steps if set."""
         try:
-            sc = scenarios.get(self.scenario)
+            sc = self.base_scenario()
         except ValueError as exc:
             raise BenchError(str(exc)) from None
         if self.steps is not None:
@@ -279,24 +300,16 @@ class BenchmarkSpec:
         return sc
 
     def build_config(self, sc: scenarios.Scenario) -> TubeMPCConfig:
-        base = {"norm_mode": self.norm_mode, "prediction_hold": self.prediction_hold, "step_budget": self.step_budget}
-        if self.n1 is not None:
-            base.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
         try:
-            return sc.controller_config(TubeMPCConfig(**base))
+            return super().build_config(sc)
         except ValueError as exc:
             raise BenchError(f"bad controller configuration: {exc}") from None
 
-
-def build_controller(spec: BenchmarkSpec, sc: scenarios.Scenario):
-    """A :class:`~sqp_tube.controller.TubeMPC` for ``spec`` on ``sc`` (BenchError if impossible)."""
-    from sqp_tube.controller import TubeMPC
-
-    config = spec.build_config(sc)
-    try:
-        return TubeMPC(sc.path, config=config, backend=spec.backend)
-    except (ValueError, TypeError, NotImplementedError) as exc:
-        raise BenchError(f"cannot build the controller for {spec.label}: {exc}") from None
+    def build_controller(self, sc: scenarios.Scenario, params=None):
+        try:
+            return super().build_controller(sc, params)  # a bad configuration: BenchError from build_config
+        except (ValueError, TypeError, NotImplementedError) as exc:
+            raise BenchError(f"cannot build the controller for {self.label}: {exc}") from None
 
 
 def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10) -> list[SimResult]:
@@ -309,10 +322,10 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
     sc = spec.build_scenario()
     if prime_steps > 0:
         prime = sc.replace(duration=min(prime_steps, sc.n_steps) * sc.dt)
-        simulate(build_controller(spec, prime), prime, initialize=spec.initialize)
+        simulate(spec.build_controller(prime), prime, initialize=spec.initialize)
     results = []
     for _ in range(max(1, repeats)):
-        ctrl = build_controller(spec, sc)
+        ctrl = spec.build_controller(sc)
         mon = LoadMonitor()
         res = simulate(ctrl, sc, initialize=spec.initialize)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run

@@ -14,6 +14,7 @@ skipped, with the design's reason in the JSON and the Markdown. Writes
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path as FilePath
 
@@ -62,7 +63,7 @@ def refused_horizons(spec: BenchmarkSpec, horizons: list[int]) -> dict[int, str]
     sc = spec.build_scenario()
     out: dict[int, str] = {}
     for n in horizons:
-        cfg = BenchmarkSpec(spec.scenario, spec.backend, spec.norm_mode, spec.prediction_hold, spec.steps, n, n)
+        cfg = dataclasses.replace(spec, n1=n, n2=n)
         try:
             resolve_config(cfg.build_config(sc), AUVParams(), sc.path)
         except ValueError as exc:
@@ -76,7 +77,10 @@ def run(args: argparse.Namespace) -> int:
 
     names = check_backends(args.backends.split(",")) if args.backends else solvers.available()
     requested = parse_horizons(args.horizons)
-    probe = BenchmarkSpec(args.scenario, names[0], args.norm_mode, args.prediction_hold, args.steps)
+    probe = BenchmarkSpec(
+        scenario=args.scenario, backend=names[0], norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
+        steps=args.steps,
+    )
     refused = refused_horizons(probe, requested)
     for n, why in refused.items():
         print(f"bench horizon: skipping N = {n}: {why}", file=sys.stderr)
@@ -85,7 +89,10 @@ def run(args: argparse.Namespace) -> int:
         raise BenchError(f"the tube design refuses every horizon of {requested} (see the messages above)")
     env = common.environment()
     specs = [
-        BenchmarkSpec(args.scenario, b, args.norm_mode, args.prediction_hold, args.steps, n, n)
+        BenchmarkSpec(
+            scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
+            steps=args.steps, n1=n, n2=n,
+        )  # fmt: skip
         for b in names
         for n in horizons
     ]

@@ -121,8 +121,8 @@ def run(args: argparse.Namespace) -> int:
     backends = check_backends(args.backend or [_default_backend()])
     specs = [
         BenchmarkSpec(
-            args.scenario, b, args.norm_mode, args.prediction_hold, args.steps,
-            step_budget=args.step_budget, initialize=args.initialize,
+            scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
+            steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
         )  # fmt: skip
         for b in backends
     ]

@@ -68,7 +68,7 @@ def _timed_runs(make: Callable[[Any], Any], sc, args: argparse.Namespace) -> tup
 
 
 def _summary(label: str, backend: str, norms: str, results: list[SimResult], warmup: int, **extra: Any) -> dict:
-    spec = BenchmarkSpec(results[0].scenario, backend, norms, steps=results[0].n_steps)
+    spec = BenchmarkSpec(scenario=results[0].scenario, backend=backend, norm_mode=norms, steps=results[0].n_steps)
     s = common.summarize_runs(spec, results, warmup)
     s.update(label=label, thrust=results[0].thrust.tolist(), **extra)
     return s
@@ -191,9 +191,12 @@ def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: ar
 
     specs = []
     for b in ours_names:
-        specs.append(BenchmarkSpec(name, b, "linearized", args.prediction_hold, args.steps))
-        if solvers.get(b).supports_cones:
-            specs.append(BenchmarkSpec(name, b, "soc", args.prediction_hold, args.steps))
+        for mode in ("linearized", "soc") if solvers.get(b).supports_cones else ("linearized",):
+            specs.append(
+                BenchmarkSpec(
+                    scenario=name, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps
+                )
+            )
     sc = specs[0].build_scenario()
     ours, t_ours = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
     theirs, t_theirs, unavailable = _peer_runs(peers, sc, args)

@@ -70,7 +70,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     from sqp_tube.plant import Plant
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
-    ctrl = common.build_controller(spec, sc)
+    ctrl = spec.build_controller(sc)
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     total = np.zeros(steps)
     feedback = np.zeros(steps)
@@ -312,7 +312,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_backends([backend])
     spec = BenchmarkSpec(
-        args.scenario, backend, args.norm_mode, args.prediction_hold,
+        scenario=args.scenario, backend=backend, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
         step_budget=args.step_budget, initialize=args.initialize,
     )  # fmt: skip
     env = common.environment()

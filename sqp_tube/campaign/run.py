@@ -46,16 +46,11 @@ def build(run: RunSpec):
     plant's are perturbed by the run's mismatch factors. Its configuration is the
     scenario's with the run's ``norm_mode``, ``qp_time_limit`` and ``config`` changes.
     """
-    from sqp_tube import scenarios
-    from sqp_tube.config import TubeMPCConfig
     from sqp_tube.disturbances import BoundedRandom
     from sqp_tube.params import AUVParams
     from sqp_tube.plant import Plant
-    from sqp_tube.registry import CONTROLLERS
 
-    if run.controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {run.controller!r}; registered: {', '.join(CONTROLLERS)}")
-    base = scenarios.get(run.scenario)
+    base = run.base_scenario()
     disturbance = BoundedRandom(
         np.array(run.disturbance_bound),
         seed=int(run.disturbance_seed),
@@ -74,9 +69,7 @@ def build(run: RunSpec):
         nominal, **{n: getattr(nominal, n) * f for n, f in zip(PERTURBED_PARAMETERS, run.mismatch, strict=True)}
     )
     plant = Plant(plant_params, sc.disturbance, sc.plant_substeps)
-    changes = json.loads(run.config) if run.config else {}  # CampaignSpec.config
-    config = sc.controller_config(TubeMPCConfig(norm_mode=run.norm_mode, qp_time_limit=run.qp_time_limit, **changes))
-    controller = CONTROLLERS[run.controller](sc.path, nominal, config, run.backend)
+    controller = run.build_controller(sc, nominal)  # RunSpec.config_changes: norm_mode, qp_time_limit, config
     return controller, sc, plant
 
 

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from sqp_tube import scenarios as _scenarios
+from sqp_tube.closed_loop import ClosedLoopSpec
 from sqp_tube.config import TubeMPCConfig
 
 __all__ = [
@@ -262,10 +263,20 @@ class CampaignSpec:
         return dataclasses.replace(self, **changes)
 
 
+#: Column order of a run's settings in its row (that of the campaigns stored so far).
+_ROW_ORDER = (
+    "run_id", "draw", "seed", "scenario", "controller", "backend", "duration", "initial_error", "mismatch",
+    "disturbance_bound", "disturbance_seed", "disturbance_bandwidth", "disturbance_modes", "norm_mode",
+    "qp_time_limit", "config",
+)
+
+
 @dataclass(frozen=True)
-class RunSpec:
+class RunSpec(ClosedLoopSpec):
     """One run: a draw's realised parameters, a controller and a back-end.
 
+    A :class:`~sqp_tube.closed_loop.ClosedLoopSpec` (scenario, controller, back-end,
+    norm treatment, and the building of the controller) with the draw's parameters.
     Plain data (picklable, JSON-ready through :meth:`to_row`), so that it can be
     sent to any worker and stored beside its result.
 
@@ -277,10 +288,6 @@ class RunSpec:
         Index of the draw.
     seed : int
         The draw's seed (:func:`draw_seed`).
-    scenario : str
-        Name of the base scenario (its path).
-    controller, backend : str
-        The controller and QP back-end of the run.
     duration : float
         Simulated time (s).
     initial_error : tuple of 6 float
@@ -295,8 +302,6 @@ class RunSpec:
         Highest frequency of the disturbance's modes (rad/s).
     disturbance_modes : int
         Sinusoids per axis of the disturbance.
-    norm_mode : str
-        The controllers' norm treatment (``"auto"``, ``"linearized"``, ``"soc"``).
     qp_time_limit : float or None
         Time limit of each QP solve (s).
     config : str
@@ -307,9 +312,6 @@ class RunSpec:
     run_id: int
     draw: int
     seed: int
-    scenario: str
-    controller: str
-    backend: str
     duration: float
     initial_error: tuple[float, ...]
     mismatch: tuple[float, ...]
@@ -317,14 +319,22 @@ class RunSpec:
     disturbance_seed: int
     disturbance_bandwidth: float
     disturbance_modes: int
-    norm_mode: str = "auto"
     qp_time_limit: float | None = None
     config: str = ""
+
+    def config_changes(self) -> dict[str, Any]:
+        """The norm treatment, the QP time limit and the campaign's ``config`` changes."""
+        changes = json.loads(self.config) if self.config else {}  # CampaignSpec.config
+        return {**super().config_changes(), "qp_time_limit": self.qp_time_limit, **changes}
+
+    @classmethod
+    def _row_fields(cls) -> list[dataclasses.Field]:
+        return sorted(dataclasses.fields(cls), key=lambda f: _ROW_ORDER.index(f.name))
 
     def to_row(self) -> dict:
         """Flat dictionary: scalars as they are, vectors one column per component."""
         row: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
+        for f in self._row_fields():
             v = getattr(self, f.name)
             if f.name == "initial_error":
                 row.update({f"{n}0": x for n, x in zip(_ERROR_NAMES, v, strict=True)})
@@ -340,7 +350,7 @@ class RunSpec:
     def from_row(cls, row: dict) -> RunSpec:
         """Inverse of :meth:`to_row` (extra keys, e.g. metrics, are ignored)."""
         kw: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
+        for f in cls._row_fields():
             if f.name == "initial_error":
                 kw[f.name] = tuple(float(row[f"{n}0"]) for n in _ERROR_NAMES)
             elif f.name == "mismatch":
