@@ -231,7 +231,9 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
         notes.insert(0, comparison_section(results))
     if args.compare_prediction_hold:
-        notes.insert(0, _prediction_hold_section(scens, backend, args, results))
+        from sqp_tube.report import prediction_hold_section
+
+        notes.insert(0, prediction_hold_section(_prediction_hold_runs(scens, backend, args, results)))
     from sqp_tube.report import tube_design_section
 
     notes.append(tube_design_section(scens, results))
@@ -240,11 +242,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _prediction_hold_section(
+def _prediction_hold_runs(
     scens: Sequence[scenarios.Scenario], backend: str, args: argparse.Namespace, done: list[SimResult]
-) -> str:
-    """Runs the tube MPC with the other ``prediction_hold`` and tabulates both (design §7)."""
-    from sqp_tube.report import PREDICTION_HOLDS, prediction_hold_section
+) -> list[tuple[str, str, SimResult]]:
+    """The tube MPC with both ``prediction_hold`` options on each scenario (design §7), as
+    :func:`sqp_tube.report.prediction_hold_section` takes them: the runs of ``done``, the
+    other option run here."""
+    from sqp_tube.report import PREDICTION_HOLDS
 
     other = PREDICTION_HOLDS[1] if args.prediction_hold == PREDICTION_HOLDS[0] else PREDICTION_HOLDS[0]
     alt = argparse.Namespace(**{**vars(args), "prediction_hold": other})
@@ -255,7 +259,7 @@ def _prediction_hold_section(
             mine = _run(sc, "tube", backend, args)
         theirs = _run(sc, "tube", backend, alt, label="[prediction hold] ")
         runs += [(sc.name, args.prediction_hold, mine), (sc.name, other, theirs)]
-    return prediction_hold_section(runs)
+    return runs
 
 
 def _bench_missing(args: argparse.Namespace) -> int:
