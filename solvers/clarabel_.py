@@ -30,6 +30,14 @@ UPDATE_SAFE: dict[str, Any] = {
     "input_sparse_dropzeros": False,
 }
 
+#: MPC defaults (overridable through ``QPSettings.options``). Clarabel equilibrates the
+#: data once, at setup, and scales every later ``update`` with those factors: in an SQP
+#: they were fitted to the first QP, not to the linearisations that follow. One Ruiz
+#: pass instead of Clarabel's 10 keeps the stale factors mild — measured on four
+#: scenarios with exact cones: 25–35 % fewer interior-point iterations and a 20 % shorter
+#: step, the same closed loop (docs/results/clarabel-equilibration.md).
+MPC_DEFAULTS: dict[str, Any] = {"equilibrate_max_iter": 1}
+
 _STATUS_NAMES: dict[str, QPStatus] = {
     "Solved": QPStatus.SOLVED,
     "AlmostSolved": QPStatus.SOLVED_INACCURATE,
@@ -74,7 +82,8 @@ class ClarabelBackend(QPBackend):
     Settings map: ``eps_abs`` -> ``tol_gap_abs`` and ``tol_feas``, ``eps_rel``
     -> ``tol_gap_rel``, ``max_iter``, ``time_limit`` (``None`` -> inf),
     ``verbose``; ``options`` set any other Clarabel setting by name, except
-    the three update-safety settings, which are forced.
+    the three update-safety settings, which are forced. Default for MPC:
+    ``equilibrate_max_iter=1`` (see :data:`MPC_DEFAULTS`).
 
     ``solve_time_s`` is **measured here**, not taken from Clarabel:
     ``perf_counter_ns`` around the ``DefaultSolver.solve()`` call (so it equals
@@ -116,6 +125,7 @@ class ClarabelBackend(QPBackend):
             "tol_gap_rel": s.eps_rel,
             "tol_feas": s.eps_abs,
         }
+        values.update(MPC_DEFAULTS)
         values.update(s.options)
         values.update(UPDATE_SAFE)
         for key, value in values.items():

@@ -4,7 +4,8 @@ Recorded from the implementation before the compiled hot path (``python
 tests/test_golden.py --record [CASE-SUBSTRING]`` re-records them, or those whose
 name contains the substring; a deliberate change of behaviour does so in its own
 commit that says why: the OSQP cases were re-recorded when OSQP's equilibration
-went from 10 to 3 passes, ``solvers.osqp_.MPC_DEFAULTS``). Each case is a 20 s paper scenario
+went from 10 to 3 passes, the Clarabel cases when Clarabel's went from 10 to 1 —
+``MPC_DEFAULTS`` in ``solvers/osqp_.py`` and ``solvers/clarabel_.py``). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 

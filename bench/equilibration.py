@@ -1,14 +1,18 @@
-"""OSQP's equilibration passes against ADMM iterations and step time (not a test).
+"""The QP solvers' equilibration passes against their iterations and the step time (not a test).
 
-Usage: ``python bench/osqp_scaling.py [--steps 300] [--passes 1,2,3,5,10] [--out FILE]``
+Usage: ``python bench/equilibration.py [--backend osqp|clarabel] [--steps 300]
+[--passes 1,2,3,5,10] [--holds error_input,thrust] [--out FILE]``
 
 OSQP re-runs its Ruiz equilibration (``scaling`` passes, OSQP's default 10) on
-every ``update_data_mat``, i.e. on every SQP linearisation of the tube MPC.
-For each scenario and each number of passes this runs the closed loop (OSQP,
-linearised norms, the scenario's configuration) and reports per step: mean
-ADMM iterations of Problems 1 and 2 (for each prediction hold), fallbacks, the RMS of the position and
-heading error after 2 s, and the median step and matrix-update times. It
-chose the back-end's default (``solvers.osqp_.MPC_DEFAULTS``).
+every ``update_data_mat``, i.e. on every SQP linearisation of the tube MPC;
+Clarabel equilibrates once at setup (``equilibrate_max_iter`` passes, default
+10) and scales every later update with those factors. For each scenario,
+prediction hold and number of passes this runs the closed loop (OSQP with
+linearised norms, or Clarabel with exact cones; the scenario's configuration)
+and reports: mean solver iterations of Problems 1 and 2, fallbacks, the RMS of
+the position and heading error after 2 s, the median step time and, for OSQP,
+the median time of a step's matrix updates. It chose the back-ends' defaults
+(``solvers.osqp_.MPC_DEFAULTS``, ``solvers.clarabel_.MPC_DEFAULTS``).
 """
 
 from __future__ import annotations
@@ -26,14 +30,18 @@ from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
+#: per back-end: the setting that counts the passes, and the norm treatment run
+BACKENDS = {"osqp": ("scaling", "linearized"), "clarabel": ("equilibrate_max_iter", "soc")}
 
-def run(name: str, passes: int, steps: int, hold: str = "error_input") -> dict[str, float]:
-    """One closed loop with ``scaling=passes``: iterations, fallbacks, RMS and times."""
+
+def run(backend: str, name: str, passes: int, steps: int, hold: str = "error_input") -> dict[str, float]:
+    """One closed loop with ``passes`` equilibration passes: iterations, fallbacks, RMS, times."""
+    option, mode = BACKENDS[backend]
     sc = scenarios.get(name)
-    cfg = sc.controller_config().replace(qp_options={"scaling": passes}, prediction_hold=hold)
-    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    cfg = sc.controller_config().replace(qp_options={option: passes}, prediction_hold=hold, norm_mode=mode)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)]
+    exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []
     x = sc.initial_state()
     step_ns, update_us = [], []
     for k in range(min(sc.n_steps, steps)):
@@ -51,12 +59,13 @@ def run(name: str, passes: int, steps: int, hold: str = "error_input") -> dict[s
         "fallbacks": int(h.column("fallback").sum()),
         "rms": float(np.sqrt((e**2).sum(axis=1).mean())),
         "step_us": float(np.median(step_ns[1:]) / 1e3),
-        "update_us": float(np.median(update_us[1:])),
+        "update_us": float(np.median(update_us[1:])) if exts else float("nan"),
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--backend", default="osqp", choices=tuple(BACKENDS))
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--passes", default="1,2,3,5,10")
     ap.add_argument("--holds", default="error_input,thrust", help="prediction holds to run")
@@ -64,14 +73,15 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     passes = [int(p) for p in args.passes.split(",")]
     lines = [
-        "| scenario | prediction hold | scaling | P1 / P2 ADMM iterations (mean) | fallbacks | RMS x+y+ψ after 2 s "
+        f"| scenario | prediction hold | {BACKENDS[args.backend][0]} | P1 / P2 solver iterations (mean) "
+        "| fallbacks | RMS x+y+ψ after 2 s "
         "| step median µs | matrix updates µs (P1 + P2) |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for name in scenarios.names():
         for hold in args.holds.split(","):
             for s in passes:
-                r = run(name, s, args.steps, hold)
+                r = run(args.backend, name, s, args.steps, hold)
                 lines.append(
                     f"| {name} | {hold} | {s} | {r['p1_iter']:.1f} / {r['p2_iter']:.1f} | {r['fallbacks']} | "
                     f"{r['rms']:.4f} | {r['step_us']:.0f} | {r['update_us']:.0f} |"
