@@ -117,6 +117,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         Time span of the run (s; default :data:`DEFAULT_DURATION`, 60 s): the path's
         feed-forward thrust, the sampling interval and the disturbance bound are checked
         over ``[0, duration]`` at construction (:mod:`sqp_tube.feasibility`).
+    initial_error : array_like, shape (6,), optional
+        The error state ``X̃_e(0)`` the run starts from, if known at construction (the
+        nominal state starts there): Problem 1 must then reach its terminal set from it
+        within ``n1`` steps, else a ``ValueError`` names the shortest ``n1`` that does
+        (:func:`sqp_tube.tube.check_reach`; about 0.1 s). Without it that is not checked.
 
     Attributes
     ----------
@@ -148,6 +153,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         config: TubeMPCConfig | None = None,
         backend: BackendSpec = DEFAULT_BACKEND,
         duration: float | None = None,
+        initial_error=None,
     ) -> None:
         super().__init__(path, params, config)  # argument checks, history
         params, config = self.params, self.config
@@ -155,7 +161,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         check_feedforward(path, params, config.alpha, span)
         check_sampling_interval(path, params, config.dt, span, "TubeMPCConfig")
         check_disturbance_margin(path, params, config.omega_bar, span, "TubeMPCConfig")
-        config = resolve_config(config, params, path)  # "auto" constants; the tightened tube must fit
+        # "auto" constants; the tightened tube must fit (and Problem 1 reach its terminal set)
+        config = resolve_config(config, params, path, initial_error)
         b1, b2 = make_backends(backend, 2)
         # "auto": the choice made is what the config shows
         self.config = config = with_resolved_norm_mode(config, (b1, b2))

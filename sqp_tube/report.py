@@ -418,14 +418,16 @@ def tube_design_section(
         f"The runs use the tightening `{base.tightening_kind}` with L_x = {base.L_x}, L_ω = {base.L_omega} "
         "(the paper's constants unless set). Below, what `sqp_tube.tube.design` computes for the same "
         "scenario: certified bounds of ‖∂f/∂Z‖_Q̄ and of the disturbance map over the region, the "
-        "tightening μ_k and the longest horizon whose tightened tube fits under S̄, and the terminal-set "
-        "checks.",
+        "tightening μ_k and the longest horizon whose tightened tube fits under S̄, the shortest N1 whose "
+        "Problem 1 reaches its terminal set from the scenario's initial error (so the working N2 / N1), "
+        "and the terminal-set checks.",
     ]
     for sc in scenario_list:
         cfg = sc.controller_config(base)
         radii = [None] + ([visited[sc.name]] if sc.name in visited else [])
         for radius in radii:
-            d = design(params, sc.path, cfg, region_radius=radius, t_range=(0.0, sc.duration))
+            d = design(params, sc.path, cfg, region_radius=radius, t_range=(0.0, sc.duration),
+                       initial_error=sc.initial_error)
             label = "the state set ς" if radius is None else f"the ball the closed loop visited (ρ = {radius:.3g})"
             parts.append(f"### `{sc.name}` over {label}\n\n" + design_table(d, cfg.n2))
     return "\n\n".join(parts)

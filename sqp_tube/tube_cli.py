@@ -24,7 +24,8 @@ def _fmt(v: float) -> str:
 
 
 def design_table(d: TubeDesign, n2: int) -> str:
-    """Markdown table of a design: constants, per-tightening μ at ``n2`` and longest horizon."""
+    """Markdown table of a design: constants, per-tightening μ at ``n2`` and longest horizon; with
+    Problem 1's reach (:attr:`TubeDesign.reach`) the shortest N1 and the working ``N2 / N1``."""
     c = d.contraction
     lines = [
         f"Region ‖Z‖_Q̄ ≤ {d.region.radius:g}, r_m ∈ [{d.region.r_m[0]:.4g}, {d.region.r_m[1]:.4g}] rad/s "
@@ -41,12 +42,25 @@ def design_table(d: TubeDesign, n2: int) -> str:
                   f"| contraction λ (certified, continuous) | — | {_fmt(c.log_norm_rate)} |",
                   f"| contraction w̄ (Q̄-norm) | — | {_fmt(c.step_disturbance_qbar)} |"]
     horizons = d.longest_horizons()
-    lines += ["", f"| tightening | μ_{n2} | longest N2 (μ ≤ S̄ = {d.S_max:g}, ≤ {d.max_horizon}) | auto S(0) |",
-              "|---|---|---|---|"]
+    r = d.reach
+    if r is not None:
+        excess = ", ".join(f"{e:.3g}" for e in r.excess)
+        lines += ["", f"Problem 1 from Z_nom(0) = {[round(float(v), 4) for v in r.z0]} (α = {r.alpha:g}): "
+                      f"shortest N1 whose plan reaches ‖Z‖ ≤ σ = {r.sigma:g}: "
+                      f"{r.horizon if r.horizon else f'none ≤ {r.cap}'} (plan's excess at N1 = 1 … "
+                      f"{len(r.excess)}: {excess})."]
+    working = d.working_horizons()
+    lines += ["", f"| tightening | μ_{n2} | longest N2 (μ ≤ S̄ = {d.S_max:g}, ≤ {d.max_horizon}) | auto S(0) |"
+                  + (" working N2 / N1 |" if r is not None else ""),
+              "|---|---|---|---|" + ("---|" if r is not None else "")]
     for name, mu in d.mu.items():
         n_ok = horizons[name]
-        lines.append(f"| {name} | {_fmt(float(mu[min(n2, mu.size - 1)]))} | {n_ok} | "
-                     f"{_fmt(d.initial_tube(name, max(n_ok, 0)))} |")
+        row = (f"| {name} | {_fmt(float(mu[min(n2, mu.size - 1)]))} | {n_ok} | "
+               f"{_fmt(d.initial_tube(name, max(n_ok, 0)))} |")
+        if r is not None:
+            w2, w1 = working[name]
+            row += f" {w2} / {w1} |" if w1 else " none |"
+        lines.append(row)
     lines += ["", "| check (Assumptions 2–3) | value | limit | pass | how |", "|---|---|---|---|---|"]
     for t in d.terminal:
         lines.append(f"| {t.name} | {t.value:.4g} | {t.limit:g} | {'yes' if t.passed else 'no'} | {t.how} |")
@@ -61,7 +75,8 @@ def cmd_tube_design(args: argparse.Namespace) -> int:
         cfg = sc.controller_config(TubeMPCConfig())
         if args.omega_bar is not None:
             cfg = cfg.replace(omega_bar=np.array([float(v) for v in args.omega_bar.split(",")]))
-        d = design(params, sc.path, cfg, region_radius=args.region_radius, t_range=(0.0, sc.duration))
+        d = design(params, sc.path, cfg, region_radius=args.region_radius, t_range=(0.0, sc.duration),
+                   initial_error=sc.initial_error)
     except (ValueError, TypeError, OSError) as exc:
         print(f"sqp-tube: error: {exc}", file=sys.stderr)
         return 2

@@ -21,6 +21,7 @@ from sqp_tube.config import TubeMPCConfig
 from sqp_tube.params import AUVParams
 from sqp_tube.tube import design, lipschitz_state, longest_horizon, resolve_config
 from sqp_tube.tube.horizons import Tightening, accepted_horizon, run_at_horizon, tightenings
+from sqp_tube.tube.reach import nominal_reach
 
 
 # ------------------------------------------------------------------ accepted horizons
@@ -63,26 +64,35 @@ def test_no_horizon_when_the_error_dynamics_do_not_contract() -> None:
 
 
 @pytest.mark.parametrize(
-    ("scenario", "changes", "min_n1", "horizon"),
+    ("scenario", "changes", "layout", "n2_n1", "backends"),
     [
-        ("paper-w1", {}, 1, 10),  # the paper's constants at their longest horizon, N1 = N2 = 10
-        ("paper-w2", {}, 1, 7),
-        ("paper-w2", {"L_x": "auto", "L_omega": "auto"}, 7, 2),  # computed on ς, N1 kept at 7
-        ("paper-w2", {"tightening_kind": "contraction", "design_radius": 1.0}, 7, 5),
+        # the paper's constants at their longest horizon, N1 = N2 = 10 ≥ N1_reach = 7
+        ("paper-w1", {}, "equal", (10, 10), ("clarabel",)),
+        # under ω̄2 the paper's N1 = 7 is one short of N1_reach = 8: N1 = 8, N2 = 7
+        ("paper-w2", {}, "split", (7, 8), ("clarabel",)),
+        # computed on ς: N2 = 2, N1 = N1_reach = 8 — on OSQP too, whose Problem 1 fell back on
+        # 31 steps at N1 = N2 = 2 (the terminal set out of reach, docs/results/tube-horizons.md)
+        ("paper-w2", {"L_x": "auto", "L_omega": "auto"}, "split", (2, 8), ("clarabel", "osqp")),
+        ("paper-w2", {"tightening_kind": "contraction", "design_radius": 1.0}, "split", (5, 8),
+         ("clarabel", "osqp")),
     ],
 )
-def test_accepted_configurations_run_without_a_fallback(scenario, changes, min_n1, horizon) -> None:
-    """Every configuration the design accepts runs the scenario (20 s) at its longest
-    horizon without a fallback on the default back-end, the tube containing the state."""
+def test_accepted_configurations_run_without_a_fallback(scenario, changes, layout, n2_n1, backends) -> None:
+    """Every configuration the design accepts — the tightening bounding N2, Problem 1's reach
+    from the scenario's initial error bounding N1 — runs the scenario (20 s) at its longest
+    horizon without a fallback, the tube containing the state."""
     sc = scenarios.get(scenario)
+    reach = nominal_reach(AUVParams(), sc.path, sc.controller_config(), sc.initial_error)
+    min_n1 = 1 if layout == "equal" else reach.horizon
     v = accepted_horizon(Tightening("t", changes).config(sc.controller_config()), AUVParams(), sc.path,
-                         min_n1=min_n1)
-    assert v.horizon == horizon
-    r = run_at_horizon(sc, v.config, "clarabel")
-    assert r["steps"] == 200
-    assert r["fallbacks"] == r["p1_fallbacks"] == r["p2_fallbacks"] == 0
-    assert r["p1_unsolved"] == r["p2_unsolved"] == 0
-    assert r["tube_containment_share"] == 1.0
+                         min_n1=min_n1, reach=reach)
+    assert (v.horizon, v.config.n1) == n2_n1
+    for backend in backends:
+        r = run_at_horizon(sc, v.config, backend)
+        assert r["steps"] == 200
+        assert r["fallbacks"] == r["p1_fallbacks"] == r["p2_fallbacks"] == 0, backend
+        assert r["p1_unsolved"] == r["p2_unsolved"] == 0, backend
+        assert r["tube_containment_share"] == 1.0, backend
 
 
 # -------------------------------------------------------------- bench horizon skips

@@ -4,6 +4,7 @@
 * :mod:`~sqp_tube.tube.bounds` — certified bounds of the Jacobians over it;
 * :mod:`~sqp_tube.tube.constants` — ``L_x`` (both prediction holds), ``L_ω``, sampled checks;
 * :mod:`~sqp_tube.tube.contraction` — the contraction-based tightening;
+* :mod:`~sqp_tube.tube.reach` — the shortest N1 whose Problem 1 reaches its terminal set;
 * :mod:`~sqp_tube.tube.design` — the design, horizon validation, config resolution.
 """
 
@@ -19,14 +20,17 @@ from sqp_tube.tube.design import (
     longest_horizon,
     resolve_config,
 )
+from sqp_tube.tube.reach import NominalReach, check_reach, nominal_reach
 from sqp_tube.tube.region import Region, reference_ranges
 
 __all__ = [
     "Contraction",
+    "NominalReach",
     "Region",
     "TerminalCheck",
     "TubeConstantsWarning",
     "TubeDesign",
+    "check_reach",
     "check_tightening",
     "contraction_design",
     "design",
@@ -34,6 +38,7 @@ __all__ = [
     "lipschitz_state",
     "lipschitz_tightening",
     "longest_horizon",
+    "nominal_reach",
     "reference_ranges",
     "resolve_config",
     "sample_region",

@@ -21,6 +21,7 @@ from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.tube.constants import lipschitz_disturbance, lipschitz_state
 from sqp_tube.tube.contraction import Contraction, contraction_design
+from sqp_tube.tube.reach import NominalReach, check_reach, nominal_reach
 from sqp_tube.tube.region import Region, reference_ranges
 
 __all__ = [
@@ -99,6 +100,8 @@ class TubeDesign:
     terminal: tuple[TerminalCheck, ...]
     max_horizon: int = MAX_HORIZON
     mu: dict[str, np.ndarray] = field(default_factory=dict)
+    #: Problem 1's reach from the run's initial error (None if none was given)
+    reach: NominalReach | None = None
 
     def __post_init__(self) -> None:
         n = self.max_horizon
@@ -116,6 +119,17 @@ class TubeDesign:
     def longest_horizons(self) -> dict[str, int]:
         """Per tightening, the longest N2 ≤ :attr:`max_horizon` whose μ fits under S̄."""
         return {name: longest_horizon(mu, self.S_max) for name, mu in self.mu.items()}
+
+    def working_horizons(self) -> dict[str, tuple[int, int]]:
+        """Per tightening, the working ``(N2, N1)``: the longest N2 of :meth:`longest_horizons`
+        and the shortest N1 ≥ N2 that reaches the terminal set (:attr:`reach`; N1 = N2 without
+        one). ``(0, 0)`` where the tightening admits no N2 or no N1 ≤ :attr:`max_horizon`
+        reaches the set."""
+        n1_min = 1 if self.reach is None else self.reach.horizon
+        out = {}
+        for name, n2 in self.longest_horizons().items():
+            out[name] = (n2, max(n2, n1_min)) if n1_min > 0 and n2 > 0 else (0, 0)
+        return out
 
     def initial_tube(self, kind: str, n2: int) -> float:
         """The auto S(0) = clip(max_k (μ_k − kδγ̄), 0, S̄) of tightening ``kind`` at N2 = ``n2``."""
@@ -141,6 +155,9 @@ class TubeDesign:
             },
             "terminal_checks": [vars(c) | {"passed": bool(c.passed)} for c in self.terminal],
         }
+        if self.reach is not None:
+            out["nominal_reach"] = self.reach.to_dict()
+            out["working_horizons"] = {name: {"n2": n2, "n1": n1} for name, (n2, n1) in self.working_horizons().items()}
         if self.contraction is not None:
             c = self.contraction
             out["contraction"] = {"rate": c.rate, "log_norm_rate": c.log_norm_rate,
@@ -194,6 +211,7 @@ def design(
     with_contraction: bool = True,
     samples: int = 20_000,
     seed: int = 0,
+    initial_error=None,
 ) -> TubeDesign:
     """The :class:`TubeDesign` of ``config`` (ω̄, δ, Q̄, S̄, γ̄, K, σ, α) on ``path``.
 
@@ -209,6 +227,10 @@ def design(
         Also compute the contraction certificate (seconds, cached per region).
     samples : int
         Samples of the sampled checks (contraction rate, terminal set).
+    initial_error : array_like, shape (6,), optional
+        The error state the run starts from (``Z_nom(0)``): with it, the design also finds the
+        shortest N1 whose Problem 1 reaches its terminal set (:attr:`TubeDesign.reach`,
+        :func:`~sqp_tube.tube.reach.nominal_reach`) and the working horizons.
     """
     config = TubeMPCConfig() if config is None else config
     if region_radius is None:
@@ -229,6 +251,8 @@ def design(
         L_omega=lipschitz_disturbance(params, config.Qbar, config.omega_bar),
         declared_L_x=declared[0], declared_L_omega=declared[1], contraction=cont,
         terminal=terminal_checks(params, path, config, region, min(samples, 5000), rng),
+        reach=None if initial_error is None else nominal_reach(params, path, config, initial_error,
+                                                               t0=t_range[0], cap=MAX_HORIZON),
     )
 
 
@@ -258,8 +282,10 @@ def check_tightening(config: TubeMPCConfig) -> None:
     )
 
 
-def resolve_config(config: TubeMPCConfig, params: AUVParams, path: Path) -> TubeMPCConfig:
-    """``config`` with its ``"auto"`` constants computed, validated by :func:`check_tightening`.
+def resolve_config(config: TubeMPCConfig, params: AUVParams, path: Path, initial_error=None) -> TubeMPCConfig:
+    """``config`` with its ``"auto"`` constants computed, validated by :func:`check_tightening`
+    and, given the run's ``initial_error`` (``Z_nom(0)``), by
+    :func:`~sqp_tube.tube.reach.check_reach` (Problem 1 reaches its terminal set within N1).
 
     Declared (numeric) ``L_x``/``L_omega`` other than the paper's defaults are compared
     with the computed ones and a :class:`TubeConstantsWarning` names both when one is
@@ -298,4 +324,6 @@ def resolve_config(config: TubeMPCConfig, params: AUVParams, path: Path) -> Tube
         if changes:
             config = config.replace(**changes)
     check_tightening(config)
+    if initial_error is not None:
+        check_reach(config, params, path, initial_error)
     return config

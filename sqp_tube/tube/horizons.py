@@ -5,11 +5,12 @@ that fixes how ``μ_k`` is obtained: the paper's Lipschitz constants, Lipschitz
 constants computed over a ball of radius ρ (``L_x = L_omega = "auto"``,
 ``design_radius = ρ``), or the contraction tightening over a ball
 (``tightening_kind = "contraction"``, ``design_radius = ρ``).
-:func:`accepted_horizon` finds the longest ``N1 = N2 = N`` that
-:func:`~sqp_tube.tube.design.resolve_config` (what :class:`~sqp_tube.TubeMPC`
-runs at construction) accepts, or the reason none is; :func:`run_at_horizon`
-runs the closed loop there and returns its fallbacks, tube containment and
-tracking error.
+:func:`accepted_horizon` finds the longest ``N1 = N2 = N`` (or ``N1 = max(N, min_n1)``)
+that :func:`~sqp_tube.tube.design.resolve_config` (what :class:`~sqp_tube.TubeMPC`
+runs at construction) accepts — and, given Problem 1's reach from the run's initial
+error (:func:`~sqp_tube.tube.reach.nominal_reach`), whose N1 reaches the terminal
+set — or the reason none is; :func:`run_at_horizon` runs the closed loop there and
+returns its fallbacks, tube containment and tracking error.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from sqp_tube.config import TubeMPCConfig
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.tube.design import MAX_HORIZON, longest_horizon, resolve_config
+from sqp_tube.tube.reach import NominalReach, check_reach
 
 __all__ = ["Tightening", "HorizonVerdict", "tightenings", "accepted_horizon", "run_at_horizon"]
 
@@ -74,7 +76,7 @@ class HorizonVerdict:
     Attributes
     ----------
     horizon : int
-        The longest accepted ``N1 = N2`` (≤ the cap); 0 if none is.
+        The longest accepted N2 (≤ the cap); 0 if none is.
     config : TubeMPCConfig or None
         The resolved configuration at that horizon (None if none is accepted).
     reason : str
@@ -87,7 +89,7 @@ class HorizonVerdict:
 
 
 def accepted_horizon(config: TubeMPCConfig, params: AUVParams, path: Path, cap: int = MAX_HORIZON,
-                     min_n1: int = 1) -> HorizonVerdict:
+                     min_n1: int = 1, reach: NominalReach | None = None) -> HorizonVerdict:
     """The longest ``N2 = N ≤ cap`` (with ``N1 = max(N, min_n1)``) that :func:`resolve_config` accepts.
 
     The tightening bounds N2 only; ``min_n1`` keeps Problem 1's horizon from
@@ -95,11 +97,33 @@ def accepted_horizon(config: TubeMPCConfig, params: AUVParams, path: Path, cap: 
     horizon whose resolved μ_k fits under S̄; it is then confirmed by resolving the
     configuration at that horizon (the reference ranges of the design depend on N1),
     stepping down until accepted.
+
+    With ``reach`` (Problem 1 from the run's initial error, :func:`~sqp_tube.tube.reach.nominal_reach`)
+    the horizon must also let Problem 1 reach its terminal set: ``N1 ≥ reach.horizon``, and
+    Problem 1 solved at that N1 from ``reach.z0`` must end in its sets (:func:`check_reach`).
+    A shorter N only shortens N1, so when the longest accepted N has ``N1`` short of the
+    reach, no horizon of this layout works and the verdict is 0 with the reach's reason
+    (use ``min_n1 = reach.horizon`` for the layout that keeps N1 long enough).
     """
     if isinstance(cap, bool) or not isinstance(cap, int) or cap < 1:
         raise ValueError(f"accepted_horizon: cap must be a positive integer, got {cap!r}")
     if isinstance(min_n1, bool) or not isinstance(min_n1, int) or min_n1 < 1:
         raise ValueError(f"accepted_horizon: min_n1 must be a positive integer, got {min_n1!r}")
+    verdict = _tightening_horizon(config, params, path, cap, min_n1)
+    if reach is None or verdict.config is None:
+        return verdict
+    if not reach.reaches(verdict.config.n1):
+        return HorizonVerdict(0, None, reach.reason(verdict.config.n1))
+    try:  # N1 beyond the shortest: solved, not taken on trust (see sqp_tube.tube.reach)
+        check_reach(verdict.config, params, path, reach.z0, t0=reach.t0, cap=cap)
+    except ValueError as exc:
+        return HorizonVerdict(0, None, str(exc))
+    return verdict
+
+
+def _tightening_horizon(config: TubeMPCConfig, params: AUVParams, path: Path, cap: int,
+                        min_n1: int) -> HorizonVerdict:
+    """:func:`accepted_horizon` without Problem 1's reach: the tightening's verdict only."""
 
     def _resolve(cfg: TubeMPCConfig, n: int, params: AUVParams, path: Path) -> TubeMPCConfig:
         return resolve_config(cfg.replace(n1=max(n, min_n1), n2=n), params, path)
