@@ -137,7 +137,10 @@ class TubeMPCConfig:
     qp_eps_rel : float
         Relative QP tolerance.
     qp_max_iter : int
-        Iteration cap of each QP solve.
+        Iteration cap of each QP solve. 10 000 (OSQP's own default is 4 000): the time
+        limit, not the cap, is meant to bound a solve — feasible Problem 2 QPs of the
+        tube design's short-horizon configurations need up to ~6 900 ADMM iterations
+        (about 30 ms, inside the 50 ms limit; docs/results/tube-horizons.md).
     qp_time_limit : float or None
         Time limit (s) of each QP solve, or ``None``; bounds the step latency.
     qp_options : dict
@@ -218,7 +221,7 @@ class TubeMPCConfig:
     nominal_reiterate_tol: float | None = 1e-3
     qp_eps_abs: float = 1e-5
     qp_eps_rel: float = 1e-5
-    qp_max_iter: int = 4000
+    qp_max_iter: int = 10000
     qp_time_limit: float | None = 0.05
     qp_options: dict = field(default_factory=dict)
     on_bad_measurement: Literal["raise", "hold"] = "raise"
