@@ -42,6 +42,7 @@ from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
+from sqp_tube.kernels.tiny import TINY, flush_tiny
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
@@ -447,6 +448,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._z_next, self._no_sens6, self._no_sens3, False,
         )  # fmt: skip
         self.nominal_state = self._z_next[0].copy()
+        flush_tiny(self.nominal_state, TINY)  # it decays to the origin: never into subnormals
 
     def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:
         self._t_last = t

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sqp_tube.kernels import step as _kstep
+from sqp_tube.kernels.tiny import TINY, flush_tiny
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 from sqp_tube.ocp.structure import Slot, SparsityBuilder
 
@@ -194,6 +195,16 @@ class ShootingProblem:
 
     def adopt(self, w: np.ndarray, y: np.ndarray | None = None) -> None:
         """Take ``(w, y)`` as the last accepted iterate (the next warm start shifts it)."""
+        self._keep(w, y)
+
+    def _keep(self, w: np.ndarray, y: np.ndarray | None) -> None:
+        """Store ``(w, y)`` as the iterate the next warm start shifts, with the entries below
+        :data:`~sqp_tube.kernels.tiny.TINY` set to zero: shifted and warm-started step after
+        step, they would otherwise decay into subnormal numbers, which slow every later
+        solve (:mod:`sqp_tube.kernels.tiny`)."""
+        flush_tiny(w, TINY)
+        if y is not None:
+            flush_tiny(y, TINY)
         self.z, self.y = w, y
 
     def reject(self, w: np.ndarray, y: np.ndarray | None) -> None:
@@ -204,9 +215,9 @@ class ShootingProblem:
         is the fallback's, never this iterate's)."""
         last = self.ws.last
         if self.timing.cut_short and last.z is not None and last.y is not None:
-            self.z, self.y = last.z.copy(), last.y.copy()
+            self._keep(last.z.copy(), last.y.copy())
         else:
-            self.z, self.y = w, np.zeros(self.m)
+            self._keep(w, np.zeros(self.m))
 
     def max_slack(self, w: np.ndarray) -> float:
         """The largest unscaled slack of the iterate ``w`` (``slacks`` stored as ``κ s``)."""
@@ -332,7 +343,7 @@ class ShootingProblem:
         self.y_lin = None
         self._deadline_ns = None
         if info is not None and info.usable:
-            self.z, self.y = w, y
+            self._keep(w, y)
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
         self.timing.iterations = iters
