@@ -6,7 +6,12 @@ QP's time limit is the time left minus what must still follow it — for Problem
 inside ``step``, all of Problem 2 and the step record; for Problem 2, the record.
 Those reserves are measured, not guessed: :class:`StepBudget` keeps the largest
 duration of each of them over the last :data:`WINDOW` steps (initially from one
-timed solve of each problem at construction), times a safety factor.
+timed solve of each problem at construction), times a safety factor, and at most
+a fixed share of the budget (:data:`P2_SHARE`, :data:`TAIL_SHARE`): a step during
+which the process was descheduled measures milliseconds for a tail of tens of
+microseconds, and without the cap that one sample would take the whole budget
+from Problem 2's QP for :data:`WINDOW` steps — which, on a busy machine, failed
+Problem 2 long enough for the vehicle to leave the tube for good.
 
 Python's garbage collector does not run inside a budgeted call: the call runs with
 automatic collection switched off and switches it back on at its end, so a
@@ -24,7 +29,7 @@ import time
 
 import numpy as np
 
-__all__ = ["StepBudget", "RollingMax", "freeze_heap", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE"]
+__all__ = ["StepBudget", "RollingMax", "freeze_heap", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE", "TAIL_SHARE"]
 
 #: Steps over which a reserve's largest duration is kept.
 WINDOW = 32
@@ -32,6 +37,9 @@ WINDOW = 32
 SAFETY = 1.5
 #: The largest share of the budget that Problem 1 leaves for Problem 2 inside ``step``.
 P2_SHARE = 0.6
+#: The largest share of the budget that Problem 2's QP leaves for the tail (thrust,
+#: record, nominal update: typically 30–60 µs, so the cap only ever clips outliers).
+TAIL_SHARE = 0.2
 
 
 class RollingMax:
@@ -79,8 +87,10 @@ class StepBudget:
         return min(SAFETY * (self.p2.value() + self.tail.value()), P2_SHARE * self.budget)
 
     def reserve_for_tail(self) -> float:
-        """Time (s) Problem 2's QP must leave: the thrust, the record, the nominal update."""
-        return SAFETY * self.tail.value()
+        """Time (s) Problem 2's QP must leave: the thrust, the record, the nominal update;
+        at most :data:`TAIL_SHARE` of the budget (a descheduled step's sample must not
+        take Problem 2's time for the next :data:`WINDOW` steps)."""
+        return min(SAFETY * self.tail.value(), TAIL_SHARE * self.budget)
 
     @staticmethod
     def left(deadline_ns: int) -> float:

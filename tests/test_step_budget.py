@@ -130,6 +130,27 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
     assert rms <= 1.05 * rms_clean + 1e-3
 
 
+def test_a_descheduled_step_does_not_starve_problem_2():
+    """One step whose tail (thrust, record) measured 50 ms — the process was descheduled
+    during it — must not take Problem 2's time for the next steps: the reserves are capped
+    at a share of the budget. (Uncapped, Problem 2 had no time for 32 steps, and on a busy
+    machine the vehicle then left the tube for good.)"""
+    from sqp_tube.budget import TAIL_SHARE
+
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ctrl.initialize(0.0, sc.initial_state())
+
+    def descheduled(k):
+        if k == 5:
+            ctrl._budget.tail.add(0.05)
+
+    recs, _ = _run(ctrl, sc, 20, before_step=descheduled)
+    assert ctrl._budget.reserve_for_tail() <= TAIL_SHARE * BUDGET
+    assert not any(r.p2_fallback for r in recs[5:])
+
+
 def test_initialize_converges_the_first_plan_into_its_sets():
     sc = paper_w1()
     cfg = sc.controller_config().replace(norm_mode="linearized")
