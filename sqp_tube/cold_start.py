@@ -1,60 +1,252 @@
 """The cold start of the tube MPC outside the loop and across a step budget (design §10.4).
 
-:meth:`ColdStartSteps.initialize` iterates Problem 1 (then Problem 2) to convergence
-before the loop, outside any budget. Without it, a controller with a step budget
-runs its cold start across the first steps' budgets: the SQP solves Problem 1 of the
-instant it began at (:class:`ColdStart`: that instant's nominal state and reference,
-kept, so that the SQP converges on a fixed problem; an ADMM QP cut short goes on at
-the next step), while the vehicle gets the local law around the re-timed current
-iterate; once converged the plan is re-timed to the current instant and taken up.
+The cold start is Problem 1 of the first instant from the local-law roll-out: a plan that
+must reach the terminal set within N1 δ under the scaled thrust limits, which the optimum
+does with bang-bang thrust. :class:`ColdStartSolver` solves it by SQP with the norms as
+exact second-order cones on Clarabel (a dependency of the package), whatever the
+controller's own back-end and norm treatment: the solution is the same KKT point (at a
+converged plan the cut of the linearised treatment is the cone), but each interior-point
+QP takes 10–15 iterations (0.5–0.8 ms) whatever the guess, and with exact cones the SQP
+needs no homotopy of the terminal radius. Measured (``docs/results/cold-start.md``): a
+usable plan of paper-w1 / paper-w2's first instant after 5 / 13 line-searched SQP
+iterations, against 17 QPs and 7000 ADMM iterations (≈ 30 ms) / no convergence (a QP at
+``max_iter``) for the default schedule on OSQP, whose QPs there need 50–2700 ADMM
+iterations each.
+
+A plan is *usable* (taken up) once the L1 violation of its rows is below :data:`VIOL_TOL`
+and it lies inside its sets (:meth:`NominalProblem.set_excess` ≤ ``nominal_reiterate_tol``)
+or its excess no longer moves (:data:`STALL_TOL`: under ω2 the terminal set cannot be
+reached from the first state, and the plan keeps the slack a converged one keeps). From
+there the real-time iterations finish the convergence.
+
+:meth:`ColdStartSteps.initialize` runs the cold start before the loop, outside any budget.
+Without it, a controller with a step budget runs it across the first steps as a real-time
+iteration with as many SQP iterations per step as fit: each step poses Problem 1 at its
+own measured error state (the nominal state starts afresh from the measurement at every
+step of the cold start), warm-started by the last step's iterate shifted one stage. The
+vehicle follows the current iterate meanwhile — Problem 2 around it if the time left
+allows, else the local law around it, ``U = V̄_0 + K (X̃ − Z̄_0)`` — so that the problem
+each step poses is the one the last iterate predicted, and the SQP converges in 2–5 steps
+on the paper's scenarios. Once the plan is usable, Problem 1 takes it up: the tube MPC
+starts from that instant, its nominal state evolving from there as the design's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
+from sqp_tube.budget import SAFETY, TAIL_SHARE, RollingMax
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.model import error_state
+from sqp_tube.nominal import NominalProblem
+from sqp_tube.ocp.norms import NormMode
 from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["BUDGETED_COLD_TOL", "ColdStart", "ColdStartSteps"]
+__all__ = ["COLD_BACKEND", "VIOL_TOL", "STALL_TOL", "ColdStartSolver", "ColdStartSteps"]
 
-#: Step size that ends the SQP of a cold start spread over sampling instants (what the
-#: first RTI step needs; the strict ``sqp_tol`` is for :meth:`TubeMPC.initialize`).
-BUDGETED_COLD_TOL = 1e-4
+#: The back-end of the cold start's own Problem 1 (with exact cones) …
+COLD_BACKEND = "clarabel"
+#: … and its settings: the KKT solves refined to 1e-8 instead of 1e-13/1e-12 and no
+#: equilibration (the problem is scaled already: slacks stored as κ s) take 10–13
+#: interior-point iterations instead of 13–16 and about 0.55 against 0.9 ms per QP on the
+#: paper's first problems, the solutions within 2e-7. (Without any refinement a QP takes
+#: 0.47 ms, but paper-w1's second SQP QP then fails numerically.)
+COLD_OPTIONS = {"iterative_refinement_reltol": 1e-8, "iterative_refinement_abstol": 1e-8, "equilibrate_enable": False}
+#: A plan is usable once the L1 violation of its dynamics and thrust rows is below this …
+VIOL_TOL = 1e-2
+#: … and it is inside its sets, or its set excess moved less than this in one iteration.
+STALL_TOL = 1e-3
+#: Problem 2 runs in a cold step if this share of the budget (or its measured reserve, if
+#: less) is left after the SQP; else the local law around the iterate applies.
+COLD_P2_SHARE = 0.2
+#: First estimate (s) of a cold step's local law around the iterate (then measured).
+COLD_FEEDBACK_S = 150e-6
+#: An SQP iteration starts inside a budget only if this multiple of its median time fits …
+ITERATION_MARGIN = 1.1
+#: … or after this many steps without one (the median may be stale: a busy machine).
+MAX_SKIPS = 2
 
 
-class ColdStart:
-    """A budgeted cold start in progress: the instant it solves Problem 1 for (``t0``, its
-    reference and nominal state), the steps since (``offset``) and the current iterate."""
+class ColdStartSolver:
+    """Problem 1 of one instant solved by SQP with exact cones, at once or across steps.
 
-    def __init__(self, t0: float, ref: HorizonReference, z0: np.ndarray) -> None:
-        self.t0 = t0
-        self.ref = HorizonReference(t0, ref.table.copy())  # the window's buffers are reused
-        self.z0 = z0.copy()
-        self.offset = 0
-        self.iterate: np.ndarray | None = None
+    Parameters
+    ----------
+    p1 : NominalProblem
+        The controller's Problem 1: the solver's own problem has its configuration, with
+        ``norm_mode="soc"`` on :data:`COLD_BACKEND` with :data:`COLD_OPTIONS`.
+    ref0 : HorizonReference
+        A reference to set the solver's problem up with (construction only).
+    """
 
-    def resume(self, p1) -> tuple[np.ndarray, np.ndarray | None]:
-        """Problem 1 back on the cold start's own instant, from its last iterate."""
-        p1.set_instant(self.ref, self.z0)
-        w = p1.z if p1.z is not None else self.iterate
-        return w.copy(), p1.y
+    def __init__(self, p1: NominalProblem, ref0: HorizonReference) -> None:
+        cfg = p1.cfg
+        # its own problem even for a controller on Clarabel with cones: its own settings
+        # (the controller's qp_options are for the controller's back-end)
+        own_cfg = cfg.replace(norm_mode=NormMode.SOC.value, qp_options=dict(COLD_OPTIONS))
+        self.prob = NominalProblem(p1.params, own_cfg, COLD_BACKEND)
+        self.prob.setup(ref0)
+        if cfg.step_budget is not None:  # per-solve limits on our clock from now on
+            self.prob.ws.set_time_limit(self.prob._qp_limit)
+        self.set_tol = cfg.nominal_reiterate_tol if cfg.nominal_reiterate_tol is not None else 1e-3
+        self.max_iterations = int(cfg.cold_start_converge_iterations)
+        self._iter_s: list[float] = []
+        #: At most this many SQP iterations per budgeted step (None: as many as fit). Tests
+        #: and benchmarks set it to make a cold start that spans steps independent of the
+        #: machine's speed.
+        self.per_step: int | None = None
+        self.t0: float | None = None
+        self.w: np.ndarray | None = None
+
+    # -- the run ---------------------------------------------------------------------
+    def start(self, t0: float, ref: HorizonReference, z0: np.ndarray) -> None:
+        """Begin the cold start of instant ``t0`` (reference ``ref``, nominal state ``z0``)
+        from the local-law roll-out."""
+        self.t0 = float(t0)
+        self.ref = HorizonReference(t0, ref.table.copy())  # a reference window's buffers are reused
+        self.z0 = np.array(z0, dtype=float)
+        self.prob.set_instant(self.ref, self.z0)
+        self.w = self.prob.cold_guess(self.z0)
+        self.y: np.ndarray | None = None
+        self.iterations = 0
+        self.usable = self.failed = False
+        self._prev_excess: float | None = None
+        self._skips = self._qp_failures = 0
+
+    def move_to(self, t: float, ref: HorizonReference, z0: np.ndarray, path) -> None:
+        """Go on at the instant ``t`` (reference ``ref``, initial state ``z0``, e.g. the
+        measured error state): the iterate re-timed to ``t`` (shifted, extended by the local
+        law; :meth:`NominalProblem.retime`) with ``Z_0 = z0``, as a real-time iteration's
+        warm start. The SQP iterations done so far count on."""
+        m = int(round((t - self.t0) / self.prob.cfg.dt))
+        w = self.prob.retime(self.w, m, self.t0, ref, path) if m > 0 else self.w.copy()
+        self.t0 = float(t)
+        self.ref = HorizonReference(t, ref.table.copy())
+        self.z0 = np.array(z0, dtype=float)
+        w[self.prob.Z[0]] = self.z0
+        self.w, self.y = w, None
+        self.prob.set_instant(self.ref, self.z0)
+        self._prev_excess = None
+
+    @property
+    def done(self) -> bool:
+        """The plan is usable (or the iterations are used up with a usable iterate)."""
+        return self.usable
+
+    def iteration_s(self) -> float:
+        """The median wall time of one SQP iteration so far (0 before the first)."""
+        return float(np.median(self._iter_s)) if self._iter_s else 0.0
+
+    def advance(self, deadline_ns: int | None = None, reserve_s: float = 0.0) -> bool:
+        """SQP iterations until the plan is usable, the iterations run out or (with a
+        ``deadline_ns``) the next one would not fit before ``reserve_s`` ahead of it.
+        Returns :attr:`done`; :attr:`failed` if a QP failed (the cold start must begin
+        again); ``self.prob.timing`` sums this call's solves."""
+        prob = self.prob
+        prob.set_instant(self.ref, self.z0)
+        timing = prob.timing
+        self._budgeted = deadline_ns is not None
+        if deadline_ns is not None:
+            left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+            if left < ITERATION_MARGIN * self.iteration_s() and self._skips < MAX_SKIPS:
+                self._skips += 1  # an interior-point QP cut short is lost: wait for a step with time
+                self.skip()
+                return False
+        self._skips = 0
+        self._hit = False
+        self._call_iterations = 0
+        self._t_iter = time.perf_counter_ns()
+        # (at least 2: one iteration alone would be a full step without the line search)
+        n = max(2, self.max_iterations - self.iterations)
+        info = prob.solve_from(
+            self.w, self.y, iterations=n, deadline_ns=deadline_ns, reserve_s=reserve_s, until=self._until
+        )
+        if not info.usable:  # no iterate accepted in this call
+            self.failed = not timing.cut_short
+            return False
+        self.w, self.y = prob.z, prob.y
+        self.iterations += timing.sqp_iterations
+        if info.error:  # a later QP failed (the iterate before it is kept): twice in a row, begin again
+            self._qp_failures += 1
+            self.failed = self._qp_failures >= 2
+            return False
+        self._qp_failures = 0
+        converged = not self._hit and not timing.cut_short and self._call_iterations < timing.sqp_iterations
+        if converged or self.iterations >= self.max_iterations:  # (or the iterations are used up)
+            self.usable = True
+        return self.usable
+
+    def skip(self) -> None:
+        """No SQP iteration in this call (``self.prob.timing`` says so)."""
+        timing = self.prob.timing
+        timing.qp_wall_s = timing.qp_solver_s = 0.0
+        timing.iterations = timing.sqp_iterations = 0
+        timing.status, timing.usable, timing.cut_short = "unsolved", self.w is not None, True
+
+    def _until(self, w: np.ndarray, k: int) -> bool:
+        """After each SQP iteration: its time, and whether the plan ``w`` is usable."""
+        now = time.perf_counter_ns()
+        self._iter_s.append((now - self._t_iter) * 1e-9)
+        self._t_iter = now
+        prob = self.prob
+        excess = prob.set_excess(w)
+        stalled = self._prev_excess is not None and abs(excess - self._prev_excess) <= STALL_TOL
+        self._prev_excess = excess
+        inside = excess <= self.set_tol or stalled
+        viol = prob.accepted_violation  # the line search's value at w (None if it did not finish)
+        if inside and viol is None:
+            viol = prob.constraint_violation(w)
+        self._hit = self.usable = bool(inside and viol <= VIOL_TOL)
+        self._call_iterations += 1
+        per_step = self.per_step is not None and self._budgeted and self._call_iterations >= self.per_step
+        return self._hit or per_step or self.iterations + self._call_iterations >= self.max_iterations
+
+    def copy_timing(self, p1: NominalProblem, cut_short: bool = False) -> None:
+        """The timing of the last :meth:`advance` as Problem 1's (for the step record);
+        ``cut_short``: the step budget ended this step's share of the cold start (the
+        record's reason is then ``budget``)."""
+        for f in dataclasses.fields(p1.timing):
+            setattr(p1.timing, f.name, getattr(self.prob.timing, f.name))
+        p1.timing.cut_short = p1.timing.cut_short or cut_short
+
+    def measure(self) -> None:
+        """Time one SQP iteration of the solver's problem from the construction data (the
+        first estimate of :meth:`iteration_s` for a budget)."""
+        prob = self.prob
+        w = prob.cold_guess(np.zeros(6))
+        t = time.perf_counter_ns()
+        prob.solve_from(w, None, iterations=1)
+        self._iter_s.append((time.perf_counter_ns() - t) * 1e-9)
+        prob.reset_warm_start()
 
 
 class ColdStartSteps:
     """The cold-start methods of :class:`sqp_tube.TubeMPC` (a mixin: it uses the
     controller's problems, reference window, budget and work arrays)."""
 
+    def _reset_cold(self) -> None:
+        """Forget a cold start in progress (``reset()``)."""
+        if self._cold_solver is not None:
+            self._cold_solver.t0 = None
+        self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
+
+    def _make_cold_solver(self, ref0: HorizonReference) -> ColdStartSolver:
+        solver = ColdStartSolver(self.p1, ref0)
+        if self.config.step_budget is not None:
+            solver.measure()
+        return solver
+
     def initialize(self, t0: float, x0) -> None:
         """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
-        measured state ``x0``: Problem 1 iterated to convergence (up to
-        ``cold_start_converge_iterations`` SQP iterations, ending at ``sqp_tol``), then
-        Problem 2 at ``x0``, and the controller is left prepared for ``t0``. The first
+        measured state ``x0``: Problem 1 solved by the cold start's SQP with exact cones
+        (:class:`ColdStartSolver`, up to ``cold_start_converge_iterations`` iterations)
+        until its plan is usable, the plan taken up by the controller's Problem 1, then
+        Problem 2 at ``x0``; the controller is left prepared for ``t0``. The first
         ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
 
         Parameters
@@ -75,14 +267,19 @@ class ColdStartSteps:
         cfg, p1, p2 = self.config, self.p1, self.p2
         self._start_if_needed(t0, x0)
         self._ref = ref = self._horizon_reference(t0)
-        w1, y1 = p1.prepare(ref, self.nominal_state, True)
-        p1.start_cold(w1, self._iterations(True), cfg.cold_start_converge_iterations)
-        p1.advance_cold(w1, y1)
-        if p1.cold_result is None or not p1.cold_result.usable:  # the first step cold-starts as without it
+        if self._cold_solver is None:
+            self._cold_solver = ColdStartSolver(p1, ref)
+        solver = self._cold_solver
+        solver.start(t0, ref, self.nominal_state)
+        while not solver.done and not solver.failed and solver.iterations < solver.max_iterations:
+            solver.advance()
+        if not solver.done:  # the first step cold-starts as without it
             p1.reset_warm_start()
             return
+        p1.set_instant(ref, self.nominal_state)
+        p1.adopt(solver.w.copy(), None)
+        solver.copy_timing(p1)
         self._cold1 = False
-        p1.cancel_cold()
         z_bar, v_bar = p1.unpack(p1.z)
         w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
@@ -100,48 +297,53 @@ class ColdStartSteps:
 
     # -- state -------------------------------------------------------------------------
 
-    def _prepare_cold(self, t, ref, w1, y1, deadline_ns: int, reserve_s: float) -> None:
-        """One step of the budgeted cold start (design §10.4). The cold start solves Problem 1
-        of the instant it began at (its nominal state and reference kept, so its SQP converges
-        on a fixed problem); meanwhile the vehicle gets the local law around that instant's
-        current iterate. Once converged, the plan is re-timed to this instant (shifted by the
-        steps that passed, extended by the local law) and taken up."""
-        p1, budget = self.p1, self._budget
-        if not p1.cold_pending:
-            p1.start_cold(w1, self._iterations(True), self.config.cold_start_converge_iterations)
-            self._cold_start = ColdStart(t, ref, self.nominal_state)
-        tail = budget.reserve_for_tail() if reserve_s > 0.0 else 0.0
-        n_sqp = self._iterations(True) - self._iterations(True) // 2  # as many as the default cold start
-        done = p1.advance_cold(w1, y1, deadline_ns, tail, tol=BUDGETED_COLD_TOL, done_when_inside=n_sqp)
-        cs = self._cold_start
-        cs.offset = int(round((t - cs.t0) / self.config.dt))
-        info = p1.cold_result
-        if done and info is not None and info.usable:  # take the plan up at this instant
-            p1.adopt(p1.retime(p1.z, cs.offset, cs.t0, ref, self.path))
-            p1.set_instant(ref, p1.first_stage()[0].copy())
-            self.nominal_state = p1.z_nom0.copy()
+    def _cold_reanchors(self) -> bool:
+        """During a budgeted cold start every step starts from its measured error state."""
+        return self._cold1 and self._budget is not None
+
+    def _prepare_cold(self, t, ref, deadline_ns: int, reserve_s: float) -> None:
+        """Problem 1 of one step of the budgeted cold start (design §10.4): SQP iterations
+        from this instant's nominal state — the measured error state, during the cold start
+        (:meth:`_cold_reanchors`) — as many as fit before ``reserve_s`` (Problem 2 and the
+        record) ahead of the deadline, warm-started by the last step's iterate re-timed: a
+        real-time iteration with more SQP iterations per step. Problem 2 tracks the current
+        iterate meanwhile (the step is flagged); once the plan is usable, Problem 1 takes it
+        up and the nominal state evolves from here on as the design's (never reset again)."""
+        p1, budget, solver = self.p1, self._budget, self._cold_solver
+        z0 = self.nominal_state
+        if solver.t0 is None or solver.failed:  # begin (again) at this instant
+            solver.start(t, ref, z0)
+        else:
+            solver.move_to(t, ref, z0, self.path)
+        # the cold start's progress first: its SQP leaves only what a step without Problem 2
+        # needs after it (the local law around the iterate, the record); Problem 2 gets what
+        # is left, if that is enough
+        local_law = min(SAFETY * self._cold_feedback.value(), TAIL_SHARE * budget.budget)
+        done = solver.advance(deadline_ns, budget.reserve_for_tail() + local_law)
+        solver.copy_timing(p1, cut_short=not done)
+        p1.set_instant(ref, z0)
+        # the plan Problem 2 tracks: the usable one, once done; before, the iterate's inputs
+        # rolled out from z0 (an unconverged iterate breaks its dynamics, and a tube around
+        # a trajectory that jumps is what ADMM cannot solve in a budget)
+        p1.adopt(solver.w.copy() if done else p1.rollout(solver.w), None)
+        if done:  # take the plan up at this instant
             self._cold1 = False
-            # without the time for Problem 2 in this call, the plan's local law applies once more
-            self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < reserve_s
-            return
-        if done:  # a failed cold start begins again at the next instant
-            p1.cancel_cold()
-        self._cold_phase = True
-        cs.iterate = p1.z if p1.z is not None else w1
+            solver.t0 = None
+        # without the time for Problem 2 in this call, a local law around the plan applies
+        self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)
 
     def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:
-        """A step of the budgeted cold start: no plan yet, so the local law ``U = K X̃`` is
-        applied (saturated) and the nominal state follows ``Z⁺ = Φ(Z, K Z)``; flagged."""
+        """A step of the budgeted cold start without the time for Problem 2 (flagged): the
+        local law around the plan, ``U = V̄_0 + K (X̃ − Z̄_0)`` (saturated) — before it is
+        usable, around the current iterate (the next step starts from its own measurement
+        again); once taken up, the nominal state follows the plan from here."""
         cfg, p1 = self.config, self.p1
         _km.thrust_offset_row(self._x_err2d, 0, self._ref.table, 0, self._P, self._F0_2d, 0)
         z_nom = self.nominal_state
         K = cfg.local_gain
-        if self._cold1:  # the local law around the cold start's iterate, at this step's stage
-            cs = self._cold_start
-            plan = p1.retime(cs.iterate, cs.offset, cs.t0, self._ref, self.path)  # the iterate, re-timed
-            z_k, v_k = p1.first_stage(plan)
-            u0, v0 = v_k + K @ (x_err - z_k), None
-            self.nominal_state = z_nom = z_k.copy()  # where the cold start's plan has the nominal
+        if self._cold1:  # the local law around the cold start's iterate: its first input
+            z_0, v_0 = p1.first_stage()  # (Z̄_0 = X̃ but in prepare(), where it is predicted)
+            u0, v0 = v_0 + K @ (x_err - z_0), None
             reason = "budget: cold start in progress (local law around its iterate)"
         else:  # the plan is ready, Problem 2 not yet: U = V̄_0 + K (X̃ − Z̄_0)
             z_bar0, v0 = p1.first_stage()
@@ -151,6 +353,7 @@ class ColdStartSteps:
             self._F0_2d[0], self._mass, u0, self._tau_min, self._tau_max, self._tau_safe, self._tau, self._tau_sat
         )
         t2 = time.perf_counter_ns()
+        self._cold_feedback.add((t2 - t0) * 1e-9)
         rec.saturated = bool(saturated)
         rec.t, rec.tau = t, self._tau_sat.copy()
         rec.fallback = rec.p2_fallback = True

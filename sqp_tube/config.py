@@ -175,11 +175,13 @@ class TubeMPCConfig:
         §10.4). QP time limits and SQP iterations then come from the time left, a solve that
         runs out keeps its last usable iterate or falls back (flagged ``cut_short``, reason
         ``budget``), and without :meth:`TubeMPC.initialize` the cold start runs across the first
-        steps while the local law is applied. Needs back-ends that stop a solve at a time limit
-        (OSQP, Clarabel).
+        steps while the vehicle follows its current iterate (:mod:`sqp_tube.cold_start`). Needs
+        back-ends that stop a solve at a time limit (OSQP, Clarabel).
     cold_start_converge_iterations : int
-        SQP iterations of a converged cold start: :meth:`TubeMPC.initialize`, and the cold start
-        spread over the first steps under a ``step_budget`` (each ends early at ``sqp_tol``).
+        At most this many SQP iterations of the cold start's own solver
+        (:class:`sqp_tube.cold_start.ColdStartSolver`), before the loop
+        (:meth:`TubeMPC.initialize`) or across the first steps under a ``step_budget``; it
+        ends once its plan is usable. Problem 2's converged solve in ``initialize()`` too.
     """
 
     dt: float = 0.1

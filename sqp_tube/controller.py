@@ -28,7 +28,7 @@ import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import NO_BUDGET, StepBudget, freeze_heap
-from sqp_tube.cold_start import ColdStart, ColdStartSteps
+from sqp_tube.cold_start import ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
 from sqp_tube.feasibility import (
@@ -189,6 +189,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._no_sens6, self._no_sens3 = np.empty((0, 6, 6)), np.empty((0, 6, 3))
         self._F0_2d = np.empty((1, 3))
         self._warm_up_kernels(ref0)
+        # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
+        self._cold_solver = None if config.step_budget is None else self._make_cold_solver(ref0)
         self._budget = None if config.step_budget is None else self._make_budget(config.step_budget)
         self.reset()
 
@@ -247,7 +249,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._cold_phase = False  # a budgeted cold start still running across steps
-        self._cold_start: ColdStart | None = None
+        self._reset_cold()
         self._deadline_ns: int | None = None
         self.p1.reset_warm_start()
         self.p2.reset_warm_start()
@@ -299,23 +301,21 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         cold1 = self._cold1
         p1 = self.p1
         budgeted_cold = cold1 and deadline_ns is not None
-        if budgeted_cold and p1.cold_pending:  # the cold start goes on, on its own instant's problem
-            w1, y1 = self._cold_start.resume(p1)
-        else:
+        if not budgeted_cold:  # (the budgeted cold start solves a problem of its own)
             w1, y1 = p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
         # ... and feedback (its initial state is the nominal state: known already)
         self._cold_phase = False
         if budgeted_cold:  # the cold start, spread over the steps' budgets
-            self._prepare_cold(t, ref, w1, y1, deadline_ns, reserve_s)
+            self._prepare_cold(t, ref, deadline_ns, reserve_s)
         elif cold1:
             p1.solve_cold(w1, y1, self._iterations(True))
         else:
             p1.solve_warm(w1, y1, deadline_ns, reserve_s)
         timing1 = p1.timing
-        if self._cold_phase:  # no plan yet (or no time for Problem 2): a local law applies
-            rec.p1_fallback = self._cold1
-        elif budgeted_cold or timing1.usable:
+        if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
+            rec.p1_fallback = self._cold1  # a local law without the time for Problem 2)
+        elif timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
@@ -384,7 +384,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
 
     # -- internals ---------------------------------------------------------------------
     def _start_if_needed(self, t: float, x: np.ndarray) -> None:
-        if self.nominal_state is None:
+        if self.nominal_state is None or self._cold_reanchors():  # (a budgeted cold start's steps)
             self._x2d[0] = x
             _km.error_state_row(self._x2d, 0, self._horizon_reference(t).table, 0, self._x_err2d, 0)
             self.nominal_state = self._x_err2d[0].copy()  # Z_nom(0) = X̃_e(0)
@@ -406,8 +406,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         t1 = time.perf_counter_ns()
         deadline = self._deadline_ns
         reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
+        cold2 = self._cold2 and not self._cold_reanchors()  # (one QP a step during a cold start)
         p2.solve_from(
-            w2, y2, linearized=True, iterations=self._iterations(self._cold2), deadline_ns=deadline, reserve_s=reserve
+            w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
         )
         timing2 = p2.timing
         if timing2.usable:
@@ -418,9 +419,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._p2_failures = 0
         else:  # shifted previous plan, re-saturated; warm start reset
             self._p2_failures += 1
-            if self._p2_failures <= p2.N:
+            if self._p2_failures <= p2.N and not self._cold_reanchors():
                 u0 = p2.first_input(w2)
-            else:  # the plan is used up: local feedback around the nominal, U = V̄_0 + K (X̃ − Z̄_0)
+            else:  # the plan is used up (or a cold start's iterate, no plan of Problem 2's yet):
+                # local feedback around the nominal, U = V̄_0 + K (X̃ − Z̄_0)
                 z_bar0, v_bar0 = p1.first_stage()
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size

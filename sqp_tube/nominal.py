@@ -16,7 +16,7 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.model import thrust_offset
+from sqp_tube.kernels import model as _km
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -51,6 +51,7 @@ class NominalProblem(ShootingProblem):
         super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
+        self._P = params.kernel_vector
 
     # -- layout (once) ---------------------------------------------------------------
     def _layout(self) -> None:
@@ -146,6 +147,18 @@ class NominalProblem(ShootingProblem):
         w[self.Z], w[self.V] = Z, V
         return w
 
+    def rollout(self, w: np.ndarray) -> np.ndarray:
+        """The inputs ``V`` of ``w`` rolled out from ``z_nom0`` through the discrete dynamics:
+        a copy of ``w`` whose states satisfy ``Z_{k+1} = Φ_k(Z_k, V_k)`` exactly."""
+        r_half, _ = self.ref.stages(self.N)
+        out = w.copy()
+        Z, V = out[self.Z], out[self.V]
+        Z[0] = self.z_nom0
+        for k in range(self.N):
+            Z[k + 1] = rk4_error_input(Z[k : k + 1], V[k : k + 1], r_half[2 * k : 2 * k + 3], self.cfg.dt, False)[0][0]
+        out[self.Z] = Z
+        return out
+
     def shifted_guess(self) -> tuple[np.ndarray, np.ndarray | None]:
         """Previous solution shifted one stage, the last stage extended by ``V^L``."""
         w = self.z[self.var_shift]
@@ -187,11 +200,16 @@ class NominalProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         Z, V = w[self.Z], w[self.V]
-        r_half, grid = self.ref.stages(N)
+        r_half, _ = self.ref.stages(N)
         Zn = rk4_error_input(Z[:N], V, r_half, cfg.dt, False)[0]
         c[self.dyn.rows] = Z[1:] - Zn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        c[self.thrust.rows] = thrust_offset(Z[:N], grid, self.params) * self.m_inv + V
+        # F0 at the stages: the kernel on the reference table's stage columns (the values of
+        # thrust_offset(Z, grid), without rebuilding a reference table from the grid's fields)
+        F0 = np.empty((N, 3))
+        _km.thrust_offset_rows(np.ascontiguousarray(Z[:N]), np.ascontiguousarray(self.ref.table[:, 0 : 2 * N : 2]),
+                               self._P, F0)  # fmt: skip
+        c[self.thrust.rows] = F0 * self.m_inv + V
         lo[self.thrust.rows] = self.f_min * self.m_inv
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.state_set.mode is NormMode.LINEARIZED:

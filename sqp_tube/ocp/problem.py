@@ -82,6 +82,7 @@ class ShootingProblem:
         self._linearize_s = 0.0  # the last linearisation + push (s), for the budget's estimates
         self._qp_overshoot_s = 0.0  # the largest measured overshoot of a QP time limit (s)
         self._deadline_ns: int | None = None  # the line search's, during a budgeted solve
+        self.accepted_violation: float | None = None  # the last line search's, at its step
         limit = settings.get("time_limit")
         self._qp_limit = float("inf") if limit is None else float(limit)  # cap of budgeted QPs
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
@@ -373,14 +374,15 @@ class ShootingProblem:
         slope = float(self.cost_gradient(w) @ dw) - nu * viol0
         step = 1.0
         deadline = self._deadline_ns
+        self.accepted_violation = None
         for _ in range(30):
             if deadline is not None and time.perf_counter_ns() > deadline:
                 self.timing.cut_short = True  # the budget ends the search: the last trial stands
                 return step
             trial = w + step * dw
-            if self.cost(trial) + nu * self.constraint_violation(trial) <= phi0 + 1e-4 * step * min(
-                slope, 0.0
-            ):
+            viol = self.constraint_violation(trial)
+            if self.cost(trial) + nu * viol <= phi0 + 1e-4 * step * min(slope, 0.0):
+                self.accepted_violation = viol  # the constraint violation at the new iterate
                 return step
             step *= 0.5
         return step
