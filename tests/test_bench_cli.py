@@ -95,6 +95,25 @@ def test_soak_reports_memory_and_drift(tmp_path):
     assert isinstance(res["memory"]["no_growth"], bool) and isinstance(res["latency"]["no_drift"], bool)
 
 
+def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path):
+    """A budget no step can meet (20 µs): the steps beyond it (+ the 0.2 ms allowance) are
+    listed, each with the CPU other programs used during its block of steps and its phases."""
+    from sqp_tube.benchmarks.soak import LOAD_BLOCK
+
+    out = tmp_path / "soak"
+    args = ("--backend", "osqp", "--steps", "250", "--checkpoints", "5", "--no-tracemalloc", "--no-plot")
+    assert _bench("soak", *args, "--step-budget", "0.00002", "--out", str(out), "--quiet") == 0
+    budget = _load(out / "soak.json")["result"]["budget"]
+    assert budget["misses"] == 250 and budget["misses_beyond_allowance"] > 0
+    assert len(budget["beyond_allowance"]) == min(budget["misses_beyond_allowance"], 200)
+    assert budget["load_block_steps"] == LOAD_BLOCK
+    for miss in budget["beyond_allowance"]:
+        assert miss["others_cores"] is None or miss["others_cores"] >= 0.0
+        assert miss["ms"] >= miss["feedback_ms"] >= 0.0 and miss["fallback_reason"]
+    md = (out / "soak.md").read_text(encoding="utf-8")
+    assert "Steps beyond the budget" in md and "others' CPU (cores)" in md
+
+
 def test_unknown_backend_is_a_usage_error(tmp_path, capsys):
     assert _bench("latency", "--backend", "nosuch", "--out", str(tmp_path), "--quiet") == 2
     assert "available" in capsys.readouterr().err

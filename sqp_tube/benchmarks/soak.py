@@ -48,6 +48,12 @@ MAX_TRACED_GROWTH_BYTES = 1 << 20  # 1 MiB
 MAX_RSS_GROWTH_BYTES = 8 << 20  # 8 MiB (allocator and page granularity)
 MAX_MEDIAN_DRIFT = 0.15  # ±15 % between the medians
 WINDOWS = 10
+#: Other programs' CPU (cores) above which a step's time is the machine's as much as ours
+#: (bench/README.md, "Load").
+BUSY_CORES = 0.3
+#: Steps per sample of the CPU that other programs used (each step beyond the budget is
+#: reported with the sample of its block: what the machine was doing then).
+LOAD_BLOCK = 100
 
 
 def rss_bytes() -> int | None:
@@ -73,6 +79,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     ctrl = common.build_controller(spec, sc)
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     total = np.zeros(steps)
+    preparation = np.zeros(steps)
     feedback = np.zeros(steps)
     qp = np.zeros(steps)
     fallback = np.zeros(steps, dtype=bool)
@@ -82,6 +89,9 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     cp_step, cp_rss, cp_objects = [], [], []
     win = max(steps // WINDOWS, 1)
     win_cpu = []
+    block_cpu: list[float | None] = []  # others' cores per LOAD_BLOCK steps
+    miss_reasons: dict[int, str] = {}  # step -> fallback reason, for the steps beyond the budget
+    limit = None if spec.step_budget is None else spec.step_budget + common.BUDGET_ALLOWANCE_S
     Q, R = ctrl.config.Q, ctrl.config.R
     m_diag = ctrl.params.mass_matrix_diag
     windows = trace_windows(steps) if trace else ()
@@ -95,6 +105,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         ctrl.initialize(0.0, x)
     dt = sc.dt
     mon = common.LoadMonitor()
+    block_mon = common.LoadMonitor()
     t_wall = time.perf_counter()
     tracing = False
     for k in range(steps):
@@ -113,7 +124,9 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         t = k * dt
         tau = ctrl.step(t, x)
         rec = ctrl.last
-        total[k], feedback[k] = rec.total_s, rec.feedback_s
+        total[k], feedback[k], preparation[k] = rec.total_s, rec.feedback_s, rec.preparation_s
+        if limit is not None and rec.total_s > limit:
+            miss_reasons[k] = rec.fallback_reason
         qp[k] = rec.p1_qp_wall_s + rec.p2_qp_wall_s
         fallback[k] = rec.fallback
         if rec.fallback:
@@ -128,6 +141,9 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             cp_step.append(k)
             cp_rss.append(rss_bytes() or np.nan)
             cp_objects.append(len(gc.get_objects()))
+        if (k + 1) % LOAD_BLOCK == 0 or k == steps - 1:
+            block_cpu.append(block_mon.stop()["others_cores"])
+            block_mon = common.LoadMonitor()
         if (k + 1) % win == 0 and len(win_cpu) < WINDOWS:
             win_cpu.append(mon.stop())
             mon = common.LoadMonitor()
@@ -138,7 +154,10 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         tracemalloc.stop()
     return {
         "total": total,
+        "preparation": preparation,
         "feedback": feedback,
+        "block_cpu": block_cpu,
+        "miss_reasons": miss_reasons,
         "qp": qp,
         "fallback": fallback,
         "traced_step": traced_step,
@@ -251,33 +270,56 @@ def analyse(data: dict, steps: int, dt: float, budget: float | None = None) -> d
             ],
         },
         "windows": windows,
-        "budget": _budget_misses(tot, budget, windows, win),
+        "budget": _budget_misses(data, budget, windows, win),
         "fallbacks": int(np.sum(data["fallback"])),
         "first_fallback_step": int(np.argmax(data["fallback"])) if np.any(data["fallback"]) else None,
         "closed_loop_cost_per_100s": float(np.sum(data["cost"]) / (data["sim_time_s"] / 100.0)),
     }
 
 
-def _budget_misses(tot: np.ndarray, budget: float | None, windows: list[dict], win: int) -> dict | None:
+def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: int) -> dict | None:
+    """The steps over the budget; each one beyond the allowance with what the machine was doing
+    meanwhile: the CPU other programs used during its block of :data:`LOAD_BLOCK` steps (from
+    ``/proc/stat``; the 10 % window's if the run has no block samples), its phases and its
+    fallback reason."""
     if budget is None:
         return None
+    tot = data["total"]
     over = np.flatnonzero(tot > budget + common.BUDGET_ALLOWANCE_S)
+    blocks = data.get("block_cpu") or []
+    prep = data.get("preparation", np.full(tot.shape, np.nan))
+    reasons = data.get("miss_reasons", {})
+
+    def others(i: int) -> float | None:
+        b = i // LOAD_BLOCK
+        if b < len(blocks):
+            return blocks[b]
+        return windows[min(i // win, len(windows) - 1)]["others_cores"]
+
+    listed = [
+        {
+            "step": int(i),
+            "ms": float(tot[i] * 1e3),
+            "preparation_ms": float(prep[i] * 1e3),
+            "feedback_ms": float(data["feedback"][i] * 1e3),
+            "others_cores": others(int(i)),
+            "fallback_reason": reasons.get(int(i), ""),
+        }
+        for i in over
+    ]
+    busy = [m for m in listed if m["others_cores"] is not None and m["others_cores"] >= BUSY_CORES]
     return {
         "step_budget_s": budget,
         "allowance_s": common.BUDGET_ALLOWANCE_S,
         "misses": int(np.sum(tot > budget)),
         "misses_beyond_allowance": int(over.size),
+        "beyond_allowance_while_others_busy": len(busy),
+        "busy_threshold_cores": BUSY_CORES,
+        "load_block_steps": LOAD_BLOCK,
         "max_ms": float(tot.max() * 1e3),
         "p999_ms": float(np.percentile(tot, 99.9) * 1e3),
         "median_ms": float(np.median(tot) * 1e3),
-        "beyond_allowance": [
-            {
-                "step": int(i),
-                "ms": float(tot[i] * 1e3),
-                "others_cores": windows[min(int(i) // win, len(windows) - 1)]["others_cores"],
-            }
-            for i in over[:50]
-        ],
+        "beyond_allowance": listed[:200],
     }
 
 
@@ -354,6 +396,35 @@ def run(args: argparse.Namespace) -> int:
     print(md.split("## Provenance")[0])
     print("wrote: " + ", ".join(str(f) for f in files))
     return 0
+
+
+def _misses_markdown(budget: dict | None, limit: int = 50) -> list[str]:
+    """The steps beyond the budget + allowance, each with the CPU other programs used in its
+    block of steps (what the machine was doing then)."""
+    if budget is None:
+        return []
+    listed = budget["beyond_allowance"]
+    head = (
+        f"## Steps beyond the budget + {fmt(budget['allowance_s'] * 1e3, '.1f')} ms: "
+        f"{budget['misses_beyond_allowance']}, of which {budget['beyond_allowance_while_others_busy']} while other "
+        f"programs used ≥ {budget['busy_threshold_cores']:g} cores (CPU of others over each step's block of "
+        f"{budget['load_block_steps']} steps)"
+    )
+    if not listed:
+        return [head, ""]
+    rows = [
+        [m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]), fmt(m["others_cores"], ".2f"),
+         m["fallback_reason"][:50] or "—"]
+        for m in listed[:limit]
+    ]  # fmt: skip
+    more = [f"({len(listed) - limit} more in the JSON)", ""] if len(listed) > limit else []
+    return [
+        head,
+        "",
+        md_table(["step", "ms", "preparation ms", "feedback ms", "others' CPU (cores)", "fallback reason"], rows),
+        "",
+        *more,
+    ]
 
 
 def _markdown(p: dict) -> str:
@@ -437,6 +508,7 @@ def _markdown(p: dict) -> str:
             for s in lat["slowest_steps"]
         ),
         "",
+        *_misses_markdown(r.get("budget")),
         "## Windows",
         "",
         md_table(
