@@ -66,10 +66,12 @@ STALL_TOL = 1e-3
 COLD_P2_SHARE = 0.2
 #: First estimate (s) of a cold step's local law around the iterate (then measured).
 COLD_FEEDBACK_S = 150e-6
-#: An SQP iteration starts inside a budget only if this multiple of its median time fits …
+#: An SQP iteration starts inside a budget only if this multiple of the longest of the last
+#: RECENT iterations fits …
 ITERATION_MARGIN = 1.1
-#: … or after this many steps without one (the median may be stale: a busy machine).
+#: … or after this many steps without one (the estimate may be stale).
 MAX_SKIPS = 2
+RECENT = 3
 
 
 class ColdStartSolver:
@@ -139,8 +141,9 @@ class ColdStartSolver:
         return self.usable
 
     def iteration_s(self) -> float:
-        """The median wall time of one SQP iteration so far (0 before the first)."""
-        return float(np.median(self._iter_s)) if self._iter_s else 0.0
+        """The longest of the last :data:`RECENT` SQP iterations' wall times (0 before the
+        first): a machine that slows down is followed at once."""
+        return max(self._iter_s[-RECENT:]) if self._iter_s else 0.0
 
     def advance(self, deadline_ns: int | None = None, reserve_s: float = 0.0) -> bool:
         """SQP iterations until the plan is usable, the iterations run out or (with a
@@ -168,6 +171,8 @@ class ColdStartSolver:
         )
         if not info.usable:  # no iterate accepted in this call
             self.failed = not timing.cut_short
+            if timing.cut_short and timing.iterations:  # a QP cut short: at least that long
+                self._iter_s.append((time.perf_counter_ns() - self._t_iter) * 1e-9)
             return False
         self.w, self.y = prob.z, prob.y
         self.iterations += timing.sqp_iterations
@@ -220,8 +225,9 @@ class ColdStartSolver:
         prob = self.prob
         w = prob.cold_guess(np.zeros(6))
         t = time.perf_counter_ns()
-        prob.solve_from(w, None, iterations=1)
+        info = prob.solve_from(w, None, iterations=1)
         self._iter_s.append((time.perf_counter_ns() - t) * 1e-9)
+        prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
         prob.reset_warm_start()
 
 
@@ -234,6 +240,7 @@ class ColdStartSteps:
         if self._cold_solver is not None:
             self._cold_solver.t0 = None
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
+        self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
 
     def _make_cold_solver(self, ref0: HorizonReference) -> ColdStartSolver:
         solver = ColdStartSolver(self.p1, ref0)
@@ -318,8 +325,9 @@ class ColdStartSteps:
         # the cold start's progress first: its SQP leaves only what a step without Problem 2
         # needs after it (the local law around the iterate, the record); Problem 2 gets what
         # is left, if that is enough
-        local_law = min(SAFETY * self._cold_feedback.value(), TAIL_SHARE * budget.budget)
-        done = solver.advance(deadline_ns, budget.reserve_for_tail() + local_law)
+        after = SAFETY * (self._cold_after.value() + self._cold_feedback.value())
+        done = solver.advance(deadline_ns, budget.reserve_for_tail() + min(after, TAIL_SHARE * budget.budget))
+        t_after = time.perf_counter_ns()
         solver.copy_timing(p1, cut_short=not done)
         p1.set_instant(ref, z0)
         # the plan Problem 2 tracks: the usable one, once done; before, the iterate's inputs
@@ -329,6 +337,7 @@ class ColdStartSteps:
         if done:  # take the plan up at this instant
             self._cold1 = False
             solver.t0 = None
+        self._cold_after.add((time.perf_counter_ns() - t_after) * 1e-9)  # (the roll-out, mostly)
         # without the time for Problem 2 in this call, a local law around the plan applies
         self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)
 

@@ -234,8 +234,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.p2._linearize(z2)
         self.p2._push()
         self.p2.ws.warm_start(z2, None)
-        self.p2.ws.solve()
+        info = self.p2.ws.solve()
         p2_s = (time.perf_counter_ns() - start) * 1e-9
+        # a solver stops at a limit after the iteration in progress: the first budgeted QP
+        # already plans for one (measured here, then over the solves; design of solve_from)
+        self.p2._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)
         freeze_heap()
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
 

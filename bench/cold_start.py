@@ -1,0 +1,123 @@
+"""The budgeted cold start against the unbudgeted run and the converged NLP (not a test).
+
+Usage::
+
+    python bench/cold_start.py [--repeats 3] [--scenarios paper-w1,paper-w2] [--out DIR]
+
+For each scenario and each of OSQP (cut + box) with a 2 ms budget and Clarabel (exact
+cones) with a 4 ms budget, 20 s closed-loop runs: the unbudgeted run (the default cold
+start at the first step), the unbudgeted run after ``initialize()``, ``--repeats`` runs of
+the budgeted cold start (no ``initialize()``: it runs across the first steps) and one
+budgeted run after ``initialize()``; and the converged NLP (Clarabel, exact cones,
+``sqp_iterations=100``). Reported per run: the step at which the cold start's plan is
+taken up, the tracking after 2 s (sum of the RMS of x_e, y_e, ψ_e over t ≥ 2 s) against
+the unbudgeted run's and the unbudgeted run after ``initialize()``, the closed-loop cost
+against the NLP's, the largest step time (the first step included), tube containment,
+and the set excess of the first plan taken up. Writes ``cold_start.json`` and
+``cold_start.md`` with the machine's load. ``docs/results/cold-start.md`` explains the
+numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+import numpy as np  # noqa: E402
+
+from sqp_tube import TubeMPC, TubeMPCConfig  # noqa: E402
+from sqp_tube.benchmarks import common  # noqa: E402
+from sqp_tube.scenarios import get  # noqa: E402
+from sqp_tube.simulation import simulate  # noqa: E402
+
+CONFIGS = (("osqp", "linearized", 0.002), ("clarabel", "soc", 0.004))
+
+
+def run(name: str, backend: str, mode: str, budget: float | None = None, initialize: bool = False) -> dict:
+    sc = get(name)
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode=mode, step_budget=budget), backend=backend)
+    excess: list[float] = []
+    if not initialize and budget is not None:  # the first plan taken up: its set excess
+        prepare = ctrl._prepare_cold
+
+        def watched(*args, **kwargs):
+            prepare(*args, **kwargs)
+            if not ctrl._cold1 and not excess:
+                excess.append(ctrl.p1.set_excess(ctrl.p1.z))
+
+        ctrl._prepare_cold = watched
+    mon = common.LoadMonitor()
+    res = simulate(ctrl, sc, initialize=initialize)
+    if initialize:
+        excess.append(float("nan"))
+    m = res.metrics()
+    total = np.asarray(res.columns["total_s"], dtype=float)
+    return {
+        "take_up_step": next((k for k, r in enumerate(res.records) if not r.p1_fallback), None),
+        "tracking_after_2s": m["rms_x_e_after_2s"] + m["rms_y_e_after_2s"] + m["rms_psi_e_after_2s"],
+        "closed_loop_cost": m["closed_loop_cost"],
+        "max_step_ms": float(1e3 * total.max()),
+        "tube_containment": m["tube_containment_share"],
+        "fallbacks": m["fallbacks"],
+        "first_plan_excess": excess[0] if excess else None,
+        "others_cores": mon.stop()["others_cores"],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scenarios", default="paper-w1,paper-w2")
+    ap.add_argument("--out", default="bench_results/cold_start")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")  # the cold steps are flagged fallbacks: ControllerDegraded
+    load_before = common.machine_load()
+    rows, out = [], {"runs": []}
+    for name in args.scenarios.split(","):
+        sc = get(name)
+        nlp = TubeMPC(sc.path, config=sc.controller_config(TubeMPCConfig(sqp_iterations=100, norm_mode="soc")))
+        J = simulate(nlp, sc).metrics()["closed_loop_cost"]
+        for backend, mode, budget in CONFIGS:
+            free, init = run(name, backend, mode), run(name, backend, mode, initialize=True)
+            cases = [("unbudgeted", free), ("unbudgeted + initialize()", init)]
+            cases += [("budgeted cold start", run(name, backend, mode, budget)) for _ in range(args.repeats)]
+            cases.append(("budgeted + initialize()", run(name, backend, mode, budget, initialize=True)))
+            for label, r in cases:
+                r.update(scenario=name, backend=backend, norm_mode=mode, budget_s=budget, run=label, nlp_cost=J)
+                out["runs"].append(r)
+                budgeted = label.startswith("budgeted")
+                rows.append([
+                    name, f"{backend} ({mode})", f"{budget * 1e3:g} ms" if budgeted else "—", label,
+                    r["take_up_step"] if label == "budgeted cold start" else "—",
+                    common.fmt(r["first_plan_excess"], "+.4f") if label == "budgeted cold start" else "—",
+                    f"{100 * (r['tracking_after_2s'] / free['tracking_after_2s'] - 1):+.1f} %",
+                    f"{100 * (r['tracking_after_2s'] / init['tracking_after_2s'] - 1):+.1f} %",
+                    f"{100 * (r['closed_loop_cost'] / J - 1):+.2f} %",
+                    common.fmt(r["max_step_ms"]), common.fmt(r["tube_containment"], ".3f"),
+                    common.fmt(r["others_cores"], ".2f"),
+                ])  # fmt: skip
+                print(" | ".join(str(c) for c in rows[-1]), flush=True)
+    head = ["scenario", "back-end", "budget", "run", "take-up step", "first plan's set excess",
+            "tracking after 2 s vs unbudgeted", "vs unbudgeted + initialize()", "closed-loop cost vs NLP",
+            "largest step ms (first incl.)", "tube containment", "others' CPU"]  # fmt: skip
+    md = "\n".join([
+        "# The budgeted cold start (bench/cold_start.py)", "",
+        common.md_table(head, rows), "",
+        "## Provenance", "",
+        common.environment_markdown(common.environment(), common.machine_load()), "",
+    ])  # fmt: skip
+    out.update(load_before=load_before, load_after=common.machine_load(), environment=common.environment())
+    path = Path(args.out)
+    path.mkdir(parents=True, exist_ok=True)
+    common.write_json(path / "cold_start.json", out)
+    (path / "cold_start.md").write_text(md, encoding="utf-8")
+    print(f"wrote: {path / 'cold_start.json'}, {path / 'cold_start.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
