@@ -38,6 +38,9 @@ from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.records import History, StepRecord
 
+#: Record fields that :meth:`ControllerBase._finish` completes after the history copied the record.
+_AMENDED = ("total_s", "budget_left_s")
+
 __all__ = ["ControllerBase", "PathError", "check_measurement", "check_sample_time", "GRID_TOL"]
 
 _REAL_TYPES = (int, float, np.integer, np.floating)
@@ -207,13 +210,26 @@ class ControllerBase:
         return self.config.on_bad_measurement == "hold"
 
     # -- records -----------------------------------------------------------------------
-    def _finish(self, rec: StepRecord) -> None:
+    def _finish(self, rec: StepRecord) -> int:
+        """Keep the step's record (``last``, the history, the health counters).
+
+        This bookkeeping runs before the thrust is returned, so it is part of the step:
+        its time is added to ``rec.total_s`` (and taken from ``rec.budget_left_s``) and the
+        history's copy amended. Returns the ``perf_counter_ns`` time at its end.
+        """
+        t0 = time.perf_counter_ns()
         self.last = rec
-        self.history.append(rec)
         self._rec = StepRecord()
         if not (rec.bad_measurement or rec.fallback_reason.startswith("bad path")):
             self._held_steps = 0
         self.health.record(rec.t, rec.fallback, rec.fallback_reason)
+        self.history.append(rec)
+        end = time.perf_counter_ns()
+        own = (end - t0) * 1e-9
+        rec.total_s += own
+        rec.budget_left_s -= own  # NaN without a budget stays NaN
+        self.history.amend_last(rec, _AMENDED)
+        return end
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
         """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,

@@ -196,6 +196,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._no_sens6, self._no_sens3 = np.empty((0, 6, 6)), np.empty((0, 6, 3))
         self._F0_2d = np.empty((1, 3))
         self._warm_up_kernels(ref0)
+        n1, n2 = config.n1, config.n2  # the record's rows, allocated now rather than in the first step
+        self.history.reserve({
+            "tau": (3,), "error_state": (6,), "nominal_state": (6,), "nominal_plan": (n1 + 1, 6),
+            "nominal_inputs": (n1, 3), "ancillary_plan": (n2 + 1, 6), "ancillary_inputs": (n2, 3),
+            "tube_plan": (n2 + 1,),
+        })  # fmt: skip
         # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
         self._cold_solver = None if config.step_budget is None else self._make_cold_solver(ref0)
         self._budget = None if config.step_budget is None else self._make_budget(config.step_budget)
@@ -474,8 +480,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             rec.budget_s = budget.budget
             rec.budget_left_s = (self._deadline_ns - end) * 1e-9
             rec.cut_short = bool(rec.cut_short or self.p1.timing.cut_short or self.p2.timing.cut_short)
+        end = self._finish(rec)
+        if budget is not None:
             budget.tail.add((end - t_thrust) * 1e-9)
-        self._finish(rec)
         return tau_sat
 
     def _record(self, rec: StepRecord, t, x_err, saturated, timing2, s_next, t0, t1, t2) -> None:

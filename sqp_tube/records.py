@@ -420,6 +420,36 @@ class History:
             np.copyto(row, value)
         buf.commit()
 
+    def amend_last(self, rec: StepRecord, names: tuple[str, ...]) -> None:
+        """Copy the scalar fields ``names`` of ``rec`` into the newest row again (for fields
+        completed after :meth:`append`, e.g. the step time including the append itself).
+
+        Parameters
+        ----------
+        rec : StepRecord
+            The record appended last.
+        names : tuple of str
+            Scalar fields of :data:`SCALAR_FIELDS`.
+        """
+        buf = self._buf
+        i = (buf._next - 1) % buf.capacity
+        for name in names:
+            buf._cols[name][i] = getattr(rec, name)
+
+    def reserve(self, shapes: Mapping[str, tuple[int, ...]]) -> None:
+        """Allocate the vector and plan rows of these shapes now (e.g. at a controller's
+        construction) instead of at the first record that carries them: the first step
+        then neither allocates nor touches fresh memory.
+
+        Parameters
+        ----------
+        shapes : mapping of str to tuple of int
+            Field name -> row shape; fields this history does not keep are ignored.
+        """
+        for name, shape in shapes.items():
+            if name in self._arrays and self._buf.row(name) is None:
+                self._buf.add_column(name, tuple(shape))
+
     def __len__(self) -> int:
         return len(self._buf)
 

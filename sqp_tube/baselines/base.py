@@ -167,8 +167,9 @@ class BaselineController(ControllerBase):
             rec.budget_s = budget.budget
             rec.budget_left_s = (self._deadline_ns - end) * 1e-9
             rec.cut_short = bool(rec.cut_short or "budget" in rec.fallback_reason)
+        end = self._finish(rec)
+        if budget is not None:
             budget.tail.add((end - t1) * 1e-9)
-        self._finish(rec)
         return tau_sat
 
     # -- to implement ------------------------------------------------------------------
