@@ -21,9 +21,10 @@ __all__ = ["OSQPBackend", "osqp_status"]
 #:
 #: ``scaling=3`` (OSQP's default is 10 Ruiz passes): OSQP re-runs its equilibration on
 #: every matrix update, i.e. on every SQP linearisation, and 3 passes condition the tube
-#: MPC's QPs as well or better — measured on all six scenarios, 300 steps each: Problem 2
-#: needs 7-36 % fewer ADMM iterations (78.6 → 50.4 on paper-w2) and each
-#: ``update_data_mat`` costs 41 instead of 78 µs (docs/results/osqp-scaling.md).
+#: MPC's QPs about as well — measured on all six scenarios and both prediction holds, 300
+#: steps each: Problem 2 needs 4–38 % fewer ADMM iterations on 10 of the 12 runs (78.6 →
+#: 50.4 on paper-w2), up to 29 % more on the other two, and each ``update_data_mat``
+#: costs about half (docs/results/osqp-scaling.md).
 MPC_DEFAULTS: dict[str, Any] = {
     "adaptive_rho_interval": 25,
     "check_termination": 5,
