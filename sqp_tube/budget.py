@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -75,6 +76,8 @@ class StepBudget:
         self.p2 = RollingMax(p2_initial)
         self.tail = RollingMax(tail_initial)
         self._gc_was_enabled = False
+        #: Called at the start of every budgeted call (the controller's held-back warnings).
+        self.on_enter: Callable[[], None] | None = None
 
     def deadline(self, start_ns: int) -> int:
         """The deadline (``perf_counter_ns``) of a call that started at ``start_ns``."""
@@ -103,6 +106,8 @@ class StepBudget:
         self._gc_was_enabled = gc.isenabled()
         if self._gc_was_enabled:
             gc.disable()
+        if self.on_enter is not None:
+            self.on_enter()
         return self
 
     def __exit__(self, *exc) -> None:

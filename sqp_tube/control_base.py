@@ -148,6 +148,7 @@ class ControllerBase:
         self._prepared_t: float | None = None
         self._rec = StepRecord()
         self._held_steps = 0
+        self.health.flush()  # the last run's held-back warnings, then its counters go
         self.health.reset()
         self._reset_state()
 
@@ -230,6 +231,12 @@ class ControllerBase:
         rec.budget_left_s -= own  # NaN without a budget stays NaN
         self.history.amend_last(rec, _AMENDED)
         return end
+
+    def _defer_warnings_to(self, budget) -> None:
+        """Under a step budget, the health warnings of a step are issued at the start of the
+        next budgeted call (:class:`~sqp_tube.budget.StepBudget`), inside its budget."""
+        self.health.defer = True
+        budget.on_enter = self.health.flush
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
         """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,

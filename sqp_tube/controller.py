@@ -205,6 +205,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
         self._cold_solver = None if config.step_budget is None else self._make_cold_solver(ref0)
         self._budget = None if config.step_budget is None else self._make_budget(config.step_budget)
+        if self._budget is not None:
+            self._defer_warnings_to(self._budget)
         self.reset()
 
     def _warm_up_kernels(self, ref: HorizonReference) -> None:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import os
 import sys
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "is_degraded"]
 
@@ -99,6 +99,11 @@ class Health:
     consecutive: int = 0
     longest: int = 0
     last_reason: str = ""
+    #: Hold the warnings until :meth:`flush` (a controller with a step budget flushes at the
+    #: start of its next call, inside that call's budget: printing a warning costs ~0.1 ms,
+    #: which the step that falls back has not planned for).
+    defer: bool = False
+    _pending: list[str] = field(default_factory=list, repr=False)
 
     def reset(self) -> None:
         """Forget the run."""
@@ -137,9 +142,17 @@ class Health:
         self._warn(f"{self.controller}: thrust held for {held_s:.3g} s > hold_limit_s = {limit_s:.3g} s "
                    f"at t = {t:.6g} s ({self.last_reason}); applying zero thrust until a good step")
 
-    @staticmethod
-    def _warn(message: str) -> None:
-        warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
+    def _warn(self, message: str) -> None:
+        if self.defer:
+            self._pending.append(message)
+        else:
+            warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
+
+    def flush(self) -> None:
+        """Issue the warnings held back (``defer``), oldest first."""
+        pending, self._pending = self._pending, []
+        for message in pending:
+            warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
 
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))

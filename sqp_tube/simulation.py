@@ -534,6 +534,9 @@ def simulate(
     finally:
         if bar is not None:
             bar.close()
+        health = getattr(controller, "health", None)
+        if health is not None:  # warnings a step budget held back for a next step
+            health.flush()
     wall = time.perf_counter() - t_wall
     states[n] = x
 

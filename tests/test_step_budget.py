@@ -248,3 +248,52 @@ def test_comparison_controllers_take_the_same_budget(name):
     pytest.importorskip("daqp")
     with pytest.raises(ValueError, match="step_budget.*time limit"):
         CONTROLLERS[name](sc.path, None, cfg, "qpsolvers:daqp")
+
+
+def test_under_a_budget_a_fallback_warns_at_the_next_call_inside_its_budget():
+    """Printing a ControllerDegraded warning costs ~0.1 ms, which the step that fell back
+    has not planned for: under a budget it is held and issued by the next budgeted call
+    (and by reset() / the end of simulate for the last step's); without one, at once."""
+    import warnings
+
+    from sqp_tube.health import ControllerDegraded
+
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    made: list[LimitRecorder] = []
+
+    def factory():
+        made.append(LimitRecorder(solvers.get("osqp", time_limit=0.05), rate=0.0, seed=len(made)))
+        return made[-1]
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    ctrl.initialize(0.0, sc.initial_state())
+    x = sc.initial_state()
+    caught = []
+    for k in range(3):
+        for b in made:
+            b.rate = 1.0 if k == 1 else 0.0  # step 1: every solve runs out of time
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            ctrl.step(k * sc.dt, x)
+        caught.append([m for m in w if issubclass(m.category, ControllerDegraded)])
+        if k == 1:
+            assert ctrl.last.fallback and "budget" in ctrl.last.fallback_reason
+    assert caught[1] == [], "the step that fell back printed its warning inside its own budget"
+    assert len(caught[2]) == 1 and "fell back at t = 0.1 s" in str(caught[2][0].message)
+    # a held warning of the run's last step is not lost: reset() issues it
+    ctrl.reset()
+    ctrl.initialize(0.0, x)
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        for k in range(2):
+            for b in made:
+                b.rate = 1.0 if k == 1 else 0.0
+            ctrl.step(k * sc.dt, x)
+    assert ctrl.last.fallback and not [m for m in w if issubclass(m.category, ControllerDegraded)]
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        ctrl.reset()
+    assert [str(m.message) for m in w if issubclass(m.category, ControllerDegraded)] == [
+        str(caught[2][0].message)
+    ]

@@ -68,6 +68,7 @@ class BaselineController(ControllerBase):
                     "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
                 )
         self._budget = StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6)
+        self._defer_warnings_to(self._budget)
 
     def _solve_limits(self, last: bool) -> dict:
         """Keywords of a budgeted solve: the deadline and what must still follow it (the
