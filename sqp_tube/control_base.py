@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from sqp_tube.budget import StepBudget
 from sqp_tube.health import Health
 from sqp_tube.model import check_state
 from sqp_tube.params import AUVParams
@@ -137,6 +138,8 @@ class ControllerBase:
         self._tau_min, self._tau_max = params.tau_min, params.tau_max
         self.history = History(config.history_size)
         self.health = Health(self.name, config.degraded_after)
+        self._budget: StepBudget | None = None  # config.step_budget's, set by _use_budget
+        self._deadline_ns: int | None = None  # the current budgeted call's deadline
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -232,11 +235,36 @@ class ControllerBase:
         self.history.amend_last(rec, _AMENDED)
         return end
 
-    def _defer_warnings_to(self, budget) -> None:
-        """Under a step budget, the health warnings of a step are issued at the start of the
-        next budgeted call (:class:`~sqp_tube.budget.StepBudget`), inside its budget."""
-        self.health.defer = True
-        budget.on_enter = self.health.flush
+    def _use_budget(self, budget: StepBudget | None) -> None:
+        """The controller's step budget (``None``: none). Under a budget, the health warnings
+        of a step are issued at the start of the next budgeted call, inside its budget."""
+        self._budget = budget
+        if budget is not None:
+            self.health.defer = True
+            budget.on_enter = self.health.flush
+
+    def _complete_step(
+        self, t: float, rec: StepRecord, tau_sat: np.ndarray, t_start: int, t_thrust: int, prepared_here: bool,
+        cut_short: bool,
+    ) -> np.ndarray:  # fmt: skip
+        """The end of every controller's step once its thrust ``tau_sat`` is known: the step
+        state, ``rec``'s total time and budget fields, the record kept (:meth:`_finish`), and
+        the budget's measured tail (``t_thrust`` on: what follows the thrust). ``cut_short``:
+        a solve of this step was ended by the budget. Returns ``tau_sat``."""
+        self._t_last = t
+        self._tau_safe = tau_sat
+        self._prepared_t = None
+        end = time.perf_counter_ns()
+        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        budget = self._budget
+        if budget is not None:
+            rec.budget_s = budget.budget
+            rec.budget_left_s = (self._deadline_ns - end) * 1e-9
+            rec.cut_short = bool(rec.cut_short or cut_short)
+        end = self._finish(rec)
+        if budget is not None:
+            budget.tail.add((end - t_thrust) * 1e-9)
+        return tau_sat
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
         """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,

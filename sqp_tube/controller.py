@@ -204,9 +204,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         })  # fmt: skip
         # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
         self._cold_solver = None if config.step_budget is None else self._make_cold_solver(ref0)
-        self._budget = None if config.step_budget is None else self._make_budget(config.step_budget)
-        if self._budget is not None:
-            self._defer_warnings_to(self._budget)
+        self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
     def _warm_up_kernels(self, ref: HorizonReference) -> None:
@@ -471,21 +469,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         flush_tiny(self.nominal_state, TINY)  # it decays to the origin: never into subnormals
 
     def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:
-        self._t_last = t
-        tau_sat = self._tau_sat.copy()
-        self._tau_safe = tau_sat
-        self._prepared_t = None
-        end = time.perf_counter_ns()
-        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
-        budget = self._budget
-        if budget is not None:
-            rec.budget_s = budget.budget
-            rec.budget_left_s = (self._deadline_ns - end) * 1e-9
-            rec.cut_short = bool(rec.cut_short or self.p1.timing.cut_short or self.p2.timing.cut_short)
-        end = self._finish(rec)
-        if budget is not None:
-            budget.tail.add((end - t_thrust) * 1e-9)
-        return tau_sat
+        cut = self.p1.timing.cut_short or self.p2.timing.cut_short
+        return self._complete_step(t, rec, self._tau_sat.copy(), t_start, t_thrust, prepared_here, cut)
 
     def _record(self, rec: StepRecord, t, x_err, saturated, timing2, s_next, t0, t1, t2) -> None:
         """The step record's fields (after the thrust: not part of the feedback latency)."""

@@ -55,8 +55,6 @@ class BaselineController(ControllerBase):
     def _init_budget(self, *problems) -> None:
         """The step budget of ``config.step_budget`` (None without one), refused at
         construction for a back-end that cannot stop a solve at a time limit."""
-        self._budget: StepBudget | None = None
-        self._deadline_ns: int | None = None
         seconds = self.config.step_budget
         if seconds is None:
             return
@@ -67,8 +65,7 @@ class BaselineController(ControllerBase):
                     f"{type(self.config).__name__}.step_budget={seconds}: the back-end {backend.name!r} cannot "
                     "stop a solve at a time limit; a budget needs 'osqp' or 'clarabel'"
                 )
-        self._budget = StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6)
-        self._defer_warnings_to(self._budget)
+        self._use_budget(StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6))
 
     def _solve_limits(self, last: bool) -> dict:
         """Keywords of a budgeted solve: the deadline and what must still follow it (the
@@ -159,19 +156,7 @@ class BaselineController(ControllerBase):
         rec.fallback = bool(rec.fallback or rec.p1_fallback or rec.p2_fallback)
         rec.bad_measurement = False
         self._after(t, x, rec, tau_sat)
-        self._t_last = t
-        self._tau_safe = tau_sat
-        self._prepared_t = None
-        end = time.perf_counter_ns()
-        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
-        if budget is not None:
-            rec.budget_s = budget.budget
-            rec.budget_left_s = (self._deadline_ns - end) * 1e-9
-            rec.cut_short = bool(rec.cut_short or "budget" in rec.fallback_reason)
-        end = self._finish(rec)
-        if budget is not None:
-            budget.tail.add((end - t1) * 1e-9)
-        return tau_sat
+        return self._complete_step(t, rec, tau_sat, t_start, t1, prepared_here, "budget" in rec.fallback_reason)
 
     # -- to implement ------------------------------------------------------------------
     def _start(self, t: float, x: np.ndarray) -> None:  # pragma: no cover - abstract
