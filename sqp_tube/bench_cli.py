@@ -204,6 +204,10 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, default=100_000, help="controller steps (default 100000)")
     p.add_argument("--checkpoints", type=_positive_int, default=100, help="memory samples over the run (default 100)")
     p.add_argument("--no-tracemalloc", action="store_true", help="RSS only (tracemalloc slows every allocation)")
+    p.add_argument(
+        "--stall-probe", type=float, default=10.0,
+        help="seconds of the machine-stall probe before and after the run (default 10; 0: none)",
+    )  # fmt: skip
     _norm(p)
     _budget(p)
     _common(p, "soak", steps=False)

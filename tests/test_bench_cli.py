@@ -98,20 +98,39 @@ def test_soak_reports_memory_and_drift(tmp_path):
 def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path):
     """A budget no step can meet (20 µs): the steps beyond it (+ the 0.2 ms allowance) are
     listed, each with the CPU other programs used during its block of steps and its phases."""
-    from sqp_tube.benchmarks.soak import LOAD_BLOCK
+    from sqp_tube.benchmarks.soak import CAUSES, LOAD_BLOCK
 
     out = tmp_path / "soak"
     args = ("--backend", "osqp", "--steps", "250", "--checkpoints", "5", "--no-tracemalloc", "--no-plot")
-    assert _bench("soak", *args, "--step-budget", "0.00002", "--out", str(out), "--quiet") == 0
-    budget = _load(out / "soak.json")["result"]["budget"]
+    probe = ("--stall-probe", "0.05")
+    assert _bench("soak", *args, *probe, "--step-budget", "0.00002", "--out", str(out), "--quiet") == 0
+    data = _load(out / "soak.json")
+    budget = data["result"]["budget"]
     assert budget["misses"] == 250 and budget["misses_beyond_allowance"] > 0
     assert len(budget["beyond_allowance"]) == min(budget["misses_beyond_allowance"], 200)
     assert budget["load_block_steps"] == LOAD_BLOCK
     for miss in budget["beyond_allowance"]:
         assert miss["others_cores"] is None or miss["others_cores"] >= 0.0
         assert miss["ms"] >= miss["feedback_ms"] >= 0.0 and miss["fallback_reason"]
+        assert miss["involuntary_switches"] >= 0 and miss["page_faults"] >= 0 and miss["qp_overrun_ms"] >= 0.0
+        assert miss["cause"] in CAUSES and miss["slowest_part"] in budget["part_medians_ms"]
+    assert sum(budget["causes"].values()) == budget["misses_beyond_allowance"]
+    for probe_run in data["machine_stalls"].values():  # before and after the run
+        assert 0.04 < probe_run["seconds"] < 1.0 and probe_run["gaps_over_threshold"] >= probe_run["gaps_over_1ms"]
     md = (out / "soak.md").read_text(encoding="utf-8")
-    assert "Steps beyond the budget" in md and "others' CPU (cores)" in md
+    assert "Steps beyond the budget" in md and "others' CPU (cores)" in md and "Causes" in md
+
+
+def test_soak_names_the_cause_of_each_budget_miss():
+    """Measured inside the step: a context switch is a preemption; a QP that ended more than
+    0.1 ms past its limit (checked every few µs) was not running; otherwise the part of the
+    step that took the extra time decides."""
+    from sqp_tube.benchmarks.soak import _cause
+
+    assert _cause(1, 0.0, "P2 QP") == "preempted"
+    assert _cause(0, 0.5e-3, "P2 QP") == "stalled in a QP"
+    assert _cause(0, 0.05e-3, "outside the QPs") == "slow outside the QPs"
+    assert _cause(0, 0.05e-3, "P1 QP") == "QP within its limit"
 
 
 def test_unknown_backend_is_a_usage_error(tmp_path, capsys):

@@ -11,6 +11,7 @@ is finite and inside the limits, the run recovers — not how long steps take on
 from __future__ import annotations
 
 import gc
+import time
 
 import numpy as np
 import pytest
@@ -128,6 +129,42 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
     rms = np.sqrt(np.mean(errs[tail, :3] ** 2, axis=0)).sum()
     rms_clean = np.sqrt(np.mean(err_clean[tail, :3] ** 2, axis=0)).sum()
     assert rms <= 1.05 * rms_clean + 1e-3
+
+
+class Oversleeper(LimitRecorder):
+    """Sleeps 2 ms past the time limit of every solve while ``armed``: a process that did not
+    run for that long inside the solver call."""
+
+    armed = False
+
+    def solve(self):
+        res = super().solve()
+        if self.armed:
+            time.sleep(self.limits[-1] + 2e-3)
+        return res
+
+
+def test_a_qp_that_ends_past_its_time_limit_is_measured_as_an_overrun():
+    """``timing.qp_overrun_s``: how far a QP ran past the limit it was given (what the soak
+    reports for each budget miss); none on a solver that honours its limit."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    made: list[Oversleeper] = []
+
+    def factory():
+        made.append(Oversleeper(solvers.get("osqp", time_limit=0.05)))
+        return made[-1]
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    ctrl.initialize(0.0, sc.initial_state())
+    x = sc.initial_state()
+    ctrl.step(0.0, x)
+    assert ctrl.p1.timing.qp_overrun_s == 0.0 and ctrl.p2.timing.qp_overrun_s == 0.0  # within their limits
+    for b in made:
+        b.armed = True
+    ctrl.step(sc.dt, x)
+    assert ctrl.p1.timing.qp_overrun_s >= 1.9e-3 or ctrl.p2.timing.qp_overrun_s >= 1.9e-3
+    assert np.all(np.isfinite(ctrl.last.tau))
 
 
 def test_a_descheduled_step_does_not_starve_problem_2():

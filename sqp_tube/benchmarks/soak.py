@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import resource
 import sys
 import time
 import tracemalloc
@@ -54,6 +55,48 @@ BUSY_CORES = 0.3
 #: Steps per sample of the CPU that other programs used (each step beyond the budget is
 #: reported with the sample of its block: what the machine was doing then).
 LOAD_BLOCK = 100
+#: A QP that ends this long past its time limit (s) did not run for most of it: the
+#: solvers check their limit after every iteration, which takes microseconds here.
+GAP_OVERRUN_S = 0.1e-3
+#: Seconds of the machine-stall probe before and after the run (:func:`machine_stalls`).
+STALL_PROBE_S = 10.0
+
+
+def machine_stalls(seconds: float, threshold_s: float = 0.3e-3) -> dict[str, float | int | list[float]]:
+    """How often the machine stops this process: a tight loop reads ``perf_counter_ns`` for
+    ``seconds`` and counts the gaps between consecutive reads above ``threshold_s``, 1 ms
+    and 2 ms. On an idle machine such a gap is time the process was not running although it
+    had work (hypervisor, interrupts, the kernel); the controller's steps see the same gaps.
+    ``own_cpu_share`` (CPU time / wall time) near 1 means the operating system charges those
+    gaps to the process, so no "others' CPU" figure can show them."""
+    clk = time.perf_counter_ns
+    cpu0, start = time.process_time(), clk()
+    end = start + int(seconds * 1e9)
+    thr = int(threshold_s * 1e9)
+    prev, gaps = start, []
+    while prev < end:
+        now = clk()
+        if now - prev > thr:
+            gaps.append(now - prev)
+        prev = now
+    wall = (prev - start) * 1e-9
+    gaps.sort()
+    return {
+        "seconds": wall,
+        "own_cpu_share": (time.process_time() - cpu0) / wall,
+        "threshold_ms": threshold_s * 1e3,
+        "gaps_over_threshold": len(gaps),
+        "gaps_over_1ms": sum(g > 1_000_000 for g in gaps),
+        "gaps_over_2ms": sum(g > 2_000_000 for g in gaps),
+        "gaps_over_1ms_per_min": 60.0 * sum(g > 1_000_000 for g in gaps) / wall,
+        "largest_ms": [round(g * 1e-6, 2) for g in gaps[-8:]],
+    }
+
+
+def _rusage() -> tuple[int, int]:
+    """(involuntary context switches, page faults) of the calling thread so far."""
+    r = resource.getrusage(resource.RUSAGE_THREAD)
+    return r.ru_nivcsw, r.ru_minflt + r.ru_majflt
 
 
 def rss_bytes() -> int | None:
@@ -77,11 +120,18 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
     ctrl = spec.build_controller(sc)
+    # the problems' per-instant timings (Problems 1 and 2 of the tube MPC; none elsewhere)
+    timings = [p.timing for p in (getattr(ctrl, "p1", None), getattr(ctrl, "p2", None)) if hasattr(p, "timing")]
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     total = np.zeros(steps)
     preparation = np.zeros(steps)
     feedback = np.zeros(steps)
     qp = np.zeros(steps)
+    p1_qp = np.zeros(steps)
+    p2_qp = np.zeros(steps)
+    switches = np.zeros(steps, dtype=np.int32)  # involuntary context switches inside the step
+    faults = np.zeros(steps, dtype=np.int32)  # page faults inside the step
+    overrun = np.zeros(steps)  # the longest a QP of the step ran past its time limit
     fallback = np.zeros(steps, dtype=bool)
     traced_step = np.zeros(steps, dtype=bool)
     cost = np.zeros(steps)
@@ -122,12 +172,17 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             tracemalloc.start()
             tracing = True
         t = k * dt
+        sw0, pf0 = _rusage()
         tau = ctrl.step(t, x)
+        sw1, pf1 = _rusage()
         rec = ctrl.last
         total[k], feedback[k], preparation[k] = rec.total_s, rec.feedback_s, rec.preparation_s
         if limit is not None and rec.total_s > limit:
             miss_reasons[k] = rec.fallback_reason
-        qp[k] = rec.p1_qp_wall_s + rec.p2_qp_wall_s
+        switches[k], faults[k] = sw1 - sw0, pf1 - pf0
+        overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
+        p1_qp[k], p2_qp[k] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
+        qp[k] = p1_qp[k] + p2_qp[k]
         fallback[k] = rec.fallback
         if rec.fallback:
             reasons[min(k // win, WINDOWS)][rec.fallback_reason[:60]] += 1
@@ -159,6 +214,11 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         "block_cpu": block_cpu,
         "miss_reasons": miss_reasons,
         "qp": qp,
+        "p1_qp": p1_qp,
+        "p2_qp": p2_qp,
+        "switches": switches,
+        "faults": faults,
+        "qp_overrun": overrun,
         "fallback": fallback,
         "traced_step": traced_step,
         "cost": cost,
@@ -296,6 +356,28 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
             return blocks[b]
         return windows[min(i // win, len(windows) - 1)]["others_cores"]
 
+    n = tot.size
+    p1_qp = data.get("p1_qp", np.zeros(n))
+    p2_qp = data.get("p2_qp", np.zeros(n))
+    rest = tot - p1_qp - p2_qp
+    med = {"P1 QP": float(np.median(p1_qp)), "P2 QP": float(np.median(p2_qp)), "outside the QPs": float(np.median(rest))}
+    switches = data.get("switches", np.zeros(n, dtype=int))
+    faults = data.get("faults", np.zeros(n, dtype=int))
+    overrun = data.get("qp_overrun", np.zeros(n))
+
+    def where(i: int) -> dict:
+        excess = {"P1 QP": p1_qp[i] - med["P1 QP"], "P2 QP": p2_qp[i] - med["P2 QP"],
+                  "outside the QPs": rest[i] - med["outside the QPs"]}  # fmt: skip
+        part = max(excess, key=excess.get)
+        return {
+            "involuntary_switches": int(switches[i]),
+            "page_faults": int(faults[i]),
+            "qp_overrun_ms": float(overrun[i] * 1e3),
+            "slowest_part": part,
+            "slowest_part_excess_ms": float(excess[part] * 1e3),
+            "cause": _cause(int(switches[i]), float(overrun[i]), part),
+        }
+
     listed = [
         {
             "step": int(i),
@@ -304,6 +386,7 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
             "feedback_ms": float(data["feedback"][i] * 1e3),
             "others_cores": others(int(i)),
             "fallback_reason": reasons.get(int(i), ""),
+            **where(int(i)),
         }
         for i in over
     ]
@@ -320,7 +403,35 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
         "p999_ms": float(np.percentile(tot, 99.9) * 1e3),
         "median_ms": float(np.median(tot) * 1e3),
         "beyond_allowance": listed[:200],
+        "causes": dict(Counter(m["cause"] for m in listed)),
+        "part_medians_ms": {k: v * 1e3 for k, v in med.items()},
     }
+
+
+#: The causes :func:`_cause` assigns to a step beyond the budget's allowance.
+CAUSES = {
+    "preempted": "another task ran on the controller's CPU during the step (involuntary context switch)",
+    "stalled in a QP": (
+        "a QP solve ended more than 0.1 ms past its time limit, which the solver checks after every "
+        "iteration of a few microseconds: the process was not running inside the solver call"
+    ),
+    "slow outside the QPs": (
+        "the step's own code outside the solvers (fixed-size work) took far longer than its median, "
+        "without a context switch: a stall of the process, or work of ours that the budget does not bound"
+    ),
+    "QP within its limit": "the QPs ran within the limits they were given: the budget's reserves were too small",
+}
+
+
+def _cause(switches: int, overrun_s: float, slowest_part: str) -> str:
+    """Why a step ended beyond the budget's allowance, from what was measured inside it."""
+    if switches > 0:
+        return "preempted"
+    if overrun_s > GAP_OVERRUN_S:
+        return "stalled in a QP"
+    if slowest_part == "outside the QPs":
+        return "slow outside the QPs"
+    return "QP within its limit"
 
 
 def _retained_sites(traced: list[dict], limit: int = 6) -> list[dict]:
@@ -358,7 +469,11 @@ def run(args: argparse.Namespace) -> int:
         step_budget=args.step_budget, initialize=args.initialize,
     )  # fmt: skip
     env = common.environment()
+    probe = float(getattr(args, "stall_probe", 0.0) or 0.0)
+    stalls = {"before": machine_stalls(probe)} if probe > 0 else None
     data = soak(spec, args.steps, args.checkpoints, not args.no_tracemalloc, args.quiet)
+    if stalls is not None:
+        stalls["after"] = machine_stalls(probe)
     result = analyse(data, args.steps, spec.build_scenario().dt, args.step_budget)
     result["retained_sites"] = _retained_sites(data["traced"])
     sc = spec.build_scenario()
@@ -379,6 +494,7 @@ def run(args: argparse.Namespace) -> int:
         "checkpoints": data["checkpoints"],
         "traced_windows": [[w.get("start"), w.get("stop")] for w in data["traced"]],
         "final_error_state": data["final_error"],
+        "machine_stalls": stalls,
         "environment": env,
         "load_after": common.machine_load(),
     }
@@ -398,9 +514,11 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _misses_markdown(budget: dict | None, limit: int = 50) -> list[str]:
-    """The steps beyond the budget + allowance, each with the CPU other programs used in its
-    block of steps (what the machine was doing then)."""
+def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int = 50) -> list[str]:
+    """The steps beyond the budget + allowance, each with what the machine was doing then: the
+    CPU other programs used in its block of steps, the context switches and page faults inside
+    the step, how far a QP ran past its limit, the part of the step that took the extra time and
+    the cause that follows (:data:`CAUSES`); and the machine's stall rate around the run."""
     if budget is None:
         return []
     listed = budget["beyond_allowance"]
@@ -410,18 +528,46 @@ def _misses_markdown(budget: dict | None, limit: int = 50) -> list[str]:
         f"programs used ≥ {budget['busy_threshold_cores']:g} cores (CPU of others over each step's block of "
         f"{budget['load_block_steps']} steps)"
     )
+    out = [head, ""]
+    causes = budget.get("causes") or {}
+    if causes:
+        out += [
+            "Causes, from what was measured inside each step:",
+            "",
+            md_table(["cause", "steps", "meaning"], [[c, k, CAUSES.get(c, "")] for c, k in sorted(causes.items())]),
+            "",
+        ]
+    if stalls:
+        out += [
+            "The machine's stalls, measured by a clock loop "
+            f"({fmt(stalls['before']['seconds'], '.0f')} s before and after the run; gaps between consecutive "
+            "clock reads, i.e. time the loop was not running; own CPU share ≈ 1: charged to the process):",
+            "",
+            md_table(
+                ["probe", f"gaps > {fmt(stalls['before']['threshold_ms'], '.1f')} ms", "> 1 ms", "> 2 ms",
+                 "> 1 ms per min", "largest ms", "own CPU share"],
+                [[k, v["gaps_over_threshold"], v["gaps_over_1ms"], v["gaps_over_2ms"],
+                  fmt(v["gaps_over_1ms_per_min"], ".1f"), ", ".join(f"{g:g}" for g in v["largest_ms"][-4:]),
+                  fmt(v["own_cpu_share"], ".3f")] for k, v in stalls.items()],
+            ),  # fmt: skip
+            "",
+        ]
     if not listed:
-        return [head, ""]
+        return out
     rows = [
         [m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]), fmt(m["others_cores"], ".2f"),
+         m.get("involuntary_switches", "—"), fmt(m.get("qp_overrun_ms"), ".2f"),
+         f"{m.get('slowest_part', '—')} +{fmt(m.get('slowest_part_excess_ms'), '.2f')}", m.get("cause", "—"),
          m["fallback_reason"][:50] or "—"]
         for m in listed[:limit]
     ]  # fmt: skip
     more = [f"({len(listed) - limit} more in the JSON)", ""] if len(listed) > limit else []
-    return [
-        head,
-        "",
-        md_table(["step", "ms", "preparation ms", "feedback ms", "others' CPU (cores)", "fallback reason"], rows),
+    return out + [
+        md_table(
+            ["step", "ms", "preparation ms", "feedback ms", "others' CPU (cores)", "involuntary switches",
+             "QP past its limit ms", "slowest part, ms over its median", "cause", "fallback reason"],
+            rows,
+        ),  # fmt: skip
         "",
         *more,
     ]
@@ -508,7 +654,7 @@ def _markdown(p: dict) -> str:
             for s in lat["slowest_steps"]
         ),
         "",
-        *_misses_markdown(r.get("budget")),
+        *_misses_markdown(r.get("budget"), p.get("machine_stalls")),
         "## Windows",
         "",
         md_table(

@@ -49,6 +49,11 @@ class PhaseTiming:
     error: str = ""
     #: the step budget ended the solve early (fewer SQP iterations, or a QP at its limit)
     cut_short: bool = False
+    #: under a step budget, the largest time (s) a QP of this instant ran past the time
+    #: limit it was given (0 if none did): a solver checks its limit after every iteration
+    #: (microseconds here), so an overrun of a fraction of a millisecond is time the process
+    #: was not running inside the solver call
+    qp_overrun_s: float = 0.0
 
 
 def quadratic_entries(
@@ -278,6 +283,7 @@ class ShootingProblem:
         info = None
         self.timing.sqp_iterations = 1
         self.timing.cut_short = False
+        self.timing.qp_overrun_s = overrun = 0.0
         # the merit penalty is monotone within one solve, not across sampling instants
         self._merit_nu = 1.0
         good_status = None
@@ -314,6 +320,7 @@ class ShootingProblem:
             if deadline_ns is not None:
                 if info.status == "time_limit":
                     self.timing.cut_short = True
+                overrun = max(overrun, info.wall_time_s - limit)
                 # a solver stops at its limit after the iteration in progress: plan for one
                 # iteration's time (a decaying maximum over the recent solves)
                 per_iter = info.wall_time_s / max(info.iterations, 1)
@@ -347,6 +354,7 @@ class ShootingProblem:
             self._keep(w, y)
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
+        self.timing.qp_overrun_s = overrun
         self.timing.iterations = iters
         self.timing.status = info.status if info is not None else "unsolved"
         self.timing.usable = bool(info is not None and info.usable)
