@@ -360,7 +360,7 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     p1_qp = data.get("p1_qp", np.zeros(n))
     p2_qp = data.get("p2_qp", np.zeros(n))
     rest = tot - p1_qp - p2_qp
-    med = {"P1 QP": float(np.median(p1_qp)), "P2 QP": float(np.median(p2_qp)), "outside the QPs": float(np.median(rest))}
+    med = {name: float(np.median(v)) for name, v in (("P1 QP", p1_qp), ("P2 QP", p2_qp), ("outside the QPs", rest))}
     switches = data.get("switches", np.zeros(n, dtype=int))
     faults = data.get("faults", np.zeros(n, dtype=int))
     overrun = data.get("qp_overrun", np.zeros(n))
