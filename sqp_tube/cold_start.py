@@ -302,6 +302,37 @@ class ColdStartSteps:
             self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         self._prepared_t = t0
 
+    def _rescue_p1(self, t: float, ref: HorizonReference) -> bool:
+        """Problem 1 of instant ``t`` after its own solve failed, without a budget
+        (``TubeMPCConfig.p1_rescue``): solved by the cold start's solver from the local-law
+        roll-out at the nominal state, and its plan taken up if usable. Returns whether it
+        was; if not, Problem 1's timing is left the failed solve's (the step falls back).
+        On success the timing keeps the failed solve's status and adds the rescue's QP
+        times and iterations to it."""
+        p1 = self.p1
+        if self._cold_solver is None:  # (built on first use: most runs never need it)
+            self._cold_solver = ColdStartSolver(p1, ref)
+        solver = self._cold_solver
+        solver.start(t, ref, self.nominal_state)
+        while not solver.done and not solver.failed and solver.iterations < solver.max_iterations:
+            solver.advance()
+        if not solver.done:
+            solver.t0 = None
+            return False
+        failed = dataclasses.replace(p1.timing)
+        p1.set_instant(ref, self.nominal_state)
+        p1.adopt(solver.w.copy(), None)
+        p1.cancel_cold()
+        solver.copy_timing(p1)
+        solver.t0 = None
+        timing = p1.timing
+        timing.status = failed.status
+        timing.qp_wall_s += failed.qp_wall_s
+        timing.qp_solver_s += failed.qp_solver_s
+        timing.iterations += failed.iterations
+        timing.sqp_iterations += failed.sqp_iterations
+        return True
+
     # -- state -------------------------------------------------------------------------
 
     def _cold_reanchors(self) -> bool:

@@ -185,6 +185,16 @@ class TubeMPCConfig:
         (:class:`sqp_tube.cold_start.ColdStartSolver`), before the loop
         (:meth:`TubeMPC.initialize`) or across the first steps under a ``step_budget``; it
         ends once its plan is usable. Problem 2's converged solve in ``initialize()`` too.
+    p1_rescue : bool
+        Without a ``step_budget``, a Problem 1 solve that fails (its QP at ``max_iter``,
+        infeasible, a numerical error) is solved again by the cold start's own solver
+        (exact cones on Clarabel, up to ``cold_start_converge_iterations`` SQP iterations)
+        from the local-law roll-out before the step falls back; a plan it finds usable is
+        taken up and the step is flagged ``p1_rescued`` (the record's ``p1_status`` stays
+        the failed solve's). It costs milliseconds, once: under ω2 the QP of the step after
+        a converged first plan needs 21 875 ADMM iterations and otherwise falls back for
+        good (``docs/results/cold-start.md``). Under a budget there is no time for it: the
+        shifted plan applies. ``False``: the fallback of design §10 at once.
     """
 
     dt: float = 0.1
@@ -233,6 +243,7 @@ class TubeMPCConfig:
     on_time_gap: Literal["raise", "reanchor"] = "raise"
     step_budget: float | None = None
     cold_start_converge_iterations: int = 100
+    p1_rescue: bool = True
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -288,6 +299,9 @@ class TubeMPCConfig:
             sb = _real(self, "step_budget", "a number of seconds or None")
             if not (math.isfinite(sb) and sb > 0.0):
                 raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
+        if not isinstance(self.p1_rescue, bool | np.bool_):
+            raise ValueError(f"TubeMPCConfig.p1_rescue must be True or False, got {self.p1_rescue!r}")
+        object.__setattr__(self, "p1_rescue", bool(self.p1_rescue))
         v = self.cold_start_converge_iterations
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
             raise ValueError(f"TubeMPCConfig.cold_start_converge_iterations must be a positive integer, got {v!r}")

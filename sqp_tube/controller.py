@@ -328,6 +328,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             p1.solve_cold(w1, y1, self._iterations(True))
         else:
             p1.solve_warm(w1, y1, deadline_ns, reserve_s)
+        if not budgeted_cold and not p1.timing.usable and deadline_ns is None and self.config.p1_rescue:
+            rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
         timing1 = p1.timing
         if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
             rec.p1_fallback = self._cold1  # a local law without the time for Problem 2)

@@ -449,6 +449,8 @@ def summarize(
     # law: its containment and errors are not the controller's (sqp_tube.health)
     out["fallback_share"] = out["fallbacks"] / n if n else 0.0
     out["degraded"] = is_degraded(out["fallback_share"], DEGRADED_SHARE)
+    # Problem 1 solves that failed and were solved again by the cold start's solver
+    out["p1_rescues"] = int(np.sum(np.asarray(columns.get("p1_rescued", []), dtype=bool)))
     out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))

@@ -117,6 +117,10 @@ class StepRecord:
         SQP iterations (QP solves) of this step: 1 for a real-time iteration.
     p1_fallback, p2_fallback : bool
         Problem 1 / 2 kept its shifted previous plan instead of this solve's.
+    p1_rescued : bool
+        Problem 1's solve failed and the cold start's own solver solved the instant's
+        Problem 1 instead (``TubeMPCConfig.p1_rescue``): ``p1_status`` is the failed
+        solve's, the times and iteration counts include the rescue's.
     tube_size : float
         Tube size ``S(t_k)`` in force at this step.
     tube_size_next : float
@@ -177,6 +181,7 @@ class StepRecord:
     p2_sqp_iterations: int = 0
     p1_fallback: bool = False
     p2_fallback: bool = False
+    p1_rescued: bool = False
     tube_size: float = 0.0
     tube_size_next: float = 0.0
     tube_distance: float = 0.0

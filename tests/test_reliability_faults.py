@@ -76,8 +76,10 @@ def fault_free(name):
 
 def config(scenario):
     """The scenario's settings without the QP time limit: the only fallbacks are then the
-    injected ones (a real time limit depends on the machine's load)."""
-    return scenario.controller_config().replace(qp_time_limit=None)
+    injected ones (a real time limit depends on the machine's load); without the rescue of
+    Problem 1 by the cold start's solver, so that every injected fault reaches the fallback
+    these tests are about (the rescue under faults: ``tests/test_p1_rescue.py``)."""
+    return scenario.controller_config().replace(qp_time_limit=None, p1_rescue=False)
 
 
 def position_error(err):

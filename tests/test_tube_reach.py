@@ -108,7 +108,9 @@ def test_osqp_fails_problem_1_where_the_terminal_set_is_out_of_reach() -> None:
     x0 = W1.initial_state()
     slack = {}
     for backend in ("clarabel", "osqp"):
-        ctrl = TubeMPC(W1.path, config=W1.controller_config().replace(n1=3, n2=3), backend=backend)
+        # (without the rescue by the cold start's solver, which would solve it on Clarabel)
+        cfg = W1.controller_config().replace(n1=3, n2=3, p1_rescue=False)
+        ctrl = TubeMPC(W1.path, config=cfg, backend=backend)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the OSQP fallback warns (ControllerDegraded)
             ctrl.step(0.0, x0)

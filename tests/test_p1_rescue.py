@@ -1,0 +1,171 @@
+"""The rescue of a failed Problem 1 solve by the cold start's own solver
+(``TubeMPCConfig.p1_rescue``, design §10: before the fallback, without a step budget).
+
+Under ω2 the QP of Problem 1 at the step after a converged first plan (``initialize()``)
+needs 21 875 ADMM iterations; at OSQP's ``max_iter`` the step used to fall back and the
+nominal followed the shifted first plan for good (closed-loop cost +40 % against the
+converged NLP, ``docs/results/cold-start.md``). These tests pin what the rescue does
+instead: the instant's Problem 1 solved by :class:`~sqp_tube.cold_start.ColdStartSolver`,
+its plan taken up and the step flagged, and nothing of it under a budget.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import solvers
+from solvers.faults import FaultInjectingBackend
+from sqp_tube import TubeMPC, TubeMPCConfig
+from sqp_tube.cold_start import VIOL_TOL, ColdStartSolver
+from sqp_tube.plant import Plant
+from sqp_tube.report import metrics_table
+from sqp_tube.scenarios import paper_w1, paper_w2
+from sqp_tube.simulation import simulate
+
+W2 = paper_w2()
+
+
+def w2_config(**changes) -> TubeMPCConfig:
+    """paper-w2 on the linearised norms, without a wall-clock QP limit (so that the run
+    does not depend on the machine's load)."""
+    return W2.controller_config().replace(norm_mode="linearized", qp_time_limit=None, **changes)
+
+
+def test_the_problem_after_a_converged_first_plan_is_rescued_under_w2() -> None:
+    ctrl = TubeMPC(W2.path, config=w2_config(), backend="osqp")
+    plant = Plant(ctrl.params, W2.disturbance, W2.plant_substeps)
+    x = W2.initial_state()
+    ctrl.initialize(0.0, x)
+    x = plant.step(x, ctrl.step(0.0, x), 0.0, W2.dt)
+    assert not ctrl.last.p1_rescued
+    z_nom1 = ctrl.nominal_state.copy()
+    tau = ctrl.step(W2.dt, x)
+    rec = ctrl.last
+    # OSQP's QP failed; the step is not a fallback but flagged as rescued
+    assert rec.p1_rescued and rec.p1_status == "max_iter"
+    assert not rec.p1_fallback and not rec.fallback and rec.fallback_reason == ""
+    assert np.all(np.isfinite(tau))
+    assert np.all(tau <= ctrl.params.tau_max) and np.all(tau >= ctrl.params.tau_min)
+    # the plan taken up is the cold start's solver's on this instant, and feasible
+    p1 = ctrl.p1
+    assert p1.constraint_violation(p1.z) <= VIOL_TOL
+    again = ColdStartSolver(p1, ctrl._ref)
+    again.start(W2.dt, ctrl._ref, z_nom1)
+    while not again.done and not again.failed:
+        again.advance()
+    np.testing.assert_allclose(p1.z, again.w, atol=1e-8)
+    # the record counts the failed QP's and the rescue's iterations, and its time
+    assert rec.p1_iterations > ctrl.config.qp_max_iter
+    assert rec.p1_sqp_iterations >= 2
+
+
+def test_the_rescued_closed_loop_is_the_converged_one() -> None:
+    """With the rescue, OSQP after ``initialize()`` runs the closed loop of Clarabel with
+    exact cones after ``initialize()`` (within 1 % in cost: −0.3 % from the converged NLP's,
+    ``docs/results/cold-start.md``); without it, the fallback at step 1 costs > 25 %."""
+    runs = {}
+    for label, backend, cfg in (
+        ("rescue", "osqp", w2_config()),
+        ("fallback", "osqp", w2_config(p1_rescue=False)),
+        ("cones", "clarabel", W2.controller_config().replace(norm_mode="soc", qp_time_limit=None)),
+    ):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the fallback run warns (ControllerDegraded)
+            runs[label] = simulate(TubeMPC(W2.path, config=cfg, backend=backend), W2, initialize=True)
+    m = {k: r.metrics() for k, r in runs.items()}
+    rescued = np.asarray(runs["rescue"].columns["p1_rescued"], dtype=bool)
+    assert m["rescue"]["p1_rescues"] == int(rescued.sum()) >= 1
+    assert m["rescue"]["fallbacks"] == 0 and m["fallback"]["fallbacks"] >= 1
+    assert m["fallback"]["p1_rescues"] == m["cones"]["p1_rescues"] == 0
+    cost = {k: v["closed_loop_cost"] for k, v in m.items()}
+    assert cost["rescue"] == pytest.approx(cost["cones"], rel=0.01)
+    assert cost["fallback"] > 1.25 * cost["cones"]
+    table = metrics_table([runs["rescue"]])
+    row = next(line for line in table.splitlines() if "Problem 1 rescued by the cold-start solver" in line)
+    assert row.rstrip(" |").endswith(str(m["rescue"]["p1_rescues"]))
+
+
+class FailAt(FaultInjectingBackend):
+    """Problem 1's back-end failing (``max_iter``) at the steps whose index is in ``at``."""
+
+    def __init__(self, inner, at):
+        super().__init__(inner, 1.0, modes=("max_iter",), seed=0)
+        self.at, self.enabled = set(at), False
+
+
+def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True):
+    """paper-w1 for ``steps`` steps on OSQP, Problem 1 failing at the steps in ``at``."""
+    sc = paper_w1()
+    made = []
+
+    def factory():
+        b = solvers.get("osqp", **cfg.qp_settings())
+        if not made:  # Problem 1's
+            b = FailAt(b, at)
+        made.append(b)
+        return b
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    if initialize:
+        ctrl.initialize(0.0, x)
+    recs, taus = [], []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
+        for k in range(steps):
+            made[0].enabled = k in made[0].at
+            taus.append(ctrl.step(k * sc.dt, x))
+            recs.append(ctrl.last)
+            x = plant.step(x, taus[-1], k * sc.dt, sc.dt)
+    return ctrl, recs, np.array(taus)
+
+
+def test_an_injected_problem_1_failure_is_rescued_or_falls_back() -> None:
+    base = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    at = (3, 7, 8)
+    for rescue in (True, False):
+        ctrl, recs, taus = faulty_run(base.replace(p1_rescue=rescue), at)
+        assert np.all(np.isfinite(taus))
+        assert np.all(taus <= ctrl.params.tau_max) and np.all(taus >= ctrl.params.tau_min)
+        for k, rec in enumerate(recs):
+            failed = k in at
+            assert rec.p1_status == ("max_iter" if failed else "solved"), k
+            assert rec.p1_rescued == (failed and rescue), k
+            assert rec.p1_fallback == (failed and not rescue), k
+            if rec.p1_fallback:
+                assert rec.fallback_reason.startswith("P1 max_iter")
+
+
+def test_no_rescue_under_a_step_budget() -> None:
+    """Under a budget there is no time for the rescue's milliseconds: the shifted plan."""
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=0.05)
+    ctrl, recs, taus = faulty_run(cfg, (4,), steps=6)
+    rec = recs[4]
+    assert rec.p1_fallback and not rec.p1_rescued and rec.p1_status == "max_iter"
+    assert not any(r.p1_rescued for r in recs)
+    assert np.all(np.isfinite(taus))
+
+
+def test_a_rescue_that_finds_no_usable_plan_falls_back(monkeypatch) -> None:
+    def fails(self, deadline_ns=None, reserve_s=0.0):
+        self.failed = True
+        return False
+
+    monkeypatch.setattr(ColdStartSolver, "advance", fails)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    ctrl, recs, taus = faulty_run(cfg, (2,), steps=4, initialize=False)
+    rec = recs[2]
+    assert rec.p1_fallback and not rec.p1_rescued
+    assert rec.p1_status == "max_iter" and rec.fallback_reason.startswith("P1 max_iter")
+    assert np.all(np.isfinite(taus))
+    assert not recs[3].p1_fallback  # the next step solves again
+
+
+@pytest.mark.parametrize("bad", ["yes", 1, None])
+def test_p1_rescue_must_be_a_bool(bad) -> None:
+    with pytest.raises(ValueError, match="p1_rescue"):
+        TubeMPCConfig(p1_rescue=bad)
