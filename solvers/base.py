@@ -276,6 +276,11 @@ class QPBackend(abc.ABC):
         self._n = 0
         self._m = 0
         self._k = 0
+        #: Wall time (s) spent in :meth:`update` / :meth:`update_trusted` since construction:
+        #: the copies into the solver's arrays and the solver's own update call (OSQP's and
+        #: Clarabel's matrix refactorisation included). Controllers record its increase per
+        #: step (``StepRecord.qp_update_s``).
+        self.update_wall_s = 0.0
 
     def _check_options(self) -> None:
         """Check ``settings.options`` against the solver's own settings (names and types;
@@ -406,7 +411,9 @@ class QPBackend(abc.ABC):
             if u is not None:
                 u = _vector(u, self._m, "u")
             self._layout.write(self._l, self._u, l, u, check=self.settings.debug_checks)
+        t0 = time.perf_counter_ns()
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
+        self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def update_trusted(
         self,
@@ -434,7 +441,9 @@ class QPBackend(abc.ABC):
             np.copyto(self._l, l)
         if u is not None:
             np.copyto(self._u, u)
+        t0 = time.perf_counter_ns()
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
+        self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def set_time_limit(self, seconds: float | None) -> None:
         """Wall-clock limit of the following solves in seconds (``inf``: none; ``None``: back

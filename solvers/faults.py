@@ -92,6 +92,11 @@ class FaultInjectingBackend(QPBackend):
         self.time_limit: float | None = inner.settings.time_limit
 
     @property
+    def update_wall_s(self) -> float:
+        """The inner back-end's :attr:`QPBackend.update_wall_s` (updates are delegated)."""
+        return self.inner.update_wall_s
+
+    @property
     def n(self) -> int:
         """Number of variables of the inner back-end."""
         return self.inner.n

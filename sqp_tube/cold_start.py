@@ -282,6 +282,7 @@ class ColdStartSteps:
             solver.advance()
         if not solver.done:  # the first step cold-starts as without it
             p1.reset_warm_start()
+            self._update_mark = self._update_wall()
             return
         p1.set_instant(ref, self.nominal_state)
         p1.adopt(solver.w.copy(), None)
@@ -301,6 +302,7 @@ class ColdStartSteps:
             p2.reset_warm_start()
             self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         self._prepared_t = t0
+        self._update_mark = self._update_wall()  # (its updates are not the first step's)
 
     def _rescue_p1(self, t: float, ref: HorizonReference) -> bool:
         """Problem 1 of instant ``t`` after its own solve failed, without a budget

@@ -154,6 +154,18 @@ class ControllerBase:
         self.health.flush()  # the last run's held-back warnings, then its counters go
         self.health.reset()
         self._reset_state()
+        self._update_mark = self._update_wall()
+
+    def _qp_backends(self):
+        """The QP back-ends the controller's steps update (``p1`` / ``p2``'s by default)."""
+        for name in ("p1", "p2"):
+            ws = getattr(getattr(self, name, None), "ws", None)
+            if ws is not None:
+                yield ws.backend
+
+    def _update_wall(self) -> float:
+        """The back-ends' :attr:`~solvers.QPBackend.update_wall_s`, summed."""
+        return sum(getattr(b, "update_wall_s", 0.0) for b in self._qp_backends())
 
     def _reset_state(self) -> None:  # pragma: no cover - abstract
         """Forget the controller's own state (warm starts, observers, plans)."""
@@ -256,6 +268,8 @@ class ControllerBase:
         self._prepared_t = None
         end = time.perf_counter_ns()
         rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
+        wall = self._update_wall()  # (the back-ends' data updates since the last step)
+        rec.qp_update_s, self._update_mark = wall - self._update_mark, wall
         budget = self._budget
         if budget is not None:
             rec.budget_s = budget.budget

@@ -259,6 +259,13 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         """Forget the run: nominal state, tube size, warm starts, history."""
         super().reset()
 
+    def _qp_backends(self):
+        """Problem 1's and 2's back-ends and, once built, the cold start's solver's."""
+        yield self.p1.ws.backend
+        yield self.p2.ws.backend
+        if getattr(self, "_cold_solver", None) is not None:
+            yield self._cold_solver.prob.ws.backend
+
     def _reset_state(self) -> None:
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()

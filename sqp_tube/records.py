@@ -105,6 +105,11 @@ class StepRecord:
         Our wall time around the back-end call.
     p1_qp_solver_s, p2_qp_solver_s : float
         The time the solver reports for that call.
+    qp_update_s : float
+        Wall time of this step inside the QP back-ends' data updates, both problems and
+        phases (:attr:`solvers.QPBackend.update_wall_s`: the copies into the solver's arrays
+        and the solver's own update call, OSQP's and Clarabel's matrix refactorisation
+        included); part of ``total_s``.
     p1_status, p2_status : str
         Status of the last QP solve of Problem 1 / 2: one of ``"solved"``,
         ``"solved_inaccurate"``, ``"max_iter"``, ``"time_limit"``,
@@ -169,6 +174,7 @@ class StepRecord:
     p1_feedback_s: float = 0.0
     p1_qp_wall_s: float = 0.0
     p1_qp_solver_s: float = 0.0
+    qp_update_s: float = 0.0
     p1_status: str = ""
     p1_iterations: int = 0
     p1_sqp_iterations: int = 0

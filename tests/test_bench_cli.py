@@ -149,7 +149,12 @@ def test_timing_breakdown_and_targets():
     )
     t = common.timing_columns(cols)
     np.testing.assert_allclose(t["qp"], [1e-3, 2e-3])
-    np.testing.assert_allclose(t["python"], [1e-3, 2e-3])
+    np.testing.assert_allclose(t["python"], [1e-3, 2e-3])  # (records without qp_update_s)
+    cols["qp_update_s"] = np.array([2e-4, 5e-4])
+    t = common.timing_columns(cols)
+    np.testing.assert_allclose(t["qp_update"], [2e-4, 5e-4])
+    np.testing.assert_allclose(t["python"], [8e-4, 1.5e-3])
+    np.testing.assert_allclose(t["python_with_update"], [1e-3, 2e-3])
     np.testing.assert_allclose(t["feedback_python"], [1.5e-3, 3e-3])
     p = common.percentiles_ms([1e-3, 2e-3, 3e-3])
     assert p["median"] == pytest.approx(2.0) and p["max"] == pytest.approx(3.0) and p["n"] == 3

@@ -226,3 +226,25 @@ def test_long_fault_burst_falls_back_to_local_feedback_and_stays_bounded():
     # measured: 0.92 m/rad with the local feedback; replaying the stale plan alone drifts to 3.1
     assert np.max(np.abs(err[30:90, :3])) < 1.5
     assert np.max(np.abs(err[130:, :3])) < 0.3
+
+
+@pytest.mark.parametrize("backend", ["osqp", "clarabel"])
+def test_the_record_times_the_back_ends_data_updates(backend):
+    """``qp_update_s`` is the increase of the back-ends' ``update_wall_s`` over the step
+    (P1 and P2 send new matrices every step: positive), part of the step's time; the
+    updates of ``initialize()`` are not the first step's."""
+    ctrl = TubeMPC(paths.Sinusoid(), config=TubeMPCConfig(), backend=backend)
+    backends = (ctrl.p1.ws.backend, ctrl.p2.ws.backend)
+    x = model.vehicle_state(X0_ERR, ctrl.path.reference(0.0))
+    ctrl.initialize(0.0, x)
+    plant = Plant(PARAMS, Omega1(), substeps=10)
+    for k in range(6):
+        before = sum(b.update_wall_s for b in backends)
+        tau = ctrl.step(k * 0.1, x)
+        rec = ctrl.last
+        assert rec.qp_update_s == pytest.approx(sum(b.update_wall_s for b in backends) - before, abs=1e-12)
+        assert rec.qp_update_s > 0.0
+        if k > 0:  # (the first record's Problem 1 times are initialize()'s)
+            assert rec.qp_update_s + rec.p1_qp_wall_s + rec.p2_qp_wall_s < rec.total_s
+        x = plant.step(x, tau, k * 0.1, 0.1)
+    assert ctrl.history.column("qp_update_s")[-1] == rec.qp_update_s

@@ -11,8 +11,12 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
                  ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
                  per-call matrix conversions);
 ``qp_solver``    ``p1_qp_solver_s + p2_qp_solver_s``: what the solvers report;
-``python``       ``total − qp``: our Python (linearisation, data writes, the
-                 back-ends' ``update``, bookkeeping);
+``qp_update``    ``qp_update_s``: wall time inside the back-ends' data updates
+                 (``QPBackend.update``: the copies into the solver's arrays and its own
+                 update call, OSQP's / Clarabel's matrix refactorisation included);
+``python``       ``total − qp − qp_update``: our Python (linearisation, data writes,
+                 bookkeeping); ``python_with_update`` = ``total − qp`` (the measure of
+                 this name before the updates were timed on their own);
 ``feedback_qp``  ``p2_qp_wall_s``, ``feedback_python`` = ``feedback − feedback_qp``;
 ``bookkeeping``  ``total − preparation − feedback``: the step record (slacks, cost,
                  plan copies), the nominal update, validation.
@@ -88,6 +92,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The per-step timing breakdown (seconds) from step-record columns (module doc)."""
     c = {k: np.asarray(v, dtype=float) for k, v in columns.items() if k.endswith("_s")}
     qp = c["p1_qp_wall_s"] + c["p2_qp_wall_s"]
+    update = c.get("qp_update_s", np.zeros_like(qp))
     return {
         "total": c["total_s"],
         "preparation": c["preparation_s"],
@@ -98,7 +103,9 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "qp_solver": c["p1_qp_solver_s"] + c["p2_qp_solver_s"],
         "p1_qp": c["p1_qp_wall_s"],
         "p2_qp": c["p2_qp_wall_s"],
-        "python": c["total_s"] - qp,
+        "qp_update": update,
+        "python": c["total_s"] - qp - update,
+        "python_with_update": c["total_s"] - qp,
         "feedback_qp": c["p2_qp_wall_s"],
         "feedback_python": c["feedback_s"] - c["p2_qp_wall_s"],
         "bookkeeping": c["total_s"] - c["preparation_s"] - c["feedback_s"],
@@ -374,6 +381,9 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "latency_ms": {key: percentiles_ms(v) for key, v in timing.items()},
         "python_share": float(np.sum(python) / np.sum(total)) if np.sum(total) > 0 else None,
         "python_share_median_step": float(np.median(python / total)) if total.size else None,
+        "python_share_with_update": (
+            float(np.sum(timing["python_with_update"]) / np.sum(total)) if np.sum(total) > 0 else None
+        ),
         "qp_share": float(np.sum(timing["qp"]) / np.sum(total)) if np.sum(total) > 0 else None,
         "deadline_s": dt,
         "deadline_misses": int(np.sum(total > dt)),

@@ -90,7 +90,9 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
         md += [f"## Phases — {r['label']}", "", tables.phase_table(r), ""]
         md += [
             f"Python share of the step: {100 * r['python_share']:.0f} % (sum over steps), "
-            f"{100 * r['python_share_median_step']:.0f} % (median per step). QP iterations "
+            f"{100 * r['python_share_median_step']:.0f} % (median per step)"
+            + _with_update(r)
+            + ". QP iterations "
             f"P1 median {r['qp_iterations']['p1_median']:.0f} (max {r['qp_iterations']['p1_max']}), "
             f"P2 median {r['qp_iterations']['p2_median']:.0f} (max {r['qp_iterations']['p2_max']}); "
             f"fallbacks {r['fallbacks']}; closed-loop cost {r['closed_loop_cost']:.4f}; "
@@ -163,3 +165,10 @@ def _default_backend() -> str:
     from sqp_tube.controller import DEFAULT_BACKEND
 
     return DEFAULT_BACKEND
+
+
+def _with_update(run: dict) -> str:
+    """The share with the back-ends' data updates counted as ours (as measured before they
+    were timed on their own), for runs that have it."""
+    share = run.get("python_share_with_update")
+    return "" if share is None else f"; {100 * share:.0f} % with the back-ends' data updates counted as ours"
