@@ -17,6 +17,8 @@ import numpy as np
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.kernels import model as _km
+from sqp_tube.kernels import step as _kstep
+from sqp_tube.kernels.model import R_M
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -58,6 +60,11 @@ class NominalProblem(ShootingProblem):
         b, N, cfg = self.builder, self.N, self.cfg
         self.Z = self.staged(b.variables("Z", (N + 1, 6)), "var")
         self.V = self.staged(b.variables("V", (N, 3)), "var")
+        # the shift's last stage (shifted_guess): its indices, gain and work arrays
+        self._z_last, self._v_last = np.ascontiguousarray(self.Z[N]), np.ascontiguousarray(self.V[N - 1])
+        self._K = np.ascontiguousarray(cfg.local_gain, dtype=float)
+        self._extend_work = (np.empty((1, 6)), np.empty((1, 3)), np.empty((1, 6)), np.empty((0, 6, 6)),
+                             np.empty((0, 6, 3)))  # fmt: skip
         self.s_state = self.staged(b.variables("s_state", N + 1), "var")
         self.s_term = b.variables("s_term", 1)
         slacks = np.concatenate([self.s_state, self.s_term])
@@ -163,12 +170,11 @@ class NominalProblem(ShootingProblem):
         """Previous solution shifted one stage, the last stage extended by ``V^L``."""
         w = self.z[self.var_shift]
         y = None if self.y is None else self.y[self.row_shift]
-        N, K = self.N, self.cfg.local_gain
-        z_end = self.z[self.Z[N]]
-        v_end = K @ z_end
-        r_half = self.ref.half.r_m[2 * N - 2 : 2 * N + 1]
-        w[self.V[N - 1]] = v_end
-        w[self.Z[N]] = rk4_error_input(z_end[None], v_end[None], r_half, self.cfg.dt, False)[0][0]
+        N = self.N
+        _kstep.extend_by_local_law(
+            self.z, w, self._z_last, self._v_last, self._K, self.ref.table[R_M, 2 * N - 2 : 2 * N + 1],
+            self.cfg.dt, *self._extend_work,
+        )  # fmt: skip
         return w, y
 
     def _linearize(self, w: np.ndarray) -> None:
@@ -402,9 +408,7 @@ class NominalProblem(ShootingProblem):
     def set_excess(self, w: np.ndarray) -> float:
         """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1
         (negative inside)."""
-        Z, cfg = w[self.Z], self.cfg
-        nrm = np.sqrt(np.einsum("ki,ki->k", Z[1:], Z[1:]))
-        return float(max(nrm[-1] - cfg.sigma, np.max(nrm) - cfg.varsigma))
+        return _kstep.plan_set_excess(w, self.Z, self.cfg.sigma, self.cfg.varsigma)
 
     def slack_values(self, w: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         """Unscaled slack values (all of them, or the variables ``which``)."""

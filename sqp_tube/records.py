@@ -19,6 +19,7 @@ vehicle state      ``x, y, psi, u, v, r`` (:data:`STATE_NAMES`)
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from typing import Any
@@ -400,8 +401,13 @@ class History:
             {name: () for name in (*SCALAR_FIELDS, *_TEXT_FIELDS)},
             {**{n: _DTYPES[_FIELD_TYPES[n]] for n in SCALAR_FIELDS}, **dict.fromkeys(_TEXT_FIELDS, object)},
         )
-        self._scalars = tuple((n, self._buf._cols[n]) for n in (*SCALAR_FIELDS, *_TEXT_FIELDS))
+        names = (*SCALAR_FIELDS, *_TEXT_FIELDS)
+        self._scalars = tuple((n, self._buf._cols[n]) for n in names)
+        self._scalar_cols = tuple(col for _, col in self._scalars)
         self._arrays = (*VECTOR_FIELDS, *(PLAN_FIELDS if self.plans else ()))
+        # one C call each for a record's values (append runs inside every step)
+        self._get_scalars = operator.attrgetter(*names)
+        self._get_arrays = operator.attrgetter(*self._arrays)
 
     def append(self, rec: StepRecord) -> None:
         """Copy one record into the next row (the oldest is overwritten when full).
@@ -413,22 +419,23 @@ class History:
         """
         buf = self._buf
         i = buf._next
-        for name, col in self._scalars:
-            col[i] = getattr(rec, name)
-        for name in self._arrays:
-            value = getattr(rec, name)
-            row = buf.row(name)
+        for col, value in zip(self._scalar_cols, self._get_scalars(rec), strict=True):
+            col[i] = value
+        cols = buf._cols
+        for name, value in zip(self._arrays, self._get_arrays(rec), strict=True):
+            col = cols.get(name)
             if value is None:
-                if row is not None:
-                    row.fill(np.nan)
+                if col is not None:
+                    col[i] = np.nan
                 continue
-            value = np.asarray(value)
-            if row is None:
+            if not isinstance(value, np.ndarray):
+                value = np.asarray(value)
+            if col is None:
                 buf.add_column(name, value.shape)
-                row = buf.row(name)
-            elif row.shape != value.shape:
-                raise ValueError(f"StepRecord.{name} has shape {value.shape}, earlier records {row.shape}")
-            np.copyto(row, value)
+                col = cols[name]
+            elif col.shape[1:] != value.shape:
+                raise ValueError(f"StepRecord.{name} has shape {value.shape}, earlier records {col.shape[1:]}")
+            col[i] = value
         buf.commit()
 
     def amend_last(self, rec: StepRecord, names: tuple[str, ...]) -> None:

@@ -6,8 +6,9 @@ from __future__ import annotations
 import math
 
 from sqp_tube.kernels._jit import jit
+from sqp_tube.kernels.rk4 import rk4_error_input_into
 
-__all__ = ["saturated_thrust", "tube_summary", "scaled_max", "quadratic_cost"]
+__all__ = ["saturated_thrust", "tube_summary", "scaled_max", "quadratic_cost", "plan_set_excess", "extend_by_local_law"]
 
 
 @jit
@@ -79,3 +80,41 @@ def quadratic_cost(P_data, rows, cols, offdiag, q, w):
     for i in range(w.shape[0]):
         lin += q[i] * w[i]
     return 0.5 * s + lin
+
+
+@jit
+def plan_set_excess(w, z_idx, sigma, varsigma):
+    """``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)`` over k ≥ 1 of the plan ``Z_k = w[z_idx[k]]``
+    (negative inside its sets); ``inf`` for a plan that is not finite."""
+    worst = -math.inf
+    last = 0.0
+    for k in range(1, z_idx.shape[0]):
+        sq = 0.0
+        for i in range(z_idx.shape[1]):
+            v = w[z_idx[k, i]]
+            sq += v * v
+        nrm = math.sqrt(sq)
+        if not math.isfinite(nrm):
+            return math.inf
+        worst = max(worst, nrm)
+        last = nrm
+    return max(last - sigma, worst - varsigma)
+
+
+@jit
+def extend_by_local_law(z_prev, w, z_idx, v_idx, K, r_half, h, Zb, Vb, Zn, Ad, Bd):
+    """The last stage of a shifted plan ``w``: ``V_{N−1} = K Z_N`` and ``Z_N = Φ(Z_N, V_{N−1})``
+    (one RK4 step, ``r_half`` its three half-step yaw rates) from the previous plan's
+    ``Z_N = z_prev[z_idx]``; written at ``w[v_idx]`` and ``w[z_idx]``. ``Zb``, ``Vb``,
+    ``Zn`` (1, 6) / (1, 3) / (1, 6) and the unused sensitivity arrays are work arrays."""
+    for i in range(6):
+        Zb[0, i] = z_prev[z_idx[i]]
+    for a in range(3):
+        acc = 0.0
+        for j in range(6):
+            acc += K[a, j] * Zb[0, j]
+        Vb[0, a] = acc
+        w[v_idx[a]] = acc
+    rk4_error_input_into(Zb, Vb, r_half, h, Zn, Ad, Bd, False)
+    for i in range(6):
+        w[z_idx[i]] = Zn[0, i]
