@@ -276,10 +276,11 @@ class QPBackend(abc.ABC):
         self._n = 0
         self._m = 0
         self._k = 0
-        #: Wall time (s) spent in :meth:`update` / :meth:`update_trusted` since construction:
-        #: the copies into the solver's arrays and the solver's own update call (OSQP's and
-        #: Clarabel's matrix refactorisation included). Controllers record its increase per
-        #: step (``StepRecord.qp_update_s``).
+        #: Wall time (s) inside the solver library's own data-update calls since
+        #: construction (OSQP's ``update_data_vec`` / ``update_data_mat``, Clarabel's
+        #: ``update``: their matrix refactorisation included; our copies into the solver's
+        #: arrays are not); 0 for back-ends whose solver takes its data only when it solves.
+        #: Controllers record its increase per step (``StepRecord.qp_update_s``).
         self.update_wall_s = 0.0
 
     def _check_options(self) -> None:
@@ -411,9 +412,7 @@ class QPBackend(abc.ABC):
             if u is not None:
                 u = _vector(u, self._m, "u")
             self._layout.write(self._l, self._u, l, u, check=self.settings.debug_checks)
-        t0 = time.perf_counter_ns()
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
-        self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def update_trusted(
         self,
@@ -441,9 +440,7 @@ class QPBackend(abc.ABC):
             np.copyto(self._l, l)
         if u is not None:
             np.copyto(self._u, u)
-        t0 = time.perf_counter_ns()
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
-        self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def set_time_limit(self, seconds: float | None) -> None:
         """Wall-clock limit of the following solves in seconds (``inf``: none; ``None``: back

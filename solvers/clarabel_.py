@@ -13,6 +13,7 @@ back-end forces.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -249,7 +250,9 @@ class ClarabelBackend(QPBackend):
             self._form.fill_b(self._lug, self._b)
             kwargs["b"] = self._b
         if kwargs:
+            t0 = time.perf_counter_ns()
             self._solver.update(**kwargs)
+            self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def _set_time_limit(self, seconds: float | None) -> None:
         """Per-solve limit through Clarabel's termination callback, checked against our own

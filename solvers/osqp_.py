@@ -8,6 +8,7 @@ with ``solve(raise_error=False)``.  No re-setup per step.
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -155,21 +156,26 @@ class OSQPBackend(QPBackend):
         if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf (l is never +inf, u never −inf)
             np.maximum(self._l, -self._infinity, out=self._l_osqp)
             np.minimum(self._u, self._infinity, out=self._u_osqp)
+        clock = time.perf_counter_ns
         if q is not None or bounds:
+            t0 = clock()
             self._ext.update_data_vec(
                 q=None if q is None else self._q,
                 l=self._l_osqp if bounds else None,
                 u=self._u_osqp if bounds else None,
             )
+            self.update_wall_s += (clock() - t0) * 1e-9
         if P_data is not None or A_data is not None:
             if P_data is not None:
                 np.copyto(self._Px, P_data)
             if A_data is not None:
                 np.copyto(self._Ax, A_data)
+            t0 = clock()
             self._ext.update_data_mat(
                 P_x=None if P_data is None else self._Px, P_i=None,
                 A_x=None if A_data is None else self._Ax, A_i=None,
             )  # fmt: skip
+            self.update_wall_s += (clock() - t0) * 1e-9
 
     def _set_time_limit(self, seconds: float | None) -> None:
         if seconds is None:  # the settings' limit again

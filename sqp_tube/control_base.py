@@ -96,6 +96,8 @@ def check_measurement(x) -> np.ndarray:
     ...
     ValueError: x must hold real numbers, got dtype bool
     """
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (6,) and math.isfinite(x.dot(x)):
+        return x  # (the vehicle loop's usual measurement: nothing to convert)
     dtype = np.asarray(x).dtype
     if dtype.kind in "bcSUV":
         raise ValueError(f"x must hold real numbers, got dtype {dtype}")

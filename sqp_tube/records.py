@@ -107,10 +107,10 @@ class StepRecord:
     p1_qp_solver_s, p2_qp_solver_s : float
         The time the solver reports for that call.
     qp_update_s : float
-        Wall time of this step inside the QP back-ends' data updates, both problems and
-        phases (:attr:`solvers.QPBackend.update_wall_s`: the copies into the solver's arrays
-        and the solver's own update call, OSQP's and Clarabel's matrix refactorisation
-        included); part of ``total_s``.
+        Wall time of this step inside the QP solvers' own data-update calls, both problems
+        and phases (:attr:`solvers.QPBackend.update_wall_s`: OSQP's and Clarabel's update
+        calls, their matrix refactorisation included; our copies into their arrays are
+        not); part of ``total_s``.
     p1_status, p2_status : str
         Status of the last QP solve of Problem 1 / 2: one of ``"solved"``,
         ``"solved_inaccurate"``, ``"max_iter"``, ``"time_limit"``,

@@ -149,3 +149,24 @@ def test_update_validates_shapes(name: str):
         backend.update(cone_offset=np.zeros(2))
     with pytest.raises(ValueError, match="z must have shape"):
         backend.warm_start(z=np.zeros(2))
+
+
+@pytest.mark.parametrize("name", ["osqp", "clarabel"])
+def test_the_solver_update_calls_are_timed(name):
+    """``update_wall_s`` grows with every update the solver itself takes (OSQP's and
+    Clarabel's update calls) and not with a solve."""
+    case = random_qp(3)
+    b = make(name)
+    b.setup(*case.data())
+    assert b.update_wall_s == 0.0
+    b.solve()
+    assert b.update_wall_s == 0.0
+    new = perturbed_copy(case)
+    b.update(q=new["q"])
+    after_q = b.update_wall_s
+    assert after_q > 0.0
+    b.update(A_data=new["A_data"], P_data=new["P_data"])
+    after_matrices = b.update_wall_s
+    assert after_matrices > after_q
+    b.solve()
+    assert b.update_wall_s == after_matrices

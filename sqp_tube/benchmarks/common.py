@@ -11,9 +11,10 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
                  ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
                  per-call matrix conversions);
 ``qp_solver``    ``p1_qp_solver_s + p2_qp_solver_s``: what the solvers report;
-``qp_update``    ``qp_update_s``: wall time inside the back-ends' data updates
-                 (``QPBackend.update``: the copies into the solver's arrays and its own
-                 update call, OSQP's / Clarabel's matrix refactorisation included);
+``qp_update``    ``qp_update_s``: wall time inside the solvers' own data-update calls
+                 (OSQP's ``update_data_vec`` / ``update_data_mat``, Clarabel's ``update``,
+                 their matrix refactorisation included; our copies into their arrays are
+                 ours);
 ``python``       ``total − qp − qp_update``: our Python (linearisation, data writes,
                  bookkeeping); ``python_with_update`` = ``total − qp`` (the measure of
                  this name before the updates were timed on their own);
