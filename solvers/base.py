@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -220,9 +221,12 @@ class QPResult:
     objective: float
 
 
+_add_reduce = np.add.reduce  # (a C call: ndarray.sum goes through a Python wrapper)
+
+
 def all_finite(a: np.ndarray) -> bool:
     """Every entry finite (a finite sum decides it at once, the entries only otherwise)."""
-    return bool(np.isfinite(a.sum())) or bool(np.all(np.isfinite(a)))
+    return math.isfinite(_add_reduce(a, axis=None)) or bool(np.all(np.isfinite(a)))
 
 
 def _vector(value: Any, size: int, name: str) -> np.ndarray:
@@ -437,9 +441,9 @@ class QPBackend(abc.ABC):
         """
         bounds = l is not None or u is not None
         if l is not None:
-            np.copyto(self._l, l)
+            self._l[:] = l
         if u is not None:
-            np.copyto(self._u, u)
+            self._u[:] = u
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
 
     def set_time_limit(self, seconds: float | None) -> None:

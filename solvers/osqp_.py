@@ -152,7 +152,7 @@ class OSQPBackend(QPBackend):
         cone_offset: np.ndarray | None,
     ) -> None:
         if q is not None:
-            np.copyto(self._q, q)
+            self._q[:] = q
         if bounds:  # OSQP takes ±OSQP_INFTY, not ±inf (l is never +inf, u never −inf)
             np.maximum(self._l, -self._infinity, out=self._l_osqp)
             np.minimum(self._u, self._infinity, out=self._u_osqp)
@@ -167,9 +167,9 @@ class OSQPBackend(QPBackend):
             self.update_wall_s += (clock() - t0) * 1e-9
         if P_data is not None or A_data is not None:
             if P_data is not None:
-                np.copyto(self._Px, P_data)
+                self._Px[:] = P_data
             if A_data is not None:
-                np.copyto(self._Ax, A_data)
+                self._Ax[:] = A_data
             t0 = clock()
             self._ext.update_data_mat(
                 P_x=None if P_data is None else self._Px, P_i=None,

@@ -153,7 +153,7 @@ class ShootingProblem:
         """``P_data`` back to the cost Hessian, before this linearisation's curvature terms
         (a copy, and a P update for the back-end, only if curvature was added before)."""
         if self.ws.P_curved:
-            np.copyto(self.ws.P_data, self._P_const)
+            self.ws.P_data[:] = self._P_const
             self.ws.P_curved = False
             self.ws.P_dirty = True
 
@@ -172,10 +172,10 @@ class ShootingProblem:
         if not self._q_curv_active:
             self.ws.push()
             return
-        np.copyto(self._q_cost, self.ws.q)
+        self._q_cost[:] = self.ws.q
         self.ws.q += self._q_curv
         self.ws.push()
-        np.copyto(self.ws.q, self._q_cost)
+        self.ws.q[:] = self._q_cost
 
     def matvec_A(self, w: np.ndarray) -> np.ndarray:
         """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
