@@ -215,7 +215,13 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         for prob, w in ((p1, p1.cold_guess(x0)), (p2, p2.cold_guess(self.config.initial_tube()))):
             prob._linearize(w)
             prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
-        p1.set_excess(p1.cold_guess(x0))
+        w1 = p1.cold_guess(x0)
+        p1.set_excess(w1)
+        N = p1.N  # the shift's last stage, as shifted_guess() calls it
+        _kstep.extend_by_local_law(
+            w1, w1.copy(), p1._z_last, p1._v_last, p1._K, ref.table[R_M, 2 * N - 2 : 2 * N + 1], self.config.dt,
+            *p1._extend_work,
+        )  # fmt: skip
         p2.lin.insert_measurement(x0, 0.0, ref.table, p2.cold_guess(0.0))
         self._x2d[0] = 0.0
         _km.error_state_row(self._x2d, 0, ref.table, 0, self._x_err2d, 0)

@@ -82,3 +82,38 @@ def test_no_sparse_matrix_and_no_setup_after_construction(backend: str, mode: st
     monkeypatch.undo()
     assert calls == {"sparse": 0, "setup": 0}
     assert not ctrl.history.column("fallback").any()
+
+
+def test_no_kernel_compiles_during_the_steps():
+    """Every kernel a step calls is compiled (or loaded from the cache) at construction
+    with the hot path's argument types: the steps add no signature to any dispatcher."""
+    import numba
+
+    import sqp_tube.kernels.model as km
+    import sqp_tube.kernels.rk4 as kr
+    import sqp_tube.kernels.rows as kw
+    import sqp_tube.kernels.step as ks
+    import sqp_tube.kernels.tiny as kt
+    from sqp_tube import TubeMPC
+    from sqp_tube.plant import Plant
+    from sqp_tube.scenarios import paper_w2
+
+    def signatures():
+        return {
+            (mod.__name__, name): len(obj.signatures)
+            for mod in (km, kr, kw, ks, kt)
+            for name, obj in vars(mod).items()
+            if isinstance(obj, numba.core.registry.CPUDispatcher)
+        }
+
+    sc = paper_w2()
+    for mode, backend in (("linearized", "osqp"), ("soc", "clarabel")):
+        ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode=mode), backend=backend)
+        before = signatures()
+        plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+        x = sc.initial_state()
+        for k in range(15):
+            tau = ctrl.step(k * sc.dt, x)
+            x = plant.step(x, tau, k * sc.dt, sc.dt)
+        after = signatures()
+        assert after == before, {k: (before.get(k), v) for k, v in after.items() if before.get(k) != v}
