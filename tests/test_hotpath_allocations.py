@@ -86,7 +86,8 @@ def test_no_sparse_matrix_and_no_setup_after_construction(backend: str, mode: st
 
 def test_no_kernel_compiles_during_the_steps():
     """Every kernel a step calls is compiled (or loaded from the cache) at construction
-    with the hot path's argument types: the steps add no signature to any dispatcher."""
+    with the hot path's argument types: the steps add no signature to any dispatcher,
+    the steps of a budgeted cold start included."""
     import numba
 
     import sqp_tube.kernels.model as km
@@ -107,8 +108,11 @@ def test_no_kernel_compiles_during_the_steps():
         }
 
     sc = paper_w2()
-    for mode, backend in (("linearized", "osqp"), ("soc", "clarabel")):
-        ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode=mode), backend=backend)
+    for mode, backend, budget in (("linearized", "osqp", None), ("soc", "clarabel", None), ("linearized", "osqp", 0.02)):
+        cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
+        ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+        if budget is not None:  # the cold start across the first steps: its own code paths
+            ctrl._cold_solver.per_step = 1
         before = signatures()
         plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
         x = sc.initial_state()
