@@ -75,7 +75,10 @@ def test_figure_eight_with_light_masses_on_osqp_warns_and_is_flagged_degraded():
     # one onset, one at the threshold per run of fallbacks
     runs = int(np.sum(np.diff(np.concatenate([[0], result.columns["fallback"]])) > 0))
     assert 1 <= len(msgs) <= 2 * runs
-    assert "fell back at t = 0 s" in msgs[0] and "the thrust is not the control law's" in msgs[0]
+    # the onset names the first fallback (Problem 1 of t = 0 is rescued by the cold start's
+    # solver, p1_rescue; Problem 2 fails from the next step)
+    t_first = float(result.columns["t"][np.flatnonzero(result.columns["fallback"])[0]])
+    assert f"fell back at t = {t_first:.6g} s" in msgs[0] and "the thrust is not the control law's" in msgs[0]
     assert any("5 consecutive steps have fallen back" in s for s in msgs)
     assert ctrl.health.last_reason == ctrl.last.fallback_reason != ""
 

@@ -108,7 +108,8 @@ def test_no_kernel_compiles_during_the_steps():
         }
 
     sc = paper_w2()
-    for mode, backend, budget in (("linearized", "osqp", None), ("soc", "clarabel", None), ("linearized", "osqp", 0.02)):
+    cases = (("linearized", "osqp", None), ("soc", "clarabel", None), ("linearized", "osqp", 0.02))
+    for mode, backend, budget in cases:
         cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
         ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
         if budget is not None:  # the cold start across the first steps: its own code paths

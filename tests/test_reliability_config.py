@@ -63,6 +63,7 @@ BAD_VALUES: dict[str, list] = {
     "qp_time_limit": [0.0, -1.0, NAN, INF],
     "step_budget": [0.0, -1e-3, NAN, INF],
     "cold_start_converge_iterations": [0, -1, 2.5, True],
+    "p1_rescue": ["yes", 1, None],
     "qp_options": [None, 3, "verbose"],
     "on_bad_measurement": ["ignore", None],
     "history_size": [0, -5, 2.0],
