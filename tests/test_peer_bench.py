@@ -36,6 +36,9 @@ def test_peer_command_tables_and_agreement(tmp_path, monkeypatch):
         po, oo = peer["latency_ms"]["total"], ours["latency_ms"]["total"]
         assert row["speedup_median"] == pytest.approx(po["median"] / oo["median"])
         assert row["speedup_p99"] == pytest.approx(po["p99"] / oo["p99"])
+        # the peer's Problem 2 solve against our feedback phase (its Problem 2 QP included)
+        p2, fb = peer["latency_ms"]["p2_qp"]["median"], ours["latency_ms"]["feedback"]["median"]
+        assert p2 > 0 and row["feedback_speedup_median"] == pytest.approx(p2 / fb)
         c_o, c_p = ours["closed_loop_cost"], peer["closed_loop_cost"]
         assert row["cost_difference"] == pytest.approx((c_o - c_p) / c_p)
         assert peer["steps_timed"] == 3 and peer["build_time_s"][0] > 0
@@ -50,6 +53,7 @@ def test_peer_command_tables_and_agreement(tmp_path, monkeypatch):
         assert v["cost_difference"] == pytest.approx((cost - ref["closed_loop_cost"]) / ref["closed_loop_cost"])
     md = (out / "peer-paper-w2.md").read_text(encoding="utf-8")
     assert "`rti-qrqp`: no licence here" in md and "## Our fastest back-end (osqp (linearized))" in md
+    assert "our feedback phase against the peer's Problem 2 solve (median)" in md
     assert "Wall time of the whole command" in (out / "peer.md").read_text(encoding="utf-8")
 
 

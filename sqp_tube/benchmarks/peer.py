@@ -132,12 +132,15 @@ def _reference_run(sc, args: argparse.Namespace):
 
 
 def compare(ours: list[dict], peers: list[dict]) -> list[dict]:
-    """Ratio of each peer's step time to each of ours (median, p99) and the cost difference
-    ``(J_ours − J_peer) / J_peer``."""
+    """Ratio of each peer's step time to each of ours (median, p99), of the peer's
+    Problem 2 solve (its ``nlpsol`` call's wall time: one ``sqpmethod`` iteration for the
+    RTI peers) to our feedback phase (median: measurement → thrust, Problem 2's QP
+    included), and the cost difference ``(J_ours − J_peer) / J_peer``."""
     rows = []
     for p in peers:
         for o in ours:
             po, oo = p["latency_ms"]["total"], o["latency_ms"]["total"]
+            p2, fb = p["latency_ms"].get("p2_qp"), o["latency_ms"].get("feedback")
             rows.append(
                 {
                     "peer": p["label"],
@@ -146,6 +149,9 @@ def compare(ours: list[dict], peers: list[dict]) -> list[dict]:
                     "speedup_median": po["median"] / oo["median"],
                     "speedup_p99": po["p99"] / oo["p99"],
                     "speedup_mean": po["mean"] / oo["mean"],
+                    "feedback_speedup_median": (
+                        p2["median"] / fb["median"] if p2 and fb and fb.get("median") else None
+                    ),
                     "cost_ours": o["closed_loop_cost"],
                     "cost_peer": p["closed_loop_cost"],
                     "cost_difference": (o["closed_loop_cost"] - p["closed_loop_cost"]) / p["closed_loop_cost"],

@@ -53,13 +53,17 @@ def _ratio_rows(rows: list[Mapping[str, Any]]) -> list[list[str]]:
             c["peer"],
             fmt(c["speedup_median"], ".1f") + "×",
             fmt(c["speedup_p99"], ".1f") + "×",
+            "—" if c.get("feedback_speedup_median") is None else fmt(c["feedback_speedup_median"], ".1f") + "×",
             fmt(100 * c["cost_difference"], "+.2f") + " %",
         ]
         for c in rows
     ]
 
 
-_RATIO_HEADER = ["ours", "peer", "speed-up (median)", "speed-up (p99)", "cost: ours vs peer"]
+_RATIO_HEADER = [
+    "ours", "peer", "speed-up (median)", "speed-up (p99)",
+    "our feedback phase against the peer's Problem 2 solve (median)", "cost: ours vs peer",
+]  # fmt: skip
 
 
 def fastest_table(block: Mapping[str, Any]) -> str:
