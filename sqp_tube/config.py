@@ -194,7 +194,8 @@ class TubeMPCConfig:
         the failed solve's). It costs milliseconds, once: under ω2 the QP of the step after
         a converged first plan needs 21 875 ADMM iterations and otherwise falls back for
         good (``docs/results/cold-start.md``). Under a budget there is no time for it: the
-        shifted plan applies. ``False``: the fallback of design §10 at once.
+        shifted plan applies. ``degraded_after`` rescued steps in a row raise one
+        ``ControllerDegraded`` warning. ``False``: the fallback of design §10 at once.
     """
 
     dt: float = 0.1

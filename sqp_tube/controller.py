@@ -277,6 +277,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
+        self._p1_rescues = 0  # consecutive steps whose Problem 1 the cold start's solver solved
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
         self._deadline_ns: int | None = None
@@ -343,6 +344,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             p1.solve_warm(w1, y1, deadline_ns, reserve_s)
         if not budgeted_cold and not p1.timing.usable and deadline_ns is None and self.config.p1_rescue:
             rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
+        self._note_rescue(t, rec)
         timing1 = p1.timing
         if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
             rec.p1_fallback = self._cold1  # a local law without the time for Problem 2)
@@ -420,6 +422,21 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             _km.error_state_row(self._x2d, 0, self._horizon_reference(t).table, 0, self._x_err2d, 0)
             self.nominal_state = self._x_err2d[0].copy()  # Z_nom(0) = X̃_e(0)
             self.tube_size = self.config.initial_tube()
+
+    def _note_rescue(self, t: float, rec: StepRecord) -> None:
+        """Count consecutive rescued steps; at ``degraded_after`` in a row, say so: each
+        rescue is a failed QP and milliseconds of the cold start's solver."""
+        if not rec.p1_rescued:
+            self._p1_rescues = 0
+            return
+        self._p1_rescues += 1
+        if self._p1_rescues == self.config.degraded_after:
+            self.health.warn(
+                f"{self.name}: Problem 1's QP has failed {self._p1_rescues} steps in a row "
+                f"(t = {t:.6g} s, {self.p1.timing.status}); the cold start's solver solved it each time "
+                f"(p1_rescue), {1e3 * self.p1.timing.qp_wall_s:.3g} ms of QPs in the last step. "
+                "Try the default back-end clarabel, or p1_rescue=False to fall back instead"
+            )
 
     def _feedback(
         self, t: float, x: np.ndarray, rec: StepRecord, t_start: int, prepared_here: bool

@@ -142,6 +142,11 @@ class Health:
         self._warn(f"{self.controller}: thrust held for {held_s:.3g} s > hold_limit_s = {limit_s:.3g} s "
                    f"at t = {t:.6g} s ({self.last_reason}); applying zero thrust until a good step")
 
+    def warn(self, message: str) -> None:
+        """Issue ``message`` as a :class:`ControllerDegraded` warning (held for the next call
+        under a step budget, as the fallback warnings)."""
+        self._warn(message)
+
     def _warn(self, message: str) -> None:
         if self.defer:
             self._pending.append(message)

@@ -202,7 +202,12 @@ def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monk
     captured = capsys.readouterr()
     assert code == 0
     warn_lines = [ln for ln in captured.err.splitlines() if ln.startswith("sqp-tube: warning: ")]
-    assert len(warn_lines) == 2 and "fell back at t = 0 s" in warn_lines[0] and "5 consecutive" in warn_lines[1]
+    # Problem 1's QPs fail too: the cold start's solver rescues each (p1_rescue), which is
+    # said once, after degraded_after steps in a row; Problem 2's failures are fallbacks
+    rescue = [ln for ln in warn_lines if "p1_rescue" in ln]
+    fallback = [ln for ln in warn_lines if "p1_rescue" not in ln]
+    assert len(rescue) == 1 and "failed 5 steps in a row" in rescue[0]
+    assert len(fallback) == 2 and "fell back at t = 0 s" in fallback[0] and "5 consecutive" in fallback[1]
     assert "DEGRADED: fell back on 100.0 % of steps" in captured.out
 
 

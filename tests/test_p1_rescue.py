@@ -20,6 +20,7 @@ import solvers
 from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC, TubeMPCConfig
 from sqp_tube.cold_start import VIOL_TOL, ColdStartSolver
+from sqp_tube.health import ControllerDegraded
 from sqp_tube.plant import Plant
 from sqp_tube.report import metrics_table
 from sqp_tube.scenarios import paper_w1, paper_w2
@@ -96,8 +97,9 @@ class FailAt(FaultInjectingBackend):
         self.at, self.enabled = set(at), False
 
 
-def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True):
-    """paper-w1 for ``steps`` steps on OSQP, Problem 1 failing at the steps in ``at``."""
+def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True, quiet: bool = True):
+    """paper-w1 for ``steps`` steps on OSQP, Problem 1 failing at the steps in ``at``
+    (``quiet``: the controller's warnings ignored)."""
     sc = paper_w1()
     made = []
 
@@ -115,7 +117,8 @@ def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True)
         ctrl.initialize(0.0, x)
     recs, taus = [], []
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
+        if quiet:
+            warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
         for k in range(steps):
             made[0].enabled = k in made[0].at
             taus.append(ctrl.step(k * sc.dt, x))
@@ -169,3 +172,18 @@ def test_a_rescue_that_finds_no_usable_plan_falls_back(monkeypatch) -> None:
 def test_p1_rescue_must_be_a_bool(bad) -> None:
     with pytest.raises(ValueError, match="p1_rescue"):
         TubeMPCConfig(p1_rescue=bad)
+
+
+def test_a_controller_that_keeps_rescuing_says_so() -> None:
+    """Problem 1's QP failing ``degraded_after`` steps in a row: every step rescued, and one
+    ControllerDegraded warning that names the rescue; a single rescue does not warn."""
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    with pytest.warns(Warning) as caught:
+        ctrl, recs, taus = faulty_run(cfg, range(2, 12), steps=12, quiet=False)
+    assert all(r.p1_rescued for r in recs[2:]) and not any(r.fallback for r in recs)
+    texts = [str(w.message) for w in caught if "p1_rescue" in str(w.message)]
+    assert len(texts) == 1 and f"failed {cfg.degraded_after} steps in a row" in texts[0]
+    assert issubclass(next(w.category for w in caught if "p1_rescue" in str(w.message)), ControllerDegraded)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # one rescue: no warning
+        faulty_run(cfg, (3,), steps=6, quiet=False)
