@@ -318,7 +318,9 @@ class ColdStartSteps:
         solver.start(t, ref, self.nominal_state)
         while not solver.done and not solver.failed and solver.iterations < solver.max_iterations:
             solver.advance()
-        if not solver.done:
+        # a plan that still leaves its sets (the terminal set out of reach from this nominal
+        # state: its slack active) is not taken up: the design's fallback applies
+        if not solver.done or solver.prob.set_excess(solver.w) > solver.set_tol:
             solver.t0 = None
             return False
         failed = dataclasses.replace(p1.timing)

@@ -187,3 +187,24 @@ def test_a_controller_that_keeps_rescuing_says_so() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # one rescue: no warning
         faulty_run(cfg, (3,), steps=6, quiet=False)
+
+
+def test_a_rescued_plan_that_leaves_its_sets_is_not_taken_up() -> None:
+    """At N1 = N2 = 5 the terminal set is out of reach from the paper's first state (the
+    design's reach check): the cold start's solver ends with the terminal slack active.
+    Such a plan is not taken up (Problem 2 on OSQP fails on every step after it): the
+    steps fall back exactly as without the rescue."""
+    sc = paper_w1().replace(duration=2.0)
+    runs, ctrls = {}, {}
+    for rescue in (True, False):
+        cfg = sc.controller_config().replace(n1=5, n2=5, norm_mode="linearized", qp_time_limit=None, p1_rescue=rescue)
+        ctrls[rescue] = TubeMPC(sc.path, config=cfg, backend="osqp")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Problem 1's fallbacks warn
+            runs[rescue] = simulate(ctrls[rescue], sc)
+    solver = ctrls[True]._cold_solver  # built by the first rescue attempt
+    assert solver is not None and solver.prob.set_excess(solver.w) > solver.set_tol
+    on, off = (runs[k].columns for k in (True, False))
+    assert not np.any(on["p1_rescued"]) and np.sum(on["p1_fallback"]) >= 1
+    np.testing.assert_array_equal(on["p1_fallback"], off["p1_fallback"])
+    np.testing.assert_allclose(runs[True].thrust, runs[False].thrust, rtol=0, atol=1e-9)
