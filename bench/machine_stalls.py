@@ -14,37 +14,19 @@ accounts them to the process (a share of 1.0: it does, so the benchmarks'
 from __future__ import annotations
 
 import argparse
-import time
+import sys
+from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
-def measure(seconds: float) -> dict[str, float | int | list[float]]:
-    """Gaps between consecutive clock reads over ``seconds`` of a tight loop."""
-    clk = time.perf_counter_ns
-    cpu0, start = time.process_time(), clk()
-    end = start + int(seconds * 1e9)
-    prev, gaps = start, []
-    while prev < end:
-        now = clk()
-        if now - prev > 300_000:
-            gaps.append(now - prev)
-        prev = now
-    wall = (prev - start) * 1e-9
-    gaps.sort()
-    return {
-        "seconds": wall,
-        "own_cpu_share": (time.process_time() - cpu0) / wall,
-        "gaps_over_0.3ms": len(gaps),
-        "gaps_over_1ms": sum(g > 1_000_000 for g in gaps),
-        "gaps_over_2ms": sum(g > 2_000_000 for g in gaps),
-        "largest_ms": [round(g * 1e-6, 2) for g in gaps[-8:]],
-    }
+from sqp_tube.benchmarks.soak import machine_stalls  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args(argv)
-    for key, value in measure(args.seconds).items():
+    for key, value in machine_stalls(args.seconds).items():
         print(f"{key}: {value}")
     return 0
 
