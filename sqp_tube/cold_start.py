@@ -186,6 +186,13 @@ class ColdStartSolver:
             self.usable = True
         return self.usable
 
+    def run(self) -> bool:
+        """:meth:`advance` without a deadline until the plan is usable, a QP failed or the
+        iterations are used up; returns :attr:`done`."""
+        while not self.done and not self.failed and self.iterations < self.max_iterations:
+            self.advance()
+        return self.done
+
     def skip(self) -> None:
         """No SQP iteration in this call (``self.prob.timing`` says so)."""
         timing = self.prob.timing
@@ -242,11 +249,17 @@ class ColdStartSteps:
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
 
-    def _make_cold_solver(self, ref0: HorizonReference) -> ColdStartSolver:
-        solver = ColdStartSolver(self.p1, ref0)
-        if self.config.step_budget is not None:
-            solver.measure()
-        return solver
+    def _cold_solver_for(self, ref: HorizonReference) -> ColdStartSolver:
+        """The cold start's solver, built on first use (at construction under a budget, with
+        one SQP iteration measured; else by ``initialize()`` or a rescue) and its back-end
+        added to those whose data updates the steps record."""
+        if self._cold_solver is None:
+            solver = ColdStartSolver(self.p1, ref)
+            if self.config.step_budget is not None:
+                solver.measure()
+            self._cold_solver = solver
+            self._backends += (solver.prob.ws.backend,)
+        return self._cold_solver
 
     def initialize(self, t0: float, x0) -> None:
         """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
@@ -274,13 +287,9 @@ class ColdStartSteps:
         cfg, p1, p2 = self.config, self.p1, self.p2
         self._start_if_needed(t0, x0)
         self._ref = ref = self._horizon_reference(t0)
-        if self._cold_solver is None:
-            self._cold_solver = ColdStartSolver(p1, ref)
-        solver = self._cold_solver
+        solver = self._cold_solver_for(ref)
         solver.start(t0, ref, self.nominal_state)
-        while not solver.done and not solver.failed and solver.iterations < solver.max_iterations:
-            solver.advance()
-        if not solver.done:  # the first step cold-starts as without it
+        if not solver.run():  # the first step cold-starts as without it
             p1.reset_warm_start()
             self._update_mark = self._update_wall()
             return
@@ -312,15 +321,11 @@ class ColdStartSteps:
         On success the timing keeps the failed solve's status and adds the rescue's QP
         times and iterations to it."""
         p1 = self.p1
-        if self._cold_solver is None:  # (built on first use: most runs never need it)
-            self._cold_solver = ColdStartSolver(p1, ref)
-        solver = self._cold_solver
+        solver = self._cold_solver_for(ref)  # (most runs never need it)
         solver.start(t, ref, self.nominal_state)
-        while not solver.done and not solver.failed and solver.iterations < solver.max_iterations:
-            solver.advance()
         # a plan that still leaves its sets (the terminal set out of reach from this nominal
         # state: its slack active) is not taken up: the design's fallback applies
-        if not solver.done or solver.prob.set_excess(solver.w) > solver.set_tol:
+        if not solver.run() or solver.prob.set_excess(solver.w) > solver.set_tol:
             solver.t0 = None
             return False
         failed = dataclasses.replace(p1.timing)

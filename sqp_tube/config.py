@@ -192,9 +192,9 @@ class TubeMPCConfig:
         from the local-law roll-out before the step falls back; a plan it finds usable and
         inside its sets (set excess ≤ ``nominal_reiterate_tol``: not one whose terminal set
         is out of reach) is taken up and the step is flagged ``p1_rescued`` (the record's
-        ``p1_status`` stays the failed solve's). It costs milliseconds, once: under ω2 the QP of the step after
-        a converged first plan needs 21 875 ADMM iterations and otherwise falls back for
-        good (``docs/results/cold-start.md``). Under a budget there is no time for it: the
+        ``p1_status`` stays the failed solve's). It costs milliseconds, once: under ω2 the
+        QP of the step after a converged first plan needs 21 875 ADMM iterations and
+        otherwise falls back for good (``docs/results/cold-start.md``). Under a budget there is no time for it: the
         shifted plan applies. ``degraded_after`` rescued steps in a row raise one
         ``ControllerDegraded`` warning. ``False``: the fallback of design §10 at once.
     """

@@ -203,7 +203,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             "tube_plan": (n2 + 1,),
         })  # fmt: skip
         # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
-        self._cold_solver = None if config.step_budget is None else self._make_cold_solver(ref0)
+        self._backends = (self.p1.ws.backend, self.p2.ws.backend)  # (+ the cold start's solver's)
+        self._cold_solver = None
+        if config.step_budget is not None:
+            self._cold_solver_for(ref0)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
@@ -217,11 +220,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
         w1 = p1.cold_guess(x0)
         p1.set_excess(w1)
-        N = p1.N  # the shift's last stage, as shifted_guess() calls it
-        _kstep.extend_by_local_law(
-            w1, w1.copy(), p1._z_last, p1._v_last, p1._K, ref.table[R_M, 2 * N - 2 : 2 * N + 1], self.config.dt,
-            *p1._extend_work,
-        )  # fmt: skip
+        p1.extend_last_stage(w1, w1.copy())  # (the shift's last stage: p1.ref is the reference set up)
         p2.lin.insert_measurement(x0, 0.0, ref.table, p2.cold_guess(0.0))
         self._x2d[0] = 0.0
         _km.error_state_row(self._x2d, 0, ref.table, 0, self._x_err2d, 0)
@@ -265,19 +264,15 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         """Forget the run: nominal state, tube size, warm starts, history."""
         super().reset()
 
-    def _qp_backends(self):
+    def _qp_backends(self) -> tuple:
         """Problem 1's and 2's back-ends and, once built, the cold start's solver's."""
-        yield self.p1.ws.backend
-        yield self.p2.ws.backend
-        if getattr(self, "_cold_solver", None) is not None:
-            yield self._cold_solver.prob.ws.backend
+        return self._backends
 
     def _reset_state(self) -> None:
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
-        self._p1_rescues = 0  # consecutive steps whose Problem 1 the cold start's solver solved
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
         self._deadline_ns: int | None = None
@@ -342,9 +337,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             p1.solve_cold(w1, y1, self._iterations(True))
         else:
             p1.solve_warm(w1, y1, deadline_ns, reserve_s)
-        if not budgeted_cold and not p1.timing.usable and deadline_ns is None and self.config.p1_rescue:
+        if deadline_ns is None and not p1.timing.usable and self.config.p1_rescue:
             rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
-        self._note_rescue(t, rec)
+        self.health.record_rescue(t, rec.p1_rescued, p1.timing.status, p1.timing.qp_wall_s)
         timing1 = p1.timing
         if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
             rec.p1_fallback = self._cold1  # a local law without the time for Problem 2)
@@ -422,21 +417,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             _km.error_state_row(self._x2d, 0, self._horizon_reference(t).table, 0, self._x_err2d, 0)
             self.nominal_state = self._x_err2d[0].copy()  # Z_nom(0) = X̃_e(0)
             self.tube_size = self.config.initial_tube()
-
-    def _note_rescue(self, t: float, rec: StepRecord) -> None:
-        """Count consecutive rescued steps; at ``degraded_after`` in a row, say so: each
-        rescue is a failed QP and milliseconds of the cold start's solver."""
-        if not rec.p1_rescued:
-            self._p1_rescues = 0
-            return
-        self._p1_rescues += 1
-        if self._p1_rescues == self.config.degraded_after:
-            self.health.warn(
-                f"{self.name}: Problem 1's QP has failed {self._p1_rescues} steps in a row "
-                f"(t = {t:.6g} s, {self.p1.timing.status}); the cold start's solver solved it each time "
-                f"(p1_rescue), {1e3 * self.p1.timing.qp_wall_s:.3g} ms of QPs in the last step. "
-                "Try the default back-end clarabel, or p1_rescue=False to fall back instead"
-            )
 
     def _feedback(
         self, t: float, x: np.ndarray, rec: StepRecord, t_start: int, prepared_here: bool

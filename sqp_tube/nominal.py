@@ -170,12 +170,18 @@ class NominalProblem(ShootingProblem):
         """Previous solution shifted one stage, the last stage extended by ``V^L``."""
         w = self.z[self.var_shift]
         y = None if self.y is None else self.y[self.row_shift]
+        self.extend_last_stage(self.z, w)
+        return w, y
+
+    def extend_last_stage(self, z_prev: np.ndarray, w: np.ndarray) -> None:
+        """The last stage of the shifted plan ``w`` from the plan ``z_prev`` it was shifted
+        from: ``V_{N−1} = K Z_N``, ``Z_N = Φ(Z_N, V_{N−1})`` with ``Z_N`` of ``z_prev`` and
+        the reference of ``self.ref`` (in place, one compiled call)."""
         N = self.N
         _kstep.extend_by_local_law(
-            self.z, w, self._z_last, self._v_last, self._K, self.ref.table[R_M, 2 * N - 2 : 2 * N + 1],
+            z_prev, w, self._z_last, self._v_last, self._K, self.ref.table[R_M, 2 * N - 2 : 2 * N + 1],
             self.cfg.dt, *self._extend_work,
         )  # fmt: skip
-        return w, y
 
     def _linearize(self, w: np.ndarray) -> None:
         self._write_linearization(

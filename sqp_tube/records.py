@@ -402,8 +402,7 @@ class History:
             {**{n: _DTYPES[_FIELD_TYPES[n]] for n in SCALAR_FIELDS}, **dict.fromkeys(_TEXT_FIELDS, object)},
         )
         names = (*SCALAR_FIELDS, *_TEXT_FIELDS)
-        self._scalars = tuple((n, self._buf._cols[n]) for n in names)
-        self._scalar_cols = tuple(col for _, col in self._scalars)
+        self._scalar_cols = tuple(self._buf._cols[n] for n in names)
         self._arrays = (*VECTOR_FIELDS, *(PLAN_FIELDS if self.plans else ()))
         # one C call each for a record's values (append runs inside every step)
         self._get_scalars = operator.attrgetter(*names)
