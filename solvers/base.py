@@ -503,6 +503,23 @@ class QPBackend(abc.ABC):
         self._require_setup()
         return self._solve()
 
+    def reset(self) -> None:
+        """Forget what the solver carried over from earlier solves (not the data): the next
+        solve starts as the first one after :meth:`setup` would, given the same data and
+        warm start. Controllers call it from their ``reset()``, so that a second run of the
+        same controller repeats the first (OSQP's adaptive ρ would otherwise start the
+        second run from the first run's last value: up to 3 N of thrust difference on
+        paper-w1). Nothing to forget by default (interior-point solvers, solvers set up
+        per solve); not for the hot path (OSQP refactorises its KKT matrix here). Before
+        :meth:`setup` there is nothing to forget.
+        """
+        if self._ready:
+            self._reset()
+
+    def _reset(self) -> None:
+        """Per back-end part of :meth:`reset` (no state by default)."""
+        return None
+
     # -- helpers for subclasses ---------------------------------------------
     def _require_setup(self) -> None:
         if not self._ready:

@@ -139,6 +139,10 @@ class FaultInjectingBackend(QPBackend):
         """Delegate to ``inner.warm_start``."""
         self.inner.warm_start(z, y)
 
+    def reset(self) -> None:
+        """Delegate to ``inner.reset`` (the fault schedule goes on)."""
+        self.inner.reset()
+
     def set_time_limit(self, seconds: float | None) -> None:
         """Delegate to ``inner.set_time_limit``; remembered for ``spend_time_limit``."""
         self.inner.set_time_limit(seconds)

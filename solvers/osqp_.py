@@ -141,6 +141,7 @@ class OSQPBackend(QPBackend):
         self._osqp_settings = self._solver.settings
         self._time_limit = self._osqp_settings.time_limit
         self._u_osqp = np.clip(self._u, -self._infinity, self._infinity)
+        self._rho0 = float(self._ext.get_settings().rho)  # (adaptive ρ changes it: reset())
 
     def _update(
         self,
@@ -188,6 +189,12 @@ class OSQPBackend(QPBackend):
 
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         self._ext.warm_start(z, y)
+
+    def _reset(self) -> None:
+        # ρ back to its setting (a refactorisation), the iterate that warm_starting would
+        # start from to zero
+        self._ext.update_rho(self._rho0)
+        self._ext.warm_start(np.zeros(self._n), np.zeros(self._m))
 
     def _solve(self) -> QPResult:
         ext = self._ext

@@ -145,7 +145,9 @@ class ControllerBase:
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the run: the step state, the history and the controller's own state."""
+        """Forget the run: the step state, the history, the controller's own state and what its
+        QP solvers carried over from solve to solve (:meth:`solvers.QPBackend.reset`): a run
+        after ``reset()`` repeats a freshly built controller's."""
         self.last = StepRecord()
         self.history.clear()
         self._t_last: float | None = None
@@ -155,6 +157,8 @@ class ControllerBase:
         self._held_steps = 0
         self.health.flush()  # the last run's held-back warnings, then its counters go
         self.health.reset()
+        for backend in self._qp_backends():  # what the solvers carried over (OSQP's ρ)
+            backend.reset()
         self._reset_state()
         self._update_mark = self._update_wall()
 

@@ -261,7 +261,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
 
     def reset(self) -> None:
-        """Forget the run: nominal state, tube size, warm starts, history."""
+        """Forget the run: nominal state, tube size, warm starts, history and the QP solvers'
+        state carried over from the run (OSQP's adapted ρ): the next run repeats a freshly
+        built controller's (to rounding: 1e-10 N on paper-w1 with OSQP, exactly on Clarabel)."""
         super().reset()
 
     def _qp_backends(self) -> tuple:
