@@ -45,7 +45,7 @@ def main() -> None:
     for iters in (1, args.iterations):
         cfg = sc.controller_config().replace(
             sqp_iterations=iters, sqp_tol=1e-9, qp_time_limit=None, norm_mode=args.norm_mode,
-            cold_start_iterations=cold,
+            cold_start_iterations=cold, cold_start="schedule",  # (the same cold start for both, as measured)
         )
         if args.no_reiterate:
             cfg = cfg.replace(nominal_reiterate_tol=None)

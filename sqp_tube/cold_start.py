@@ -19,8 +19,13 @@ or its excess no longer moves (:data:`STALL_TOL`: under ω2 the terminal set can
 reached from the first state, and the plan keeps the slack a converged one keeps). From
 there the real-time iterations finish the convergence.
 
-:meth:`ColdStartSteps.initialize` runs the cold start before the loop, outside any budget.
-Without it, a controller with a step budget runs it across the first steps as a real-time
+Without a budget the first step runs it (``TubeMPCConfig.cold_start="converge"``, the
+default), and :meth:`ColdStartSteps.initialize` runs it before the loop: Problem 1 to a
+usable plan, then Problem 2, on the first step with exact cones as well
+(:class:`AncillaryColdStart`, where the controller's own Problem 2 has the linearised
+norms; ``initialize()`` falls back on it). With ``cold_start="schedule"``
+the first step runs ``cold_start_iterations`` on the controller's own back-end instead.
+Without ``initialize()``, a controller with a step budget runs it across the first steps as a real-time
 iteration with as many SQP iterations per step as fit: each step poses Problem 1 at its
 own measured error state (the nominal state starts afresh from the measurement at every
 step of the cold start), warm-started by the last step's iterate shifted one stage. The
@@ -38,6 +43,7 @@ import time
 
 import numpy as np
 
+from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import SAFETY, TAIL_SHARE, RollingMax
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
@@ -47,7 +53,7 @@ from sqp_tube.ocp.norms import NormMode
 from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["COLD_BACKEND", "VIOL_TOL", "STALL_TOL", "ColdStartSolver", "ColdStartSteps"]
+__all__ = ["COLD_BACKEND", "VIOL_TOL", "STALL_TOL", "AncillaryColdStart", "ColdStartSolver", "ColdStartSteps"]
 
 #: The back-end of the cold start's own Problem 1 (with exact cones) …
 COLD_BACKEND = "clarabel"
@@ -238,6 +244,55 @@ class ColdStartSolver:
         prob.reset_warm_start()
 
 
+class AncillaryColdStart:
+    """Problem 2 of the cold start's instant solved by SQP with exact cones on
+    :data:`COLD_BACKEND`, for a controller whose own Problem 2 has the linearised norms.
+
+    Its first QP is the tube around a bang-bang plan, with the measured state on it: ADMM
+    needs 925 / 1 770 iterations there on paper-w1 / paper-w2 after a converged first plan,
+    and more than 10 000 under the thrust hold on paper-w1 (the step fell back), where the
+    interior-point QPs take 4–7 SQP iterations of 10–15 iterations each. The solution is
+    taken up by the controller's Problem 2, whose real-time iterations go on from it.
+
+    Parameters
+    ----------
+    p2 : AncillaryProblem
+        The controller's Problem 2, set up (its configuration with ``norm_mode="soc"`` and
+        :data:`COLD_OPTIONS`).
+    ref0 : HorizonReference
+        A reference to set the problem up with (construction only).
+    z_bar, v_bar : ndarray
+        A nominal plan to set it up with, and to solve it once on, so that its kernels are
+        loaded at construction.
+    """
+
+    def __init__(self, p2: AncillaryProblem, ref0: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray) -> None:
+        cfg = p2.cfg.replace(norm_mode=NormMode.SOC.value, qp_options=dict(COLD_OPTIONS))
+        self.prob = AncillaryProblem(p2.params, cfg, COLD_BACKEND, path=p2.path)
+        s0 = cfg.initial_tube()
+        self.prob.setup(ref0, z_bar, v_bar, s0)
+        self.prob.solve_from(self.prob.cold_guess(s0), None, iterations=1)
+        self.prob.reset_warm_start()
+        self.max_iterations = int(cfg.cold_start_converge_iterations)
+
+    def solve_into(self, p2: AncillaryProblem) -> bool:
+        """Solve the instant ``p2`` was prepared for (its reference, nominal plan, tube size
+        and measurement, :meth:`AncillaryProblem.insert_measurement`) from the cold guess;
+        if usable, ``p2`` takes the solution up with this solve's timing. Returns whether it
+        did (if not, ``p2`` is left as it was)."""
+        prob = self.prob
+        w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True)
+        prob.insert_measurement(w, p2.x0)
+        info = prob.solve_from(w, y, linearized=True, iterations=self.max_iterations)
+        usable = bool(info.usable)
+        if usable:
+            p2.adopt(prob.z.copy(), None)  # (no duals: they belong to the cone rows' layout)
+            for f in dataclasses.fields(p2.timing):
+                setattr(p2.timing, f.name, getattr(prob.timing, f.name))
+        prob.reset_warm_start()
+        return usable
+
+
 class ColdStartSteps:
     """The cold-start methods of :class:`sqp_tube.TubeMPC` (a mixin: it uses the
     controller's problems, reference window, budget and work arrays)."""
@@ -249,24 +304,54 @@ class ColdStartSteps:
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
 
-    def _cold_solver_for(self, ref: HorizonReference) -> ColdStartSolver:
-        """The cold start's solver, built on first use (at construction under a budget, with
-        one SQP iteration measured; else by ``initialize()`` or a rescue) and its back-end
-        added to those whose data updates the steps record."""
+    def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
+        """The cold start's solver, built on first use — at construction (``measure``: one
+        SQP iteration timed, the first estimate for a budget, which also loads its kernels
+        outside any step) under a budget or with ``cold_start="converge"``, else by
+        ``initialize()`` or a rescue — and its back-end added to those whose data updates
+        the steps record."""
         if self._cold_solver is None:
             solver = ColdStartSolver(self.p1, ref)
-            if self.config.step_budget is not None:
+            if measure:
                 solver.measure()
             self._cold_solver = solver
             self._backends += (solver.prob.ws.backend,)
         return self._cold_solver
+
+    def _cold2_solver_for(self, ref: HorizonReference) -> AncillaryColdStart | None:
+        """Problem 2's cold-start solver (:class:`AncillaryColdStart`), built on first use
+        (at construction with ``cold_start="converge"`` and no budget, else by
+        ``initialize()``); None for a controller whose Problem 2 has exact cones already."""
+        if self._cold2_solver is None and self.p2.cfg.norm_mode != NormMode.SOC.value:
+            z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
+            self._cold2_solver = AncillaryColdStart(self.p2, ref, z_bar, v_bar)
+            self._backends += (self._cold2_solver.prob.ws.backend,)
+        return self._cold2_solver
+
+    def _solve_p2_cold(self, w2: np.ndarray, y2: np.ndarray | None, iterations: int, exact_first: bool) -> None:
+        """Problem 2 of a cold start without a deadline: ``iterations`` SQP iterations on the
+        controller's back-end and :class:`AncillaryColdStart` (where the controller's Problem
+        2 has the linearised norms) — the latter first with ``exact_first`` (the first step:
+        its solution is the step's, and the next instant's QP is warm-started from it
+        shifted), else only if the former finds no usable plan (``initialize()``: the first
+        step then solves the same instant again on the controller's back-end, which goes
+        faster from its own solution and multipliers than from one taken up without them:
+        on paper-w1 under a 2 ms budget OSQP ran out of time from the latter)."""
+        p2 = self.p2
+        solver = self._cold2_solver_for(self._ref)
+        if exact_first and solver is not None and solver.solve_into(p2):
+            return
+        p2.solve_from(w2, y2, linearized=True, iterations=iterations)
+        if not p2.timing.usable and not exact_first and solver is not None:
+            solver.solve_into(p2)
 
     def initialize(self, t0: float, x0) -> None:
         """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
         measured state ``x0``: Problem 1 solved by the cold start's SQP with exact cones
         (:class:`ColdStartSolver`, up to ``cold_start_converge_iterations`` iterations)
         until its plan is usable, the plan taken up by the controller's Problem 1, then
-        Problem 2 at ``x0``; the controller is left prepared for ``t0``. The first
+        Problem 2 at ``x0`` (on the controller's back-end, or if that fails with exact cones,
+        :class:`AncillaryColdStart`); the controller is left prepared for ``t0``. The first
         ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
 
         Parameters
@@ -287,20 +372,15 @@ class ColdStartSteps:
         cfg, p1, p2 = self.config, self.p1, self.p2
         self._start_if_needed(t0, x0)
         self._ref = ref = self._horizon_reference(t0)
-        solver = self._cold_solver_for(ref)
-        solver.start(t0, ref, self.nominal_state)
-        if not solver.run():  # the first step cold-starts as without it
+        if not self._adopt_converged(t0, ref):  # the first step cold-starts as without it
             p1.reset_warm_start()
             self._update_mark = self._update_wall()
             return
-        p1.set_instant(ref, self.nominal_state)
-        p1.adopt(solver.w.copy(), None)
-        solver.copy_timing(p1)
         self._cold1 = False
         z_bar, v_bar = p1.unpack(p1.z)
         w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
-        p2.solve_from(w2, y2, linearized=True, iterations=cfg.cold_start_converge_iterations)
+        self._solve_p2_cold(w2, y2, cfg.cold_start_converge_iterations, exact_first=False)
         rec = self._rec
         rec.set_solve(1, p1.timing)
         rec.p1_fallback = False
@@ -313,6 +393,23 @@ class ColdStartSteps:
         self._prepared_t = t0
         self._update_mark = self._update_wall()  # (its updates are not the first step's)
 
+    def _adopt_converged(self, t: float, ref: HorizonReference, inside_only: bool = False) -> bool:
+        """Problem 1 of instant ``t`` solved by the cold start's solver, without a deadline,
+        from the local-law roll-out at the nominal state; its plan taken up by Problem 1
+        (with the solver's timing) if usable — with ``inside_only``, only if it is also
+        inside its sets. Returns whether it was taken up. For :meth:`initialize`, the first
+        step of ``cold_start="converge"`` and the rescue of a failed Problem 1."""
+        p1 = self.p1
+        solver = self._cold_solver_for(ref)
+        solver.start(t, ref, self.nominal_state)
+        usable = solver.run() and not (inside_only and solver.prob.set_excess(solver.w) > solver.set_tol)
+        if usable:
+            p1.set_instant(ref, self.nominal_state)
+            p1.adopt(solver.w.copy(), None)
+            solver.copy_timing(p1)
+        solver.t0 = None  # (no cold start in progress across steps)
+        return usable
+
     def _rescue_p1(self, t: float, ref: HorizonReference) -> bool:
         """Problem 1 of instant ``t`` after its own solve failed, without a budget
         (``TubeMPCConfig.p1_rescue``): solved by the cold start's solver from the local-law
@@ -321,19 +418,12 @@ class ColdStartSteps:
         On success the timing keeps the failed solve's status and adds the rescue's QP
         times and iterations to it."""
         p1 = self.p1
-        solver = self._cold_solver_for(ref)  # (most runs never need it)
-        solver.start(t, ref, self.nominal_state)
+        failed = dataclasses.replace(p1.timing)
         # a plan that still leaves its sets (the terminal set out of reach from this nominal
         # state: its slack active) is not taken up: the design's fallback applies
-        if not solver.run() or solver.prob.set_excess(solver.w) > solver.set_tol:
-            solver.t0 = None
+        if not self._adopt_converged(t, ref, inside_only=True):
             return False
-        failed = dataclasses.replace(p1.timing)
-        p1.set_instant(ref, self.nominal_state)
-        p1.adopt(solver.w.copy(), None)
         p1.cancel_cold()
-        solver.copy_timing(p1)
-        solver.t0 = None
         timing = p1.timing
         timing.status = failed.status
         timing.qp_wall_s += failed.qp_wall_s

@@ -120,9 +120,22 @@ class TubeMPCConfig:
         1 = real-time iteration; > 1 = full SQP with merit line search (for RTI studies).
     sqp_tol : float
         Step-size tolerance that ends a full SQP early.
+    cold_start : {'converge', 'schedule'}
+        How Problem 1's cold start (the first step after construction or ``reset()``) is
+        solved without a ``step_budget``. ``"converge"`` (default): by the cold start's own
+        solver (:class:`sqp_tube.cold_start.ColdStartSolver`: SQP with exact cones on
+        Clarabel, up to ``cold_start_converge_iterations`` iterations) until its plan is
+        usable, as :meth:`TubeMPC.initialize` does, whatever the controller's back-end; if
+        it finds none, the schedule below follows. ``"schedule"``: ``cold_start_iterations``
+        SQP iterations on the controller's own back-end (the behaviour before 2026-12-20:
+        on OSQP it left the first plan outside its sets by 0.097 / 0.216 on paper-w1 / w2,
+        and the closed loop, which keeps that plan, cost 18.9 % / 16.4 % less than the
+        converged NLP's; ``docs/results/cold-start.md``). Under a ``step_budget`` the cold
+        start runs across the first steps either way.
     cold_start_iterations : int
-        SQP iterations on a cold start (the first step, and after a reset of the warm
-        start): RTI needs a good guess, and the first nominal plan is kept for good.
+        SQP iterations on a cold start with ``cold_start="schedule"`` (or after the cold
+        start's solver found no usable plan), and when Problem 1 or 2 re-iterates:
+        RTI needs a good guess, and the first nominal plan is kept for good.
     nominal_reiterate_tol : float or None
         Problem 1 takes ``cold_start_iterations`` SQP iterations instead of one QP when its
         previous plan left its state or terminal set by more than this, ``max(‖Z̄_N‖ − σ,
@@ -231,6 +244,7 @@ class TubeMPCConfig:
     norm_mode: Literal["auto", "linearized", "soc"] = "auto"
     sqp_iterations: int = 1
     sqp_tol: float = 1e-8
+    cold_start: Literal["converge", "schedule"] = "converge"
     cold_start_iterations: int = 10
     nominal_reiterate_tol: float | None = 1e-3
     qp_eps_abs: float = 1e-5
@@ -294,7 +308,8 @@ class TubeMPCConfig:
                               ("tightening_kind", ("lipschitz", "contraction")),
                               ("norm_mode", ("auto", "linearized", "soc")),
                               ("on_bad_measurement", ("raise", "hold")),
-                              ("on_time_gap", ("raise", "reanchor"))):
+                              ("on_time_gap", ("raise", "reanchor")),
+                              ("cold_start", ("converge", "schedule"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.step_budget is not None:

@@ -202,11 +202,14 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             "nominal_inputs": (n1, 3), "ancillary_plan": (n2 + 1, 6), "ancillary_inputs": (n2, 3),
             "tube_plan": (n2 + 1,),
         })  # fmt: skip
-        # the cold start's own solver (exact cones): built here under a budget, by initialize() otherwise
+        # the cold start's own solver (exact cones): built here for a budget or cold_start="converge",
+        # else on first use (initialize() or a rescue)
         self._backends = (self.p1.ws.backend, self.p2.ws.backend)  # (+ the cold start's solver's)
-        self._cold_solver = None
-        if config.step_budget is not None:
-            self._cold_solver_for(ref0)
+        self._cold_solver = self._cold2_solver = None
+        if config.step_budget is not None or config.cold_start == "converge":
+            self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
+        if config.step_budget is None and config.cold_start == "converge":
+            self._cold2_solver_for(ref0)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
@@ -335,8 +338,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_phase = False
         if budgeted_cold:  # the cold start, spread over the steps' budgets
             self._prepare_cold(t, ref, deadline_ns, reserve_s)
-        elif cold1:
-            p1.solve_cold(w1, y1, self._iterations(True))
+        elif cold1:  # converged by the cold start's own solver, or the schedule on ours
+            if not (self.config.cold_start == "converge" and self._adopt_converged(t, ref)):
+                p1.solve_cold(w1, y1, self._iterations(True))
         else:
             p1.solve_warm(w1, y1, deadline_ns, reserve_s)
         if deadline_ns is None and not p1.timing.usable and self.config.p1_rescue:
@@ -437,9 +441,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         deadline = self._deadline_ns
         reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
         cold2 = self._cold2 and not self._cold_reanchors()  # (one QP a step during a cold start)
-        p2.solve_from(
-            w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
-        )
+        if cold2 and deadline is None and cfg.cold_start == "converge":  # exact cones first
+            self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
+        else:
+            p2.solve_from(
+                w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
+            )
         timing2 = p2.timing
         if timing2.usable:
             u0 = p2.first_input()

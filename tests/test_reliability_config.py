@@ -70,6 +70,7 @@ BAD_VALUES: dict[str, list] = {
     "degraded_after": [0, -1, 2.5, True],
     "hold_limit_s": [0.0, -1.0, float("inf"), "1"],
     "on_time_gap": ["skip", None],
+    "cold_start": ["converged", None, 1],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.

@@ -108,8 +108,9 @@ def test_osqp_fails_problem_1_where_the_terminal_set_is_out_of_reach() -> None:
     x0 = W1.initial_state()
     slack = {}
     for backend in ("clarabel", "osqp"):
-        # (without the rescue by the cold start's solver, which would solve it on Clarabel)
-        cfg = W1.controller_config().replace(n1=3, n2=3, p1_rescue=False)
+        # the controller's own back-end on the first problem: the schedule, without the rescue
+        # (the cold start's solver, on Clarabel, would solve it whatever the back-end)
+        cfg = W1.controller_config().replace(n1=3, n2=3, p1_rescue=False, cold_start="schedule")
         ctrl = TubeMPC(W1.path, config=cfg, backend=backend)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the OSQP fallback warns (ControllerDegraded)
@@ -121,6 +122,6 @@ def test_osqp_fails_problem_1_where_the_terminal_set_is_out_of_reach() -> None:
         else:
             assert rec.p1_fallback and rec.p1_status in ("max_iter", "primal_infeasible")
     assert slack["clarabel"] == pytest.approx(reach_of(W1).excess[2], abs=1e-3)
-    ctrl = TubeMPC(W1.path, config=W1.controller_config().replace(n1=7, n2=3), backend="osqp")
+    ctrl = TubeMPC(W1.path, config=W1.controller_config().replace(n1=7, n2=3, cold_start="schedule"), backend="osqp")
     ctrl.step(0.0, x0)
     assert not ctrl.last.p1_fallback and ctrl.last.p1_status == "solved"
