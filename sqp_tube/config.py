@@ -126,7 +126,8 @@ class TubeMPCConfig:
         solver (:class:`sqp_tube.cold_start.ColdStartSolver`: SQP with exact cones on
         Clarabel, up to ``cold_start_converge_iterations`` iterations) until its plan is
         usable, as :meth:`TubeMPC.initialize` does, whatever the controller's back-end; if
-        it finds none, the schedule below follows. ``"schedule"``: ``cold_start_iterations``
+        it finds none, the schedule below follows; a re-iteration of Problem 1
+        (``nominal_reiterate_tol``) is the same solver's too. ``"schedule"``: ``cold_start_iterations``
         SQP iterations on the controller's own back-end (the behaviour before 2026-12-20:
         on OSQP it left the first plan outside its sets by 0.097 / 0.216 on paper-w1 / w2,
         and the closed loop, which keeps that plan, cost 18.9 % / 16.4 % less than the
@@ -144,7 +145,12 @@ class TubeMPCConfig:
         nominal cost is 880 at t = 0 and 22 at t = δ — and one linearisation cannot follow)
         or is not converged. The default, 0.3 % of σ, lets pass the lag of the linearised
         cut (RTI plans leave the terminal set by ~1e-4). Problem 1 runs in the preparation
-        phase: no feedback latency.
+        phase: no feedback latency. With ``cold_start="converge"`` and no budget the
+        re-iteration is the cold start's solver's (exact cones, from the local-law roll-out)
+        if its plan is inside its sets, else (and under a budget) the SQP iterations on
+        the controller's back-end: under ω2, from the converged first plan, OSQP's first
+        QP of that step needs 6 600–21 900 ADMM iterations (25–56 ms, a rescue when it
+        reaches ``qp_max_iter``), the cold start's solver 7 interior-point QPs.
     qp_eps_abs : float
         Absolute QP tolerance.
     qp_eps_rel : float

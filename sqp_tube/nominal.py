@@ -405,11 +405,16 @@ class NominalProblem(ShootingProblem):
         plan left its sets by more than ``nominal_reiterate_tol``, SQP iterations as on
         a cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
         cfg, iterations = self.cfg, None
-        tol = cfg.nominal_reiterate_tol
-        if tol is not None and self.z is not None and self.set_excess(self.z) > tol:
+        if self.reiterates():
             iterations = max(cfg.sqp_iterations, cfg.cold_start_iterations)
         return self.solve_from(w, y, linearized=True, iterations=iterations, deadline_ns=deadline_ns,
                                reserve_s=reserve_s)  # fmt: skip
+
+    def reiterates(self) -> bool:
+        """The last accepted plan left its sets by more than ``nominal_reiterate_tol``: this
+        instant's Problem 1 takes more than one SQP iteration (:meth:`solve_warm`)."""
+        tol = self.cfg.nominal_reiterate_tol
+        return tol is not None and self.z is not None and self.set_excess(self.z) > tol
 
     def set_excess(self, w: np.ndarray) -> float:
         """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1

@@ -108,7 +108,7 @@ class StepRecord:
         The time the solver reports for that call.
     qp_update_s : float
         Wall time of this step inside the QP solvers' own data-update calls, both problems
-        and phases (:attr:`solvers.QPBackend.update_wall_s`: OSQP's and Clarabel's update
+        and phases (and the cold start's solvers', where a step used them) (:attr:`solvers.QPBackend.update_wall_s`: OSQP's and Clarabel's update
         calls, their matrix refactorisation included; our copies into their arrays are
         not); part of ``total_s``.
     p1_status, p2_status : str

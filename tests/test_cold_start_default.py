@@ -134,3 +134,34 @@ def test_initialize_falls_back_on_problem_2_with_exact_cones() -> None:
     clarabel = TubeMPC(W1.path, config=cfg.replace(norm_mode="soc"), backend="clarabel")
     clarabel.initialize(0.0, x0)
     assert clarabel._cold2_solver is None  # its own Problem 2 has the cones
+
+
+def test_a_reiteration_without_a_budget_is_the_cold_start_solvers() -> None:
+    """Under ω2 the converged first plan keeps the terminal slack the NLP keeps (0.0838): the
+    next step re-iterates (``nominal_reiterate_tol``), and the cold start's solver does it
+    (OSQP's first QP there needs 6 600–21 900 ADMM iterations, a rescue at ``qp_max_iter``)."""
+    from sqp_tube.cold_start import ColdStartSolver
+    from sqp_tube.plant import Plant
+
+    sc = paper_w2()
+    ctrl = TubeMPC(sc.path, config=_config(sc), backend="osqp")
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    x = plant.step(x, ctrl.step(0.0, x), 0.0, sc.dt)
+    p1 = ctrl.p1
+    assert p1.reiterates()  # the first plan left its sets
+    z_nom1 = ctrl.nominal_state.copy()
+    ctrl.step(sc.dt, x)
+    rec = ctrl.last
+    assert not rec.fallback and not rec.p1_rescued and rec.p1_status == "solved"
+    assert p1.set_excess(p1.z) <= ctrl.config.nominal_reiterate_tol  # taken up: inside its sets
+    again = ColdStartSolver(p1, ctrl._ref)
+    again.start(sc.dt, ctrl._ref, z_nom1)
+    assert again.run()
+    np.testing.assert_allclose(p1.z, again.w, rtol=0, atol=1e-8)
+    assert rec.p1_sqp_iterations == again.iterations
+    # under a budget, or with the schedule, the controller's back-end re-iterates
+    own = TubeMPC(sc.path, config=_config(sc, cold_start="schedule"), backend="osqp")
+    own.initialize(0.0, sc.initial_state())
+    own.step(0.0, sc.initial_state())
+    assert own.p1.reiterates()

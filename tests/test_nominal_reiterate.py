@@ -11,7 +11,9 @@ from sqp_tube.plant import Plant
 
 def _first_steps(reiterate, n=4):
     sc = scenarios.get("paper-w2")
-    cfg = sc.controller_config().replace(nominal_reiterate_tol=reiterate, qp_time_limit=None)
+    # the rule on the controller's own back-end (with "converge" the cold start's solver
+    # re-iterates: tests/test_cold_start_default.py)
+    cfg = sc.controller_config().replace(nominal_reiterate_tol=reiterate, qp_time_limit=None, cold_start="schedule")
     ctrl = TubeMPC(sc.path, config=cfg, backend="clarabel")
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     x = sc.initial_state()

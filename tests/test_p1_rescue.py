@@ -31,7 +31,10 @@ W2 = paper_w2()
 
 def w2_config(**changes) -> TubeMPCConfig:
     """paper-w2 on the linearised norms, without a wall-clock QP limit (so that the run
-    does not depend on the machine's load)."""
+    does not depend on the machine's load), with ``cold_start="schedule"``: the default
+    ``"converge"`` lets the cold start's solver do the re-iteration after the converged
+    first plan, so that OSQP's QP never fails there."""
+    changes.setdefault("cold_start", "schedule")
     return W2.controller_config().replace(norm_mode="linearized", qp_time_limit=None, **changes)
 
 
@@ -128,7 +131,7 @@ def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True,
 
 
 def test_an_injected_problem_1_failure_is_rescued_or_falls_back() -> None:
-    base = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    base = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None, cold_start="schedule")
     at = (3, 7, 8)
     for rescue in (True, False):
         ctrl, recs, taus = faulty_run(base.replace(p1_rescue=rescue), at)
@@ -159,7 +162,7 @@ def test_a_rescue_that_finds_no_usable_plan_falls_back(monkeypatch) -> None:
         return False
 
     monkeypatch.setattr(ColdStartSolver, "advance", fails)
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None, cold_start="schedule")
     ctrl, recs, taus = faulty_run(cfg, (2,), steps=4, initialize=False)
     rec = recs[2]
     assert rec.p1_fallback and not rec.p1_rescued
@@ -177,7 +180,7 @@ def test_p1_rescue_must_be_a_bool(bad) -> None:
 def test_a_controller_that_keeps_rescuing_says_so() -> None:
     """Problem 1's QP failing ``degraded_after`` steps in a row: every step rescued, and one
     ControllerDegraded warning that names the rescue; a single rescue does not warn."""
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None, cold_start="schedule")
     with pytest.warns(Warning) as caught:
         ctrl, recs, taus = faulty_run(cfg, range(2, 12), steps=12, quiet=False)
     assert all(r.p1_rescued for r in recs[2:]) and not any(r.fallback for r in recs)
@@ -197,7 +200,9 @@ def test_a_rescued_plan_that_leaves_its_sets_is_not_taken_up() -> None:
     sc = paper_w1().replace(duration=2.0)
     runs, ctrls = {}, {}
     for rescue in (True, False):
-        cfg = sc.controller_config().replace(n1=5, n2=5, norm_mode="linearized", qp_time_limit=None, p1_rescue=rescue)
+        cfg = sc.controller_config().replace(
+            n1=5, n2=5, norm_mode="linearized", qp_time_limit=None, p1_rescue=rescue, cold_start="schedule"
+        )
         ctrls[rescue] = TubeMPC(sc.path, config=cfg, backend="osqp")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # Problem 1's fallbacks warn

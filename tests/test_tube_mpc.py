@@ -234,7 +234,9 @@ def test_the_record_times_the_back_ends_data_updates(backend):
     (P1 and P2 send new matrices every step: positive), part of the step's time; the
     updates of ``initialize()`` are not the first step's."""
     ctrl = TubeMPC(paths.Sinusoid(), config=TubeMPCConfig(), backend=backend)
-    backends = (ctrl.p1.ws.backend, ctrl.p2.ws.backend)
+    # Problem 1's and 2's and the cold start's solvers' (a step may re-iterate with them)
+    backends = ctrl._qp_backends()
+    assert backends[:2] == (ctrl.p1.ws.backend, ctrl.p2.ws.backend) and len(backends) >= 3
     x = model.vehicle_state(X0_ERR, ctrl.path.reference(0.0))
     ctrl.initialize(0.0, x)
     plant = Plant(PARAMS, Omega1(), substeps=10)
