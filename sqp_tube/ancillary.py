@@ -32,7 +32,18 @@ from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path, Reference
 from sqp_tube.steptime import HorizonReference, slice_reference
 
-__all__ = ["AncillaryProblem"]
+__all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
+
+#: OSQP settings of Problem 2 under those of the configuration (``qp_options`` overrides
+#: them): a fixed step size ρ. Problem 2's QPs are alike from step to step, and with
+#: adaptive ρ the value it stops at (adaptation only beyond a factor 5) depended on the
+#: run's history — 0.068 after the schedule cold start, 0.042 after the converged one on
+#: paper-w2 — and so did the ADMM iterations of every later QP: 80 against 50 per step at
+#: the same tracking. With ρ fixed at its setting (0.1): 40 / 50 / 55 on paper-w1 /
+#: paper-w2 / paper-w1 at N = 10 (80 / 85 with adaptation), whatever the history.
+#: Problem 1 keeps adaptive ρ: fixed, its hardest QPs took 1 475–2 210 iterations instead
+#: of 405–420.
+P2_OSQP_OPTIONS: dict = {"adaptive_rho": False}
 
 
 class AncillaryProblem(ShootingProblem):
@@ -57,7 +68,10 @@ class AncillaryProblem(ShootingProblem):
         self.f_min, self.f_max = params.tau_min, params.tau_max
         self.mu = config.tightening()
         self.kappa = float(config.slack_l1)  # scaled slacks, see NominalProblem
-        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
+        settings = config.qp_settings()
+        if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
+            settings["options"] = {**P2_OSQP_OPTIONS, **settings["options"]}
+        super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)
         self.s0 = 0.0

@@ -89,8 +89,9 @@ def test_linearised_closed_loop_matches_exact_cones(scenario) -> None:
 
 def test_first_problem_2_is_solved_with_exact_cones() -> None:
     """Under the thrust hold on paper-w1, OSQP's own Problem 2 from the converged first plan
-    stops at ``qp_max_iter`` (the step fell back); the cold start's Problem 2 with exact cones
-    solves it and Problem 2 takes that solution up."""
+    fails (at ``qp_max_iter`` with adaptive ρ, a false primal infeasibility with the fixed ρ
+    of ``P2_OSQP_OPTIONS``; Clarabel solves that QP) and the step fell back; the cold start's
+    Problem 2 with exact cones solves it and Problem 2 takes that solution up."""
     x0 = W1.initial_state()
     cfg = _config(W1, prediction_hold="thrust")
     ctrl = TubeMPC(W1.path, config=cfg, backend="osqp")
@@ -110,7 +111,7 @@ def test_first_problem_2_is_solved_with_exact_cones() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # (ControllerDegraded)
         own.step(0.0, x0)
-    assert own.last.p2_fallback and own.last.p2_status == "max_iter"
+    assert own.last.p2_fallback and own.last.p2_status in ("max_iter", "primal_infeasible")
 
 
 def test_initialize_falls_back_on_problem_2_with_exact_cones() -> None:
@@ -165,3 +166,21 @@ def test_a_reiteration_without_a_budget_is_the_cold_start_solvers() -> None:
     own.initialize(0.0, sc.initial_state())
     own.step(0.0, sc.initial_state())
     assert own.p1.reiterates()
+
+
+def test_problem_2_keeps_a_fixed_osqp_step_size() -> None:
+    """Problem 2's OSQP ρ stays at its setting (``P2_OSQP_OPTIONS``): with adaptive ρ the value
+    it stopped at depended on the run's history, and so did every later QP's iterations."""
+    from sqp_tube.ancillary import P2_OSQP_OPTIONS
+
+    assert P2_OSQP_OPTIONS == {"adaptive_rho": False}
+    sc = paper_w2().replace(duration=3.0)
+    ctrl = TubeMPC(sc.path, config=_config(sc), backend="osqp")
+    b1, b2 = ctrl.p1.ws.backend, ctrl.p2.ws.backend
+    rho0 = b2._ext.get_settings().rho
+    assert not b2._ext.get_settings().adaptive_rho and b1._ext.get_settings().adaptive_rho
+    simulate(ctrl, sc)
+    assert b2._ext.get_settings().rho == rho0
+    # the configuration's qp_options override it
+    again = TubeMPC(sc.path, config=_config(sc, qp_options={"adaptive_rho": True}), backend="osqp")
+    assert again.p2.ws.backend._ext.get_settings().adaptive_rho
