@@ -108,9 +108,10 @@ class StepRecord:
         The time the solver reports for that call.
     qp_update_s : float
         Wall time of this step inside the QP solvers' own data-update calls, both problems
-        and phases (and the cold start's solvers', where a step used them) (:attr:`solvers.QPBackend.update_wall_s`: OSQP's and Clarabel's update
-        calls, their matrix refactorisation included; our copies into their arrays are
-        not); part of ``total_s``.
+        and phases, and the cold start's solvers' where the step used them
+        (:attr:`solvers.QPBackend.update_wall_s`: OSQP's and Clarabel's update calls, their
+        matrix refactorisation included; our copies into their arrays are not); part of
+        ``total_s``.
     p1_status, p2_status : str
         Status of the last QP solve of Problem 1 / 2: one of ``"solved"``,
         ``"solved_inaccurate"``, ``"max_iter"``, ``"time_limit"``,

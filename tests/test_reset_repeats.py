@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from solvers import get as get_backend
+from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import CONTROLLERS
 from sqp_tube.scenarios import paper_w1
 from sqp_tube.simulation import simulate
-from solvers import get as get_backend
-from solvers.faults import FaultInjectingBackend
 
 #: Thrust agreement (fraction of each axis' actuator range) of OSQP runs: the solver's
 #: KKT refactorisation on reset leaves rounding-level differences (measured 1.7e-10 N).
