@@ -410,6 +410,27 @@ class ColdStartSteps:
         solver.t0 = None  # (no cold start in progress across steps)
         return usable
 
+    def _rescue_p2(self) -> bool:
+        """Problem 2 of this instant after its own solve failed, without a budget
+        (``TubeMPCConfig.p2_rescue``): solved with exact cones (:class:`AncillaryColdStart`)
+        and taken up if usable. Returns whether it was; on success the timing keeps the
+        failed solve's status and adds the rescue's QP times and iterations to it (nothing
+        to do for a controller whose Problem 2 has exact cones already)."""
+        p2 = self.p2
+        solver = self._cold2_solver_for(self._ref)
+        if solver is None:
+            return False
+        failed = dataclasses.replace(p2.timing)
+        if not solver.solve_into(p2):  # (p2 left as it was: the step falls back)
+            return False
+        timing = p2.timing
+        timing.status = failed.status
+        timing.qp_wall_s += failed.qp_wall_s
+        timing.qp_solver_s += failed.qp_solver_s
+        timing.iterations += failed.iterations
+        timing.sqp_iterations += failed.sqp_iterations
+        return True
+
     def _rescue_p1(self, t: float, ref: HorizonReference) -> bool:
         """Problem 1 of instant ``t`` after its own solve failed, without a budget
         (``TubeMPCConfig.p1_rescue``): solved by the cold start's solver from the local-law

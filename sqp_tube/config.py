@@ -216,6 +216,17 @@ class TubeMPCConfig:
         otherwise falls back for good (``docs/results/cold-start.md``). Under a budget there is no time for it: the
         shifted plan applies. ``degraded_after`` rescued steps in a row raise one
         ``ControllerDegraded`` warning. ``False``: the fallback of design §10 at once.
+    p2_rescue : bool
+        Without a ``step_budget``, a Problem 2 solve on a back-end without cones that fails
+        is solved again with exact cones on Clarabel
+        (:class:`sqp_tube.cold_start.AncillaryColdStart`, from the cold guess along the
+        nominal plan) before the step falls back; its solution is taken up and the step
+        flagged ``p2_rescued`` (``p2_status`` stays the failed solve's). Around a plan that
+        keeps a terminal slack (N1 below the terminal set's reach: N1 = 5, 6 on paper-w1)
+        OSQP's Problem 2 reports primal infeasibility, falsely (Clarabel solves those QPs):
+        with the rescue 6 steps of 200 are rescued and 1 falls back at N1 = N2 = 5, against
+        199 fallbacks without it. ``degraded_after`` rescued steps in a row raise one
+        ``ControllerDegraded`` warning. ``False``: the fallback of design §10 at once.
     """
 
     dt: float = 0.1
@@ -266,6 +277,7 @@ class TubeMPCConfig:
     step_budget: float | None = None
     cold_start_converge_iterations: int = 100
     p1_rescue: bool = True
+    p2_rescue: bool = True
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -322,9 +334,11 @@ class TubeMPCConfig:
             sb = _real(self, "step_budget", "a number of seconds or None")
             if not (math.isfinite(sb) and sb > 0.0):
                 raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
-        if not isinstance(self.p1_rescue, bool | np.bool_):
-            raise ValueError(f"TubeMPCConfig.p1_rescue must be True or False, got {self.p1_rescue!r}")
-        object.__setattr__(self, "p1_rescue", bool(self.p1_rescue))
+        for name in ("p1_rescue", "p2_rescue"):
+            v = getattr(self, name)
+            if not isinstance(v, bool | np.bool_):
+                raise ValueError(f"TubeMPCConfig.{name} must be True or False, got {v!r}")
+            object.__setattr__(self, name, bool(v))
         v = self.cold_start_converge_iterations
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
             raise ValueError(f"TubeMPCConfig.cold_start_converge_iterations must be a positive integer, got {v!r}")

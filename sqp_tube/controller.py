@@ -450,6 +450,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             p2.solve_from(
                 w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
             )
+        if deadline is None and not p2.timing.usable and cfg.p2_rescue and not cold2:
+            rec.p2_rescued = self._rescue_p2()  # (exact cones; no budget)
+        self.health.record_rescue(t, rec.p2_rescued, p2.timing.status, p2.timing.qp_wall_s, problem=2)
         timing2 = p2.timing
         if timing2.usable:
             u0 = p2.first_input()

@@ -93,6 +93,8 @@ class Health:
     rescued_in_a_row : int
         Current run of consecutive steps whose Problem 1 the cold start's solver solved
         after its own QP failed (``TubeMPCConfig.p1_rescue``).
+    p2_rescued_in_a_row : int
+        The same for Problem 2 (``TubeMPCConfig.p2_rescue``).
     """
 
     controller: str = "controller"
@@ -103,6 +105,7 @@ class Health:
     longest: int = 0
     last_reason: str = ""
     rescued_in_a_row: int = 0
+    p2_rescued_in_a_row: int = 0
     #: Hold the warnings until :meth:`flush` (a controller with a step budget flushes at the
     #: start of its next call, inside that call's budget: printing a warning costs ~0.1 ms,
     #: which the step that falls back has not planned for).
@@ -111,7 +114,8 @@ class Health:
 
     def reset(self) -> None:
         """Forget the run."""
-        self.steps = self.fallbacks = self.consecutive = self.longest = self.rescued_in_a_row = 0
+        self.steps = self.fallbacks = self.consecutive = self.longest = 0
+        self.rescued_in_a_row = self.p2_rescued_in_a_row = 0
         self.last_reason = ""
 
     @property
@@ -146,19 +150,22 @@ class Health:
         self._warn(f"{self.controller}: thrust held for {held_s:.3g} s > hold_limit_s = {limit_s:.3g} s "
                    f"at t = {t:.6g} s ({self.last_reason}); applying zero thrust until a good step")
 
-    def record_rescue(self, t: float, rescued: bool, status: str, qp_s: float) -> None:
-        """Count a step whose Problem 1 was (``rescued``) or was not rescued; warn once at
-        ``degraded_after`` rescues in a row: each is a failed QP (``status``) and ``qp_s`` of
-        the cold start's solver."""
+    def record_rescue(self, t: float, rescued: bool, status: str, qp_s: float, problem: int = 1) -> None:
+        """Count a step whose Problem ``problem`` (1 or 2) was (``rescued``) or was not rescued;
+        warn once at ``degraded_after`` rescues in a row: each is a failed QP (``status``) and
+        ``qp_s`` of the rescuing solver."""
+        name = "rescued_in_a_row" if problem == 1 else "p2_rescued_in_a_row"
         if not rescued:
-            self.rescued_in_a_row = 0
+            setattr(self, name, 0)
             return
-        self.rescued_in_a_row += 1
-        if self.rescued_in_a_row == self.degraded_after:
-            self._warn(f"{self.controller}: Problem 1's QP has failed {self.rescued_in_a_row} steps in a row "
-                       f"(t = {t:.6g} s, {status}); the cold start's solver solved it each time (p1_rescue), "
+        count = getattr(self, name) + 1
+        setattr(self, name, count)
+        if count == self.degraded_after:
+            by = "the cold start's solver" if problem == 1 else "Problem 2 with exact cones"
+            self._warn(f"{self.controller}: Problem {problem}'s QP has failed {count} steps in a row "
+                       f"(t = {t:.6g} s, {status}); {by} solved it each time (p{problem}_rescue), "
                        f"{1e3 * qp_s:.3g} ms of QPs in the last step. "
-                       "Try the default back-end clarabel, or p1_rescue=False to fall back instead")
+                       f"Try the default back-end clarabel, or p{problem}_rescue=False to fall back instead")
 
     def _warn(self, message: str) -> None:
         if self.defer:

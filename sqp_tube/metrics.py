@@ -451,6 +451,7 @@ def summarize(
     out["degraded"] = is_degraded(out["fallback_share"], DEGRADED_SHARE)
     # Problem 1 solves that failed and were solved again by the cold start's solver
     out["p1_rescues"] = int(np.sum(np.asarray(columns.get("p1_rescued", []), dtype=bool)))
+    out["p2_rescues"] = int(np.sum(np.asarray(columns.get("p2_rescued", []), dtype=bool)))
     out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))

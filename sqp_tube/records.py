@@ -128,6 +128,9 @@ class StepRecord:
         Problem 1's solve failed and the cold start's own solver solved the instant's
         Problem 1 instead (``TubeMPCConfig.p1_rescue``): ``p1_status`` is the failed
         solve's, the times and iteration counts include the rescue's.
+    p2_rescued : bool
+        The same for Problem 2 (``TubeMPCConfig.p2_rescue``): its solve failed and the
+        instant's Problem 2 with exact cones (the cold start's) was taken up instead.
     tube_size : float
         Tube size ``S(t_k)`` in force at this step.
     tube_size_next : float
@@ -190,6 +193,7 @@ class StepRecord:
     p1_fallback: bool = False
     p2_fallback: bool = False
     p1_rescued: bool = False
+    p2_rescued: bool = False
     tube_size: float = 0.0
     tube_size_next: float = 0.0
     tube_distance: float = 0.0

@@ -59,11 +59,18 @@ def test_degraded_threshold():
 
 # ------------------------------------------------------------------ degraded runs
 def test_figure_eight_with_light_masses_on_osqp_warns_and_is_flagged_degraded():
-    """The controller's masses −30 % on the figure-eight, OSQP, N = 5: every step fell back
-    (measured 100 of 100 in 10 s) — formerly reported as a working run."""
+    """The controller's masses −30 % on the figure-eight, OSQP, N = 5, without the rescue of
+    Problem 2 (``p2_rescue=False``): every step fell back (measured 100 of 100 in 10 s) —
+    formerly reported as a working run. With the rescue (the default) OSQP's Problem 2
+    still fails on 14 steps, rescued with exact cones: no fallback, and the run says so."""
     sc = scenarios.get("lemniscate-w1").replace(duration=10.0)
     light = dataclasses.replace(PARAMS, m_x=0.7 * PARAMS.m_x, m_y=0.7 * PARAMS.m_y, m_psi=0.7 * PARAMS.m_psi)
-    ctrl = TubeMPC(sc.path, light, sc.controller_config().replace(n1=5, n2=5), backend="osqp")
+    rescued = TubeMPC(sc.path, light, sc.controller_config().replace(n1=5, n2=5), backend="osqp")
+    with pytest.warns(ControllerDegraded) as rec:
+        result = simulate(rescued, sc, plant=Plant(PARAMS, sc.disturbance, sc.plant_substeps), progress=False)
+    assert result.metrics()["p2_rescues"] >= 5 and not result.metrics()["degraded"]
+    assert any("p2_rescue" in s for s in degraded_messages(rec))
+    ctrl = TubeMPC(sc.path, light, sc.controller_config().replace(n1=5, n2=5, p2_rescue=False), backend="osqp")
     with pytest.warns(ControllerDegraded) as rec:
         result = simulate(ctrl, sc, plant=Plant(PARAMS, sc.disturbance, sc.plant_substeps), progress=False)
     m = result.metrics()

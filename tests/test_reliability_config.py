@@ -71,6 +71,7 @@ BAD_VALUES: dict[str, list] = {
     "hold_limit_s": [0.0, -1.0, float("inf"), "1"],
     "on_time_gap": ["skip", None],
     "cold_start": ["converged", None, 1],
+    "p2_rescue": ["yes", 1, None],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.
