@@ -341,11 +341,14 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif cold1:  # converged by the cold start's own solver, or the schedule on ours
             if not (self.config.cold_start == "converge" and self._adopt_converged(t, ref)):
                 p1.solve_cold(w1, y1, self._iterations(True))
-        elif not (  # a re-iteration without a budget: converged by the cold start's solver
-            deadline_ns is None and self.config.cold_start == "converge" and p1.reiterates()
-            and self._adopt_converged(t, ref, inside_only=True)
-        ):
-            p1.solve_warm(w1, y1, deadline_ns, reserve_s)
+        else:
+            reiterate = p1.reiterates()
+            # a re-iteration without a budget: converged by the cold start's solver if it can
+            if not (
+                reiterate and deadline_ns is None and self.config.cold_start == "converge"
+                and self._adopt_converged(t, ref, inside_only=True)
+            ):
+                p1.solve_warm(w1, y1, deadline_ns, reserve_s, reiterate=reiterate)
         if deadline_ns is None and not p1.timing.usable and self.config.p1_rescue:
             rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
         self.health.record_rescue(t, rec.p1_rescued, p1.timing.status, p1.timing.qp_wall_s)

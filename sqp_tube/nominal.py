@@ -399,13 +399,15 @@ class NominalProblem(ShootingProblem):
         return not self._cold_plan
 
     def solve_warm(
-        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+        self, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0,
+        reiterate: bool | None = None,
     ) -> SolveInfo:
         """A warm step from the prepared ``(w, y)``: one QP (RTI), or, if the previous
-        plan left its sets by more than ``nominal_reiterate_tol``, SQP iterations as on
-        a cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
+        plan left its sets by more than ``nominal_reiterate_tol`` (``reiterate``: that
+        test's result if the caller has it, :meth:`reiterates`), SQP iterations as on a
+        cold start (see :class:`~sqp_tube.config.TubeMPCConfig`)."""
         cfg, iterations = self.cfg, None
-        if self.reiterates():
+        if self.reiterates() if reiterate is None else reiterate:
             iterations = max(cfg.sqp_iterations, cfg.cold_start_iterations)
         return self.solve_from(w, y, linearized=True, iterations=iterations, deadline_ns=deadline_ns,
                                reserve_s=reserve_s)  # fmt: skip
