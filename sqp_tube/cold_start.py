@@ -228,8 +228,7 @@ class ColdStartSolver:
         """The timing of the last :meth:`advance` as Problem 1's (for the step record);
         ``cut_short``: the step budget ended this step's share of the cold start (the
         record's reason is then ``budget``)."""
-        for f in dataclasses.fields(p1.timing):
-            setattr(p1.timing, f.name, getattr(self.prob.timing, f.name))
+        p1.timing.copy_from(self.prob.timing)
         p1.timing.cut_short = p1.timing.cut_short or cut_short
 
     def measure(self) -> None:
@@ -287,8 +286,7 @@ class AncillaryColdStart:
         usable = bool(info.usable)
         if usable:
             p2.adopt(prob.z.copy(), None)  # (no duals: they belong to the cone rows' layout)
-            for f in dataclasses.fields(p2.timing):
-                setattr(p2.timing, f.name, getattr(prob.timing, f.name))
+            p2.timing.copy_from(prob.timing)
         prob.reset_warm_start()
         return usable
 
@@ -423,12 +421,7 @@ class ColdStartSteps:
         failed = dataclasses.replace(p2.timing)
         if not solver.solve_into(p2):  # (p2 left as it was: the step falls back)
             return False
-        timing = p2.timing
-        timing.status = failed.status
-        timing.qp_wall_s += failed.qp_wall_s
-        timing.qp_solver_s += failed.qp_solver_s
-        timing.iterations += failed.iterations
-        timing.sqp_iterations += failed.sqp_iterations
+        p2.timing.after_failed(failed)
         return True
 
     def _rescue_p1(self, t: float, ref: HorizonReference) -> bool:
@@ -445,12 +438,7 @@ class ColdStartSteps:
         if not self._adopt_converged(t, ref, inside_only=True):
             return False
         p1.cancel_cold()
-        timing = p1.timing
-        timing.status = failed.status
-        timing.qp_wall_s += failed.qp_wall_s
-        timing.qp_solver_s += failed.qp_solver_s
-        timing.iterations += failed.iterations
-        timing.sqp_iterations += failed.sqp_iterations
+        p1.timing.after_failed(failed)
         return True
 
     # -- state -------------------------------------------------------------------------

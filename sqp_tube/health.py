@@ -154,12 +154,10 @@ class Health:
         """Count a step whose Problem ``problem`` (1 or 2) was (``rescued``) or was not rescued;
         warn once at ``degraded_after`` rescues in a row: each is a failed QP (``status``) and
         ``qp_s`` of the rescuing solver."""
-        name = "rescued_in_a_row" if problem == 1 else "p2_rescued_in_a_row"
-        if not rescued:
-            setattr(self, name, 0)
-            return
-        count = getattr(self, name) + 1
-        setattr(self, name, count)
+        if problem == 1:
+            self.rescued_in_a_row = count = self.rescued_in_a_row + 1 if rescued else 0
+        else:
+            self.p2_rescued_in_a_row = count = self.p2_rescued_in_a_row + 1 if rescued else 0
         if count == self.degraded_after:
             by = "the cold start's solver" if problem == 1 else "Problem 2 with exact cones"
             self._warn(f"{self.controller}: Problem {problem}'s QP has failed {count} steps in a row "

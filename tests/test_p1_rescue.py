@@ -15,9 +15,8 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers.faults import faulty_run as _faulty_run
 
-import solvers
-from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC, TubeMPCConfig
 from sqp_tube.cold_start import VIOL_TOL, ColdStartSolver
 from sqp_tube.health import ControllerDegraded
@@ -92,42 +91,9 @@ def test_the_rescued_closed_loop_is_the_converged_one() -> None:
     assert row.rstrip(" |").endswith(str(m["rescue"]["p1_rescues"]))
 
 
-class FailAt(FaultInjectingBackend):
-    """Problem 1's back-end failing (``max_iter``) at the steps whose index is in ``at``."""
-
-    def __init__(self, inner, at):
-        super().__init__(inner, 1.0, modes=("max_iter",), seed=0)
-        self.at, self.enabled = set(at), False
-
-
 def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True, quiet: bool = True):
-    """paper-w1 for ``steps`` steps on OSQP, Problem 1 failing at the steps in ``at``
-    (``quiet``: the controller's warnings ignored)."""
-    sc = paper_w1()
-    made = []
-
-    def factory():
-        b = solvers.get("osqp", **cfg.qp_settings())
-        if not made:  # Problem 1's
-            b = FailAt(b, at)
-        made.append(b)
-        return b
-
-    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    if initialize:
-        ctrl.initialize(0.0, x)
-    recs, taus = [], []
-    with warnings.catch_warnings():
-        if quiet:
-            warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
-        for k in range(steps):
-            made[0].enabled = k in made[0].at
-            taus.append(ctrl.step(k * sc.dt, x))
-            recs.append(ctrl.last)
-            x = plant.step(x, taus[-1], k * sc.dt, sc.dt)
-    return ctrl, recs, np.array(taus)
+    """paper-w1 on OSQP, Problem 1 failing at the steps in ``at`` (:func:`helpers.faults.faulty_run`)."""
+    return _faulty_run(cfg, at, problem=1, steps=steps, initialize=initialize, quiet=quiet)
 
 
 def test_an_injected_problem_1_failure_is_rescued_or_falls_back() -> None:

@@ -12,13 +12,11 @@ import warnings
 
 import numpy as np
 import pytest
+from helpers.faults import faulty_run as _faulty_run
 
-import solvers
-from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC, TubeMPCConfig
 from sqp_tube.cold_start import VIOL_TOL
 from sqp_tube.health import ControllerDegraded
-from sqp_tube.plant import Plant
 from sqp_tube.report import metrics_table
 from sqp_tube.scenarios import paper_w1
 from sqp_tube.simulation import simulate
@@ -26,38 +24,9 @@ from sqp_tube.simulation import simulate
 W1 = paper_w1()
 
 
-class FailAt(FaultInjectingBackend):
-    """Problem 2's back-end failing (``max_iter``) at the steps whose index is in ``at``."""
-
-    def __init__(self, inner, at):
-        super().__init__(inner, 1.0, modes=("max_iter",), seed=0)
-        self.at, self.enabled = set(at), False
-
-
-def faulty_run(cfg: TubeMPCConfig, at, steps: int = 10, quiet: bool = True):
-    """paper-w1 for ``steps`` steps on OSQP, Problem 2 failing at the steps in ``at``."""
-    made = []
-
-    def factory():
-        b = solvers.get("osqp", **cfg.qp_settings())
-        if made:  # Problem 2's (the second built)
-            b = FailAt(b, at)
-        made.append(b)
-        return b
-
-    ctrl = TubeMPC(W1.path, config=cfg, backend=factory)
-    plant = Plant(ctrl.params, W1.disturbance, W1.plant_substeps)
-    x = W1.initial_state()
-    recs, taus = [], []
-    with warnings.catch_warnings():
-        if quiet:
-            warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
-        for k in range(steps):
-            made[1].enabled = k in made[1].at
-            taus.append(ctrl.step(k * W1.dt, x))
-            recs.append(ctrl.last)
-            x = plant.step(x, taus[-1], k * W1.dt, W1.dt)
-    return ctrl, recs, np.array(taus)
+def faulty_run(cfg: TubeMPCConfig, at, steps: int = 10, initialize: bool = False, quiet: bool = True):
+    """paper-w1 on OSQP, Problem 2 failing at the steps in ``at`` (:func:`helpers.faults.faulty_run`)."""
+    return _faulty_run(cfg, at, problem=2, steps=steps, initialize=initialize, quiet=quiet)
 
 
 def _config(**changes) -> TubeMPCConfig:

@@ -12,7 +12,7 @@ and the optional full SQP with a merit-function line search
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -54,6 +54,20 @@ class PhaseTiming:
     #: (microseconds here), so an overrun of a fraction of a millisecond is time the process
     #: was not running inside the solver call
     qp_overrun_s: float = 0.0
+
+    def copy_from(self, other: PhaseTiming) -> None:
+        """Every field of ``other`` (in place: the records and budgets hold this object)."""
+        for f in fields(self):
+            setattr(self, f.name, getattr(other, f.name))
+
+    def after_failed(self, failed: PhaseTiming) -> None:
+        """This timing is a rescue's, after the solve of ``failed`` did not succeed: keep the
+        failed solve's status, add its QP times and iterations."""
+        self.status = failed.status
+        self.qp_wall_s += failed.qp_wall_s
+        self.qp_solver_s += failed.qp_solver_s
+        self.iterations += failed.iterations
+        self.sqp_iterations += failed.sqp_iterations
 
 
 def quadratic_entries(

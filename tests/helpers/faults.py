@@ -1,0 +1,54 @@
+"""Closed loops whose Problem 1 or 2 back-end fails at chosen steps (shared by the rescue tests)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+import solvers
+from solvers.faults import FaultInjectingBackend
+from sqp_tube import TubeMPC, TubeMPCConfig
+from sqp_tube.plant import Plant
+from sqp_tube.scenarios import paper_w1
+
+
+class FailAt(FaultInjectingBackend):
+    """A back-end failing (``max_iter``) at the steps whose index is in ``at``."""
+
+    def __init__(self, inner, at):
+        super().__init__(inner, 1.0, modes=("max_iter",), seed=0)
+        self.at, self.enabled = set(at), False
+
+
+def faulty_run(cfg: TubeMPCConfig, at, problem: int = 1, steps: int = 12, initialize: bool = False,
+               quiet: bool = True):  # fmt: skip
+    """paper-w1 for ``steps`` steps on OSQP, Problem ``problem``'s back-end failing at the steps
+    in ``at`` (``initialize``: :meth:`TubeMPC.initialize` first; ``quiet``: the controller's
+    warnings ignored). Returns the controller, the step records and the thrusts."""
+    sc = paper_w1()
+    made = []
+
+    def factory():  # called for Problem 1, then Problem 2
+        b = solvers.get("osqp", **cfg.qp_settings())
+        if len(made) == problem - 1:
+            b = FailAt(b, at)
+        made.append(b)
+        return b
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    failing = made[problem - 1]
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    if initialize:
+        ctrl.initialize(0.0, x)
+    recs, taus = [], []
+    with warnings.catch_warnings():
+        if quiet:
+            warnings.simplefilter("ignore")  # the fallbacks warn (ControllerDegraded)
+        for k in range(steps):
+            failing.enabled = k in failing.at
+            taus.append(ctrl.step(k * sc.dt, x))
+            recs.append(ctrl.last)
+            x = plant.step(x, taus[-1], k * sc.dt, sc.dt)
+    return ctrl, recs, np.array(taus)
