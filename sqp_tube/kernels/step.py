@@ -118,3 +118,29 @@ def extend_by_local_law(z_prev, w, z_idx, v_idx, K, r_half, h, Zb, Vb, Zn, Ad, B
     rk4_error_input_into(Zb, Vb, r_half, h, Zn, Ad, Bd, False)
     for i in range(6):
         w[z_idx[i]] = Zn[0, i]
+
+
+@jit
+def norm_excess(x, v, center, beta, L, a, out):
+    """``out[k] = ‖x_k − c_k‖_Q̄ − (a · v_k + β_k)`` (``Q̄ = LᵀL``): the nonlinear value of
+    each soft norm constraint (positive: violated)."""
+    for k in range(x.shape[0]):
+        rhs = beta[k]
+        for j in range(a.shape[0]):
+            rhs += a[j] * v[k, j]
+        out[k] = _qnorm(x[k], center[k], L) - rhs
+
+
+@jit
+def bound_excess_l1(c, lo, hi):
+    """``Σ max(c − hi, 0) + max(lo − c, 0)``: the L1 violation of ``lo ≤ c ≤ hi``
+    (NaN if a value is NaN, as with numpy)."""
+    total = 0.0
+    for i in range(c.shape[0]):
+        if c[i] != c[i]:
+            return math.nan
+        if c[i] > hi[i]:
+            total += c[i] - hi[i]
+        elif c[i] < lo[i]:
+            total += lo[i] - c[i]
+    return total

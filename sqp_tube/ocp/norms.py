@@ -31,6 +31,7 @@ from enum import Enum
 import numpy as np
 
 from sqp_tube.kernels import rows as _rows
+from sqp_tube.kernels import step as _kstep
 from sqp_tube.ocp.structure import SparsityBuilder
 
 __all__ = ["NormMode", "SoftNormConstraints", "resolve_norm_mode", "with_resolved_norm_mode"]
@@ -208,5 +209,6 @@ class SoftNormConstraints:
         self, x: np.ndarray, v: np.ndarray, center: np.ndarray, beta: np.ndarray
     ) -> np.ndarray:
         """Nonlinear violation ``‖x − c‖_Q̄ − (a·v + β)`` per constraint, shape (K,)."""
-        d = (x - center) @ self.L.T
-        return np.sqrt(np.einsum("ki,ki->k", d, d)) - (v @ self.rhs_coef + beta)
+        out = np.empty(x.shape[0])
+        _kstep.norm_excess(_c(x), _c(v), _c(center), _c(beta), self.L, self.rhs_coef, out)
+        return out

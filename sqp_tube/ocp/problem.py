@@ -247,8 +247,7 @@ class ShootingProblem:
         """L1 violation of the NLP's constraints at ``w``: the rows, plus the norm
         constraints held as exact cones (they have no rows)."""
         c, lo, hi = self._nlp_rows(w)
-        rows = float(np.sum(np.maximum(c - hi, 0.0)) + np.sum(np.maximum(lo - c, 0.0)))
-        return rows + self._cone_violation(w)
+        return _kstep.bound_excess_l1(c, lo, hi) + self._cone_violation(w)
 
     def _cone_violation(self, w: np.ndarray) -> float:
         """L1 violation of the SOC-held norm constraints (0 without cones)."""
@@ -301,6 +300,7 @@ class ShootingProblem:
         # the merit penalty is monotone within one solve, not across sampling instants
         self._merit_nu = 1.0
         good_status = None
+        viol_w = None  # the NLP's constraint violation at w, once known
         last_iter_s = 0.0
         # an SQP iteration's work after its QP (line search, next linearisation); the first
         # iteration's estimate is replaced by the measured one
@@ -352,7 +352,9 @@ class ShootingProblem:
                 self.timing.sqp_iterations = it + 1
                 break
             t_post = time.perf_counter_ns()
-            step = self._line_search(w, dw, info.y, info.y_cone)
+            # (the violation at w is the last search's at its accepted step, if it had one)
+            step = self._line_search(w, dw, info.y, info.y_cone, viol_w)
+            viol_w = self.accepted_violation
             y_new = info.y if y is None or info.y is None else y + step * (info.y - y)
             w = w + step * dw
             y = y_new
@@ -380,9 +382,16 @@ class ShootingProblem:
         return SolveInfo(usable=False, status="time_limit", error="step budget: no time left for a QP")
 
     def _line_search(
-        self, w: np.ndarray, dw: np.ndarray, y_qp: np.ndarray | None, y_cone: np.ndarray | None = None
+        self,
+        w: np.ndarray,
+        dw: np.ndarray,
+        y_qp: np.ndarray | None,
+        y_cone: np.ndarray | None = None,
+        viol0: float | None = None,
     ) -> float:
-        """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3)."""
+        """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3);
+        ``viol0``, if given, is the constraint violation at ``w`` (the last search's at its
+        accepted step: an SQP iteration does not evaluate it twice)."""
         if y_cone is not None and y_cone.size:
             self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_cone))))
         if y_qp is not None and self.nonlinear_rows.size:
@@ -391,7 +400,8 @@ class ShootingProblem:
                 self._merit_nu, 1.1 * float(np.max(np.abs(y_qp[self.nonlinear_rows])))
             )
         nu = self._merit_nu
-        viol0 = self.constraint_violation(w)
+        if viol0 is None:
+            viol0 = self.constraint_violation(w)
         phi0 = self.cost(w) + nu * viol0
         slope = float(self.cost_gradient(w) @ dw) - nu * viol0
         step = 1.0
