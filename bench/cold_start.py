@@ -2,10 +2,12 @@
 
 Usage::
 
-    python bench/cold_start.py [--repeats 3] [--scenarios paper-w1,paper-w2] [--out DIR]
+    python bench/cold_start.py [--repeats 3] [--scenarios paper-w1,paper-w2]
+                               [--budgets osqp=0.002,clarabel=0.004] [--out DIR]
 
 For each scenario and each of OSQP (cut + box) with a 2 ms budget and Clarabel (exact
-cones) with a 4 ms budget, 20 s closed-loop runs: the unbudgeted run (the default cold
+cones) with a 4 ms budget (``--budgets``: other budgets, in seconds, per back-end; a
+back-end may be given more than once), 20 s closed-loop runs: the unbudgeted run (the default cold
 start at the first step), the unbudgeted run after ``initialize()``, ``--repeats`` runs of
 the budgeted cold start (no ``initialize()``: it runs across the first steps) and one
 budgeted run after ``initialize()``; and the converged NLP (Clarabel, exact cones,
@@ -13,7 +15,8 @@ budgeted run after ``initialize()``; and the converged NLP (Clarabel, exact cone
 taken up, the tracking after 2 s (sum of the RMS of x_e, y_e, ψ_e over t ≥ 2 s) against
 the unbudgeted run's and the unbudgeted run after ``initialize()``, the closed-loop cost
 against the NLP's, the largest step time (the first step included), tube containment,
-and the set excess of the first plan taken up. Writes ``cold_start.json`` and
+the set excess of the first plan taken up, fallbacks and the steps whose Problem 1 was
+handed over to exact cones (``StepRecord.p1_handed_over``). Writes ``cold_start.json`` and
 ``cold_start.md`` with the machine's load. ``docs/results/cold-start.md`` explains the
 numbers.
 """
@@ -35,6 +38,18 @@ from sqp_tube.scenarios import get  # noqa: E402
 from sqp_tube.simulation import simulate  # noqa: E402
 
 CONFIGS = (("osqp", "linearized", 0.002), ("clarabel", "soc", 0.004))
+MODES = {"osqp": "linearized", "clarabel": "soc"}
+
+
+def parse_budgets(text: str) -> tuple[tuple[str, str, float], ...]:
+    """``"osqp=0.002,osqp=0.003"`` → the configurations to run."""
+    out = []
+    for item in text.split(","):
+        backend, _, value = item.partition("=")
+        if backend not in MODES or not value:
+            raise SystemExit(f"--budgets: expected BACKEND=SECONDS with BACKEND in {sorted(MODES)}, got {item!r}")
+        out.append((backend, MODES[backend], float(value)))
+    return tuple(out)
 
 
 def run(name: str, backend: str, mode: str, budget: float | None = None, initialize: bool = False) -> dict:
@@ -63,6 +78,7 @@ def run(name: str, backend: str, mode: str, budget: float | None = None, initial
         "max_step_ms": float(1e3 * total.max()),
         "tube_containment": m["tube_containment_share"],
         "fallbacks": m["fallbacks"],
+        "p1_handovers": m["p1_handovers"],
         "first_plan_excess": excess[0] if excess else None,
         "others_cores": mon.stop()["others_cores"],
     }
@@ -72,8 +88,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scenarios", default="paper-w1,paper-w2")
+    ap.add_argument("--budgets", default=",".join(f"{b}={s:g}" for b, _, s in CONFIGS))
     ap.add_argument("--out", default="bench_results/cold_start")
     args = ap.parse_args()
+    configs = parse_budgets(args.budgets)
     warnings.simplefilter("ignore")  # the cold steps are flagged fallbacks: ControllerDegraded
     load_before = common.machine_load()
     rows, out = [], {"runs": []}
@@ -81,9 +99,13 @@ def main() -> int:
         sc = get(name)
         nlp = TubeMPC(sc.path, config=sc.controller_config(TubeMPCConfig(sqp_iterations=100, norm_mode="soc")))
         J = simulate(nlp, sc).metrics()["closed_loop_cost"]
-        for backend, mode, budget in CONFIGS:
-            free, init = run(name, backend, mode), run(name, backend, mode, initialize=True)
-            cases = [("unbudgeted", free), ("unbudgeted + initialize()", init)]
+        unbudgeted: dict[str, tuple[dict, dict]] = {}
+        for backend, mode, budget in configs:
+            first = backend not in unbudgeted  # (the unbudgeted runs once per back-end)
+            if first:
+                unbudgeted[backend] = (run(name, backend, mode), run(name, backend, mode, initialize=True))
+            free, init = unbudgeted[backend]
+            cases = [("unbudgeted", free), ("unbudgeted + initialize()", init)] if first else []
             cases += [("budgeted cold start", run(name, backend, mode, budget)) for _ in range(args.repeats)]
             cases.append(("budgeted + initialize()", run(name, backend, mode, budget, initialize=True)))
             for label, r in cases:
@@ -98,12 +120,13 @@ def main() -> int:
                     f"{100 * (r['tracking_after_2s'] / init['tracking_after_2s'] - 1):+.1f} %",
                     f"{100 * (r['closed_loop_cost'] / J - 1):+.2f} %",
                     common.fmt(r["max_step_ms"]), common.fmt(r["tube_containment"], ".3f"),
-                    common.fmt(r["others_cores"], ".2f"),
+                    r["fallbacks"], r["p1_handovers"], common.fmt(r["others_cores"], ".2f"),
                 ])  # fmt: skip
                 print(" | ".join(str(c) for c in rows[-1]), flush=True)
     head = ["scenario", "back-end", "budget", "run", "take-up step", "first plan's set excess",
             "tracking after 2 s vs unbudgeted", "vs unbudgeted + initialize()", "closed-loop cost vs NLP",
-            "largest step ms (first incl.)", "tube containment", "others' CPU"]  # fmt: skip
+            "largest step ms (first incl.)", "tube containment", "fallbacks", "hand-overs",
+            "others' CPU"]  # fmt: skip
     md = "\n".join([
         "# The budgeted cold start (bench/cold_start.py)", "",
         common.md_table(head, rows), "",

@@ -78,6 +78,16 @@ ITERATION_MARGIN = 1.1
 #: … or after this many steps without one (the estimate may be stale).
 MAX_SKIPS = 2
 RECENT = 3
+#: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
+#: the cold start's problem (exact cones, interior point) after a plan taken up from it and
+#: after its own back-end ran out of time, until this many of its real-time iterations in a
+#: row were usable (measured: ``docs/results/cold-start.md``, "Hand-over").
+HANDOVER_STEPS = 3
+#: A hand-over runs only if twice its measured time is left before Problem 2's reserve: a
+#: hand-over QP cut short, followed by a Problem 2 cut short, lets the vehicle leave its
+#: tube, where OSQP's Problem 2 fails for many steps (measured: a 2 ms budget on paper-w1
+#: with a margin of 1.1 did that in about 1 run in 30–90; see docs/results/cold-start.md).
+HANDOVER_MARGIN = 2.0
 
 
 class ColdStartSolver:
@@ -108,6 +118,9 @@ class ColdStartSolver:
         #: and benchmarks set it to make a cold start that spans steps independent of the
         #: machine's speed.
         self.per_step: int | None = None
+        #: One real-time iteration (linearisation + QP) from the construction data, timed by
+        #: :meth:`measure` (0 before): the first estimate of a budgeted hand-over.
+        self.rti_s = 0.0
         self.t0: float | None = None
         self.w: np.ndarray | None = None
 
@@ -239,6 +252,7 @@ class ColdStartSolver:
         t = time.perf_counter_ns()
         info = prob.solve_from(w, None, iterations=1)
         self._iter_s.append((time.perf_counter_ns() - t) * 1e-9)
+        self.rti_s = self._iter_s[-1]
         prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
         prob.reset_warm_start()
 
@@ -301,6 +315,7 @@ class ColdStartSteps:
             self._cold_solver.t0 = None
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
+        self._handover_s = RollingMax(0.0, RECENT)  # a hand-over's real-time iteration, measured
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -375,6 +390,7 @@ class ColdStartSteps:
             self._update_mark = self._update_wall()
             return
         self._cold1 = False
+        self._begin_handover()
         z_bar, v_bar = p1.unpack(p1.z)
         w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
@@ -476,9 +492,57 @@ class ColdStartSteps:
         if done:  # take the plan up at this instant
             self._cold1 = False
             solver.t0 = None
+            self._begin_handover()
         self._cold_after.add((time.perf_counter_ns() - t_after) * 1e-9)  # (the roll-out, mostly)
         # without the time for Problem 2 in this call, a local law around the plan applies
         self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)
+
+    def _begin_handover(self) -> None:
+        """Hand Problem 1 over to the cold start's problem for the next budgeted steps
+        (:data:`HANDOVER_STEPS`) — for a controller with a budget whose Problem 1 has the
+        linearised norms (on exact cones it is that problem already). Without a budget the
+        re-iteration and the rescue do the same without a limit.
+
+        Why: the first real-time QPs after a plan taken up from the cold start (no
+        multipliers for the own back-end, a bang-bang plan) and the QPs that just ran out
+        of time are those ADMM needs hundreds of iterations for (332–420 on paper-w2 after
+        ``initialize()``), while an interior-point QP takes 8–10 whatever the guess."""
+        if self._budget is not None and self.p1.cfg.norm_mode != NormMode.SOC.value:
+            self._handover_left = HANDOVER_STEPS
+
+    def _p1_handed_over(self, t, ref, w1: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
+        """Problem 1 of a budgeted step on the cold start's problem (exact cones, interior
+        point: 8–15 iterations per QP whatever the guess) while the own back-end cannot solve
+        it in the budget (``_handover_left`` steps): one real-time iteration from Problem 1's
+        shifted plan ``w1`` at the nominal state, its QP's time limit from the time left
+        before ``reserve_s`` (Problem 2 keeps its share: a Problem 1 that fails keeps the
+        shifted plan, a Problem 2 that fails lets the vehicle leave its tube); its solution
+        taken up by Problem 1 with its timing. If it fails, Problem 1's timing says so and
+        the step falls back. Once enough of them in a row were usable, Problem 1 goes back
+        to its own back-end (:meth:`_begin_handover`).
+
+        Returns False, doing nothing, if the time left before ``reserve_s`` is less than
+        :data:`HANDOVER_MARGIN` times the longest of its recent iterations (at first the
+        one timed at construction): an interior-point QP cut short is lost, and with it the
+        time of the step's Problem 2; the own back-end's solve then goes on as without the
+        hand-over."""
+        p1, solver = self.p1, self._cold_solver
+        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+        if left < HANDOVER_MARGIN * max(self._handover_s.value(), solver.rti_s):
+            return False
+        prob = solver.prob
+        t_start = time.perf_counter_ns()
+        prob.set_instant(ref, self.nominal_state)
+        prob.solve_from(w1, None, deadline_ns=deadline_ns, reserve_s=reserve_s)
+        self._handover_s.add((time.perf_counter_ns() - t_start) * 1e-9)
+        p1.timing.copy_from(prob.timing)
+        if prob.timing.usable:
+            p1.adopt(prob.z.copy(), None)
+            self._handover_left -= 1
+        else:
+            self._handover_left = HANDOVER_STEPS
+        prob.reset_warm_start()
+        return True
 
     def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:
         """A step of the budgeted cold start without the time for Problem 2 (flagged): the

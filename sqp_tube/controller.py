@@ -277,6 +277,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
+        self._handover_left = 0  # budgeted steps left with Problem 1 on the cold start's problem
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
@@ -331,6 +332,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         cold1 = self._cold1
         p1 = self.p1
         budgeted_cold = cold1 and deadline_ns is not None
+        handed_over = False
         if not budgeted_cold:  # (the budgeted cold start solves a problem of its own)
             w1, y1 = p1.prepare(ref, self.nominal_state, cold1)
         t2 = time.perf_counter_ns()
@@ -341,7 +343,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif cold1:  # converged by the cold start's own solver, or the schedule on ours
             if not (self.config.cold_start == "converge" and self._adopt_converged(t, ref)):
                 p1.solve_cold(w1, y1, self._iterations(True))
-        else:
+        elif not (
+            handed_over := deadline_ns is not None
+            and self._handover_left > 0
+            and self._p1_handed_over(t, ref, w1, deadline_ns, reserve_s)
+        ):
             reiterate = p1.reiterates()
             # a re-iteration without a budget: converged by the cold start's solver if it can
             if not (
@@ -351,6 +357,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 p1.solve_warm(w1, y1, deadline_ns, reserve_s, reiterate=reiterate)
         if deadline_ns is None and not p1.timing.usable and self.config.p1_rescue:
             rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
+        rec.p1_handed_over = bool(handed_over)
         self.health.record_rescue(t, rec.p1_rescued, p1.timing.status, p1.timing.qp_wall_s)
         timing1 = p1.timing
         if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
@@ -360,7 +367,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
-            p1.reject(w1, y1)
+            if handed_over:  # (the own back-end's last iterate is another instant's)
+                p1.adopt(w1, None)
+            else:
+                p1.reject(w1, y1)
+                if deadline_ns is not None and timing1.cut_short:
+                    self._begin_handover()  # its own back-end ran out of time
             self._cold1 = False
             p1.cancel_cold()
             rec.p1_fallback = True

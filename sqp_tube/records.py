@@ -128,6 +128,11 @@ class StepRecord:
         Problem 1's solve failed and the cold start's own solver solved the instant's
         Problem 1 instead (``TubeMPCConfig.p1_rescue``): ``p1_status`` is the failed
         solve's, the times and iteration counts include the rescue's.
+    p1_handed_over : bool
+        Under a step budget, Problem 1 of this step was a real-time iteration of the cold
+        start's problem (exact cones, interior point) instead of the own back-end's: after
+        a plan taken up from the cold start or a solve that ran out of time
+        (``sqp_tube.cold_start.HANDOVER_STEPS``).
     p2_rescued : bool
         The same for Problem 2 (``TubeMPCConfig.p2_rescue``): its solve failed and the
         instant's Problem 2 with exact cones (the cold start's) was taken up instead.
@@ -193,6 +198,7 @@ class StepRecord:
     p1_fallback: bool = False
     p2_fallback: bool = False
     p1_rescued: bool = False
+    p1_handed_over: bool = False
     p2_rescued: bool = False
     tube_size: float = 0.0
     tube_size_next: float = 0.0

@@ -14,25 +14,26 @@ from sqp_tube.scenarios import paper_w1
 
 
 class FailAt(FaultInjectingBackend):
-    """A back-end failing (``max_iter``) at the steps whose index is in ``at``."""
+    """A back-end failing (``mode``, by default ``max_iter``) at the steps whose index is in
+    ``at``."""
 
-    def __init__(self, inner, at):
-        super().__init__(inner, 1.0, modes=("max_iter",), seed=0)
+    def __init__(self, inner, at, mode: str = "max_iter"):
+        super().__init__(inner, 1.0, modes=(mode,), seed=0)
         self.at, self.enabled = set(at), False
 
 
 def faulty_run(cfg: TubeMPCConfig, at, problem: int = 1, steps: int = 12, initialize: bool = False,
-               quiet: bool = True):  # fmt: skip
-    """paper-w1 for ``steps`` steps on OSQP, Problem ``problem``'s back-end failing at the steps
-    in ``at`` (``initialize``: :meth:`TubeMPC.initialize` first; ``quiet``: the controller's
-    warnings ignored). Returns the controller, the step records and the thrusts."""
+               quiet: bool = True, mode: str = "max_iter"):  # fmt: skip
+    """paper-w1 for ``steps`` steps on OSQP, Problem ``problem``'s back-end failing (``mode``)
+    at the steps in ``at`` (``initialize``: :meth:`TubeMPC.initialize` first; ``quiet``: the
+    controller's warnings ignored). Returns the controller, the step records and the thrusts."""
     sc = paper_w1()
     made = []
 
     def factory():  # called for Problem 1, then Problem 2
         b = solvers.get("osqp", **cfg.qp_settings())
         if len(made) == problem - 1:
-            b = FailAt(b, at)
+            b = FailAt(b, at, mode)
         made.append(b)
         return b
 
