@@ -416,11 +416,14 @@ class ColdStartSteps:
         p1 = self.p1
         solver = self._cold_solver_for(ref)
         solver.start(t, ref, self.nominal_state)
-        usable = solver.run() and not (inside_only and solver.prob.set_excess(solver.w) > solver.set_tol)
+        excess = solver.prob.set_excess(solver.w) if solver.run() else float("nan")
+        usable = excess == excess and not (inside_only and excess > solver.set_tol)
         if usable:
             p1.set_instant(ref, self.nominal_state)
             p1.adopt(solver.w.copy(), None)
             solver.copy_timing(p1)
+            if not inside_only and excess > solver.set_tol:  # (the first plan of a run)
+                self.health.first_plan_outside(t, excess, self.config.n1)
         solver.t0 = None  # (no cold start in progress across steps)
         return usable
 
@@ -493,6 +496,9 @@ class ColdStartSteps:
             self._cold1 = False
             solver.t0 = None
             self._begin_handover()
+            excess = solver.prob.set_excess(solver.w)
+            if excess > solver.set_tol:
+                self.health.first_plan_outside(t, excess, self.config.n1)
         self._cold_after.add((time.perf_counter_ns() - t_after) * 1e-9)  # (the roll-out, mostly)
         # without the time for Problem 2 in this call, a local law around the plan applies
         self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)

@@ -11,6 +11,9 @@ run that falls back on most steps looks like a working run unless someone says s
   ``degraded_after`` steps in a row have fallen back (the config field of that name);
   a hold that lasts longer than the config's ``hold_limit_s`` warns once when the
   controller gives up holding (:meth:`Health.hold_expired`).
+* A first plan that keeps a slack (its sets out of reach within the horizon from the
+  first state) is taken up, as the converged NLP's would be, with a
+  :class:`PlanOutsideSets` warning (:meth:`Health.first_plan_outside`).
 * :func:`is_degraded` is the run-level verdict used by the metrics, the report, the
   command line and the campaigns: a run whose fallback share is above
   :data:`DEGRADED_SHARE` did not run the tube MPC and its containment figures are not
@@ -33,7 +36,7 @@ import sys
 import warnings
 from dataclasses import dataclass, field
 
-__all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "is_degraded"]
+__all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "PlanOutsideSets", "is_degraded"]
 
 #: Fallback share of a run above which it is flagged *degraded* (metrics, report, CLI,
 #: campaigns). The paper's runs with the default settings have none; 5 % of a 200-step
@@ -44,6 +47,13 @@ DEGRADED_SHARE = 0.05
 class ControllerDegraded(RuntimeWarning):
     """The controller is not running its control law: its QPs fail (it applies the
     shifted plan or the local law), or it holds a thrust because its input is bad."""
+
+
+class PlanOutsideSets(UserWarning):
+    """The cold start's converged first plan keeps a slack: its sets (the terminal set
+    ``‖Z_N1‖ ≤ σ``, the state set) cannot be reached from the first state within the
+    horizon, so the tube MPC runs without the guarantee that assumes them. The horizon
+    that reaches them: ``sqp-tube tube design``."""
 
 
 def is_degraded(fallback_share: float, threshold: float = DEGRADED_SHARE) -> bool:
@@ -110,7 +120,7 @@ class Health:
     #: start of its next call, inside that call's budget: printing a warning costs ~0.1 ms,
     #: which the step that falls back has not planned for).
     defer: bool = False
-    _pending: list[str] = field(default_factory=list, repr=False)
+    _pending: list[tuple[str, type[Warning]]] = field(default_factory=list, repr=False)
 
     def reset(self) -> None:
         """Forget the run."""
@@ -165,17 +175,28 @@ class Health:
                        f"{1e3 * qp_s:.3g} ms of QPs in the last step. "
                        f"Try the default back-end clarabel, or p{problem}_rescue=False to fall back instead")
 
-    def _warn(self, message: str) -> None:
+    def first_plan_outside(self, t: float, excess: float, n1: int) -> None:
+        """Warn (:class:`PlanOutsideSets`) that the first plan taken up at ``t`` leaves its
+        sets by ``excess`` with ``n1`` stages (once per cold start: the caller's)."""
+        self._warn(
+            f"{self.controller}: the first plan (t = {t:.6g} s) leaves its sets by {excess:.3g}: "
+            f"the converged plan keeps that slack, the sets being out of reach in N1 = {n1} stages "
+            "from this state; the tube MPC runs, without the guarantee that assumes a plan inside "
+            "its sets ('sqp-tube tube design' gives the horizon that reaches them)",
+            PlanOutsideSets,
+        )
+
+    def _warn(self, message: str, category: type[Warning] = ControllerDegraded) -> None:
         if self.defer:
-            self._pending.append(message)
+            self._pending.append((message, category))
         else:
-            warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
+            warnings.warn(message, category, stacklevel=_caller_level())
 
     def flush(self) -> None:
         """Issue the warnings held back (``defer``), oldest first."""
         pending, self._pending = self._pending, []
-        for message in pending:
-            warnings.warn(message, ControllerDegraded, stacklevel=_caller_level())
+        for message, category in pending:
+            warnings.warn(message, category, stacklevel=_caller_level())
 
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))

@@ -19,7 +19,7 @@ from solvers.faults import FaultInjectingBackend
 from sqp_tube import AUVParams, ControllerDegraded, TubeMPC, TubeMPCConfig, model, paths, scenarios
 from sqp_tube.baselines import ErrorModelMPC
 from sqp_tube.baselines.config import ErrorModelMPCConfig
-from sqp_tube.health import DEGRADED_SHARE, Health, is_degraded
+from sqp_tube.health import DEGRADED_SHARE, Health, PlanOutsideSets, is_degraded
 from sqp_tube.plant import Plant
 from sqp_tube.simulation import simulate
 
@@ -104,11 +104,17 @@ def test_quadprog_instance_warns_instead_of_exiting_quietly():
 
 @pytest.mark.filterwarnings("error")
 def test_default_run_without_faults_emits_no_warning():
-    """The paper's ω1 and ω2 runs with the defaults (20 s each): no warning of any kind,
-    no fallback, not degraded — so a warning means something."""
+    """The paper's ω1 and ω2 runs with the defaults (20 s each): no warning of any kind
+    but, under ω2, the one that its first plan keeps the terminal slack (N1 = 7 cannot
+    reach the terminal set from the first state: a property of the scenario, not a
+    fault), no fallback, not degraded — so a warning means something."""
     for sc in (scenarios.paper_w1(), scenarios.paper_w2()):
         ctrl = TubeMPC(sc.path, PARAMS, sc.controller_config(), duration=sc.duration)
-        m = simulate(ctrl, sc, progress=False).metrics()
+        with warnings.catch_warnings(record=True) as seen:
+            warnings.simplefilter("always")
+            m = simulate(ctrl, sc, progress=False).metrics()
+        expected = [PlanOutsideSets] if sc.name == "paper-w2" else []
+        assert [w.category for w in seen] == expected
         assert m["fallbacks"] == 0 and m["degraded"] is False
         assert ctrl.health.fallbacks == 0 and ctrl.health.steps == sc.n_steps
 
