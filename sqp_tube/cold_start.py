@@ -79,9 +79,11 @@ ITERATION_MARGIN = 1.1
 MAX_SKIPS = 2
 RECENT = 3
 #: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
-#: the cold start's problem (exact cones, interior point) after a plan taken up from it and
-#: after its own back-end ran out of time, until this many of its real-time iterations in a
-#: row were usable (measured: ``docs/results/cold-start.md``, "Hand-over").
+#: the cold start's problem (exact cones, interior point) after a plan taken up from it,
+#: until this many of its real-time iterations in a row were usable (measured:
+#: ``docs/results/cold-start.md``, "Hand-over"). Not after an own QP that ran out of time:
+#: with faults that spend the whole time limit, the hand-overs then took Problem 2's time
+#: and paper-w2's tracking did not recover after a 1 s burst (RMS 1.53 against 0.070).
 HANDOVER_STEPS = 3
 #: A hand-over runs only if twice its measured time is left before Problem 2's reserve: a
 #: hand-over QP cut short, followed by a Problem 2 cut short, lets the vehicle leave its
@@ -504,22 +506,23 @@ class ColdStartSteps:
         self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)
 
     def _begin_handover(self) -> None:
-        """Hand Problem 1 over to the cold start's problem for the next budgeted steps
-        (:data:`HANDOVER_STEPS`) — for a controller with a budget whose Problem 1 has the
-        linearised norms (on exact cones it is that problem already). Without a budget the
-        re-iteration and the rescue do the same without a limit.
+        """After a plan taken up from the cold start's solver: hand Problem 1 over to the
+        cold start's problem for the next budgeted steps (:data:`HANDOVER_STEPS`) — for a
+        controller with a budget whose Problem 1 has the linearised norms (on exact cones
+        it is that problem already). Without a budget the re-iteration and the rescue do
+        the same without a limit.
 
         Why: the first real-time QPs after a plan taken up from the cold start (no
-        multipliers for the own back-end, a bang-bang plan) and the QPs that just ran out
-        of time are those ADMM needs hundreds of iterations for (332–420 on paper-w2 after
-        ``initialize()``), while an interior-point QP takes 8–10 whatever the guess."""
+        multipliers for the own back-end, a bang-bang plan) are those ADMM needs hundreds
+        of iterations for (332–420 on paper-w2 after ``initialize()``), while an
+        interior-point QP takes 8–10 whatever the guess."""
         if self._budget is not None and self.p1.cfg.norm_mode != NormMode.SOC.value:
             self._handover_left = HANDOVER_STEPS
 
     def _p1_handed_over(self, t, ref, w1: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
         """Problem 1 of a budgeted step on the cold start's problem (exact cones, interior
-        point: 8–15 iterations per QP whatever the guess) while the own back-end cannot solve
-        it in the budget (``_handover_left`` steps): one real-time iteration from Problem 1's
+        point: 8–15 iterations per QP whatever the guess) for the ``_handover_left`` steps
+        after a take-up from the cold start: one real-time iteration from Problem 1's
         shifted plan ``w1`` at the nominal state, its QP's time limit from the time left
         before ``reserve_s`` (Problem 2 keeps its share: a Problem 1 that fails keeps the
         shifted plan, a Problem 2 that fails lets the vehicle leave its tube); its solution

@@ -371,8 +371,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 p1.adopt(w1, None)
             else:
                 p1.reject(w1, y1)
-                if deadline_ns is not None and timing1.cut_short:
-                    self._begin_handover()  # its own back-end ran out of time
             self._cold1 = False
             p1.cancel_cold()
             rec.p1_fallback = True

@@ -130,8 +130,8 @@ class StepRecord:
         solve's, the times and iteration counts include the rescue's.
     p1_handed_over : bool
         Under a step budget, Problem 1 of this step was a real-time iteration of the cold
-        start's problem (exact cones, interior point) instead of the own back-end's: after
-        a plan taken up from the cold start or a solve that ran out of time
+        start's problem (exact cones, interior point) instead of the own back-end's: one of
+        the steps after a plan taken up from the cold start
         (``sqp_tube.cold_start.HANDOVER_STEPS``).
     p2_rescued : bool
         The same for Problem 2 (``TubeMPCConfig.p2_rescue``): its solve failed and the

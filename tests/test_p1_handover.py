@@ -1,6 +1,6 @@
 """Under a step budget, Problem 1 handed over to the cold start's problem (exact cones,
-interior point) after a plan taken up from it and after its own back-end ran out of time
-(``sqp_tube.cold_start.HANDOVER_STEPS``): which steps, what they solve, and that a
+interior point) after a plan taken up from it (``sqp_tube.cold_start.HANDOVER_STEPS``):
+which steps, what they solve, that a later out-of-time QP does not hand over, and that a
 controller on exact cones never does it. The budget is generous (no test depends on the
 machine's speed); the closed-loop effect is measured by ``bench/cold_start.py``."""
 
@@ -87,25 +87,23 @@ def test_the_handovers_are_counted():
     assert res.metrics()["p1_handovers"] == HANDOVER_STEPS
 
 
-def test_a_problem1_solve_out_of_time_hands_over():
-    """A Problem 1 QP that reports ``time_limit`` under a budget: that step falls back (the
-    shifted plan), the next HANDOVER_STEPS steps solve Problem 1 with exact cones, then the
-    own back-end again. Without a budget the same fault is rescued instead."""
+def test_a_problem1_solve_out_of_time_later_falls_back_without_a_handover():
+    """The steps right after ``initialize()`` hand over; a Problem 1 QP that reports
+    ``time_limit`` later under a budget falls back (the shifted plan) and the next steps
+    are the own back-end's again — a hand-over there took Problem 2's time under faults.
+    Without a budget the same fault is rescued instead."""
     cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
-    _, recs, taus = faulty_run(cfg, at={5}, steps=12, initialize=True, mode="time_limit")
+    _, recs, taus = faulty_run(cfg, at={6}, steps=12, initialize=True, mode="time_limit")
     assert np.all(np.isfinite(taus))
-    assert recs[5].p1_fallback and recs[5].p1_status == "time_limit" and not recs[5].p1_handed_over
     flags = [r.p1_handed_over for r in recs]
-    assert flags[6 : 6 + HANDOVER_STEPS] == [True] * HANDOVER_STEPS
-    assert not any(flags[6 + HANDOVER_STEPS :])
-    assert not any(r.p1_fallback for r in recs[6:])
-    # (the steps right after initialize() hand over too)
-    assert flags[1 : 1 + HANDOVER_STEPS] == [True] * HANDOVER_STEPS
+    assert flags == [False] + [True] * HANDOVER_STEPS + [False] * (12 - 1 - HANDOVER_STEPS)
+    assert recs[6].p1_fallback and recs[6].p1_status == "time_limit"
+    assert not any(r.p1_fallback for r in recs[7:])
 
     unbudgeted = cfg.replace(step_budget=None)
-    _, recs, _ = faulty_run(unbudgeted, at={5}, steps=8, initialize=True, mode="time_limit")
+    _, recs, _ = faulty_run(unbudgeted, at={6}, steps=8, initialize=True, mode="time_limit")
     assert not any(r.p1_handed_over for r in recs)
-    assert recs[5].p1_rescued and not recs[5].p1_fallback
+    assert recs[6].p1_rescued and not recs[6].p1_fallback
 
 
 def test_exact_cones_never_hand_over():
