@@ -285,13 +285,17 @@ class AncillaryProblem(ShootingProblem):
 
     # -- per step ----------------------------------------------------------------------
     def prepare(
-        self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float, cold: bool
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Preparation: shift (or cold-start) along the new nominal plan, linearise, send."""
+        self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float, cold: bool,
+        guess: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray | None]:  # fmt: skip
+        """Preparation: shift (or cold-start) along the new nominal plan, linearise, send;
+        from ``guess`` (a copy of it, no duals) if given."""
         self.ref = ref
         self.set_nominal(z_bar, v_bar)
         self.s0 = s0
-        if cold or self.z is None:
+        if guess is not None:
+            w, y = np.array(guess, dtype=float), None
+        elif cold or self.z is None:
             w, y = self.cold_guess(s0), None
         else:
             w, y = self.shifted_guess()

@@ -90,6 +90,13 @@ HANDOVER_STEPS = 3
 #: tube, where OSQP's Problem 2 fails for many steps (measured: a 2 ms budget on paper-w1
 #: with a margin of 1.1 did that in about 1 run in 30–90; see docs/results/cold-start.md).
 HANDOVER_MARGIN = 2.0
+#: Under a step budget, after a Problem 2 solve of the own back-end that failed, Problem 2
+#: is a real-time iteration with exact cones until this many in a row were usable (if it
+#: fits, :data:`HANDOVER_MARGIN`): outside its tube OSQP's Problem 2 fails for ~130 steps
+#: (its slacks at 1e3–1e4 in the scaled variables; ``docs/results/cold-start.md``).
+P2_HANDOVER_STEPS = 3
+#: ... and only where its reserve is at most this share of the budget.
+P2_HANDOVER_SHARE = 0.7
 
 
 class ColdStartSolver:
@@ -286,19 +293,32 @@ class AncillaryColdStart:
         self.prob = AncillaryProblem(p2.params, cfg, COLD_BACKEND, path=p2.path)
         s0 = cfg.initial_tube()
         self.prob.setup(ref0, z_bar, v_bar, s0)
+        if cfg.step_budget is not None:  # per-solve limits on our clock from now on
+            self.prob.ws.set_time_limit(self.prob._qp_limit)
+        t = time.perf_counter_ns()
         self.prob.solve_from(self.prob.cold_guess(s0), None, iterations=1)
+        #: One real-time iteration from the construction data (s): the first estimate of a
+        #: budgeted hand-over of Problem 2.
+        self.rti_s = (time.perf_counter_ns() - t) * 1e-9
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)
 
-    def solve_into(self, p2: AncillaryProblem) -> bool:
+    def solve_into(
+        self, p2: AncillaryProblem, iterations: int | None = None, deadline_ns: int | None = None,
+        reserve_s: float = 0.0, guess: np.ndarray | None = None,
+    ) -> bool:  # fmt: skip
         """Solve the instant ``p2`` was prepared for (its reference, nominal plan, tube size
         and measurement, :meth:`AncillaryProblem.insert_measurement`) from the cold guess;
         if usable, ``p2`` takes the solution up with this solve's timing. Returns whether it
-        did (if not, ``p2`` is left as it was)."""
+        did (if not, ``p2`` is left as it was). ``iterations`` (default
+        ``cold_start_converge_iterations``) SQP iterations; with a ``deadline_ns`` the solve
+        ends ``reserve_s`` before it (:meth:`ShootingProblem.solve_from`); from ``guess``
+        (e.g. ``p2``'s own prepared iterate) instead of the cold guess if given."""
         prob = self.prob
-        w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True)
+        w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True, guess=guess)
         prob.insert_measurement(w, p2.x0)
-        info = prob.solve_from(w, y, linearized=True, iterations=self.max_iterations)
+        n = self.max_iterations if iterations is None else int(iterations)
+        info = prob.solve_from(w, y, linearized=True, iterations=n, deadline_ns=deadline_ns, reserve_s=reserve_s)
         usable = bool(info.usable)
         if usable:
             p2.adopt(prob.z.copy(), None)  # (no duals: they belong to the cone rows' layout)
@@ -318,6 +338,7 @@ class ColdStartSteps:
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
         self._handover_s = RollingMax(0.0, RECENT)  # a hand-over's real-time iteration, measured
+        self._p2_handover_s = RollingMax(0.0, RECENT)  # ... of Problem 2
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -551,6 +572,49 @@ class ColdStartSteps:
         else:
             self._handover_left = HANDOVER_STEPS
         prob.reset_warm_start()
+        return True
+
+    def _begin_p2_handover(self, x_err: np.ndarray) -> None:
+        """After a budgeted Problem 2 solve that failed with the vehicle (error state
+        ``x_err``) outside its tube: the next steps' Problem 2 with exact cones
+        (:data:`P2_HANDOVER_STEPS`), for a controller whose Problem 2 has the linearised
+        norms — if the budget can hold it: its reserve at most :data:`P2_HANDOVER_SHARE` of
+        the budget (on a 2 ms budget here it is not: 1.3 ms, and reserving it anyway left
+        Problem 1 no time on every step). Inside the tube the fallback recovers by itself,
+        and a hand-over there made the tracking under 10 % faults 11 % worse than without
+        faults (the own back-end's warm start lost at every hand-over)."""
+        if self._cold2_solver is None:
+            return
+        dist = _kstep.tube_summary(x_err, self.nominal_state, self.nominal_state, self._L_qbar)[0]
+        if dist > self.tube_size and self._p2_handover_reserve() <= P2_HANDOVER_SHARE * self._budget.budget:
+            self._p2_handover_left = P2_HANDOVER_STEPS
+
+    def _p2_handover_reserve(self) -> float:
+        """What Problem 1 must leave while Problem 2 is handed over (s): the hand-over's
+        measured time with :data:`ITERATION_MARGIN`, and what follows it — a Problem 1 cut
+        short keeps its shifted plan, a Problem 2 that fails lets the vehicle leave its
+        tube."""
+        est = max(self._p2_handover_s.value(), self._cold2_solver.rti_s)
+        return ITERATION_MARGIN * est + self._budget.reserve_for_tail()
+
+    def _p2_handed_over(self, w2: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
+        """Problem 2 of this budgeted step (prepared and with its measurement) as one
+        real-time iteration with exact cones from Problem 2's own prepared iterate ``w2``,
+        its QP limited to the time left before ``reserve_s``, taken up if usable
+        (:meth:`AncillaryColdStart.solve_into`). Returns False, doing nothing, if
+        :data:`ITERATION_MARGIN` times its measured time is not left (not Problem 1's
+        :data:`HANDOVER_MARGIN`: after a failure, a hand-over cut short costs this step
+        what the own back-end's solve would have, which failed the last time)."""
+        solver = self._cold2_solver
+        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+        if left < ITERATION_MARGIN * max(self._p2_handover_s.value(), solver.rti_s):
+            return False
+        t_start = time.perf_counter_ns()
+        usable = solver.solve_into(self.p2, iterations=1, deadline_ns=deadline_ns, reserve_s=reserve_s, guess=w2)
+        self._p2_handover_s.add((time.perf_counter_ns() - t_start) * 1e-9)
+        if not usable:  # (the step's record says what this solve did)
+            self.p2.timing.copy_from(solver.prob.timing)
+        self._p2_handover_left = self._p2_handover_left - 1 if usable else P2_HANDOVER_STEPS
         return True
 
     def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:

@@ -208,8 +208,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_solver = self._cold2_solver = None
         if config.step_budget is not None or config.cold_start == "converge":
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
-        if config.step_budget is None and config.cold_start == "converge":
-            self._cold2_solver_for(ref0)
+        if config.step_budget is not None or config.cold_start == "converge":
+            self._cold2_solver_for(ref0)  # (Problem 2 with exact cones: the rescue, the hand-over)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
@@ -278,6 +278,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
         self._handover_left = 0  # budgeted steps left with Problem 1 on the cold start's problem
+        self._p2_handover_left = 0  # ... and with Problem 2 on exact cones, after a failure
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
@@ -326,6 +327,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
 
     def _prepare(self, t: float, rec: StepRecord, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         t_start = time.perf_counter_ns()
+        if deadline_ns is not None and self._p2_handover_left > 0:  # Problem 2's recovery first
+            reserve_s = max(reserve_s, self._p2_handover_reserve())
         self._ref = ref = self._horizon_reference(t)
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
@@ -457,12 +460,18 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         deadline = self._deadline_ns
         reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
         cold2 = self._cold2 and not self._cold_reanchors()  # (one QP a step during a cold start)
+        p2_handed = False
         if cold2 and deadline is None and cfg.cold_start == "converge":  # exact cones first
             self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
-        else:
+        elif not (
+            p2_handed := deadline is not None and self._p2_handover_left > 0 and self._p2_handed_over(w2, deadline, reserve)
+        ):
             p2.solve_from(
                 w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
             )
+            if deadline is not None and not p2.timing.usable:  # outside its tube: exact cones next
+                self._begin_p2_handover(x_err)
+        rec.p2_handed_over = bool(p2_handed)
         if deadline is None and not p2.timing.usable and cfg.p2_rescue and not cold2:
             rec.p2_rescued = self._rescue_p2()  # (exact cones; no budget)
         self.health.record_rescue(t, rec.p2_rescued, p2.timing.status, p2.timing.qp_wall_s, problem=2)
@@ -482,7 +491,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 z_bar0, v_bar0 = p1.first_stage()
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
-            p2.reject(w2, y2)
+            if p2_handed:  # (the own back-end's last iterate is another instant's)
+                p2.adopt(w2, np.zeros(p2.m))
+            else:
+                p2.reject(w2, y2)
             self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
         saturated, finite = _kstep.saturated_thrust(

@@ -453,6 +453,7 @@ def summarize(
     out["p1_rescues"] = int(np.sum(np.asarray(columns.get("p1_rescued", []), dtype=bool)))
     out["p2_rescues"] = int(np.sum(np.asarray(columns.get("p2_rescued", []), dtype=bool)))
     out["p1_handovers"] = int(np.sum(np.asarray(columns.get("p1_handed_over", []), dtype=bool)))
+    out["p2_handovers"] = int(np.sum(np.asarray(columns.get("p2_handed_over", []), dtype=bool)))
     out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))

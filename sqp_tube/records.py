@@ -133,6 +133,10 @@ class StepRecord:
         start's problem (exact cones, interior point) instead of the own back-end's: one of
         the steps after a plan taken up from the cold start
         (``sqp_tube.cold_start.HANDOVER_STEPS``).
+    p2_handed_over : bool
+        Under a step budget, Problem 2 of this step was a real-time iteration with exact
+        cones (interior point) instead of the own back-end's: one of the steps after a
+        Problem 2 solve that failed (``sqp_tube.cold_start.P2_HANDOVER_STEPS``).
     p2_rescued : bool
         The same for Problem 2 (``TubeMPCConfig.p2_rescue``): its solve failed and the
         instant's Problem 2 with exact cones (the cold start's) was taken up instead.
@@ -199,6 +203,7 @@ class StepRecord:
     p2_fallback: bool = False
     p1_rescued: bool = False
     p1_handed_over: bool = False
+    p2_handed_over: bool = False
     p2_rescued: bool = False
     tube_size: float = 0.0
     tube_size_next: float = 0.0

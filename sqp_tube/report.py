@@ -84,6 +84,7 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
     ("Problem 1 rescued by the cold-start solver (steps)", "p1_rescues", _num),
     ("Problem 2 rescued with exact cones (steps)", "p2_rescues", _num),
     ("Problem 1 handed over to exact cones under the budget (steps)", "p1_handovers", _num),
+    ("Problem 2 handed over to exact cones under the budget (steps)", "p2_handovers", _num),
     ("saturated steps", "saturated_steps", _num),
     ("largest slack", "max_slack", _num),
     ("largest slack, k ≥ 1", "max_slack_excl0", _num),

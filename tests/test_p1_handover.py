@@ -1,8 +1,11 @@
 """Under a step budget, Problem 1 handed over to the cold start's problem (exact cones,
 interior point) after a plan taken up from it (``sqp_tube.cold_start.HANDOVER_STEPS``):
 which steps, what they solve, that a later out-of-time QP does not hand over, and that a
-controller on exact cones never does it. The budget is generous (no test depends on the
-machine's speed); the closed-loop effect is measured by ``bench/cold_start.py``."""
+controller on exact cones never does it; Problem 2 handed over to exact cones after a
+failure outside its tube (``P2_HANDOVER_STEPS``): that the run then recovers, what the
+hand-over solves, and that a budget that cannot hold it does not try. The budget is
+generous (no test depends on the machine's speed); the closed-loop effect is measured by
+``bench/cold_start.py`` and ``bench/budget_faults.py``."""
 
 from __future__ import annotations
 
@@ -126,3 +129,115 @@ def test_no_handover_without_room_for_it():
     recs = _closed_loop(ctrl, sc, 6)
     assert not any(r.p1_handed_over for r in recs)
     assert all(r.p1_iterations > 0 for r in recs[1:])  # (the own back-end solved Problem 1)
+
+
+def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=None):
+    """paper-w1 under a generous budget after ``initialize()``: Problem 1's first hand-over
+    and Problem 2's own back-end fail at steps 1-7 (``time_limit``), which takes the vehicle
+    out of its tube (distance 0.85-0.91 against S = 0.60). ``p2_rti_s``: the Problem 2
+    hand-over's first time estimate instead of the measured one. Returns the controller and
+    the step records."""
+    import solvers
+    import sqp_tube.cold_start as cs
+    from tests.helpers.faults import FailAt
+
+    if p2_handover_steps is not None:
+        monkeypatch.setattr(cs, "P2_HANDOVER_STEPS", p2_handover_steps)
+    handed = ColdStartSteps._p1_handed_over
+
+    def failing_first(self, t, ref, w1, deadline_ns, reserve_s):
+        if round(t / 0.1) == 1:  # (the hand-over's QP ran out of time)
+            self.p1.timing.usable, self.p1.timing.status, self.p1.timing.cut_short = False, "time_limit", True
+            self._handover_left = HANDOVER_STEPS
+            return True
+        return handed(self, t, ref, w1, deadline_ns, reserve_s)
+
+    monkeypatch.setattr(ColdStartSteps, "_p1_handed_over", failing_first)
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    made = []
+
+    def factory():
+        b = solvers.get("osqp", **cfg.qp_settings())
+        if len(made) == 1:  # Problem 2's
+            b = FailAt(b, set(range(1, 8)), "time_limit")
+        made.append(b)
+        return b
+
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    if p2_rti_s is not None:
+        ctrl._cold2_solver.rti_s = p2_rti_s
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    ctrl.initialize(0.0, x)
+    recs = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k in range(steps):
+            made[1].enabled = k in made[1].at
+            tau = ctrl.step(k * sc.dt, x)
+            assert np.all(np.isfinite(tau))
+            assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
+            recs.append(ctrl.last)
+            x = plant.step(x, tau, k * sc.dt, sc.dt)
+    return ctrl, recs
+
+
+def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch):
+    """Outside its tube OSQP's Problem 2 fails on every step (primal infeasibility with
+    slacks of 1e3-1e4 in its scaled variables) and, without the hand-over, the run falls
+    back on all of its last 10 steps; with it, Problem 2 is solved with exact cones from
+    the first step after the faults, and the run ends without fallbacks, inside its tube."""
+    from sqp_tube.cold_start import P2_HANDOVER_STEPS
+
+    _, without = _out_of_tube_run(monkeypatch, p2_handover_steps=0)
+    assert max(r.tube_distance - r.tube_size for r in without[:8]) > 0.2  # (left its tube)
+    assert all(r.p2_fallback for r in without[-10:]) and not any(r.p2_handed_over for r in without)
+
+    monkeypatch.undo()
+    _, recs = _out_of_tube_run(monkeypatch)
+    flags = [r.p2_handed_over for r in recs]
+    assert any(flags[1:8]) and flags[8]  # (the first step after the faults: exact cones)
+    assert all(r.p2_status == "solved" for r, f in zip(recs, flags) if f)
+    assert not any(r.fallback for r in recs[8 + P2_HANDOVER_STEPS :])
+    assert max(r.tube_distance - r.tube_size for r in recs[-10:]) <= 0.0
+
+
+def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
+    """The hand-over's Problem 2 is one real-time iteration of the exact-cone Problem 2 from
+    Problem 2's own prepared iterate: an independent solve of that QP agrees."""
+    from sqp_tube.ancillary import AncillaryProblem
+
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    seen = []
+    handed = ColdStartSteps._p2_handed_over
+
+    def spy(self, w2, deadline_ns, reserve_s):
+        p2 = self.p2
+        before = (p2.ref.t0, p2.ref.table.copy(), p2.z_bar.copy(), p2.v_bar.copy(), p2.s0, p2.x0.copy(), w2.copy())
+        done = handed(self, w2, deadline_ns, reserve_s)
+        if done:
+            seen.append(before + (p2.z.copy(),))
+        return done
+
+    monkeypatch.setattr(ColdStartSteps, "_p2_handed_over", spy)
+    ctrl, _ = _out_of_tube_run(monkeypatch, steps=14)
+    assert len(seen) >= 3
+    soc = cfg.replace(norm_mode="soc", qp_options=dict(COLD_OPTIONS))
+    own = AncillaryProblem(ctrl.params, soc, COLD_BACKEND, path=paper_w1().path)
+    for t0, table, z_bar, v_bar, s0, x0, w2, z_taken in seen:
+        ref = HorizonReference(t0, table)
+        own.setup(ref, z_bar, v_bar, s0)
+        w, y = own.prepare(ref, z_bar, v_bar, s0, True, guess=w2)
+        own.insert_measurement(w, x0)
+        assert own.solve_from(w, y, linearized=True, iterations=1).usable
+        assert np.max(np.abs(own.z - z_taken)) < 1e-6
+        own.reset_warm_start()
+
+
+def test_no_problem2_handover_where_the_budget_cannot_hold_it(monkeypatch):
+    """A Problem 2 hand-over whose reserve exceeds P2_HANDOVER_SHARE of the budget is never
+    begun: outside its tube the run then falls back as without hand-overs."""
+    _, recs = _out_of_tube_run(monkeypatch, steps=20, p2_rti_s=BUDGET)
+    assert not any(r.p2_handed_over for r in recs)
+    assert all(r.p2_fallback for r in recs[8:])
