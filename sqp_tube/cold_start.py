@@ -295,11 +295,15 @@ class AncillaryColdStart:
         self.prob.setup(ref0, z_bar, v_bar, s0)
         if cfg.step_budget is not None:  # per-solve limits on our clock from now on
             self.prob.ws.set_time_limit(self.prob._qp_limit)
-        t = time.perf_counter_ns()
-        self.prob.solve_from(self.prob.cold_guess(s0), None, iterations=1)
-        #: One real-time iteration from the construction data (s): the first estimate of a
-        #: budgeted hand-over of Problem 2.
-        self.rti_s = (time.perf_counter_ns() - t) * 1e-9
+        times = []
+        for _ in range(2):  # (the first call of a solver also loads its code paths)
+            t = time.perf_counter_ns()
+            info = self.prob.solve_from(self.prob.cold_guess(s0), None, iterations=1)
+            times.append((time.perf_counter_ns() - t) * 1e-9)
+        #: One real-time iteration from the construction data (s), the faster of two: the
+        #: first estimate of a budgeted hand-over of Problem 2.
+        self.rti_s = min(times)
+        self.prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)
 
@@ -339,6 +343,7 @@ class ColdStartSteps:
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
         self._handover_s = RollingMax(0.0, RECENT)  # a hand-over's real-time iteration, measured
         self._p2_handover_s = RollingMax(0.0, RECENT)  # ... of Problem 2
+        self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation, measured
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -590,31 +595,36 @@ class ColdStartSteps:
             self._p2_handover_left = P2_HANDOVER_STEPS
 
     def _p2_handover_reserve(self) -> float:
-        """What Problem 1 must leave while Problem 2 is handed over (s): the hand-over's
-        measured time with :data:`ITERATION_MARGIN`, and what follows it — a Problem 1 cut
+        """What Problem 1 must leave while Problem 2 is handed over (s): Problem 2's
+        preparation, the hand-over's measured time with :data:`ITERATION_MARGIN`, and what
+        follows it (all measured) — a Problem 1 cut
         short keeps its shifted plan, a Problem 2 that fails lets the vehicle leave its
         tube."""
         est = max(self._p2_handover_s.value(), self._cold2_solver.rti_s)
-        return ITERATION_MARGIN * est + self._budget.reserve_for_tail()
+        return ITERATION_MARGIN * est + self._p2_prep_s.value() + self._budget.reserve_for_tail()
 
     def _p2_handed_over(self, w2: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
         """Problem 2 of this budgeted step (prepared and with its measurement) as one
         real-time iteration with exact cones from Problem 2's own prepared iterate ``w2``,
         its QP limited to the time left before ``reserve_s``, taken up if usable
-        (:meth:`AncillaryColdStart.solve_into`). Returns False, doing nothing, if
-        :data:`ITERATION_MARGIN` times its measured time is not left (not Problem 1's
-        :data:`HANDOVER_MARGIN`: after a failure, a hand-over cut short costs this step
-        what the own back-end's solve would have, which failed the last time)."""
+        (:meth:`AncillaryColdStart.solve_into`). Returns False, doing nothing, if its
+        measured time is not left (Problem 1 left :data:`ITERATION_MARGIN` times that,
+        :meth:`_p2_handover_reserve`; not Problem 1's :data:`HANDOVER_MARGIN`: after a
+        failure, a hand-over cut short costs this step what the own back-end's solve would
+        have, which failed the last time)."""
         solver = self._cold2_solver
         left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
-        if left < ITERATION_MARGIN * max(self._p2_handover_s.value(), solver.rti_s):
+        if left < max(self._p2_handover_s.value(), solver.rti_s):
             return False
         t_start = time.perf_counter_ns()
         usable = solver.solve_into(self.p2, iterations=1, deadline_ns=deadline_ns, reserve_s=reserve_s, guess=w2)
         self._p2_handover_s.add((time.perf_counter_ns() - t_start) * 1e-9)
-        if not usable:  # (the step's record says what this solve did)
+        if usable:
+            self._p2_handover_left -= 1
+        else:  # (the step's record says what this solve did; again only if it still fits)
             self.p2.timing.copy_from(solver.prob.timing)
-        self._p2_handover_left = self._p2_handover_left - 1 if usable else P2_HANDOVER_STEPS
+            self._p2_handover_left = 0
+            self._begin_p2_handover(self.p2.x0)
         return True
 
     def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:

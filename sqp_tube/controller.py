@@ -387,6 +387,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
         t4 = time.perf_counter_ns()
         rec.p2_preparation_s = (t4 - t3) * 1e-9
+        self._p2_prep_s.add(rec.p2_preparation_s)
         rec.preparation_s = (t4 - t_start) * 1e-9
         self._prepared_t = t
 
