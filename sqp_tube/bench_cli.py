@@ -157,6 +157,13 @@ def _budget(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run TubeMPC.initialize() before each run (the cold start outside the loop and the budget)",
     )
+    p.add_argument(
+        "--cold-start",
+        choices=("converge", "schedule"),
+        default="converge",
+        help="TubeMPCConfig.cold_start: converge (default: the first step's cold start to a usable plan on "
+        "the cold start's own solver) or schedule (cold_start_iterations on the controller's back-end)",
+    )
 
 
 def _norm(p: argparse.ArgumentParser) -> None:

@@ -47,6 +47,20 @@ def test_latency_writes_json_markdown_plots(tmp_path):
         assert (out / "latency_phases_osqp_linearized.png").is_file()
 
 
+def test_latency_cold_start_option_reaches_the_controller(tmp_path):
+    """``--cold-start schedule`` reaches the controller's configuration (the default is
+    ``converge``) and is named in the run's label and record."""
+    spec = common.BenchmarkSpec(scenario="paper-w1", backend="osqp", cold_start="schedule")
+    sc = spec.build_scenario()
+    assert spec.build_config(sc).cold_start == "schedule" and spec.label.endswith("cold start schedule")
+    assert common.BenchmarkSpec(scenario="paper-w1", backend="osqp").build_config(sc).cold_start == "converge"
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "4", "--cold-start", "schedule", "--out", str(out),
+                  "--no-plot", *TINY) == 0  # fmt: skip
+    (run,) = _load(out / "latency.json")["runs"]
+    assert run["cold_start"] == "schedule" and "cold start schedule" in run["label"]
+
+
 def test_backends_ranks_runs_and_includes_soc(tmp_path):
     out = tmp_path / "be"
     assert _bench("backends", "--backends", "osqp,clarabel", "--steps", "4", "--no-plot", "--out", str(out), *TINY) == 0

@@ -260,6 +260,8 @@ class BenchmarkSpec(ClosedLoopSpec):
         Horizons of Problems 1 and 2 (default: the configuration's; ``n2`` defaults to ``n1``).
     step_budget : float or None
         ``TubeMPCConfig.step_budget`` (s).
+    cold_start : str
+        ``TubeMPCConfig.cold_start`` (``"converge"``, the default, or ``"schedule"``).
     initialize : bool
         Whether the closed loop calls ``initialize()`` before the first step.
     """
@@ -270,6 +272,7 @@ class BenchmarkSpec(ClosedLoopSpec):
     n2: int | None = None
     step_budget: float | None = None
     initialize: bool = False
+    cold_start: str = "converge"
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -286,11 +289,15 @@ class BenchmarkSpec(ClosedLoopSpec):
         horizon = "" if self.n1 is None else f" N={self.n1}/{self.n2}"
         budget = "" if self.step_budget is None else f" budget {self.step_budget * 1e3:g} ms"
         init = " initialize()" if self.initialize else ""
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}"
+        cold = "" if self.cold_start == "converge" else f" cold start {self.cold_start}"
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}"
 
     def config_changes(self) -> dict[str, Any]:
         """The norm treatment, the prediction hold, the step budget and the horizons."""
-        out = {**super().config_changes(), "prediction_hold": self.prediction_hold, "step_budget": self.step_budget}
+        out = {
+            **super().config_changes(), "prediction_hold": self.prediction_hold, "step_budget": self.step_budget,
+            "cold_start": self.cold_start,
+        }  # fmt: skip
         if self.n1 is not None:
             out.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
         return out
@@ -373,6 +380,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "controller_backend": results[0].backend,
         "norm_mode": spec.norm_mode,
         "prediction_hold": spec.prediction_hold,
+        "cold_start": spec.cold_start,
         "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
         "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
         "repeats": len(results),

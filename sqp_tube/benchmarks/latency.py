@@ -125,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         BenchmarkSpec(
             scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
             steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
+            cold_start=args.cold_start,
         )  # fmt: skip
         for b in backends
     ]

@@ -466,7 +466,7 @@ def run(args: argparse.Namespace) -> int:
     check_backends([backend])
     spec = BenchmarkSpec(
         scenario=args.scenario, backend=backend, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
-        step_budget=args.step_budget, initialize=args.initialize,
+        step_budget=args.step_budget, initialize=args.initialize, cold_start=args.cold_start,
     )  # fmt: skip
     env = common.environment()
     probe = float(getattr(args, "stall_probe", 0.0) or 0.0)
