@@ -465,7 +465,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if cold2 and deadline is None and cfg.cold_start == "converge":  # exact cones first
             self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
         elif not (
-            p2_handed := deadline is not None and self._p2_handover_left > 0 and self._p2_handed_over(w2, deadline, reserve)
+            p2_handed := deadline is not None
+            and self._p2_handover_left > 0
+            and self._p2_handed_over(w2, deadline, reserve)
         ):
             p2.solve_from(
                 w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve

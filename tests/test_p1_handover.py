@@ -198,7 +198,7 @@ def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch):
     _, recs = _out_of_tube_run(monkeypatch)
     flags = [r.p2_handed_over for r in recs]
     assert any(flags[1:8]) and flags[8]  # (the first step after the faults: exact cones)
-    assert all(r.p2_status == "solved" for r, f in zip(recs, flags) if f)
+    assert all(r.p2_status == "solved" for r, f in zip(recs, flags, strict=True) if f)
     assert not any(r.fallback for r in recs[8 + P2_HANDOVER_STEPS :])
     assert max(r.tube_distance - r.tube_size for r in recs[-10:]) <= 0.0
 
