@@ -325,17 +325,17 @@ class AncillaryProblem(ShootingProblem):
         self.ws.push_bounds()
         return F0
 
-    def reject(self, w: np.ndarray, y: np.ndarray | None) -> None:
+    def reject(self, w: np.ndarray, y: np.ndarray | None, own_qp: bool = True) -> None:
         """After a failed solve: as :meth:`ShootingProblem.reject`, except that after a QP the
         step budget stopped the next instant starts from the cold guess along the nominal
         plan (``X = Z̄, U = V̄``, zero duals), not from the stopped iterate: Problem 2's data
         change with every measurement, and an ADMM iterate stopped early is a worse start for
         the next QP than the cold guess (on paper-w1 after a burst of cut-short solves: 250–300
         iterations, each cut short again, against 120–150 from the cold guess)."""
-        if self.timing.cut_short:
+        if own_qp and self.timing.cut_short:
             self._keep(self.cold_guess(self.s0), None)
         else:
-            super().reject(w, y)
+            super().reject(w, y, own_qp)
 
     def first_input(self, w: np.ndarray | None = None) -> np.ndarray:
         """``U_0`` of the plan ``w`` (default: the last accepted one)."""

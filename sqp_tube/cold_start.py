@@ -90,13 +90,50 @@ HANDOVER_STEPS = 3
 #: tube, where OSQP's Problem 2 fails for many steps (measured: a 2 ms budget on paper-w1
 #: with a margin of 1.1 did that in about 1 run in 30–90; see docs/results/cold-start.md).
 HANDOVER_MARGIN = 2.0
-#: Under a step budget, after a Problem 2 solve of the own back-end that failed, Problem 2
-#: is a real-time iteration with exact cones until this many in a row were usable (if it
-#: fits, :data:`HANDOVER_MARGIN`): outside its tube OSQP's Problem 2 fails for ~130 steps
-#: (its slacks at 1e3–1e4 in the scaled variables; ``docs/results/cold-start.md``).
+#: Under a step budget, after a Problem 2 solve of the own back-end that failed with the
+#: vehicle outside its tube, Problem 2 is a real-time iteration with exact cones until this
+#: many in a row were usable (if its measured time is left; Problem 1 leaves it
+#: :data:`ITERATION_MARGIN` times that): outside its tube OSQP's Problem 2 fails for ~130
+#: steps (its slacks at 1e3–1e4 in the scaled variables; ``docs/results/cold-start.md``).
 P2_HANDOVER_STEPS = 3
 #: ... and only where its reserve is at most this share of the budget.
 P2_HANDOVER_SHARE = 0.7
+
+
+def _timed_rti(prob, w: np.ndarray) -> float:
+    """One real-time iteration (linearisation + QP) of ``prob`` from ``w``, timed (s); its
+    QP's time per interior-point iteration becomes ``prob``'s first estimate of a time
+    limit's overshoot (for a budget)."""
+    t = time.perf_counter_ns()
+    info = prob.solve_from(w, None, iterations=1)
+    prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
+    return (time.perf_counter_ns() - t) * 1e-9
+
+
+class Handover:
+    """A problem's hand-over to the cold start's exact-cone problem under a step budget:
+    the steps it has left, and how long one takes (the longest of the last :data:`RECENT`,
+    at first ``solver.rti_s``, timed at construction).
+
+    Parameters
+    ----------
+    solver : ColdStartSolver or AncillaryColdStart or None
+        The solver whose problem takes over (None: the controller has none, and never
+        hands over).
+    """
+
+    def __init__(self, solver) -> None:
+        self.solver = solver
+        self.left = 0
+        self._recent = RollingMax(0.0, RECENT)
+
+    def estimate(self) -> float:
+        """The time (s) one hand-over is expected to take."""
+        return max(self._recent.value(), self.solver.rti_s)
+
+    def took(self, start_ns: int) -> None:
+        """Record a hand-over that started at ``start_ns`` (``perf_counter_ns``)."""
+        self._recent.add((time.perf_counter_ns() - start_ns) * 1e-9)
 
 
 class ColdStartSolver:
@@ -257,12 +294,8 @@ class ColdStartSolver:
         """Time one SQP iteration of the solver's problem from the construction data (the
         first estimate of :meth:`iteration_s` for a budget)."""
         prob = self.prob
-        w = prob.cold_guess(np.zeros(6))
-        t = time.perf_counter_ns()
-        info = prob.solve_from(w, None, iterations=1)
-        self._iter_s.append((time.perf_counter_ns() - t) * 1e-9)
-        self.rti_s = self._iter_s[-1]
-        prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
+        self.rti_s = _timed_rti(prob, prob.cold_guess(np.zeros(6)))
+        self._iter_s.append(self.rti_s)
         prob.reset_warm_start()
 
 
@@ -295,15 +328,10 @@ class AncillaryColdStart:
         self.prob.setup(ref0, z_bar, v_bar, s0)
         if cfg.step_budget is not None:  # per-solve limits on our clock from now on
             self.prob.ws.set_time_limit(self.prob._qp_limit)
-        times = []
-        for _ in range(2):  # (the first call of a solver also loads its code paths)
-            t = time.perf_counter_ns()
-            info = self.prob.solve_from(self.prob.cold_guess(s0), None, iterations=1)
-            times.append((time.perf_counter_ns() - t) * 1e-9)
-        #: One real-time iteration from the construction data (s), the faster of two: the
-        #: first estimate of a budgeted hand-over of Problem 2.
-        self.rti_s = min(times)
-        self.prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
+        #: One real-time iteration from the construction data (s), the faster of two (the
+        #: first call of a solver also loads its code paths): the first estimate of a
+        #: budgeted hand-over of Problem 2.
+        self.rti_s = min(_timed_rti(self.prob, self.prob.cold_guess(s0)) for _ in range(2))
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)
 
@@ -341,9 +369,9 @@ class ColdStartSteps:
             self._cold_solver.t0 = None
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
-        self._handover_s = RollingMax(0.0, RECENT)  # a hand-over's real-time iteration, measured
-        self._p2_handover_s = RollingMax(0.0, RECENT)  # ... of Problem 2
-        self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation, measured
+        self._p1_handover = Handover(self._cold_solver)  # (budgeted steps only)
+        self._p2_handover = Handover(self._cold2_solver)
+        self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -444,8 +472,9 @@ class ColdStartSteps:
         p1 = self.p1
         solver = self._cold_solver_for(ref)
         solver.start(t, ref, self.nominal_state)
-        excess = solver.prob.set_excess(solver.w) if solver.run() else float("nan")
-        usable = excess == excess and not (inside_only and excess > solver.set_tol)
+        usable = solver.run()
+        excess = solver.prob.set_excess(solver.w) if usable else 0.0
+        usable = usable and not (inside_only and excess > solver.set_tol)
         if usable:
             p1.set_instant(ref, self.nominal_state)
             p1.adopt(solver.w.copy(), None)
@@ -543,11 +572,12 @@ class ColdStartSteps:
         of iterations for (332–420 on paper-w2 after ``initialize()``), while an
         interior-point QP takes 8–10 whatever the guess."""
         if self._budget is not None and self.p1.cfg.norm_mode != NormMode.SOC.value:
-            self._handover_left = HANDOVER_STEPS
+            self._p1_handover.left = HANDOVER_STEPS
 
     def _p1_handed_over(self, t, ref, w1: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
         """Problem 1 of a budgeted step on the cold start's problem (exact cones, interior
-        point: 8–15 iterations per QP whatever the guess) for the ``_handover_left`` steps
+        point: 8–15 iterations per QP whatever the guess) for the steps left in its
+        :class:`Handover`
         after a take-up from the cold start: one real-time iteration from Problem 1's
         shifted plan ``w1`` at the nominal state, its QP's time limit from the time left
         before ``reserve_s`` (Problem 2 keeps its share: a Problem 1 that fails keeps the
@@ -561,21 +591,20 @@ class ColdStartSteps:
         one timed at construction): an interior-point QP cut short is lost, and with it the
         time of the step's Problem 2; the own back-end's solve then goes on as without the
         hand-over."""
-        p1, solver = self.p1, self._cold_solver
-        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
-        if left < HANDOVER_MARGIN * max(self._handover_s.value(), solver.rti_s):
-            return False
-        prob = solver.prob
+        p1, handover = self.p1, self._p1_handover
         t_start = time.perf_counter_ns()
+        if (deadline_ns - t_start) * 1e-9 - reserve_s < HANDOVER_MARGIN * handover.estimate():
+            return False
+        prob = handover.solver.prob
         prob.set_instant(ref, self.nominal_state)
         prob.solve_from(w1, None, deadline_ns=deadline_ns, reserve_s=reserve_s)
-        self._handover_s.add((time.perf_counter_ns() - t_start) * 1e-9)
+        handover.took(t_start)
         p1.timing.copy_from(prob.timing)
         if prob.timing.usable:
             p1.adopt(prob.z.copy(), None)
-            self._handover_left -= 1
+            handover.left -= 1
         else:
-            self._handover_left = HANDOVER_STEPS
+            handover.left = HANDOVER_STEPS
         prob.reset_warm_start()
         return True
 
@@ -588,11 +617,11 @@ class ColdStartSteps:
         Problem 1 no time on every step). Inside the tube the fallback recovers by itself,
         and a hand-over there made the tracking under 10 % faults 11 % worse than without
         faults (the own back-end's warm start lost at every hand-over)."""
-        if self._cold2_solver is None:
+        if self._p2_handover.solver is None:
             return
         dist = _kstep.tube_summary(x_err, self.nominal_state, self.nominal_state, self._L_qbar)[0]
         if dist > self.tube_size and self._p2_handover_reserve() <= P2_HANDOVER_SHARE * self._budget.budget:
-            self._p2_handover_left = P2_HANDOVER_STEPS
+            self._p2_handover.left = P2_HANDOVER_STEPS
 
     def _p2_handover_reserve(self) -> float:
         """What Problem 1 must leave while Problem 2 is handed over (s): Problem 2's
@@ -600,7 +629,7 @@ class ColdStartSteps:
         follows it (all measured) — a Problem 1 cut
         short keeps its shifted plan, a Problem 2 that fails lets the vehicle leave its
         tube."""
-        est = max(self._p2_handover_s.value(), self._cold2_solver.rti_s)
+        est = self._p2_handover.estimate()
         return ITERATION_MARGIN * est + self._p2_prep_s.value() + self._budget.reserve_for_tail()
 
     def _p2_handed_over(self, w2: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
@@ -612,18 +641,18 @@ class ColdStartSteps:
         :meth:`_p2_handover_reserve`; not Problem 1's :data:`HANDOVER_MARGIN`: after a
         failure, a hand-over cut short costs this step what the own back-end's solve would
         have, which failed the last time)."""
-        solver = self._cold2_solver
-        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
-        if left < max(self._p2_handover_s.value(), solver.rti_s):
-            return False
+        handover = self._p2_handover
         t_start = time.perf_counter_ns()
+        if (deadline_ns - t_start) * 1e-9 - reserve_s < handover.estimate():
+            return False
+        solver = handover.solver
         usable = solver.solve_into(self.p2, iterations=1, deadline_ns=deadline_ns, reserve_s=reserve_s, guess=w2)
-        self._p2_handover_s.add((time.perf_counter_ns() - t_start) * 1e-9)
+        handover.took(t_start)
         if usable:
-            self._p2_handover_left -= 1
+            handover.left -= 1
         else:  # (the step's record says what this solve did; again only if it still fits)
             self.p2.timing.copy_from(solver.prob.timing)
-            self._p2_handover_left = 0
+            handover.left = 0
             self._begin_p2_handover(self.p2.x0)
         return True
 

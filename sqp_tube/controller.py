@@ -277,8 +277,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
-        self._handover_left = 0  # budgeted steps left with Problem 1 on the cold start's problem
-        self._p2_handover_left = 0  # ... and with Problem 2 on exact cones, after a failure
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
@@ -327,7 +325,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
 
     def _prepare(self, t: float, rec: StepRecord, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         t_start = time.perf_counter_ns()
-        if deadline_ns is not None and self._p2_handover_left > 0:  # Problem 2's recovery first
+        if deadline_ns is not None and self._p2_handover.left > 0:  # Problem 2's recovery first
             reserve_s = max(reserve_s, self._p2_handover_reserve())
         self._ref = ref = self._horizon_reference(t)
         # Problem 1: preparation ...
@@ -348,7 +346,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 p1.solve_cold(w1, y1, self._iterations(True))
         elif not (
             handed_over := deadline_ns is not None
-            and self._handover_left > 0
+            and self._p1_handover.left > 0
             and self._p1_handed_over(t, ref, w1, deadline_ns, reserve_s)
         ):
             reiterate = p1.reiterates()
@@ -370,10 +368,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             rec.p1_fallback = False
         else:  # keep the shifted plan, reset the warm start (zero duals: OSQP keeps its own
             # on y=None); go warm: a cold retry needs cold_start_iterations clean solves in a row
-            if handed_over:  # (the own back-end's last iterate is another instant's)
-                p1.adopt(w1, None)
-            else:
-                p1.reject(w1, y1)
+            p1.reject(w1, y1, own_qp=not handed_over)
             self._cold1 = False
             p1.cancel_cold()
             rec.p1_fallback = True
@@ -387,7 +382,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
         t4 = time.perf_counter_ns()
         rec.p2_preparation_s = (t4 - t3) * 1e-9
-        self._p2_prep_s.add(rec.p2_preparation_s)
+        if deadline_ns is not None:  # (for a hand-over's reserve)
+            self._p2_prep_s.add(rec.p2_preparation_s)
         rec.preparation_s = (t4 - t_start) * 1e-9
         self._prepared_t = t
 
@@ -466,7 +462,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
         elif not (
             p2_handed := deadline is not None
-            and self._p2_handover_left > 0
+            and self._p2_handover.left > 0
             and self._p2_handed_over(w2, deadline, reserve)
         ):
             p2.solve_from(
@@ -494,10 +490,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 z_bar0, v_bar0 = p1.first_stage()
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)
             s_next = self.tube_size
-            if p2_handed:  # (the own back-end's last iterate is another instant's)
-                p2.adopt(w2, np.zeros(p2.m))
-            else:
-                p2.reject(w2, y2)
+            p2.reject(w2, y2, own_qp=not p2_handed)
             self._cold2 = False  # as Problem 1: staying cold under faults rarely recovers
             rec.p2_fallback = True
         saturated, finite = _kstep.saturated_thrust(

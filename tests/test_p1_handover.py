@@ -148,7 +148,7 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
     def failing_first(self, t, ref, w1, deadline_ns, reserve_s):
         if round(t / 0.1) == 1:  # (the hand-over's QP ran out of time)
             self.p1.timing.usable, self.p1.timing.status, self.p1.timing.cut_short = False, "time_limit", True
-            self._handover_left = HANDOVER_STEPS
+            self._p1_handover.left = HANDOVER_STEPS
             return True
         return handed(self, t, ref, w1, deadline_ns, reserve_s)
 

@@ -227,14 +227,16 @@ class ShootingProblem:
             flush_tiny(y, TINY)
         self.z, self.y = w, y
 
-    def reject(self, w: np.ndarray, y: np.ndarray | None) -> None:
+    def reject(self, w: np.ndarray, y: np.ndarray | None, own_qp: bool = True) -> None:
         """After a failed solve from ``(w, y)``: the iterate the next instant's warm start
         shifts. The shifted plan ``w`` with zero duals (OSQP keeps its own on y=None) — or,
         when the step budget stopped the QP, the QP's last iterate and multipliers, so that
         the next instant goes on from where the solver stopped (the thrust of this instant
-        is the fallback's, never this iterate's)."""
+        is the fallback's, never this iterate's). ``own_qp=False``: the failed solve was
+        another problem's (a hand-over to exact cones), whose iterate is not this back-end's;
+        the shifted plan then."""
         last = self.ws.last
-        if self.timing.cut_short and last.z is not None and last.y is not None:
+        if own_qp and self.timing.cut_short and last.z is not None and last.y is not None:
             self._keep(last.z.copy(), last.y.copy())
         else:
             self._keep(w, np.zeros(self.m))
