@@ -44,13 +44,30 @@ TAIL_SHARE = 0.2
 
 
 class RollingMax:
-    """The largest of the last ``window`` values (initially ``initial``)."""
+    """The largest of the last ``window`` values (initially ``initial``).
 
-    def __init__(self, initial: float, window: int = WINDOW) -> None:
+    Parameters
+    ----------
+    initial : float
+        The value before the first :meth:`add` — for the first ``window`` values a floor,
+        as for a duration timed at construction.
+    window : int, optional
+        Values kept.
+    provisional : bool, optional
+        ``initial`` is a guess, not a measurement: the first :meth:`add` replaces it (a
+        guess kept for a whole window outweighs what is measured; a budgeted cold start
+        lasts fewer steps than the window).
+    """
+
+    def __init__(self, initial: float, window: int = WINDOW, provisional: bool = False) -> None:
         self._values = np.full(int(window), float(initial))
         self._i = 0
+        self._provisional = bool(provisional)
 
     def add(self, value: float) -> None:
+        if self._provisional:
+            self._values.fill(value)
+            self._provisional = False
         self._values[self._i] = value
         self._i = (self._i + 1) % self._values.size
 

@@ -70,7 +70,9 @@ STALL_TOL = 1e-3
 #: Problem 2 runs in a cold step if this share of the budget (or its measured reserve, if
 #: less) is left after the SQP; else the local law around the iterate applies.
 COLD_P2_SHARE = 0.2
-#: First estimate (s) of a cold step's local law around the iterate (then measured).
+#: First guess (s) of a cold step's local law around the iterate and of its roll-out, replaced by
+#: the first measurement (kept as a floor for a whole window, it made the SQP skip every second
+#: or third cold step: take-up at steps 13–21 instead of 5–12 on paper-w2, OSQP 2 ms).
 COLD_FEEDBACK_S = 150e-6
 #: An SQP iteration starts inside a budget only if this multiple of the longest of the last
 #: RECENT iterations fits …
@@ -108,6 +110,16 @@ def _timed_rti(prob, w: np.ndarray) -> float:
     info = prob.solve_from(w, None, iterations=1)
     prob._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)  # (one IPM iteration)
     return (time.perf_counter_ns() - t) * 1e-9
+
+
+def _load_kernels(prob, w: np.ndarray) -> None:
+    """Call the kernels of ``prob``'s line search and usability test once on ``w``, so that
+    they are compiled or loaded from numba's cache at construction: loading one inside a
+    budgeted cold step took 7–9 ms (measured: the first budgeted controller of a process,
+    paper-w2, a 2 ms budget)."""
+    prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
+    if isinstance(prob, NominalProblem):
+        prob.set_excess(w)
 
 
 class Handover:
@@ -294,6 +306,7 @@ class ColdStartSolver:
         """Time one SQP iteration of the solver's problem from the construction data (the
         first estimate of :meth:`iteration_s` for a budget)."""
         prob = self.prob
+        _load_kernels(prob, prob.cold_guess(np.zeros(6)))
         self.rti_s = _timed_rti(prob, prob.cold_guess(np.zeros(6)))
         self._iter_s.append(self.rti_s)
         prob.reset_warm_start()
@@ -331,6 +344,7 @@ class AncillaryColdStart:
         #: One real-time iteration from the construction data (s), the faster of two (the
         #: first call of a solver also loads its code paths): the first estimate of a
         #: budgeted hand-over of Problem 2.
+        _load_kernels(self.prob, self.prob.cold_guess(s0))
         self.rti_s = min(_timed_rti(self.prob, self.prob.cold_guess(s0)) for _ in range(2))
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)
@@ -367,8 +381,8 @@ class ColdStartSteps:
         """Forget a cold start in progress (``reset()``)."""
         if self._cold_solver is not None:
             self._cold_solver.t0 = None
-        self._cold_feedback = RollingMax(COLD_FEEDBACK_S)  # a cold step's local law, measured
-        self._cold_after = RollingMax(COLD_FEEDBACK_S)  # what follows its SQP in Problem 1's phase
+        self._cold_feedback = RollingMax(COLD_FEEDBACK_S, provisional=True)  # a cold step's local law, measured
+        self._cold_after = RollingMax(COLD_FEEDBACK_S, provisional=True)  # what follows its SQP in Problem 1's phase
         self._p1_handover = Handover(self._cold_solver)  # (budgeted steps only)
         self._p2_handover = Handover(self._cold2_solver)
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured

@@ -101,41 +101,65 @@ def test_no_sparse_matrix_and_no_setup_after_construction(backend: str, mode: st
     assert not ctrl.history.column("fallback").any()
 
 
+_NO_COMPILES = r"""
+import json, sys, warnings
+import numba
+import sqp_tube.kernels.model as km
+import sqp_tube.kernels.rk4 as kr
+import sqp_tube.kernels.rows as kw
+import sqp_tube.kernels.step as ks
+import sqp_tube.kernels.tiny as kt
+from sqp_tube import TubeMPC
+from sqp_tube.plant import Plant
+from sqp_tube.scenarios import paper_w2
+
+warnings.simplefilter("ignore")
+
+
+def signatures():
+    return {
+        mod.__name__ + "." + name: len(obj.signatures)
+        for mod in (km, kr, kw, ks, kt)
+        for name, obj in vars(mod).items()
+        if isinstance(obj, numba.core.registry.CPUDispatcher)
+    }
+
+
+sc = paper_w2()
+new = {}
+for mode, backend, budget in json.loads(sys.argv[1]):
+    cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    if budget is not None:  # the cold start across the first steps: its own code paths,
+        ctrl._cold_solver.per_step = 2  # the line search of a step's second SQP iteration too
+    before = signatures()
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    for k in range(15):
+        tau = ctrl.step(k * sc.dt, x)
+        x = plant.step(x, tau, k * sc.dt, sc.dt)
+    after = signatures()
+    new[f"{mode}/{backend}/{budget}"] = {k: (before.get(k), v) for k, v in after.items() if before.get(k) != v}
+print(json.dumps(new))
+"""
+
+
 def test_no_kernel_compiles_during_the_steps():
     """Every kernel a step calls is compiled (or loaded from the cache) at construction
     with the hot path's argument types: the steps add no signature to any dispatcher,
-    the steps of a budgeted cold start included."""
-    import numba
+    the steps of a budgeted cold start included. In a fresh interpreter, the budgeted
+    controller first: in this process earlier tests have loaded most kernels, and an
+    unbudgeted first step loads the cold start's (loading one inside a budgeted cold step
+    took 7–9 ms)."""
+    import json
+    import subprocess
+    import sys
 
-    import sqp_tube.kernels.model as km
-    import sqp_tube.kernels.rk4 as kr
-    import sqp_tube.kernels.rows as kw
-    import sqp_tube.kernels.step as ks
-    import sqp_tube.kernels.tiny as kt
-    from sqp_tube import TubeMPC
-    from sqp_tube.plant import Plant
-    from sqp_tube.scenarios import paper_w2
-
-    def signatures():
-        return {
-            (mod.__name__, name): len(obj.signatures)
-            for mod in (km, kr, kw, ks, kt)
-            for name, obj in vars(mod).items()
-            if isinstance(obj, numba.core.registry.CPUDispatcher)
-        }
-
-    sc = paper_w2()
-    cases = (("linearized", "osqp", None), ("soc", "clarabel", None), ("linearized", "osqp", 0.02))
-    for mode, backend, budget in cases:
-        cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
-        ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
-        if budget is not None:  # the cold start across the first steps: its own code paths
-            ctrl._cold_solver.per_step = 1
-        before = signatures()
-        plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-        x = sc.initial_state()
-        for k in range(15):
-            tau = ctrl.step(k * sc.dt, x)
-            x = plant.step(x, tau, k * sc.dt, sc.dt)
-        after = signatures()
-        assert after == before, {k: (before.get(k), v) for k, v in after.items() if before.get(k) != v}
+    cases = [["linearized", "osqp", 0.02], ["linearized", "osqp", None], ["soc", "clarabel", None]]
+    proc = subprocess.run(
+        [sys.executable, "-c", _NO_COMPILES, json.dumps(cases)], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    new = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert set(new) == {f"{m}/{b}/{s}" for m, b, s in cases}
+    assert all(not added for added in new.values()), new

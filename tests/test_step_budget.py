@@ -334,3 +334,26 @@ def test_under_a_budget_a_fallback_warns_at_the_next_call_inside_its_budget():
     assert [str(m.message) for m in w if issubclass(m.category, ControllerDegraded)] == [
         str(caught[2][0].message)
     ]
+
+
+def test_rolling_max_keeps_a_measured_floor_and_replaces_a_guess():
+    """A reserve's first value timed at construction is a floor for a window; a guess
+    (``provisional``) is replaced by the first measurement: the budgeted cold start's
+    150 µs guesses of its local law and roll-out, kept for 32 steps, made the SQP skip
+    every second or third cold step (take-up at steps 13–21 on paper-w2, OSQP 2 ms)."""
+    from sqp_tube.budget import RollingMax
+
+    floor = RollingMax(150e-6, window=4)
+    floor.add(20e-6)
+    assert floor.value() == 150e-6
+    for _ in range(3):
+        floor.add(20e-6)
+    assert floor.value() == 20e-6
+    guess = RollingMax(150e-6, window=4, provisional=True)
+    guess.add(20e-6)
+    assert guess.value() == 20e-6
+    guess.add(50e-6)
+    assert guess.value() == 50e-6
+    for _ in range(4):
+        guess.add(30e-6)
+    assert guess.value() == 30e-6
