@@ -415,7 +415,16 @@ class QPBackend(abc.ABC):
                 l = _vector(l, self._m, "l")
             if u is not None:
                 u = _vector(u, self._m, "u")
-            self._layout.write(self._l, self._u, l, u, check=self.settings.debug_checks)
+            l_new, u_new = self._l.copy(), self._u.copy()
+            self._layout.write(l_new, u_new, l, u, check=self.settings.debug_checks)
+            bad = ~(l_new <= u_new)  # (NaN compares false)
+            if bad.any():
+                row = int(np.flatnonzero(bad)[0])
+                raise ValueError(
+                    f"l and u: the bounds must satisfy l <= u and not be NaN; row {row} has "
+                    f"l = {float(l_new[row])!r}, u = {float(u_new[row])!r} ({int(bad.sum())} such rows)"
+                )
+            self._l[:], self._u[:] = l_new, u_new
         self._update(q, bounds, P_data, A_data, cone_data, cone_offset)
 
     def update_trusted(

@@ -84,6 +84,11 @@ class OSQPBackend(QPBackend):
 
     ``warm_start(z, y)`` passes both to OSQP; with ``warm_starting=True`` OSQP
     also starts each solve from the previous solution by itself.
+
+    An update OSQP rejects (``update_data_vec``: bounds with ``l > u`` once clipped at
+    ±OSQP_INFTY; ``update_data_mat``: a KKT matrix it cannot factorise) leaves it with its
+    old data, and OSQP would solve those and report SOLVED: the solves after it return
+    NUMERICAL_ERROR without a solution until an update of the rejected parts is taken.
     """
 
     name = "osqp"
@@ -136,6 +141,7 @@ class OSQPBackend(QPBackend):
         # The extension's solver object, called directly per step: the Python wrapper's
         # update() and solve() clip, copy and build namespaces on every call.
         self._ext = self._solver._solver
+        self._stale: set[str] = set()  # parts of the data OSQP rejected on update (_mark_stale)
         self._infinity = float(self._solver.constant("OSQP_INFTY"))
         self._l_osqp = np.clip(self._l, -self._infinity, self._infinity)
         self._osqp_settings = self._solver.settings
@@ -160,23 +166,38 @@ class OSQPBackend(QPBackend):
         clock = time.perf_counter_ns
         if q is not None or bounds:
             t0 = clock()
-            self._ext.update_data_vec(
+            failed = self._ext.update_data_vec(
                 q=None if q is None else self._q,
                 l=self._l_osqp if bounds else None,
                 u=self._u_osqp if bounds else None,
             )
             self.update_wall_s += (clock() - t0) * 1e-9
+            self._mark_stale(failed, ("q", q is not None), ("bounds", bounds))
         if P_data is not None or A_data is not None:
             if P_data is not None:
                 self._Px[:] = P_data
             if A_data is not None:
                 self._Ax[:] = A_data
             t0 = clock()
-            self._ext.update_data_mat(
+            failed = self._ext.update_data_mat(
                 P_x=None if P_data is None else self._Px, P_i=None,
                 A_x=None if A_data is None else self._Ax, A_i=None,
             )  # fmt: skip
             self.update_wall_s += (clock() - t0) * 1e-9
+            self._mark_stale(failed, ("P", P_data is not None), ("A", A_data is not None))
+
+    def _mark_stale(self, failed: int, *parts: tuple[str, bool]) -> None:
+        """After an update call (``failed``: its exit code): the parts it carried are stale
+        if OSQP rejected it, else up to date again. OSQP rejects an update it cannot take
+        (bounds with ``l > u`` after the clip at ±OSQP_INFTY, a KKT matrix that is not
+        quasi-definite), prints a line and keeps solving with the data it had: a solve on
+        stale data must not report a solution of the caller's problem."""
+        for name, carried in parts:
+            if carried:
+                if failed:
+                    self._stale.add(name)
+                else:
+                    self._stale.discard(name)
 
     def _set_time_limit(self, seconds: float | None) -> None:
         if seconds is None:  # the settings' limit again
@@ -199,6 +220,11 @@ class OSQPBackend(QPBackend):
     def _solve(self) -> QPResult:
         ext = self._ext
         t0 = self._clock()
+        if self._stale:  # OSQP rejected an update since: its data are not the caller's
+            return self._result(
+                np.full(self._n, np.nan), np.full(self._m, np.nan), None, QPStatus.NUMERICAL_ERROR, 0, 0.0,
+                self._clock() - t0, np.nan,
+            )
         try:
             ext.solve()
         except Exception:  # solver failure must not escape the hot path

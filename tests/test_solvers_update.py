@@ -170,3 +170,46 @@ def test_the_solver_update_calls_are_timed(name):
     assert after_matrices > after_q
     b.solve()
     assert b.update_wall_s == after_matrices
+
+
+def _box_qp(backend):
+    import scipy.sparse as sp
+
+    b = solvers.get(backend)
+    b.setup(sp.csc_matrix(np.eye(2)), np.zeros(2), sp.csc_matrix(np.eye(2)), -np.ones(2), np.ones(2))
+    assert b.solve().status is QPStatus.SOLVED
+    return b
+
+
+@pytest.mark.parametrize("backend", ["osqp", "clarabel"])
+def test_update_refuses_crossed_or_nan_bounds_naming_them(backend):
+    """The checked update refuses l > u (and NaN) before touching the solver's data."""
+    b = _box_qp(backend)
+    with pytest.raises(ValueError, match=r"l and u: .*row 0 has l = 2\.0, u = 1\.0"):
+        b.update(l=np.array([2.0, 0.0]), u=np.array([1.0, 1.0]))
+    with pytest.raises(ValueError, match="not be NaN; row 1"):
+        b.update(u=np.array([1.0, np.nan]))
+    b.update(q=np.array([1.0, -1.0]))  # the refused bounds were not kept
+    res = b.solve()
+    assert res.status is QPStatus.SOLVED and np.allclose(res.z, [-1.0, 1.0], atol=1e-3)
+
+
+def test_osqp_solve_after_a_rejected_trusted_update_fails_until_the_data_are_taken():
+    """OSQP rejects data it cannot take (``update_data_vec``: l > u; ``update_data_mat``:
+    a KKT matrix that is not quasi-definite), prints a line and would go on solving the
+    data it had: the solve after such an update is a NUMERICAL_ERROR without a solution
+    (not the old problem's SOLVED), until an update of the rejected parts is taken."""
+    b = _box_qp("osqp")
+    b.update_trusted(q=np.array([1.0, 1.0]), l=np.array([2.0, 0.0]), u=np.array([1.0, 1.0]))
+    res = b.solve()
+    assert res.status is QPStatus.NUMERICAL_ERROR and not np.isfinite(res.z).any()
+    b.update_trusted(l=np.array([-1.0, -1.0]), u=np.array([1.0, 1.0]))  # the bounds, not q
+    assert b.solve().status is QPStatus.NUMERICAL_ERROR
+    b.update_trusted(q=np.array([1.0, 1.0]))
+    res = b.solve()
+    assert res.status is QPStatus.SOLVED and np.allclose(res.z, [-1.0, -1.0], atol=1e-3)
+    b.update_trusted(P_data=np.array([-1e6, -1e6]))  # negative definite: OSQP cannot factorise it
+    assert b.solve().status is QPStatus.NUMERICAL_ERROR
+    b.update_trusted(P_data=np.array([2.0, 2.0]))
+    res = b.solve()
+    assert res.status is QPStatus.SOLVED and np.allclose(res.z, [-0.5, -0.5], atol=1e-3)

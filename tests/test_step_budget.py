@@ -357,3 +357,40 @@ def test_rolling_max_keeps_a_measured_floor_and_replaces_a_guess():
     for _ in range(4):
         guess.add(30e-6)
     assert guess.value() == 30e-6
+
+
+def test_problem_1_without_time_for_a_qp_keeps_shifting_its_plan():
+    """A budgeted step that leaves Problem 1 no time for a single QP iteration (here: the
+    reserve for Problem 2 is the whole budget) falls back on the shifted plan, shifted
+    again at every such step, and the nominal state follows it. Before the fix the
+    fallback kept ``ws.last`` — an earlier instant's solve — as the iterate: the plan froze
+    and the nominal state went on with the same first input every step (under a 0.5 ms
+    budget on OSQP it grew by 1 a step, to 1e31, and the QP data past OSQP's infinity)."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    ctrl.initialize(0.0, x)
+    recs = []
+    for k in range(14):
+        if k == 6:  # from here on Problem 1 finds no time left
+            ctrl._budget.reserve_for_p2 = lambda: BUDGET
+        tau = ctrl.step(k * sc.dt, x)
+        recs.append(ctrl.last)
+        x = plant.step(x, tau, k * sc.dt, sc.dt)
+    # (steps 1-3: Problem 1 handed over to the cold start's problem after initialize();
+    # then its own QPs, whose last solve is what the starved steps must not keep)
+    assert all(not r.p1_fallback for r in recs[:6]) and not any(r.p1_handed_over for r in recs[4:6])
+    starved = recs[6:]
+    assert all(r.p1_fallback and r.p1_iterations == 0 and "budget" in r.fallback_reason for r in starved)
+    for prev, rec in zip(recs[5:-1], starved, strict=True):
+        # the plan shifted one stage (its last stage extended by the local law; its first
+        # state is the nominal state) ...
+        np.testing.assert_allclose(rec.nominal_plan[1:-1], prev.nominal_plan[2:], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rec.nominal_inputs[:-1], prev.nominal_inputs[1:], rtol=0, atol=1e-12)
+        # ... and the nominal state where the previous plan's first input took it (to the
+        # QP's accuracy on its dynamics rows: 2e-4 here)
+        np.testing.assert_allclose(rec.nominal_state, prev.nominal_plan[1], rtol=0, atol=1e-3)
+    z_norm = [float(np.linalg.norm(r.nominal_state)) for r in recs]
+    assert max(z_norm[6:]) <= z_norm[6] + 1e-9  # (the local law's tail: it converges here)

@@ -234,9 +234,13 @@ class ShootingProblem:
         the next instant goes on from where the solver stopped (the thrust of this instant
         is the fallback's, never this iterate's). ``own_qp=False``: the failed solve was
         another problem's (a hand-over to exact cones), whose iterate is not this back-end's;
-        the shifted plan then."""
+        the shifted plan then — as when the budget left no time for a QP iteration at all:
+        ``ws.last`` is then an earlier instant's solve, and keeping it froze the plan while the
+        nominal state went on with its first input (measured: the nominal state grew by 1 a
+        step under a 0.5 ms budget)."""
         last = self.ws.last
-        if own_qp and self.timing.cut_short and last.z is not None and last.y is not None:
+        ran = self.timing.iterations > 0  # (this instant's QP did iterate)
+        if own_qp and ran and self.timing.cut_short and last.z is not None and last.y is not None:
             self._keep(last.z.copy(), last.y.copy())
         else:
             self._keep(w, np.zeros(self.m))
