@@ -63,6 +63,11 @@ BackendSpec = str | Callable[[], object] | Sequence[object]
 DEFAULT_BACKEND = "clarabel"
 
 
+#: The least a step spends after Problem 2's QP (the thrust, the record, the nominal
+#: update: 30–60 µs measured): with Problem 2's QP, the floor below which a budget is refused.
+TAIL_FLOOR_S = 30e-6
+
+
 def make_backends(backend: BackendSpec, count: int) -> list:
     """Resolve ``backend`` into ``count`` independent back-end specs.
 
@@ -123,6 +128,13 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         nominal state starts there): Problem 1 must then reach its terminal set from it
         within ``n1`` steps, else a ``ValueError`` names the shortest ``n1`` that does
         (:func:`sqp_tube.tube.check_reach`; about 0.1 s). Without it that is not checked.
+
+    Raises
+    ------
+    ValueError
+        For a ``config.step_budget`` that cannot be kept: shorter than Problem 2's QP alone
+        takes on its construction data (the faster of two timed solves), or on a back-end
+        that cannot stop a solve at a time limit.
 
     Attributes
     ----------
@@ -260,6 +272,18 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         # a solver stops at a limit after the iteration in progress: the first budgeted QP
         # already plans for one (measured here, then over the solves; design of solve_from)
         self.p2._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)
+        qp_s = [info.wall_time_s] if info.usable else []
+        self.p2.ws.warm_start(z2, None)  # the same QP once more: a preempted solve is not the floor
+        info = self.p2.ws.solve()
+        if info.usable:
+            qp_s.append(info.wall_time_s)
+        if qp_s and seconds < min(qp_s) + TAIL_FLOOR_S:
+            raise ValueError(
+                f"TubeMPCConfig.step_budget={seconds:g} s cannot be kept: Problem 2's QP alone took "
+                f"{1e3 * min(qp_s):.3g} ms here (its construction data, back-end {self.p2.ws.backend.name!r}), and "
+                "a step also needs Problem 1 and the step record; measure what a step takes with "
+                "'sqp-tube bench latency --backend ...' and give a budget above it"
+            )
         freeze_heap()
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
 

@@ -109,10 +109,14 @@ def test_soak_reports_memory_and_drift(tmp_path):
     assert isinstance(res["memory"]["no_growth"], bool) and isinstance(res["latency"]["no_drift"], bool)
 
 
-def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path):
-    """A budget no step can meet (20 µs): the steps beyond it (+ the 0.2 ms allowance) are
-    listed, each with the CPU other programs used during its block of steps and its phases."""
+def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path, monkeypatch):
+    """A budget no step can meet (20 µs; the controller refuses it at construction, which is
+    switched off here): the steps beyond it (+ the 0.2 ms allowance) are listed, each with
+    the CPU other programs used during its block of steps and its phases."""
+    import sqp_tube.controller
     from sqp_tube.benchmarks.soak import CAUSES, LOAD_BLOCK
+
+    monkeypatch.setattr(sqp_tube.controller, "TAIL_FLOOR_S", -1.0)
 
     out = tmp_path / "soak"
     args = ("--backend", "osqp", "--steps", "250", "--checkpoints", "5", "--no-tracemalloc", "--no-plot")
