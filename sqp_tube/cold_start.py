@@ -115,7 +115,7 @@ def _timed_rti(prob, w: np.ndarray) -> float:
 def _load_kernels(prob, w: np.ndarray) -> None:
     """Call the kernels of ``prob``'s line search and usability test once on ``w``, so that
     they are compiled or loaded from numba's cache at construction: loading one inside a
-    budgeted cold step took 7–9 ms (measured: the first budgeted controller of a process,
+    budgeted cold step took 5.6–9.5 ms (measured: the first budgeted controller of a process,
     paper-w2, a 2 ms budget)."""
     prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
     if isinstance(prob, NominalProblem):

@@ -433,7 +433,7 @@ class History:
         self.plans = bool(plans)
         self._buf = RingBuffer(self.capacity, {})
         # the scalar and text fields in one 2-D block per dtype, a record's row of each
-        # written by one C call (append runs inside every step): measured 25 -> 8 us
+        # written by one C call (append runs inside every step): 25 -> 22 us in the closed loop
         groups: dict[Any, list[str]] = {}
         for name in SCALAR_FIELDS:
             groups.setdefault(_DTYPES[_FIELD_TYPES[name]], []).append(name)
