@@ -132,9 +132,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
     Raises
     ------
     ValueError
-        For a ``config.step_budget`` that cannot be kept: shorter than Problem 2's QP alone
-        takes on its construction data (the faster of two timed solves), or on a back-end
-        that cannot stop a solve at a time limit.
+        For a ``config.step_budget`` that cannot be kept: shorter than the CPU time of
+        Problem 2's QP alone on its construction data (the less of two solves), or on a
+        back-end that cannot stop a solve at a time limit.
 
     Attributes
     ----------
@@ -267,22 +267,25 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.p2._linearize(z2)
         self.p2._push()
         self.p2.ws.warm_start(z2, None)
+        cpu = time.thread_time_ns()
         info = self.p2.ws.solve()
+        qp_cpu = [(time.thread_time_ns() - cpu) * 1e-9] if info.usable else []
         p2_s = (time.perf_counter_ns() - start) * 1e-9
         # a solver stops at a limit after the iteration in progress: the first budgeted QP
         # already plans for one (measured here, then over the solves; design of solve_from)
         self.p2._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)
-        qp_s = [info.wall_time_s] if info.usable else []
-        self.p2.ws.warm_start(z2, None)  # the same QP once more: a preempted solve is not the floor
-        info = self.p2.ws.solve()
-        if info.usable:
-            qp_s.append(info.wall_time_s)
-        if qp_s and seconds < min(qp_s) + TAIL_FLOOR_S:
+        # the floor: the CPU time of the same QP, the less of two (other programs' load and
+        # preemption at construction do not count; the work itself does)
+        self.p2.ws.warm_start(z2, None)
+        cpu = time.thread_time_ns()
+        if self.p2.ws.solve().usable:
+            qp_cpu.append((time.thread_time_ns() - cpu) * 1e-9)
+        if qp_cpu and seconds < min(qp_cpu) + TAIL_FLOOR_S:
             raise ValueError(
-                f"TubeMPCConfig.step_budget={seconds:g} s cannot be kept: Problem 2's QP alone took "
-                f"{1e3 * min(qp_s):.3g} ms here (its construction data, back-end {self.p2.ws.backend.name!r}), and "
-                "a step also needs Problem 1 and the step record; measure what a step takes with "
-                "'sqp-tube bench latency --backend ...' and give a budget above it"
+                f"TubeMPCConfig.step_budget={seconds:g} s cannot be kept: Problem 2's QP alone takes "
+                f"{1e3 * min(qp_cpu):.3g} ms of CPU here (its construction data, back-end "
+                f"{self.p2.ws.backend.name!r}), and a step also needs Problem 1 and the step record; measure "
+                "what a step takes with 'sqp-tube bench latency --backend ...' and give a budget above it"
             )
         freeze_heap()
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)

@@ -397,12 +397,13 @@ def test_problem_1_without_time_for_a_qp_keeps_shifting_its_plan():
 
 
 def test_a_budget_shorter_than_problem_2s_qp_is_refused_at_construction():
-    """A step budget shorter than one of Problem 2's QPs (timed twice on the construction
-    data, the faster counts) cannot be kept by any step: refused when the controller is
-    built, naming the field and the measured time. A budget the QPs fit is accepted."""
+    """A step budget shorter than one of Problem 2's QPs (its CPU time, the less of two
+    solves on the construction data: other programs' load does not count) cannot be kept
+    by any step: refused when the controller is built, naming the field and the measured
+    time. A budget the QPs fit is accepted."""
     sc = paper_w1()
     cfg = sc.controller_config().replace(norm_mode="linearized")
-    refused = r"TubeMPCConfig.step_budget=2e-05 s cannot be kept: Problem 2's QP alone took [0-9.]+ ms"
+    refused = r"TubeMPCConfig.step_budget=2e-05 s cannot be kept: Problem 2's QP alone takes [0-9.]+ ms of CPU"
     with pytest.raises(ValueError, match=refused):
         TubeMPC(sc.path, config=cfg.replace(step_budget=2e-5), backend="osqp")
     ctrl = TubeMPC(sc.path, config=cfg.replace(step_budget=BUDGET), backend="osqp")
