@@ -47,6 +47,28 @@ def test_latency_writes_json_markdown_plots(tmp_path):
         assert (out / "latency_phases_osqp_linearized.png").is_file()
 
 
+def test_latency_lists_each_step_beyond_the_budget_with_its_phases(tmp_path, monkeypatch):
+    """With a budget no step meets (20 µs; the controller's refusal of it switched off), the
+    latency benchmark lists the steps beyond the budget + 0.2 ms (up to MISSES_LISTED), each
+    with its phases, its QPs' times and the part furthest over its median, in the JSON and
+    in the Markdown."""
+    import sqp_tube.controller
+
+    monkeypatch.setattr(sqp_tube.controller, "TAIL_FLOOR_S", -1.0)
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "6", "--step-budget", "0.00002", "--out", str(out),
+                  "--no-plot", *TINY) == 0  # fmt: skip
+    (run,) = _load(out / "latency.json")["runs"]
+    listed = run["budget_beyond_allowance"]
+    assert 0 < len(listed) == min(run["budget_misses_beyond_allowance"], common.MISSES_LISTED)
+    for m in listed:
+        assert m["ms"] > 0.02 + 1e3 * common.BUDGET_ALLOWANCE_S
+        assert m["p1_qp_ms"] + m["p2_qp_ms"] <= m["ms"] + 1e-9 and m["preparation_ms"] >= 0.0
+        assert m["slowest_part"] in ("P1 QP", "P2 QP", "outside the QPs") and 0 <= m["step"] < 6
+    md = (out / "latency.md").read_text(encoding="utf-8")
+    assert "### Steps beyond the budget + 0.2 ms" in md and "slowest part, ms over its median" in md
+
+
 def test_latency_cold_start_option_reaches_the_controller(tmp_path):
     """``--cold-start schedule`` reaches the controller's configuration (the default is
     ``converge``) and is named in the run's label and record."""

@@ -425,13 +425,38 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
 BUDGET_ALLOWANCE_S = 0.2e-3
 
 
+#: Steps beyond the budget's allowance listed per configuration (the count is complete).
+MISSES_LISTED = 20
+
+
 def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     """Steps over the step budget, all steps (the first included): the count over the
-    budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, and the largest step."""
+    budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
+    step beyond the allowance (the first :data:`MISSES_LISTED`) with where its time went:
+    its phases, its QPs' wall times against their medians over the runs, its fallback
+    reason and the CPU other programs used during its run."""
     if budget is None:
         return {"step_budget_s": None}
-    total = np.concatenate([timing_columns(r.columns)["total"] for r in results])
+    cols = [timing_columns(r.columns) for r in results]
+    total = np.concatenate([c["total"] for c in cols])
+    med = {k: float(np.median(np.concatenate([c[k] for c in cols]))) for k in ("p1_qp", "p2_qp", "python")}
+    beyond = []
+    for run, (res, c) in enumerate(zip(results, cols, strict=True)):
+        for k in np.flatnonzero(c["total"] > budget + BUDGET_ALLOWANCE_S)[: MISSES_LISTED - len(beyond)]:
+            excess = {"P1 QP": c["p1_qp"][k] - med["p1_qp"], "P2 QP": c["p2_qp"][k] - med["p2_qp"],
+                      "outside the QPs": c["python"][k] - med["python"]}  # fmt: skip
+            part = max(excess, key=excess.get)
+            beyond.append({
+                "run": run, "step": int(k), "ms": float(c["total"][k] * 1e3),
+                "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
+                "p1_qp_ms": float(c["p1_qp"][k] * 1e3), "p2_qp_ms": float(c["p2_qp"][k] * 1e3),
+                "qp_update_ms": float(c["qp_update"][k] * 1e3),
+                "slowest_part": part, "slowest_part_excess_ms": float(excess[part] * 1e3),
+                "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
+                "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
+            })  # fmt: skip
     return {
+        "budget_beyond_allowance": beyond,
         "step_budget_s": budget,
         "budget_misses": int(np.sum(total > budget)),
         "budget_misses_beyond_allowance": int(np.sum(total > budget + BUDGET_ALLOWANCE_S)),

@@ -86,6 +86,9 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
     ]
     if any(r.get("step_budget_s") is not None for r in runs):
         md += ["## Step budget", "", tables.budget_table(runs), ""]
+        misses = tables.budget_miss_table(runs)
+        if misses is not None:
+            md += ["### Steps beyond the budget + 0.2 ms", "", misses, ""]
     for r in runs:
         md += [f"## Phases — {r['label']}", "", tables.phase_table(r), ""]
         md += [
@@ -156,6 +159,9 @@ def run(args: argparse.Namespace) -> int:
     print(tables.latency_table(summaries))
     if args.step_budget is not None:
         print(tables.budget_table(summaries))
+        misses = tables.budget_miss_table(summaries)
+        if misses is not None:
+            print(misses)
     print()
     print(common.targets_markdown(payload["targets"]))
     print("wrote: " + ", ".join(str(f) for f in files))

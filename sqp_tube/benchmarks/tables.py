@@ -7,7 +7,7 @@ from typing import Any
 
 from sqp_tube.benchmarks.common import fmt, md_table
 
-__all__ = ["latency_table", "phase_table", "backend_table", "budget_table"]
+__all__ = ["latency_table", "phase_table", "backend_table", "budget_table", "budget_miss_table"]
 
 _PCT = ("median", "p90", "p99", "p99.9", "max")
 
@@ -53,6 +53,29 @@ def budget_table(runs: Sequence[Mapping[str, Any]]) -> str:
         [
             "run", "budget ms", "max ms (first step included)", "p99.9 ms", "median ms", "steps over budget",
             "over budget + 0.2 ms", "cut short", "fallbacks",
+        ],
+        rows,
+    )  # fmt: skip
+
+
+def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
+    """The steps beyond the budget + 0.2 ms of every configuration with where their time
+    went (:func:`sqp_tube.benchmarks.common.budget_misses`); None if there are none."""
+    rows = [
+        [
+            r["label"], m["run"], m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]),
+            fmt(m["p1_qp_ms"]), fmt(m["p2_qp_ms"]), f"{m['slowest_part']} +{m['slowest_part_excess_ms']:.2f}",
+            m["fallback_reason"] or "—", fmt(m["others_cores"], ".2f"),
+        ]
+        for r in runs
+        for m in r.get("budget_beyond_allowance") or ()
+    ]  # fmt: skip
+    if not rows:
+        return None
+    return md_table(
+        [
+            "configuration", "run", "step", "ms", "preparation ms", "feedback ms", "P1 QP ms", "P2 QP ms",
+            "slowest part, ms over its median", "fallback reason", "others' CPU (cores, the run's)",
         ],
         rows,
     )  # fmt: skip
