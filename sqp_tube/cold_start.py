@@ -112,16 +112,6 @@ def _timed_rti(prob, w: np.ndarray) -> float:
     return (time.perf_counter_ns() - t) * 1e-9
 
 
-def _load_kernels(prob, w: np.ndarray) -> None:
-    """Call the kernels of ``prob``'s line search and usability test once on ``w``, so that
-    they are compiled or loaded from numba's cache at construction: loading one inside a
-    budgeted cold step took 5.6–9.5 ms (measured: the first budgeted controller of a process,
-    paper-w2, a 2 ms budget)."""
-    prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
-    if isinstance(prob, NominalProblem):
-        prob.set_excess(w)
-
-
 class Handover:
     """A problem's hand-over to the cold start's exact-cone problem under a step budget:
     the steps it has left, and how long one takes (the longest of the last :data:`RECENT`,
@@ -306,7 +296,7 @@ class ColdStartSolver:
         """Time one SQP iteration of the solver's problem from the construction data (the
         first estimate of :meth:`iteration_s` for a budget)."""
         prob = self.prob
-        _load_kernels(prob, prob.cold_guess(np.zeros(6)))
+        prob.warm_up(prob.cold_guess(np.zeros(6)))  # (its line search's kernels too)
         self.rti_s = _timed_rti(prob, prob.cold_guess(np.zeros(6)))
         self._iter_s.append(self.rti_s)
         prob.reset_warm_start()
@@ -344,7 +334,7 @@ class AncillaryColdStart:
         #: One real-time iteration from the construction data (s), the faster of two (the
         #: first call of a solver also loads its code paths): the first estimate of a
         #: budgeted hand-over of Problem 2.
-        _load_kernels(self.prob, self.prob.cold_guess(s0))
+        self.prob.warm_up(self.prob.cold_guess(s0))
         self.rti_s = min(_timed_rti(self.prob, self.prob.cold_guess(s0)) for _ in range(2))
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)

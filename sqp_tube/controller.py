@@ -220,7 +220,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_solver = self._cold2_solver = None
         if config.step_budget is not None or config.cold_start == "converge":
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
-        if config.step_budget is not None or config.cold_start == "converge":
             self._cold2_solver_for(ref0)  # (Problem 2 with exact cones: the rescue, the hand-over)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
@@ -230,11 +229,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         types of the hot path, at construction, so that no step pays for it. No back-end is
         touched: what this writes into the QP arrays the first preparation rewrites."""
         p1, p2, x0 = self.p1, self.p2, np.zeros(6)
-        for prob, w in ((p1, p1.cold_guess(x0)), (p2, p2.cold_guess(self.config.initial_tube()))):
-            prob._linearize(w)
-            prob.cost(w), prob.max_slack(w), prob.constraint_violation(w)
+        p1.warm_up(p1.cold_guess(x0))
+        p2.warm_up(p2.cold_guess(self.config.initial_tube()))
         w1 = p1.cold_guess(x0)
-        p1.set_excess(w1)
         p1.extend_last_stage(w1, w1.copy())  # (the shift's last stage: p1.ref is the reference set up)
         p2.lin.insert_measurement(x0, 0.0, ref.table, p2.cold_guess(0.0))
         self._x2d[0] = 0.0

@@ -418,6 +418,12 @@ class NominalProblem(ShootingProblem):
         tol = self.cfg.nominal_reiterate_tol
         return tol is not None and self.z is not None and self.set_excess(self.z) > tol
 
+    def warm_up(self, w: np.ndarray) -> None:
+        """:meth:`ShootingProblem.warm_up`, and the set excess (the re-iteration's and the
+        cold start's usability test)."""
+        super().warm_up(w)
+        self.set_excess(w)
+
     def set_excess(self, w: np.ndarray) -> float:
         """How far the plan ``w`` leaves its sets: ``max(‖Z_N‖ − σ, max_k ‖Z_k‖ − ς)``, k ≥ 1
         (negative inside)."""

@@ -270,6 +270,13 @@ def require_pandas():
     return pandas
 
 
+def _filled(shape: tuple[int, ...], dtype: Any) -> np.ndarray:
+    """A new array of ``shape`` holding a column's fill value: NaN for floats, ``""`` for
+    objects (text), else 0."""
+    dtype = np.dtype(dtype)
+    return np.full(shape, np.nan if dtype.kind == "f" else ("" if dtype.kind == "O" else 0), dtype=dtype)
+
+
 class RingBuffer:
     """Preallocated ring buffer of named columns, each row of a fixed shape.
 
@@ -318,9 +325,7 @@ class RingBuffer:
             Element type (NaN-filled for floats, ``""`` for objects, else 0).
         """
         shape = (int(shape),) if isinstance(shape, int | np.integer) else tuple(int(s) for s in shape)
-        dtype = np.dtype(dtype)
-        fill = np.nan if dtype.kind == "f" else ("" if dtype.kind == "O" else 0)
-        self._cols[name] = np.full((self.capacity, *shape), fill, dtype=dtype)
+        self._cols[name] = _filled((self.capacity, *shape), dtype)
 
     def add_block(self, names: tuple[str, ...], dtype: Any = np.float64) -> np.ndarray:
         """Allocate scalar columns ``names`` of one dtype as the columns of one 2-D array,
@@ -334,9 +339,7 @@ class RingBuffer:
         dtype : dtype, optional
             Element type of all of them (filled as in :meth:`add_column`).
         """
-        dtype = np.dtype(dtype)
-        fill = np.nan if dtype.kind == "f" else ("" if dtype.kind == "O" else 0)
-        block = np.full((self.capacity, len(names)), fill, dtype=dtype)
+        block = _filled((self.capacity, len(names)), dtype)
         for j, name in enumerate(names):
             self._cols[name] = block[:, j]
         return block

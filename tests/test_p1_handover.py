@@ -16,30 +16,18 @@ import numpy as np
 from sqp_tube import TubeMPC
 from sqp_tube.cold_start import COLD_BACKEND, COLD_OPTIONS, HANDOVER_STEPS, ColdStartSteps
 from sqp_tube.nominal import NominalProblem
-from sqp_tube.plant import Plant
 from sqp_tube.scenarios import paper_w1, paper_w2
 from sqp_tube.simulation import simulate
 from sqp_tube.steptime import HorizonReference
+from tests.helpers.closed_loop import run_steps
 from tests.helpers.faults import faulty_run
 
 BUDGET = 0.02
 
 
 def _closed_loop(ctrl, sc, steps, initialize=True):
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    if initialize:
-        ctrl.initialize(0.0, x)
-    recs = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for k in range(steps):
-            tau = ctrl.step(k * sc.dt, x)
-            assert np.all(np.isfinite(tau))
-            assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
-            recs.append(ctrl.last)
-            x = plant.step(x, tau, k * sc.dt, sc.dt)
-    return recs
+    """The records of ``steps`` quiet closed-loop steps (thrusts checked, :func:`run_steps`)."""
+    return run_steps(ctrl, sc, steps, initialize=initialize, quiet=True)[0]
 
 
 def test_initialize_under_a_budget_hands_problem1_over(monkeypatch):
@@ -167,19 +155,11 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
     ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
     if p2_rti_s is not None:
         ctrl._cold2_solver.rti_s = p2_rti_s
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    ctrl.initialize(0.0, x)
-    recs = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for k in range(steps):
-            made[1].enabled = k in made[1].at
-            tau = ctrl.step(k * sc.dt, x)
-            assert np.all(np.isfinite(tau))
-            assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
-            recs.append(ctrl.last)
-            x = plant.step(x, tau, k * sc.dt, sc.dt)
+
+    def fail_at(k):
+        made[1].enabled = k in made[1].at
+
+    recs, _ = run_steps(ctrl, sc, steps, before_step=fail_at, initialize=True, quiet=True)
     return ctrl, recs
 
 

@@ -15,12 +15,11 @@ import time
 
 import numpy as np
 import pytest
+from helpers.closed_loop import run_steps
 
 import solvers
 from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC
-from sqp_tube.model import error_state
-from sqp_tube.plant import Plant
 from sqp_tube.scenarios import paper_w1
 
 BUDGET = 0.02  # generous: these tests must not depend on the machine's load
@@ -41,25 +40,6 @@ class LimitRecorder(FaultInjectingBackend):
     def solve(self):
         self.gc_during_solve.append(gc.isenabled())
         return super().solve()
-
-
-def _run(ctrl, sc, steps, before_step=None):
-    """``steps`` closed-loop steps (``before_step(k)`` called first); the records and error
-    states, every thrust checked finite and inside the limits."""
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    recs, errs = [], []
-    for k in range(steps):
-        t = k * sc.dt
-        if before_step is not None:
-            before_step(k)
-        tau = ctrl.step(t, x)
-        recs.append(ctrl.last)
-        assert np.all(np.isfinite(tau))
-        assert np.all(tau >= ctrl.params.tau_min - 1e-9) and np.all(tau <= ctrl.params.tau_max + 1e-9)
-        errs.append(error_state(x, sc.path.reference(t)))
-        x = plant.step(x, tau, t, sc.dt)
-    return recs, np.array(errs)
 
 
 def test_budget_is_validated_and_needs_a_time_limit_back_end():
@@ -87,7 +67,7 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
     assert all(b.limits == [0.05] for b in made)
     for b in made:
         b.limits.clear()
-    recs, _ = _run(ctrl, sc, 30)
+    recs, _ = run_steps(ctrl, sc, 30)
     for b in made:
         assert b.limits and max(b.limits) <= BUDGET  # inside a step never more than the budget
         assert all(lim > 0 for lim in b.limits)
@@ -103,7 +83,7 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
     cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
     clean = TubeMPC(sc.path, config=cfg, backend="osqp")
     clean.initialize(0.0, sc.initial_state())
-    _, err_clean = _run(clean, sc, 120)
+    _, err_clean = run_steps(clean, sc, 120)
 
     made: list[LimitRecorder] = []
 
@@ -119,7 +99,7 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
         for b in made:
             b.rate = 1.0 if k in burst else 0.1
 
-    recs, errs = _run(ctrl, sc, 120, before_step=faulty)
+    recs, errs = run_steps(ctrl, sc, 120, before_step=faulty)
     assert sum(b.counts["spend_time_limit"] for b in made) > 20
     in_burst = [recs[k] for k in burst]
     assert all(r.fallback and "budget" in r.fallback_reason for r in in_burst)
@@ -183,7 +163,7 @@ def test_a_descheduled_step_does_not_starve_problem_2():
         if k == 5:
             ctrl._budget.tail.add(0.05)
 
-    recs, _ = _run(ctrl, sc, 20, before_step=descheduled)
+    recs, _ = run_steps(ctrl, sc, 20, before_step=descheduled)
     assert ctrl._budget.reserve_for_tail() <= TAIL_SHARE * BUDGET
     assert not any(r.p2_fallback for r in recs[5:])
 
@@ -226,7 +206,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
 
     sc = get(name)
     cfg = sc.controller_config().replace(norm_mode=mode)
-    _, err_free = _run(TubeMPC(sc.path, config=cfg, backend=backend), sc, sc.n_steps)
+    _, err_free = run_steps(TubeMPC(sc.path, config=cfg, backend=backend), sc, sc.n_steps)
     ctrl = TubeMPC(sc.path, config=cfg.replace(step_budget=BUDGET), backend=backend)
     ctrl._cold_solver.per_step = 1
     if not p2_in_cold_steps:
@@ -237,7 +217,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
         if not ctrl._cold1 and "excess" not in taken_up:
             taken_up.update(step=k - 1, excess=ctrl.p1.set_excess(ctrl.p1.z))
 
-    recs, errs = _run(ctrl, sc, sc.n_steps, before_step=watch)
+    recs, errs = run_steps(ctrl, sc, sc.n_steps, before_step=watch)
     cold = [r for r in recs if r.p1_fallback]
     assert recs[0] is cold[0] and recs[0].total_s <= BUDGET
     assert all(r.cut_short and "budget" in r.fallback_reason for r in cold)
@@ -252,10 +232,10 @@ def test_budgeted_cold_start_begins_again_after_a_reset():
     ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
                    backend="osqp")  # fmt: skip
     ctrl._cold_solver.per_step = 1
-    _run(ctrl, sc, 10)
+    run_steps(ctrl, sc, 10)
     assert not ctrl._cold1
     ctrl.reset()
-    recs, _ = _run(ctrl, sc, 3)
+    recs, _ = run_steps(ctrl, sc, 3)
     assert recs[0].p1_fallback and "budget" in recs[0].fallback_reason
 
 
@@ -276,7 +256,7 @@ def test_comparison_controllers_take_the_same_budget(name):
 
     ctrl = CONTROLLERS[name](sc.path, None, cfg, factory)
     assert ctrl.config.step_budget == BUDGET
-    recs, _ = _run(ctrl, sc, 40)
+    recs, _ = run_steps(ctrl, sc, 40)
     limits = [lim for b in made for lim in b.limits]
     assert limits and max(limits) <= BUDGET
     faulty = [r for r in recs if r.fallback and "budget" in r.fallback_reason]
@@ -369,16 +349,12 @@ def test_problem_1_without_time_for_a_qp_keeps_shifting_its_plan():
     sc = paper_w1()
     cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    ctrl.initialize(0.0, x)
-    recs = []
-    for k in range(14):
-        if k == 6:  # from here on Problem 1 finds no time left
+
+    def starve_from_6(k):  # from step 6 on Problem 1 finds no time left
+        if k == 6:
             ctrl._budget.reserve_for_p2 = lambda: BUDGET
-        tau = ctrl.step(k * sc.dt, x)
-        recs.append(ctrl.last)
-        x = plant.step(x, tau, k * sc.dt, sc.dt)
+
+    recs, _ = run_steps(ctrl, sc, 14, before_step=starve_from_6, initialize=True)
     # (steps 1-3: Problem 1 handed over to the cold start's problem after initialize();
     # then its own QPs, whose last solve is what the starved steps must not keep)
     assert all(not r.p1_fallback for r in recs[:6]) and not any(r.p1_handed_over for r in recs[4:6])

@@ -429,6 +429,19 @@ BUDGET_ALLOWANCE_S = 0.2e-3
 MISSES_LISTED = 20
 
 
+def step_parts(p1_qp: np.ndarray, p2_qp: np.ndarray, total: np.ndarray) -> dict[str, np.ndarray]:
+    """A step's time in the parts a budget miss is attributed to (s, per step): the two
+    QPs' wall times and the rest ("outside the QPs", the back-ends' data updates included)."""
+    return {"P1 QP": p1_qp, "P2 QP": p2_qp, "outside the QPs": total - p1_qp - p2_qp}
+
+
+def slowest_part(parts: Mapping[str, np.ndarray], medians: Mapping[str, float], i: int) -> tuple[str, float]:
+    """The part (:func:`step_parts`) of step ``i`` furthest over its median, and by how much (s)."""
+    excess = {name: float(v[i] - medians[name]) for name, v in parts.items()}
+    part = max(excess, key=excess.get)
+    return part, excess[part]
+
+
 def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     """Steps over the step budget, all steps (the first included): the count over the
     budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
@@ -439,19 +452,18 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
         return {"step_budget_s": None}
     cols = [timing_columns(r.columns) for r in results]
     total = np.concatenate([c["total"] for c in cols])
-    med = {k: float(np.median(np.concatenate([c[k] for c in cols]))) for k in ("p1_qp", "p2_qp", "python")}
+    parts = [step_parts(c["p1_qp"], c["p2_qp"], c["total"]) for c in cols]
+    med = {name: float(np.median(np.concatenate([p[name] for p in parts]))) for name in parts[0]}
     beyond = []
     for run, (res, c) in enumerate(zip(results, cols, strict=True)):
         for k in np.flatnonzero(c["total"] > budget + BUDGET_ALLOWANCE_S)[: MISSES_LISTED - len(beyond)]:
-            excess = {"P1 QP": c["p1_qp"][k] - med["p1_qp"], "P2 QP": c["p2_qp"][k] - med["p2_qp"],
-                      "outside the QPs": c["python"][k] - med["python"]}  # fmt: skip
-            part = max(excess, key=excess.get)
+            part, excess = slowest_part(parts[run], med, k)
             beyond.append({
                 "run": run, "step": int(k), "ms": float(c["total"][k] * 1e3),
                 "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
                 "p1_qp_ms": float(c["p1_qp"][k] * 1e3), "p2_qp_ms": float(c["p2_qp"][k] * 1e3),
                 "qp_update_ms": float(c["qp_update"][k] * 1e3),
-                "slowest_part": part, "slowest_part_excess_ms": float(excess[part] * 1e3),
+                "slowest_part": part, "slowest_part_excess_ms": excess * 1e3,
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
             })  # fmt: skip

@@ -357,24 +357,20 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
         return windows[min(i // win, len(windows) - 1)]["others_cores"]
 
     n = tot.size
-    p1_qp = data.get("p1_qp", np.zeros(n))
-    p2_qp = data.get("p2_qp", np.zeros(n))
-    rest = tot - p1_qp - p2_qp
-    med = {name: float(np.median(v)) for name, v in (("P1 QP", p1_qp), ("P2 QP", p2_qp), ("outside the QPs", rest))}
+    parts = common.step_parts(data.get("p1_qp", np.zeros(n)), data.get("p2_qp", np.zeros(n)), tot)
+    med = {name: float(np.median(v)) for name, v in parts.items()}
     switches = data.get("switches", np.zeros(n, dtype=int))
     faults = data.get("faults", np.zeros(n, dtype=int))
     overrun = data.get("qp_overrun", np.zeros(n))
 
     def where(i: int) -> dict:
-        excess = {"P1 QP": p1_qp[i] - med["P1 QP"], "P2 QP": p2_qp[i] - med["P2 QP"],
-                  "outside the QPs": rest[i] - med["outside the QPs"]}  # fmt: skip
-        part = max(excess, key=excess.get)
+        part, excess = common.slowest_part(parts, med, i)
         return {
             "involuntary_switches": int(switches[i]),
             "page_faults": int(faults[i]),
             "qp_overrun_ms": float(overrun[i] * 1e3),
             "slowest_part": part,
-            "slowest_part_excess_ms": float(excess[part] * 1e3),
+            "slowest_part_excess_ms": excess * 1e3,
             "cause": _cause(int(switches[i]), float(overrun[i]), part),
         }
 

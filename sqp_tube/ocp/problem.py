@@ -245,6 +245,15 @@ class ShootingProblem:
         else:
             self._keep(w, np.zeros(self.m))
 
+    def warm_up(self, w: np.ndarray) -> None:
+        """Call this problem's per-step kernels once on ``w`` — linearisation, cost, slacks,
+        the NLP's violation (the line search's) — so that numba compiles them, or loads them
+        from its cache, at construction and not inside a step (loading one inside a budgeted
+        step took 5.6–9.5 ms). It writes the QP arrays, which the next preparation rewrites;
+        no back-end is touched."""
+        self._linearize(w)
+        self.cost(w), self.max_slack(w), self.constraint_violation(w)
+
     def max_slack(self, w: np.ndarray) -> float:
         """The largest unscaled slack of the iterate ``w`` (``slacks`` stored as ``κ s``)."""
         return _kstep.scaled_max(w, self.slacks, self.kappa)
