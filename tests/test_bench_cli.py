@@ -65,8 +65,15 @@ def test_latency_lists_each_step_beyond_the_budget_with_its_phases(tmp_path, mon
         assert m["ms"] > 0.02 + 1e3 * common.BUDGET_ALLOWANCE_S
         assert m["p1_qp_ms"] + m["p2_qp_ms"] <= m["ms"] + 1e-9 and m["preparation_ms"] >= 0.0
         assert m["slowest_part"] in ("P1 QP", "P2 QP", "outside the QPs") and 0 <= m["step"] < 6
+        # the step's own CPU time (measured around it) and the rest, time not running
+        assert 0.0 < m["cpu_ms"] and m["cpu_ms"] + m["not_running_ms"] >= m["ms"] - 1e-9
+        assert m["involuntary_switches"] >= 0 and m["cause"] in common.MISS_CAUSES
+    # every step's own CPU time, over the run's 6 steps (its max covers the listed steps')
+    assert run["budget_cpu_max_ms"] >= max(m["cpu_ms"] for m in listed)
+    assert 0 <= run["budget_cpu_beyond_allowance"] <= 6
     md = (out / "latency.md").read_text(encoding="utf-8")
     assert "### Steps beyond the budget + 0.2 ms" in md and "slowest part, ms over its median" in md
+    assert "own CPU time: max ms" in md and "not running ms" in md
 
 
 def test_latency_cold_start_option_reaches_the_controller(tmp_path):
@@ -154,21 +161,34 @@ def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path, monkeypat
         assert miss["ms"] >= miss["feedback_ms"] >= 0.0 and miss["fallback_reason"]
         assert miss["involuntary_switches"] >= 0 and miss["page_faults"] >= 0 and miss["qp_overrun_ms"] >= 0.0
         assert miss["cause"] in CAUSES and miss["slowest_part"] in budget["part_medians_ms"]
+        # the thread's CPU time around the step covers the step's work (a step of 20 µs's
+        # budget runs ~1 ms of it), and with the time not running makes up the wall time
+        assert 0.0 < miss["cpu_ms"] and miss["not_running_ms"] >= 0.0
+        assert miss["cpu_ms"] + miss["not_running_ms"] >= miss["ms"] - 1e-9
+        if miss["cause"] == "not running":  # (only where the work fitted the budget + allowance)
+            assert miss["cpu_ms"] <= 1e3 * (budget["step_budget_s"] + budget["allowance_s"])
     assert sum(budget["causes"].values()) == budget["misses_beyond_allowance"]
     for probe_run in data["machine_stalls"].values():  # before and after the run
         assert 0.04 < probe_run["seconds"] < 1.0 and probe_run["gaps_over_threshold"] >= probe_run["gaps_over_1ms"]
+        share = probe_run["gap_cpu_share"]
+        assert (share is None) == (probe_run["gaps_over_threshold"] == 0) and (share is None or 0.0 <= share <= 1.0)
     md = (out / "soak.md").read_text(encoding="utf-8")
     assert "Steps beyond the budget" in md and "others' CPU (cores)" in md and "Causes" in md
 
 
 def test_soak_names_the_cause_of_each_budget_miss():
-    """Measured inside the step: a context switch is a preemption; a QP that ended more than
-    0.1 ms past its limit (checked every few µs) was not running; otherwise the part of the
-    step that took the extra time decides."""
-    from sqp_tube.benchmarks.soak import _cause
+    """Measured inside the step: a context switch is a preemption; a step whose own CPU time
+    fitted the budget + allowance was not running for the rest; a QP that ended more than
+    0.1 ms past its limit (checked every few µs) stalled; otherwise the part of the step that
+    took the extra time decides."""
+    from sqp_tube.benchmarks.common import miss_cause as _cause
 
     assert _cause(1, 0.0, "P2 QP") == "preempted"
     assert _cause(0, 0.5e-3, "P2 QP") == "stalled in a QP"
+    # the thread's CPU time within the budget + allowance: its work fitted, it was not running
+    assert _cause(0, 0.5e-3, "P2 QP", cpu_s=1.9e-3, limit_s=2.2e-3) == "not running"
+    assert _cause(0, 0.5e-3, "P2 QP", cpu_s=2.5e-3, limit_s=2.2e-3) == "stalled in a QP"
+    assert _cause(1, 0.0, "P2 QP", cpu_s=1.0e-3, limit_s=2.2e-3) == "preempted"
     assert _cause(0, 0.05e-3, "outside the QPs") == "slow outside the QPs"
     assert _cause(0, 0.05e-3, "P1 QP") == "QP within its limit"
 

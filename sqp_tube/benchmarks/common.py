@@ -32,6 +32,7 @@ import gc
 import importlib.metadata
 import json
 import os
+import resource
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -327,8 +328,98 @@ class BenchmarkSpec(ClosedLoopSpec):
             raise BenchError(f"cannot build the controller for {self.label}: {exc}") from None
 
 
+def thread_usage() -> tuple[int, int]:
+    """(involuntary context switches, page faults) of the calling thread so far."""
+    r = resource.getrusage(resource.RUSAGE_THREAD)
+    return r.ru_nivcsw, r.ru_minflt + r.ru_majflt
+
+
+class StepCPU:
+    """The calling thread's CPU time, involuntary context switches and page faults of each
+    ``step()`` of ``ctrl``, measured around the call (``thread_time_ns``, ``getrusage``:
+    ~2 µs per step, outside the step's own timing). The step's wall time minus its CPU time
+    is time the thread was not running: preempted by another task (a context switch) or,
+    without one, the virtual CPU stopped (measured on the 2-core VM: gaps of 2–4 ms with
+    0.03 ms of CPU time and no switch)."""
+
+    def __init__(self, ctrl) -> None:
+        self.cpu_s: list[float] = []
+        self.switches: list[int] = []
+        self.faults: list[int] = []
+        step = ctrl.step
+
+        def timed(t, x):
+            (s0, f0), c0 = thread_usage(), time.thread_time_ns()
+            try:
+                return step(t, x)
+            finally:
+                self.cpu_s.append((time.thread_time_ns() - c0) * 1e-9)
+                s1, f1 = thread_usage()
+                self.switches.append(s1 - s0)
+                self.faults.append(f1 - f0)
+
+        ctrl.step = timed  # (an instance attribute: this controller only)
+
+
+#: Why a step ended beyond the budget's allowance (:func:`miss_cause`).
+MISS_CAUSES = {
+    "preempted": "another task ran on the controller's CPU during the step (involuntary context switch)",
+    "not running": (
+        "the step's CPU time (the thread's, measured around the step) was within the budget + allowance; "
+        "the rest of its wall time the thread was not running, and no task of this machine took its CPU "
+        "(no context switch): the virtual CPU was stopped (the host, or interrupts)"
+    ),
+    "stalled in a QP": (
+        "a QP solve ended more than 0.1 ms past its time limit, which the solver checks after every "
+        "iteration of a few microseconds, and the step's CPU time was beyond the allowance too"
+    ),
+    "slow outside the QPs": (
+        "the step's own code outside the solvers (fixed-size work) took far longer than its median, "
+        "without a context switch: a stall of the process, or work of ours that the budget does not bound"
+    ),
+    "QP within its limit": "the QPs ran within the limits they were given: the budget's reserves were too small",
+}
+#: A QP that ends this long past its time limit (s) did not run for most of it: the
+#: solvers check their limit after every iteration, which takes microseconds here.
+GAP_OVERRUN_S = 0.1e-3
+
+
+def miss_cause(
+    switches: int, overrun_s: float | None, slowest: str, cpu_s: float | None = None, limit_s: float | None = None
+) -> str:
+    """Why a step ended beyond the budget's allowance (:data:`MISS_CAUSES`), from what was
+    measured inside it: the involuntary context switches, how far a QP ran past its limit
+    (None: not measured), the part furthest over its median (:func:`slowest_part`) and the
+    thread's CPU time ``cpu_s`` against the budget + allowance ``limit_s`` — within it, the
+    step's own work fitted and the rest was time not running."""
+    if switches > 0:
+        return "preempted"
+    if cpu_s is not None and limit_s is not None and cpu_s <= limit_s:
+        return "not running"
+    if overrun_s is not None and overrun_s > GAP_OVERRUN_S:
+        return "stalled in a QP"
+    if slowest == "outside the QPs":
+        return "slow outside the QPs"
+    return "QP within its limit"
+
+
+def cpu_summary(cpu_s, limit_s: float) -> dict:
+    """The steps' own CPU time (:class:`StepCPU`; s per step, or None if not measured): its
+    max and p99.9 (ms) and how many steps it put beyond ``limit_s`` (the budget + allowance).
+    Steps beyond the limit in wall time but not in CPU time were not running for the rest."""
+    if cpu_s is None or not len(cpu_s):
+        return {"cpu_max_ms": None, "cpu_p999_ms": None, "cpu_beyond_allowance": None}
+    cpu = np.asarray(cpu_s, dtype=float)
+    return {
+        "cpu_max_ms": float(cpu.max() * 1e3),
+        "cpu_p999_ms": float(np.percentile(cpu, 99.9) * 1e3),
+        "cpu_beyond_allowance": int(np.sum(cpu > limit_s)),
+    }
+
+
 def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10) -> list[SimResult]:
-    """``repeats`` closed-loop runs of ``spec`` (a fresh controller each time).
+    """``repeats`` closed-loop runs of ``spec`` (a fresh controller each time), each with
+    its steps' CPU time and context switches (:class:`StepCPU`, as ``res.step_cpu``).
 
     Before them, ``prime_steps`` untimed steps on a throw-away controller load
     the solver libraries and warm the caches (lazy imports, first factorisation
@@ -341,9 +432,11 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
     results = []
     for _ in range(max(1, repeats)):
         ctrl = spec.build_controller(sc)
+        cpu = StepCPU(ctrl)
         mon = LoadMonitor()
         res = simulate(ctrl, sc, initialize=spec.initialize)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
+        res.step_cpu = cpu  # type: ignore[attr-defined]
         results.append(res)
     return results
 
@@ -447,7 +540,9 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
     step beyond the allowance (the first :data:`MISSES_LISTED`) with where its time went:
     its phases, its QPs' wall times against their medians over the runs, its fallback
-    reason and the CPU other programs used during its run."""
+    reason, the CPU other programs used during its run and, for runs of
+    :func:`run_closed_loop`, its own CPU time, the time it was not running and the cause
+    (:func:`miss_cause`)."""
     if budget is None:
         return {"step_budget_s": None}
     cols = [timing_columns(r.columns) for r in results]
@@ -455,9 +550,13 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     parts = [step_parts(c["p1_qp"], c["p2_qp"], c["total"]) for c in cols]
     med = {name: float(np.median(np.concatenate([p[name] for p in parts]))) for name in parts[0]}
     beyond = []
+    limit = budget + BUDGET_ALLOWANCE_S
     for run, (res, c) in enumerate(zip(results, cols, strict=True)):
-        for k in np.flatnonzero(c["total"] > budget + BUDGET_ALLOWANCE_S)[: MISSES_LISTED - len(beyond)]:
+        step_cpu = getattr(res, "step_cpu", None)
+        for k in np.flatnonzero(c["total"] > limit)[: MISSES_LISTED - len(beyond)]:
             part, excess = slowest_part(parts[run], med, k)
+            cpu_s = step_cpu.cpu_s[k] if step_cpu is not None and k < len(step_cpu.cpu_s) else None
+            switches = step_cpu.switches[k] if cpu_s is not None else None
             beyond.append({
                 "run": run, "step": int(k), "ms": float(c["total"][k] * 1e3),
                 "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
@@ -466,6 +565,9 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
                 "slowest_part": part, "slowest_part_excess_ms": excess * 1e3,
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
+                "cpu_ms": None if cpu_s is None else cpu_s * 1e3, "involuntary_switches": switches,
+                "not_running_ms": None if cpu_s is None else max(float(c["total"][k]) - cpu_s, 0.0) * 1e3,
+                "cause": None if cpu_s is None else miss_cause(switches, None, part, cpu_s, limit),
             })  # fmt: skip
     return {
         "budget_beyond_allowance": beyond,
@@ -473,10 +575,20 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
         "budget_misses": int(np.sum(total > budget)),
         "budget_misses_beyond_allowance": int(np.sum(total > budget + BUDGET_ALLOWANCE_S)),
         "budget_max_step_ms": float(np.max(total) * 1e3),
+        **{f"budget_{k}": v for k, v in cpu_summary(_step_cpu(results), limit).items()},
         "budget_p999_step_ms": float(np.percentile(total, 99.9) * 1e3),
         "budget_median_step_ms": float(np.median(total) * 1e3),
         "cut_short_steps": int(sum(np.sum(r.columns["cut_short"]) for r in results)),
     }
+
+
+def _step_cpu(results: Sequence[SimResult]) -> np.ndarray | None:
+    """Every step's own CPU time (s) of runs of :func:`run_closed_loop`, concatenated (None
+    if a run was not measured)."""
+    parts = [getattr(r, "step_cpu", None) for r in results]
+    if not parts or any(p is None for p in parts):
+        return None
+    return np.concatenate([np.asarray(p.cpu_s, dtype=float) for p in parts])
 
 
 def _max_others(results: Sequence[SimResult]) -> float | None:

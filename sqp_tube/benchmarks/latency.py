@@ -88,7 +88,7 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
         md += ["## Step budget", "", tables.budget_table(runs), ""]
         misses = tables.budget_miss_table(runs)
         if misses is not None:
-            md += ["### Steps beyond the budget + 0.2 ms", "", misses, ""]
+            md += ["### Steps beyond the budget + 0.2 ms", "", misses, "", tables.cause_legend(runs), ""]
     for r in runs:
         md += [f"## Phases — {r['label']}", "", tables.phase_table(r), ""]
         md += [

@@ -23,6 +23,13 @@ Latency: the step and feedback percentiles of the first and the last 10 % of
 the steps (the cold first step excluded), their ratio, and the percentiles of
 ten windows for the plot; the CPU used by other programs during each window
 is recorded (their load inflates a window's figures).
+
+Budget (``--step-budget``): every step over the budget + 0.2 ms is listed with what was
+measured around and inside it — the thread's CPU time (so the time it was not running),
+its context switches and page faults, how far a QP ran past its limit, the CPU other
+programs used meanwhile — and the cause that follows (:func:`~sqp_tube.benchmarks.common.miss_cause`);
+the steps' own CPU time is summarised over all steps: a step over the budget in wall time
+but not in CPU time did its work within the budget and was not running for the rest.
 """
 
 from __future__ import annotations
@@ -30,7 +37,6 @@ from __future__ import annotations
 import argparse
 import gc
 import os
-import resource
 import sys
 import time
 import tracemalloc
@@ -55,9 +61,6 @@ BUSY_CORES = 0.3
 #: Steps per sample of the CPU that other programs used (each step beyond the budget is
 #: reported with the sample of its block: what the machine was doing then).
 LOAD_BLOCK = 100
-#: A QP that ends this long past its time limit (s) did not run for most of it: the
-#: solvers check their limit after every iteration, which takes microseconds here.
-GAP_OVERRUN_S = 0.1e-3
 #: Seconds of the machine-stall probe before and after the run (:func:`machine_stalls`).
 STALL_PROBE_S = 10.0
 
@@ -67,23 +70,30 @@ def machine_stalls(seconds: float, threshold_s: float = 0.3e-3) -> dict[str, flo
     ``seconds`` and counts the gaps between consecutive reads above ``threshold_s``, 1 ms
     and 2 ms. On an idle machine such a gap is time the process was not running although it
     had work (hypervisor, interrupts, the kernel); the controller's steps see the same gaps.
-    ``own_cpu_share`` (CPU time / wall time) near 1 means the operating system charges those
-    gaps to the process, so no "others' CPU" figure can show them."""
-    clk = time.perf_counter_ns
+    ``own_cpu_share`` (process CPU time / wall time) near 1 means no other program took the
+    CPU from the loop, so no "others' CPU" figure can show the gaps; ``gap_cpu_share``, the
+    thread's CPU time during the gaps over their length, near 0 means the gaps were not
+    charged to the thread: it was not running (measured on the 2-core VM: 2–4 ms gaps with
+    0.03 ms of CPU time and no context switch)."""
+    clk, thread_cpu = time.perf_counter_ns, time.thread_time_ns
     cpu0, start = time.process_time(), clk()
     end = start + int(seconds * 1e9)
     thr = int(threshold_s * 1e9)
-    prev, gaps = start, []
+    prev, prev_cpu, gaps, gap_cpu = start, thread_cpu(), [], 0
     while prev < end:
-        now = clk()
+        now, cpu = clk(), thread_cpu()
         if now - prev > thr:
             gaps.append(now - prev)
-        prev = now
+            gap_cpu += cpu - prev_cpu
+        prev, prev_cpu = now, cpu
     wall = (prev - start) * 1e-9
     gaps.sort()
     return {
         "seconds": wall,
         "own_cpu_share": (time.process_time() - cpu0) / wall,
+        # the thread's CPU time over the gaps / their wall time: near 0 means they were not
+        # charged to the thread (it was not running: the host, or interrupts)
+        "gap_cpu_share": gap_cpu / sum(gaps) if gaps else None,
         "threshold_ms": threshold_s * 1e3,
         "gaps_over_threshold": len(gaps),
         "gaps_over_1ms": sum(g > 1_000_000 for g in gaps),
@@ -91,12 +101,6 @@ def machine_stalls(seconds: float, threshold_s: float = 0.3e-3) -> dict[str, flo
         "gaps_over_1ms_per_min": 60.0 * sum(g > 1_000_000 for g in gaps) / wall,
         "largest_ms": [round(g * 1e-6, 2) for g in gaps[-8:]],
     }
-
-
-def _rusage() -> tuple[int, int]:
-    """(involuntary context switches, page faults) of the calling thread so far."""
-    r = resource.getrusage(resource.RUSAGE_THREAD)
-    return r.ru_nivcsw, r.ru_minflt + r.ru_majflt
 
 
 def rss_bytes() -> int | None:
@@ -129,8 +133,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     qp = np.zeros(steps)
     p1_qp = np.zeros(steps)
     p2_qp = np.zeros(steps)
-    switches = np.zeros(steps, dtype=np.int32)  # involuntary context switches inside the step
-    faults = np.zeros(steps, dtype=np.int32)  # page faults inside the step
+    usage = common.StepCPU(ctrl)  # each step's CPU time, context switches and page faults
     overrun = np.zeros(steps)  # the longest a QP of the step ran past its time limit
     fallback = np.zeros(steps, dtype=bool)
     traced_step = np.zeros(steps, dtype=bool)
@@ -172,14 +175,11 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             tracemalloc.start()
             tracing = True
         t = k * dt
-        sw0, pf0 = _rusage()
         tau = ctrl.step(t, x)
-        sw1, pf1 = _rusage()
         rec = ctrl.last
         total[k], feedback[k], preparation[k] = rec.total_s, rec.feedback_s, rec.preparation_s
         if limit is not None and rec.total_s > limit:
             miss_reasons[k] = rec.fallback_reason
-        switches[k], faults[k] = sw1 - sw0, pf1 - pf0
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
         p1_qp[k], p2_qp[k] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
         qp[k] = p1_qp[k] + p2_qp[k]
@@ -216,8 +216,9 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         "qp": qp,
         "p1_qp": p1_qp,
         "p2_qp": p2_qp,
-        "switches": switches,
-        "faults": faults,
+        "switches": np.asarray(usage.switches, dtype=np.int32),
+        "cpu": np.asarray(usage.cpu_s),
+        "faults": np.asarray(usage.faults, dtype=np.int32),
         "qp_overrun": overrun,
         "fallback": fallback,
         "traced_step": traced_step,
@@ -362,16 +363,21 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     switches = data.get("switches", np.zeros(n, dtype=int))
     faults = data.get("faults", np.zeros(n, dtype=int))
     overrun = data.get("qp_overrun", np.zeros(n))
+    cpu = data.get("cpu")
+    limit = budget + common.BUDGET_ALLOWANCE_S
 
     def where(i: int) -> dict:
         part, excess = common.slowest_part(parts, med, i)
+        cpu_s = None if cpu is None else float(cpu[i])
         return {
             "involuntary_switches": int(switches[i]),
             "page_faults": int(faults[i]),
             "qp_overrun_ms": float(overrun[i] * 1e3),
+            "cpu_ms": None if cpu_s is None else cpu_s * 1e3,
+            "not_running_ms": None if cpu_s is None else max(float(tot[i]) - cpu_s, 0.0) * 1e3,
             "slowest_part": part,
             "slowest_part_excess_ms": excess * 1e3,
-            "cause": _cause(int(switches[i]), float(overrun[i]), part),
+            "cause": common.miss_cause(int(switches[i]), float(overrun[i]), part, cpu_s, limit),
         }
 
     listed = [
@@ -398,36 +404,15 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
         "max_ms": float(tot.max() * 1e3),
         "p999_ms": float(np.percentile(tot, 99.9) * 1e3),
         "median_ms": float(np.median(tot) * 1e3),
+        **common.cpu_summary(cpu, limit),
         "beyond_allowance": listed[:200],
         "causes": dict(Counter(m["cause"] for m in listed)),
         "part_medians_ms": {k: v * 1e3 for k, v in med.items()},
     }
 
 
-#: The causes :func:`_cause` assigns to a step beyond the budget's allowance.
-CAUSES = {
-    "preempted": "another task ran on the controller's CPU during the step (involuntary context switch)",
-    "stalled in a QP": (
-        "a QP solve ended more than 0.1 ms past its time limit, which the solver checks after every "
-        "iteration of a few microseconds: the process was not running inside the solver call"
-    ),
-    "slow outside the QPs": (
-        "the step's own code outside the solvers (fixed-size work) took far longer than its median, "
-        "without a context switch: a stall of the process, or work of ours that the budget does not bound"
-    ),
-    "QP within its limit": "the QPs ran within the limits they were given: the budget's reserves were too small",
-}
-
-
-def _cause(switches: int, overrun_s: float, slowest_part: str) -> str:
-    """Why a step ended beyond the budget's allowance, from what was measured inside it."""
-    if switches > 0:
-        return "preempted"
-    if overrun_s > GAP_OVERRUN_S:
-        return "stalled in a QP"
-    if slowest_part == "outside the QPs":
-        return "slow outside the QPs"
-    return "QP within its limit"
+#: The causes a step beyond the budget's allowance is given (the benchmarks' shared rule).
+CAUSES = common.MISS_CAUSES
 
 
 def _retained_sites(traced: list[dict], limit: int = 6) -> list[dict]:
@@ -537,14 +522,15 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
         out += [
             "The machine's stalls, measured by a clock loop "
             f"({fmt(stalls['before']['seconds'], '.0f')} s before and after the run; gaps between consecutive "
-            "clock reads, i.e. time the loop was not running; own CPU share ≈ 1: charged to the process):",
+            "clock reads, i.e. time the loop was not running; own CPU share ≈ 1: no other program took the CPU; "
+            "the thread's CPU share in the gaps ≈ 0: the gaps were not charged to it, it was not running):",
             "",
             md_table(
                 ["probe", f"gaps > {fmt(stalls['before']['threshold_ms'], '.1f')} ms", "> 1 ms", "> 2 ms",
-                 "> 1 ms per min", "largest ms", "own CPU share"],
+                 "> 1 ms per min", "largest ms", "own CPU share", "thread's CPU share in the gaps"],
                 [[k, v["gaps_over_threshold"], v["gaps_over_1ms"], v["gaps_over_2ms"],
                   fmt(v["gaps_over_1ms_per_min"], ".1f"), ", ".join(f"{g:g}" for g in v["largest_ms"][-4:]),
-                  fmt(v["own_cpu_share"], ".3f")] for k, v in stalls.items()],
+                  fmt(v["own_cpu_share"], ".3f"), fmt(v.get("gap_cpu_share"), ".3f")] for k, v in stalls.items()],
             ),  # fmt: skip
             "",
         ]
@@ -552,7 +538,8 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
         return out
     rows = [
         [m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]), fmt(m["others_cores"], ".2f"),
-         m.get("involuntary_switches", "—"), fmt(m.get("qp_overrun_ms"), ".2f"),
+         m.get("involuntary_switches", "—"), fmt(m.get("qp_overrun_ms"), ".2f"), fmt(m.get("cpu_ms")),
+         fmt(m.get("not_running_ms"), ".2f"),
          f"{m.get('slowest_part', '—')} +{fmt(m.get('slowest_part_excess_ms'), '.2f')}", m.get("cause", "—"),
          m["fallback_reason"][:50] or "—"]
         for m in listed[:limit]
@@ -561,7 +548,8 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
     return out + [
         md_table(
             ["step", "ms", "preparation ms", "feedback ms", "others' CPU (cores)", "involuntary switches",
-             "QP past its limit ms", "slowest part, ms over its median", "cause", "fallback reason"],
+             "QP past its limit ms", "CPU ms", "not running ms", "slowest part, ms over its median", "cause",
+             "fallback reason"],
             rows,
         ),  # fmt: skip
         "",
@@ -639,7 +627,9 @@ def _markdown(p: dict) -> str:
             if r.get("budget") is None
             else f"step budget {fmt(r['budget']['step_budget_s'] * 1e3)} ms: "
             f"{r['budget']['misses']} steps over it, {r['budget']['misses_beyond_allowance']} beyond "
-            f"+0.2 ms (max {fmt(r['budget']['max_ms'])} ms); "
+            f"+0.2 ms (max {fmt(r['budget']['max_ms'])} ms); the steps' own CPU time: max "
+            f"{fmt(r['budget'].get('cpu_max_ms'))} ms, p99.9 {fmt(r['budget'].get('cpu_p999_ms'))} ms, "
+            f"{r['budget'].get('cpu_beyond_allowance', '—')} steps beyond the budget + 0.2 ms; "
         )
         + f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
         f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",

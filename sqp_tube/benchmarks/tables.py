@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from sqp_tube.benchmarks.common import fmt, md_table
+from sqp_tube.benchmarks.common import MISS_CAUSES, fmt, md_table
 
 __all__ = ["latency_table", "phase_table", "backend_table", "budget_table", "budget_miss_table"]
 
@@ -43,6 +43,8 @@ def budget_table(runs: Sequence[Mapping[str, Any]]) -> str:
             fmt(r["budget_median_step_ms"]),
             r["budget_misses"],
             r["budget_misses_beyond_allowance"],
+            fmt(r.get("budget_cpu_max_ms")),
+            r.get("budget_cpu_beyond_allowance", "—"),
             r["cut_short_steps"],
             r["fallbacks"],
         ]
@@ -52,7 +54,8 @@ def budget_table(runs: Sequence[Mapping[str, Any]]) -> str:
     return md_table(
         [
             "run", "budget ms", "max ms (first step included)", "p99.9 ms", "median ms", "steps over budget",
-            "over budget + 0.2 ms", "cut short", "fallbacks",
+            "over budget + 0.2 ms", "own CPU time: max ms", "own CPU time over budget + 0.2 ms", "cut short",
+            "fallbacks",
         ],
         rows,
     )  # fmt: skip
@@ -65,7 +68,8 @@ def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
         [
             r["label"], m["run"], m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]),
             fmt(m["p1_qp_ms"]), fmt(m["p2_qp_ms"]), f"{m['slowest_part']} +{m['slowest_part_excess_ms']:.2f}",
-            m["fallback_reason"] or "—", fmt(m["others_cores"], ".2f"),
+            fmt(m.get("cpu_ms")), fmt(m.get("not_running_ms"), ".2f"), m.get("involuntary_switches", "—"),
+            m.get("cause") or "—", m["fallback_reason"] or "—", fmt(m["others_cores"], ".2f"),
         ]
         for r in runs
         for m in r.get("budget_beyond_allowance") or ()
@@ -75,10 +79,18 @@ def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
     return md_table(
         [
             "configuration", "run", "step", "ms", "preparation ms", "feedback ms", "P1 QP ms", "P2 QP ms",
-            "slowest part, ms over its median", "fallback reason", "others' CPU (cores, the run's)",
+            "slowest part, ms over its median", "CPU ms", "not running ms", "involuntary switches", "cause",
+            "fallback reason", "others' CPU (cores, the run's)",
         ],
         rows,
     )  # fmt: skip
+
+
+def cause_legend(runs: Sequence[Mapping[str, Any]]) -> str:
+    """What each cause named in :func:`budget_miss_table` means
+    (:data:`sqp_tube.benchmarks.common.MISS_CAUSES`)."""
+    named = sorted({m["cause"] for r in runs for m in r.get("budget_beyond_allowance") or () if m.get("cause")})
+    return md_table(["cause", "meaning"], [[c, MISS_CAUSES[c]] for c in named]) if named else ""
 
 
 def phase_table(run: Mapping[str, Any]) -> str:
