@@ -6,9 +6,11 @@ A tight loop reads ``time.perf_counter_ns`` for ``--seconds`` and counts the
 gaps between consecutive reads above 0.3, 1 and 2 ms. On an idle machine any
 such gap is time the process was not running (hypervisor, interrupts, the
 kernel) although it had work: the controller's steps see the same gaps. The
-loop's own CPU time against its wall time shows whether the operating system
-accounts them to the process (a share of 1.0: it does, so the benchmarks'
-"others' CPU" column cannot see them).
+loop's own CPU time against its wall time (``own_cpu_share``) is near 1 when no
+other program takes the CPU, so the benchmarks' "others' CPU" column cannot see
+the gaps; the thread's CPU time during the gaps over their length
+(``gap_cpu_share``) near 0 says they were not charged to it: the thread was not
+running (the host stopped the virtual CPU, or interrupts ran).
 """
 
 from __future__ import annotations
