@@ -80,6 +80,15 @@ ITERATION_MARGIN = 1.1
 #: … or after this many steps without one (the estimate may be stale).
 MAX_SKIPS = 2
 RECENT = 3
+#: A budgeted cold start whose SQP iterations were lost this many times in a row (each QP
+#: it started ran out of the step's time: an interior-point QP cut short gives no iterate)
+#: is starved: its plan is taken up unconverged, and Problem 1's real-time iterations on the
+#: controller's own back-end go on from it. Without that, a cold start that never fits kept
+#: the controller on its local law around the first iterate for good: measured with every
+#: cold-start QP running out of time on a 2 ms budget (OSQP), paper-w2's vehicle diverged
+#: (tracking after 2 s 6.8 against 0.18, all 200 steps fallbacks); on a slow machine the
+#: same happened without faults in 2 of 5 runs.
+STARVED_LOSSES = 3
 #: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
 #: the cold start's problem (exact cones, interior point) after a plan taken up from it,
 #: until this many of its real-time iterations in a row were usable (measured:
@@ -166,6 +175,8 @@ class ColdStartSolver:
         #: and benchmarks set it to make a cold start that spans steps independent of the
         #: machine's speed.
         self.per_step: int | None = None
+        #: SQP iterations in a row lost to a deadline (:attr:`starved`).
+        self.losses = 0
         #: One real-time iteration (linearisation + QP) from the construction data, timed by
         #: :meth:`measure` (0 before): the first estimate of a budgeted hand-over.
         self.rti_s = 0.0
@@ -185,7 +196,7 @@ class ColdStartSolver:
         self.iterations = 0
         self.usable = self.failed = False
         self._prev_excess: float | None = None
-        self._skips = self._qp_failures = 0
+        self._skips = self._qp_failures = self.losses = 0
 
     def move_to(self, t: float, ref: HorizonReference, z0: np.ndarray, path) -> None:
         """Go on at the instant ``t`` (reference ``ref``, initial state ``z0``, e.g. the
@@ -206,6 +217,12 @@ class ColdStartSolver:
     def done(self) -> bool:
         """The plan is usable (or the iterations are used up with a usable iterate)."""
         return self.usable
+
+    @property
+    def starved(self) -> bool:
+        """The last :data:`STARVED_LOSSES` SQP iterations started were all lost to the
+        deadline (:attr:`losses` counts them; a usable iteration resets it)."""
+        return self.losses >= STARVED_LOSSES
 
     def iteration_s(self) -> float:
         """The longest of the last :data:`RECENT` SQP iterations' wall times (0 before the
@@ -240,7 +257,9 @@ class ColdStartSolver:
             self.failed = not timing.cut_short
             if timing.cut_short and timing.iterations:  # a QP cut short: at least that long
                 self._iter_s.append((time.perf_counter_ns() - self._t_iter) * 1e-9)
+                self.losses += 1
             return False
+        self.losses = 0
         self.w, self.y = prob.z, prob.y
         self.iterations += timing.sqp_iterations
         if info.error:  # a later QP failed (the iterate before it is kept): twice in a row, begin again
@@ -373,6 +392,7 @@ class ColdStartSteps:
             self._cold_solver.t0 = None
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S, provisional=True)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S, provisional=True)  # what follows its SQP in Problem 1's phase
+        self._cold_starved = False  # this step took a starved cold start's plan up (STARVED_LOSSES)
         self._p1_handover = Handover(self._cold_solver)  # (budgeted steps only)
         self._p2_handover = Handover(self._cold2_solver)
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
@@ -560,6 +580,11 @@ class ColdStartSteps:
             excess = solver.prob.set_excess(solver.w)
             if excess > solver.set_tol:
                 self.health.first_plan_outside(t, excess, self.config.n1)
+        elif solver.starved:  # its QPs do not fit the budget: the roll-out is the plan from here
+            self._cold1 = False
+            self._cold_starved = True  # (this step's Problem 1 is flagged a fallback)
+            self.health.cold_start_starved(t, solver.losses, budget.budget)
+            solver.t0 = None
         self._cold_after.add((time.perf_counter_ns() - t_after) * 1e-9)  # (the roll-out, mostly)
         # without the time for Problem 2 in this call, a local law around the plan applies
         self._cold_phase = reserve_s > 0.0 and budget.left(deadline_ns) < min(reserve_s, COLD_P2_SHARE * budget.budget)

@@ -386,7 +386,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.health.record_rescue(t, rec.p1_rescued, p1.timing.status, p1.timing.qp_wall_s)
         timing1 = p1.timing
         if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
-            rec.p1_fallback = self._cold1  # a local law without the time for Problem 2)
+            rec.p1_fallback = self._cold1 or self._cold_starved  # a local law without the time for
+            self._cold_starved = False  # Problem 2; or a starved cold start's roll-out, taken up)
         elif timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False

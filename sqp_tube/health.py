@@ -186,6 +186,17 @@ class Health:
             PlanOutsideSets,
         )
 
+    def cold_start_starved(self, t: float, losses: int, budget_s: float) -> None:
+        """Warn (:class:`ControllerDegraded`) that the budgeted cold start lost its last
+        ``losses`` SQP iterations to the deadline and its unconverged plan was taken up at
+        ``t`` (``budget_s``: the step budget)."""
+        self._warn(
+            f"{self.controller}: the budgeted cold start's last {losses} SQP iterations ran out of the "
+            f"{budget_s * 1e3:.3g} ms step budget; its unconverged plan was taken up at t = {t:.6g} s and "
+            "Problem 1's real-time iterations go on from it. Call initialize() before the loop (it is "
+            "outside any budget), or give the steps a larger step_budget",
+        )
+
     def _warn(self, message: str, category: type[Warning] = ControllerDegraded) -> None:
         if self.defer:
             self._pending.append((message, category))

@@ -227,6 +227,38 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
     assert _tracking_after(errs, sc.dt, join_by) <= 1.05 * _tracking_after(err_free, sc.dt, join_by)
 
 
+@pytest.mark.parametrize("name", ["paper-w1", "paper-w2"])
+def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name):
+    """Every QP of the budgeted cold start's own problem spends its whole time limit and
+    reports ``time_limit`` (a cold start that never fits the budget: an interior-point QP cut
+    short gives no iterate). After STARVED_LOSSES lost iterations the roll-out of its iterate
+    is taken up, flagged and warned (ControllerDegraded), and Problem 1's real-time
+    iterations on the own back-end go on from it: the run tracks from 6 s on as the
+    fault-free budgeted run does (within 5 %). Before this, such a controller never left
+    its cold start and the vehicle diverged (paper-w2 on 2 ms: tracking 6.8 against 0.18)."""
+    from sqp_tube.cold_start import STARVED_LOSSES
+    from sqp_tube.health import ControllerDegraded
+    from sqp_tube.scenarios import get
+
+    sc = get(name)
+    steps = 100
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    clean = TubeMPC(sc.path, config=cfg, backend="osqp")
+    clean._cold_solver.per_step = 1
+    _, err_clean = run_steps(clean, sc, steps, quiet=True)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ws = ctrl._cold_solver.prob.ws
+    ws.backend = FaultInjectingBackend(ws.backend, 1.0, ("spend_time_limit",))
+    with pytest.warns(ControllerDegraded, match="cold start's last 3 SQP iterations ran out"):
+        recs, errs = run_steps(ctrl, sc, steps)
+    assert ws.backend.counts["spend_time_limit"] == STARVED_LOSSES  # (then never asked again)
+    taken_up = STARVED_LOSSES - 1  # one lost iteration a step (20 ms: no step skips one)
+    assert all(r.p1_fallback and r.cut_short and "budget" in r.fallback_reason for r in recs[: taken_up + 1])
+    assert not ctrl._cold1 and not all(r.p1_fallback for r in recs[taken_up + 1 :])
+    assert all(r.total_s <= BUDGET + 0.2e-3 for r in recs)
+    assert _tracking_after(errs, sc.dt, 6.0) <= 1.05 * _tracking_after(err_clean, sc.dt, 6.0)
+
+
 def test_budgeted_cold_start_begins_again_after_a_reset():
     sc = paper_w1()
     ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
