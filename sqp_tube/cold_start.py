@@ -255,9 +255,10 @@ class ColdStartSolver:
         )
         if not info.usable:  # no iterate accepted in this call
             self.failed = not timing.cut_short
-            if timing.cut_short and timing.iterations:  # a QP cut short: at least that long
-                self._iter_s.append((time.perf_counter_ns() - self._t_iter) * 1e-9)
+            if timing.cut_short:  # lost to the deadline (with no time for a QP at all, too)
                 self.losses += 1
+                if timing.iterations:  # a QP cut short: at least that long
+                    self._iter_s.append((time.perf_counter_ns() - self._t_iter) * 1e-9)
             return False
         self.losses = 0
         self.w, self.y = prob.z, prob.y

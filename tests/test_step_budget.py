@@ -259,6 +259,28 @@ def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name)
     assert _tracking_after(errs, sc.dt, 6.0) <= 1.05 * _tracking_after(err_clean, sc.dt, 6.0)
 
 
+def test_a_cold_start_with_no_time_for_any_qp_is_starved_too():
+    """A budget that leaves the cold start's SQP no time for even one QP (its solves see a
+    deadline already past: status ``time_limit``, no QP iteration): those forced iterations
+    count as lost too, and the roll-out is taken up after STARVED_LOSSES of them (measured:
+    a 1 ms budget on OSQP, accepted at construction, diverged on paper-w2 before — tracking
+    after 2 s 7.1 — and now takes its plan up at step 44 and tracks)."""
+    import time
+
+    from sqp_tube.cold_start import MAX_SKIPS, STARVED_LOSSES
+
+    sc = paper_w1()
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
+                   backend="osqp")  # fmt: skip
+    prob = ctrl._cold_solver.prob
+    solve_from = prob.solve_from
+    prob.solve_from = lambda *a, **k: solve_from(*a, **{**k, "deadline_ns": time.perf_counter_ns() - 1})
+    recs, _ = run_steps(ctrl, sc, STARVED_LOSSES * (MAX_SKIPS + 1), quiet=True)
+    assert ctrl._cold_solver.losses >= STARVED_LOSSES and not ctrl._cold1
+    lost = [r for r in recs if r.p1_status == "time_limit"]
+    assert len(lost) >= STARVED_LOSSES and all(r.p1_fallback and r.p1_iterations == 0 for r in lost)
+
+
 def test_budgeted_cold_start_begins_again_after_a_reset():
     sc = paper_w1()
     ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
