@@ -336,16 +336,18 @@ def thread_usage() -> tuple[int, int]:
 
 class StepCPU:
     """The calling thread's CPU time, involuntary context switches and page faults of each
-    ``step()`` of ``ctrl``, measured around the call (``thread_time_ns``, ``getrusage``:
-    ~2 µs per step, outside the step's own timing). The step's wall time minus its CPU time
-    is time the thread was not running: preempted by another task (a context switch) or,
-    without one, the virtual CPU stopped (measured on the 2-core VM: gaps of 2–4 ms with
-    0.03 ms of CPU time and no switch)."""
+    of the first ``steps`` ``step()`` calls of ``ctrl``, measured around the call
+    (``thread_time_ns``, ``getrusage``: ~2 µs per step, outside the step's own timing) into
+    preallocated arrays (a soak's memory verdict must not see them grow). The step's wall
+    time minus its CPU time is time the thread was not running: preempted by another task
+    (a context switch) or, without one, the virtual CPU stopped (measured on the 2-core VM:
+    gaps of 2–4 ms with 0.03 ms of CPU time and no switch)."""
 
-    def __init__(self, ctrl) -> None:
-        self.cpu_s: list[float] = []
-        self.switches: list[int] = []
-        self.faults: list[int] = []
+    def __init__(self, ctrl, steps: int) -> None:
+        self.cpu_s = np.zeros(steps)
+        self.switches = np.zeros(steps, dtype=np.int32)
+        self.faults = np.zeros(steps, dtype=np.int32)
+        self.count = 0
         step = ctrl.step
 
         def timed(t, x):
@@ -353,10 +355,12 @@ class StepCPU:
             try:
                 return step(t, x)
             finally:
-                self.cpu_s.append((time.thread_time_ns() - c0) * 1e-9)
+                cpu = time.thread_time_ns() - c0
                 s1, f1 = thread_usage()
-                self.switches.append(s1 - s0)
-                self.faults.append(f1 - f0)
+                k = self.count
+                if k < steps:
+                    self.cpu_s[k], self.switches[k], self.faults[k] = cpu * 1e-9, s1 - s0, f1 - f0
+                    self.count = k + 1
 
         ctrl.step = timed  # (an instance attribute: this controller only)
 
@@ -432,7 +436,7 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
     results = []
     for _ in range(max(1, repeats)):
         ctrl = spec.build_controller(sc)
-        cpu = StepCPU(ctrl)
+        cpu = StepCPU(ctrl, sc.n_steps)
         mon = LoadMonitor()
         res = simulate(ctrl, sc, initialize=spec.initialize)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
@@ -555,8 +559,8 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
         step_cpu = getattr(res, "step_cpu", None)
         for k in np.flatnonzero(c["total"] > limit)[: MISSES_LISTED - len(beyond)]:
             part, excess = slowest_part(parts[run], med, k)
-            cpu_s = step_cpu.cpu_s[k] if step_cpu is not None and k < len(step_cpu.cpu_s) else None
-            switches = step_cpu.switches[k] if cpu_s is not None else None
+            cpu_s = float(step_cpu.cpu_s[k]) if step_cpu is not None and k < step_cpu.count else None
+            switches = int(step_cpu.switches[k]) if cpu_s is not None else None
             beyond.append({
                 "run": run, "step": int(k), "ms": float(c["total"][k] * 1e3),
                 "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
@@ -588,7 +592,7 @@ def _step_cpu(results: Sequence[SimResult]) -> np.ndarray | None:
     parts = [getattr(r, "step_cpu", None) for r in results]
     if not parts or any(p is None for p in parts):
         return None
-    return np.concatenate([np.asarray(p.cpu_s, dtype=float) for p in parts])
+    return np.concatenate([p.cpu_s[: p.count] for p in parts])
 
 
 def _max_others(results: Sequence[SimResult]) -> float | None:

@@ -133,7 +133,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     qp = np.zeros(steps)
     p1_qp = np.zeros(steps)
     p2_qp = np.zeros(steps)
-    usage = common.StepCPU(ctrl)  # each step's CPU time, context switches and page faults
+    usage = common.StepCPU(ctrl, steps)  # each step's CPU time, context switches and page faults
     overrun = np.zeros(steps)  # the longest a QP of the step ran past its time limit
     fallback = np.zeros(steps, dtype=bool)
     traced_step = np.zeros(steps, dtype=bool)
@@ -216,9 +216,9 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         "qp": qp,
         "p1_qp": p1_qp,
         "p2_qp": p2_qp,
-        "switches": np.asarray(usage.switches, dtype=np.int32),
-        "cpu": np.asarray(usage.cpu_s),
-        "faults": np.asarray(usage.faults, dtype=np.int32),
+        "switches": usage.switches,
+        "cpu": usage.cpu_s,
+        "faults": usage.faults,
         "qp_overrun": overrun,
         "fallback": fallback,
         "traced_step": traced_step,
