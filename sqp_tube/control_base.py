@@ -163,8 +163,9 @@ class ControllerBase:
         self._update_mark = self._update_wall()
 
     def _qp_backends(self):
-        """The QP back-ends the controller's steps update (``p1`` / ``p2``'s by default)."""
-        for name in ("p1", "p2"):
+        """The QP back-ends the controller's steps update (``p1`` / ``p2``'s, or the one
+        ``problem``'s of a single-problem controller, by default)."""
+        for name in ("p1", "p2", "problem"):
             ws = getattr(getattr(self, name, None), "ws", None)
             if ws is not None:
                 yield ws.backend

@@ -49,10 +49,14 @@ def test_second_run_repeats_a_fresh_controller(backend: str) -> None:
         assert err <= REPEAT_TOL, f"second run differs by {err:.3g} of the actuator range"
 
 
-def test_comparison_controller_repeats() -> None:
-    """The comparison controllers share ``ControllerBase.reset`` and the OCP layer."""
+@pytest.mark.parametrize("name", ["mpc1", "mpc2", "lmpc", "mpc3"])
+def test_comparison_controller_repeats(name: str) -> None:
+    """The comparison controllers share ``ControllerBase.reset`` and the OCP layer — the
+    single-problem ones too (their problem is ``problem``, not ``p1`` / ``p2``: its OSQP
+    state was not reset, and a second run of mpc1 differed from the first by 0.63 N, lmpc's
+    by 0.36 N, mpc3's by 0.085 N within 6 s of paper-w1)."""
     sc = paper_w1().replace(duration=2.0)
-    ctrl = CONTROLLERS["mpc2"](sc.path, AUVParams(), sc.controller_config(), "osqp")
+    ctrl = CONTROLLERS[name](sc.path, AUVParams(), sc.controller_config(), "osqp")
     first = _thrust(ctrl, sc)
     second = _thrust(ctrl, sc)
     assert np.max(np.abs(second - first) / _range()) <= REPEAT_TOL
