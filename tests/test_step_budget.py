@@ -321,6 +321,26 @@ def test_comparison_controllers_take_the_same_budget(name):
         CONTROLLERS[name](sc.path, None, cfg, "qpsolvers:daqp")
 
 
+@pytest.mark.parametrize("name", ["mpc1", "mpc2", "lmpc", "mpc3"])
+def test_comparison_controllers_refuse_a_budget_shorter_than_their_last_qp(name):
+    """As TubeMPC: a step budget shorter than the step's last QP (its CPU time, the less of
+    two solves on the construction data) is refused when the controller is built, naming
+    the field and the measured time; the budget of the budget tests is accepted, and the
+    measurement leaves no state behind (the run repeats an unbudgeted controller's first
+    steps)."""
+    from sqp_tube.registry import CONTROLLERS
+
+    sc = paper_w1()
+    cfg = sc.controller_config()
+    with pytest.raises(ValueError, match=r"step_budget=2e-05 s cannot be kept: the step's last QP alone takes"):
+        CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=2e-5), "osqp")
+    ctrl = CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=0.5), "osqp")
+    free = CONTROLLERS[name](sc.path, None, cfg, "osqp")
+    recs, _ = run_steps(ctrl, sc, 5, quiet=True)
+    recs_free, _ = run_steps(free, sc, 5, quiet=True)
+    np.testing.assert_allclose([r.tau for r in recs], [r.tau for r in recs_free], rtol=0, atol=1e-6)
+
+
 def test_under_a_budget_a_fallback_warns_at_the_next_call_inside_its_budget():
     """Printing a ControllerDegraded warning costs ~0.1 ms, which the step that fell back
     has not planned for: under a budget it is held and issued by the next budgeted call

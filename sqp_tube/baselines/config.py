@@ -106,7 +106,8 @@ class SolverSettings:
     step_budget : float or None
         Longest a call may take (s), as :attr:`sqp_tube.TubeMPCConfig.step_budget`:
         QP time limits and SQP iterations from the time left, cut-short solves flagged
-        (reason ``budget``); needs back-ends that stop a solve at a time limit.
+        (reason ``budget``); needs back-ends that stop a solve at a time limit. A budget
+        shorter than the step's last QP (measured at construction) is refused there.
     degraded_after : int
         Consecutive fallbacks after which a second :class:`~sqp_tube.health.ControllerDegraded`
         warning is issued (the first comes at the onset of fallbacks).
