@@ -325,9 +325,9 @@ def test_comparison_controllers_take_the_same_budget(name):
 def test_comparison_controllers_refuse_a_budget_shorter_than_their_last_qp(name):
     """As TubeMPC: a step budget shorter than the step's last QP (its CPU time, the less of
     two solves on the construction data) is refused when the controller is built, naming
-    the field and the measured time; the budget of the budget tests is accepted, and the
-    measurement leaves no state behind (the run repeats an unbudgeted controller's first
-    steps)."""
+    the field and the measured time; a budget every QP fits (0.5 s: the cold first steps
+    take thousands of ADMM iterations) is accepted, and the measurement leaves no state
+    behind (the run repeats an unbudgeted controller's first steps)."""
     from sqp_tube.registry import CONTROLLERS
 
     sc = paper_w1()
