@@ -393,7 +393,6 @@ class ColdStartSteps:
             self._cold_solver.t0 = None
         self._cold_feedback = RollingMax(COLD_FEEDBACK_S, provisional=True)  # a cold step's local law, measured
         self._cold_after = RollingMax(COLD_FEEDBACK_S, provisional=True)  # what follows its SQP in Problem 1's phase
-        self._cold_starved = False  # this step took a starved cold start's plan up (STARVED_LOSSES)
         self._p1_handover = Handover(self._cold_solver)  # (budgeted steps only)
         self._p2_handover = Handover(self._cold2_solver)
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
@@ -582,8 +581,7 @@ class ColdStartSteps:
             if excess > solver.set_tol:
                 self.health.first_plan_outside(t, excess, self.config.n1)
         elif solver.starved:  # its QPs do not fit the budget: the roll-out is the plan from here
-            self._cold1 = False
-            self._cold_starved = True  # (this step's Problem 1 is flagged a fallback)
+            self._cold1 = False  # (this step's Problem 1 is flagged a fallback: solver.starved)
             self.health.cold_start_starved(t, solver.losses, budget.budget)
             solver.t0 = None
         self._cold_after.add((time.perf_counter_ns() - t_after) * 1e-9)  # (the roll-out, mostly)

@@ -142,6 +142,9 @@ class ControllerBase:
         self.health = Health(self.name, config.degraded_after)
         self._budget: StepBudget | None = None  # config.step_budget's, set by _use_budget
         self._deadline_ns: int | None = None  # the current budgeted call's deadline
+        #: The QP back-ends of the controller's problems, set by the subclass once it has
+        #: built them (reset by :meth:`reset`, their data updates timed per step).
+        self._backends: tuple = ()
 
     # -- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -162,13 +165,9 @@ class ControllerBase:
         self._reset_state()
         self._update_mark = self._update_wall()
 
-    def _qp_backends(self):
-        """The QP back-ends the controller's steps update (``p1`` / ``p2``'s, or the one
-        ``problem``'s of a single-problem controller, by default)."""
-        for name in ("p1", "p2", "problem"):
-            ws = getattr(getattr(self, name, None), "ws", None)
-            if ws is not None:
-                yield ws.backend
+    def _qp_backends(self) -> tuple:
+        """The QP back-ends the controller's steps update (:attr:`_backends`)."""
+        return self._backends
 
     def _update_wall(self) -> float:
         """The back-ends' :attr:`~solvers.QPBackend.update_wall_s`, summed."""
@@ -253,6 +252,29 @@ class ControllerBase:
         rec.budget_left_s -= own  # NaN without a budget stays NaN
         self.history.amend_last(rec, _AMENDED)
         return end
+
+    def _refuse_short_budget(
+        self, seconds: float, ws, before, floor_s: float, what: str, rest: str, how: str,
+        timed: tuple[float, ...] = (), solves: int = 2,
+    ) -> None:  # fmt: skip
+        """Refuse (ValueError naming ``step_budget``) a budget of ``seconds`` that is shorter
+        than the QP of workspace ``ws`` (``what``) on its construction data plus ``floor_s``:
+        its least CPU time over ``timed`` (solves the caller timed already) and ``solves``
+        more here, each after ``before()``, counting only usable ones. CPU time, not wall
+        time: other programs' load and preemption at construction do not count, the work
+        does. ``rest``: what else a step needs; ``how``: how to measure a step."""
+        qp_cpu = list(timed)
+        for _ in range(solves):
+            before()
+            cpu = time.thread_time_ns()
+            if ws.solve().usable:
+                qp_cpu.append((time.thread_time_ns() - cpu) * 1e-9)
+        if qp_cpu and seconds < min(qp_cpu) + floor_s:
+            raise ValueError(
+                f"{type(self.config).__name__}.step_budget={seconds:g} s cannot be kept: {what} alone takes "
+                f"{1e3 * min(qp_cpu):.3g} ms of CPU here (its construction data, back-end {ws.backend.name!r}), "
+                f"and a step also needs {rest}; measure what a step takes {how} and give a budget above it"
+            )
 
     def _use_budget(self, budget: StepBudget | None) -> None:
         """The controller's step budget (``None``: none). Under a budget, the health warnings

@@ -216,7 +216,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         })  # fmt: skip
         # the cold start's own solver (exact cones): built here for a budget or cold_start="converge",
         # else on first use (initialize() or a rescue)
-        self._backends = (self.p1.ws.backend, self.p2.ws.backend)  # (+ the cold start's solver's)
+        self._backends = (self.p1.ws.backend, self.p2.ws.backend)  # (+ the cold start's solvers', once built)
         self._cold_solver = self._cold2_solver = None
         if config.step_budget is not None or config.cold_start == "converge":
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
@@ -271,19 +271,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         # a solver stops at a limit after the iteration in progress: the first budgeted QP
         # already plans for one (measured here, then over the solves; design of solve_from)
         self.p2._qp_overshoot_s = info.wall_time_s / max(info.iterations, 1)
-        # the floor: the CPU time of the same QP, the less of two (other programs' load and
-        # preemption at construction do not count; the work itself does)
-        self.p2.ws.warm_start(z2, None)
-        cpu = time.thread_time_ns()
-        if self.p2.ws.solve().usable:
-            qp_cpu.append((time.thread_time_ns() - cpu) * 1e-9)
-        if qp_cpu and seconds < min(qp_cpu) + TAIL_FLOOR_S:
-            raise ValueError(
-                f"TubeMPCConfig.step_budget={seconds:g} s cannot be kept: Problem 2's QP alone takes "
-                f"{1e3 * min(qp_cpu):.3g} ms of CPU here (its construction data, back-end "
-                f"{self.p2.ws.backend.name!r}), and a step also needs Problem 1 and the step record; measure "
-                "what a step takes with 'sqp-tube bench latency --backend ...' and give a budget above it"
-            )
+        # the floor: the CPU time of the same QP, the less of two
+        self._refuse_short_budget(
+            seconds, self.p2.ws, lambda: self.p2.ws.warm_start(z2, None), TAIL_FLOOR_S, "Problem 2's QP",
+            "Problem 1 and the step record", "with 'sqp-tube bench latency --backend ...'", timed=tuple(qp_cpu),
+            solves=1,
+        )  # fmt: skip
         freeze_heap()
         return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
 
@@ -292,10 +285,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         state carried over from the run (OSQP's adapted ρ): the next run repeats a freshly
         built controller's (to rounding: 1e-10 N on paper-w1 with OSQP, exactly on Clarabel)."""
         super().reset()
-
-    def _qp_backends(self) -> tuple:
-        """Problem 1's and 2's back-ends and, once built, the cold start's solver's."""
-        return self._backends
 
     def _reset_state(self) -> None:
         self.nominal_state: np.ndarray | None = None
@@ -385,9 +374,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         rec.p1_handed_over = bool(handed_over)
         self.health.record_rescue(t, rec.p1_rescued, p1.timing.status, p1.timing.qp_wall_s)
         timing1 = p1.timing
-        if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or
-            rec.p1_fallback = self._cold1 or self._cold_starved  # a local law without the time for
-            self._cold_starved = False  # Problem 2; or a starved cold start's roll-out, taken up)
+        if self._cold_phase or budgeted_cold:  # Problem 1 is the cold start's (its iterate, or a
+            # local law without the time for Problem 2; or a starved cold start's roll-out, taken up)
+            rec.p1_fallback = self._cold1 or self._cold_solver.starved
         elif timing1.usable:
             self._cold1 = False
             rec.p1_fallback = False

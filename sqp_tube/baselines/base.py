@@ -52,13 +52,15 @@ class BaselineController(ControllerBase):
         self._started = False
         super().reset()
 
-    def _init_budget(self, *problems) -> None:
-        """The step budget of ``config.step_budget`` (None without one), refused at
-        construction for a back-end that cannot stop a solve at a time limit, and — as
-        :class:`sqp_tube.TubeMPC` refuses it — when it is shorter than the step's last QP
-        (``problems[-1]``, the one the thrust comes from: the less CPU time of two solves on
-        the construction data) plus :data:`sqp_tube.controller.TAIL_FLOOR_S`; the back-ends
+    def _init_problems(self, *problems) -> None:
+        """The controller's problems, once built: their back-ends (reset by ``reset()``,
+        their updates timed per step) and the step budget of ``config.step_budget`` (None
+        without one), refused at construction for a back-end that cannot stop a solve at a
+        time limit, and — as :class:`sqp_tube.TubeMPC` refuses it — when it is shorter than
+        the step's last QP (``problems[-1]``, the one the thrust comes from;
+        :meth:`~sqp_tube.control_base.ControllerBase._refuse_short_budget`); the back-ends
         are reset afterwards (``reset()`` follows)."""
+        self._backends = tuple(prob.ws.backend for prob in problems)
         seconds = self.config.step_budget
         if seconds is None:
             return
@@ -72,20 +74,11 @@ class BaselineController(ControllerBase):
         from sqp_tube import controller  # (its floor, read at call time)
 
         last = problems[-1].ws
-        qp_cpu = []
-        for _ in range(2):
-            last.backend.reset()
-            cpu = time.thread_time_ns()
-            if last.solve().usable:
-                qp_cpu.append((time.thread_time_ns() - cpu) * 1e-9)
+        self._refuse_short_budget(
+            seconds, last, last.backend.reset, controller.TAIL_FLOOR_S, "the step's last QP",
+            "the rest of its work", "(StepRecord.total_s, e.g. 'sqp-tube simulate --controller NAME')",
+        )  # fmt: skip
         last.backend.reset()
-        if qp_cpu and seconds < min(qp_cpu) + controller.TAIL_FLOOR_S:
-            raise ValueError(
-                f"{type(self.config).__name__}.step_budget={seconds:g} s cannot be kept: the step's last QP alone "
-                f"takes {1e3 * min(qp_cpu):.3g} ms of CPU here (its construction data, back-end "
-                f"{last.backend.name!r}), and a step also needs the rest of its work; measure what a step takes "
-                "(StepRecord.total_s, e.g. 'sqp-tube simulate --controller NAME') and give a budget above it"
-            )
         self._use_budget(StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6))
 
     def _solve_limits(self, last: bool) -> dict:

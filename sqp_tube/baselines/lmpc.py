@@ -285,7 +285,7 @@ class LyapunovMPC(BaselineController):
         self.contraction_log = RingLog(cfg.history_size, self._LOG)
         ref0 = HorizonReference.evaluate(path, 0.0, cfg.dt, cfg.horizon)
         self.problem.setup(ref0, vehicle_state(np.zeros(6), ref0.grid.at(0)))
-        self._init_budget(self.problem)
+        self._init_problems(self.problem)
         self.reset()
 
     @property

@@ -99,7 +99,7 @@ class ErrorModelMPC(BaselineController):
         self.backend_name = backend_label(b) + ("+soc" if soc else "")
         self._mass = self.params.mass_matrix_diag
         self.problem.setup(HorizonReference.evaluate(path, 0.0, cfg.dt, cfg.horizon))
-        self._init_budget(self.problem)
+        self._init_problems(self.problem)
         self.reset()
 
     def _reset_state(self) -> None:

@@ -231,7 +231,7 @@ class AncillaryTubeNMPC(BaselineController):
         self.p1.setup(ref0)
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar)
-        self._init_budget(self.p1, self.p2)
+        self._init_problems(self.p1, self.p2)
         self.reset()
 
     def _reset_state(self) -> None:

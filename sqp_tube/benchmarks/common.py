@@ -407,6 +407,19 @@ def miss_cause(
     return "QP within its limit"
 
 
+def miss_usage(
+    total_s: float, cpu_s: float | None, switches: int | None, overrun_s: float | None, slowest: str, limit_s: float
+) -> dict:
+    """A step beyond the budget's allowance: its own CPU time and the time it was not
+    running (ms; None if not measured) and its cause (:func:`miss_cause`; None without the
+    context switches)."""
+    return {
+        "cpu_ms": None if cpu_s is None else cpu_s * 1e3,
+        "not_running_ms": None if cpu_s is None else max(total_s - cpu_s, 0.0) * 1e3,
+        "cause": None if switches is None else miss_cause(switches, overrun_s, slowest, cpu_s, limit_s),
+    }
+
+
 def cpu_summary(cpu_s, limit_s: float) -> dict:
     """The steps' own CPU time (:class:`StepCPU`; s per step, or None if not measured): its
     max and p99.9 (ms) and how many steps it put beyond ``limit_s`` (the budget + allowance).
@@ -569,9 +582,8 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
                 "slowest_part": part, "slowest_part_excess_ms": excess * 1e3,
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
-                "cpu_ms": None if cpu_s is None else cpu_s * 1e3, "involuntary_switches": switches,
-                "not_running_ms": None if cpu_s is None else max(float(c["total"][k]) - cpu_s, 0.0) * 1e3,
-                "cause": None if cpu_s is None else miss_cause(switches, None, part, cpu_s, limit),
+                "involuntary_switches": switches,
+                **miss_usage(float(c["total"][k]), cpu_s, switches, None, part, limit),
             })  # fmt: skip
     return {
         "budget_beyond_allowance": beyond,

@@ -346,7 +346,8 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     if budget is None:
         return None
     tot = data["total"]
-    over = np.flatnonzero(tot > budget + common.BUDGET_ALLOWANCE_S)
+    limit = budget + common.BUDGET_ALLOWANCE_S
+    over = np.flatnonzero(tot > limit)
     blocks = data.get("block_cpu") or []
     prep = data.get("preparation", np.full(tot.shape, np.nan))
     reasons = data.get("miss_reasons", {})
@@ -364,7 +365,6 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     faults = data.get("faults", np.zeros(n, dtype=int))
     overrun = data.get("qp_overrun", np.zeros(n))
     cpu = data.get("cpu")
-    limit = budget + common.BUDGET_ALLOWANCE_S
 
     def where(i: int) -> dict:
         part, excess = common.slowest_part(parts, med, i)
@@ -373,11 +373,9 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
             "involuntary_switches": int(switches[i]),
             "page_faults": int(faults[i]),
             "qp_overrun_ms": float(overrun[i] * 1e3),
-            "cpu_ms": None if cpu_s is None else cpu_s * 1e3,
-            "not_running_ms": None if cpu_s is None else max(float(tot[i]) - cpu_s, 0.0) * 1e3,
             "slowest_part": part,
             "slowest_part_excess_ms": excess * 1e3,
-            "cause": common.miss_cause(int(switches[i]), float(overrun[i]), part, cpu_s, limit),
+            **common.miss_usage(float(tot[i]), cpu_s, int(switches[i]), float(overrun[i]), part, limit),
         }
 
     listed = [
