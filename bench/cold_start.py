@@ -9,14 +9,16 @@ For each scenario and each of OSQP (cut + box) with a 2 ms budget and Clarabel (
 cones) with a 4 ms budget (``--budgets``: other budgets, in seconds, per back-end; a
 back-end may be given more than once), 20 s closed-loop runs: the unbudgeted run (the default cold
 start at the first step), the unbudgeted run after ``initialize()``, ``--repeats`` runs of
-the budgeted cold start (no ``initialize()``: it runs across the first steps) and one
-budgeted run after ``initialize()``; and the converged NLP (Clarabel, exact cones,
+the budgeted cold start (no ``initialize()``: it runs across the first steps) and as
+many budgeted runs after ``initialize()``; and the converged NLP (Clarabel, exact cones,
 ``sqp_iterations=100``). Reported per run: the step at which the cold start's plan is
 taken up, the tracking after 2 s (sum of the RMS of x_e, y_e, ψ_e over t ≥ 2 s) against
 the unbudgeted run's and the unbudgeted run after ``initialize()``, the closed-loop cost
 against the NLP's, the largest step time (the first step included), tube containment,
 the set excess of the first plan taken up, fallbacks and the steps whose Problem 1 was
-handed over to exact cones (``StepRecord.p1_handed_over``). Writes ``cold_start.json`` and
+handed over to exact cones (``StepRecord.p1_handed_over``); then, per budgeted
+configuration, the spread over the repeats (closed-loop cost, worst tracking, most
+fallbacks, least containment). Writes ``cold_start.json`` and
 ``cold_start.md`` with the machine's load. ``docs/results/cold-start.md`` explains the
 numbers.
 """
@@ -84,6 +86,32 @@ def run(name: str, backend: str, mode: str, budget: float | None = None, initial
     }
 
 
+SPREAD_HEAD = ["scenario", "back-end", "budget", "run", "runs", "closed-loop cost vs NLP: min / median / max",
+               "tracking after 2 s vs unbudgeted: worst", "fallbacks: max", "tube containment: min"]  # fmt: skip
+
+
+def spread_rows(runs: list[dict]) -> list[list]:
+    """Per budgeted configuration and kind of run, the spread over its repeats: a budget
+    shares its time with the machine, and one run of several can take another course
+    (a Problem 2 cut short early lets the vehicle leave its tube)."""
+    free = {(r["scenario"], r["backend"]): r for r in runs if r["run"] == "unbudgeted"}
+    groups: dict[tuple, list[dict]] = {}
+    for r in runs:
+        if r["run"].startswith("budgeted"):
+            groups.setdefault((r["scenario"], r["backend"], r["norm_mode"], r["budget_s"], r["run"]), []).append(r)
+    rows = []
+    for (name, backend, mode, budget, label), rs in groups.items():
+        cost = np.array([r["closed_loop_cost"] / r["nlp_cost"] - 1.0 for r in rs]) * 100
+        base = free[(name, backend)]["tracking_after_2s"]
+        worst = max(100 * (r["tracking_after_2s"] / base - 1) for r in rs)
+        rows.append([
+            name, f"{backend} ({mode})", f"{budget * 1e3:g} ms", label, len(rs),
+            f"{cost.min():+.2f} / {np.median(cost):+.2f} / {cost.max():+.2f} %", f"{worst:+.1f} %",
+            max(r["fallbacks"] for r in rs), common.fmt(min(r["tube_containment"] for r in rs), ".3f"),
+        ])  # fmt: skip
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -107,7 +135,7 @@ def main() -> int:
             free, init = unbudgeted[backend]
             cases = [("unbudgeted", free), ("unbudgeted + initialize()", init)] if first else []
             cases += [("budgeted cold start", run(name, backend, mode, budget)) for _ in range(args.repeats)]
-            cases.append(("budgeted + initialize()", run(name, backend, mode, budget, initialize=True)))
+            cases += [("budgeted + initialize()", run(name, backend, mode, budget, True)) for _ in range(args.repeats)]
             for label, r in cases:
                 r.update(scenario=name, backend=backend, norm_mode=mode, budget_s=budget, run=label, nlp_cost=J)
                 out["runs"].append(r)
@@ -130,6 +158,8 @@ def main() -> int:
     md = "\n".join([
         "# The budgeted cold start (bench/cold_start.py)", "",
         common.md_table(head, rows), "",
+        "## Spread of the budgeted runs", "",
+        common.md_table(SPREAD_HEAD, spread_rows(out["runs"])), "",
         "## Provenance", "",
         common.environment_markdown(common.environment(), common.machine_load()), "",
     ])  # fmt: skip

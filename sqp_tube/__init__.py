@@ -8,11 +8,12 @@ model functions in :mod:`sqp_tube.model` and :func:`simulate`.
 from sqp_tube import model, paths
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.controller import TubeMPC
-from sqp_tube.health import ControllerDegraded, PlanOutsideSets
+from sqp_tube.health import ControllerDegraded, NoTubeRecovery, PlanOutsideSets
 from sqp_tube.params import AUVParams
 
 __all__ = [
-    "AUVParams", "ControllerDegraded", "PlanOutsideSets", "TubeMPC", "TubeMPCConfig", "model", "paths", "simulate",
+    "AUVParams", "ControllerDegraded", "NoTubeRecovery", "PlanOutsideSets", "TubeMPC", "TubeMPCConfig", "model",
+    "paths", "simulate",
 ]  # fmt: skip
 __version__ = "0.1.0"
 

@@ -636,7 +636,7 @@ class ColdStartSteps:
         prob.reset_warm_start()
         return True
 
-    def _begin_p2_handover(self, x_err: np.ndarray) -> None:
+    def _begin_p2_handover(self, t: float, x_err: np.ndarray) -> None:
         """After a budgeted Problem 2 solve that failed with the vehicle (error state
         ``x_err``) outside its tube: the next steps' Problem 2 with exact cones
         (:data:`P2_HANDOVER_STEPS`), for a controller whose Problem 2 has the linearised
@@ -648,8 +648,13 @@ class ColdStartSteps:
         if self._p2_handover.solver is None:
             return
         dist = _kstep.tube_summary(x_err, self.nominal_state, self.nominal_state, self._L_qbar)[0]
-        if dist > self.tube_size and self._p2_handover_reserve() <= P2_HANDOVER_SHARE * self._budget.budget:
+        if dist <= self.tube_size:
+            return
+        reserve, limit = self._p2_handover_reserve(), P2_HANDOVER_SHARE * self._budget.budget
+        if reserve <= limit:
             self._p2_handover.left = P2_HANDOVER_STEPS
+        else:  # (no recovery but the fallback law: the user must know)
+            self.health.no_tube_recovery(t, reserve, limit, self._budget.budget)
 
     def _p2_handover_reserve(self) -> float:
         """What Problem 1 must leave while Problem 2 is handed over (s): Problem 2's
@@ -660,7 +665,7 @@ class ColdStartSteps:
         est = self._p2_handover.estimate()
         return ITERATION_MARGIN * est + self._p2_prep_s.value() + self._budget.reserve_for_tail()
 
-    def _p2_handed_over(self, w2: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
+    def _p2_handed_over(self, t: float, w2: np.ndarray, deadline_ns: int, reserve_s: float) -> bool:
         """Problem 2 of this budgeted step (prepared and with its measurement) as one
         real-time iteration with exact cones from Problem 2's own prepared iterate ``w2``,
         its QP limited to the time left before ``reserve_s``, taken up if usable
@@ -681,7 +686,7 @@ class ColdStartSteps:
         else:  # (the step's record says what this solve did; again only if it still fits)
             self.p2.timing.copy_from(solver.prob.timing)
             handover.left = 0
-            self._begin_p2_handover(self.p2.x0)
+            self._begin_p2_handover(t, self.p2.x0)
         return True
 
     def _feedback_cold(self, t, x_err, rec: StepRecord, t_start: int, t0: int, prepared_here: bool) -> np.ndarray:

@@ -477,13 +477,13 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif not (
             p2_handed := deadline is not None
             and self._p2_handover.left > 0
-            and self._p2_handed_over(w2, deadline, reserve)
+            and self._p2_handed_over(t, w2, deadline, reserve)
         ):
             p2.solve_from(
                 w2, y2, linearized=True, iterations=self._iterations(cold2), deadline_ns=deadline, reserve_s=reserve
             )
             if deadline is not None and not p2.timing.usable:  # outside its tube: exact cones next
-                self._begin_p2_handover(x_err)
+                self._begin_p2_handover(t, x_err)
         rec.p2_handed_over = bool(p2_handed)
         if deadline is None and not p2.timing.usable and cfg.p2_rescue and not cold2:
             rec.p2_rescued = self._rescue_p2()  # (exact cones; no budget)

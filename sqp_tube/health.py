@@ -14,6 +14,9 @@ run that falls back on most steps looks like a working run unless someone says s
 * A first plan that keeps a slack (its sets out of reach within the horizon from the
   first state) is taken up, as the converged NLP's would be, with a
   :class:`PlanOutsideSets` warning (:meth:`Health.first_plan_outside`).
+* A vehicle outside its tube under a step budget too short for Problem 2's exact-cone
+  recovery is told once per run with a :class:`NoTubeRecovery` warning
+  (:meth:`Health.no_tube_recovery`).
 * :func:`is_degraded` is the run-level verdict used by the metrics, the report, the
   command line and the campaigns: a run whose fallback share is above
   :data:`DEGRADED_SHARE` did not run the tube MPC and its containment figures are not
@@ -36,7 +39,7 @@ import sys
 import warnings
 from dataclasses import dataclass, field
 
-__all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "PlanOutsideSets", "is_degraded"]
+__all__ = ["ControllerDegraded", "DEGRADED_SHARE", "Health", "NoTubeRecovery", "PlanOutsideSets", "is_degraded"]
 
 #: Fallback share of a run above which it is flagged *degraded* (metrics, report, CLI,
 #: campaigns). The paper's runs with the default settings have none; 5 % of a 200-step
@@ -47,6 +50,15 @@ DEGRADED_SHARE = 0.05
 class ControllerDegraded(RuntimeWarning):
     """The controller is not running its control law: its QPs fail (it applies the
     shifted plan or the local law), or it holds a thrust because its input is bad."""
+
+
+class NoTubeRecovery(UserWarning):
+    """The vehicle is outside its tube and the step budget cannot hold Problem 2's recovery:
+    on the linearised norms (OSQP) Problem 2 fails there, and the exact-cone QP that
+    recovers it (the hand-over, design §10.3) does not fit the budget. The vehicle may then
+    stay on the fallback law for good (measured: 1 run in 10 of paper-w1 at 2 ms after
+    ``initialize()`` on a 2-core AMD EPYC, none of 12 at 3 ms). A longer budget, or exact
+    cones (``norm_mode="soc"`` on Clarabel), avoids it."""
 
 
 class PlanOutsideSets(UserWarning):
@@ -116,6 +128,8 @@ class Health:
     last_reason: str = ""
     rescued_in_a_row: int = 0
     p2_rescued_in_a_row: int = 0
+    #: :meth:`no_tube_recovery` has warned in this run.
+    warned_no_recovery: bool = False
     #: Hold the warnings until :meth:`flush` (a controller with a step budget flushes at the
     #: start of its next call, inside that call's budget: printing a warning costs ~0.1 ms,
     #: which the step that falls back has not planned for).
@@ -127,6 +141,7 @@ class Health:
         self.steps = self.fallbacks = self.consecutive = self.longest = 0
         self.rescued_in_a_row = self.p2_rescued_in_a_row = 0
         self.last_reason = ""
+        self.warned_no_recovery = False
 
     @property
     def fallback_share(self) -> float:
@@ -195,6 +210,21 @@ class Health:
             f"{budget_s * 1e3:.3g} ms step budget; its unconverged plan was taken up at t = {t:.6g} s and "
             "Problem 1's real-time iterations go on from it. Call initialize() before the loop (it is "
             "outside any budget), or give the steps a larger step_budget",
+        )
+
+    def no_tube_recovery(self, t: float, reserve_s: float, limit_s: float, budget_s: float) -> None:
+        """Warn (:class:`NoTubeRecovery`, once per run) that at ``t`` the vehicle is outside its
+        tube and Problem 2's exact-cone recovery, ``reserve_s`` with its margins, exceeds the
+        ``limit_s`` of the ``budget_s`` step budget it may take."""
+        if self.warned_no_recovery:
+            return
+        self.warned_no_recovery = True
+        self._warn(
+            f"{self.controller}: outside its tube at t = {t:.6g} s, Problem 2 failed, and its recovery (an "
+            f"exact-cone QP, {1e3 * reserve_s:.3g} ms with its margins, measured) does not fit the "
+            f"{1e3 * limit_s:.3g} ms it may take of the {1e3 * budget_s:.3g} ms step budget: the vehicle may stay "
+            "on the fallback law. Give the steps a larger step_budget, or use norm_mode='soc' on clarabel",
+            NoTubeRecovery,
         )
 
     def _warn(self, message: str, category: type[Warning] = ControllerDegraded) -> None:

@@ -192,10 +192,10 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
     seen = []
     handed = ColdStartSteps._p2_handed_over
 
-    def spy(self, w2, deadline_ns, reserve_s):
+    def spy(self, t, w2, deadline_ns, reserve_s):
         p2 = self.p2
         before = (p2.ref.t0, p2.ref.table.copy(), p2.z_bar.copy(), p2.v_bar.copy(), p2.s0, p2.x0.copy(), w2.copy())
-        done = handed(self, w2, deadline_ns, reserve_s)
+        done = handed(self, t, w2, deadline_ns, reserve_s)
         if done:
             seen.append(before + (p2.z.copy(),))
         return done
@@ -218,6 +218,33 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
 def test_no_problem2_handover_where_the_budget_cannot_hold_it(monkeypatch):
     """A Problem 2 hand-over whose reserve exceeds P2_HANDOVER_SHARE of the budget is never
     begun: outside its tube the run then falls back as without hand-overs."""
+    from sqp_tube.health import Health, NoTubeRecovery
+
+    warned = []
+    monkeypatch.setattr(Health, "_warn", lambda self, message, category=None: warned.append((message, category)))
     _, recs = _out_of_tube_run(monkeypatch, steps=20, p2_rti_s=BUDGET)
     assert not any(r.p2_handed_over for r in recs)
     assert all(r.p2_fallback for r in recs[8:])
+    # ... and says so, once: the first failed step outside the tube
+    told = [m for m, c in warned if c is NoTubeRecovery]
+    assert len(told) == 1
+    first_out = next(r for r in recs if r.p2_fallback and r.tube_distance > r.tube_size)
+    assert f"at t = {first_out.t:.6g} s" in told[0] and "does not fit" in told[0]
+
+
+def test_no_tube_recovery_warns_once_per_run():
+    """``Health.no_tube_recovery`` warns once, with the reserve and the budget, until reset."""
+    import warnings
+
+    from sqp_tube.health import Health, NoTubeRecovery
+
+    h = Health("TubeMPC")
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        h.no_tube_recovery(0.8, 1.79e-3, 1.4e-3, 2e-3)
+        h.no_tube_recovery(0.9, 1.79e-3, 1.4e-3, 2e-3)
+        h.reset()
+        h.no_tube_recovery(1.0, 1.79e-3, 1.4e-3, 2e-3)
+    got = [w for w in seen if issubclass(w.category, NoTubeRecovery)]
+    assert [("t = 0.8 s" in str(w.message), "t = 1 s" in str(w.message)) for w in got] == [(True, False), (False, True)]
+    assert "1.79 ms" in str(got[0].message) and "1.4 ms" in str(got[0].message) and "2 ms" in str(got[0].message)
