@@ -109,6 +109,14 @@ HANDOVER_MARGIN = 2.0
 P2_HANDOVER_STEPS = 3
 #: ... and only where its reserve is at most this share of the budget.
 P2_HANDOVER_SHARE = 0.7
+#: Where it is not, the tube carried to the next step is re-sized to contain the vehicle:
+#: ``S = TUBE_RESIZE_MARGIN · d + max_k (μ_k − k δ γ̄)`` (at most ``S_max``), with ``d`` the
+#: vehicle's distance from the nominal — the smallest tube from which the tightened tube
+#: constraints can hold with the vehicle that far out (the ``initial_tube_size="auto"``
+#: rule, shifted by ``d``). Outside its tube OSQP's Problem 2 does not converge (none in
+#: 200 000 ADMM iterations on the QPs of such a step); in a tube that holds it, it does,
+#: and its own tube dynamics shrink the tube again (docs/results/cold-start.md).
+TUBE_RESIZE_MARGIN = 1.1
 
 
 def _timed_rti(prob, w: np.ndarray) -> float:
@@ -396,6 +404,7 @@ class ColdStartSteps:
         self._p1_handover = Handover(self._cold_solver)  # (budgeted steps only)
         self._p2_handover = Handover(self._cold2_solver)
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
+        self._tube_resize: float | None = None  # the tube size to carry, once (_begin_p2_handover)
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -637,12 +646,15 @@ class ColdStartSteps:
         return True
 
     def _begin_p2_handover(self, t: float, x_err: np.ndarray) -> None:
-        """After a budgeted Problem 2 solve that failed with the vehicle (error state
+        """After a budgeted Problem 2 solve that failed at ``t`` with the vehicle (error state
         ``x_err``) outside its tube: the next steps' Problem 2 with exact cones
         (:data:`P2_HANDOVER_STEPS`), for a controller whose Problem 2 has the linearised
         norms — if the budget can hold it: its reserve at most :data:`P2_HANDOVER_SHARE` of
-        the budget (on a 2 ms budget here it is not: 1.3 ms, and reserving it anyway left
-        Problem 1 no time on every step). Inside the tube the fallback recovers by itself,
+        the budget (on a 2 ms budget here it is not: 1.2–2.3 ms, and reserving it anyway left
+        Problem 1 no time on every step). If it cannot, the tube carried to the next step
+        is re-sized to hold the vehicle (:data:`TUBE_RESIZE_MARGIN`, pending in
+        ``_tube_resize``; the step's record says so) and a :class:`NoTubeRecovery`
+        warning says it once per run. Inside the tube the fallback recovers by itself,
         and a hand-over there made the tracking under 10 % faults 11 % worse than without
         faults (the own back-end's warm start lost at every hand-over)."""
         if self._p2_handover.solver is None:
@@ -653,8 +665,11 @@ class ColdStartSteps:
         reserve, limit = self._p2_handover_reserve(), P2_HANDOVER_SHARE * self._budget.budget
         if reserve <= limit:
             self._p2_handover.left = P2_HANDOVER_STEPS
-        else:  # (no recovery but the fallback law: the user must know)
-            self.health.no_tube_recovery(t, reserve, limit, self._budget.budget)
+        else:  # no room for the exact-cone recovery: a tube that contains the vehicle
+            cfg, mu = self.config, self.p2.mu
+            need = max(float(np.max(mu - cfg.dt * cfg.gamma_max * np.arange(mu.size))), 0.0)
+            self._tube_resize = min(cfg.S_max, TUBE_RESIZE_MARGIN * dist + need)
+            self.health.no_tube_recovery(t, reserve, limit, self._budget.budget, self._tube_resize)
 
     def _p2_handover_reserve(self) -> float:
         """What Problem 1 must leave while Problem 2 is handed over (s): Problem 2's

@@ -513,6 +513,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if not finite:
             rec.p2_fallback = True
         t2 = time.perf_counter_ns()
+        if self._tube_resize is not None:  # (outside its tube, no recovery in the budget)
+            s_next, self._tube_resize = self._tube_resize, None
+            rec.tube_resized = True
         self._record(rec, t, x_err, saturated, timing2, s_next, t0, t1, t2)
         # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
         self._advance_nominal(rec.nominal_inputs[:1])

@@ -55,10 +55,12 @@ class ControllerDegraded(RuntimeWarning):
 class NoTubeRecovery(UserWarning):
     """The vehicle is outside its tube and the step budget cannot hold Problem 2's recovery:
     on the linearised norms (OSQP) Problem 2 fails there, and the exact-cone QP that
-    recovers it (the hand-over, design §10.3) does not fit the budget. The vehicle may then
-    stay on the fallback law for good (measured: 1 run in 10 of paper-w1 at 2 ms after
-    ``initialize()`` on a 2-core AMD EPYC, none of 12 at 3 ms). A longer budget, or exact
-    cones (``norm_mode="soc"`` on Clarabel), avoids it."""
+    recovers it (the hand-over, design §10.3) does not fit the budget. The controller then
+    re-sizes the tube to hold the vehicle (``StepRecord.tube_resized``): the tube MPC runs
+    on, its containment figures are for the re-sized tube. With the tube kept, the vehicle
+    stayed on the fallback law for good in 1 of 10 runs of paper-w1 at 2 ms after
+    ``initialize()`` on a 2-core AMD EPYC (none of 12 at 3 ms). A longer budget, or exact
+    cones (``norm_mode="soc"`` on Clarabel), avoids the situation."""
 
 
 class PlanOutsideSets(UserWarning):
@@ -212,18 +214,21 @@ class Health:
             "outside any budget), or give the steps a larger step_budget",
         )
 
-    def no_tube_recovery(self, t: float, reserve_s: float, limit_s: float, budget_s: float) -> None:
+    def no_tube_recovery(self, t: float, reserve_s: float, limit_s: float, budget_s: float, size: float) -> None:
         """Warn (:class:`NoTubeRecovery`, once per run) that at ``t`` the vehicle is outside its
-        tube and Problem 2's exact-cone recovery, ``reserve_s`` with its margins, exceeds the
-        ``limit_s`` of the ``budget_s`` step budget it may take."""
+        tube, Problem 2's exact-cone recovery, ``reserve_s`` with its margins, exceeds the
+        ``limit_s`` of the ``budget_s`` step budget it may take, and the tube is re-sized to
+        ``size`` instead."""
         if self.warned_no_recovery:
             return
         self.warned_no_recovery = True
         self._warn(
             f"{self.controller}: outside its tube at t = {t:.6g} s, Problem 2 failed, and its recovery (an "
             f"exact-cone QP, {1e3 * reserve_s:.3g} ms with its margins, measured) does not fit the "
-            f"{1e3 * limit_s:.3g} ms it may take of the {1e3 * budget_s:.3g} ms step budget: the vehicle may stay "
-            "on the fallback law. Give the steps a larger step_budget, or use norm_mode='soc' on clarabel",
+            f"{1e3 * limit_s:.3g} ms it may take of the {1e3 * budget_s:.3g} ms step budget: the tube is re-sized "
+            f"to contain the vehicle (S = {size:.3g}; StepRecord.tube_resized), and the tube MPC's containment "
+            "holds for that tube, not the one carried so far. Give the steps a larger step_budget, or use "
+            "norm_mode='soc' on clarabel",
             NoTubeRecovery,
         )
 

@@ -454,6 +454,7 @@ def summarize(
     out["p2_rescues"] = int(np.sum(np.asarray(columns.get("p2_rescued", []), dtype=bool)))
     out["p1_handovers"] = int(np.sum(np.asarray(columns.get("p1_handed_over", []), dtype=bool)))
     out["p2_handovers"] = int(np.sum(np.asarray(columns.get("p2_handed_over", []), dtype=bool)))
+    out["tube_resizes"] = int(np.sum(np.asarray(columns.get("tube_resized", []), dtype=bool)))
     out["saturated_steps"] = int(np.sum(np.asarray(columns.get("saturated", []), dtype=bool)))
     out.update(largest_slack(columns.get("max_slack", []), columns.get("max_slack_excl0", [])))
     out["p1_status_counts"] = status_counts(columns.get("p1_status", []))

@@ -137,6 +137,10 @@ class StepRecord:
         Under a step budget, Problem 2 of this step was a real-time iteration with exact
         cones (interior point) instead of the own back-end's: one of the steps after a
         Problem 2 solve that failed (``sqp_tube.cold_start.P2_HANDOVER_STEPS``).
+    tube_resized : bool
+        Under a step budget that cannot hold Problem 2's hand-over, Problem 2 failed with the
+        vehicle outside its tube, and the tube carried to the next step was re-sized to
+        contain it (``tube_size_next``; :data:`sqp_tube.cold_start.TUBE_RESIZE_MARGIN`).
     p2_rescued : bool
         The same for Problem 2 (``TubeMPCConfig.p2_rescue``): its solve failed and the
         instant's Problem 2 with exact cones (the cold start's) was taken up instead.
@@ -204,6 +208,7 @@ class StepRecord:
     p1_rescued: bool = False
     p1_handed_over: bool = False
     p2_handed_over: bool = False
+    tube_resized: bool = False
     p2_rescued: bool = False
     tube_size: float = 0.0
     tube_size_next: float = 0.0

@@ -85,6 +85,7 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
     ("Problem 2 rescued with exact cones (steps)", "p2_rescues", _num),
     ("Problem 1 handed over to exact cones under the budget (steps)", "p1_handovers", _num),
     ("Problem 2 handed over to exact cones under the budget (steps)", "p2_handovers", _num),
+    ("Tube re-sized to contain the vehicle under the budget (steps)", "tube_resizes", _num),
     ("saturated steps", "saturated_steps", _num),
     ("largest slack", "max_slack", _num),
     ("largest slack, k ≥ 1", "max_slack_excl0", _num),

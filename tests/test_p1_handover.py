@@ -12,6 +12,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+import pytest
 
 from sqp_tube import TubeMPC
 from sqp_tube.cold_start import COLD_BACKEND, COLD_OPTIONS, HANDOVER_STEPS, ColdStartSteps
@@ -215,21 +216,41 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
         own.reset_warm_start()
 
 
-def test_no_problem2_handover_where_the_budget_cannot_hold_it(monkeypatch):
+def test_where_the_budget_cannot_hold_the_problem2_handover_the_tube_is_resized(monkeypatch):
     """A Problem 2 hand-over whose reserve exceeds P2_HANDOVER_SHARE of the budget is never
-    begun: outside its tube the run then falls back as without hand-overs."""
+    begun. Instead, the first failed step outside the tube re-sizes the tube carried to the
+    next step to one that holds the vehicle's distance (TUBE_RESIZE_MARGIN times it, plus
+    the smallest tube the tightening allows), warns NoTubeRecovery once,
+    and OSQP's Problem 2 solves again from the first step after the faults; its own tube
+    dynamics shrink the tube back and the vehicle ends inside it. (With the tube kept, this
+    run fell back on every step from step 8 on: OSQP's Problem 2 does not converge outside
+    its tube.)"""
+    from sqp_tube.cold_start import TUBE_RESIZE_MARGIN
     from sqp_tube.health import Health, NoTubeRecovery
 
     warned = []
     monkeypatch.setattr(Health, "_warn", lambda self, message, category=None: warned.append((message, category)))
-    _, recs = _out_of_tube_run(monkeypatch, steps=20, p2_rti_s=BUDGET)
+    ctrl, recs = _out_of_tube_run(monkeypatch, steps=40, p2_rti_s=BUDGET)
     assert not any(r.p2_handed_over for r in recs)
-    assert all(r.p2_fallback for r in recs[8:])
-    # ... and says so, once: the first failed step outside the tube
+    resized = [k for k, r in enumerate(recs) if r.tube_resized]
+    assert len(resized) == 1
+    first = recs[resized[0]]
+    assert first.p2_fallback and first.tube_distance > first.tube_size  # (failed, outside)
+    assert all(not (r.p2_fallback and r.tube_distance > r.tube_size) for r in recs[: resized[0]])
+    cfg = ctrl.config
+    mu = cfg.tightening()
+    need = max(float(np.max(mu - cfg.dt * cfg.gamma_max * np.arange(mu.size))), 0.0)
+    assert need == pytest.approx(cfg.initial_tube())  # (the "auto" rule: 0.59 on paper-w1)
+    assert first.tube_size_next == pytest.approx(min(cfg.S_max, TUBE_RESIZE_MARGIN * first.tube_distance + need))
+    assert recs[resized[0] + 1].tube_size == first.tube_size_next
+    # ... said once, at that step
     told = [m for m, c in warned if c is NoTubeRecovery]
-    assert len(told) == 1
-    first_out = next(r for r in recs if r.p2_fallback and r.tube_distance > r.tube_size)
-    assert f"at t = {first_out.t:.6g} s" in told[0] and "does not fit" in told[0]
+    assert len(told) == 1 and f"at t = {first.t:.6g} s" in told[0] and "re-sized" in told[0]
+    # Problem 2 solves again once the faults end, and the tube shrinks back
+    assert not any(r.p2_fallback for r in recs[8:])
+    assert recs[-1].tube_size == pytest.approx(recs[0].tube_size_next, abs=1e-3)  # (back to its floor, ~0.596)
+    assert max(r.tube_distance - r.tube_size for r in recs[-10:]) <= 0.0
+    assert int(ctrl.history.column("tube_resized").sum()) == 1  # (the history carries the flag)
 
 
 def test_no_tube_recovery_warns_once_per_run():
@@ -241,10 +262,11 @@ def test_no_tube_recovery_warns_once_per_run():
     h = Health("TubeMPC")
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
-        h.no_tube_recovery(0.8, 1.79e-3, 1.4e-3, 2e-3)
-        h.no_tube_recovery(0.9, 1.79e-3, 1.4e-3, 2e-3)
+        h.no_tube_recovery(0.8, 1.79e-3, 1.4e-3, 2e-3, 0.95)
+        h.no_tube_recovery(0.9, 1.79e-3, 1.4e-3, 2e-3, 0.95)
         h.reset()
-        h.no_tube_recovery(1.0, 1.79e-3, 1.4e-3, 2e-3)
+        h.no_tube_recovery(1.0, 1.79e-3, 1.4e-3, 2e-3, 0.95)
     got = [w for w in seen if issubclass(w.category, NoTubeRecovery)]
     assert [("t = 0.8 s" in str(w.message), "t = 1 s" in str(w.message)) for w in got] == [(True, False), (False, True)]
-    assert "1.79 ms" in str(got[0].message) and "1.4 ms" in str(got[0].message) and "2 ms" in str(got[0].message)
+    message = str(got[0].message)
+    assert "1.79 ms" in message and "1.4 ms" in message and "2 ms" in message and "S = 0.95" in message
