@@ -209,6 +209,12 @@ class QPResult:
         ``time.perf_counter_ns`` around the solver call, in seconds.
     objective : float
         ``0.5 z^T P z + q^T z`` at ``z`` (NaN when unknown).
+    primal_residual, dual_residual : float
+        The solver's own residuals (∞-norm, unscaled) of the returned iterate, as its
+        termination test computed them, where the back-end reports them (OSQP:
+        ``‖A z − z_proj‖`` and ``‖P z + q + Aᵀ y‖``); NaN when unknown. A TIME_LIMIT result
+        with small residuals is an iterate close to the solution (see
+        :attr:`sqp_tube.ocp.qp.QPWorkspace.cut_short_tol`).
     """
 
     z: np.ndarray
@@ -219,6 +225,8 @@ class QPResult:
     solve_time_s: float
     wall_time_s: float
     objective: float
+    primal_residual: float = math.nan
+    dual_residual: float = math.nan
 
 
 _add_reduce = np.add.reduce  # (a C call: ndarray.sum goes through a Python wrapper)
@@ -548,6 +556,8 @@ class QPBackend(abc.ABC):
         solve_time_s: float,
         wall_ns: int,
         objective: float,
+        primal_residual: float = math.nan,
+        dual_residual: float = math.nan,
     ) -> QPResult:
         """Assemble a result; a non-finite ``z`` never leaves as usable."""
         if status.usable and not all_finite(z):
@@ -561,6 +571,8 @@ class QPBackend(abc.ABC):
             solve_time_s=float(solve_time_s),
             wall_time_s=wall_ns * 1e-9,
             objective=float(objective),
+            primal_residual=float(primal_residual),
+            dual_residual=float(dual_residual),
         )
 
     # -- to implement -------------------------------------------------------

@@ -19,11 +19,13 @@ __all__ = ["FAULT_MODES", "FaultInjectingBackend", "InjectedFault"]
 #: ``nan_solved`` -> NaN z labelled SOLVED (a lying solver: tests callers'
 #:                   own finiteness checks);
 #: ``time_limit`` / ``max_iter`` -> that status with the inner solve's z as
-#:                   the "last iterate" (finite);
+#:                   the "last iterate" (finite), its residuals unknown (NaN: not known
+#:                   to be close to a solution);
 #: ``spend_time_limit`` -> busy for the whole time limit of the solve (the one set by
 #:                   :meth:`~solvers.base.QPBackend.set_time_limit`, else the settings'),
-#:                   then TIME_LIMIT with the inner solve's z: a solver that runs out
-#:                   of time, as the step budget must survive.
+#:                   then TIME_LIMIT with the inner solve's z and unknown residuals: a
+#:                   solver that runs out of time without a usable iterate, as the step
+#:                   budget must survive.
 FAULT_MODES = ("exception", "infeasible", "nan", "nan_solved", "time_limit", "max_iter", "spend_time_limit")
 
 
@@ -168,6 +170,7 @@ class FaultInjectingBackend(QPBackend):
             while time.perf_counter_ns() - t0 < limit * 1e9:
                 pass
             res.status = QPStatus.TIME_LIMIT
+            res.primal_residual = res.dual_residual = np.nan
             res.wall_time_s = (time.perf_counter_ns() - t0) * 1e-9
             return res
         nan_z = np.full(res.z.shape, np.nan)
@@ -181,6 +184,7 @@ class FaultInjectingBackend(QPBackend):
             res.status = QPStatus.TIME_LIMIT
         else:
             res.status = QPStatus.MAX_ITER
+        res.primal_residual = res.dual_residual = np.nan  # (no fault's iterate is known to be usable)
         return res
 
     # the abstract hooks are never reached: every public method delegates

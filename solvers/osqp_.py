@@ -241,4 +241,5 @@ class OSQPBackend(QPBackend):
         objective = np.nan if status is QPStatus.NUMERICAL_ERROR else info.obj_val
         return self._result(
             sol.x, sol.y, None, status, info.iter, info.solve_time + info.polish_time, wall, objective,
-        )
+            info.prim_res, info.dual_res,
+        )  # fmt: skip

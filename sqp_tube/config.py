@@ -227,6 +227,17 @@ class TubeMPCConfig:
         with the rescue 6 steps of 200 are rescued and 1 falls back at N1 = N2 = 5, against
         199 fallbacks without it. ``degraded_after`` rescued steps in a row raise one
         ``ControllerDegraded`` warning. ``False``: the fallback of design §10 at once.
+    cut_short_tol : float
+        Under a ``step_budget``, a Problem 2 QP that its time limit cut short is taken up —
+        its last iterate, the step flagged ``cut_short`` but not a fallback — if the solver's
+        own primal and dual residuals of that iterate (∞-norm; OSQP reports them, other
+        back-ends do not, and theirs are never taken) are both at most this; else the
+        step falls back (shifted plan). 0: never. The default 1e-2 (the rows are in m,
+        rad, N and tube units) took up 0–3 iterates a run on paper-w1 / paper-w2 at 2 ms
+        after ``initialize()`` and moved the closed-loop cost from 4.28–7.04 / 5.73–14.7 to
+        4.19–4.75 / 5.65–5.70 (8 interleaved runs each; the converged NLP: 4.49 / 5.81);
+        taking every cut-short iterate instead (residuals up to 19) made it worse
+        (``docs/results/cold-start.md``).
     """
 
     dt: float = 0.1
@@ -278,6 +289,7 @@ class TubeMPCConfig:
     cold_start_converge_iterations: int = 100
     p1_rescue: bool = True
     p2_rescue: bool = True
+    cut_short_tol: float = 1e-2
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -346,6 +358,10 @@ class TubeMPCConfig:
             tl = _real(self, "qp_time_limit", "a number of seconds or None")
             if not (math.isfinite(tl) and tl > 0.0):
                 raise ValueError(f"TubeMPCConfig.qp_time_limit must be positive and finite, or None; got {tl!r}")
+        ct = _real(self, "cut_short_tol", "a non-negative number")
+        if not (math.isfinite(ct) and ct >= 0.0):
+            raise ValueError(f"TubeMPCConfig.cut_short_tol must be non-negative and finite, got {ct!r}")
+        object.__setattr__(self, "cut_short_tol", ct)
         if self.nominal_reiterate_tol is not None:
             rs = _real(self, "nominal_reiterate_tol", "a non-negative number or None")
             if not (math.isfinite(rs) and rs >= 0.0):

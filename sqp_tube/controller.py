@@ -259,6 +259,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         # deadline (initialize()) keep the configured qp_time_limit
         for prob in (self.p1, self.p2):
             prob.ws.set_time_limit(prob._qp_limit)
+        # Problem 2's QP cut short by the budget: its last iterate, if close to the solution
+        self.p2.ws.cut_short_tol = self.config.cut_short_tol
         z2 = self.p2.cold_guess(self.tube_size if hasattr(self, "tube_size") else self.config.initial_tube())
         start = time.perf_counter_ns()
         self.p2._linearize(z2)
@@ -278,7 +280,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             solves=1,
         )  # fmt: skip
         freeze_heap()
-        return StepBudget(seconds, p2_initial=p2_s, tail_initial=50e-6)
+        return StepBudget(seconds, p2_initial=p2_s)
 
     def reset(self) -> None:
         """Forget the run: nominal state, tube size, warm starts, history and the QP solvers'

@@ -72,6 +72,7 @@ BAD_VALUES: dict[str, list] = {
     "on_time_gap": ["skip", None],
     "cold_start": ["converged", None, 1],
     "p2_rescue": ["yes", 1, None],
+    "cut_short_tol": [-1e-3, NAN, INF],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.
@@ -92,6 +93,8 @@ WRONG_TYPES = [
     ("initial_tube_size", None),
     ("qp_time_limit", "1"),
     ("nominal_reiterate_tol", "1e-6"),
+    ("cut_short_tol", None),
+    ("cut_short_tol", True),
     ("qp_eps_abs", None),
 ]
 WRONG_TYPE_GAPS: dict = {

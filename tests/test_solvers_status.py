@@ -61,7 +61,7 @@ class _NaNOSQP:
         from osqp import SolverStatus
 
         info = SimpleNamespace(status_val=SolverStatus.OSQP_SOLVED, iter=7, solve_time=1e-5,
-                               polish_time=0.0, obj_val=1.0)
+                               polish_time=0.0, obj_val=1.0, prim_res=0.0, dual_res=0.0)
         # the extension's solver object, which the back-end calls directly
         self.info = info
         self.solution = SimpleNamespace(x=np.full(n, np.nan), y=np.zeros(m))

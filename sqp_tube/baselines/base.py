@@ -79,7 +79,7 @@ class BaselineController(ControllerBase):
             "the rest of its work", "(StepRecord.total_s, e.g. 'sqp-tube simulate --controller NAME')",
         )  # fmt: skip
         last.backend.reset()
-        self._use_budget(StepBudget(seconds, p2_initial=0.3 * seconds, tail_initial=100e-6))
+        self._use_budget(StepBudget(seconds, p2_initial=0.3 * seconds))
 
     def _solve_limits(self, last: bool) -> dict:
         """Keywords of a budgeted solve: the deadline and what must still follow it (the

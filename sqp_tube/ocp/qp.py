@@ -36,7 +36,9 @@ class SolveInfo:
     Attributes
     ----------
     usable : bool
-        Status solved / solved_inaccurate and a finite primal solution.
+        Status solved / solved_inaccurate and a finite primal solution — or a solve cut
+        short by its time limit whose last iterate the workspace accepts
+        (:attr:`QPWorkspace.cut_short_tol`; ``status`` stays ``"time_limit"``).
     status : str
         Normalised :class:`solvers.QPStatus` value, or ``"exception"``.
     iterations : int
@@ -121,6 +123,10 @@ class QPWorkspace:
         self.P_dirty = False
         self.last = SolveInfo()
         self._zero_y = np.zeros(self.m)
+        #: A solve cut short by its time limit is usable if its last iterate's residuals (the
+        #: back-end's :attr:`~solvers.base.QPResult.primal_residual` and ``dual_residual``)
+        #: are both at most this; 0 (default): never. NaN residuals (unknown) never are.
+        self.cut_short_tol = 0.0
 
     def _matrix(self, pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
         return sp.csc_matrix((data.copy(), pattern.indices, pattern.indptr), shape=pattern.shape)
@@ -200,6 +206,11 @@ class QPWorkspace:
         z = res.z
         finite = z is not None and z.shape == (self.n,) and all_finite(z)
         info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
+        if (
+            status is QPStatus.TIME_LIMIT and finite and res.primal_residual <= self.cut_short_tol
+            and res.dual_residual <= self.cut_short_tol
+        ):  # (an iterate the solver's own residuals put close to the solution)
+            info.usable = True
         info.z = np.array(z, dtype=float) if finite else None
         if res.y is not None and all_finite(res.y):
             info.y = np.array(res.y, dtype=float)

@@ -22,18 +22,35 @@ class FailAt(FaultInjectingBackend):
         self.at, self.enabled = set(at), False
 
 
+class CutShortAt(FailAt):
+    """A back-end that, at the steps in ``at``, reports ``time_limit`` with its inner (converged)
+    solution as the last iterate and ``residual`` as both of its residuals: a solve cut short
+    whose iterate is (``residual`` small) or is not (large, NaN) close to the solution."""
+
+    def __init__(self, inner, at, residual: float):
+        super().__init__(inner, at, "time_limit")
+        self.residual = float(residual)
+
+    def solve(self):
+        res = super().solve()
+        if self.last_fault == "time_limit":
+            res.primal_residual = res.dual_residual = self.residual
+        return res
+
+
 def faulty_run(cfg: TubeMPCConfig, at, problem: int = 1, steps: int = 12, initialize: bool = False,
-               quiet: bool = True, mode: str = "max_iter"):  # fmt: skip
+               quiet: bool = True, mode: str = "max_iter", wrap=None):  # fmt: skip
     """paper-w1 for ``steps`` steps on OSQP, Problem ``problem``'s back-end failing (``mode``)
     at the steps in ``at`` (``initialize``: :meth:`TubeMPC.initialize` first; ``quiet``: the
-    controller's warnings ignored). Returns the controller, the step records and the thrusts."""
+    controller's warnings ignored; ``wrap(backend, at)``: the failing wrapper instead of
+    :class:`FailAt`). Returns the controller, the step records and the thrusts."""
     sc = paper_w1()
     made = []
 
     def factory():  # called for Problem 1, then Problem 2
         b = solvers.get("osqp", **cfg.qp_settings())
         if len(made) == problem - 1:
-            b = FailAt(b, at, mode)
+            b = FailAt(b, at, mode) if wrap is None else wrap(b, at)
         made.append(b)
         return b
 
