@@ -85,21 +85,20 @@ class StepBudget:
     p2_initial : float
         First estimate (s) of Problem 2's preparation + feedback (a floor for the first
         :data:`WINDOW` steps).
-    tail_initial : float or None
-        First estimate (s) of what follows the last QP (thrust, record, nominal update),
-        replaced by the first step's measurement; ``None``: the cap, so that the first step
-        reserves :data:`TAIL_SHARE` of the budget. A fixed guess (50 µs) was 0.18–0.23 ms
-        short in the machine's slow phases, and the first step of a budgeted cold start
-        then ended 0.26–0.62 ms past a 20 ms budget.
+
+    Notes
+    -----
+    What follows the last QP (thrust, record, nominal update) is not guessed: the first
+    call reserves the cap, :data:`TAIL_SHARE` of the budget, and its measurement replaces
+    it. A fixed first guess (50 µs) was 0.18–0.23 ms short in the machine's slow phases, and
+    the first step of a budgeted cold start then ended 0.26–0.62 ms past a 20 ms budget.
     """
 
-    def __init__(self, budget: float, p2_initial: float, tail_initial: float | None = None) -> None:
+    def __init__(self, budget: float, p2_initial: float) -> None:
         self.budget = float(budget)
         self.budget_ns = int(round(self.budget * 1e9))
         self.p2 = RollingMax(p2_initial)
-        if tail_initial is None:
-            tail_initial = TAIL_SHARE * self.budget / SAFETY
-        self.tail = RollingMax(tail_initial, provisional=True)
+        self.tail = RollingMax(TAIL_SHARE * self.budget / SAFETY, provisional=True)
         self._gc_was_enabled = False
         #: Called at the start of every budgeted call (the controller's held-back warnings).
         self.on_enter: Callable[[], None] | None = None

@@ -666,9 +666,8 @@ class ColdStartSteps:
         if reserve <= limit:
             self._p2_handover.left = P2_HANDOVER_STEPS
         else:  # no room for the exact-cone recovery: a tube that contains the vehicle
-            cfg, mu = self.config, self.p2.mu
-            need = max(float(np.max(mu - cfg.dt * cfg.gamma_max * np.arange(mu.size))), 0.0)
-            self._tube_resize = min(cfg.S_max, TUBE_RESIZE_MARGIN * dist + need)
+            cfg = self.config
+            self._tube_resize = min(cfg.S_max, TUBE_RESIZE_MARGIN * dist + cfg.tube_floor(self.p2.mu))
             self.health.no_tube_recovery(t, reserve, limit, self._budget.budget, self._tube_resize)
 
     def _p2_handover_reserve(self) -> float:

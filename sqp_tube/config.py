@@ -410,13 +410,19 @@ class TubeMPCConfig:
         tk = self.dt * np.arange(self.n2 + 1)
         return self.L_omega * float(np.linalg.norm(self.omega_bar)) * tk * np.exp(self.L_x * tk)
 
+    def tube_floor(self, mu: np.ndarray | None = None) -> float:
+        """The smallest tube size from which ``S_k ≥ μ_k`` can hold with ``γ ≤ γ̄`` over the
+        horizon, ``max_k (μ_k − k δ γ̄)`` clipped to ``[0, S̄]`` (``mu``: the tightening,
+        default :meth:`tightening`)."""
+        mu = self.tightening() if mu is None else mu
+        need = float(np.max(mu - self.dt * self.gamma_max * np.arange(mu.size)))
+        return float(np.clip(need, 0.0, self.S_max))
+
     def initial_tube(self) -> float:
         """S(0) from ``initial_tube_size``; ``"auto"``: the smallest S(0) from which S_k ≥ μ_k
         can hold with ``γ ≤ γ̄`` (for the convex Lipschitz μ_k, ``μ_{N2} − N2 δ γ̄``)."""
         if self.initial_tube_size == "auto" and self.tightening_kind == "contraction":
-            mu = self.tightening()
-            need = float(np.max(mu - self.dt * self.gamma_max * np.arange(mu.size)))
-            return float(np.clip(need, 0.0, self.S_max))
+            return self.tube_floor()
         if self.initial_tube_size == "auto":
             mu_n = float(self.tightening()[-1])
             return float(np.clip(mu_n - self.n2 * self.dt * self.gamma_max, 0.0, self.S_max))
