@@ -412,8 +412,13 @@ class TubeMPCConfig:
 
     def tube_floor(self, mu: np.ndarray | None = None) -> float:
         """The smallest tube size from which ``S_k ≥ μ_k`` can hold with ``γ ≤ γ̄`` over the
-        horizon, ``max_k (μ_k − k δ γ̄)`` clipped to ``[0, S̄]`` (``mu``: the tightening,
-        default :meth:`tightening`)."""
+        horizon, ``max_k (μ_k − k δ γ̄)`` clipped to ``[0, S̄]``.
+
+        Parameters
+        ----------
+        mu : ndarray, shape (N2 + 1,), optional
+            The tightening μ_k; default :meth:`tightening`.
+        """
         mu = self.tightening() if mu is None else mu
         need = float(np.max(mu - self.dt * self.gamma_max * np.arange(mu.size)))
         return float(np.clip(need, 0.0, self.S_max))
