@@ -479,7 +479,6 @@ class ColdStartSteps:
             self._update_mark = self._update_wall()
             return
         self._cold1 = False
-        self._begin_handover()
         z_bar, v_bar = p1.unpack(p1.z)
         w2, y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         p2.insert_measurement(w2, error_state(x0, ref.grid.at(0)))
@@ -494,6 +493,9 @@ class ColdStartSteps:
             p2.reset_warm_start()
             self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         self._prepared_t = t0
+        self._run_ahead(t0, cfg.initialize_lookahead)  # (Problem 1 of the next instants)
+        if not self._ahead:  # the first real-time QPs after the take-up are the steps'
+            self._begin_handover()
         self._update_mark = self._update_wall()  # (its updates are not the first step's)
 
     def _adopt_converged(self, t: float, ref: HorizonReference, inside_only: bool = False) -> bool:

@@ -238,6 +238,18 @@ class TubeMPCConfig:
         4.19–4.75 / 5.65–5.70 (8 interleaved runs each; the converged NLP: 4.49 / 5.81);
         taking every cut-short iterate instead (residuals up to 19) made it worse
         (``docs/results/cold-start.md``).
+    initialize_lookahead : int
+        :meth:`TubeMPC.initialize` also solves Problem 1 for this many sampling instants
+        after ``t0``, as the loop's steps would (Problem 1 never reads a measurement: its
+        nominal state evolves by its own plan), and the steps at those instants take the
+        plans up instead of solving them — as long as they come at ``t0 + kδ`` with the
+        nominal state the look-ahead predicted (else it is dropped and Problem 1 solves
+        again). The run is the same as without it; what moves out of the loop are Problem
+        1's re-iterations and slow first real-time QPs of the approach stage (8.6 ms at
+        t = δ on paper-w2), so that under a ``step_budget`` Problem 2 has the budget to
+        itself there. The records of those steps carry ``p1_ahead``, Problem 1's status and
+        iterations of the look-ahead and no QP time. Default 20 (2 s: the nominal reaches
+        its terminal set in about 2 s on the paper's scenarios); 0: none.
     """
 
     dt: float = 0.1
@@ -290,6 +302,7 @@ class TubeMPCConfig:
     p1_rescue: bool = True
     p2_rescue: bool = True
     cut_short_tol: float = 1e-2
+    initialize_lookahead: int = 20
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -351,6 +364,10 @@ class TubeMPCConfig:
             if not isinstance(v, bool | np.bool_):
                 raise ValueError(f"TubeMPCConfig.{name} must be True or False, got {v!r}")
             object.__setattr__(self, name, bool(v))
+        v = self.initialize_lookahead
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 0:
+            raise ValueError(f"TubeMPCConfig.initialize_lookahead must be a non-negative integer, got {v!r}")
+        object.__setattr__(self, "initialize_lookahead", int(v))
         v = self.cold_start_converge_iterations
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
             raise ValueError(f"TubeMPCConfig.cold_start_converge_iterations must be a positive integer, got {v!r}")

@@ -21,6 +21,7 @@ and inside the actuator limits.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 
@@ -43,6 +44,7 @@ from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
 from sqp_tube.kernels.tiny import TINY, flush_tiny
+from sqp_tube.lookahead import NominalLookahead
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
@@ -224,6 +226,37 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
+    def _run_ahead(self, t0: float, steps: int) -> None:
+        """Problem 1 of the instants ``t0 + kδ``, ``k = 1 … steps``, solved now as the steps
+        would without a budget, each from the nominal state its predecessor's plan leads to
+        (:mod:`sqp_tube.lookahead`); for :meth:`initialize`, once the instant ``t0`` is
+        prepared. It stops early at an instant whose reference cannot be evaluated (a path
+        that ends) or whose plan falls back. The controller is left as it was, prepared for
+        ``t0``, with Problem 1's state of the last instant solved kept for the step that
+        takes that plan up."""
+        p1, dt = self.p1, self.config.dt
+        ref0, z_nom0 = self._ref, self.nominal_state
+        z0, y0, timing0, instant0 = p1.z, p1.y, dataclasses.replace(p1.timing), (p1.ref, p1.z_nom0)
+        try:
+            for k in range(1, steps + 1):
+                self._advance_nominal(p1.z[p1.V][:1])  # (with the previous instant's reference)
+                t = t0 + k * dt
+                try:
+                    # (an array of its own: the window's buffers hold the prepared instant's)
+                    self._ref = ref = self._horizon_reference(t, own=True)
+                except ValueError:
+                    break
+                rec = StepRecord()
+                self._solve_problem1(t, ref, rec, None, 0.0)
+                self._ahead.add(ref, self.nominal_state, p1, rec)
+                if rec.p1_fallback:  # (a step solves from there again, with its own data)
+                    break
+        finally:
+            self._ref, self.nominal_state, self._cold_phase = ref0, z_nom0, False
+            p1.z, p1.y = z0, y0
+            p1.set_instant(*instant0)
+            p1.timing.copy_from(timing0)
+
     def _warm_up_kernels(self, ref: HorizonReference) -> None:
         """Compile (or load from the on-disk cache) every kernel of the step with the argument
         types of the hot path, at construction, so that no step pays for it. No back-end is
@@ -296,14 +329,15 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
         self._deadline_ns: int | None = None
+        self._ahead = NominalLookahead()  # Problem 1's plans solved by initialize()
         self.p1.reset_warm_start()
         self.p2.reset_warm_start()
 
-    def _horizon_reference(self, t: float) -> HorizonReference:
+    def _horizon_reference(self, t: float, own: bool = False) -> HorizonReference:
         """The reference over the horizon from ``t``, checked finite (a bad path must not
-        reach the QP data)."""
+        reach the QP data); ``own``: in an array of its own (:meth:`ReferenceWindow.at`)."""
         try:
-            return self._refs.at(t)
+            return self._refs.at(t, own)
         except ValueError as exc:
             cfg = self.config
             raise PathError(f"path reference on [{t}, {t + cfg.n1 * cfg.dt}] s: {exc}") from exc
@@ -343,6 +377,28 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if deadline_ns is not None and self._p2_handover.left > 0:  # Problem 2's recovery first
             reserve_s = max(reserve_s, self._p2_handover_reserve())
         self._ref = ref = self._horizon_reference(t)
+        p1 = self.p1
+        if self._ahead.take(t, self.nominal_state, p1, rec):  # (solved ahead by initialize())
+            self._cold_phase = False
+        else:
+            self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
+        t3 = time.perf_counter_ns()
+        # Problem 2: preparation (none while the cold start runs: there is no plan to track)
+        if not self._cold_phase:
+            z_bar, v_bar = p1.unpack(p1.z)
+            self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
+        t4 = time.perf_counter_ns()
+        rec.p2_preparation_s = (t4 - t3) * 1e-9
+        if deadline_ns is not None:  # (for a hand-over's reserve)
+            self._p2_prep_s.add(rec.p2_preparation_s)
+        rec.preparation_s = (t4 - t_start) * 1e-9
+        self._prepared_t = t
+
+    def _solve_problem1(
+        self, t: float, ref: HorizonReference, rec: StepRecord, deadline_ns: int | None, reserve_s: float
+    ) -> None:
+        """Problem 1 of instant ``t``: its preparation and solve (warm, cold, the budgeted cold
+        start's, a hand-over's or a rescue's), the fallback if it fails, the record's fields."""
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
@@ -392,16 +448,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
         rec.set_solve(1, timing1)
-        # Problem 2: preparation (none while the cold start runs: there is no plan to track)
-        if not self._cold_phase:
-            z_bar, v_bar = p1.unpack(p1.z)
-            self._w2, self._y2 = self.p2.prepare(ref, z_bar, v_bar, self.tube_size, self._cold2)
-        t4 = time.perf_counter_ns()
-        rec.p2_preparation_s = (t4 - t3) * 1e-9
-        if deadline_ns is not None:  # (for a hand-over's reserve)
-            self._p2_prep_s.add(rec.p2_preparation_s)
-        rec.preparation_s = (t4 - t_start) * 1e-9
-        self._prepared_t = t
 
     def feedback(self, t: float, x) -> np.ndarray:
         """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).

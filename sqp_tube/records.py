@@ -133,6 +133,11 @@ class StepRecord:
         start's problem (exact cones, interior point) instead of the own back-end's: one of
         the steps after a plan taken up from the cold start
         (``sqp_tube.cold_start.HANDOVER_STEPS``).
+    p1_ahead : bool
+        Problem 1 of this instant was solved ahead, by :meth:`TubeMPC.initialize`
+        (``TubeMPCConfig.initialize_lookahead``): the step took its plan up. ``p1_status``,
+        ``p1_iterations`` and ``p1_sqp_iterations`` are that solve's; ``p1_qp_wall_s`` and
+        ``p1_qp_solver_s`` are 0 (no solver ran in the step).
     p2_handed_over : bool
         Under a step budget, Problem 2 of this step was a real-time iteration with exact
         cones (interior point) instead of the own back-end's: one of the steps after a
@@ -207,6 +212,7 @@ class StepRecord:
     p2_fallback: bool = False
     p1_rescued: bool = False
     p1_handed_over: bool = False
+    p1_ahead: bool = False
     p2_handed_over: bool = False
     tube_resized: bool = False
     p2_rescued: bool = False

@@ -98,8 +98,11 @@ class ReferenceWindow:
         self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
         self._flip = 0
 
-    def at(self, t: float) -> HorizonReference:
-        """The horizon reference from ``t``, all finite (``ValueError`` for a bad path)."""
+    def at(self, t: float, own: bool = False) -> HorizonReference:
+        """The horizon reference from ``t``, all finite (``ValueError`` for a bad path).
+
+        Its table is one of two buffers, valid until the next call but one — or, with
+        ``own``, an array of its own (an allocation: not for the steps)."""
         i = self._index(t)
         if i is None or i + 1 > self._count:
             self._fill(t)
@@ -107,6 +110,8 @@ class ReferenceWindow:
         if i is not None and 2 * (i + self.n) < self._finite_cols:
             # a C-contiguous copy (the kernels are compiled for one array layout), into one
             # of two buffers: this instant's reference stays valid while the next is built
+            if own:
+                return HorizonReference(t, self._table[:, 2 * i : 2 * (i + self.n) + 1].copy())
             out = self._out[self._flip]
             self._flip ^= 1
             np.copyto(out, self._table[:, 2 * i : 2 * (i + self.n) + 1])

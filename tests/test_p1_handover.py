@@ -5,7 +5,10 @@ controller on exact cones never does it; Problem 2 handed over to exact cones af
 failure outside its tube (``P2_HANDOVER_STEPS``): that the run then recovers, what the
 hand-over solves, and that a budget that cannot hold it does not try. The budget is
 generous (no test depends on the machine's speed); the closed-loop effect is measured by
-``bench/cold_start.py`` and ``bench/budget_faults.py``."""
+``bench/cold_start.py`` and ``bench/budget_faults.py``. The tests that hand over after
+``initialize()`` set ``initialize_lookahead=0``: with plans solved ahead (the default), the
+steps after ``initialize()`` solve no Problem 1 of their own (``tests/test_lookahead.py``),
+and a hand-over follows a budgeted cold start's take-up instead."""
 
 from __future__ import annotations
 
@@ -32,11 +35,11 @@ def _closed_loop(ctrl, sc, steps, initialize=True):
 
 
 def test_initialize_under_a_budget_hands_problem1_over(monkeypatch):
-    """After ``initialize()`` the next HANDOVER_STEPS steps' Problem 1 is one real-time
+    """After ``initialize()`` without plans solved ahead, the next HANDOVER_STEPS steps' Problem 1 is one real-time
     iteration of the exact-cone problem from Problem 1's shifted plan — the same solution
     as an independent solve of that QP — and then Problem 1 is its own back-end's again."""
     sc = paper_w2()
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
     seen = []
     handed = ColdStartSteps._p1_handed_over
@@ -69,7 +72,7 @@ def test_initialize_under_a_budget_hands_problem1_over(monkeypatch):
 def test_the_handovers_are_counted():
     """``simulate`` carries the flag as a column, the metrics count it."""
     sc = paper_w2().replace(duration=0.8)
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = simulate(TubeMPC(sc.path, config=cfg, backend="osqp"), sc, initialize=True)
@@ -84,7 +87,7 @@ def test_a_problem1_solve_out_of_time_later_falls_back_without_a_handover():
     ``time_limit`` later under a budget falls back (the shifted plan) and the next steps
     are the own back-end's again — a hand-over there took Problem 2's time under faults.
     Without a budget the same fault is rescued instead."""
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     _, recs, taus = faulty_run(cfg, at={6}, steps=12, initialize=True, mode="time_limit")
     assert np.all(np.isfinite(taus))
     flags = [r.p1_handed_over for r in recs]
@@ -143,7 +146,7 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
 
     monkeypatch.setattr(ColdStartSteps, "_p1_handed_over", failing_first)
     sc = paper_w1()
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     made = []
 
     def factory():
@@ -189,7 +192,7 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
     Problem 2's own prepared iterate: an independent solve of that QP agrees."""
     from sqp_tube.ancillary import AncillaryProblem
 
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     seen = []
     handed = ColdStartSteps._p2_handed_over
 

@@ -32,8 +32,11 @@ def w2_config(**changes) -> TubeMPCConfig:
     """paper-w2 on the linearised norms, without a wall-clock QP limit (so that the run
     does not depend on the machine's load), with ``cold_start="schedule"``: the default
     ``"converge"`` lets the cold start's solver do the re-iteration after the converged
-    first plan, so that OSQP's QP never fails there."""
+    first plan, so that OSQP's QP never fails there; and with ``initialize_lookahead=0``:
+    the steps solve their own Problem 1 (with plans solved ahead, the rescue of step 1 is
+    ``initialize()``'s, ``tests/test_lookahead.py``)."""
     changes.setdefault("cold_start", "schedule")
+    changes.setdefault("initialize_lookahead", 0)
     return W2.controller_config().replace(norm_mode="linearized", qp_time_limit=None, **changes)
 
 
@@ -97,7 +100,9 @@ def faulty_run(cfg: TubeMPCConfig, at, steps: int = 12, initialize: bool = True,
 
 
 def test_an_injected_problem_1_failure_is_rescued_or_falls_back() -> None:
-    base = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None, cold_start="schedule")
+    base = paper_w1().controller_config().replace(
+        norm_mode="linearized", qp_time_limit=None, cold_start="schedule", initialize_lookahead=0
+    )  # (the steps solve their own Problem 1 after initialize())
     at = (3, 7, 8)
     for rescue in (True, False):
         ctrl, recs, taus = faulty_run(base.replace(p1_rescue=rescue), at)
@@ -114,7 +119,7 @@ def test_an_injected_problem_1_failure_is_rescued_or_falls_back() -> None:
 
 def test_no_rescue_under_a_step_budget() -> None:
     """Under a budget there is no time for the rescue's milliseconds: the shifted plan."""
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=0.05)
+    cfg = paper_w1().controller_config().replace(norm_mode="linearized", step_budget=0.05, initialize_lookahead=0)
     ctrl, recs, taus = faulty_run(cfg, (4,), steps=6)
     rec = recs[4]
     assert rec.p1_fallback and not rec.p1_rescued and rec.p1_status == "max_iter"
@@ -146,7 +151,9 @@ def test_p1_rescue_must_be_a_bool(bad) -> None:
 def test_a_controller_that_keeps_rescuing_says_so() -> None:
     """Problem 1's QP failing ``degraded_after`` steps in a row: every step rescued, and one
     ControllerDegraded warning that names the rescue; a single rescue does not warn."""
-    cfg = paper_w1().controller_config().replace(norm_mode="linearized", qp_time_limit=None, cold_start="schedule")
+    cfg = paper_w1().controller_config().replace(
+        norm_mode="linearized", qp_time_limit=None, cold_start="schedule", initialize_lookahead=0
+    )
     with pytest.warns(Warning) as caught:
         ctrl, recs, taus = faulty_run(cfg, range(2, 12), steps=12, quiet=False)
     assert all(r.p1_rescued for r in recs[2:]) and not any(r.fallback for r in recs)

@@ -67,11 +67,13 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
     assert all(b.limits == [0.05] for b in made)
     for b in made:
         b.limits.clear()
-    recs, _ = run_steps(ctrl, sc, 30)
+        b.gc_during_solve.clear()
+    # (Problem 1's plans of the first initialize_lookahead instants are initialize()'s)
+    recs, _ = run_steps(ctrl, sc, ctrl.config.initialize_lookahead + 10)
     for b in made:
         assert b.limits and max(b.limits) <= BUDGET  # inside a step never more than the budget
         assert all(lim > 0 for lim in b.limits)
-        assert b.gc_during_solve and not any(b.gc_during_solve[-25:])  # no collector inside a step
+        assert b.gc_during_solve and not any(b.gc_during_solve)  # no collector inside a step
     assert gc.isenabled()  # switched back on after the step
     assert all(r.budget_s == BUDGET for r in recs)
     assert all(np.isfinite(r.budget_left_s) for r in recs)
@@ -421,7 +423,8 @@ def test_problem_1_without_time_for_a_qp_keeps_shifting_its_plan():
     and the nominal state went on with the same first input every step (under a 0.5 ms
     budget on OSQP it grew by 1 a step, to 1e31, and the QP data past OSQP's infinity)."""
     sc = paper_w1()
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    # (initialize_lookahead=0: the steps after initialize() solve their own Problem 1)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
 
     def starve_from_6(k):  # from step 6 on Problem 1 finds no time left
