@@ -68,6 +68,9 @@ DEFAULT_BACKEND = "clarabel"
 #: The least a step spends after Problem 2's QP (the thrust, the record, the nominal
 #: update: 30–60 µs measured): with Problem 2's QP, the floor below which a budget is refused.
 TAIL_FLOOR_S = 30e-6
+#: After a Problem 2 QP cut short by the step budget (a fallback), this many budgeted steps'
+#: Problem 1 solves no QP (its shifted plan): Problem 2 has the budget to itself there.
+P1_YIELD_STEPS = 3
 
 
 def make_backends(backend: BackendSpec, count: int) -> list:
@@ -326,6 +329,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
+        self._p1_yields = 0  # budgeted steps left whose Problem 1 leaves the budget to Problem 2
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._reset_cold()
         self._deadline_ns: int | None = None
@@ -380,6 +384,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         p1 = self.p1
         if self._ahead.take(t, self.nominal_state, p1, rec):  # (solved ahead by initialize())
             self._cold_phase = False
+            self._p1_yields = max(self._p1_yields - 1, 0)  # (it leaves the budget to Problem 2)
         else:
             self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
         t3 = time.perf_counter_ns()
@@ -399,6 +404,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
     ) -> None:
         """Problem 1 of instant ``t``: its preparation and solve (warm, cold, the budgeted cold
         start's, a hand-over's or a rescue's), the fallback if it fails, the record's fields."""
+        if deadline_ns is not None and self._p1_yields > 0 and not self._cold1:
+            self._p1_yields -= 1
+            self._yield_problem1(ref, rec)
+            return
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
@@ -448,6 +457,26 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
         rec.set_solve(1, timing1)
+
+    def _yield_problem1(self, ref: HorizonReference, rec: StepRecord) -> None:
+        """Problem 1 of a budgeted step that leaves the budget to Problem 2 (after a Problem 2
+        cut short by the budget: :data:`P1_YIELD_STEPS`): no QP, its plan shifted one stage
+        (the last stage extended by the local law, the first state the nominal state) with
+        its shifted multipliers, flagged a fallback for the reason ``budget``."""
+        t1 = time.perf_counter_ns()
+        p1 = self.p1
+        p1.set_instant(ref, self.nominal_state)
+        w1, y1 = p1.shifted_guess()
+        w1[p1.Z[0]] = self.nominal_state
+        p1.adopt(w1, y1)
+        timing = p1.timing
+        timing.qp_wall_s = timing.qp_solver_s = 0.0
+        timing.iterations = timing.sqp_iterations = 0
+        timing.status, timing.usable, timing.cut_short, timing.error = "unsolved", False, True, ""
+        self._cold_phase = False
+        rec.p1_fallback = True
+        rec.p1_preparation_s, rec.p1_feedback_s = (time.perf_counter_ns() - t1) * 1e-9, 0.0
+        rec.set_solve(1, timing)
 
     def feedback(self, t: float, x) -> np.ndarray:
         """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).
@@ -545,6 +574,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._p2_failures = 0
         else:  # shifted previous plan, re-saturated; warm start reset
             self._p2_failures += 1
+            if deadline is not None and timing2.cut_short:  # Problem 2 first in the next steps
+                self._p1_yields = P1_YIELD_STEPS
             if self._p2_failures <= p2.N and not self._cold_reanchors():
                 u0 = p2.first_input(w2)
             else:  # the plan is used up (or a cold start's iterate, no plan of Problem 2's yet):

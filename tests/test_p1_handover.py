@@ -128,11 +128,17 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
     and Problem 2's own back-end fail at steps 1-7 (``time_limit``), which takes the vehicle
     out of its tube (distance 0.85-0.91 against S = 0.60). ``p2_rti_s``: the Problem 2
     hand-over's first time estimate instead of the measured one. Returns the controller and
-    the step records."""
+    the step records. Problem 1 does not leave the budget to Problem 2 after the faults
+    (``P1_YIELD_STEPS`` = 0): with its shifted plans there the vehicle re-enters its tube at
+    step 7 and OSQP's Problem 2 solves again from step 20 on (19 fallbacks instead of 59
+    without the hand-over), which is not the failure the hand-over is for
+    (``tests/test_step_budget.py`` tests the yield)."""
     import solvers
     import sqp_tube.cold_start as cs
+    import sqp_tube.controller as controller
     from tests.helpers.faults import FailAt
 
+    monkeypatch.setattr(controller, "P1_YIELD_STEPS", 0)
     if p2_handover_steps is not None:
         monkeypatch.setattr(cs, "P2_HANDOVER_STEPS", p2_handover_steps)
     handed = ColdStartSteps._p1_handed_over
