@@ -85,6 +85,11 @@ def _advice(reason: str) -> str:
         return "check the measurement and the sampling times passed to step()"
     if reason.startswith("bad path"):
         return "check the path: its reference must be finite over every horizon of the run"
+    if "budget" in reason:  # (the step budget's: "P1 budget", "P2 budget", a cold start's steps)
+        return ("the step budget cut the solve short: call initialize() before the loop (the cold start "
+                "outside any budget), split the step into prepare() and feedback() (each has the budget "
+                "to itself), or give a larger step_budget ('sqp-tube bench latency --step-budget S' "
+                "counts its misses)")
     if "time_limit" in reason:
         return "raise qp_time_limit, or shorten the horizons n1/n2"
     if "infeasible" in reason:

@@ -236,3 +236,22 @@ def test_comparison_controllers_share_the_health_tracker():
     assert (ctrl.health.fallbacks, ctrl.health.consecutive) == (1, 1)
     ctrl.reset()
     assert ctrl.health.steps == 0
+
+
+def test_a_fallback_of_the_step_budget_advises_initialize_and_the_split():
+    """The fallbacks of a budgeted cold start (one SQP iteration a step: independent of the
+    machine's speed) warn with the budget's remedies, not a back-end's."""
+    from sqp_tube.simulation import simulate
+
+    sc = scenarios.paper_w1().replace(duration=1.0)
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(step_budget=0.02), backend="clarabel")
+    ctrl._cold_solver.per_step = 1
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = simulate(ctrl, sc)
+    assert res.columns["fallback"][0]
+    texts = [str(w.message) for w in caught if issubclass(w.category, ControllerDegraded)]
+    budget = [t for t in texts if "P1 budget" in t or "(budget:" in t]
+    assert budget, texts
+    assert all("initialize()" in t and "prepare() and feedback()" in t for t in budget)
+    assert not any("try the default back-end" in t for t in budget)
