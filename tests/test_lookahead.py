@@ -41,6 +41,7 @@ def test_the_plans_solved_ahead_are_the_steps_own(backend, mode):
     flags = np.asarray(ahead.columns["p1_ahead"], dtype=bool)
     assert list(flags[: LOOKAHEAD + 2]) == [False] + [True] * LOOKAHEAD + [False]
     assert not np.any(flags[LOOKAHEAD + 1 :]) and not np.any(np.asarray(own.columns["p1_ahead"], dtype=bool))
+    assert ahead.metrics()["p1_ahead"] == LOOKAHEAD and own.metrics()["p1_ahead"] == 0
     for name in ("p1_status", "p1_iterations", "p1_sqp_iterations", "p1_rescued", "p1_fallback"):
         assert list(ahead.columns[name]) == list(own.columns[name]), name
     assert own.columns["p1_sqp_iterations"][1] > 1  # (Problem 1 re-iterates at t = δ)
