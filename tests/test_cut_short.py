@@ -98,3 +98,37 @@ def test_cut_short_tol_zero_and_no_budget_never_take_a_cut_short_iterate():
     ctrl, recs, _ = faulty_run(_cfg(), AT, problem=2, initialize=True, wrap=lambda b, at: CutShortAt(b, at, 1e-3))
     assert ctrl.p2.ws.cut_short_tol == 0.0
     assert all(recs[k].p2_rescued or recs[k].p2_fallback for k in AT)
+
+
+def test_a_solve_outside_the_budget_never_takes_a_cut_short_iterate():
+    """``initialize()`` of a budgeted controller runs outside the budget: its Problem 2 QP
+    reporting ``time_limit`` (the ``qp_time_limit`` of a slow phase of the machine) with
+    small residuals is a failed solve there, as without a budget — Problem 2 is then solved
+    with exact cones — so that the budgeted run after ``initialize()`` starts as the
+    unbudgeted one. (Before, the budgeted controller took that iterate up: Problem 2's
+    plans after ``initialize()`` differed by 5e-4.)"""
+    import solvers
+    from sqp_tube import TubeMPC
+    from sqp_tube.scenarios import paper_w1
+
+    sc = paper_w1()
+    firsts = {}
+    for budget in (None, BUDGET):
+        cfg = _cfg(step_budget=budget)
+        made = []
+
+        def factory(cfg=cfg, made=made):
+            b = solvers.get("osqp", **cfg.qp_settings())
+            if len(made) == 1:  # Problem 2's
+                b = CutShortAt(b, set(), 1e-3)
+            made.append(b)
+            return b
+
+        ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+        made[1].enabled = True  # every Problem 2 QP of initialize() is cut short, close to its solution
+        ctrl.initialize(0.0, sc.initial_state())
+        made[1].enabled = False
+        assert made[1].last_fault == "time_limit"
+        firsts[budget] = (ctrl.p2.z.copy(), ctrl.step(0.0, sc.initial_state()))
+    np.testing.assert_allclose(firsts[BUDGET][0], firsts[None][0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(firsts[BUDGET][1], firsts[None][1], rtol=0, atol=1e-9)

@@ -342,7 +342,7 @@ class ShootingProblem:
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
             if not resumed:
                 self.ws.warm_start(w, y)
-            info = self.ws.solve()
+            info = self.ws.solve(budgeted=deadline_ns is not None)
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations

@@ -123,9 +123,10 @@ class QPWorkspace:
         self.P_dirty = False
         self.last = SolveInfo()
         self._zero_y = np.zeros(self.m)
-        #: A solve cut short by its time limit is usable if its last iterate's residuals (the
-        #: back-end's :attr:`~solvers.base.QPResult.primal_residual` and ``dual_residual``)
-        #: are both at most this; 0 (default): never. NaN residuals (unknown) never are.
+        #: A solve under a step budget (:meth:`solve` with ``budgeted``) cut short by its time
+        #: limit is usable if its last iterate's residuals (the back-end's
+        #: :attr:`~solvers.base.QPResult.primal_residual` and ``dual_residual``) are both at
+        #: most this; 0 (default): never. NaN residuals (unknown) never are.
         self.cut_short_tol = 0.0
 
     def _matrix(self, pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
@@ -185,8 +186,12 @@ class QPWorkspace:
         failure or a reset)."""
         self._warm_start(z, self._zero_y if y is None else y)
 
-    def solve(self) -> SolveInfo:
-        """Solve; never raises for a solver failure. The result is ``self.last``."""
+    def solve(self, budgeted: bool = False) -> SolveInfo:
+        """Solve; never raises for a solver failure. The result is ``self.last``.
+
+        ``budgeted``: the solve's time limit is a step budget's, whose cut-short iterate may
+        be usable (:attr:`cut_short_tol`); a solve outside any budget (``initialize()``, a
+        limit that is only ``qp_time_limit``) that runs out of time is not."""
         info = self.last
         t0 = time.perf_counter_ns()
         try:
@@ -207,7 +212,7 @@ class QPWorkspace:
         finite = z is not None and z.shape == (self.n,) and all_finite(z)
         info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
         if (
-            status is QPStatus.TIME_LIMIT and finite and res.primal_residual <= self.cut_short_tol
+            budgeted and status is QPStatus.TIME_LIMIT and finite and res.primal_residual <= self.cut_short_tol
             and res.dual_residual <= self.cut_short_tol
         ):  # (an iterate the solver's own residuals put close to the solution)
             info.usable = True
