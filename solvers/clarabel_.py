@@ -36,8 +36,19 @@ UPDATE_SAFE: dict[str, Any] = {
 #: they were fitted to the first QP, not to the linearisations that follow. One Ruiz
 #: pass instead of Clarabel's 10 keeps the stale factors mild — measured on four
 #: scenarios with exact cones: 25–35 % fewer interior-point iterations and a 20 % shorter
-#: step, the same closed loop (docs/results/clarabel-equilibration.md).
-MPC_DEFAULTS: dict[str, Any] = {"equilibrate_max_iter": 1}
+#: step, the same closed loop (docs/results/clarabel-equilibration.md). The KKT solves'
+#: iterative refinement stops at 1e-9 (Clarabel's default: 1e-13 relative, 1e-12
+#: absolute): 12 runs with exact cones (six scenarios, both prediction holds, after
+#: ``initialize()``) keep their interior-point iterations and closed-loop cost (to 5
+#: digits), thrusts within 0.011 N, and every step median is shorter, by 1–43 % (median
+#: 13.5 %); the golden runs stay within their tolerance. At 1e-8 the infeasible
+#: second-order-cone test QP is reported a numerical error instead of primal infeasible;
+#: at 1e-9 every status test holds.
+MPC_DEFAULTS: dict[str, Any] = {
+    "equilibrate_max_iter": 1,
+    "iterative_refinement_reltol": 1e-9,
+    "iterative_refinement_abstol": 1e-9,
+}
 
 _STATUS_NAMES: dict[str, QPStatus] = {
     "Solved": QPStatus.SOLVED,
