@@ -462,7 +462,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         """Problem 1 of a budgeted step that leaves the budget to Problem 2 (after a Problem 2
         cut short by the budget: :data:`P1_YIELD_STEPS`): no QP, its plan shifted one stage
         (the last stage extended by the local law, the first state the nominal state) with
-        its shifted multipliers, flagged a fallback for the reason ``budget``."""
+        its shifted multipliers; flagged ``p1_yielded`` (the step ``cut_short``), not a
+        fallback: no solve failed, and Problem 2 tracks that plan."""
         t1 = time.perf_counter_ns()
         p1 = self.p1
         p1.set_instant(ref, self.nominal_state)
@@ -474,7 +475,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         timing.iterations = timing.sqp_iterations = 0
         timing.status, timing.usable, timing.cut_short, timing.error = "unsolved", False, True, ""
         self._cold_phase = False
-        rec.p1_fallback = True
+        rec.p1_yielded, rec.p1_fallback = True, False
         rec.p1_preparation_s, rec.p1_feedback_s = (time.perf_counter_ns() - t1) * 1e-9, 0.0
         rec.set_solve(1, timing)
 

@@ -133,6 +133,12 @@ class StepRecord:
         start's problem (exact cones, interior point) instead of the own back-end's: one of
         the steps after a plan taken up from the cold start
         (``sqp_tube.cold_start.HANDOVER_STEPS``).
+    p1_yielded : bool
+        Under a step budget, Problem 1 of this step solved no QP and kept its plan shifted
+        one stage, leaving the budget to Problem 2 after a Problem 2 QP that the budget cut
+        short (``sqp_tube.controller.P1_YIELD_STEPS``): a decision of the budget, not a
+        failed solve — not a fallback; the step is ``cut_short``, ``p1_status`` is
+        ``"unsolved"``.
     p1_ahead : bool
         Problem 1 of this instant was solved ahead, by :meth:`TubeMPC.initialize`
         (``TubeMPCConfig.initialize_lookahead``): the step took its plan up. ``p1_status``,
@@ -213,6 +219,7 @@ class StepRecord:
     p1_rescued: bool = False
     p1_handed_over: bool = False
     p1_ahead: bool = False
+    p1_yielded: bool = False
     p2_handed_over: bool = False
     tube_resized: bool = False
     p2_rescued: bool = False

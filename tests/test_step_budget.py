@@ -466,8 +466,8 @@ def test_a_budget_shorter_than_problem_2s_qp_is_refused_at_construction():
 def test_after_a_problem2_cut_short_problem1_leaves_the_budget_to_it():
     """A Problem 2 QP cut short by the budget (a fault reporting ``time_limit`` at step 24,
     after the plans solved ahead): the next P1_YIELD_STEPS steps' Problem 1 solves no QP —
-    its plan shifted one stage, flagged ``P1 budget`` — while Problem 2 solves; then Problem
-    1 solves again. Measured (12 + 12 interleaved runs, Clarabel with cones at 4 ms after
+    its plan shifted one stage, flagged ``p1_yielded``, not a fallback — while Problem 2
+    solves; then Problem 1 solves again. Measured (12 + 12 interleaved runs, Clarabel with cones at 4 ms after
     ``initialize()``, a noisy phase of the machine): tracking after 2 s at most 0.085 /
     0.135 on paper-w1 / paper-w2 against up to 1.03 / 1.61 without it."""
     from sqp_tube.controller import P1_YIELD_STEPS
@@ -480,13 +480,13 @@ def test_after_a_problem2_cut_short_problem1_leaves_the_budget_to_it():
     assert recs[24].p2_fallback and "P2 budget" in recs[24].fallback_reason and not recs[24].p1_fallback
     yielded = recs[25 : 25 + P1_YIELD_STEPS]
     for prev, rec in zip(recs[24:], yielded, strict=False):
-        assert rec.p1_fallback and rec.p1_iterations == 0 and rec.p1_status == "unsolved"
-        assert rec.fallback_reason == "P1 budget" and not rec.p2_fallback
+        assert rec.p1_yielded and rec.p1_iterations == 0 and rec.p1_status == "unsolved"
+        assert rec.cut_short and not rec.fallback and rec.fallback_reason == ""
         np.testing.assert_allclose(rec.nominal_plan[1:-1], prev.nominal_plan[2:], rtol=0, atol=1e-12)
         np.testing.assert_allclose(rec.nominal_plan[0], rec.nominal_state, rtol=0, atol=1e-12)
-    assert all(not r.fallback and r.p1_iterations > 0 for r in recs[25 + P1_YIELD_STEPS :])
-    assert not any(r.p1_fallback for r in recs[:24])
+    assert all(not r.fallback and not r.p1_yielded and r.p1_iterations > 0 for r in recs[25 + P1_YIELD_STEPS :])
+    assert not any(r.p1_fallback or r.p1_yielded for r in recs[:25])
 
     _, recs, _ = faulty_run(cfg.replace(step_budget=None), at={24}, problem=2, steps=27, initialize=True,
                             mode="time_limit")  # fmt: skip
-    assert not any(r.p1_fallback for r in recs)  # (no budget: nothing to leave)
+    assert not any(r.p1_fallback or r.p1_yielded for r in recs)  # (no budget: nothing to leave)
