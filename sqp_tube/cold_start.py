@@ -454,7 +454,10 @@ class ColdStartSteps:
         until its plan is usable, the plan taken up by the controller's Problem 1, then
         Problem 2 at ``x0`` (on the controller's back-end, or if that fails with exact cones,
         :class:`AncillaryColdStart`); the controller is left prepared for ``t0``. The first
-        ``step(t0, x)`` then runs only Problem 2's warm feedback QP.
+        ``step(t0, x)`` then runs only Problem 2's warm feedback QP. Then Problem 1 of the
+        next ``initialize_lookahead`` instants is solved too, as the steps would solve it
+        without a budget (:mod:`sqp_tube.lookahead`): the steps at those instants take
+        those plans up (``StepRecord.p1_ahead``) and solve only Problem 2.
 
         Parameters
         ----------
