@@ -290,10 +290,7 @@ class ColdStartSolver:
 
     def skip(self) -> None:
         """No SQP iteration in this call (``self.prob.timing`` says so)."""
-        timing = self.prob.timing
-        timing.qp_wall_s = timing.qp_solver_s = 0.0
-        timing.iterations = timing.sqp_iterations = 0
-        timing.status, timing.usable, timing.cut_short = "unsolved", self.w is not None, True
+        self.prob.timing.skipped(self.w is not None)
 
     def _until(self, w: np.ndarray, k: int) -> bool:
         """After each SQP iteration: its time, and whether the plan ``w`` is usable."""

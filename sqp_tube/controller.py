@@ -382,11 +382,18 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             reserve_s = max(reserve_s, self._p2_handover_reserve())
         self._ref = ref = self._horizon_reference(t)
         p1 = self.p1
-        if self._ahead.take(t, self.nominal_state, p1, rec):  # (solved ahead by initialize())
+        # this step's Problem 1: solved ahead by initialize(), left out for Problem 2's sake
+        # (P1_YIELD_STEPS; a step solved ahead counts as one), or solved now
+        yields = deadline_ns is not None and self._p1_yields > 0 and not self._cold1
+        ahead = self._ahead.take(t, self.nominal_state, p1, rec)
+        if ahead:
             self._cold_phase = False
-            self._p1_yields = max(self._p1_yields - 1, 0)  # (it leaves the budget to Problem 2)
+        elif yields:
+            self._yield_problem1(ref, rec)
         else:
             self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
+        if ahead or yields:
+            self._p1_yields = max(self._p1_yields - 1, 0)
         t3 = time.perf_counter_ns()
         # Problem 2: preparation (none while the cold start runs: there is no plan to track)
         if not self._cold_phase:
@@ -404,10 +411,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
     ) -> None:
         """Problem 1 of instant ``t``: its preparation and solve (warm, cold, the budgeted cold
         start's, a hand-over's or a rescue's), the fallback if it fails, the record's fields."""
-        if deadline_ns is not None and self._p1_yields > 0 and not self._cold1:
-            self._p1_yields -= 1
-            self._yield_problem1(ref, rec)
-            return
         # Problem 1: preparation ...
         t1 = time.perf_counter_ns()
         cold1 = self._cold1
@@ -470,14 +473,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         w1, y1 = p1.shifted_guess()
         w1[p1.Z[0]] = self.nominal_state
         p1.adopt(w1, y1)
-        timing = p1.timing
-        timing.qp_wall_s = timing.qp_solver_s = 0.0
-        timing.iterations = timing.sqp_iterations = 0
-        timing.status, timing.usable, timing.cut_short, timing.error = "unsolved", False, True, ""
+        p1.timing.skipped(False)
         self._cold_phase = False
         rec.p1_yielded, rec.p1_fallback = True, False
         rec.p1_preparation_s, rec.p1_feedback_s = (time.perf_counter_ns() - t1) * 1e-9, 0.0
-        rec.set_solve(1, timing)
+        rec.set_solve(1, p1.timing)
 
     def feedback(self, t: float, x) -> np.ndarray:
         """Feedback phase: measured vehicle state ``x`` at time ``t`` → thrust (3,).

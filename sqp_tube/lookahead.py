@@ -43,21 +43,19 @@ class AheadPlan:
 
     Attributes
     ----------
-    t : float
-        The sampling instant (s).
     ref : HorizonReference
-        Its reference (a table of its own).
+        The reference of its instant ``ref.t0`` (a table of its own).
     nominal_state : numpy.ndarray, shape (6,)
         The nominal state ``Z_nom(t)`` the plan starts from.
     z, y : numpy.ndarray
         Problem 1's accepted iterate and multipliers after the solve (``y`` may be None).
     timing : PhaseTiming
-        The solve's outcome (status, iterations; its QP times are not the step's).
+        The solve's outcome (status, iterations), without its QP times: no solver runs in
+        the step that takes the plan up.
     fallback, rescued : bool
         The record's ``p1_fallback`` and ``p1_rescued`` of that solve.
     """
 
-    t: float
     ref: HorizonReference
     nominal_state: np.ndarray
     z: np.ndarray
@@ -86,8 +84,9 @@ class NominalLookahead:
         :class:`~sqp_tube.nominal.NominalProblem`; ``rec``: the record that solve wrote)."""
         self._plans.append(
             AheadPlan(
-                float(ref.t0), ref, nominal_state.copy(), p1.z.copy(), None if p1.y is None else p1.y.copy(),
-                dataclasses.replace(p1.timing), bool(rec.p1_fallback), bool(rec.p1_rescued),
+                ref, nominal_state.copy(), p1.z.copy(), None if p1.y is None else p1.y.copy(),
+                dataclasses.replace(p1.timing, qp_wall_s=0.0, qp_solver_s=0.0), bool(rec.p1_fallback),
+                bool(rec.p1_rescued),
             )
         )
 
@@ -99,16 +98,14 @@ class NominalLookahead:
         if not self._plans:
             return False
         plan = self._plans[0]
-        if abs(plan.t - t) > TIME_TOL or float(np.max(np.abs(plan.nominal_state - nominal_state))) > STATE_TOL:
+        if abs(plan.ref.t0 - t) > TIME_TOL or float(np.max(np.abs(plan.nominal_state - nominal_state))) > STATE_TOL:
             self._plans.clear()
             return False
         self._plans.popleft()
         p1.set_instant(plan.ref, plan.nominal_state)
         p1.z, p1.y = plan.z, plan.y
-        timing = p1.timing
-        timing.copy_from(plan.timing)
-        timing.qp_wall_s = timing.qp_solver_s = 0.0  # (no solver ran in this step)
-        rec.set_solve(1, timing)
+        p1.timing.copy_from(plan.timing)
+        rec.set_solve(1, p1.timing)
         rec.p1_ahead = True
         rec.p1_fallback, rec.p1_rescued = plan.fallback, plan.rescued
         rec.p1_preparation_s = rec.p1_feedback_s = 0.0

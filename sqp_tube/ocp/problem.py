@@ -55,6 +55,13 @@ class PhaseTiming:
     #: was not running inside the solver call
     qp_overrun_s: float = 0.0
 
+    def skipped(self, usable: bool) -> None:
+        """No QP ran in this call, for the step budget's sake (``cut_short``, status
+        ``"unsolved"``); ``usable``: whether the problem keeps a plan it can go on with."""
+        self.qp_wall_s = self.qp_solver_s = 0.0
+        self.iterations = self.sqp_iterations = 0
+        self.status, self.usable, self.cut_short = "unsolved", usable, True
+
     def copy_from(self, other: PhaseTiming) -> None:
         """Every field of ``other`` (in place: the records and budgets hold this object)."""
         for f in fields(self):
