@@ -19,9 +19,16 @@ LOOKAHEAD = 10
 
 def _run(backend: str, mode: str, lookahead: int, budget: float | None = None, duration: float = 3.0):
     """paper-w2 (whose Problem 1 re-iterates at t = δ after the first plan) after
-    ``initialize()``, the controller's warnings ignored (its first plan keeps a slack)."""
+    ``initialize()``, the controller's warnings ignored (its first plan keeps a slack),
+    without a wall-clock QP limit, as the golden runs: a QP of ``initialize()`` that reaches
+    the 50 ms ``qp_time_limit`` on a busy machine (Problem 2's OSQP QP around the converged
+    plan takes 925–1770 iterations) is solved another way, and the run is another one. A
+    fresh-clone CI run had the two compared runs' first thrusts — ``initialize()``'s alone —
+    102 N apart."""
     sc = paper_w2().replace(duration=duration)
-    cfg = sc.controller_config().replace(norm_mode=mode, initialize_lookahead=lookahead, step_budget=budget)
+    cfg = sc.controller_config().replace(
+        norm_mode=mode, initialize_lookahead=lookahead, step_budget=budget, qp_time_limit=None
+    )
     ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
