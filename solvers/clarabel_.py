@@ -88,6 +88,22 @@ def _callback_terminated() -> Any:
     return clarabel.SolverStatus.CallbackTerminated
 
 
+class _Deadline:
+    """Clarabel's termination callback under a per-solve limit: whether our clock is past
+    :attr:`ns` (``perf_counter_ns``). A cell of its own, not a bound method of the back-end:
+    Clarabel's solver (not seen by Python's collector) holds the callback, and a callback
+    that held the back-end made a reference cycle the collector cannot break, so every
+    back-end with a limit stayed in memory after its controller was dropped."""
+
+    __slots__ = ("ns",)
+
+    def __init__(self) -> None:
+        self.ns = 0
+
+    def __call__(self, info: Any) -> bool:
+        return time.perf_counter_ns() > self.ns
+
+
 class ClarabelBackend(QPBackend):
     """Clarabel back-end (interior point; exact SOC; no warm start).
 
@@ -184,13 +200,13 @@ class ClarabelBackend(QPBackend):
         self._P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
         self._A_own = form.stack.matrix(self._Ac_data.copy())
         self._cone_list = cone_list
+        self._deadline = _Deadline()
         self._build_solver()
         if not self._solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings")
         self.reported_solve_time_s = float("nan")
         self.rebuilds = 0
         self._limit_ns: int | None = None  # per-solve limit of set_time_limit (None: settings')
-        self._deadline_ns = 0
 
     def _build_solver(self) -> None:
         import clarabel
@@ -207,7 +223,7 @@ class ClarabelBackend(QPBackend):
         except BaseException as exc:  # pyo3 panics derive from BaseException
             raise ValueError(f"Clarabel setup failed: {exc!r}") from exc
         if getattr(self, "_limit_ns", None) is not None:  # a rebuilt solver keeps the limit
-            self._solver.set_termination_callback(self._past_deadline)
+            self._solver.set_termination_callback(self._deadline)
 
     def _refresh_timer_if_drifted(self, drift_s: float) -> None:
         """Clarabel 0.11 checks ``time_limit`` against a timer that accumulates over
@@ -279,11 +295,8 @@ class ClarabelBackend(QPBackend):
             # our clock from now on: Clarabel's own (drifting) limit is switched off, once
             self._native_limit = False
             self._build_solver()
-            self._solver.set_termination_callback(self._past_deadline)
+            self._solver.set_termination_callback(self._deadline)
         self._limit_ns = max(int(min(seconds, 1e9) * 1e9), 0)
-
-    def _past_deadline(self, info: Any) -> bool:
-        return self._clock() > self._deadline_ns
 
     def _warm_start(self, z: np.ndarray | None, y: np.ndarray | None) -> None:
         """No-op: Clarabel cannot warm start."""
@@ -291,7 +304,7 @@ class ClarabelBackend(QPBackend):
     def _solve(self) -> QPResult:
         t0 = self._clock()
         if self._limit_ns is not None:
-            self._deadline_ns = t0 + self._limit_ns
+            self._deadline.ns = t0 + self._limit_ns
         try:
             sol = self._solver.solve()
         except BaseException as exc:  # pyo3 panics derive from BaseException

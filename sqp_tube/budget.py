@@ -146,6 +146,14 @@ NO_BUDGET = contextlib.nullcontext()
 
 def freeze_heap() -> None:
     """Collect once, then move every object alive out of the collector's generations
-    (``gc.freeze``): the long-lived controller and its arrays are never scanned again."""
+    (``gc.freeze``): the long-lived controller and its arrays are never scanned again.
+
+    What an earlier call froze is given back to the collector first (``gc.unfreeze``):
+    frozen objects are never collected, so without it every budgeted controller dropped
+    since (its reference cycles: bound methods, the health monitor) stayed in memory for
+    good — about 0.5 MiB each, measured over 30 controllers built and dropped in one
+    process (a campaign, a benchmark, a test session). The objects still alive are frozen
+    again."""
+    gc.unfreeze()
     gc.collect()
     gc.freeze()
