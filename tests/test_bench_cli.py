@@ -165,6 +165,11 @@ def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path, monkeypat
         # budget runs ~1 ms of it), and with the time not running makes up the wall time
         assert 0.0 < miss["cpu_ms"] and miss["not_running_ms"] >= 0.0
         assert miss["cpu_ms"] + miss["not_running_ms"] >= miss["ms"] - 1e-9
+        # how fast the CPU ran: the step's fixed-size work and the probe after it, × their medians
+        assert miss["probe_ratio"] > 0.0
+        assert miss["fixed_work_ratio"] is None or miss["fixed_work_ratio"] > 0.0
+        if miss["cause"] == "slow CPU":
+            assert max(miss["fixed_work_ratio"] or 0.0, miss["probe_ratio"]) >= 2.0
         if miss["cause"] == "not running":  # (only where the work fitted the budget + allowance)
             assert miss["cpu_ms"] <= 1e3 * (budget["step_budget_s"] + budget["allowance_s"])
     assert sum(budget["causes"].values()) == budget["misses_beyond_allowance"]
@@ -191,6 +196,28 @@ def test_soak_names_the_cause_of_each_budget_miss():
     assert _cause(1, 0.0, "P2 QP", cpu_s=1.0e-3, limit_s=2.2e-3) == "preempted"
     assert _cause(0, 0.05e-3, "outside the QPs") == "slow outside the QPs"
     assert _cause(0, 0.05e-3, "P1 QP") == "QP within its limit"
+    # own CPU beyond the allowance with the fixed-size work at ≥ 2× its median: the CPU was slow
+    assert _cause(0, 0.5e-3, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=3.1) == "slow CPU"
+    assert _cause(0, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=1.2) == "slow outside the QPs"
+    assert _cause(1, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=3.1) == "preempted"
+    # ... or with the CPU probe after the step at ≥ 2× its median
+    assert _cause(0, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=1.2, probe_ratio=2.5) == "slow CPU"
+
+
+def test_the_cpu_probe_times_a_fixed_piece_of_work():
+    from sqp_tube.benchmarks.common import cpu_probe
+
+    times = [cpu_probe() for _ in range(50)]
+    assert all(0.0 < t < 0.05 for t in times)  # microseconds of work (generous for a busy machine)
+
+
+def test_the_fixed_work_ratio_is_against_the_steps_that_prepared_problem_2():
+    from sqp_tube.benchmarks.common import fixed_work_ratio
+
+    prep = np.array([0.0, 0.0, 1e-4, 1e-4, 1e-4, 4e-4])  # (no Problem 2 in the cold start's steps)
+    assert fixed_work_ratio(prep, 5) == pytest.approx(4.0)
+    assert fixed_work_ratio(prep, 2) == pytest.approx(1.0)
+    assert fixed_work_ratio(prep, 0) is None
 
 
 def test_unknown_backend_is_a_usage_error(tmp_path, capsys):

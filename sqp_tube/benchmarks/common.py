@@ -111,6 +111,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "feedback_qp": c["p2_qp_wall_s"],
         "feedback_python": c["feedback_s"] - c["p2_qp_wall_s"],
         "bookkeeping": c["total_s"] - c["preparation_s"] - c["feedback_s"],
+        "p2_preparation": c["p2_preparation_s"],
     }
 
 
@@ -377,29 +378,78 @@ MISS_CAUSES = {
         "a QP solve ended more than 0.1 ms past its time limit, which the solver checks after every "
         "iteration of a few microseconds, and the step's CPU time was beyond the allowance too"
     ),
+    "slow CPU": (
+        "the step's CPU time was beyond the budget + allowance without a context switch, and its "
+        "fixed-size work — Problem 2's preparation, the same linearisation and data update at every "
+        "step — or the fixed CPU probe run right after the step took at least twice its median: the "
+        "same code ran slower, which points at the processor (the host's load, which this machine's "
+        "CPU counters do not show) rather than at work of ours that the budget does not bound"
+    ),
     "slow outside the QPs": (
-        "the step's own code outside the solvers (fixed-size work) took far longer than its median, "
-        "without a context switch: a stall of the process, or work of ours that the budget does not bound"
+        "the step's own code outside the solvers took far longer than its median, without a context "
+        "switch, while its fixed-size work and the CPU probe after it did not: a stall of the process, "
+        "or work of ours that the budget does not bound"
     ),
     "QP within its limit": "the QPs ran within the limits they were given: the budget's reserves were too small",
 }
 #: A QP that ends this long past its time limit (s) did not run for most of it: the
 #: solvers check their limit after every iteration, which takes microseconds here.
 GAP_OVERRUN_S = 0.1e-3
+#: A step whose fixed-size work (:func:`fixed_work_ratio`) took at least this multiple of
+#: its median ran on a slow processor ("slow CPU"). Measured on the 2-core VM (3 × 30 000
+#: budgeted steps on OSQP): the two steps of those whose own CPU time was beyond the
+#: allowance that were looked at had Problem 2's preparation at 3.1 and 4.9 times its
+#: median, and the other parts of the step were slower too.
+SLOW_CPU_RATIO = 2.0
+
+
+#: The CPU probe's work (:func:`cpu_probe`): this many 6 × 6 matrix-vector products.
+PROBE_PRODUCTS = 20
+_PROBE_A = np.arange(36.0).reshape(6, 6) / 100.0
+
+
+def cpu_probe() -> float:
+    """The wall time (s) of a fixed piece of work of the controller step's kind —
+    :data:`PROBE_PRODUCTS` small numpy products in a Python loop, about 20 µs — run now. A
+    soak runs it after every step, outside the step's timing: a step beyond the budget after
+    which the probe, too, took a multiple of its median ran on a slow processor, whatever
+    the controller did."""
+    v = np.ones(6)
+    a = _PROBE_A
+    t0 = time.perf_counter_ns()
+    for _ in range(PROBE_PRODUCTS):
+        v = a @ v
+    return (time.perf_counter_ns() - t0) * 1e-9
+
+
+def fixed_work_ratio(p2_preparation_s: np.ndarray, i: int) -> float | None:
+    """How many times its median (over the steps that prepared it) step ``i``'s fixed-size
+    work took: Problem 2's preparation, the same linearisation and data update at every step
+    (None if step ``i`` did not prepare Problem 2, as during a budgeted cold start)."""
+    prep = np.asarray(p2_preparation_s, dtype=float)
+    done = prep > 0.0
+    if not done[i]:
+        return None
+    return float(prep[i] / np.median(prep[done]))
 
 
 def miss_cause(
-    switches: int, overrun_s: float | None, slowest: str, cpu_s: float | None = None, limit_s: float | None = None
-) -> str:
+    switches: int, overrun_s: float | None, slowest: str, cpu_s: float | None = None, limit_s: float | None = None,
+    fixed_ratio: float | None = None, probe_ratio: float | None = None,
+) -> str:  # fmt: skip
     """Why a step ended beyond the budget's allowance (:data:`MISS_CAUSES`), from what was
     measured inside it: the involuntary context switches, how far a QP ran past its limit
-    (None: not measured), the part furthest over its median (:func:`slowest_part`) and the
+    (None: not measured), the part furthest over its median (:func:`slowest_part`), the
     thread's CPU time ``cpu_s`` against the budget + allowance ``limit_s`` — within it, the
-    step's own work fitted and the rest was time not running."""
+    step's own work fitted and the rest was time not running — and how many times its median
+    the step's fixed-size work took (:func:`fixed_work_ratio`) and the CPU probe run after the
+    step (:func:`cpu_probe`; None: not measured)."""
     if switches > 0:
         return "preempted"
     if cpu_s is not None and limit_s is not None and cpu_s <= limit_s:
         return "not running"
+    if max(fixed_ratio or 0.0, probe_ratio or 0.0) >= SLOW_CPU_RATIO:
+        return "slow CPU"
     if overrun_s is not None and overrun_s > GAP_OVERRUN_S:
         return "stalled in a QP"
     if slowest == "outside the QPs":
@@ -408,15 +458,22 @@ def miss_cause(
 
 
 def miss_usage(
-    total_s: float, cpu_s: float | None, switches: int | None, overrun_s: float | None, slowest: str, limit_s: float
-) -> dict:
+    total_s: float, cpu_s: float | None, switches: int | None, overrun_s: float | None, slowest: str, limit_s: float,
+    fixed_ratio: float | None = None, probe_ratio: float | None = None,
+) -> dict:  # fmt: skip
     """A step beyond the budget's allowance: its own CPU time and the time it was not
-    running (ms; None if not measured) and its cause (:func:`miss_cause`; None without the
-    context switches)."""
+    running (ms; None if not measured), how many times its median its fixed-size work and
+    the CPU probe after it took (:func:`fixed_work_ratio`, :func:`cpu_probe`) and its cause
+    (:func:`miss_cause`; None without the context switches)."""
+    cause = None
+    if switches is not None:
+        cause = miss_cause(switches, overrun_s, slowest, cpu_s, limit_s, fixed_ratio, probe_ratio)
     return {
         "cpu_ms": None if cpu_s is None else cpu_s * 1e3,
         "not_running_ms": None if cpu_s is None else max(total_s - cpu_s, 0.0) * 1e3,
-        "cause": None if switches is None else miss_cause(switches, overrun_s, slowest, cpu_s, limit_s),
+        "fixed_work_ratio": fixed_ratio,
+        "probe_ratio": probe_ratio,
+        "cause": cause,
     }
 
 
@@ -583,7 +640,8 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
                 "involuntary_switches": switches,
-                **miss_usage(float(c["total"][k]), cpu_s, switches, None, part, limit),
+                **miss_usage(float(c["total"][k]), cpu_s, switches, None, part, limit,
+                             fixed_work_ratio(c["p2_preparation"], int(k))),
             })  # fmt: skip
     return {
         "budget_beyond_allowance": beyond,

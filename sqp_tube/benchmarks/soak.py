@@ -133,6 +133,8 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     qp = np.zeros(steps)
     p1_qp = np.zeros(steps)
     p2_qp = np.zeros(steps)
+    p2_prep = np.zeros(steps)  # Problem 2's preparation: fixed-size work (a slow CPU shows in it)
+    probe = np.zeros(steps)  # the CPU probe after each step (common.cpu_probe)
     usage = common.StepCPU(ctrl, steps)  # each step's CPU time, context switches and page faults
     overrun = np.zeros(steps)  # the longest a QP of the step ran past its time limit
     fallback = np.zeros(steps, dtype=bool)
@@ -176,12 +178,14 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             tracing = True
         t = k * dt
         tau = ctrl.step(t, x)
+        probe[k] = common.cpu_probe()  # (outside the step: how fast the CPU runs just now)
         rec = ctrl.last
         total[k], feedback[k], preparation[k] = rec.total_s, rec.feedback_s, rec.preparation_s
         if limit is not None and rec.total_s > limit:
             miss_reasons[k] = rec.fallback_reason
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
         p1_qp[k], p2_qp[k] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
+        p2_prep[k] = rec.p2_preparation_s
         qp[k] = p1_qp[k] + p2_qp[k]
         fallback[k] = rec.fallback
         if rec.fallback:
@@ -216,6 +220,8 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         "qp": qp,
         "p1_qp": p1_qp,
         "p2_qp": p2_qp,
+        "p2_preparation": p2_prep,
+        "probe": probe,
         "switches": usage.switches,
         "cpu": usage.cpu_s,
         "faults": usage.faults,
@@ -365,6 +371,9 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     faults = data.get("faults", np.zeros(n, dtype=int))
     overrun = data.get("qp_overrun", np.zeros(n))
     cpu = data.get("cpu")
+    p2_prep = data.get("p2_preparation")
+    probe = data.get("probe")
+    probe_median = None if probe is None else float(np.median(probe))
 
     def where(i: int) -> dict:
         part, excess = common.slowest_part(parts, med, i)
@@ -375,7 +384,11 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
             "qp_overrun_ms": float(overrun[i] * 1e3),
             "slowest_part": part,
             "slowest_part_excess_ms": excess * 1e3,
-            **common.miss_usage(float(tot[i]), cpu_s, int(switches[i]), float(overrun[i]), part, limit),
+            **common.miss_usage(
+                float(tot[i]), cpu_s, int(switches[i]), float(overrun[i]), part, limit,
+                None if p2_prep is None else common.fixed_work_ratio(p2_prep, i),
+                None if not probe_median else float(probe[i] / probe_median),
+            ),
         }
 
     listed = [
@@ -537,7 +550,8 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
     rows = [
         [m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]), fmt(m["others_cores"], ".2f"),
          m.get("involuntary_switches", "—"), fmt(m.get("qp_overrun_ms"), ".2f"), fmt(m.get("cpu_ms")),
-         fmt(m.get("not_running_ms"), ".2f"),
+         fmt(m.get("not_running_ms"), ".2f"), fmt(m.get("fixed_work_ratio"), ".1f"),
+         fmt(m.get("probe_ratio"), ".1f"),
          f"{m.get('slowest_part', '—')} +{fmt(m.get('slowest_part_excess_ms'), '.2f')}", m.get("cause", "—"),
          m["fallback_reason"][:50] or "—"]
         for m in listed[:limit]
@@ -546,8 +560,9 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
     return out + [
         md_table(
             ["step", "ms", "preparation ms", "feedback ms", "others' CPU (cores)", "involuntary switches",
-             "QP past its limit ms", "CPU ms", "not running ms", "slowest part, ms over its median", "cause",
-             "fallback reason"],
+             "QP past its limit ms", "CPU ms", "not running ms", "fixed-size work × its median",
+             "CPU probe after it × its median",
+             "slowest part, ms over its median", "cause", "fallback reason"],
             rows,
         ),  # fmt: skip
         "",

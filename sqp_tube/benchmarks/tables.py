@@ -68,7 +68,8 @@ def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
         [
             r["label"], m["run"], m["step"], fmt(m["ms"]), fmt(m["preparation_ms"]), fmt(m["feedback_ms"]),
             fmt(m["p1_qp_ms"]), fmt(m["p2_qp_ms"]), f"{m['slowest_part']} +{m['slowest_part_excess_ms']:.2f}",
-            fmt(m.get("cpu_ms")), fmt(m.get("not_running_ms"), ".2f"), m.get("involuntary_switches", "—"),
+            fmt(m.get("cpu_ms")), fmt(m.get("not_running_ms"), ".2f"), fmt(m.get("fixed_work_ratio"), ".1f"),
+            m.get("involuntary_switches", "—"),
             m.get("cause") or "—", m["fallback_reason"] or "—", fmt(m["others_cores"], ".2f"),
         ]
         for r in runs
@@ -79,7 +80,8 @@ def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
     return md_table(
         [
             "configuration", "run", "step", "ms", "preparation ms", "feedback ms", "P1 QP ms", "P2 QP ms",
-            "slowest part, ms over its median", "CPU ms", "not running ms", "involuntary switches", "cause",
+            "slowest part, ms over its median", "CPU ms", "not running ms", "fixed-size work × its median",
+            "involuntary switches", "cause",
             "fallback reason", "others' CPU (cores, the run's)",
         ],
         rows,
