@@ -201,7 +201,8 @@ def test_soak_names_the_cause_of_each_budget_miss():
     assert _cause(0, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=1.2) == "slow outside the QPs"
     assert _cause(1, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=3.1) == "preempted"
     # ... or with the CPU probe after the step at ≥ 2× its median
-    assert _cause(0, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=1.2, probe_ratio=2.5) == "slow CPU"
+    slow = _cause(0, 0.0, "outside the QPs", cpu_s=2.5e-3, limit_s=2.2e-3, fixed_ratio=1.2, probe_ratio=2.5)
+    assert slow == "slow CPU"
 
 
 def test_the_cpu_probe_times_a_fixed_piece_of_work():
