@@ -216,3 +216,69 @@ def test_report_section_shows_declared_and_computed_constants() -> None:
     assert "L_x = 1.8, L_ω = 0.001" in text
     assert f"| L_x (error-input hold) | 1.8 | {d.L_x:.4g} |" in text
     assert f"| lipschitz (declared) | {d.mu['lipschitz (declared)'][7]:.4g} | 10 |" in text
+
+
+def _fake_search(calls: list):
+    """A stand-in for the Nelder–Mead search that records its calls and ends at its start."""
+    from types import SimpleNamespace
+
+    def search(fun, x0, args=(), **_):
+        calls.append(x0.copy())
+        return SimpleNamespace(x=np.asarray(x0, float), fun=float(fun(x0, *args)))
+
+    return search
+
+
+def test_the_metric_search_is_kept_and_taken_up_by_the_next_process(tmp_path, monkeypatch) -> None:
+    """What a search found is written beside numba's cache and read back on a miss of the
+    in-process cache (another process): the same metric and certified rate, no search."""
+    from sqp_tube.tube import contraction
+
+    monkeypatch.setattr(contraction, "_cache_file", lambda key: tmp_path / f"contraction-metric-{key}.npy")
+    calls: list = []
+    monkeypatch.setattr(contraction, "minimize", _fake_search(calls))
+    K, region = TubeMPCConfig().local_gain, reference_ranges(paths.Sinusoid(), 0.0, 20.7, 0.33)
+    contraction._metric_cached.cache_clear()
+    T1, lam1 = contraction.contraction_metric(K, np.eye(6), region)
+    assert len(calls) == len(contraction._STARTS) and len(list(tmp_path.glob("contraction-metric-*.npy"))) == 1
+    contraction._metric_cached.cache_clear()  # (as in a new process)
+    T2, lam2 = contraction.contraction_metric(K, np.eye(6), region)
+    assert len(calls) == len(contraction._STARTS)  # no search the second time
+    np.testing.assert_array_equal(T1, T2)
+    assert lam1 == lam2  # re-certified from the kept parameters: the same bound
+    # other inputs, another key: searched again
+    contraction._metric_cached.cache_clear()
+    contraction.contraction_metric(K, 2.0 * np.eye(6), region)
+    assert len(calls) == 2 * len(contraction._STARTS)
+    contraction._metric_cached.cache_clear()
+
+
+def test_a_damaged_or_unwritable_metric_cache_falls_back_to_the_search(tmp_path, monkeypatch) -> None:
+    from sqp_tube.tube import contraction
+
+    K, region = TubeMPCConfig().local_gain, reference_ranges(paths.Sinusoid(), 0.0, 20.7, 0.33)
+    calls: list = []
+    monkeypatch.setattr(contraction, "minimize", _fake_search(calls))
+    monkeypatch.setattr(contraction, "_cache_file", lambda key: tmp_path / f"contraction-metric-{key}.npy")
+    contraction._metric_cached.cache_clear()
+    T_ok, lam_ok = contraction.contraction_metric(K, np.eye(6), region)
+    (kept,) = tmp_path.glob("contraction-metric-*.npy")
+    for damage in (b"not an array", np.array([1.0, np.nan, 0.0, 0.0]), np.zeros(3)):
+        if isinstance(damage, bytes):
+            kept.write_bytes(damage)
+        else:
+            np.save(kept, damage)
+        contraction._metric_cached.cache_clear()
+        n = len(calls)
+        T, lam = contraction.contraction_metric(K, np.eye(6), region)
+        assert len(calls) == n + len(contraction._STARTS)  # searched again
+        np.testing.assert_array_equal(T, T_ok)
+        assert lam == lam_ok
+    blocked = tmp_path / "file"
+    blocked.write_text("")  # a file where the folder should be: nothing can be written
+    monkeypatch.setattr(contraction, "_cache_file", lambda key: blocked / "sub" / f"{key}.npy")
+    contraction._metric_cached.cache_clear()
+    T, lam = contraction.contraction_metric(K, np.eye(6), region)
+    np.testing.assert_array_equal(T, T_ok)
+    assert lam == lam_ok
+    contraction._metric_cached.cache_clear()

@@ -19,7 +19,9 @@ How each number is obtained:
   (:func:`~sqp_tube.tube.bounds.sup_over_region`, a bound by convexity); the
   negative of that bound, ``λ``, is reported: ``λ > 0`` certifies that the
   continuous error dynamics under the continuous law ``V = K Z`` contract at rate
-  ``e^{−λ t}``.
+  ``e^{−λ t}``. The search's result is kept on disk, keyed by all it depends on,
+  and taken up by later processes; ``λ`` is bounded again from it every time
+  (:func:`_metric_cached`).
 * ``ρ`` — of the *discrete* map with V held (RK4 with its exact sensitivities,
   :func:`sqp_tube.discretization.rk4_error_input`): the largest
   ``‖T (Ad + Bd K) T⁻¹‖₂`` over ``samples`` error states (half uniform in the
@@ -38,8 +40,12 @@ the recursive-feasibility argument, not the open-loop prediction of the applied
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
+import tempfile
 from dataclasses import dataclass
+from pathlib import Path as FilePath
 
 import numpy as np
 from scipy.optimize import minimize
@@ -113,8 +119,66 @@ def _metric_of(theta: np.ndarray) -> np.ndarray:
     return np.linalg.cholesky(P).T
 
 
+#: The metric search's starting points and Nelder–Mead options.
+_STARTS = ((-0.5, 0.7, -0.5, 0.7), (0.0, 0.7, -1.0, 1.5))
+_SEARCH_OPTIONS = {"maxiter": 600, "xatol": 1e-4, "fatol": 1e-6}
+
+
+def _search_key(gain: bytes, qbar: bytes, radius: float, r_m: tuple[float, float]) -> str:
+    """What the metric search's result depends on, hashed: its inputs, its settings, the
+    source of this module and of :mod:`sqp_tube.tube.bounds`, and numpy's and scipy's versions."""
+    import scipy
+
+    from sqp_tube.tube import bounds
+
+    h = hashlib.sha256()
+    for part in (gain, qbar, repr((radius, r_m, _SEARCH_GRID, _STARTS, sorted(_SEARCH_OPTIONS.items()))).encode(),
+                 np.__version__.encode(), scipy.__version__.encode(),
+                 FilePath(__file__).read_bytes(), FilePath(bounds.__file__).read_bytes()):  # fmt: skip
+        h.update(hashlib.sha256(part).digest())
+    return h.hexdigest()[:32]
+
+
+def _cache_file(key: str) -> FilePath:
+    """Where the search result of ``key`` is kept: beside numba's cache of the kernels, in
+    this package's ``__pycache__``."""
+    return FilePath(__file__).with_name("__pycache__") / f"contraction-metric-{key}.npy"
+
+
+def _load_search(key: str) -> np.ndarray | None:
+    """The metric parameters a search with ``key`` found before, or None (none kept, not
+    readable, or not 4 finite numbers)."""
+    try:
+        theta = np.load(_cache_file(key), allow_pickle=False)
+    except (OSError, ValueError):
+        return None
+    if theta.shape != (4,) or theta.dtype != np.float64 or not np.all(np.isfinite(theta)):
+        return None
+    return theta
+
+
+def _keep_search(key: str, theta: np.ndarray) -> None:
+    """Keep a search's result (written whole or not at all; nothing if the folder is not
+    writable, e.g. an installed package's)."""
+    path = _cache_file(key)
+    try:
+        path.parent.mkdir(exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npy", delete=False) as fh:
+            np.save(fh, np.asarray(theta, dtype=np.float64))
+        os.replace(fh.name, path)
+    except OSError:
+        return
+
+
 @functools.lru_cache(maxsize=32)
 def _metric_cached(gain: bytes, qbar: bytes, radius: float, r_m: tuple[float, float]) -> tuple[bytes, float]:
+    """The searched metric and its certified rate (:func:`contraction_metric`).
+
+    The search (about 2 200 bound evaluations, ~10 s) is kept on disk beside numba's cache
+    (:func:`_cache_file`), keyed by everything it depends on (:func:`_search_key`): another
+    process with the same inputs, code and libraries takes its result up. What is kept is
+    only where the search ended (the four parameters of ``T``): the certified rate ``λ`` is
+    bounded again on the fine grid from them every time."""
     K = np.frombuffer(gain).reshape(3, 6)
     Qbar = np.frombuffer(qbar).reshape(6, 6)
     region = Region(radius, r_m, 0.0, 0.0, (0.0, 1.0))
@@ -124,14 +188,18 @@ def _metric_cached(gain: bytes, qbar: bytes, radius: float, r_m: tuple[float, fl
     def bound(theta: np.ndarray, grid: int) -> float:
         return sup_over_region(log_norm, base, parts, _metric_of(theta), Qbar, region, grid)
 
-    starts = ([-0.5, 0.7, -0.5, 0.7], [0.0, 0.7, -1.0, 1.5])
-    best = min(
-        (minimize(bound, np.array(x0), args=(_SEARCH_GRID,), method="Nelder-Mead",
-                  options={"maxiter": 600, "xatol": 1e-4, "fatol": 1e-6}) for x0 in starts),
-        key=lambda r: r.fun,
-    )
-    T = _metric_of(best.x)
-    return T.tobytes(), -bound(best.x, 40)
+    key = _search_key(gain, qbar, radius, r_m)
+    theta = _load_search(key)
+    if theta is None:
+        best = min(
+            (minimize(bound, np.array(x0), args=(_SEARCH_GRID,), method="Nelder-Mead", options=_SEARCH_OPTIONS)
+             for x0 in _STARTS),
+            key=lambda r: r.fun,
+        )  # fmt: skip
+        theta = np.asarray(best.x, dtype=np.float64)
+        _keep_search(key, theta)
+    T = _metric_of(theta)
+    return T.tobytes(), -bound(theta, 40)
 
 
 def contraction_metric(local_gain: np.ndarray, Qbar: np.ndarray, region: Region) -> tuple[np.ndarray, float]:
