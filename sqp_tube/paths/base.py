@@ -353,27 +353,58 @@ class FromFunction(Path):
         super().__init__()
         self._fn = fn
         self.name = name
-        self._vectorised: bool | None = None
+        self._vectorised = False  # (fn giving the derivatives takes arrays: decided below)
+        self._takes_arrays = False  # (fn's position: decided below)
         self._step, self._radius = _positive("step", step), _positive("radius", radius)
         first = fn(0.0)
         if isinstance(first, tuple | list) and len(first) == 4:
             self.method = "given"
+            self._vectorised = self._probe_given()
         else:
             if np.shape(first) != (2,):
                 raise ValueError(f"fn(0.0) must return a position of shape (2,) or four arrays, got {first!r}")
+            self._takes_arrays = self._probe_arrays()
             ok = _differentiate.accepts_complex(self._position, radius=self._radius)
             if method == "complex" and not ok:
                 raise ValueError("method='complex' needs fn to take complex times; use 'finite-difference'")
             self.method = method if method != "auto" else ("complex" if ok else "finite-difference")
 
-    def _position(self, t: np.ndarray) -> np.ndarray:
-        """``fn`` at an array of times, shape (2, n) (per time if ``fn`` takes scalars only)."""
+    def _probe_given(self) -> bool:
+        """Whether ``fn`` giving the derivatives takes an array of times: ``fn([0, 0])``
+        (``fn(0.0)`` worked) gives four arrays of shape (2, 2). Decided once, at
+        construction: learnt from the first array call instead, a first call with a time
+        that ``fn`` refuses made every later call one per time."""
         try:
-            out = np.asarray(self._fn(t))
-            if out.shape == (2, t.size):
-                return out
+            self._call(np.zeros(2), 2)
         except (TypeError, ValueError, IndexError):
-            pass
+            return False
+        return True
+
+    def _probe_arrays(self) -> bool:
+        """Whether ``fn`` takes an array of times: ``fn([0, 0])`` (``fn(0.0)`` worked) gives
+        shape (2, 2)."""
+        try:
+            return np.shape(np.asarray(self._fn(np.zeros(2)))) == (2, 2)
+        except (TypeError, ValueError, IndexError):
+            return False
+
+    def _position(self, t: np.ndarray) -> np.ndarray:
+        """``fn`` at an array of times, shape (2, n): one call if ``fn`` takes arrays
+        (:meth:`_probe_arrays`, at construction), else one call per time.
+
+        A ValueError or IndexError that ``fn`` raises for an array of times it takes is its
+        own (a time past the end of a mission's path, say) and is passed on, not retried
+        time by time: retrying made the path check of a 25 s path over 60 s call ``fn``
+        2.5 million times (40 s). A TypeError (e.g. complex times that ``fn`` takes only one
+        at a time) and a result of another shape are retried per time."""
+        if self._takes_arrays:
+            try:
+                out = np.asarray(self._fn(t))
+            except TypeError:
+                pass
+            else:
+                if out.shape == (2, t.size):
+                    return out
         return np.stack([np.asarray(self._fn(ti)) for ti in t], axis=1)
 
     def derivatives(self, t: np.ndarray) -> Derivatives:
@@ -384,16 +415,8 @@ class FromFunction(Path):
         n = t.shape[0]
         if n == 1:
             return self._call(float(t[0]), 1)
-        if self._vectorised is not False:
-            try:
-                out = self._call(t, n)
-            except (TypeError, ValueError, IndexError):
-                if self._vectorised:
-                    raise
-                self._vectorised = False
-            else:
-                self._vectorised = True
-                return out
+        if self._vectorised:  # (an error it raises for these times is its own: passed on)
+            return self._call(t, n)
         cols = [self._call(float(ti), 1) for ti in t]
         return tuple(np.concatenate([c[i] for c in cols], axis=1) for i in range(4))  # type: ignore[return-value]
 
