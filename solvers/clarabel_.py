@@ -14,6 +14,7 @@ back-end forces.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -95,13 +96,14 @@ class _Deadline:
     that held the back-end made a reference cycle the collector cannot break, so every
     back-end with a limit stayed in memory after its controller was dropped."""
 
-    __slots__ = ("ns",)
+    __slots__ = ("ns", "clock")
 
-    def __init__(self) -> None:
+    def __init__(self, clock: Callable[[], int]) -> None:
         self.ns = 0
+        self.clock = clock  # (the back-end's clock, a plain function: no reference to it)
 
     def __call__(self, info: Any) -> bool:
-        return time.perf_counter_ns() > self.ns
+        return self.clock() > self.ns
 
 
 class ClarabelBackend(QPBackend):
@@ -200,7 +202,7 @@ class ClarabelBackend(QPBackend):
         self._P_own = sp.csc_matrix((self._P_data.copy(), P.indices, P.indptr), shape=P.shape)
         self._A_own = form.stack.matrix(self._Ac_data.copy())
         self._cone_list = cone_list
-        self._deadline = _Deadline()
+        self._deadline = _Deadline(self._clock)
         self._build_solver()
         if not self._solver.is_data_update_allowed():
             raise RuntimeError("Clarabel refuses data updates with these settings")

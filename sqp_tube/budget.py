@@ -149,11 +149,10 @@ def freeze_heap() -> None:
     (``gc.freeze``): the long-lived controller and its arrays are never scanned again.
 
     What an earlier call froze is given back to the collector first (``gc.unfreeze``):
-    frozen objects are never collected, so without it every budgeted controller dropped
-    since (its reference cycles: bound methods, the health monitor) stayed in memory for
-    good — about 0.5 MiB each, measured over 30 controllers built and dropped in one
-    process (a campaign, a benchmark, a test session). The objects still alive are frozen
-    again."""
+    frozen objects are never collected, so without it a budgeted controller dropped in a
+    reference cycle (e.g. a benchmark's wrapper around its ``step``) stayed in memory for
+    the rest of the process — a campaign, a benchmark, a test session. The objects still
+    alive are frozen again."""
     gc.unfreeze()
     gc.collect()
     gc.freeze()

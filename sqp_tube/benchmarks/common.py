@@ -395,11 +395,11 @@ MISS_CAUSES = {
 #: A QP that ends this long past its time limit (s) did not run for most of it: the
 #: solvers check their limit after every iteration, which takes microseconds here.
 GAP_OVERRUN_S = 0.1e-3
-#: A step whose fixed-size work (:func:`fixed_work_ratio`) took at least this multiple of
-#: its median ran on a slow processor ("slow CPU"). Measured on the 2-core VM (3 × 30 000
-#: budgeted steps on OSQP): the two steps of those whose own CPU time was beyond the
-#: allowance that were looked at had Problem 2's preparation at 3.1 and 4.9 times its
-#: median, and the other parts of the step were slower too.
+#: A step whose fixed-size work or CPU probe (:func:`fixed_work_ratio`) took at least this
+#: multiple of its median ran on a slow processor ("slow CPU"). Measured on the 2-core VM,
+#: 100 000 budgeted steps on OSQP: each of the 13 steps whose own CPU time was beyond the
+#: allowance without a context switch had the probe after it at 2.4–4.4 times its median
+#: and Problem 2's preparation at 1.5–7.4 times (bench/README.md, "bench soak").
 SLOW_CPU_RATIO = 2.0
 
 
@@ -422,15 +422,16 @@ def cpu_probe() -> float:
     return (time.perf_counter_ns() - t0) * 1e-9
 
 
-def fixed_work_ratio(p2_preparation_s: np.ndarray, i: int) -> float | None:
-    """How many times its median (over the steps that prepared it) step ``i``'s fixed-size
-    work took: Problem 2's preparation, the same linearisation and data update at every step
-    (None if step ``i`` did not prepare Problem 2, as during a budgeted cold start)."""
-    prep = np.asarray(p2_preparation_s, dtype=float)
-    done = prep > 0.0
+def fixed_work_ratio(seconds: np.ndarray, i: int) -> float | None:
+    """How many times its median (over the steps that ran it) a fixed-size piece of work
+    took at step ``i``: Problem 2's preparation, the same linearisation and data update at
+    every step, or the CPU probe after the step (:func:`cpu_probe`). None if step ``i`` did
+    not run it (Problem 2 is not prepared during a budgeted cold start)."""
+    work = np.asarray(seconds, dtype=float)
+    done = work > 0.0
     if not done[i]:
         return None
-    return float(prep[i] / np.median(prep[done]))
+    return float(work[i] / np.median(work[done]))
 
 
 def miss_cause(

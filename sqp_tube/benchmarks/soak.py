@@ -373,7 +373,6 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
     cpu = data.get("cpu")
     p2_prep = data.get("p2_preparation")
     probe = data.get("probe")
-    probe_median = None if probe is None else float(np.median(probe))
 
     def where(i: int) -> dict:
         part, excess = common.slowest_part(parts, med, i)
@@ -387,7 +386,7 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
             **common.miss_usage(
                 float(tot[i]), cpu_s, int(switches[i]), float(overrun[i]), part, limit,
                 None if p2_prep is None else common.fixed_work_ratio(p2_prep, i),
-                None if not probe_median else float(probe[i] / probe_median),
+                None if probe is None else common.fixed_work_ratio(probe, i),
             ),
         }
 

@@ -353,37 +353,30 @@ class FromFunction(Path):
         super().__init__()
         self._fn = fn
         self.name = name
-        self._vectorised = False  # (fn giving the derivatives takes arrays: decided below)
-        self._takes_arrays = False  # (fn's position: decided below)
+        self._vectorised = False  # fn takes an array of times (decided below: _probe_arrays)
         self._step, self._radius = _positive("step", step), _positive("radius", radius)
         first = fn(0.0)
         if isinstance(first, tuple | list) and len(first) == 4:
             self.method = "given"
-            self._vectorised = self._probe_given()
+            self._vectorised = self._probe_arrays(given=True)
         else:
             if np.shape(first) != (2,):
                 raise ValueError(f"fn(0.0) must return a position of shape (2,) or four arrays, got {first!r}")
-            self._takes_arrays = self._probe_arrays()
+            self._vectorised = self._probe_arrays(given=False)
             ok = _differentiate.accepts_complex(self._position, radius=self._radius)
             if method == "complex" and not ok:
                 raise ValueError("method='complex' needs fn to take complex times; use 'finite-difference'")
             self.method = method if method != "auto" else ("complex" if ok else "finite-difference")
 
-    def _probe_given(self) -> bool:
-        """Whether ``fn`` giving the derivatives takes an array of times: ``fn([0, 0])``
-        (``fn(0.0)`` worked) gives four arrays of shape (2, 2). Decided once, at
-        construction: learnt from the first array call instead, a first call with a time
-        that ``fn`` refuses made every later call one per time."""
-        try:
-            self._call(np.zeros(2), 2)
-        except (TypeError, ValueError, IndexError):
-            return False
-        return True
-
-    def _probe_arrays(self) -> bool:
+    def _probe_arrays(self, given: bool) -> bool:
         """Whether ``fn`` takes an array of times: ``fn([0, 0])`` (``fn(0.0)`` worked) gives
-        shape (2, 2)."""
+        a position of shape (2, 2), or (``given``) four such arrays, the derivatives too.
+        Decided once, at construction: learnt from the first array call instead, a first
+        call with a time that ``fn`` refuses made every later call one per time."""
         try:
+            if given:
+                self._call(np.zeros(2), 2)
+                return True
             return np.shape(np.asarray(self._fn(np.zeros(2)))) == (2, 2)
         except (TypeError, ValueError, IndexError):
             return False
@@ -397,7 +390,7 @@ class FromFunction(Path):
         time by time: retrying made the path check of a 25 s path over 60 s call ``fn``
         2.5 million times (40 s). A TypeError (e.g. complex times that ``fn`` takes only one
         at a time) and a result of another shape are retried per time."""
-        if self._takes_arrays:
+        if self._vectorised:
             try:
                 out = np.asarray(self._fn(t))
             except TypeError:

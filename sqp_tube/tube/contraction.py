@@ -48,12 +48,14 @@ from dataclasses import dataclass
 from pathlib import Path as FilePath
 
 import numpy as np
+import scipy
 from scipy.optimize import minimize
 
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.model import ERROR_INPUT_MATRIX
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
+from sqp_tube.tube import bounds as _bounds
 from sqp_tube.tube.bounds import affine_parts, log_norm, norm_factor, spectral_norm, sup_over_region
 from sqp_tube.tube.constants import disturbance_effect
 from sqp_tube.tube.region import Region
@@ -127,14 +129,10 @@ _SEARCH_OPTIONS = {"maxiter": 600, "xatol": 1e-4, "fatol": 1e-6}
 def _search_key(gain: bytes, qbar: bytes, radius: float, r_m: tuple[float, float]) -> str:
     """What the metric search's result depends on, hashed: its inputs, its settings, the
     source of this module and of :mod:`sqp_tube.tube.bounds`, and numpy's and scipy's versions."""
-    import scipy
-
-    from sqp_tube.tube import bounds
-
     h = hashlib.sha256()
     for part in (gain, qbar, repr((radius, r_m, _SEARCH_GRID, _STARTS, sorted(_SEARCH_OPTIONS.items()))).encode(),
                  np.__version__.encode(), scipy.__version__.encode(),
-                 FilePath(__file__).read_bytes(), FilePath(bounds.__file__).read_bytes()):  # fmt: skip
+                 FilePath(__file__).read_bytes(), FilePath(_bounds.__file__).read_bytes()):  # fmt: skip
         h.update(hashlib.sha256(part).digest())
     return h.hexdigest()[:32]
 
@@ -161,13 +159,16 @@ def _keep_search(key: str, theta: np.ndarray) -> None:
     """Keep a search's result (written whole or not at all; nothing if the folder is not
     writable, e.g. an installed package's)."""
     path = _cache_file(key)
+    tmp: FilePath | None = None
     try:
         path.parent.mkdir(exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npy", delete=False) as fh:
+            tmp = FilePath(fh.name)
             np.save(fh, np.asarray(theta, dtype=np.float64))
-        os.replace(fh.name, path)
+        os.replace(tmp, path)
     except OSError:
-        return
+        if tmp is not None:  # (written in part, or not moved)
+            tmp.unlink(missing_ok=True)
 
 
 @functools.lru_cache(maxsize=32)
