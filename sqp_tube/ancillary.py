@@ -23,7 +23,8 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
-from sqp_tube.model import reference_table, thrust_offset
+from sqp_tube.kernels.model import R_M
+from sqp_tube.model import reference_table
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -63,6 +64,7 @@ class AncillaryProblem(ShootingProblem):
         self.path = path
         self._fine_ref: tuple[float, Reference, np.ndarray] | None = None
         self.params, self.cfg = params, config
+        self._P = params.kernel_vector
         self.N = config.n2
         self.m_inv = 1.0 / params.mass_matrix_diag
         self.f_min, self.f_max = params.tau_min, params.tau_max
@@ -262,11 +264,10 @@ class AncillaryProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]
-        r_half, grid = self.ref.stages(N)
-        Xn = self._predict(X[:N], U, r_half, False)[0]
+        Xn = self._predict(X[:N], U, self.ref.table[R_M, : 2 * N + 1], False)[0]
         c[self.dyn.rows] = X[1:] - Xn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        c[self.thrust.rows] = thrust_offset(X[:N], grid, self.params) * self.m_inv + U
+        c[self.thrust.rows] = self.thrust.offsets(X[:N], self.ref.table, self._P) * self.m_inv + U
         lo[self.thrust.rows] = self.f_min * self.m_inv
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.tube.mode is NormMode.LINEARIZED:

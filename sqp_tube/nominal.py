@@ -16,7 +16,6 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
 from sqp_tube.ocp.linearization import Linearization
@@ -212,16 +211,10 @@ class NominalProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         Z, V = w[self.Z], w[self.V]
-        r_half, _ = self.ref.stages(N)
-        Zn = rk4_error_input(Z[:N], V, r_half, cfg.dt, False)[0]
+        Zn = rk4_error_input(Z[:N], V, self.ref.table[R_M, : 2 * N + 1], cfg.dt, False)[0]
         c[self.dyn.rows] = Z[1:] - Zn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        # F0 at the stages: the kernel on the reference table's stage columns (the values of
-        # thrust_offset(Z, grid), without rebuilding a reference table from the grid's fields)
-        F0 = np.empty((N, 3))
-        _km.thrust_offset_rows(np.ascontiguousarray(Z[:N]), np.ascontiguousarray(self.ref.table[:, 0 : 2 * N : 2]),
-                               self._P, F0)  # fmt: skip
-        c[self.thrust.rows] = F0 * self.m_inv + V
+        c[self.thrust.rows] = self.thrust.offsets(Z[:N], self.ref.table, self._P) * self.m_inv + V
         lo[self.thrust.rows] = self.f_min * self.m_inv
         hi[self.thrust.rows] = self.f_max * self.m_inv
         if self.state_set.mode is NormMode.LINEARIZED:

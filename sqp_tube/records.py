@@ -464,6 +464,8 @@ class History:
         )
         self._arrays = (*VECTOR_FIELDS, *(PLAN_FIELDS if self.plans else ()))
         self._get_arrays = operator.attrgetter(*self._arrays)
+        #: ``(column, row shape)`` of every vector and plan field, once all exist (None before)
+        self._known: tuple[tuple[np.ndarray, tuple[int, ...]], ...] | None = None
 
     def append(self, rec: StepRecord) -> None:
         """Copy one record into the next row (the oldest is overwritten when full).
@@ -477,8 +479,27 @@ class History:
         i = buf._next
         for block, get in self._blocks:
             block[i] = get(rec)
+        values = self._get_arrays(rec)
+        known = self._known
+        if known is not None:  # every vector and plan column exists: check the shapes, copy
+            for (_, shape), value in zip(known, values, strict=True):
+                if type(value) is not np.ndarray or value.shape != shape:
+                    break
+            else:
+                for (col, _), value in zip(known, values, strict=True):
+                    col[i] = value
+                buf.commit()
+                return
+        self._append_arrays(i, values)
+        buf.commit()
+
+    def _append_arrays(self, i: int, values: tuple) -> None:
+        """Row ``i`` of the vector and plan columns from ``values`` (in :attr:`_arrays`
+        order), allocating a column at the first record that carries it; the columns and
+        their row shapes are cached once all exist (:meth:`append`'s fast path)."""
+        buf = self._buf
         cols = buf._cols
-        for name, value in zip(self._arrays, self._get_arrays(rec), strict=True):
+        for name, value in zip(self._arrays, values, strict=True):
             col = cols.get(name)
             if value is None:
                 if col is not None:
@@ -492,7 +513,8 @@ class History:
             elif col.shape[1:] != value.shape:
                 raise ValueError(f"StepRecord.{name} has shape {value.shape}, earlier records {col.shape[1:]}")
             col[i] = value
-        buf.commit()
+        if all(name in cols for name in self._arrays):
+            self._known = tuple((cols[name], cols[name].shape[1:]) for name in self._arrays)
 
     def amend_last(self, rec: StepRecord, names: tuple[str, ...]) -> None:
         """Copy the scalar fields ``names`` of ``rec`` into the newest row again (for fields

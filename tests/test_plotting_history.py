@@ -88,3 +88,25 @@ def test_figures_from_a_history(own_loop, tmp_path):
         assert np.std(img[..., :3]) > 0.05  # not a blank canvas
     with pytest.raises(ValueError, match="reference"):
         plotting.plot_path(ctrl.history, tmp_path / "no.png")
+
+
+def test_history_checks_vector_shapes_after_its_fast_path():
+    """Once every vector and plan column exists, ``append`` copies through its cached
+    columns: a record of another shape is still refused, naming the field, a record
+    without a vector field still reads NaN there, and a list is still taken."""
+    import numpy as np
+    import pytest
+
+    plan = dict(nominal_plan=np.ones((3, 6)), nominal_inputs=np.ones((2, 3)), ancillary_plan=np.ones((3, 6)),
+                ancillary_inputs=np.ones((2, 3)), tube_plan=np.ones(3))  # fmt: skip
+    h = History(4)
+    for k in range(2):  # the second append takes the fast path
+        h.append(StepRecord(t=float(k), tau=np.full(3, k), error_state=np.zeros(6), nominal_state=np.zeros(6), **plan))
+    assert h._known is not None
+    with pytest.raises(ValueError, match="StepRecord.tau has shape"):
+        h.append(StepRecord(t=2.0, tau=np.zeros(4), error_state=np.zeros(6), nominal_state=np.zeros(6), **plan))
+    h.append(StepRecord(t=2.0, tau=None, error_state=np.zeros(6), nominal_state=np.zeros(6), **plan))
+    h.append(StepRecord(t=3.0, tau=[7.0, 8.0, 9.0], error_state=np.zeros(6), nominal_state=np.zeros(6), **plan))
+    tau = h.column("tau")
+    assert h.column("t").tolist() == [0.0, 1.0, 2.0, 3.0]
+    assert tau[1].tolist() == [1.0, 1.0, 1.0] and np.isnan(tau[2]).all() and tau[3].tolist() == [7.0, 8.0, 9.0]

@@ -130,3 +130,27 @@ def test_thrust_offset_is_the_thrust_for_zero_V(case):
         rtol=1e-12,
         atol=1e-9,
     )
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.sampled_from(sorted(PATHS)),
+    st.sampled_from(sorted(PARAMS)),
+    st.floats(0.0, 30.0, **_fin),
+    st.integers(1, 8),
+    st.integers(0, 2**31 - 1),
+)
+def test_stage_offsets_from_the_horizon_table_are_thrust_offset_on_the_grid(name, pname, t0, n, seed):
+    """``ThrustRows.offsets`` (the SQP line search's F0, from the horizon's half-step
+    table) is :func:`model.thrust_offset` at the sampling instants ``t0 + kδ``."""
+    from sqp_tube.model import reference_table
+    from sqp_tube.ocp.shooting import ThrustRows
+
+    path, params, dt = PATHS[name], PARAMS[pname], 0.1
+    half = path.reference(t0 + 0.5 * dt * np.arange(2 * n + 1))
+    table = reference_table(half)
+    Z = np.random.default_rng(seed).uniform(-1.0, 1.0, (n, 6))
+    expected = model.thrust_offset(Z, path.reference(t0 + dt * np.arange(n)), params)
+    got = ThrustRows.offsets(Z, table, params.kernel_vector)
+    assert got.shape == (n, 3)
+    np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rows as _rows
 from sqp_tube.ocp.structure import SparsityBuilder
 
@@ -99,6 +100,28 @@ class ThrustRows:
     def index_blocks(self, slots) -> dict[str, np.ndarray]:
         """Where the per-step numbers go (:class:`sqp_tube.kernels.rows.IndexPack`)."""
         return {"thr_hx": slots[self.h_x].index, "thr_rows": self.rows}
+
+    @staticmethod
+    def offsets(Z: np.ndarray, table: np.ndarray, kernel_params: np.ndarray) -> np.ndarray:
+        """``F0(Z_k, t_k)`` at the stages ``k < len(Z)``, shape (len(Z), 3): the compiled
+        kernel on the sampling-instant columns ``0, 2, 4, …`` of the horizon's half-step
+        reference table (:attr:`sqp_tube.steptime.HorizonReference.table`) — the values of
+        :func:`sqp_tube.model.thrust_offset` without building a reference table of its own
+        (that took about 0.2 ms a call in the SQP line search).
+
+        Parameters
+        ----------
+        Z : ndarray, shape (n, 6)
+            Error states of the stages.
+        table : ndarray, shape (9, ≥ 2n − 1)
+            The horizon's reference table.
+        kernel_params : ndarray
+            :attr:`sqp_tube.params.AUVParams.kernel_vector`.
+        """
+        n = Z.shape[0]
+        F0 = np.empty((n, 3))
+        _km.thrust_offset_rows(_c(Z), _c(table[:, 0 : 2 * n : 2]), kernel_params, F0)
+        return F0
 
     def write_constant(self, slots, A_data: np.ndarray) -> None:
         A_data[slots[self.h_u].index] = 1.0
