@@ -192,6 +192,8 @@ class OSQPBackend(QPBackend):
         (bounds with ``l > u`` after the clip at ±OSQP_INFTY, a KKT matrix that is not
         quasi-definite), prints a line and keeps solving with the data it had: a solve on
         stale data must not report a solution of the caller's problem."""
+        if not failed and not self._stale:  # (every step: nothing was stale, nothing is)
+            return
         for name, carried in parts:
             if carried:
                 if failed:
