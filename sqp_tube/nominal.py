@@ -139,7 +139,7 @@ class NominalProblem(ShootingProblem):
 
     def cold_guess(self, z0: np.ndarray) -> np.ndarray:
         """Roll-out of the local controller ``V^L = K Z`` from ``z0`` (design §8)."""
-        r_half, _ = self.ref.stages(self.N)
+        r_half = self.ref.table[R_M, : 2 * self.N + 1]
         w = np.zeros(self.n)
         Z = np.empty((self.N + 1, 6))
         V = np.empty((self.N, 3))
@@ -156,7 +156,7 @@ class NominalProblem(ShootingProblem):
     def rollout(self, w: np.ndarray) -> np.ndarray:
         """The inputs ``V`` of ``w`` rolled out from ``z_nom0`` through the discrete dynamics:
         a copy of ``w`` whose states satisfy ``Z_{k+1} = Φ_k(Z_k, V_k)`` exactly."""
-        r_half, _ = self.ref.stages(self.N)
+        r_half = self.ref.table[R_M, : 2 * self.N + 1]
         out = w.copy()
         Z, V = out[self.Z], out[self.V]
         Z[0] = self.z_nom0

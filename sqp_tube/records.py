@@ -481,13 +481,12 @@ class History:
             block[i] = get(rec)
         values = self._get_arrays(rec)
         known = self._known
-        if known is not None:  # every vector and plan column exists: check the shapes, copy
-            for (_, shape), value in zip(known, values, strict=True):
+        if known is not None:  # every vector and plan column exists: copy what has its shape
+            for (col, shape), value in zip(known, values, strict=True):
                 if type(value) is not np.ndarray or value.shape != shape:
-                    break
+                    break  # (the general path rewrites the whole row, or refuses it)
+                col[i] = value
             else:
-                for (col, _), value in zip(known, values, strict=True):
-                    col[i] = value
                 buf.commit()
                 return
         self._append_arrays(i, values)

@@ -140,9 +140,9 @@ def test_thrust_offset_is_the_thrust_for_zero_V(case):
     st.integers(1, 8),
     st.integers(0, 2**31 - 1),
 )
-def test_stage_offsets_from_the_horizon_table_are_thrust_offset_on_the_grid(name, pname, t0, n, seed):
-    """``ThrustRows.offsets`` (the SQP line search's F0, from the horizon's half-step
-    table) is :func:`model.thrust_offset` at the sampling instants ``t0 + kδ``."""
+def test_stage_offsets_and_jacobians_from_the_horizon_table_are_the_model_functions(name, pname, t0, n, seed):
+    """``ThrustRows.offsets`` and ``offset_jacobians`` (F0 and ∂F0/∂Z from the horizon's
+    half-step table) are :func:`model.thrust_offset` and its Jacobian at ``t0 + kδ``."""
     from sqp_tube.model import reference_table
     from sqp_tube.ocp.shooting import ThrustRows
 
@@ -154,3 +154,8 @@ def test_stage_offsets_from_the_horizon_table_are_thrust_offset_on_the_grid(name
     got = ThrustRows.offsets(Z, table, params.kernel_vector)
     assert got.shape == (n, 3)
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-9)
+    J = ThrustRows.offset_jacobians(Z, table, params.kernel_vector)
+    assert J.shape == (n, 3, 6)
+    np.testing.assert_allclose(
+        J, model.thrust_offset_jacobian(Z, path.reference(t0 + dt * np.arange(n)), params), rtol=1e-12, atol=1e-9
+    )

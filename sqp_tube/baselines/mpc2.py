@@ -30,7 +30,8 @@ from sqp_tube.baselines.config import AncillaryTubeNMPCConfig
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.controller import DEFAULT_BACKEND, BackendSpec, check_feedforward, make_backends
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.model import error_state, thrust_offset, thrust_offset_jacobian
+from sqp_tube.kernels.model import R_M
+from sqp_tube.model import error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -56,6 +57,7 @@ class TrackingAncillaryProblem(ShootingProblem):
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
         self.params, self.cfg = params, config
+        self._P = params.kernel_vector
         self.N = config.n2
         self.m_inv = 1.0 / params.mass_matrix_diag
         self.f_min, self.f_max = params.tau_min, params.tau_max
@@ -132,11 +134,11 @@ class TrackingAncillaryProblem(ShootingProblem):
     def _linearize(self, w: np.ndarray) -> None:
         ws, N, cfg = self.ws, self.N, self.cfg
         Xh, Uh = w[self.X], w[self.U]
-        r_half, grid = self.ref.stages(N)
-        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, r_half, cfg.dt)
+        table = self.ref.table
+        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, table[R_M, : 2 * N + 1], cfg.dt)
         self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
-        F0 = thrust_offset(Xh[:N], grid, self.params)
-        J = thrust_offset_jacobian(Xh[:N], grid, self.params)
+        F0 = self.thrust.offsets(Xh[:N], table, self._P)
+        J = self.thrust.offset_jacobians(Xh[:N], table, self._P)
         self.thrust.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], F0, J, self.m_inv, self.f_min, self.f_max)
         ws.u[self.term_rows[0]] = self.z_bar[N]
         ws.u[self.term_rows[1]] = -self.z_bar[N]
@@ -152,10 +154,10 @@ class TrackingAncillaryProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]
-        r_half, grid = self.ref.stages(N)
-        c[self.dyn.rows] = X[1:] - rk4_error_input(X[:N], U, r_half, cfg.dt, False)[0]
+        table = self.ref.table
+        c[self.dyn.rows] = X[1:] - rk4_error_input(X[:N], U, table[R_M, : 2 * N + 1], cfg.dt, False)[0]
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        c[self.thrust.rows] = thrust_offset(X[:N], grid, self.params) * self.m_inv + U
+        c[self.thrust.rows] = self.thrust.offsets(X[:N], table, self._P) * self.m_inv + U
         lo[self.thrust.rows] = self.f_min * self.m_inv
         hi[self.thrust.rows] = self.f_max * self.m_inv
         return c, lo, hi

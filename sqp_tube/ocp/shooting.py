@@ -34,6 +34,12 @@ def _c(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
+def _stage_columns(table: np.ndarray, n: int) -> np.ndarray:
+    """The sampling-instant columns ``0, 2, …, 2n − 2`` of a half-step reference table, as
+    the kernels take them (C-contiguous)."""
+    return _c(table[:, 0 : 2 * n : 2])
+
+
 class ShootingDynamics:
     """Equality rows of the discrete dynamics for N stages.
 
@@ -118,10 +124,18 @@ class ThrustRows:
         kernel_params : ndarray
             :attr:`sqp_tube.params.AUVParams.kernel_vector`.
         """
-        n = Z.shape[0]
-        F0 = np.empty((n, 3))
-        _km.thrust_offset_rows(_c(Z), _c(table[:, 0 : 2 * n : 2]), kernel_params, F0)
+        F0 = np.empty((Z.shape[0], 3))
+        _km.thrust_offset_rows(_c(Z), _stage_columns(table, Z.shape[0]), kernel_params, F0)
         return F0
+
+    @staticmethod
+    def offset_jacobians(Z: np.ndarray, table: np.ndarray, kernel_params: np.ndarray) -> np.ndarray:
+        """``∂F0/∂Z`` at the stages ``k < len(Z)``, shape (len(Z), 3, 6), from the horizon's
+        reference table as :meth:`offsets` (the values of
+        :func:`sqp_tube.model.thrust_offset_jacobian` at the sampling instants)."""
+        J = np.empty((Z.shape[0], 3, 6))
+        _km.thrust_offset_jacobian_rows(_c(Z), _stage_columns(table, Z.shape[0]), kernel_params, J)
+        return J
 
     def write_constant(self, slots, A_data: np.ndarray) -> None:
         A_data[slots[self.h_u].index] = 1.0
