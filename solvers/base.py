@@ -280,6 +280,11 @@ class QPBackend(abc.ABC):
     #: The back-end can stop a solve at a time limit set per solve
     #: (:meth:`set_time_limit`); only such back-ends can run under a step budget.
     supports_time_limit: ClassVar[bool] = False
+    #: A solve without a warm start since the last one starts from the solver's own last
+    #: iterate (primal and dual, kept through data updates), e.g. OSQP with
+    #: ``warm_starting``; :attr:`iterate_epoch` says whether that iterate is still the one
+    #: of a given solve. False: such a solve starts from the solver's own default.
+    continues_from_last: bool = False
 
     def __init__(self, settings: QPSettings | None = None, **overrides: Any) -> None:
         self.settings = QPSettings.build(settings, **overrides)
@@ -294,6 +299,12 @@ class QPBackend(abc.ABC):
         #: arrays are not); 0 for back-ends whose solver takes its data only when it solves.
         #: Controllers record its increase per step (``StepRecord.qp_update_s``).
         self.update_wall_s = 0.0
+        #: Changes whenever the solver's own iterate may have: :meth:`setup`,
+        #: :meth:`warm_start`, :meth:`solve` and :meth:`reset` (not the data updates). A
+        #: caller that kept a solve's epoch knows, while it is unchanged, that the next solve
+        #: without a warm start continues from that solve's solution
+        #: (:attr:`continues_from_last`).
+        self.iterate_epoch = 0
 
     def _check_options(self) -> None:
         """Check ``settings.options`` against the solver's own settings (names and types;
@@ -374,6 +385,7 @@ class QPBackend(abc.ABC):
         self._u = self._layout.u.copy()
         self._setup(P, q, A, cones)
         self._ready = True
+        self.iterate_epoch += 1
 
     def update(
         self,
@@ -494,6 +506,7 @@ class QPBackend(abc.ABC):
         z, y : ndarray or None
             As for :meth:`warm_start`.
         """
+        self.iterate_epoch += 1
         self._warm_start(z, y)
 
     def warm_start(self, z: np.ndarray | None = None, y: np.ndarray | None = None) -> None:
@@ -513,11 +526,13 @@ class QPBackend(abc.ABC):
             z = _vector(z, self._n, "z")
         if y is not None:
             y = _vector(y, self._m, "y")
+        self.iterate_epoch += 1
         self._warm_start(z, y)
 
     def solve(self) -> QPResult:
         """Solve the current QP; never raises for solver failures (see the status)."""
         self._require_setup()
+        self.iterate_epoch += 1
         return self._solve()
 
     def reset(self) -> None:
@@ -531,6 +546,7 @@ class QPBackend(abc.ABC):
         :meth:`setup` there is nothing to forget.
         """
         if self._ready:
+            self.iterate_epoch += 1
             self._reset()
 
     def _reset(self) -> None:

@@ -94,6 +94,17 @@ class FaultInjectingBackend(QPBackend):
         self.time_limit: float | None = inner.settings.time_limit
 
     @property
+    def iterate_epoch(self) -> int:
+        """The inner back-end's :attr:`QPBackend.iterate_epoch` (its iterate is the one
+        that matters; a fault raised before the inner solve leaves it as it was)."""
+        return self.inner.iterate_epoch
+
+    @property
+    def continues_from_last(self) -> bool:  # type: ignore[override]
+        """The inner back-end's :attr:`QPBackend.continues_from_last` (known once it is set up)."""
+        return self.inner.continues_from_last
+
+    @property
     def update_wall_s(self) -> float:
         """The inner back-end's :attr:`QPBackend.update_wall_s` (updates are delegated)."""
         return self.inner.update_wall_s

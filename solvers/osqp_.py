@@ -83,7 +83,8 @@ class OSQPBackend(QPBackend):
     time limit counts the setup (first solve) or update time as well.
 
     ``warm_start(z, y)`` passes both to OSQP; with ``warm_starting=True`` OSQP
-    also starts each solve from the previous solution by itself.
+    also starts each solve from the previous solution by itself (x, z and y, through data
+    updates: :attr:`~solvers.base.QPBackend.continues_from_last`).
 
     An update OSQP rejects (``update_data_vec``: bounds with ``l > u`` once clipped at
     ±OSQP_INFTY; ``update_data_mat``: a KKT matrix it cannot factorise) leaves it with its
@@ -134,8 +135,11 @@ class OSQPBackend(QPBackend):
         P_own = sp.csc_matrix((self._Px.copy(), P.indices.copy(), P.indptr.copy()), shape=P.shape)
         A_own = sp.csc_matrix((self._Ax.copy(), A.indices.copy(), A.indptr.copy()), shape=A.shape)
         self._solver = osqp.OSQP()
+        opts = self._solver_settings()
+        # (warm_starting: each solve starts from the last one's x, z, y unless warm-started)
+        self.continues_from_last = bool(opts.get("warm_starting", True))
         try:
-            self._solver.setup(P_own, self._q, A_own, self._l, self._u, **self._solver_settings())
+            self._solver.setup(P_own, self._q, A_own, self._l, self._u, **opts)
         except (ValueError, osqp.OSQPException) as exc:
             raise ValueError(f"OSQP setup failed: {exc!r}") from exc
         # The extension's solver object, called directly per step: the Python wrapper's

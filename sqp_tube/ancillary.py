@@ -74,6 +74,7 @@ class AncillaryProblem(ShootingProblem):
         if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
             settings["options"] = {**P2_OSQP_OPTIONS, **settings["options"]}
         super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
+        self.qp_start = config.p2_qp_start
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)
         self.s0 = 0.0

@@ -164,6 +164,14 @@ class TubeMPCConfig:
         Time limit (s) of each QP solve, or ``None``; bounds the step latency.
     qp_options : dict
         Extra back-end options (passed through to the solver).
+    p2_qp_start : {'shifted', 'solver'}
+        Where Problem 2's QP of each instant starts. ``"shifted"`` (default): warm-started
+        from the shifted solution the preparation linearised at (design §10). ``"solver"``:
+        from the back-end's own last iterate, the previous instant's solution, where the
+        back-end keeps it (OSQP; :attr:`solvers.base.QPBackend.continues_from_last`) and the
+        controller took that solution; otherwise as ``"shifted"``. The QP is the same either
+        way. Problem 1, whose QP does not see the measurement, is always warm-started from its
+        shifted solution.
     on_bad_measurement : {'raise', 'hold'}
         Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
     history_size : int
@@ -292,6 +300,7 @@ class TubeMPCConfig:
     qp_max_iter: int = 10000
     qp_time_limit: float | None = 0.05
     qp_options: dict = field(default_factory=dict)
+    p2_qp_start: Literal["shifted", "solver"] = "shifted"
     on_bad_measurement: Literal["raise", "hold"] = "raise"
     history_size: int = 10_000
     degraded_after: int = 5
@@ -352,7 +361,8 @@ class TubeMPCConfig:
                               ("norm_mode", ("auto", "linearized", "soc")),
                               ("on_bad_measurement", ("raise", "hold")),
                               ("on_time_gap", ("raise", "reanchor")),
-                              ("cold_start", ("converge", "schedule"))):
+                              ("cold_start", ("converge", "schedule")),
+                              ("p2_qp_start", ("shifted", "solver"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.step_budget is not None:

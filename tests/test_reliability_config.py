@@ -71,6 +71,7 @@ BAD_VALUES: dict[str, list] = {
     "hold_limit_s": [0.0, -1.0, float("inf"), "1"],
     "on_time_gap": ["skip", None],
     "cold_start": ["converged", None, 1],
+    "p2_qp_start": ["previous", None, 1],
     "p2_rescue": ["yes", 1, None],
     "cut_short_tol": [-1e-3, NAN, INF],
     "initialize_lookahead": [-1, 2.5, True, "20", None],

@@ -34,6 +34,12 @@ SQP_POST_QP_S = 200e-6
 MAX_OVERSHOOT_S = 0.3e-3
 #: The QP time limit leaves this multiple of the measured time of one solver iteration.
 OVERSHOOT_SAFETY = 1.5
+#: Where the first QP of a solve starts (:attr:`ShootingProblem.qp_start`): ``"shifted"``,
+#: warm-started from the iterate the preparation linearised at (the shifted solution);
+#: ``"solver"``, from the back-end's own last iterate where that is the solution this
+#: problem accepted last (:attr:`solvers.base.QPBackend.continues_from_last`), else as
+#: ``"shifted"``.
+QP_STARTS = ("shifted", "solver")
 
 
 @dataclass(slots=True)
@@ -129,6 +135,11 @@ class ShootingProblem:
         self._p_offdiag = (self._p_rows != self._p_cols).astype(float)
         self.z: np.ndarray | None = None  # last accepted primal solution
         self.y: np.ndarray | None = None  # last accepted dual solution
+        #: where the first QP of a solve starts (:data:`QP_STARTS`)
+        self.qp_start = "shifted"
+        # the back-end's iterate epoch just after the solve whose solution is self.z (None:
+        # self.z came from elsewhere, a line search, a fallback or another solver)
+        self._solved_epoch: int | None = None
         self.timing = PhaseTiming()
         self._merit_nu = 1.0
         self.nonlinear_rows = np.concatenate([np.ravel(r) for r in self._nonlinear_row_blocks()])
@@ -219,6 +230,16 @@ class ShootingProblem:
     def reset_warm_start(self) -> None:
         """Forget the last accepted iterate: the next preparation starts cold."""
         self.z = self.y = None
+        self._solved_epoch = None
+
+    def _continues_solver(self) -> bool:
+        """The first QP of this solve starts from the back-end's own iterate, not warm-started
+        (:attr:`qp_start` ``"solver"``): only while that iterate is the solution of the solve
+        this problem accepted last, no solve, warm start or reset of the back-end since."""
+        if self.qp_start != "solver" or self._solved_epoch is None:
+            return False
+        backend = self.ws.backend
+        return backend.continues_from_last and backend.iterate_epoch == self._solved_epoch
 
     def adopt(self, w: np.ndarray, y: np.ndarray | None = None) -> None:
         """Take ``(w, y)`` as the last accepted iterate (the next warm start shifts it)."""
@@ -233,6 +254,7 @@ class ShootingProblem:
         if y is not None:
             flush_tiny(y, TINY)
         self.z, self.y = w, y
+        self._solved_epoch = None  # (solve_from sets it when w is its QP's own solution)
 
     def reject(self, w: np.ndarray, y: np.ndarray | None, own_qp: bool = True) -> None:
         """After a failed solve from ``(w, y)``: the iterate the next instant's warm start
@@ -347,7 +369,7 @@ class ShootingProblem:
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            if not resumed:
+            if not (resumed or (it == 0 and self._continues_solver())):
                 self.ws.warm_start(w, y)
             info = self.ws.solve(budgeted=deadline_ns is not None)
             t_qp_wall += info.wall_time_s
@@ -390,6 +412,8 @@ class ShootingProblem:
         self._deadline_ns = None
         if info is not None and info.usable:
             self._keep(w, y)
+            if w is info.z and info.status == "solved":  # the QP's own solution, full step
+                self._solved_epoch = self.ws.backend.iterate_epoch
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
         self.timing.qp_overrun_s = overrun
