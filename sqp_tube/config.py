@@ -164,14 +164,19 @@ class TubeMPCConfig:
         Time limit (s) of each QP solve, or ``None``; bounds the step latency.
     qp_options : dict
         Extra back-end options (passed through to the solver).
-    p2_qp_start : {'shifted', 'solver'}
-        Where Problem 2's QP of each instant starts. ``"shifted"`` (default): warm-started
-        from the shifted solution the preparation linearised at (design §10). ``"solver"``:
-        from the back-end's own last iterate, the previous instant's solution, where the
-        back-end keeps it (OSQP; :attr:`solvers.base.QPBackend.continues_from_last`) and the
-        controller took that solution; otherwise as ``"shifted"``. The QP is the same either
-        way. Problem 1, whose QP does not see the measurement, is always warm-started from its
-        shifted solution.
+    p2_qp_start : {'solver', 'shifted'}
+        Where Problem 2's QP of each instant starts. ``"solver"`` (default): from the
+        back-end's own last iterate, the previous instant's solution, where the back-end
+        keeps it (OSQP; :attr:`solvers.base.QPBackend.continues_from_last`) and the
+        controller took it (a solution, or a cut-short iterate taken up under a budget);
+        otherwise (after a fallback, another solver's plan, a line search) and with
+        ``"shifted"``, warm-started from
+        the shifted solution the preparation linearised at (design §10). The QP is the same
+        either way. On OSQP its ADMM iterations were 25 / 30 (median) from the solver's
+        iterate against 40 / 50 from the shifted one on paper-w1 / paper-w2, at the same
+        closed-loop cost (``docs/results/hot-path-limits.md``). Problem 1, whose QP does not
+        see the measurement, is always warm-started from its shifted solution (10 ADMM
+        iterations against 15 from the solver's iterate).
     on_bad_measurement : {'raise', 'hold'}
         Bad input to ``step``: raise ``ValueError``, or hold the last safe thrust and flag.
     history_size : int
@@ -300,7 +305,7 @@ class TubeMPCConfig:
     qp_max_iter: int = 10000
     qp_time_limit: float | None = 0.05
     qp_options: dict = field(default_factory=dict)
-    p2_qp_start: Literal["shifted", "solver"] = "shifted"
+    p2_qp_start: Literal["solver", "shifted"] = "solver"
     on_bad_measurement: Literal["raise", "hold"] = "raise"
     history_size: int = 10_000
     degraded_after: int = 5
@@ -362,7 +367,7 @@ class TubeMPCConfig:
                               ("on_bad_measurement", ("raise", "hold")),
                               ("on_time_gap", ("raise", "reanchor")),
                               ("cold_start", ("converge", "schedule")),
-                              ("p2_qp_start", ("shifted", "solver"))):
+                              ("p2_qp_start", ("solver", "shifted"))):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"TubeMPCConfig.{name} must be one of {allowed}, got {getattr(self, name)!r}")
         if self.step_budget is not None:

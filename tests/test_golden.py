@@ -5,7 +5,10 @@ tests/test_golden.py --record [CASE-SUBSTRING]`` re-records them, or those whose
 name contains the substring; a deliberate change of behaviour does so in its own
 commit that says why: the OSQP cases were re-recorded when OSQP's equilibration
 went from 10 to 3 passes, the Clarabel cases when Clarabel's went from 10 to 1 —
-``MPC_DEFAULTS`` in ``solvers/osqp_.py`` and ``solvers/clarabel_.py``). Each case is a 20 s paper scenario
+``MPC_DEFAULTS`` in ``solvers/osqp_.py`` and ``solvers/clarabel_.py``; the OSQP cases
+again when Problem 2's QP began to start from OSQP's own last iterate
+(``TubeMPCConfig.p2_qp_start="solver"``), the earlier ones kept as the
+``osqp-lin-shifted`` cases). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -31,7 +34,14 @@ from sqp_tube.simulation import simulate
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
 SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
-BACKENDS = {"osqp-lin": ("osqp", "linearized"), "clarabel-soc": ("clarabel", "soc")}
+#: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``). The
+#: ``osqp-lin-shifted`` cases are the OSQP runs before ``p2_qp_start="solver"`` became the
+#: default (recorded with the shifted start, which still reproduces them).
+BACKENDS = {
+    "osqp-lin": ("osqp", "linearized", "solver"),
+    "osqp-lin-shifted": ("osqp", "linearized", "shifted"),
+    "clarabel-soc": ("clarabel", "soc", "solver"),
+}
 HOLDS = ("error_input", "thrust")
 CASES = [(s, b, h) for s in SCENARIOS for b in BACKENDS for h in HOLDS]
 
@@ -47,9 +57,9 @@ def case_name(scenario: str, backend: str, hold: str) -> str:
 def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
     """One closed-loop run of a golden case; the per-step values the test compares."""
     sc = SCENARIOS[scenario]()
-    name, mode = BACKENDS[backend]
+    name, mode, start = BACKENDS[backend]
     # no wall-clock limit: a QP cut short by a busy machine must not change the run
-    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold, qp_time_limit=None)
+    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start)
     ctrl = TubeMPC(sc.path, config=cfg, backend=name)
     res = simulate(ctrl, sc)
     col = res.columns

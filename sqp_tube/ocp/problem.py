@@ -412,7 +412,7 @@ class ShootingProblem:
         self._deadline_ns = None
         if info is not None and info.usable:
             self._keep(w, y)
-            if w is info.z and info.status == "solved":  # the QP's own solution, full step
+            if w is info.z:  # the QP's own solution (or the iterate a budget took up), full step
                 self._solved_epoch = self.ws.backend.iterate_epoch
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
