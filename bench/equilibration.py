@@ -1,7 +1,7 @@
 """The QP solvers' equilibration passes against their iterations and the step time (not a test).
 
 Usage: ``python bench/equilibration.py [--backend osqp|clarabel] [--steps 300]
-[--passes 1,2,3,5,10] [--holds error_input,thrust] [--out FILE]``
+[--passes 1,2,3,5,10] [--holds error_input,thrust] [--problem both|p2] [--out FILE]``
 
 OSQP re-runs its Ruiz equilibration (``scaling`` passes, OSQP's default 10) on
 every ``update_data_mat``, i.e. on every SQP linearisation of the tube MPC;
@@ -26,7 +26,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 import numpy as np  # noqa: E402
 
+import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
+from sqp_tube.ancillary import P2_OSQP_OPTIONS  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
@@ -34,12 +36,22 @@ from sqp_tube.plant import Plant  # noqa: E402
 BACKENDS = {"osqp": ("scaling", "linearized"), "clarabel": ("equilibrate_max_iter", "soc")}
 
 
-def run(backend: str, name: str, passes: int, steps: int, hold: str = "error_input") -> dict[str, float]:
-    """One closed loop with ``passes`` equilibration passes: iterations, fallbacks, RMS, times."""
+def run(
+    backend: str, name: str, passes: int, steps: int, hold: str = "error_input", problem: str = "both"
+) -> dict[str, float]:
+    """One closed loop with ``passes`` equilibration passes (in both problems, or in Problem 2
+    only: ``problem="p2"``): iterations, fallbacks, RMS, times."""
     option, mode = BACKENDS[backend]
     sc = scenarios.get(name)
-    cfg = sc.controller_config().replace(qp_options={option: passes}, prediction_hold=hold, norm_mode=mode)
-    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    if problem == "both":
+        cfg = sc.controller_config().replace(qp_options={option: passes}, prediction_hold=hold, norm_mode=mode)
+        ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    else:  # Problem 1 as configured; Problem 2's back-end built here with its own options
+        cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
+        settings = cfg.qp_settings()
+        own = P2_OSQP_OPTIONS if backend == "osqp" else {}
+        p2 = solvers.get(backend, **{**settings, "options": {**own, **settings["options"], option: passes}})
+        ctrl = TubeMPC(sc.path, config=cfg, backend=(solvers.get(backend, **settings), p2))
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []
     x = sc.initial_state()
@@ -69,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--passes", default="1,2,3,5,10")
     ap.add_argument("--holds", default="error_input,thrust", help="prediction holds to run")
+    ap.add_argument("--problem", default="both", choices=("both", "p2"),
+                    help="the passes in both problems, or in Problem 2 only (Problem 1 as configured)")
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
     passes = [int(p) for p in args.passes.split(",")]
@@ -81,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in scenarios.names():
         for hold in args.holds.split(","):
             for s in passes:
-                r = run(args.backend, name, s, args.steps, hold)
+                r = run(args.backend, name, s, args.steps, hold, args.problem)
                 lines.append(
                     f"| {name} | {hold} | {s} | {r['p1_iter']:.1f} / {r['p2_iter']:.1f} | {r['fallbacks']} | "
                     f"{r['rms']:.4f} | {r['step_us']:.0f} | {r['update_us']:.0f} |"

@@ -36,15 +36,20 @@ from sqp_tube.steptime import HorizonReference, slice_reference
 __all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
 
 #: OSQP settings of Problem 2 under those of the configuration (``qp_options`` overrides
-#: them): a fixed step size ρ. Problem 2's QPs are alike from step to step, and with
+#: them). A fixed step size ρ: Problem 2's QPs are alike from step to step, and with
 #: adaptive ρ the value it stops at (adaptation only beyond a factor 5) depended on the
 #: run's history — 0.068 after the schedule cold start, 0.042 after the converged one on
 #: paper-w2 — and so did the ADMM iterations of every later QP: 80 against 50 per step at
 #: the same tracking. With ρ fixed at its setting (0.1): 40 / 50 / 55 on paper-w1 /
 #: paper-w2 / paper-w1 at N = 10 (80 / 85 with adaptation), whatever the history.
 #: Problem 1 keeps adaptive ρ: fixed, its hardest QPs took 1 475–2 210 iterations instead
-#: of 405–420.
-P2_OSQP_OPTIONS: dict = {"adaptive_rho": False}
+#: of 405–420. One equilibration pass (OSQP re-equilibrates on every matrix update): with
+#: the QP continuing from OSQP's own iterate (``p2_qp_start="solver"``) Problem 2 needs
+#: fewer ADMM iterations with 1 pass than with 3 in all 12 scenario / prediction-hold runs
+#: of ``bench/equilibration.py --problem p2`` (paper-w1 24.6 against 29.1 on average,
+#: paper-w2 27.7 against 37.2), at the same tracking, and its matrix update takes 48
+#: instead of 71 µs (``docs/results/osqp-scaling.md``).
+P2_OSQP_OPTIONS: dict = {"adaptive_rho": False, "scaling": 1}
 
 
 class AncillaryProblem(ShootingProblem):

@@ -173,12 +173,15 @@ def test_problem_2_keeps_a_fixed_osqp_step_size() -> None:
     it stopped at depended on the run's history, and so did every later QP's iterations."""
     from sqp_tube.ancillary import P2_OSQP_OPTIONS
 
-    assert P2_OSQP_OPTIONS == {"adaptive_rho": False}
+    assert P2_OSQP_OPTIONS["adaptive_rho"] is False
     sc = paper_w2().replace(duration=3.0)
     ctrl = TubeMPC(sc.path, config=_config(sc), backend="osqp")
     b1, b2 = ctrl.p1.ws.backend, ctrl.p2.ws.backend
     rho0 = b2._ext.get_settings().rho
     assert not b2._ext.get_settings().adaptive_rho and b1._ext.get_settings().adaptive_rho
+    # (and one equilibration pass where Problem 1 has OSQP's MPC default, 3)
+    assert b2._ext.get_settings().scaling == P2_OSQP_OPTIONS["scaling"] == 1
+    assert b1._ext.get_settings().scaling == 3
     simulate(ctrl, sc)
     assert b2._ext.get_settings().rho == rho0
     # the configuration's qp_options override it

@@ -7,8 +7,9 @@ commit that says why: the OSQP cases were re-recorded when OSQP's equilibration
 went from 10 to 3 passes, the Clarabel cases when Clarabel's went from 10 to 1 —
 ``MPC_DEFAULTS`` in ``solvers/osqp_.py`` and ``solvers/clarabel_.py``; the OSQP cases
 again when Problem 2's QP began to start from OSQP's own last iterate
-(``TubeMPCConfig.p2_qp_start="solver"``), the earlier ones kept as the
-``osqp-lin-shifted`` cases). Each case is a 20 s paper scenario
+(``TubeMPCConfig.p2_qp_start="solver"``; the earlier ones kept as the
+``osqp-lin-shifted`` cases), and all of them when Problem 2's OSQP went to one
+equilibration pass, ``sqp_tube.ancillary.P2_OSQP_OPTIONS``). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -35,8 +36,7 @@ from sqp_tube.simulation import simulate
 GOLDEN_DIR = Path(__file__).parent / "golden"
 SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
 #: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``). The
-#: ``osqp-lin-shifted`` cases are the OSQP runs before ``p2_qp_start="solver"`` became the
-#: default (recorded with the shifted start, which still reproduces them).
+#: ``osqp-lin-shifted`` cases pin the shifted start, the default before ``"solver"``.
 BACKENDS = {
     "osqp-lin": ("osqp", "linearized", "solver"),
     "osqp-lin-shifted": ("osqp", "linearized", "shifted"),
