@@ -1,7 +1,7 @@
 """The QP solvers' equilibration passes against their iterations and the step time (not a test).
 
 Usage: ``python bench/equilibration.py [--backend osqp|clarabel] [--steps 300]
-[--passes 1,2,3,5,10] [--holds error_input,thrust] [--problem both|p2] [--out FILE]``
+[--passes 1,2,3,5,10] [--holds error_input,thrust] [--problem both|p1|p2] [--out FILE]``
 
 OSQP re-runs its Ruiz equilibration (``scaling`` passes, OSQP's default 10) on
 every ``update_data_mat``, i.e. on every SQP linearisation of the tube MPC;
@@ -39,19 +39,22 @@ BACKENDS = {"osqp": ("scaling", "linearized"), "clarabel": ("equilibrate_max_ite
 def run(
     backend: str, name: str, passes: int, steps: int, hold: str = "error_input", problem: str = "both"
 ) -> dict[str, float]:
-    """One closed loop with ``passes`` equilibration passes (in both problems, or in Problem 2
-    only: ``problem="p2"``): iterations, fallbacks, RMS, times."""
+    """One closed loop with ``passes`` equilibration passes (in both problems, or in one only:
+    ``problem="p1"`` or ``"p2"``): iterations, fallbacks, RMS, times."""
     option, mode = BACKENDS[backend]
     sc = scenarios.get(name)
     if problem == "both":
         cfg = sc.controller_config().replace(qp_options={option: passes}, prediction_hold=hold, norm_mode=mode)
         ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
-    else:  # Problem 1 as configured; Problem 2's back-end built here with its own options
+    else:  # the other problem as configured; both back-ends built here (a built one keeps its options)
         cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
         settings = cfg.qp_settings()
-        own = P2_OSQP_OPTIONS if backend == "osqp" else {}
-        p2 = solvers.get(backend, **{**settings, "options": {**own, **settings["options"], option: passes}})
-        ctrl = TubeMPC(sc.path, config=cfg, backend=(solvers.get(backend, **settings), p2))
+        own2 = {**(P2_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
+        own1 = dict(settings["options"])
+        (own1 if problem == "p1" else own2)[option] = passes
+        p1 = solvers.get(backend, **{**settings, "options": own1})
+        p2 = solvers.get(backend, **{**settings, "options": own2})
+        ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []
     x = sc.initial_state()
@@ -81,8 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--passes", default="1,2,3,5,10")
     ap.add_argument("--holds", default="error_input,thrust", help="prediction holds to run")
-    ap.add_argument("--problem", default="both", choices=("both", "p2"),
-                    help="the passes in both problems, or in Problem 2 only (Problem 1 as configured)")
+    ap.add_argument("--problem", default="both", choices=("both", "p1", "p2"),
+                    help="the passes in both problems, or in one only (the other as configured)")
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
     passes = [int(p) for p in args.passes.split(",")]
