@@ -170,9 +170,8 @@ class TubeMPCConfig:
         keeps it (OSQP; :attr:`solvers.base.QPBackend.continues_from_last`) and the
         controller took it (a solution, or a cut-short iterate taken up under a budget);
         otherwise (after a fallback, another solver's plan, a line search) and with
-        ``"shifted"``, warm-started from
-        the shifted solution the preparation linearised at (design §10). The QP is the same
-        either way. On OSQP its ADMM iterations were 25 / 30 (median) from the solver's
+        ``"shifted"``, warm-started from the shifted solution the preparation linearised at
+        (design §10). The QP is the same either way. On OSQP its ADMM iterations were 25 / 30 (median) from the solver's
         iterate against 40 / 50 from the shifted one on paper-w1 / paper-w2, at the same
         closed-loop cost (``docs/results/hot-path-limits.md``). Problem 1, whose QP does not
         see the measurement, is always warm-started from its shifted solution (10 ADMM

@@ -34,12 +34,6 @@ SQP_POST_QP_S = 200e-6
 MAX_OVERSHOOT_S = 0.3e-3
 #: The QP time limit leaves this multiple of the measured time of one solver iteration.
 OVERSHOOT_SAFETY = 1.5
-#: Where the first QP of a solve starts (:attr:`ShootingProblem.qp_start`): ``"shifted"``,
-#: warm-started from the iterate the preparation linearised at (the shifted solution);
-#: ``"solver"``, from the back-end's own last iterate where that is the solution this
-#: problem accepted last (:attr:`solvers.base.QPBackend.continues_from_last`), else as
-#: ``"shifted"``.
-QP_STARTS = ("shifted", "solver")
 
 
 @dataclass(slots=True)
@@ -135,7 +129,10 @@ class ShootingProblem:
         self._p_offdiag = (self._p_rows != self._p_cols).astype(float)
         self.z: np.ndarray | None = None  # last accepted primal solution
         self.y: np.ndarray | None = None  # last accepted dual solution
-        #: where the first QP of a solve starts (:data:`QP_STARTS`)
+        #: where the first QP of a solve starts: ``"shifted"``, warm-started from the iterate
+        #: the preparation linearised at (the shifted solution); ``"solver"``, from the
+        #: back-end's own last iterate while that is the solution this problem accepted last
+        #: (:attr:`solvers.base.QPBackend.continues_from_last`), else as ``"shifted"``
         self.qp_start = "shifted"
         # the back-end's iterate epoch just after the solve whose solution is self.z (None:
         # self.z came from elsewhere, a line search, a fallback or another solver)
