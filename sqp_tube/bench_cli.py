@@ -166,6 +166,16 @@ def _budget(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _qp_start(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--p2-qp-start",
+        choices=("solver", "shifted"),
+        default="solver",
+        help="TubeMPCConfig.p2_qp_start: solver (default: Problem 2's QP continues from the back-end's own "
+        "last iterate where it keeps one, OSQP) or shifted (warm-started from the shifted solution)",
+    )
+
+
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
@@ -191,6 +201,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     )
     _norm(p)
     _budget(p)
+    _qp_start(p)
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 

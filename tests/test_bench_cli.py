@@ -90,6 +90,25 @@ def test_latency_cold_start_option_reaches_the_controller(tmp_path):
     assert run["cold_start"] == "schedule" and "cold start schedule" in run["label"]
 
 
+def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
+    """``--p2-qp-start shifted`` reaches the controller's configuration (the default is
+    ``solver``), is named in the run's label and record, and Problem 2 then needs more ADMM
+    iterations on OSQP (it is warm-started from the shifted solution on every step)."""
+    spec = common.BenchmarkSpec(scenario="paper-w1", backend="osqp", p2_qp_start="shifted")
+    sc = spec.build_scenario()
+    assert spec.build_config(sc).p2_qp_start == "shifted" and spec.label.endswith("P2 start shifted")
+    assert common.BenchmarkSpec(scenario="paper-w1", backend="osqp").build_config(sc).p2_qp_start == "solver"
+    runs = {}
+    for start in ("shifted", "solver"):
+        out = tmp_path / start
+        assert _bench("latency", "--backend", "osqp", "--steps", "30", "--p2-qp-start", start, "--out", str(out),
+                      "--no-plot", *TINY) == 0  # fmt: skip
+        (runs[start],) = _load(out / "latency.json")["runs"]
+        assert runs[start]["p2_qp_start"] == start
+    assert "P2 start shifted" in runs["shifted"]["label"] and "P2 start" not in runs["solver"]["label"]
+    assert runs["solver"]["qp_iterations"]["p2_median"] < runs["shifted"]["qp_iterations"]["p2_median"]
+
+
 def test_backends_ranks_runs_and_includes_soc(tmp_path):
     out = tmp_path / "be"
     assert _bench("backends", "--backends", "osqp,clarabel", "--steps", "4", "--no-plot", "--out", str(out), *TINY) == 0

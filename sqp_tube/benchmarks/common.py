@@ -266,6 +266,8 @@ class BenchmarkSpec(ClosedLoopSpec):
         ``TubeMPCConfig.cold_start`` (``"converge"``, the default, or ``"schedule"``).
     initialize : bool
         Whether the closed loop calls ``initialize()`` before the first step.
+    p2_qp_start : str
+        ``TubeMPCConfig.p2_qp_start`` (``"solver"``, the default, or ``"shifted"``).
     """
 
     prediction_hold: str = "error_input"
@@ -275,6 +277,7 @@ class BenchmarkSpec(ClosedLoopSpec):
     step_budget: float | None = None
     initialize: bool = False
     cold_start: str = "converge"
+    p2_qp_start: str = "solver"
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -292,13 +295,15 @@ class BenchmarkSpec(ClosedLoopSpec):
         budget = "" if self.step_budget is None else f" budget {self.step_budget * 1e3:g} ms"
         init = " initialize()" if self.initialize else ""
         cold = "" if self.cold_start == "converge" else f" cold start {self.cold_start}"
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}"
+        start = "" if self.p2_qp_start == "solver" else f" P2 start {self.p2_qp_start}"
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}"
 
     def config_changes(self) -> dict[str, Any]:
-        """The norm treatment, the prediction hold, the step budget and the horizons."""
+        """The norm treatment, the prediction hold, the step budget, the cold start, Problem 2's
+        QP start and the horizons."""
         out = {
             **super().config_changes(), "prediction_hold": self.prediction_hold, "step_budget": self.step_budget,
-            "cold_start": self.cold_start,
+            "cold_start": self.cold_start, "p2_qp_start": self.p2_qp_start,
         }  # fmt: skip
         if self.n1 is not None:
             out.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
@@ -549,6 +554,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "norm_mode": spec.norm_mode,
         "prediction_hold": spec.prediction_hold,
         "cold_start": spec.cold_start,
+        "p2_qp_start": spec.p2_qp_start,
         "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
         "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
         "repeats": len(results),

@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
         BenchmarkSpec(
             scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
             steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
-            cold_start=args.cold_start,
+            cold_start=args.cold_start, p2_qp_start=args.p2_qp_start,
         )  # fmt: skip
         for b in backends
     ]
