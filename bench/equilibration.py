@@ -43,18 +43,18 @@ def run(
     ``problem="p1"`` or ``"p2"``): iterations, fallbacks, RMS, times."""
     option, mode = BACKENDS[backend]
     sc = scenarios.get(name)
-    if problem == "both":
-        cfg = sc.controller_config().replace(qp_options={option: passes}, prediction_hold=hold, norm_mode=mode)
-        ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
-    else:  # the other problem as configured; both back-ends built here (a built one keeps its options)
-        cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
-        settings = cfg.qp_settings()
-        own2 = {**(P2_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
-        own1 = dict(settings["options"])
-        (own1 if problem == "p1" else own2)[option] = passes
-        p1 = solvers.get(backend, **{**settings, "options": own1})
-        p2 = solvers.get(backend, **{**settings, "options": own2})
-        ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
+    # both back-ends built here (a back-end built by the caller keeps its own options): each
+    # problem's options as the controller gives them, the passes where asked
+    cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
+    settings = cfg.qp_settings()
+    own1 = dict(settings["options"])
+    own2 = {**(P2_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
+    for which, own in (("p1", own1), ("p2", own2)):
+        if problem in ("both", which):
+            own[option] = passes
+    p1 = solvers.get(backend, **{**settings, "options": own1})
+    p2 = solvers.get(backend, **{**settings, "options": own2})
+    ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []
     x = sc.initial_state()

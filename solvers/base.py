@@ -526,8 +526,7 @@ class QPBackend(abc.ABC):
             z = _vector(z, self._n, "z")
         if y is not None:
             y = _vector(y, self._m, "y")
-        self.iterate_epoch += 1
-        self._warm_start(z, y)
+        self.warm_start_trusted(z, y)
 
     def solve(self) -> QPResult:
         """Solve the current QP; never raises for solver failures (see the status)."""

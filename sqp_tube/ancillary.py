@@ -23,7 +23,6 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
-from sqp_tube.kernels.model import R_M
 from sqp_tube.model import reference_table
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
@@ -270,7 +269,7 @@ class AncillaryProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]
-        Xn = self._predict(X[:N], U, self.ref.table[R_M, : 2 * N + 1], False)[0]
+        Xn = self._predict(X[:N], U, self.ref.r_half(N), False)[0]
         c[self.dyn.rows] = X[1:] - Xn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
         c[self.thrust.rows] = self.thrust.offsets(X[:N], self.ref.table, self._P) * self.m_inv + U

@@ -171,9 +171,10 @@ class TubeMPCConfig:
         controller took it (a solution, or a cut-short iterate taken up under a budget);
         otherwise (after a fallback, another solver's plan, a line search) and with
         ``"shifted"``, warm-started from the shifted solution the preparation linearised at
-        (design §10). The QP is the same either way. On OSQP its ADMM iterations were 25 / 30 (median) from the solver's
-        iterate against 40 / 50 from the shifted one on paper-w1 / paper-w2, at the same
-        closed-loop cost (``docs/results/hot-path-limits.md``). Problem 1, whose QP does not
+        (design §10). The QP is the same either way. On OSQP its ADMM iterations were 25 / 30
+        (median) from the solver's iterate against 40 / 50 from the shifted one on paper-w1 /
+        paper-w2, at the same closed-loop cost, and 25 / 25 with Problem 2's one
+        equilibration pass (``docs/results/hot-path-limits.md``). Problem 1, whose QP does not
         see the measurement, is always warm-started from its shifted solution (10 ADMM
         iterations against 15 from the solver's iterate).
     on_bad_measurement : {'raise', 'hold'}

@@ -42,7 +42,6 @@ from sqp_tube.feasibility import (
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import rk4 as _krk4
 from sqp_tube.kernels import step as _kstep
-from sqp_tube.kernels.model import R_M
 from sqp_tube.kernels.tiny import TINY, flush_tiny
 from sqp_tube.lookahead import NominalLookahead
 from sqp_tube.nominal import NominalProblem
@@ -607,7 +606,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
     def _advance_nominal(self, v0: np.ndarray) -> None:
         """``Z_nom(t0+δ) = Φ(Z_nom, V_0)`` with the reference of this instant."""
         _krk4.rk4_error_input_into(
-            self.nominal_state.reshape(1, 6), np.ascontiguousarray(v0), self._ref.table[R_M, :3], self.config.dt,
+            self.nominal_state.reshape(1, 6), np.ascontiguousarray(v0), self._ref.r_half(1), self.config.dt,
             self._z_next, self._no_sens6, self._no_sens3, False,
         )  # fmt: skip
         self.nominal_state = self._z_next[0].copy()

@@ -139,7 +139,7 @@ class NominalProblem(ShootingProblem):
 
     def cold_guess(self, z0: np.ndarray) -> np.ndarray:
         """Roll-out of the local controller ``V^L = K Z`` from ``z0`` (design §8)."""
-        r_half = self.ref.table[R_M, : 2 * self.N + 1]
+        r_half = self.ref.r_half(self.N)
         w = np.zeros(self.n)
         Z = np.empty((self.N + 1, 6))
         V = np.empty((self.N, 3))
@@ -156,7 +156,7 @@ class NominalProblem(ShootingProblem):
     def rollout(self, w: np.ndarray) -> np.ndarray:
         """The inputs ``V`` of ``w`` rolled out from ``z_nom0`` through the discrete dynamics:
         a copy of ``w`` whose states satisfy ``Z_{k+1} = Φ_k(Z_k, V_k)`` exactly."""
-        r_half = self.ref.table[R_M, : 2 * self.N + 1]
+        r_half = self.ref.r_half(self.N)
         out = w.copy()
         Z, V = out[self.Z], out[self.V]
         Z[0] = self.z_nom0
@@ -211,7 +211,7 @@ class NominalProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         Z, V = w[self.Z], w[self.V]
-        Zn = rk4_error_input(Z[:N], V, self.ref.table[R_M, : 2 * N + 1], cfg.dt, False)[0]
+        Zn = rk4_error_input(Z[:N], V, self.ref.r_half(N), cfg.dt, False)[0]
         c[self.dyn.rows] = Z[1:] - Zn
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
         c[self.thrust.rows] = self.thrust.offsets(Z[:N], self.ref.table, self._P) * self.m_inv + V

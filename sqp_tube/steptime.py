@@ -7,6 +7,8 @@ import numpy as np
 from sqp_tube.discretization import half_step_times
 from sqp_tube.paths import _REF_FIELDS, Path, Reference
 
+_R_M_ROW = _REF_FIELDS.index("r_m")  # (the row of r_m in a table)
+
 __all__ = ["HorizonReference", "ReferenceWindow", "slice_reference"]
 
 
@@ -63,10 +65,10 @@ class HorizonReference:
             table[i] = getattr(half, f)
         return cls(t0, table)
 
-    def stages(self, n: int) -> tuple[np.ndarray, Reference]:
-        """``r_m`` on the half grid of the first ``n`` stages and the grid reference
-        at their start times."""
-        return self.half.r_m[: 2 * n + 1], slice_reference(self.grid, slice(0, n))
+    def r_half(self, n: int) -> np.ndarray:
+        """``r_m`` at ``t0 + j δ/2``, ``j = 0 … 2n``: what the RK4 of the first ``n`` stages
+        takes (a view of ``table``'s row; no :class:`Reference` is built)."""
+        return self.table[_R_M_ROW, : 2 * n + 1]
 
 
 class ReferenceWindow:

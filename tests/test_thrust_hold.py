@@ -270,7 +270,7 @@ def test_problem2_predicts_with_the_selected_hold():
     prob.ref = ref
     rng = np.random.default_rng(5)
     X, U = rng.uniform(-0.5, 0.5, (6, 6)), rng.uniform(-1, 1, (6, 3))
-    r_half, _ = ref.stages(6)
+    r_half = ref.r_half(6)
     got = prob._predict(X, U, r_half)
     want = rk4_thrust_hold(X, U, path.reference(half_step_times(1.3, cfg.dt, 6)), cfg.dt, P)
     for a, b in zip(got, want, strict=True):

@@ -30,7 +30,6 @@ from sqp_tube.baselines.config import AncillaryTubeNMPCConfig
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.controller import DEFAULT_BACKEND, BackendSpec, check_feedforward, make_backends
 from sqp_tube.discretization import rk4_error_input
-from sqp_tube.kernels.model import R_M
 from sqp_tube.model import error_state, thrust_offset
 from sqp_tube.nominal import NominalProblem
 from sqp_tube.ocp.norms import NormMode
@@ -135,7 +134,7 @@ class TrackingAncillaryProblem(ShootingProblem):
         ws, N, cfg = self.ws, self.N, self.cfg
         Xh, Uh = w[self.X], w[self.U]
         table = self.ref.table
-        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, table[R_M, : 2 * N + 1], cfg.dt)
+        Xn, Ad, Bd = rk4_error_input(Xh[:N], Uh, self.ref.r_half(N), cfg.dt)
         self.dyn.write(self.slots, ws.A_data, ws.l, ws.u, Xh[:N], Uh, Xn, Ad, Bd)
         F0 = self.thrust.offsets(Xh[:N], table, self._P)
         J = self.thrust.offset_jacobians(Xh[:N], table, self._P)
@@ -154,10 +153,9 @@ class TrackingAncillaryProblem(ShootingProblem):
         c = self.matvec_A(w)
         lo, hi = ws.l.copy(), ws.u.copy()
         X, U = w[self.X], w[self.U]
-        table = self.ref.table
-        c[self.dyn.rows] = X[1:] - rk4_error_input(X[:N], U, table[R_M, : 2 * N + 1], cfg.dt, False)[0]
+        c[self.dyn.rows] = X[1:] - rk4_error_input(X[:N], U, self.ref.r_half(N), cfg.dt, False)[0]
         lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        c[self.thrust.rows] = self.thrust.offsets(X[:N], table, self._P) * self.m_inv + U
+        c[self.thrust.rows] = self.thrust.offsets(X[:N], self.ref.table, self._P) * self.m_inv + U
         lo[self.thrust.rows] = self.f_min * self.m_inv
         hi[self.thrust.rows] = self.f_max * self.m_inv
         return c, lo, hi
