@@ -15,7 +15,10 @@ many budgeted runs after ``initialize()``; and the converged NLP (Clarabel, exac
 taken up, the tracking after 2 s (sum of the RMS of x_e, y_e, ψ_e over t ≥ 2 s) against
 the unbudgeted run's and the unbudgeted run after ``initialize()``, the closed-loop cost
 against the NLP's, the largest step time (the first step included), tube containment,
-the set excess of the first plan taken up, fallbacks and the steps whose Problem 1 was
+the largest step's own CPU time (the thread's), the steps beyond the budget + 0.2 ms with
+their causes (``sqp_tube.benchmarks.common.miss_cause``: "preempted" — another task ran on
+the controller's CPU — "not running", "slow CPU", ...), the set excess of the first plan
+taken up, fallbacks and the steps whose Problem 1 was
 handed over to exact cones (``StepRecord.p1_handed_over``); then, per budgeted
 configuration, the spread over the repeats (closed-loop cost, worst tracking, most
 fallbacks, least containment). Writes ``cold_start.json`` and
@@ -41,6 +44,8 @@ from sqp_tube.simulation import simulate  # noqa: E402
 
 CONFIGS = (("osqp", "linearized", 0.002), ("clarabel", "soc", 0.004))
 MODES = {"osqp": "linearized", "clarabel": "soc"}
+#: What is kept of each step beyond the budget + allowance (``common.budget_misses``).
+MISS_FIELDS = ("step", "ms", "cpu_ms", "involuntary_switches", "cause")
 
 
 def parse_budgets(text: str) -> tuple[tuple[str, str, float], ...]:
@@ -68,7 +73,11 @@ def run(name: str, backend: str, mode: str, budget: float | None = None, initial
 
         ctrl._prepare_cold = watched
     mon = common.LoadMonitor()
+    cpu = common.StepCPU(ctrl, sc.n_steps)  # (per step: its CPU time and context switches)
     res = simulate(ctrl, sc, initialize=initialize)
+    res.step_cpu = cpu
+    misses = common.budget_misses(budget, [res])
+    beyond = misses.get("budget_beyond_allowance", [])
     if initialize:
         excess.append(float("nan"))
     m = res.metrics()
@@ -83,7 +92,19 @@ def run(name: str, backend: str, mode: str, budget: float | None = None, initial
         "p1_handovers": m["p1_handovers"],
         "first_plan_excess": excess[0] if excess else None,
         "others_cores": mon.stop()["others_cores"],
+        "max_step_cpu_ms": float(1e3 * cpu.cpu_s[: cpu.count][int(np.argmax(total[: cpu.count]))]),
+        "beyond_allowance": [{k: b[k] for k in MISS_FIELDS} for b in beyond],
     }
+
+
+def beyond_text(r: dict, budgeted: bool) -> str:
+    """The steps beyond the budget + allowance of a run and why (``common.miss_cause``)."""
+    if not budgeted:
+        return "—"
+    causes: dict[str, int] = {}
+    for b in r["beyond_allowance"]:
+        causes[b["cause"]] = causes.get(b["cause"], 0) + 1
+    return str(len(r["beyond_allowance"])) + "".join(f", {n} {c}" for c, n in sorted(causes.items()))
 
 
 SPREAD_HEAD = ["scenario", "back-end", "budget", "run", "runs", "closed-loop cost vs NLP: min / median / max",
@@ -147,13 +168,15 @@ def main() -> int:
                     f"{100 * (r['tracking_after_2s'] / free['tracking_after_2s'] - 1):+.1f} %",
                     f"{100 * (r['tracking_after_2s'] / init['tracking_after_2s'] - 1):+.1f} %",
                     f"{100 * (r['closed_loop_cost'] / J - 1):+.2f} %",
-                    common.fmt(r["max_step_ms"]), common.fmt(r["tube_containment"], ".3f"),
+                    common.fmt(r["max_step_ms"]), common.fmt(r["max_step_cpu_ms"]), beyond_text(r, budgeted),
+                    common.fmt(r["tube_containment"], ".3f"),
                     r["fallbacks"], r["p1_handovers"], common.fmt(r["others_cores"], ".2f"),
                 ])  # fmt: skip
                 print(" | ".join(str(c) for c in rows[-1]), flush=True)
     head = ["scenario", "back-end", "budget", "run", "take-up step", "first plan's set excess",
             "tracking after 2 s vs unbudgeted", "vs unbudgeted + initialize()", "closed-loop cost vs NLP",
-            "largest step ms (first incl.)", "tube containment", "fallbacks", "hand-overs",
+            "largest step ms (first incl.)", "its CPU ms", "steps beyond budget + 0.2 ms: causes",
+            "tube containment", "fallbacks", "hand-overs",
             "others' CPU"]  # fmt: skip
     md = "\n".join([
         "# The budgeted cold start (bench/cold_start.py)", "",
