@@ -215,6 +215,10 @@ class QPResult:
         ``‖A z − z_proj‖`` and ``‖P z + q + Aᵀ y‖``); NaN when unknown. A TIME_LIMIT result
         with small residuals is an iterate close to the solution (see
         :attr:`sqp_tube.ocp.qp.QPWorkspace.cut_short_tol`).
+    fresh : bool
+        ``z``, ``y`` and ``y_cone`` are float64 arrays of this result's own: made for it, not
+        views of the solver's memory, not kept by the back-end. A caller may keep them
+        without a copy (the controller's workspace does). False (default): copy them.
     """
 
     z: np.ndarray
@@ -227,7 +231,14 @@ class QPResult:
     objective: float
     primal_residual: float = math.nan
     dual_residual: float = math.nan
+    fresh: bool = False
 
+
+#: The statuses whose primal solution may be applied (:attr:`QPStatus.usable`), for the hot
+#: path's membership test (an Enum property costs a Python call per access).
+USABLE_STATUSES = frozenset((QPStatus.SOLVED, QPStatus.SOLVED_INACCURATE))
+#: Each status's plain string (``QPStatus.value`` is a descriptor: a Python call per access).
+STATUS_TEXT = {s: s.value for s in QPStatus}
 
 _add_reduce = np.add.reduce  # (a C call: ndarray.sum goes through a Python wrapper)
 

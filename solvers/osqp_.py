@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.base import QPBackend, QPResult, QPStatus, SOCBlocks
+from solvers.base import USABLE_STATUSES, QPBackend, QPResult, QPStatus, SOCBlocks, all_finite
 
 __all__ = ["OSQPBackend", "osqp_status"]
 
@@ -242,10 +242,13 @@ class OSQPBackend(QPBackend):
             )
         wall = self._clock() - t0
         info = ext.info
-        sol = ext.solution  # x and y are fresh arrays (they own their data)
-        status = osqp_status(info.status_val)
+        sol = ext.solution  # x and y are fresh float64 arrays (made per access, they own their data)
+        status = _STATUS.get(info.status_val) or osqp_status(info.status_val)
+        z = sol.x
+        if status in USABLE_STATUSES and not all_finite(z):  # (what _result does, without its
+            status = QPStatus.NUMERICAL_ERROR  # conversions: the extension's fields are typed)
         objective = np.nan if status is QPStatus.NUMERICAL_ERROR else info.obj_val
-        return self._result(
-            sol.x, sol.y, None, status, info.iter, info.solve_time + info.polish_time, wall, objective,
-            info.prim_res, info.dual_res,
+        return QPResult(
+            z, sol.y, None, status, info.iter, info.solve_time + info.polish_time, wall * 1e-9, objective,
+            info.prim_res, info.dual_res, fresh=True,
         )  # fmt: skip

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 import solvers
 from solvers import QPBackend, QPStatus, SOCBlocks
-from solvers.base import all_finite
+from solvers.base import STATUS_TEXT, USABLE_STATUSES, all_finite
 
 __all__ = ["QPWorkspace", "SolveInfo", "INF"]
 
@@ -59,6 +59,14 @@ class SolveInfo:
     y: np.ndarray | None = None
     y_cone: np.ndarray | None = None
     error: str = ""
+
+
+def _copy(a) -> np.ndarray:
+    return np.array(a, dtype=float)
+
+
+def _own(a: np.ndarray) -> np.ndarray:
+    return a
 
 
 def _hot(backend: QPBackend, checked: str, trusted: str):
@@ -204,24 +212,25 @@ class QPWorkspace:
             return info
         info.wall_time_s = (time.perf_counter_ns() - t0) * 1e-9
         status = res.status
-        info.status = status.value if isinstance(status, QPStatus) else str(status)
+        text = STATUS_TEXT[status] if type(status) is QPStatus else None  # (None: never usable)
+        info.status = str(status) if text is None else text
         info.iterations = int(res.iterations)
         info.solver_time_s = float(res.solve_time_s)
         info.error = ""
         z = res.z
         finite = z is not None and z.shape == (self.n,) and all_finite(z)
-        info.usable = bool(isinstance(status, QPStatus) and status.usable and finite)
+        info.usable = text is not None and status in USABLE_STATUSES and finite
         if (
             budgeted and status is QPStatus.TIME_LIMIT and finite and res.primal_residual <= self.cut_short_tol
             and res.dual_residual <= self.cut_short_tol
         ):  # (an iterate the solver's own residuals put close to the solution)
             info.usable = True
-        info.z = np.array(z, dtype=float) if finite else None
-        if res.y is not None and all_finite(res.y):
-            info.y = np.array(res.y, dtype=float)
-        else:
-            info.y = None
-        info.y_cone = None if res.y_cone is None else np.array(res.y_cone, dtype=float)
+        # a fresh result's arrays are the result's own: kept as they are, else copied
+        own = _own if res.fresh else _copy
+        info.z = own(z) if finite else None
+        y = res.y
+        info.y = own(y) if y is not None and all_finite(y) else None
+        info.y_cone = None if res.y_cone is None else own(res.y_cone)
         if not finite and info.usable is False and info.status == QPStatus.SOLVED.value:
             info.status = QPStatus.NUMERICAL_ERROR.value
         return info
