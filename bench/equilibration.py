@@ -30,6 +30,7 @@ import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import P2_OSQP_OPTIONS  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
+from sqp_tube.nominal import P1_OSQP_OPTIONS  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
 #: per back-end: the setting that counts the passes, and the norm treatment run
@@ -47,7 +48,7 @@ def run(
     # problem's options as the controller gives them, the passes where asked
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
     settings = cfg.qp_settings()
-    own1 = dict(settings["options"])
+    own1 = {**(P1_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
     own2 = {**(P2_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
     for which, own in (("p1", own1), ("p2", own2)):
         if problem in ("both", which):

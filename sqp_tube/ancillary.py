@@ -47,8 +47,15 @@ __all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
 #: fewer ADMM iterations with 1 pass than with 3 in all 12 scenario / prediction-hold runs
 #: of ``bench/equilibration.py --problem p2`` (paper-w1 24.6 against 29.1 on average,
 #: paper-w2 27.7 against 37.2), at the same tracking, and its matrix update takes 48
-#: instead of 71 µs (``docs/results/osqp-scaling.md``).
-P2_OSQP_OPTIONS: dict = {"adaptive_rho": False, "scaling": 1}
+#: instead of 71 µs (``docs/results/osqp-scaling.md``). Over-relaxation α = 1.4 (OSQP's
+#: default 1.6): on the 24 closed loops of ``bench/admm_settings.py --problem p2`` (six
+#: scenarios, both prediction holds) Problem 2's ADMM iterations per step went from 25.9 to
+#: 22.7 on average on paper-w1 and paper-w2 and from 20.5 to 16.5 on the other four, at the
+#: same first steps, the closed-loop cost within 0.05 %, no fallback. A smaller ρ (0.06) cut
+#: the average further but made the first step after ``initialize()`` on paper-w2 take 4 815
+#: iterations instead of 10 (ρ is fixed here: no adaptation rescues a hard QP); α = 1.8
+#: doubled the iterations.
+P2_OSQP_OPTIONS: dict = {"adaptive_rho": False, "scaling": 1, "alpha": 1.4}
 
 
 class AncillaryProblem(ShootingProblem):

@@ -26,7 +26,19 @@ from sqp_tube.ocp.shooting import ShootingDynamics, ThrustRows
 from sqp_tube.params import AUVParams
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["NominalProblem"]
+__all__ = ["NominalProblem", "P1_OSQP_OPTIONS"]
+
+#: OSQP settings of Problem 1 under those of the configuration (``qp_options`` overrides
+#: them): over-relaxation α = 1.4 (OSQP's default 1.6), as Problem 2
+#: (:data:`sqp_tube.ancillary.P2_OSQP_OPTIONS`), and a first step size ρ = 0.05 (0.1),
+#: adaptive ρ as before. On the six scenarios with both prediction holds (24 closed loops of
+#: ``bench/admm_settings.py --problem p1``, Problem 2 at its α = 1.4) Problem 1's ADMM
+#: iterations per step went from 10 to 5 in the median and from 14.2 to 11.4 (paper-w1 and
+#: paper-w2) and 15.8 to 11.7 (the other four) on average; over the 10 steps that follow the
+#: cold start from 1 016 to 1 016 and from 1 396 to 1 034. The closed-loop cost within
+#: 0.01 %, no fallback. α = 1.4 with ρ = 0.1: 12.0 and 13.9, and 1 131 and 1 506 after the
+#: cold start (``docs/results/osqp-scaling.md``).
+P1_OSQP_OPTIONS: dict = {"alpha": 1.4, "rho": 0.05}
 
 
 class NominalProblem(ShootingProblem):
@@ -49,7 +61,10 @@ class NominalProblem(ShootingProblem):
         # Slack variables are stored scaled, s' = κ s with κ = the L1 weight, so that their
         # linear cost is 1: an L1 weight of 1e4 on the raw slacks wrecks OSQP's cost scaling.
         self.kappa = float(config.slack_l1)
-        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
+        settings = config.qp_settings()
+        if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
+            settings["options"] = {**P1_OSQP_OPTIONS, **settings["options"]}
+        super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector

@@ -9,7 +9,10 @@ went from 10 to 3 passes, the Clarabel cases when Clarabel's went from 10 to 1 �
 again when Problem 2's QP began to start from OSQP's own last iterate
 (``TubeMPCConfig.p2_qp_start="solver"``; the earlier ones kept as the
 ``osqp-lin-shifted`` cases), and all of them when Problem 2's OSQP went to one
-equilibration pass, ``sqp_tube.ancillary.P2_OSQP_OPTIONS``). Each case is a 20 s paper scenario
+equilibration pass, ``sqp_tube.ancillary.P2_OSQP_OPTIONS``, and again when both problems'
+OSQP went to less over-relaxation, α = 1.4 instead of 1.6
+(``sqp_tube.nominal.P1_OSQP_OPTIONS``, ``P2_OSQP_OPTIONS``: fewer ADMM iterations,
+``bench/admm_settings.py``). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 

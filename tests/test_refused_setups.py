@@ -11,9 +11,11 @@ import pytest
 
 import solvers
 from sqp_tube import AUVParams, ControllerDegraded, TubeMPC, TubeMPCConfig, model, paths, scenarios
+from sqp_tube.ancillary import P2_OSQP_OPTIONS
 from sqp_tube.baselines import ErrorModelMPC
 from sqp_tube.baselines.config import ErrorModelMPCConfig
 from sqp_tube.feasibility import RK4_REAL_STABILITY, fastest_mode
+from sqp_tube.nominal import P1_OSQP_OPTIONS
 
 PARAMS = AUVParams()
 W1 = scenarios.paper_w1()
@@ -57,8 +59,10 @@ def test_qp_options_checked_against_the_backends_own_settings():
         TubeMPC(W1.path, PARAMS, TubeMPCConfig(qp_options={"tol_feas": "tight"}), backend="clarabel")
     with pytest.raises(ValueError, match=r"unknown Clarabel setting 'nope'"):
         ErrorModelMPC(W1.path, PARAMS, ErrorModelMPCConfig(qp_options={"nope": 1}), backend="clarabel")
-    ok = TubeMPC(W1.path, PARAMS, TubeMPCConfig(qp_options={"rho": 0.2}), backend="osqp")
-    assert ok.p1.ws.backend.settings.options == {"rho": 0.2}
+    ok = TubeMPC(W1.path, PARAMS, TubeMPCConfig(qp_options={"rho": 0.2, "alpha": 1.5}), backend="osqp")
+    # the user's options reach both problems, over the library's own per-problem ones
+    assert ok.p1.ws.backend.settings.options == {**P1_OSQP_OPTIONS, "rho": 0.2, "alpha": 1.5}
+    assert ok.p2.ws.backend.settings.options == {**P2_OSQP_OPTIONS, "rho": 0.2, "alpha": 1.5}
 
 
 @pytest.mark.parametrize("backend", [None, 3, 2.5])

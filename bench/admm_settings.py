@@ -1,0 +1,115 @@
+"""OSQP's ADMM settings of one problem against its iterations and the closed loop (not a test).
+
+Usage::
+
+    python bench/admm_settings.py [--problem p1|p2] [--set alpha=1.4,rho=0.06 ...]
+                                  [--scenarios paper-w1,paper-w2] [--holds error_input,thrust]
+                                  [--first 10] [--out FILE]
+
+For each scenario and prediction hold, the closed loop after ``initialize()`` (OSQP, cut +
+box norms) with the problem's OSQP options as shipped, then with each ``--set`` (OSQP
+setting names and values, on top of that problem's shipped options:
+``solvers.osqp_.MPC_DEFAULTS`` and ``sqp_tube.nominal.P1_OSQP_OPTIONS`` or
+``sqp_tube.ancillary.P2_OSQP_OPTIONS``). Reported per run: the problem's ADMM iterations
+per step (median and mean over the steps after the first; at the first step, the sum over
+the next ``--first`` steps, where the linearised QPs settle from the exact-cone first plan,
+and the most at any one step after the first), fallbacks, the closed-loop
+cost against the as-shipped run's and the largest thrust difference from it (N). The
+iteration counts do not depend on the machine's speed; the median step time (µs) is given
+for orientation only (``sqp-tube bench latency`` measures). It chose Problem 1's and
+Problem 2's over-relaxation and Problem 1's first ρ (``docs/results/osqp-scaling.md``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+import numpy as np  # noqa: E402
+
+import solvers  # noqa: E402
+from sqp_tube import scenarios  # noqa: E402
+from sqp_tube.ancillary import P2_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.controller import TubeMPC  # noqa: E402
+from sqp_tube.nominal import P1_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.simulation import simulate  # noqa: E402
+
+
+def parse_set(text: str) -> dict[str, float | int | bool]:
+    """``"alpha=1.4,rho=0.06"`` → ``{"alpha": 1.4, "rho": 0.06}`` (ints, floats, true/false)."""
+    out: dict[str, float | int | bool] = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        if not name or not value:
+            raise SystemExit(f"--set: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        low = value.strip().lower()
+        out[name.strip()] = low == "true" if low in ("true", "false") else (int(low) if low.isdigit() else float(low))
+    return out
+
+
+def run(name: str, hold: str, problem: str, extra: dict, first: int) -> dict:
+    """One closed loop with ``extra`` OSQP options in ``problem``'s back-end."""
+    sc = scenarios.get(name)
+    cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode="linearized")
+    settings = cfg.qp_settings()
+    own1 = {**P1_OSQP_OPTIONS, **settings["options"]}
+    own2 = {**P2_OSQP_OPTIONS, **settings["options"]}
+    (own1 if problem == "p1" else own2).update(extra)
+    p1 = solvers.get("osqp", **{**settings, "options": own1})
+    p2 = solvers.get("osqp", **{**settings, "options": own2})
+    ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
+    res = simulate(ctrl, sc, initialize=True)
+    every = np.asarray(res.columns[f"{problem}_iterations"], dtype=float)
+    it = every[1:]
+    return {
+        "median": float(np.median(it)),
+        "mean": float(it.mean()),
+        "step0": float(every[0]),
+        "first": float(it[:first].sum()),
+        "max": float(it.max()),
+        "fallbacks": int(res.metrics()["fallbacks"]),
+        "cost": float(res.metrics()["closed_loop_cost"]),
+        "tau": np.array([r.tau for r in res.records]),
+        "step_us": float(np.median(np.asarray(res.columns["total_s"])[1:]) * 1e6),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--problem", default="p2", choices=("p1", "p2"))
+    ap.add_argument("--set", dest="sets", action="append", default=[], help="OSQP options to try (repeatable)")
+    ap.add_argument("--scenarios", default="paper-w1,paper-w2")
+    ap.add_argument("--holds", default="error_input,thrust")
+    ap.add_argument("--first", type=int, default=10, help="steps after the cold start summed apart")
+    ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
+    args = ap.parse_args(argv)
+    variants = [("as shipped", {})] + [(s, parse_set(s)) for s in args.sets]
+    lines = [
+        f"| scenario | prediction hold | {args.problem}'s OSQP options | ADMM iterations a step: median / mean "
+        f"| at the first step | over steps 1–{args.first} | most at one step | fallbacks | closed-loop cost vs "
+        "as shipped | largest thrust difference N | step median µs |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in args.scenarios.split(","):
+        for hold in args.holds.split(","):
+            base = None
+            for label, extra in variants:
+                r = run(name, hold, args.problem, extra, args.first)
+                base = base or r
+                lines.append(
+                    f"| {name} | {hold} | {label} | {r['median']:.0f} / {r['mean']:.1f} | {r['step0']:.0f} "
+                    f"| {r['first']:.0f} | {r['max']:.0f} "
+                    f"| {r['fallbacks']} | {100 * (r['cost'] / base['cost'] - 1):+.2f} % "
+                    f"| {np.max(np.abs(r['tau'] - base['tau'])):.2g} | {r['step_us']:.0f} |"
+                )
+                print(lines[-1], flush=True)
+    if args.out is not None:
+        args.out.write_text("\n".join(lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
