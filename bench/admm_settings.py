@@ -60,6 +60,7 @@ def run(name: str, hold: str, problem: str, extra: dict, first: int) -> dict:
     (own1 if problem == "p1" else own2).update(extra)
     p1 = solvers.get("osqp", **{**settings, "options": own1})
     p2 = solvers.get("osqp", **{**settings, "options": own2})
+    p2.rho_restore = True  # (as the controller sets it on the OSQP back-end it builds)
     ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     res = simulate(ctrl, sc, initialize=True)
     every = np.asarray(res.columns[f"{problem}_iterations"], dtype=float)

@@ -55,6 +55,8 @@ def run(
             own[option] = passes
     p1 = solvers.get(backend, **{**settings, "options": own1})
     p2 = solvers.get(backend, **{**settings, "options": own2})
+    if backend == "osqp":
+        p2.rho_restore = True  # (as the controller sets it on the OSQP back-end it builds)
     ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []

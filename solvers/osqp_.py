@@ -90,12 +90,21 @@ class OSQPBackend(QPBackend):
     ±OSQP_INFTY; ``update_data_mat``: a KKT matrix it cannot factorise) leaves it with its
     old data, and OSQP would solve those and report SOLVED: the solves after it return
     NUMERICAL_ERROR without a solution until an update of the rejected parts is taken.
+
+    ``rho_restore`` (attribute, default False): with adaptive ρ, a solve that changed ρ
+    leaves it changed, and every later solve starts from where that one ended — the
+    history of the run. With ``rho_restore`` ρ is set back to its setting before the next
+    matrix update (:meth:`update` with ``P_data`` or ``A_data``, which refactorises the KKT
+    matrix anyway; the iterate is kept), so that ρ adapts within a hard QP and each
+    linearisation's QP starts from the same ρ.
     """
 
     name = "osqp"
     supports_cones = False
     stateful = True
     supports_time_limit = True
+    #: Set ρ back to its setting before the next matrix update after a solve that changed it.
+    rho_restore: bool = False
 
     def _check_options(self) -> None:
         from osqp.ext_builtin import OSQPSettings
@@ -152,6 +161,7 @@ class OSQPBackend(QPBackend):
         self._time_limit = self._osqp_settings.time_limit
         self._u_osqp = np.clip(self._u, -self._infinity, self._infinity)
         self._rho0 = float(self._ext.get_settings().rho)  # (adaptive ρ changes it: reset())
+        self._rho_moved = False  # a solve changed ρ since (rho_restore)
 
     def _update(
         self,
@@ -178,6 +188,9 @@ class OSQPBackend(QPBackend):
             self.update_wall_s += (clock() - t0) * 1e-9
             self._mark_stale(failed, ("q", q is not None), ("bounds", bounds))
         if P_data is not None or A_data is not None:
+            if self._rho_moved:  # (rho_restore: the last solve adapted ρ)
+                self._rho_moved = False
+                self._ext.update_rho(self._rho0)
             if P_data is not None:
                 self._Px[:] = P_data
             if A_data is not None:
@@ -221,6 +234,7 @@ class OSQPBackend(QPBackend):
         # ρ back to its setting (a refactorisation), the iterate that warm_starting would
         # start from to zero
         self._ext.update_rho(self._rho0)
+        self._rho_moved = False
         self._ext.warm_start(np.zeros(self._n), np.zeros(self._m))
 
     def _solve(self) -> QPResult:
@@ -242,6 +256,8 @@ class OSQPBackend(QPBackend):
             )
         wall = self._clock() - t0
         info = ext.info
+        if self.rho_restore and info.rho_updates:
+            self._rho_moved = True
         sol = ext.solution  # x and y are fresh float64 arrays (made per access, they own their data)
         status = _STATUS.get(info.status_val) or osqp_status(info.status_val)
         z = sol.x

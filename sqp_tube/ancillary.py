@@ -35,27 +35,27 @@ from sqp_tube.steptime import HorizonReference, slice_reference
 __all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
 
 #: OSQP settings of Problem 2 under those of the configuration (``qp_options`` overrides
-#: them). A fixed step size ρ: Problem 2's QPs are alike from step to step, and with
-#: adaptive ρ the value it stops at (adaptation only beyond a factor 5) depended on the
-#: run's history — 0.068 after the schedule cold start, 0.042 after the converged one on
-#: paper-w2 — and so did the ADMM iterations of every later QP: 80 against 50 per step at
-#: the same tracking. With ρ fixed at its setting (0.1): 40 / 50 / 55 on paper-w1 /
-#: paper-w2 / paper-w1 at N = 10 (80 / 85 with adaptation), whatever the history.
-#: Problem 1 keeps adaptive ρ: fixed, its hardest QPs took 1 475–2 210 iterations instead
-#: of 405–420. One equilibration pass (OSQP re-equilibrates on every matrix update): with
-#: the QP continuing from OSQP's own iterate (``p2_qp_start="solver"``) Problem 2 needs
-#: fewer ADMM iterations with 1 pass than with 3 in all 12 scenario / prediction-hold runs
-#: of ``bench/equilibration.py --problem p2`` (paper-w1 24.6 against 29.1 on average,
-#: paper-w2 27.7 against 37.2), at the same tracking, and its matrix update takes 48
-#: instead of 71 µs (``docs/results/osqp-scaling.md``). Over-relaxation α = 1.4 (OSQP's
-#: default 1.6): on the 24 closed loops of ``bench/admm_settings.py --problem p2`` (six
-#: scenarios, both prediction holds) Problem 2's ADMM iterations per step went from 25.9 to
-#: 22.7 on average on paper-w1 and paper-w2 and from 20.5 to 16.5 on the other four, at the
-#: same first steps, the closed-loop cost within 0.05 %, no fallback. A smaller ρ (0.06) cut
-#: the average further but made the first step after ``initialize()`` on paper-w2 take 4 815
-#: iterations instead of 10 (ρ is fixed here: no adaptation rescues a hard QP); α = 1.8
-#: doubled the iterations.
-P2_OSQP_OPTIONS: dict = {"adaptive_rho": False, "scaling": 1, "alpha": 1.4}
+#: them). One equilibration pass (OSQP re-equilibrates on every matrix update): with the QP
+#: continuing from OSQP's own iterate (``p2_qp_start="solver"``) Problem 2 needs fewer ADMM
+#: iterations with 1 pass than with 3 in all 12 scenario / prediction-hold runs of
+#: ``bench/equilibration.py --problem p2`` (paper-w1 24.6 against 29.1 on average, paper-w2
+#: 27.7 against 37.2), at the same tracking, and its matrix update takes 48 instead of 71 µs
+#: (``docs/results/osqp-scaling.md``). Over-relaxation α = 1.4 (OSQP's default 1.6) and a
+#: step size ρ = 0.06 (0.1) that adapts within a solve and is set back to 0.06 before the
+#: next linearisation (:attr:`solvers.osqp_.OSQPBackend.rho_restore`): Problem 2's QPs are
+#: alike from step to step, and where a run's adaptive ρ stopped (it adapts only beyond a
+#: factor 5) used to set every later QP's iterations — 80 against 50 per step on paper-w2
+#: at the same tracking, depending on the cold start — while a fixed ρ cannot rescue a hard
+#: QP: at ρ = 0.06 fixed, the first step after ``initialize()`` on paper-w2 took 4 815
+#: iterations, at 0.1 fixed the first step under the thrust hold 4 600–7 400 on five of six
+#: scenarios. On the 24 closed loops of ``bench/admm_settings.py --problem p2`` (six
+#: scenarios, both prediction holds, after ``initialize()``) the adaptive-and-restored
+#: ρ = 0.06 with α = 1.4 took 18.3 ADMM iterations per step on average on paper-w1 and
+#: paper-w2 (25.9 with OSQP's α = 1.6 and a fixed ρ = 0.1, 22.7 with α = 1.4 alone) and 13.0
+#: on the other four (20.5, 16.5); fewer over the 10 steps after the cold start (534 against
+#: 629 on the paper's, 444 against 521), at most 1 031 at a first step (7 587 before), the
+#: closed-loop cost within 0.06 %, no fallback (``docs/results/osqp-scaling.md``).
+P2_OSQP_OPTIONS: dict = {"scaling": 1, "alpha": 1.4, "rho": 0.06}
 
 
 class AncillaryProblem(ShootingProblem):
@@ -85,6 +85,8 @@ class AncillaryProblem(ShootingProblem):
         if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
             settings["options"] = {**P2_OSQP_OPTIONS, **settings["options"]}
         super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
+        if backend == "osqp":  # ρ back to its setting before each linearisation's QP
+            self.ws.backend.rho_restore = True
         self.qp_start = config.p2_qp_start
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)

@@ -168,22 +168,47 @@ def test_a_reiteration_without_a_budget_is_the_cold_start_solvers() -> None:
     assert own.p1.reiterates()
 
 
-def test_problem_2_keeps_a_fixed_osqp_step_size() -> None:
-    """Problem 2's OSQP ρ stays at its setting (``P2_OSQP_OPTIONS``): with adaptive ρ the value
-    it stopped at depended on the run's history, and so did every later QP's iterations."""
+def test_problem_2_restores_its_osqp_step_size_before_each_linearisation() -> None:
+    """Problem 2's OSQP ρ adapts within a solve and is set back to its setting
+    (``P2_OSQP_OPTIONS``) before the next linearisation's matrix update
+    (``OSQPBackend.rho_restore``): where a run's adaptive ρ stopped used to set every later
+    QP's iterations, and a fixed ρ could not rescue a hard QP."""
     from sqp_tube.ancillary import P2_OSQP_OPTIONS
 
-    assert P2_OSQP_OPTIONS["adaptive_rho"] is False
     sc = paper_w2().replace(duration=3.0)
     ctrl = TubeMPC(sc.path, config=_config(sc), backend="osqp")
     b1, b2 = ctrl.p1.ws.backend, ctrl.p2.ws.backend
     rho0 = b2._ext.get_settings().rho
-    assert not b2._ext.get_settings().adaptive_rho and b1._ext.get_settings().adaptive_rho
+    assert rho0 == P2_OSQP_OPTIONS["rho"]
+    assert b2.rho_restore and not b1.rho_restore
+    assert b2._ext.get_settings().adaptive_rho and b1._ext.get_settings().adaptive_rho
     # (and one equilibration pass where Problem 1 has OSQP's MPC default, 3)
     assert b2._ext.get_settings().scaling == P2_OSQP_OPTIONS["scaling"] == 1
     assert b1._ext.get_settings().scaling == 3
+    ext = b2._ext
+    at_update, adapted = [], []
+
+    class Spy:  # the extension, its matrix updates and solves watched
+        def __getattr__(self, name):
+            attr = getattr(ext, name)
+            if name == "update_data_mat":
+                def update(*args, **kwargs):
+                    at_update.append(ext.get_settings().rho)
+                    return attr(*args, **kwargs)
+                return update
+            if name == "solve":
+                def solve(*args, **kwargs):
+                    out = attr(*args, **kwargs)
+                    if ext.info.rho_updates:
+                        adapted.append(ext.get_settings().rho)
+                    return out
+                return solve
+            return attr
+
+    b2._ext = Spy()
     simulate(ctrl, sc)
-    assert b2._ext.get_settings().rho == rho0
+    assert adapted and any(abs(r - rho0) > 1e-3 for r in adapted)  # ρ did move within solves
+    assert at_update and all(r == rho0 for r in at_update)  # and each linearisation began at ρ0
     # the configuration's qp_options override it
-    again = TubeMPC(sc.path, config=_config(sc, qp_options={"adaptive_rho": True}), backend="osqp")
-    assert again.p2.ws.backend._ext.get_settings().adaptive_rho
+    again = TubeMPC(sc.path, config=_config(sc, qp_options={"adaptive_rho": False}), backend="osqp")
+    assert not again.p2.ws.backend._ext.get_settings().adaptive_rho

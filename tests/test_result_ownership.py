@@ -99,3 +99,4 @@ def test_a_status_that_is_not_a_qpstatus_is_never_usable(status: str):
     info = ws.solve()
     assert not info.usable
     assert info.status == status
+
