@@ -12,7 +12,8 @@ again when Problem 2's QP began to start from OSQP's own last iterate
 equilibration pass, ``sqp_tube.ancillary.P2_OSQP_OPTIONS``, and again when both problems'
 OSQP went to less over-relaxation, α = 1.4 instead of 1.6
 (``sqp_tube.nominal.P1_OSQP_OPTIONS``, ``P2_OSQP_OPTIONS``: fewer ADMM iterations,
-``bench/admm_settings.py``). Each case is a 20 s paper scenario
+``bench/admm_settings.py``), and when Problem 2's ρ went to 0.06, adaptive within a solve
+and restored before the next linearisation (``OSQPBackend.rho_restore``). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
