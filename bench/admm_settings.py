@@ -8,16 +8,17 @@ Usage::
 
 For each scenario and prediction hold, the closed loop after ``initialize()`` (OSQP, cut +
 box norms) with the problem's OSQP options as shipped, then with each ``--set`` (OSQP
-setting names and values, on top of that problem's shipped options:
-``solvers.osqp_.MPC_DEFAULTS`` and ``sqp_tube.nominal.P1_OSQP_OPTIONS`` or
-``sqp_tube.ancillary.P2_OSQP_OPTIONS``). Reported per run: the problem's ADMM iterations
-per step (median and mean over the steps after the first; at the first step, the sum over
-the next ``--first`` steps, where the linearised QPs settle from the exact-cone first plan,
-and the most at any one step after the first), fallbacks, the closed-loop
-cost against the as-shipped run's and the largest thrust difference from it (N). The
-iteration counts do not depend on the machine's speed; the median step time (µs) is given
-for orientation only (``sqp-tube bench latency`` measures). It chose Problem 1's and
-Problem 2's over-relaxation and Problem 1's first ρ (``docs/results/osqp-scaling.md``).
+setting names and values, on top of that problem's shipped options: the back-end its class
+builds, ``ShootingProblem.osqp_backend`` — ``solvers.osqp_.MPC_DEFAULTS`` and
+``sqp_tube.nominal.P1_OSQP_OPTIONS`` or ``sqp_tube.ancillary.P2_OSQP_OPTIONS``). Reported
+per run: the problem's ADMM iterations per step (median and mean over the steps after the
+first; at the first step, the sum over the next ``--first`` steps, where the linearised QPs
+settle from the exact-cone first plan, and the most at any one step after the first),
+fallbacks, the closed-loop cost against the as-shipped run's and the largest thrust
+difference from it (N). The iteration counts do not depend on the machine's speed; the
+median step time (µs) is given for orientation only (``sqp-tube bench latency`` measures).
+It chose Problem 1's and Problem 2's over-relaxation and Problem 1's first ρ
+(``docs/results/osqp-scaling.md``).
 """
 
 from __future__ import annotations
@@ -30,11 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 import numpy as np  # noqa: E402
 
-import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
-from sqp_tube.ancillary import P2_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
-from sqp_tube.nominal import P1_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.simulation import simulate  # noqa: E402
 
 
@@ -55,12 +55,8 @@ def run(name: str, hold: str, problem: str, extra: dict, first: int) -> dict:
     sc = scenarios.get(name)
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode="linearized")
     settings = cfg.qp_settings()
-    own1 = {**P1_OSQP_OPTIONS, **settings["options"]}
-    own2 = {**P2_OSQP_OPTIONS, **settings["options"]}
-    (own1 if problem == "p1" else own2).update(extra)
-    p1 = solvers.get("osqp", **{**settings, "options": own1})
-    p2 = solvers.get("osqp", **{**settings, "options": own2})
-    p2.rho_restore = True  # (as the controller sets it on the OSQP back-end it builds)
+    p1 = NominalProblem.osqp_backend(settings, extra if problem == "p1" else None)
+    p2 = AncillaryProblem.osqp_backend(settings, extra if problem == "p2" else None)
     ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     res = simulate(ctrl, sc, initialize=True)
     every = np.asarray(res.columns[f"{problem}_iterations"], dtype=float)

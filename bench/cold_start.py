@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import sys
 import warnings
+from collections import Counter
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
@@ -101,9 +102,7 @@ def beyond_text(r: dict, budgeted: bool) -> str:
     """The steps beyond the budget + allowance of a run and why (``common.miss_cause``)."""
     if not budgeted:
         return "—"
-    causes: dict[str, int] = {}
-    for b in r["beyond_allowance"]:
-        causes[b["cause"]] = causes.get(b["cause"], 0) + 1
+    causes = Counter(b["cause"] for b in r["beyond_allowance"])
     return str(len(r["beyond_allowance"])) + "".join(f", {n} {c}" for c, n in sorted(causes.items()))
 
 

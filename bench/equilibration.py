@@ -28,13 +28,21 @@ import numpy as np  # noqa: E402
 
 import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
-from sqp_tube.ancillary import P2_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
-from sqp_tube.nominal import P1_OSQP_OPTIONS  # noqa: E402
+from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
 #: per back-end: the setting that counts the passes, and the norm treatment run
 BACKENDS = {"osqp": ("scaling", "linearized"), "clarabel": ("equilibrate_max_iter", "soc")}
+
+
+def problem_backend(cls, backend: str, settings: dict, extra: dict):
+    """The back-end problem class ``cls`` builds from ``settings`` (OSQP: its own options,
+    ``ShootingProblem.osqp_backend``), with ``extra`` options over them."""
+    if backend == "osqp":
+        return cls.osqp_backend(settings, extra)
+    return solvers.get(backend, **{**settings, "options": {**settings["options"], **extra}})
 
 
 def run(
@@ -48,15 +56,10 @@ def run(
     # problem's options as the controller gives them, the passes where asked
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
     settings = cfg.qp_settings()
-    own1 = {**(P1_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
-    own2 = {**(P2_OSQP_OPTIONS if backend == "osqp" else {}), **settings["options"]}
-    for which, own in (("p1", own1), ("p2", own2)):
-        if problem in ("both", which):
-            own[option] = passes
-    p1 = solvers.get(backend, **{**settings, "options": own1})
-    p2 = solvers.get(backend, **{**settings, "options": own2})
-    if backend == "osqp":
-        p2.rho_restore = True  # (as the controller sets it on the OSQP back-end it builds)
+    p1, p2 = (
+        problem_backend(cls, backend, settings, {option: passes} if problem in ("both", which) else {})
+        for cls, which in ((NominalProblem, "p1"), (AncillaryProblem, "p2"))
+    )
     ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     exts = [p.ws.backend._ext for p in (ctrl.p1, ctrl.p2)] if backend == "osqp" else []

@@ -61,6 +61,9 @@ P2_OSQP_OPTIONS: dict = {"scaling": 1, "alpha": 1.4, "rho": 0.06}
 class AncillaryProblem(ShootingProblem):
     """Problem 2 on a fixed-structure QP."""
 
+    OSQP_OPTIONS = P2_OSQP_OPTIONS
+    OSQP_RHO_RESTORE = True  # (ρ back to its setting before each linearisation's QP)
+
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend, path: Path | None = None) -> None:
         config = with_resolved_norm_mode(config, [backend])
         # prediction model Φ_k (design §7): the paper's error-input hold, or the thrust hold;
@@ -81,12 +84,7 @@ class AncillaryProblem(ShootingProblem):
         self.f_min, self.f_max = params.tau_min, params.tau_max
         self.mu = config.tightening()
         self.kappa = float(config.slack_l1)  # scaled slacks, see NominalProblem
-        settings = config.qp_settings()
-        if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
-            settings["options"] = {**P2_OSQP_OPTIONS, **settings["options"]}
-        super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
-        if backend == "osqp":  # ρ back to its setting before each linearisation's QP
-            self.ws.backend.rho_restore = True
+        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
         self.qp_start = config.p2_qp_start
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)

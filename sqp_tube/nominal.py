@@ -51,6 +51,8 @@ class NominalProblem(ShootingProblem):
     backend : str or solvers.QPBackend
     """
 
+    OSQP_OPTIONS = P1_OSQP_OPTIONS
+
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
         config = with_resolved_norm_mode(config, [backend])
         self.params, self.cfg = params, config
@@ -61,10 +63,7 @@ class NominalProblem(ShootingProblem):
         # Slack variables are stored scaled, s' = κ s with κ = the L1 weight, so that their
         # linear cost is 1: an L1 weight of 1e4 on the raw slacks wrecks OSQP's cost scaling.
         self.kappa = float(config.slack_l1)
-        settings = config.qp_settings()
-        if backend == "osqp":  # (a back-end built by the caller keeps its own settings)
-            settings["options"] = {**P1_OSQP_OPTIONS, **settings["options"]}
-        super().__init__(backend, settings, config.sqp_iterations, config.sqp_tol)
+        super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector

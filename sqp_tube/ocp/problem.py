@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, fields
+from typing import ClassVar
 
 import numpy as np
 
+import solvers
+from solvers import QPBackend
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.tiny import TINY, flush_tiny
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
@@ -94,7 +97,25 @@ def quadratic_entries(
 class ShootingProblem:
     """Common machinery of Problem 1, Problem 2 and the comparison controllers."""
 
+    #: This problem's OSQP options under the configuration's (``qp_options`` overrides them),
+    #: for a back-end built from the name ``"osqp"``; one built by the caller keeps its own.
+    OSQP_OPTIONS: ClassVar[dict] = {}
+    #: :attr:`solvers.osqp_.OSQPBackend.rho_restore` of that back-end.
+    OSQP_RHO_RESTORE: ClassVar[bool] = False
+
+    @classmethod
+    def osqp_backend(cls, settings: dict, extra: dict | None = None) -> QPBackend:
+        """The OSQP back-end this problem builds from ``settings`` (a configuration's
+        ``qp_settings()``): :attr:`OSQP_OPTIONS` under the settings' options, ``extra`` over
+        both (a benchmark's variant), and :attr:`OSQP_RHO_RESTORE`."""
+        options = {**cls.OSQP_OPTIONS, **settings["options"], **(extra or {})}
+        backend = solvers.get("osqp", **{**settings, "options": options})
+        backend.rho_restore = cls.OSQP_RHO_RESTORE
+        return backend
+
     def __init__(self, backend, settings: dict, sqp_iterations: int = 1, sqp_tol: float = 1e-8):
+        if backend == "osqp":  # (the problem's own options: osqp_backend)
+            backend = self.osqp_backend(settings)
         self.sqp_iterations = int(sqp_iterations)
         self.sqp_tol = float(sqp_tol)
         self.builder = SparsityBuilder()
