@@ -219,6 +219,9 @@ class QPResult:
         ``z``, ``y`` and ``y_cone`` are float64 arrays of this result's own: made for it, not
         views of the solver's memory, not kept by the back-end. A caller may keep them
         without a copy (the controller's workspace does). False (default): copy them.
+    finite : bool
+        ``z`` and ``y`` were checked finite by the back-end (callers need not check them
+        again). False (default): not known.
     """
 
     z: np.ndarray
@@ -232,6 +235,7 @@ class QPResult:
     primal_residual: float = math.nan
     dual_residual: float = math.nan
     fresh: bool = False
+    finite: bool = False
 
 
 #: The statuses whose primal solution may be applied (:attr:`QPStatus.usable`), for the hot
@@ -246,6 +250,13 @@ _add_reduce = np.add.reduce  # (a C call: ndarray.sum goes through a Python wrap
 def all_finite(a: np.ndarray) -> bool:
     """Every entry finite (a finite sum decides it at once, the entries only otherwise)."""
     return math.isfinite(_add_reduce(a, axis=None)) or bool(np.all(np.isfinite(a)))
+
+
+def both_finite(a: np.ndarray, b: np.ndarray) -> bool:
+    """Every entry of ``a`` and of ``b`` finite, as :func:`all_finite` of each (one test of
+    the two sums decides it at once where both are finite: a sum with an infinite or NaN
+    entry is never finite)."""
+    return math.isfinite(_add_reduce(a, axis=None) + _add_reduce(b, axis=None)) or (all_finite(a) and all_finite(b))
 
 
 def _vector(value: Any, size: int, name: str) -> np.ndarray:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from solvers.base import USABLE_STATUSES, QPBackend, QPResult, QPStatus, SOCBlocks, all_finite
+from solvers.base import USABLE_STATUSES, QPBackend, QPResult, QPStatus, SOCBlocks, all_finite, both_finite
 
 __all__ = ["OSQPBackend", "osqp_status"]
 
@@ -260,11 +260,12 @@ class OSQPBackend(QPBackend):
             self._rho_moved = True
         sol = ext.solution  # x and y are fresh float64 arrays (made per access, they own their data)
         status = _STATUS.get(info.status_val) or osqp_status(info.status_val)
-        z = sol.x
-        if status in USABLE_STATUSES and not all_finite(z):  # (what _result does, without its
-            status = QPStatus.NUMERICAL_ERROR  # conversions: the extension's fields are typed)
+        z, y = sol.x, sol.y
+        finite = both_finite(z, y)  # (checked once here: the result says so, callers need not repeat it)
+        if not finite and status in USABLE_STATUSES and not all_finite(z):  # (what _result does, without
+            status = QPStatus.NUMERICAL_ERROR  # its conversions: the extension's fields are typed)
         objective = np.nan if status is QPStatus.NUMERICAL_ERROR else info.obj_val
         return QPResult(
-            z, sol.y, None, status, info.iter, info.solve_time + info.polish_time, wall * 1e-9, objective,
-            info.prim_res, info.dual_res, fresh=True,
+            z, y, None, status, info.iter, info.solve_time + info.polish_time, wall * 1e-9, objective,
+            info.prim_res, info.dual_res, fresh=True, finite=finite,
         )  # fmt: skip

@@ -171,7 +171,7 @@ class ControllerBase:
 
     def _update_wall(self) -> float:
         """The back-ends' :attr:`~solvers.QPBackend.update_wall_s`, summed."""
-        return sum(getattr(b, "update_wall_s", 0.0) for b in self._qp_backends())
+        return sum([getattr(b, "update_wall_s", 0.0) for b in self._qp_backends()])  # (a list: no generator frame)
 
     def _reset_state(self) -> None:  # pragma: no cover - abstract
         """Forget the controller's own state (warm starts, observers, plans)."""

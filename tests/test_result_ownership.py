@@ -1,9 +1,12 @@
-"""Who owns a solve's arrays: ``QPResult.fresh`` and the workspace that keeps them.
+"""Who owns a solve's arrays: ``QPResult.fresh`` and the workspace that keeps them; who
+checked them: ``QPResult.finite``.
 
 A back-end that marks its result ``fresh`` promises arrays of the result's own (OSQP's
 solution is copied out of the solver at each access); the controller's workspace then keeps
 them without a copy. Any other result is copied, so that a back-end reusing its buffers
-cannot change a solution the controller already took.
+cannot change a solution the controller already took. A result marked ``finite`` was
+checked by its back-end (OSQP), and the workspace does not check it again; any other is
+checked there, so a non-finite solution is never usable.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ import pytest
 
 import solvers
 from solvers import QPBackend, QPResult, QPStatus
+from solvers.base import both_finite
 from solvers.problems import mpc_qp
 from sqp_tube.ocp.qp import QPWorkspace
 
@@ -100,3 +104,48 @@ def test_a_status_that_is_not_a_qpstatus_is_never_usable(status: str):
     assert not info.usable
     assert info.status == status
 
+
+
+def test_both_finite_is_all_finite_of_each():
+    a, b = np.ones(5), np.full(4, 2.0)
+    assert both_finite(a, b)
+    big = np.full(3, 1e308)  # each finite, the sums overflow: decided entry by entry
+    assert both_finite(big, big)
+    for bad in (np.inf, -np.inf, np.nan):
+        c = b.copy()
+        c[2] = bad
+        assert not both_finite(a, c) and not both_finite(c, a)
+    inf_pair = np.array([np.inf]), np.array([-np.inf])  # inf + (−inf): NaN, never finite
+    assert not both_finite(*inf_pair)
+
+
+def test_osqp_marks_its_checked_results_finite_and_the_workspace_trusts_them():
+    ws = _workspace("osqp")
+    res = ws.backend.solve()
+    assert res.status is QPStatus.SOLVED and res.finite
+    assert np.all(np.isfinite(res.z)) and np.all(np.isfinite(res.y))
+    info = ws.solve()
+    assert info.usable and info.z is not None and info.y is not None
+
+
+class _NaNBackend(_ReusingBackend):
+    """Claims SOLVED with a NaN entry in ``z`` (or ``y``), without the ``finite`` mark."""
+
+    def __init__(self, where: str) -> None:
+        super().__init__()
+        self.where = where
+
+    def _solve(self) -> QPResult:
+        res = super()._solve()
+        (res.z if self.where == "z" else res.y)[0] = np.nan
+        return res
+
+
+@pytest.mark.parametrize("where", ["z", "y"])
+def test_an_unchecked_non_finite_result_is_caught_by_the_workspace(where: str):
+    ws = _workspace(_NaNBackend(where))
+    info = ws.solve()
+    if where == "z":
+        assert not info.usable and info.z is None and info.status == "numerical_error"
+    else:  # a usable primal, no duals carried on
+        assert info.usable and info.y is None and np.all(np.isfinite(info.z))

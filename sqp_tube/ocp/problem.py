@@ -408,8 +408,8 @@ class ShootingProblem:
                     y = np.zeros(self.m)  # as after any failure: no duals carried into the next solve
                 break
             good_status = info.status
-            dw = info.z - w
-            if n_iter <= 1 or float(np.max(np.abs(dw))) < sqp_tol:
+            dw = None if n_iter <= 1 else info.z - w  # (a real-time iteration takes its QP's step)
+            if dw is None or float(np.max(np.abs(dw))) < sqp_tol:
                 w, y = info.z, info.y
                 self.timing.sqp_iterations = it + 1
                 break

@@ -217,8 +217,9 @@ class QPWorkspace:
         info.iterations = int(res.iterations)
         info.solver_time_s = float(res.solve_time_s)
         info.error = ""
-        z = res.z
-        finite = z is not None and z.shape == (self.n,) and all_finite(z)
+        z, y = res.z, res.y
+        checked = res.finite and z.shape == (self.n,)  # (z and y known finite: not checked again)
+        finite = checked or (z is not None and z.shape == (self.n,) and all_finite(z))
         info.usable = text is not None and status in USABLE_STATUSES and finite
         if (
             budgeted and status is QPStatus.TIME_LIMIT and finite and res.primal_residual <= self.cut_short_tol
@@ -228,8 +229,7 @@ class QPWorkspace:
         # a fresh result's arrays are the result's own: kept as they are, else copied
         own = _own if res.fresh else _copy
         info.z = own(z) if finite else None
-        y = res.y
-        info.y = own(y) if y is not None and all_finite(y) else None
+        info.y = own(y) if checked or (y is not None and all_finite(y)) else None
         info.y_cone = None if res.y_cone is None else own(res.y_cone)
         if not finite and info.usable is False and info.status == QPStatus.SOLVED.value:
             info.status = QPStatus.NUMERICAL_ERROR.value
