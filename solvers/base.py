@@ -221,7 +221,9 @@ class QPResult:
         without a copy (the controller's workspace does). False (default): copy them.
     finite : bool
         ``z`` and ``y`` were checked finite by the back-end (callers need not check them
-        again). False (default): not known.
+        again). False (default): not known. Whatever changes ``z`` or ``y`` after the
+        back-end (a wrapper such as :class:`solvers.faults.FaultInjectingBackend`) must
+        set it to False.
     """
 
     z: np.ndarray

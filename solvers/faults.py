@@ -196,6 +196,7 @@ class FaultInjectingBackend(QPBackend):
         else:
             res.status = QPStatus.MAX_ITER
         res.primal_residual = res.dual_residual = np.nan  # (no fault's iterate is known to be usable)
+        res.finite = False  # (the inner back-end's check was of the arrays before the fault)
         return res
 
     # the abstract hooks are never reached: every public method delegates

@@ -10,6 +10,7 @@ import solvers
 from solvers.base import QPStatus
 from solvers.faults import FAULT_MODES, FaultInjectingBackend, InjectedFault
 from solvers.problems import mpc_qp
+from sqp_tube.ocp.qp import QPWorkspace
 
 CASE = mpc_qp(0, horizon=3, n_soft=2)
 
@@ -112,3 +113,23 @@ def test_validation():
         FaultInjectingBackend(inner, rate=0.1, modes=())
     with pytest.raises(TypeError):
         FaultInjectingBackend(object(), rate=0.1)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("mode", ["infeasible", "nan", "nan_solved", "time_limit", "max_iter"])
+def test_a_fault_is_never_a_checked_finite_result(mode: str):
+    """The inner OSQP back-end marks its arrays checked finite (``QPResult.finite``); a fault
+    that replaces them must clear the mark, so that the workspace checks them itself and
+    never takes the lying solver's NaN plan (``nan_solved``) as usable."""
+    assert solvers.get("osqp") is not None
+    clean = _wrapped(0.0).solve()
+    assert clean.finite
+    res = _wrapped(1.0, modes=(mode,)).solve()
+    assert not res.finite
+    inner = solvers.get("osqp", eps_abs=1e-4, eps_rel=1e-4)
+    ws = QPWorkspace(CASE.P, CASE.A, FaultInjectingBackend(inner, rate=1.0, modes=(mode,), seed=0))
+    ws.P_data[:], ws.A_data[:], ws.q[:], ws.l[:], ws.u[:] = CASE.P.data, CASE.A.data, CASE.q, CASE.l, CASE.u
+    ws.setup()
+    info = ws.solve()
+    assert not info.usable
+    if mode in ("infeasible", "nan", "nan_solved"):
+        assert info.z is None
