@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
+from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.simulation import simulate  # noqa: E402
 
@@ -84,27 +85,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
     variants = [("as shipped", {})] + [(s, parse_set(s)) for s in args.sets]
-    lines = [
-        f"| scenario | prediction hold | {args.problem}'s OSQP options | ADMM iterations a step: median / mean "
-        f"| at the first step | over steps 1–{args.first} | most at one step | fallbacks | closed-loop cost vs "
-        "as shipped | largest thrust difference N | step median µs |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
-    ]
+    table = StreamedTable([
+        "scenario", "prediction hold", f"{args.problem}'s OSQP options", "ADMM iterations a step: median / mean",
+        "at the first step", f"over steps 1–{args.first}", "most at one step", "fallbacks",
+        "closed-loop cost vs as shipped", "largest thrust difference N", "step median µs",
+    ])  # fmt: skip
     for name in args.scenarios.split(","):
         for hold in args.holds.split(","):
             base = None
             for label, extra in variants:
                 r = run(name, hold, args.problem, extra, args.first)
                 base = base or r
-                lines.append(
-                    f"| {name} | {hold} | {label} | {r['median']:.0f} / {r['mean']:.1f} | {r['step0']:.0f} "
-                    f"| {r['first']:.0f} | {r['max']:.0f} "
-                    f"| {r['fallbacks']} | {100 * (r['cost'] / base['cost'] - 1):+.2f} % "
-                    f"| {np.max(np.abs(r['tau'] - base['tau'])):.2g} | {r['step_us']:.0f} |"
-                )
-                print(lines[-1], flush=True)
+                table.row([
+                    name, hold, label, f"{r['median']:.0f} / {r['mean']:.1f}", f"{r['step0']:.0f}",
+                    f"{r['first']:.0f}", f"{r['max']:.0f}", r["fallbacks"],
+                    f"{100 * (r['cost'] / base['cost'] - 1):+.2f} %", f"{np.max(np.abs(r['tau'] - base['tau'])):.2g}",
+                    f"{r['step_us']:.0f}",
+                ])  # fmt: skip
     if args.out is not None:
-        args.out.write_text("\n".join(lines) + "\n")
+        table.write(args.out)
     return 0
 
 

@@ -30,6 +30,7 @@ import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
+from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
@@ -95,23 +96,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
     passes = [int(p) for p in args.passes.split(",")]
-    lines = [
-        f"| scenario | prediction hold | {BACKENDS[args.backend][0]} | P1 / P2 solver iterations (mean) "
-        "| fallbacks | RMS x+y+ψ after 2 s "
-        "| step median µs | matrix updates µs (P1 + P2) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    table = StreamedTable([
+        "scenario", "prediction hold", BACKENDS[args.backend][0], "P1 / P2 solver iterations (mean)", "fallbacks",
+        "RMS x+y+ψ after 2 s", "step median µs", "matrix updates µs (P1 + P2)",
+    ])  # fmt: skip
     for name in scenarios.names():
         for hold in args.holds.split(","):
             for s in passes:
                 r = run(args.backend, name, s, args.steps, hold, args.problem)
-                lines.append(
-                    f"| {name} | {hold} | {s} | {r['p1_iter']:.1f} / {r['p2_iter']:.1f} | {r['fallbacks']} | "
-                    f"{r['rms']:.4f} | {r['step_us']:.0f} | {r['update_us']:.0f} |"
-                )
-                print(lines[-1], flush=True)
+                table.row([
+                    name, hold, s, f"{r['p1_iter']:.1f} / {r['p2_iter']:.1f}", r["fallbacks"], f"{r['rms']:.4f}",
+                    f"{r['step_us']:.0f}", f"{r['update_us']:.0f}",
+                ])  # fmt: skip
     if args.out is not None:
-        args.out.write_text("\n".join(lines) + "\n")
+        table.write(args.out)
     return 0
 
 

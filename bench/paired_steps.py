@@ -51,6 +51,7 @@ from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.kernels import model as _km  # noqa: E402
 from sqp_tube.kernels import step as _kstep  # noqa: E402
+from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
 Stepper = Callable[[float, np.ndarray], np.ndarray]
@@ -104,41 +105,30 @@ def build(spec: str, sc, backend: str) -> tuple[TubeMPC, Stepper]:
 def paired(spec_a: str, spec_b: str, name: str, backend: str, runs: int, settle: int) -> dict:
     """Step-interleaved runs of the two variants on scenario ``name``; µs."""
     sc = scenarios.get(name)
-    (ca, step_a), (cb, step_b) = build(spec_a, sc, backend), build(spec_b, sc, backend)
+    ctrls, steppers = zip(build(spec_a, sc, backend), build(spec_b, sc, backend), strict=True)
     n = int(round(sc.duration / sc.dt))
-    ta, tb, dtau = [], [], 0.0
+    times: tuple[list[int], list[int]] = ([], [])
+    dtau = 0.0
     clock = time.perf_counter_ns
     for r in range(runs):
-        ca.reset()
-        cb.reset()
-        plants = [Plant(c.params, sc.disturbance, sc.plant_substeps) for c in (ca, cb)]
-        xa = sc.initial_state()
-        xb = xa.copy()
+        for c in ctrls:
+            c.reset()
+        plants = [Plant(c.params, sc.disturbance, sc.plant_substeps) for c in ctrls]
+        x = [sc.initial_state(), sc.initial_state()]
+        u = [None, None]
         for k in range(n):
             t = k * sc.dt
-            if k < settle:
-                ua, ub = ca.step(t, xa), cb.step(t, xb)
-            elif (r + k) % 2 == 0:  # (the order alternates step by step)
+            for j in (0, 1) if (r + k) % 2 == 0 else (1, 0):  # (the order alternates step by step)
+                if k < settle:
+                    u[j] = ctrls[j].step(t, x[j])
+                    continue
                 t0 = clock()
-                ua = step_a(t, xa)
-                t1 = clock()
-                ub = step_b(t, xb)
-                t2 = clock()
-                ta.append(t1 - t0)
-                tb.append(t2 - t1)
-            else:
-                t0 = clock()
-                ub = step_b(t, xb)
-                t1 = clock()
-                ua = step_a(t, xa)
-                t2 = clock()
-                tb.append(t1 - t0)
-                ta.append(t2 - t1)
+                u[j] = steppers[j](t, x[j])
+                times[j].append(clock() - t0)
             if k >= settle:
-                dtau = max(dtau, float(np.max(np.abs(ua - ub))))
-            xa = plants[0].step(xa, ua, t, sc.dt)
-            xb = plants[1].step(xb, ub, t, sc.dt)
-    a, b = np.array(ta) / 1e3, np.array(tb) / 1e3
+                dtau = max(dtau, float(np.max(np.abs(u[0] - u[1]))))
+            x = [p.step(xj, uj, t, sc.dt) for p, xj, uj in zip(plants, x, u, strict=True)]
+    a, b = np.array(times[0]) / 1e3, np.array(times[1]) / 1e3
     d = a - b
     return {
         "scenario": name, "a": spec_a, "b": spec_b, "steps": int(a.size),
@@ -161,14 +151,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.runs < 1 or args.settle < 1:
         ap.error("--runs and --settle must be at least 1")
     pairs = ([(args.a, args.a)] if args.null else []) + [(args.a, args.b)]
-    print("| scenario | A | B | A median µs | B median µs | A − B, median of pairs (quartiles) µs "
-          "| largest thrust difference N |")
-    print("|---|---|---|---|---|---|---|")
+    table = StreamedTable([
+        "scenario", "A", "B", "A median µs", "B median µs", "A − B, median of pairs (quartiles) µs",
+        "largest thrust difference N",
+    ])  # fmt: skip
     for name in args.scenarios.split(","):
         for a, b in pairs:
             r = paired(a, b, name, args.backend, args.runs, args.settle)
-            print(f"| {name} | {a} | {b} | {r['a_median']:.1f} | {r['b_median']:.1f} | {r['diff_median']:.1f} "
-                  f"({r['diff_q1']:.1f} … {r['diff_q3']:.1f}) | {r['max_thrust_diff']:.3g} |", flush=True)
+            table.row([
+                name, a, b, f"{r['a_median']:.1f}", f"{r['b_median']:.1f}",
+                f"{r['diff_median']:.1f} ({r['diff_q1']:.1f} … {r['diff_q3']:.1f})", f"{r['max_thrust_diff']:.3g}",
+            ])  # fmt: skip
     return 0
 
 
