@@ -263,6 +263,16 @@ class TubeMPCConfig:
         itself there. The records of those steps carry ``p1_ahead``, Problem 1's status and
         iterations of the look-ahead and no QP time. Default 20 (2 s: the nominal reaches
         its terminal set in about 2 s on the paper's scenarios); 0: none.
+    p1_interior_lq : bool
+        Problem 1's QP is first solved as its equality-constrained LQ subproblem — the
+        initial-state and dynamics rows only, slacks at zero, one Riccati recursion
+        (:class:`sqp_tube.ocp.interior.InteriorLQ`) — and that solution is taken, exactly
+        and without updating or calling the back-end, when it satisfies every row and cone
+        of the QP (it is then the QP's optimum, no inequality being active); else the
+        back-end solves as before. Problem 1's nominal state decays towards the reference,
+        so after the approach its QPs have no active inequality. The steps that take it are
+        marked ``p1_interior`` (0 back-end iterations, no QP time: the recursion's time is
+        the controller's own). ``False``: the back-end solves every QP.
     """
 
     dt: float = 0.1
@@ -317,6 +327,7 @@ class TubeMPCConfig:
     p2_rescue: bool = True
     cut_short_tol: float = 1e-2
     initialize_lookahead: int = 20
+    p1_interior_lq: bool = False
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -374,7 +385,7 @@ class TubeMPCConfig:
             sb = _real(self, "step_budget", "a number of seconds or None")
             if not (math.isfinite(sb) and sb > 0.0):
                 raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
-        for name in ("p1_rescue", "p2_rescue"):
+        for name in ("p1_rescue", "p2_rescue", "p1_interior_lq"):
             v = getattr(self, name)
             if not isinstance(v, bool | np.bool_):
                 raise ValueError(f"TubeMPCConfig.{name} must be True or False, got {v!r}")

@@ -48,6 +48,9 @@ class SolveInfo:
         Wall time of the back-end call, measured here with ``perf_counter_ns``.
     z, y : ndarray
         Primal and row-dual solution (copies owned by the workspace).
+    interior : bool
+        The QP was solved without the back-end, as its LQ subproblem
+        (:class:`sqp_tube.ocp.interior.InteriorLQ`): no inequality was active.
     """
 
     usable: bool = False
@@ -59,6 +62,7 @@ class SolveInfo:
     y: np.ndarray | None = None
     y_cone: np.ndarray | None = None
     error: str = ""
+    interior: bool = False
 
 
 def _copy(a) -> np.ndarray:
