@@ -263,16 +263,18 @@ class TubeMPCConfig:
         itself there. The records of those steps carry ``p1_ahead``, Problem 1's status and
         iterations of the look-ahead and no QP time. Default 20 (2 s: the nominal reaches
         its terminal set in about 2 s on the paper's scenarios); 0: none.
-    p1_interior_lq : bool
-        Problem 1's QP is first solved as its equality-constrained LQ subproblem — the
-        initial-state and dynamics rows only, slacks at zero, one Riccati recursion
-        (:class:`sqp_tube.ocp.interior.InteriorLQ`) — and that solution is taken, exactly
-        and without updating or calling the back-end, when it satisfies every row and cone
-        of the QP (it is then the QP's optimum, no inequality being active); else the
-        back-end solves as before. Problem 1's nominal state decays towards the reference,
-        so after the approach its QPs have no active inequality. The steps that take it are
-        marked ``p1_interior`` (0 back-end iterations, no QP time: the recursion's time is
-        the controller's own). ``False``: the back-end solves every QP.
+    p1_lq_solve : bool
+        Problem 1's QP is first solved without the back-end: one Riccati recursion on the
+        initial-state and dynamics rows, the slacks at zero, and a small active set of the
+        other rows added and dropped one at a time
+        (:class:`sqp_tube.ocp.active_lq.ActiveSetLQ`). Its solution is taken — exact, the
+        back-end neither updated nor called — when it meets the QP's KKT conditions (every
+        row and cone satisfied, multipliers of the right signs, slacks at zero); else the
+        back-end solves as before. Problem 1's nominal state decays towards the reference:
+        after the approach its QPs have no active inequality, and in the approach a few
+        (thrust rows at their limits, the terminal set's cut). The steps that take it are
+        marked ``p1_lq`` (0 back-end iterations, no QP time: the recursion's time is the
+        controller's own). ``False``: the back-end solves every QP.
     """
 
     dt: float = 0.1
@@ -327,7 +329,7 @@ class TubeMPCConfig:
     p2_rescue: bool = True
     cut_short_tol: float = 1e-2
     initialize_lookahead: int = 20
-    p1_interior_lq: bool = False
+    p1_lq_solve: bool = True
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -385,7 +387,7 @@ class TubeMPCConfig:
             sb = _real(self, "step_budget", "a number of seconds or None")
             if not (math.isfinite(sb) and sb > 0.0):
                 raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
-        for name in ("p1_rescue", "p2_rescue", "p1_interior_lq"):
+        for name in ("p1_rescue", "p2_rescue", "p1_lq_solve"):
             v = getattr(self, name)
             if not isinstance(v, bool | np.bool_):
                 raise ValueError(f"TubeMPCConfig.{name} must be True or False, got {v!r}")

@@ -18,7 +18,7 @@ from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
-from sqp_tube.ocp.interior import InteriorLQ
+from sqp_tube.ocp.active_lq import ActiveSetLQ
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -68,9 +68,9 @@ class NominalProblem(ShootingProblem):
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector
-        if config.p1_interior_lq:  # (its QPs without the back-end while no inequality is active)
+        if config.p1_lq_solve:  # (its QPs without the back-end while no inequality is active)
             soc = self.state_set.mode is NormMode.SOC
-            self.interior = InteriorLQ(
+            self.lq = ActiveSetLQ(
                 self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows,
                 cone_check=(lambda w: self._cone_violation(w) <= 0.0) if soc else None,
             )  # fmt: skip

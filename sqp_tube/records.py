@@ -139,10 +139,10 @@ class StepRecord:
         short (``sqp_tube.controller.P1_YIELD_STEPS``): a decision of the budget, not a
         failed solve — not a fallback; the step is ``cut_short``, ``p1_status`` is
         ``"unsolved"``.
-    p1_interior : bool
-        Problem 1's QP of this instant was solved as its LQ subproblem, without the back-end:
-        no inequality was active (``TubeMPCConfig.p1_interior_lq``,
-        :class:`sqp_tube.ocp.interior.InteriorLQ`). ``p1_iterations`` is 0 and the QP times
+    p1_lq : bool
+        Problem 1's QP of this instant was solved without the back-end, by the Riccati
+        recursion with a small active set (``TubeMPCConfig.p1_lq_solve``,
+        :class:`sqp_tube.ocp.active_lq.ActiveSetLQ`). ``p1_iterations`` is 0 and the QP times
         are 0: the recursion's time is the controller's own.
     p1_ahead : bool
         Problem 1 of this instant was solved ahead, by :meth:`TubeMPC.initialize`
@@ -225,7 +225,7 @@ class StepRecord:
     p1_handed_over: bool = False
     p1_ahead: bool = False
     p1_yielded: bool = False
-    p1_interior: bool = False
+    p1_lq: bool = False
     p2_handed_over: bool = False
     tube_resized: bool = False
     p2_rescued: bool = False
@@ -260,7 +260,7 @@ class StepRecord:
             self.p1_qp_wall_s, self.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p1_status, self.p1_iterations = timing.status, timing.iterations
             self.p1_sqp_iterations = timing.sqp_iterations
-            self.p1_interior = timing.interior
+            self.p1_lq = timing.lq
         else:
             self.p2_qp_wall_s, self.p2_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p2_status, self.p2_iterations = timing.status, timing.iterations

@@ -13,7 +13,11 @@ equilibration pass, ``sqp_tube.ancillary.P2_OSQP_OPTIONS``, and again when both 
 OSQP went to less over-relaxation, α = 1.4 instead of 1.6
 (``sqp_tube.nominal.P1_OSQP_OPTIONS``, ``P2_OSQP_OPTIONS``: fewer ADMM iterations,
 ``bench/admm_settings.py``), and when Problem 2's ρ went to 0.06, adaptive within a solve
-and restored before the next linearisation (``OSQPBackend.rho_restore``). Each case is a 20 s paper scenario
+and restored before the next linearisation (``OSQPBackend.rho_restore``); the OSQP and
+Clarabel cases again when Problem 1's QPs without an active inequality began to be solved as
+their LQ subproblem, exactly and without the back-end (``TubeMPCConfig.p1_lq_solve``: the
+back-ends' plans are within their tolerances of the exact ones, 1e-5, and the thrusts move
+by up to 1.1e-5 of the range), the former runs kept as the ``-p1-backend`` cases. Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -39,12 +43,17 @@ from sqp_tube.simulation import simulate
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
 SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
-#: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``). The
-#: ``osqp-lin-shifted`` cases pin the shifted start, the default before ``"solver"``.
+#: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``, whether
+#: Problem 1's QPs without an active inequality are solved as their LQ subproblem:
+#: ``p1_lq_solve``). The ``osqp-lin-shifted`` cases pin the shifted start, the default
+#: before ``"solver"``; they and the ``-p1-backend`` cases (the runs recorded before the LQ
+#: solve, which their files are) pin the back-end solving every QP of Problem 1.
 BACKENDS = {
-    "osqp-lin": ("osqp", "linearized", "solver"),
-    "osqp-lin-shifted": ("osqp", "linearized", "shifted"),
-    "clarabel-soc": ("clarabel", "soc", "solver"),
+    "osqp-lin": ("osqp", "linearized", "solver", True),
+    "osqp-lin-p1-backend": ("osqp", "linearized", "solver", False),
+    "osqp-lin-shifted": ("osqp", "linearized", "shifted", False),
+    "clarabel-soc": ("clarabel", "soc", "solver", True),
+    "clarabel-soc-p1-backend": ("clarabel", "soc", "solver", False),
 }
 HOLDS = ("error_input", "thrust")
 CASES = [(s, b, h) for s in SCENARIOS for b in BACKENDS for h in HOLDS]
@@ -61,9 +70,11 @@ def case_name(scenario: str, backend: str, hold: str) -> str:
 def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
     """One closed-loop run of a golden case; the per-step values the test compares."""
     sc = SCENARIOS[scenario]()
-    name, mode, start = BACKENDS[backend]
+    name, mode, start, interior = BACKENDS[backend]
     # no wall-clock limit: a QP cut short by a busy machine must not change the run
-    cfg = sc.controller_config().replace(norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start)
+    cfg = sc.controller_config().replace(
+        norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start, p1_lq_solve=interior
+    )
     ctrl = TubeMPC(sc.path, config=cfg, backend=name)
     res = simulate(ctrl, sc)
     col = res.columns

@@ -120,7 +120,7 @@ def test_no_handover_without_room_for_it():
     ctrl._cold_solver.rti_s = 10 * BUDGET
     recs = _closed_loop(ctrl, sc, 6)
     assert not any(r.p1_handed_over for r in recs)
-    assert all(r.p1_iterations > 0 for r in recs[1:])  # (the own back-end solved Problem 1)
+    assert all(r.p1_iterations > 0 or r.p1_lq for r in recs[1:])  # (Problem 1's own QP solved it)
 
 
 def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=None):

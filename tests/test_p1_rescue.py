@@ -34,9 +34,12 @@ def w2_config(**changes) -> TubeMPCConfig:
     ``"converge"`` lets the cold start's solver do the re-iteration after the converged
     first plan, so that OSQP's QP never fails there; and with ``initialize_lookahead=0``:
     the steps solve their own Problem 1 (with plans solved ahead, the rescue of step 1 is
-    ``initialize()``'s, ``tests/test_lookahead.py``)."""
+    ``initialize()``'s, ``tests/test_lookahead.py``); and with ``p1_lq_solve=False``: every
+    QP of Problem 1 goes to OSQP (the Riccati and active-set solve takes the QP of step 1,
+    exactly, where OSQP fails: :func:`test_the_rescued_closed_loop_is_the_converged_one`)."""
     changes.setdefault("cold_start", "schedule")
     changes.setdefault("initialize_lookahead", 0)
+    changes.setdefault("p1_lq_solve", False)
     return W2.controller_config().replace(norm_mode="linearized", qp_time_limit=None, **changes)
 
 
@@ -71,9 +74,12 @@ def test_the_problem_after_a_converged_first_plan_is_rescued_under_w2() -> None:
 def test_the_rescued_closed_loop_is_the_converged_one() -> None:
     """With the rescue, OSQP after ``initialize()`` runs the closed loop of Clarabel with
     exact cones after ``initialize()`` (within 1 % in cost: −0.3 % from the converged NLP's,
-    ``docs/results/cold-start.md``); without it, the fallback at step 1 costs > 25 %."""
+    ``docs/results/cold-start.md``); without it, the fallback at step 1 costs > 25 %. With
+    ``p1_lq_solve`` Problem 1's QP of step 1 is solved without OSQP, by the Riccati recursion
+    and its active set: no rescue, no fallback, a closed loop no worse than the cones'."""
     runs = {}
     for label, backend, cfg in (
+        ("lq", "osqp", w2_config(p1_lq_solve=True)),
         ("rescue", "osqp", w2_config()),
         ("fallback", "osqp", w2_config(p1_rescue=False)),
         ("cones", "clarabel", W2.controller_config().replace(norm_mode="soc", qp_time_limit=None)),
@@ -85,9 +91,14 @@ def test_the_rescued_closed_loop_is_the_converged_one() -> None:
     rescued = np.asarray(runs["rescue"].columns["p1_rescued"], dtype=bool)
     assert m["rescue"]["p1_rescues"] == int(rescued.sum()) >= 1
     assert m["rescue"]["fallbacks"] == 0 and m["fallback"]["fallbacks"] >= 1
-    assert m["fallback"]["p1_rescues"] == m["cones"]["p1_rescues"] == 0
+    assert m["fallback"]["p1_rescues"] == m["cones"]["p1_rescues"] == m["lq"]["p1_rescues"] == 0
+    assert m["lq"]["fallbacks"] == 0 and bool(runs["lq"].columns["p1_lq"][1])
     cost = {k: v["closed_loop_cost"] for k, v in m.items()}
     assert cost["rescue"] == pytest.approx(cost["cones"], rel=0.01)
+    # not the fallback's +25 % and more: measured 5.619 against the cones' 5.801 (−3.1 %; exact
+    # QPs on these cut + box norms, Clarabel's for both problems: 5.679; one real-time
+    # iteration lags the converged NLP in the approach, docs/results/cold-start.md)
+    assert cost["lq"] <= 1.01 * cost["cones"]
     assert cost["fallback"] > 1.25 * cost["cones"]
     table = metrics_table([runs["rescue"]])
     row = next(line for line in table.splitlines() if "Problem 1 rescued by the cold-start solver" in line)

@@ -75,6 +75,7 @@ BAD_VALUES: dict[str, list] = {
     "p2_rescue": ["yes", 1, None],
     "cut_short_tol": [-1e-3, NAN, INF],
     "initialize_lookahead": [-1, 2.5, True, "20", None],
+    "p1_lq_solve": ["yes", 1, None],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.

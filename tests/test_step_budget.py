@@ -70,7 +70,11 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
         b.gc_during_solve.clear()
     # (Problem 1's plans of the first initialize_lookahead instants are initialize()'s)
     recs, _ = run_steps(ctrl, sc, ctrl.config.initialize_lookahead + 10)
-    for b in made:
+    called = [b for b in made if b.gc_during_solve]
+    assert any(b is ctrl.p2.ws.backend for b in called)
+    if len(called) < len(made):  # (Problem 1's back-end: its QPs had no active inequality;
+        assert all(r.p1_lq or r.p1_ahead for r in recs[1:])  # the first plan is initialize()'s)
+    for b in called:
         assert b.limits and max(b.limits) <= BUDGET  # inside a step never more than the budget
         assert all(lim > 0 for lim in b.limits)
         assert b.gc_during_solve and not any(b.gc_during_solve)  # no collector inside a step
@@ -102,7 +106,9 @@ def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers(
             b.rate = 1.0 if k in burst else 0.1
 
     recs, errs = run_steps(ctrl, sc, 120, before_step=faulty)
-    assert sum(b.counts["spend_time_limit"] for b in made) > 20
+    # every solve of the burst, and about 10 % of the others (Problem 2's, mostly: Problem 1's
+    # QPs without an active inequality do not reach the back-end, p1_lq_solve)
+    assert sum(b.counts["spend_time_limit"] for b in made) >= len(burst) + 5
     in_burst = [recs[k] for k in burst]
     assert all(r.fallback and "budget" in r.fallback_reason for r in in_burst)
     assert all(r.cut_short for r in in_burst)
@@ -484,7 +490,8 @@ def test_after_a_problem2_cut_short_problem1_leaves_the_budget_to_it():
         assert rec.cut_short and not rec.fallback and rec.fallback_reason == ""
         np.testing.assert_allclose(rec.nominal_plan[1:-1], prev.nominal_plan[2:], rtol=0, atol=1e-12)
         np.testing.assert_allclose(rec.nominal_plan[0], rec.nominal_state, rtol=0, atol=1e-12)
-    assert all(not r.fallback and not r.p1_yielded and r.p1_iterations > 0 for r in recs[25 + P1_YIELD_STEPS :])
+    assert all(not r.fallback and not r.p1_yielded and (r.p1_iterations > 0 or r.p1_lq)
+               for r in recs[25 + P1_YIELD_STEPS :])  # fmt: skip
     assert not any(r.p1_fallback or r.p1_yielded for r in recs[:25])
 
     _, recs, _ = faulty_run(cfg.replace(step_budget=None), at={24}, problem=2, steps=27, initialize=True,

@@ -111,6 +111,9 @@ def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backen
         "p2_qp_wall_s",
         "p2_qp_solver_s",
     ):
+        if rec.p1_lq and field.startswith("p1_qp"):  # (no back-end: p1_lq_solve)
+            assert getattr(rec, field) == 0.0 and rec.p1_iterations == 0, field
+            continue
         assert getattr(rec, field) > 0.0, field
     assert rec.total_s >= rec.feedback_s
     assert rec.p2_qp_wall_s <= rec.p2_feedback_s

@@ -546,6 +546,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
     m0 = results[0].metrics()
     costs = [r.metrics()["closed_loop_cost"] for r in results]
     it1, it2 = _pooled(results, "p1_iterations", warmup), _pooled(results, "p2_iterations", warmup)
+    lq1 = _pooled(results, "p1_lq", warmup) if all("p1_lq" in r.columns for r in results) else None
     cold = [float(timing_columns(r.columns)["total"][0] * 1e3) for r in results]
     return {
         "label": spec.label,
@@ -577,6 +578,8 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
             "p1_max": int(np.max(it1)),
             "p2_median": float(np.median(it2)),
             "p2_max": int(np.max(it2)),
+            # Problem 1's QPs solved by the Riccati recursion, without the back-end (timed steps)
+            "p1_lq": None if lq1 is None else int(np.sum(lq1.astype(bool))),
         },
         "closed_loop_cost": costs[0],
         "closed_loop_cost_runs": costs,

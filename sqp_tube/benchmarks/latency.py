@@ -97,7 +97,9 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
             + _with_update(r)
             + ". QP iterations "
             f"P1 median {r['qp_iterations']['p1_median']:.0f} (max {r['qp_iterations']['p1_max']}), "
-            f"P2 median {r['qp_iterations']['p2_median']:.0f} (max {r['qp_iterations']['p2_max']}); "
+            f"P2 median {r['qp_iterations']['p2_median']:.0f} (max {r['qp_iterations']['p2_max']})"
+            + _lq(r)
+            + "; "
             f"fallbacks {r['fallbacks']}; closed-loop cost {r['closed_loop_cost']:.4f}; "
             f"cold first step {', '.join(f'{c:.1f}' for c in r['cold_first_step_ms'])} ms (excluded).",
             "",
@@ -172,6 +174,12 @@ def _default_backend() -> str:
     from sqp_tube.controller import DEFAULT_BACKEND
 
     return DEFAULT_BACKEND
+
+
+def _lq(r: dict) -> str:
+    """The count of Problem 1 QPs solved without the back-end, if the run has it."""
+    n = r["qp_iterations"].get("p1_lq")
+    return "" if not n else f"; Problem 1 without the back-end (Riccati + active set) on {n} of {r['steps_timed']}"
 
 
 def _with_update(run: dict) -> str:

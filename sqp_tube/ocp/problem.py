@@ -21,7 +21,7 @@ import solvers
 from solvers import QPBackend
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.tiny import TINY, flush_tiny
-from sqp_tube.ocp.interior import InteriorLQ
+from sqp_tube.ocp.active_lq import ActiveSetLQ
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 from sqp_tube.ocp.structure import Slot, SparsityBuilder
 
@@ -58,16 +58,16 @@ class PhaseTiming:
     #: (microseconds here), so an overrun of a fraction of a millisecond is time the process
     #: was not running inside the solver call
     qp_overrun_s: float = 0.0
-    #: the last QP was solved as its LQ subproblem, without the back-end (no inequality
-    #: active: :class:`~sqp_tube.ocp.interior.InteriorLQ`)
-    interior: bool = False
+    #: the last QP was solved without the back-end, by the Riccati recursion with a small
+    #: active set (:class:`~sqp_tube.ocp.active_lq.ActiveSetLQ`)
+    lq: bool = False
 
     def skipped(self, usable: bool) -> None:
         """No QP ran in this call, for the step budget's sake (``cut_short``, status
         ``"unsolved"``); ``usable``: whether the problem keeps a plan it can go on with."""
         self.qp_wall_s = self.qp_solver_s = 0.0
         self.iterations = self.sqp_iterations = 0
-        self.status, self.usable, self.cut_short, self.interior = "unsolved", usable, True, False
+        self.status, self.usable, self.cut_short, self.lq = "unsolved", usable, True, False
 
     def copy_from(self, other: PhaseTiming) -> None:
         """Every field of ``other`` (in place: the records and budgets hold this object)."""
@@ -138,8 +138,8 @@ class ShootingProblem:
         self._qp_limit = float("inf") if limit is None else float(limit)  # cap of budgeted QPs
         self._q_curv = np.zeros(self.n)  # linear part of the curvature terms
         #: the QP solved as its LQ subproblem while no inequality is active (a subclass sets
-        #: it, :class:`~sqp_tube.ocp.interior.InteriorLQ`); None: always by the back-end
-        self.interior: InteriorLQ | None = None
+        #: it, :class:`~sqp_tube.ocp.active_lq.ActiveSetLQ`); None: always by the back-end
+        self.lq: ActiveSetLQ | None = None
         self._push_pending = False  # a _push() whose data the back-end has not had yet
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
@@ -226,10 +226,10 @@ class ShootingProblem:
 
     def _push(self) -> None:
         """Send this linearisation's QP data, with the curvature's linear term in ``q``
-        (``ws.q`` itself keeps the cost's) — or, with an :attr:`interior` solve, only note
+        (``ws.q`` itself keeps the cost's) — or, with an :attr:`lq` solver, only note
         that they are to be sent: the solve sends them (:meth:`_flush_push`) if the back-end
         has to solve, and a QP solved without it sends nothing."""
-        if self.interior is not None:
+        if self.lq is not None:
             self._push_pending = True
             return
         self._send()
@@ -249,10 +249,11 @@ class ShootingProblem:
         self.ws.push()
         self.ws.q[:] = self._q_cost
 
-    def _solve_interior(self) -> SolveInfo | None:
-        """The QP solved as its LQ subproblem (:attr:`interior`), or ``None`` if there is no
-        interior solve or its solution is not the QP's (the back-end must solve)."""
-        lq = self.interior
+    def _solve_lq(self) -> SolveInfo | None:
+        """The QP solved by the Riccati recursion with a small active set (:attr:`lq`), or
+        ``None`` if there is no such solver or it does not end at the QP's optimum (the
+        back-end must solve)."""
+        lq = self.lq
         if lq is None:
             return None
         if not self._q_curv_active:
@@ -413,7 +414,6 @@ class ShootingProblem:
                         info = self._out_of_time()
                     break
                 limit = min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
-                self.ws.set_time_limit(limit)
                 self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
             resumed = resume_qp and it == 0
             if (it > 0 or not linearized) and not resumed:
@@ -423,8 +423,10 @@ class ShootingProblem:
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            info = None if resumed else self._solve_interior()
+            info = None if resumed else self._solve_lq()
             if info is None:  # (the back-end solves: the data it has not had yet first)
+                if deadline_ns is not None:
+                    self.ws.set_time_limit(limit)
                 self._flush_push()
                 if not (resumed or (it == 0 and self._continues_solver())):
                     self.ws.warm_start(w, y)
@@ -469,14 +471,14 @@ class ShootingProblem:
         self._deadline_ns = None
         if info is not None and info.usable:
             self._keep(w, y)
-            if w is info.z and not info.interior:  # the back-end's own solution (or the iterate a
+            if w is info.z and not info.lq:  # the back-end's own solution (or the iterate a
                 self._solved_epoch = self.ws.backend.iterate_epoch  # budget took up), full step
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
         self.timing.qp_overrun_s = overrun
         self.timing.iterations = iters
         self.timing.status = info.status if info is not None else "unsolved"
-        self.timing.interior = bool(info is not None and info.interior)
+        self.timing.lq = bool(info is not None and info.lq)
         self.timing.usable = bool(info is not None and info.usable)
         self.timing.error = info.error if info is not None else ""
         return info

@@ -48,9 +48,9 @@ class SolveInfo:
         Wall time of the back-end call, measured here with ``perf_counter_ns``.
     z, y : ndarray
         Primal and row-dual solution (copies owned by the workspace).
-    interior : bool
-        The QP was solved without the back-end, as its LQ subproblem
-        (:class:`sqp_tube.ocp.interior.InteriorLQ`): no inequality was active.
+    lq : bool
+        The QP was solved without the back-end, by the Riccati recursion with a small active
+        set (:class:`sqp_tube.ocp.active_lq.ActiveSetLQ`).
     """
 
     usable: bool = False
@@ -62,7 +62,7 @@ class SolveInfo:
     y: np.ndarray | None = None
     y_cone: np.ndarray | None = None
     error: str = ""
-    interior: bool = False
+    lq: bool = False
 
 
 def _copy(a) -> np.ndarray:

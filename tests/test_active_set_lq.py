@@ -1,5 +1,5 @@
-"""Problem 1's QP solved as its LQ subproblem while no inequality is active
-(``TubeMPCConfig.p1_interior_lq``, :class:`sqp_tube.ocp.interior.InteriorLQ`).
+"""Problem 1's QP solved by a Riccati recursion with a small active set, without the back-end
+(``TubeMPCConfig.p1_lq_solve``, :class:`sqp_tube.ocp.active_lq.ActiveSetLQ`).
 
 The solution it takes must be the QP's optimum: checked here by the QP's KKT conditions on
 the data the back-end would have solved, against Clarabel on the same QP, and by the closed
@@ -18,7 +18,7 @@ import scipy.sparse as sp
 import solvers
 from sqp_tube import TubeMPC
 from sqp_tube.kernels import lq as _klq
-from sqp_tube.ocp.interior import InteriorLQ
+from sqp_tube.ocp.active_lq import ActiveSetLQ
 from sqp_tube.plant import Plant
 from sqp_tube.scenarios import paper_w1, paper_w2
 
@@ -27,7 +27,7 @@ STEPS = 40
 
 def _controller(scenario, backend="osqp", mode="linearized", hold="error_input", lq=True) -> TubeMPC:
     cfg = scenario.controller_config().replace(
-        norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p1_interior_lq=lq
+        norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p1_lq_solve=lq
     )
     return TubeMPC(scenario.path, config=cfg, backend=backend)
 
@@ -49,12 +49,13 @@ def _run(ctrl: TubeMPC, scenario, steps: int, on_step=None) -> np.ndarray:
 
 
 class _Capture:
-    """The QP data of every interior attempt of ``problem`` and what it returned."""
+    """The QP data of every attempt of ``problem``'s LQ solver and what it returned."""
 
     def __init__(self, problem) -> None:
-        self.problem, self.lq = problem, problem.interior
+        self.problem, self.lq = problem, problem.lq
         self.calls: list[tuple[dict, object]] = []
         self.codes: list[int] = []
+        self.active: list[int] = []
         inner = self.lq.solve
 
         def solve(q):
@@ -63,6 +64,7 @@ class _Capture:
             info = inner(q)
             self.calls.append((data, info))
             self.codes.append(self.lq.last_code)
+            self.active.append(self.lq.last_active)
             return info
 
         self.lq.solve = solve
@@ -74,76 +76,95 @@ def _matrices(ws, data):
     return P, A
 
 
+def _check_kkt(ws, data, info, tol=1e-9):
+    """The QP's KKT conditions at ``info``'s solution and multipliers, on ``data``."""
+    P_up, A = _matrices(ws, data)
+    P = P_up + sp.triu(P_up, 1).T
+    z, y = info.z, info.y
+    stat = P @ z + data["q"] + A.T @ y
+    assert np.max(np.abs(stat)) < tol * max(1.0, np.max(np.abs(data["q"])), np.max(np.abs(y)))
+    Az = A @ z
+    assert np.all(Az >= data["l"] - tol) and np.all(Az <= data["u"] + tol)
+    at_lower = np.abs(Az - data["l"]) <= tol
+    at_upper = np.abs(Az - data["u"]) <= tol
+    # y > 0 only at an upper bound, y < 0 only at a lower one (OSQP's convention)
+    assert np.all((y <= 0) | at_upper) and np.all((y >= 0) | at_lower)
+    return P_up, A
+
+
 @pytest.mark.parametrize("scenario", [paper_w1, paper_w2], ids=["paper-w1", "paper-w2"])
-def test_the_interior_solution_meets_the_qps_kkt_conditions_and_clarabels_solution(scenario):
+def test_every_solution_taken_meets_the_qps_kkt_conditions_and_clarabels_solution(scenario):
     sc = scenario()
     ctrl = _controller(sc)
     cap = _Capture(ctrl.p1)
     _run(ctrl, sc, STEPS)
-    solved = [(d, i) for d, i in cap.calls if i is not None]
-    assert len(solved) >= STEPS // 2  # the nominal settles: most QPs have no active inequality
+    solved = [(d, i, a) for (d, i), a in zip(cap.calls, cap.active, strict=True) if i is not None]
+    assert len(solved) >= STEPS // 2  # the nominal settles: most QPs are solved here
+    assert any(a > 0 for _, _, a in solved)  # (the approach: with active rows)
     ws = ctrl.p1.ws
-    data, info = solved[-1]
-    P_up, A = _matrices(ws, data)
-    P = P_up + sp.triu(P_up, 1).T
-    z, y = info.z, info.y
-    assert info.status == "solved" and info.interior and info.iterations == 0
-    # stationarity P z + q + Aᵀ y = 0, primal feasibility, complementarity, dual signs
-    stat = P @ z + data["q"] + A.T @ y
-    assert np.max(np.abs(stat)) < 1e-9 * max(1.0, np.max(np.abs(data["q"])))
-    Az = A @ z
-    assert np.all(Az >= data["l"] - 1e-9) and np.all(Az <= data["u"] + 1e-9)
-    at_lower = np.abs(Az - data["l"]) <= 1e-9
-    at_upper = np.abs(Az - data["u"]) <= 1e-9
-    assert np.all((y >= 0) | at_lower) and np.all((y <= 0) | at_upper)
-    assert np.any(y != 0)  # (the dynamics rows' multipliers)
-    # the same QP solved by an interior point to tight tolerances
-    ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
-    ref.setup(P_up, data["q"], A, data["l"], data["u"])
-    res = ref.solve()
-    assert res.status is solvers.QPStatus.SOLVED
-    assert np.max(np.abs(res.z - z)) < 1e-6
-    obj = lambda w: 0.5 * w @ (P @ w) + data["q"] @ w  # noqa: E731
-    assert obj(z) <= obj(res.z) + 1e-9
+    for data, info, _ in solved:
+        assert info.status == "solved" and info.lq and info.iterations == 0
+        _check_kkt(ws, data, info)
+    # the first with active rows and the last, against an interior point at tight tolerances
+    for data, info, _ in (next(c for c in solved if c[2] > 0), solved[-1]):
+        P_up, A = _matrices(ws, data)
+        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
+        ref.setup(P_up, data["q"], A, data["l"], data["u"])
+        res = ref.solve()
+        assert res.status is solvers.QPStatus.SOLVED
+        assert np.max(np.abs(res.z - info.z)) < 1e-6
+        P = P_up + sp.triu(P_up, 1).T
+        obj_lq, obj_ref = (0.5 * w @ (P @ w) + data["q"] @ w for w in (info.z, res.z))
+        assert obj_lq <= obj_ref + 1e-9
 
 
-def test_the_approach_is_left_to_the_back_end_and_refused_for_an_active_row():
+def test_the_approach_is_solved_with_its_active_rows_and_only_the_interior_without_changes():
     sc = paper_w1()
     ctrl = _controller(sc)
     cap = _Capture(ctrl.p1)
     _run(ctrl, sc, STEPS)
-    # the first warm step after the cold start: the plan brakes at the thrust limits
-    assert cap.calls[0][1] is None and cap.codes[0] == _klq.LQ_ROWS_VIOLATED
-    assert cap.codes.count(_klq.LQ_SOLVED) == sum(i is not None for _, i in cap.calls)
-    records = ctrl.history.column("p1_interior")
+    # the first warm step after the cold start brakes at the thrust limits: active rows
+    assert cap.calls[0][1] is not None and cap.codes[0] == _klq.LQ_SOLVED and cap.active[0] > 0
+    rows = ctrl.p1.thrust.rows.ravel()
+    y = cap.calls[0][1].y
+    assert np.count_nonzero(y[rows]) > 0  # (multipliers on thrust rows)
+    records = ctrl.history.column("p1_lq")
     iters = ctrl.history.column("p1_iterations")
-    assert not records[1] and iters[1] > 0  # solved by OSQP
-    assert records.sum() >= STEPS // 2
-    assert np.all(iters[records] == 0)
+    rti = ctrl.history.column("p1_sqp_iterations") == 1  # (a re-iteration goes to the cold start's solver)
+    assert records[1:][rti[1:]].all() and np.all(iters[records] == 0)
     assert np.all(ctrl.history.column("p1_qp_wall_s")[records] == 0.0)
+    # with no change of the active set allowed, that QP is the back-end's
+    ctrl2 = _controller(sc)
+    ctrl2.p1.lq.max_changes = 0
+    cap2 = _Capture(ctrl2.p1)
+    _run(ctrl2, sc, STEPS)
+    assert cap2.calls[0][1] is None and cap2.codes[0] == _klq.LQ_NOT_SETTLED
+    assert not ctrl2.history.column("p1_lq")[1] and ctrl2.history.column("p1_iterations")[1] > 0
+    assert ctrl2.history.column("p1_lq").sum() >= STEPS // 2
+    assert all(a == 0 for (_, i), a in zip(cap2.calls, cap2.active, strict=True) if i is not None)
 
 
 def test_the_back_end_gets_the_data_of_the_step_it_solves():
     """After many steps without the back-end, a step it solves is solved on that step's data:
-    its solution is the interior solution of the same data to OSQP's accuracy."""
+    its solution is the LQ solver's on the same data to OSQP's accuracy."""
     sc = paper_w1()
     ctrl = _controller(sc)
     p1 = ctrl.p1
-    inner = p1._solve_interior
+    inner = p1._solve_lq
     seen = {}
 
-    def solve_interior():
+    def solve_lq():
         info = inner()
         if len(seen) == 0 and ctrl.history is not None and len(ctrl.history) == STEPS - 1 and info is not None:
             seen["exact"] = info.z.copy()
             return None  # the back-end solves this one
         return info
 
-    p1._solve_interior = solve_interior
+    p1._solve_lq = solve_lq
     _run(ctrl, sc, STEPS)
     assert "exact" in seen
-    assert not p1.timing.interior and p1.timing.iterations > 0
-    assert ctrl.history.column("p1_interior")[: STEPS - 1].sum() >= STEPS // 2  # (no back-end for many steps)
+    assert not p1.timing.lq and p1.timing.iterations > 0
+    assert ctrl.history.column("p1_lq")[: STEPS - 1].sum() >= STEPS // 2  # (no back-end for many steps)
     scale = max(1.0, float(np.max(np.abs(seen["exact"]))))
     assert np.max(np.abs(p1.z - seen["exact"])) < 1e-3 * scale
 
@@ -158,7 +179,7 @@ CLOSED_LOOPS = [
 
 @pytest.mark.parametrize("name,backend,mode,hold", CLOSED_LOOPS, ids=["-".join(c) for c in CLOSED_LOOPS])
 def test_the_closed_loop_is_the_back_ends_to_its_accuracy(name, backend, mode, hold):
-    """200 steps with and without the interior solve agree to well within what the back-ends'
+    """200 steps with and without the LQ solver agree to well within what the back-ends'
     tolerances leave: thrusts within 1e-4 of the actuator range, tube sizes within 1e-6.
     (Measured: at most 6e-6 / 1.1e-5 of the range, OSQP / Clarabel, in the approach, where
     the back-ends' plans are 1e-5 from the exact ones; OSQP's ``qp_eps`` at 1e-4 instead of
@@ -168,7 +189,7 @@ def test_the_closed_loop_is_the_back_ends_to_its_accuracy(name, backend, mode, h
     runs = {}
     for lq in (False, True):
         ctrl = _controller(sc, backend, mode, hold, lq)
-        runs[lq] = (_run(ctrl, sc, n), ctrl.history.column("tube_size"), ctrl.history.column("p1_interior"))
+        runs[lq] = (_run(ctrl, sc, n), ctrl.history.column("tube_size"), ctrl.history.column("p1_lq"))
     span = ctrl.params.tau_max - ctrl.params.tau_min
     assert not runs[False][2].any()
     assert runs[True][2].sum() >= n // 2
@@ -181,11 +202,11 @@ def test_a_layout_that_is_not_staged_is_refused():
     ctrl = _controller(sc)
     p1 = ctrl.p1
     with pytest.raises(ValueError, match="states, inputs and fixed variables"):
-        InteriorLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows, p1.init_rows, p1.slacks[:-1], p1.slack_rows[:-1])
+        ActiveSetLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows, p1.init_rows, p1.slacks[:-1], p1.slack_rows[:-1])
     with pytest.raises(ValueError, match="row .* of fixed variable"):
-        InteriorLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows, p1.init_rows, p1.slacks, p1.slack_rows[::-1])
+        ActiveSetLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows, p1.init_rows, p1.slacks, p1.slack_rows[::-1])
     with pytest.raises(ValueError, match="dynamics row"):  # rows of another stage
-        InteriorLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows[::-1], p1.init_rows, p1.slacks, p1.slack_rows)
+        ActiveSetLQ(p1.ws, p1.Z, p1.V, p1.dyn.rows[::-1], p1.init_rows, p1.slacks, p1.slack_rows)
 
 
 def test_a_negative_slack_cost_is_not_taken():
@@ -194,6 +215,6 @@ def test_a_negative_slack_cost_is_not_taken():
     _run(ctrl, sc, STEPS)
     p1 = ctrl.p1
     q = p1.ws.q.copy()
-    assert p1.interior.solve(q) is not None  # (the data of the last step: interior)
+    assert p1.lq.solve(q) is not None  # (the data of the last step)
     q[p1.slacks[0]] = -1.0
-    assert p1.interior.solve(q) is None and p1.interior.last_code == _klq.LQ_SLACK_COST
+    assert p1.lq.solve(q) is None and p1.lq.last_code == _klq.LQ_SLACK

@@ -1,16 +1,17 @@
-"""The QP of a shooting problem solved without the back-end while no inequality is active.
+"""The QP of a shooting problem solved without the back-end while few inequalities are active.
 
-:class:`InteriorLQ` holds, for one :class:`~sqp_tube.ocp.problem.ShootingProblem`, the
+:class:`ActiveSetLQ` holds, for one :class:`~sqp_tube.ocp.problem.ShootingProblem`, the
 index maps from its QP's data arrays to the stages of an LQ problem (states, inputs, their
-Hessian blocks, the dynamics rows) and calls the compiled
-:func:`sqp_tube.kernels.lq.interior_lq`: a Riccati recursion on the initial-state and
-dynamics rows, with every other variable (the exact-penalty slacks) at zero. Where its
-solution satisfies every row of the QP (and every cone, through ``cone_check``), that
-solution is the QP's optimum (the LQ problem is a relaxation of the QP) and the back-end is
-neither updated nor called; otherwise the caller solves the QP with its back-end as before.
+Hessian blocks, the dynamics rows, the other rows by row) and calls the compiled
+:func:`sqp_tube.kernels.lq.active_set_lq`: one Riccati recursion on the initial-state and
+dynamics rows, every other variable (the exact-penalty slacks) at zero, and a small active
+set of the other rows added and dropped one at a time. Where that ends in a solution that
+meets the QP's KKT conditions, it is the QP's optimum and the back-end is neither updated
+nor called; otherwise the caller solves the QP with its back-end as before.
 
-Problem 1 uses it (``TubeMPCConfig.p1_interior_lq``): its nominal state decays towards the
-reference, and from a few seconds into a run its QPs have no active inequality.
+Problem 1 uses it (``TubeMPCConfig.p1_lq_solve``): its nominal state decays towards the
+reference, so that after the approach its QPs have no active inequality, and in the approach
+only a few (thrust rows at their limits, the terminal set's cut).
 """
 
 from __future__ import annotations
@@ -24,13 +25,17 @@ import scipy.sparse as sp
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 
-__all__ = ["InteriorLQ", "ROW_TOL"]
+__all__ = ["ActiveSetLQ", "ROW_TOL", "MAX_ACTIVE", "MAX_CHANGES"]
 
 #: How far (absolute, in the rows' own units) a row of the LQ solution may lie outside its
 #: bounds for the solution to count as the QP's: the dynamics rows hold to rounding, and an
 #: inequality row this close to its bound is met to within 1e-9 (OSQP's own tolerance at
 #: the settings of this package is 1e-5).
 ROW_TOL = 1e-9
+#: The most rows the active set may hold (the approach of the paper's scenarios has up to 8).
+MAX_ACTIVE = 24
+#: The most additions and removals of rows in one solve before the back-end takes over.
+MAX_CHANGES = 40
 
 
 def _csc_position(pattern: sp.csc_matrix, row: int, col: int) -> int:
@@ -51,8 +56,8 @@ def _upper_positions(pattern: sp.csc_matrix, idx: np.ndarray) -> np.ndarray:
     return pos
 
 
-class InteriorLQ:
-    """The interior LQ solve of one shooting problem's QP (module docstring).
+class ActiveSetLQ:
+    """The Riccati and active-set solve of one shooting problem's QP (module docstring).
 
     Parameters
     ----------
@@ -99,14 +104,14 @@ class InteriorLQ:
         N, nx = dyn.shape
         nu = V.shape[1]
         if Z.shape != (N + 1, nx) or V.shape != (N, nu) or init.shape != (nx,) or fixed.shape != fixed_rows.shape:
-            raise ValueError("InteriorLQ: states (N+1, nx), inputs (N, nu), dyn_rows (N, nx), init_rows (nx,) "
+            raise ValueError("ActiveSetLQ: states (N+1, nx), inputs (N, nu), dyn_rows (N, nx), init_rows (nx,) "
                              f"and one row per fixed variable expected; got {Z.shape}, {V.shape}, {dyn.shape}, "
                              f"{init.shape}, {fixed.shape} / {fixed_rows.shape}")  # fmt: skip
         if ws.G_pattern is not None and cone_check is None:
-            raise ValueError("InteriorLQ: the QP has cones, and no cone_check was given")
+            raise ValueError("ActiveSetLQ: the QP has cones, and no cone_check was given")
         n = ws.n
         if np.sort(np.concatenate([Z.ravel(), V.ravel(), fixed])).tolist() != list(range(n)):
-            raise ValueError("InteriorLQ: states, inputs and fixed variables must be the QP's variables, each once")
+            raise ValueError("ActiveSetLQ: states, inputs and fixed variables must be the QP's variables, each once")
         # the stage of every variable: ("Z", k) -> 2k, ("V", k) -> 2k + 1, fixed -> their own
         block = np.empty(n, dtype=np.int64)
         block[Z] = 2 * np.arange(N + 1)[:, None]
@@ -114,7 +119,7 @@ class InteriorLQ:
         block[fixed] = 2 * (N + 1) + np.arange(fixed.size)
         P = ws.P_pattern.tocoo()
         if np.any(block[P.row] != block[P.col]):
-            raise ValueError("InteriorLQ: the Hessian couples variables of different stages (or a state with an "
+            raise ValueError("ActiveSetLQ: the Hessian couples variables of different stages (or a state with an "
                              "input, or a slack with another variable)")  # fmt: skip
         A = ws.A_pattern
         A_csr = A.tocsr()
@@ -123,13 +128,13 @@ class InteriorLQ:
             for r in dyn[k]:
                 cols = A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]]
                 if not set(cols.tolist()) <= allowed:
-                    raise ValueError(f"InteriorLQ: dynamics row {r} (stage {k}) has entries outside its stage")
+                    raise ValueError(f"ActiveSetLQ: dynamics row {r} (stage {k}) has entries outside its stage")
         for i, r in enumerate(init):
             if A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() != [Z[0, i]]:
-                raise ValueError(f"InteriorLQ: initial-state row {r} must have one entry, on Z_0[{i}]")
+                raise ValueError(f"ActiveSetLQ: initial-state row {r} must have one entry, on Z_0[{i}]")
         for j, r in zip(fixed, fixed_rows, strict=True):
             if A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() != [j]:
-                raise ValueError(f"InteriorLQ: the row {r} of fixed variable {j} must have one entry, on it")
+                raise ValueError(f"ActiveSetLQ: the row {r} of fixed variable {j} must have one entry, on it")
         pos = lambda r, c: _csc_position(A, int(r), int(c))  # noqa: E731
         self.ws = ws
         self.cone_check = cone_check
@@ -145,27 +150,50 @@ class InteriorLQ:
         )  # fmt: skip
         for a in self._args[6:9]:
             if np.any(a < 0):  # (a coefficient the dynamics write is missing from the pattern)
-                raise ValueError("InteriorLQ: a dynamics row lacks an entry on Z_k, V_k or Z_{k+1}")
+                raise ValueError("ActiveSetLQ: a dynamics row lacks an entry on Z_k, V_k or Z_{k+1}")
+        # row-wise access to the CSC data, each variable's kind / stage / component, and the
+        # rows that may become active (all but the initial-state and dynamics rows)
+        order = np.lexsort((np.repeat(np.arange(n), np.diff(A.indptr)), A.indices))
+        rows_sorted = A.indices[order]
+        self._rows = (
+            np.searchsorted(rows_sorted, np.arange(ws.m + 1)).astype(np.int64), order.astype(np.int64),
+            np.repeat(np.arange(n), np.diff(A.indptr))[order].astype(np.int64),
+        )  # fmt: skip
+        kind, stage, comp = np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n, np.int64)
+        kind[Z], stage[Z], comp[Z] = 0, np.arange(N + 1)[:, None], np.arange(nx)[None, :]
+        kind[V], stage[V], comp[V] = 1, np.arange(N)[:, None], np.arange(nu)[None, :]
+        kind[fixed], stage[fixed], comp[fixed] = 2, np.arange(fixed.size), 0
+        self._vars = (kind, stage, comp)
+        candidate = np.ones(ws.m, dtype=np.bool_)
+        candidate[dyn.ravel()] = candidate[init] = False
+        self._candidate = candidate
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
         self._Aw = np.zeros(ws.m)
-        self._work = _klq.lq_work(N, nx, nu)
+        self._work = _klq.lq_work(N, nx, nu, n, fixed.size, MAX_ACTIVE)
+        #: the most changes of the active set in one solve (0: only a QP without an active row
+        #: is solved here)
+        self.max_changes = MAX_CHANGES
         self._y_cone = None if ws.G_pattern is None else np.zeros(ws.G_pattern.shape[0])
-        #: the code of the last attempt (:data:`sqp_tube.kernels.lq.LQ_SOLVED` …)
-        self.last_code = -1
+        #: the code of the last attempt (:data:`sqp_tube.kernels.lq.LQ_SOLVED` …), its active
+        #: rows and its changes of the active set
+        self.last_code, self.last_active, self.last_changes = -1, 0, 0
         #: the wall time (s) of the last attempt, the row check included
         self.last_s = 0.0
 
     def solve(self, q: np.ndarray) -> SolveInfo | None:
         """The QP's optimum from the workspace's current data with the linear term ``q``
         (the workspace's own, or with the linearisation's curvature term added), or
-        ``None`` if the LQ solution is not it (an active row or cone; the back-end must
+        ``None`` if the active-set solve does not end at it (an active cone, dependent active
+        rows, a slack off zero, an active set that does not settle: the back-end must
         solve). The result is a new :class:`SolveInfo` (status ``"solved"``, 0 iterations,
-        ``interior`` set) whose arrays are its own."""
+        ``lq`` set) whose arrays are its own."""
         t0 = time.perf_counter_ns()
         ws = self.ws
-        code = _klq.interior_lq(
-            ws.P_data, q, ws.A_data, ws.l, ws.u, *self._args, ROW_TOL, self._w, self._y, self._Aw, self._work,
+        indptr, indices, Z, V, *maps = self._args
+        code, self.last_active, self.last_changes = _klq.active_set_lq(
+            ws.P_data, q, ws.A_data, ws.l, ws.u, indptr, indices, *self._rows, *self._vars, Z, V, *maps,
+            self._candidate, ROW_TOL, self.max_changes, self._w, self._y, self._Aw, self._work,
         )  # fmt: skip
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self.cone_check is None or self.cone_check(self._w))
@@ -174,5 +202,5 @@ class InteriorLQ:
             return None
         return SolveInfo(
             usable=True, status="solved", z=self._w.copy(), y=self._y.copy(),
-            y_cone=None if self._y_cone is None else self._y_cone.copy(), interior=True,
+            y_cone=None if self._y_cone is None else self._y_cone.copy(), lq=True,
         )  # fmt: skip
