@@ -9,6 +9,7 @@ step's data when it does solve (the data are sent only then).
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -218,3 +219,35 @@ def test_a_negative_slack_cost_is_not_taken():
     assert p1.lq.solve(q) is not None  # (the data of the last step)
     q[p1.slacks[0]] = -1.0
     assert p1.lq.solve(q) is None and p1.lq.last_code == _klq.LQ_SLACK
+
+
+def test_under_a_budget_the_back_ends_limit_is_the_time_left_after_the_attempt_and_the_push():
+    """Where the active set does not end at the optimum, the back-end's time limit is what the
+    budget leaves once the attempt and the data push (put off until then) are done."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=0.02, initialize_lookahead=0)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    p1 = ctrl.p1
+    p1.lq.max_changes = 0  # (the approach's QPs, with active rows, go to the back-end)
+    seen, calls = {}, []
+    solve_from, set_limit = p1.solve_from, p1.ws.set_time_limit
+
+    def spy_solve_from(w, y, **kw):
+        seen["deadline"], seen["reserve"] = kw.get("deadline_ns"), kw.get("reserve_s", 0.0)
+        return solve_from(w, y, **kw)
+
+    def spy_limit(seconds):
+        if seen.get("deadline") is not None:
+            calls.append((seconds, (seen["deadline"] - time.perf_counter_ns()) * 1e-9 - seen["reserve"]))
+        return set_limit(seconds)
+
+    p1.solve_from, p1.ws.set_time_limit = spy_solve_from, spy_limit
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl.initialize(0.0, sc.initial_state())
+    _run(ctrl, sc, 12)
+    assert calls  # (the back-end solved Problem 1 on the approach's steps)
+    # (20 µs: the calls between the limit's computation and this spy, 8 µs at most measured;
+    # a limit computed before the attempt and the push exceeded the time left by 36-89 µs)
+    assert all(limit <= left + 20e-6 for limit, left in calls)
+    assert ctrl.history.column("p1_lq")[1:].sum() >= 1  # (and the steps after it were solved here)

@@ -423,11 +423,21 @@ class ShootingProblem:
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            info = None if resumed else self._solve_lq()
-            if info is None:  # (the back-end solves: the data it has not had yet first)
+            solved = None if resumed else self._solve_lq()
+            if solved is not None:
+                info = solved
+            else:  # the back-end solves: the data it has not had yet first
+                self._flush_push()
+                if deadline_ns is not None and not resumed:  # (the time left after the attempt)
+                    left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+                    if left < MIN_QP_S + post_qp_s:
+                        self.timing.cut_short = True
+                        if good_status is None:
+                            info = self._out_of_time()
+                        break
+                    limit = min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
                 if deadline_ns is not None:
                     self.ws.set_time_limit(limit)
-                self._flush_push()
                 if not (resumed or (it == 0 and self._continues_solver())):
                     self.ws.warm_start(w, y)
                 info = self.ws.solve(budgeted=deadline_ns is not None)
