@@ -251,3 +251,26 @@ def test_under_a_budget_the_back_ends_limit_is_the_time_left_after_the_attempt_a
     # a limit computed before the attempt and the push exceeded the time left by 36-89 µs)
     assert all(limit <= left + 20e-6 for limit, left in calls)
     assert ctrl.history.column("p1_lq")[1:].sum() >= 1  # (and the steps after it were solved here)
+
+
+def test_problem2s_layout_solves_to_its_kkt_conditions():
+    """The solver on Problem 2's QPs (not used by the controller: measured only, see
+    ``docs/results/hot-path-limits.md``): its augmented stages ``[X_k, S_k]``, ``[U_k, γ_k]``
+    have dynamics rows with zero coefficients between the two parts, and its soft terminal
+    equality rows join the active set with multipliers of either sign."""
+    sc = paper_w1()
+    ctrl = _controller(sc)
+    p2 = ctrl.p2
+    p2.lq = ActiveSetLQ(
+        p2.ws, np.concatenate([p2.X, p2.S[:, None]], axis=1), np.concatenate([p2.U, p2.gamma[:, None]], axis=1),
+        np.concatenate([p2.dyn.rows, p2.sdyn_rows[:, None]], axis=1), p2.init_rows, p2.slacks, p2.slack_rows,
+    )  # fmt: skip
+    cap = _Capture(p2)
+    _run(ctrl, sc, STEPS)
+    solved = [(d, i) for d, i in cap.calls if i is not None]
+    assert len(solved) >= STEPS // 2  # (the others: dependent active rows, left to OSQP)
+    terminal = p2.term_rows
+    for data, info in solved:
+        _check_kkt(p2.ws, data, info, tol=1e-8)
+        assert np.all(data["l"][terminal] == data["u"][terminal])  # (equality rows)
+    assert any(np.any(info.y[terminal] > 0) and np.any(info.y[terminal] < 0) for _, info in solved)

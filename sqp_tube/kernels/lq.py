@@ -124,12 +124,14 @@ def _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
     Aall, Ball, Sall, Kall, Lall, Q, R, SA, SB, H, G = work[:11]
     g = work[15]
     N, nx, nu = Ball.shape
-    for k in range(N):
+    for k in range(N):  # (a position −1: no entry in the pattern, a zero coefficient)
         for i in range(nx):
             for j in range(nx):
-                Aall[k, i, j] = -A_data[ax_pos[k, i, j]]
+                p = ax_pos[k, i, j]
+                Aall[k, i, j] = -A_data[p] if p >= 0 else 0.0
             for j in range(nu):
-                Ball[k, i, j] = -A_data[au_pos[k, i, j]]
+                p = au_pos[k, i, j]
+                Ball[k, i, j] = -A_data[p] if p >= 0 else 0.0
     _sym_block(P_data, pz_pos[N], Sall[N])
     for k in range(N - 1, -1, -1):
         A, B, S = Aall[k], Ball[k], Sall[k + 1]
@@ -322,9 +324,12 @@ def active_set_lq(
             for j in range(r):
                 acc += lam[j] * dW[j, p]
             w[p] = acc
-        # an active row whose multiplier has the wrong sign leaves (y > 0 at an upper bound)
+        # an active row whose multiplier has the wrong sign leaves (y > 0 at an upper bound;
+        # an equality row's may have either)
         worst, worst_v = -1, -DUAL_TOL
         for j in range(r):
+            if l[act[j]] == u[act[j]]:
+                continue
             vj = lam[j] * side[j]
             if vj < worst_v:
                 worst, worst_v = j, vj
@@ -395,8 +400,7 @@ def active_set_lq(
             col = r_col[p]
             if var_kind[col] == 0:
                 gz[var_stage[col], var_comp[col]] += lam[i] * A_data[r_pos[p]]
-    Q = work[5]
-    tmp = work[11]
+    Aall, Q, tmp = work[0], work[5], work[11]
     for k in range(N, -1, -1):
         _sym_block(P_data, pz_pos[k], Q)
         for i in range(nx):
@@ -405,7 +409,7 @@ def active_set_lq(
                 acc += Q[i, j] * w[z_idx[k, j]]
             if k < N:  # the coefficient −A_k of Z_k in the rows of stage k
                 for m in range(nx):
-                    acc += A_data[ax_pos[k, m, i]] * y[dyn_rows[k, m]]
+                    acc -= Aall[k, m, i] * y[dyn_rows[k, m]]
             tmp[i] = acc
         for i in range(nx):
             if k > 0:

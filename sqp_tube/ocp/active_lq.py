@@ -148,9 +148,8 @@ class ActiveSetLQ:
             dyn, init, np.array([pos(init[i], Z[0, i]) for i in range(nx)], dtype=np.int64),
             fixed, fixed_rows, np.array([pos(r, j) for j, r in zip(fixed, fixed_rows, strict=True)], dtype=np.int64),
         )  # fmt: skip
-        for a in self._args[6:9]:
-            if np.any(a < 0):  # (a coefficient the dynamics write is missing from the pattern)
-                raise ValueError("ActiveSetLQ: a dynamics row lacks an entry on Z_k, V_k or Z_{k+1}")
+        if np.any(self._args[8] < 0):  # (entries on Z_k and V_k may be absent: zero coefficients)
+            raise ValueError("ActiveSetLQ: a dynamics row lacks its entry on Z_{k+1}")
         # row-wise access to the CSC data, each variable's kind / stage / component, and the
         # rows that may become active (all but the initial-state and dynamics rows)
         order = np.lexsort((np.repeat(np.arange(n), np.diff(A.indptr)), A.indices))
