@@ -274,3 +274,28 @@ def test_problem2s_layout_solves_to_its_kkt_conditions():
         _check_kkt(p2.ws, data, info, tol=1e-8)
         assert np.all(data["l"][terminal] == data["u"][terminal])  # (equality rows)
     assert any(np.any(info.y[terminal] > 0) and np.any(info.y[terminal] < 0) for _, info in solved)
+
+
+def test_the_back_ends_overshoot_estimate_is_not_decayed_by_the_solves_without_it():
+    """Under a budget, a QP's limit keeps one iteration's time in hand (the back-end stops
+    after the iteration in progress): the estimate is the back-end's, and the steps solved
+    without it leave it as it was."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=0.02, initialize_lookahead=0)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl.initialize(0.0, sc.initial_state())
+    ctrl.p1.lq.max_changes = 0  # (the approach's QPs to the back-end: an estimate to keep)
+    seen = []
+
+    def on_step(k):
+        if k == 4:
+            ctrl.p1.lq.max_changes = 40
+        if k >= 4:
+            seen.append(ctrl.p1._qp_overshoot_s)
+
+    _run(ctrl, sc, 14, on_step=on_step)
+    seen.append(ctrl.p1._qp_overshoot_s)
+    assert not ctrl.history.column("p1_lq")[1:4].any() and ctrl.history.column("p1_lq")[4:].all()
+    assert seen[0] > 0.0 and all(v == seen[0] for v in seen)

@@ -444,7 +444,7 @@ class ShootingProblem:
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations
-            if deadline_ns is not None:
+            if deadline_ns is not None and not info.lq:  # (the back-end's solves only)
                 if info.status == "time_limit":
                     self.timing.cut_short = True
                 overrun = max(overrun, info.wall_time_s - limit)
