@@ -287,6 +287,7 @@ def test_the_back_ends_overshoot_estimate_is_not_decayed_by_the_solves_without_i
         warnings.simplefilter("ignore")
         ctrl.initialize(0.0, sc.initial_state())
     ctrl.p1.lq.max_changes = 0  # (the approach's QPs to the back-end: an estimate to keep)
+    ctrl._cold_solver.rti_s = 10 * cfg.step_budget  # (no hand-over to exact cones: the own back-end)
     seen = []
 
     def on_step(k):
