@@ -15,12 +15,12 @@ import warnings
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from helpers.closed_loop import run_steps
 
 import solvers
 from sqp_tube import TubeMPC
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import ActiveSetLQ
-from sqp_tube.plant import Plant
 from sqp_tube.scenarios import paper_w1, paper_w2
 
 STEPS = 40
@@ -34,19 +34,9 @@ def _controller(scenario, backend="osqp", mode="linearized", hold="error_input",
 
 
 def _run(ctrl: TubeMPC, scenario, steps: int, on_step=None) -> np.ndarray:
-    plant = Plant(ctrl.params, scenario.disturbance, scenario.plant_substeps)
-    x = scenario.initial_state()
-    taus = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for k in range(steps):
-            t = k * scenario.dt
-            if on_step is not None:
-                on_step(k)
-            tau = ctrl.step(t, x)
-            taus.append(tau)
-            x = plant.step(x, tau, t, scenario.dt)
-    return np.array(taus)
+    """The thrusts of ``steps`` closed-loop steps (:func:`helpers.closed_loop.run_steps`)."""
+    recs, _ = run_steps(ctrl, scenario, steps, before_step=on_step, quiet=True)
+    return np.array([r.tau for r in recs])
 
 
 class _Capture:

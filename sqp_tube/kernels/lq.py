@@ -117,11 +117,25 @@ def _cholesky_solve(L, n, b, x):
 
 
 @jit
+def _product_into(X, Y, out, transpose_x):
+    """``out += X Y`` (``transpose_x``: ``out += Xᵀ Y``), each entry summed in the order of
+    the inner index; ``out`` holds the term to add to on entry."""
+    n_out, m_out = out.shape
+    inner = X.shape[0] if transpose_x else X.shape[1]
+    for i in range(n_out):
+        for j in range(m_out):
+            acc = out[i, j]
+            for m in range(inner):
+                acc += (X[m, i] if transpose_x else X[i, m]) * Y[m, j]
+            out[i, j] = acc
+
+
+@jit
 def _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
     """The Riccati recursion's matrices (``A_k``, ``B_k``, ``S_k``, ``K_k`` and the
     Cholesky factor of ``H_k = R_k + B_kᵀ S_{k+1} B_k``) from the QP's data; False if an
     ``H_k`` is not positive definite."""
-    Aall, Ball, Sall, Kall, Lall, Q, R, SA, SB, H, G = work[:11]
+    Aall, Ball, Sall, Kall, Lall, Q, _, SA, SB, H, G = work[:11]  # (work[6]: unused here)
     g = work[15]
     N, nx, nu = Ball.shape
     for k in range(N):  # (a position −1: no entry in the pattern, a zero coefficient)
@@ -135,29 +149,14 @@ def _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
     _sym_block(P_data, pz_pos[N], Sall[N])
     for k in range(N - 1, -1, -1):
         A, B, S = Aall[k], Ball[k], Sall[k + 1]
-        for i in range(nx):
-            for j in range(nx):
-                acc = 0.0
-                for m in range(nx):
-                    acc += S[i, m] * A[m, j]
-                SA[i, j] = acc
-            for j in range(nu):
-                acc = 0.0
-                for m in range(nx):
-                    acc += S[i, m] * B[m, j]
-                SB[i, j] = acc
-        _sym_block(P_data, pv_pos[k], R)
-        for i in range(nu):
-            for j in range(nu):
-                acc = R[i, j]
-                for m in range(nx):
-                    acc += B[m, i] * SB[m, j]
-                H[i, j] = acc
-            for j in range(nx):
-                acc = 0.0
-                for m in range(nx):
-                    acc += B[m, i] * SA[m, j]
-                G[i, j] = acc
+        SA[:, :] = 0.0
+        _product_into(S, A, SA, False)
+        SB[:, :] = 0.0
+        _product_into(S, B, SB, False)
+        _sym_block(P_data, pv_pos[k], H)  # H = R + Bᵀ S B
+        _product_into(B, SB, H, True)
+        G[:, :] = 0.0  # G = Bᵀ S A
+        _product_into(B, SA, G, True)
         if not _cholesky(H, Lall[k], nu):
             return False
         for j in range(nx):  # K_k = −H⁻¹ G, column by column

@@ -138,7 +138,7 @@ class ActiveSetLQ:
         pos = lambda r, c: _csc_position(A, int(r), int(c))  # noqa: E731
         self.ws = ws
         self.cone_check = cone_check
-        self._args = (
+        args = (
             A.indptr.astype(np.int64), A.indices.astype(np.int64), Z, V,
             np.stack([_upper_positions(ws.P_pattern, Z[k]) for k in range(N + 1)]),
             np.stack([_upper_positions(ws.P_pattern, V[k]) for k in range(N)]),
@@ -148,13 +148,13 @@ class ActiveSetLQ:
             dyn, init, np.array([pos(init[i], Z[0, i]) for i in range(nx)], dtype=np.int64),
             fixed, fixed_rows, np.array([pos(r, j) for j, r in zip(fixed, fixed_rows, strict=True)], dtype=np.int64),
         )  # fmt: skip
-        if np.any(self._args[8] < 0):  # (entries on Z_k and V_k may be absent: zero coefficients)
+        if np.any(args[8] < 0):  # (entries on Z_k and V_k may be absent: zero coefficients)
             raise ValueError("ActiveSetLQ: a dynamics row lacks its entry on Z_{k+1}")
         # row-wise access to the CSC data, each variable's kind / stage / component, and the
         # rows that may become active (all but the initial-state and dynamics rows)
         order = np.lexsort((np.repeat(np.arange(n), np.diff(A.indptr)), A.indices))
         rows_sorted = A.indices[order]
-        self._rows = (
+        rows = (
             np.searchsorted(rows_sorted, np.arange(ws.m + 1)).astype(np.int64), order.astype(np.int64),
             np.repeat(np.arange(n), np.diff(A.indptr))[order].astype(np.int64),
         )  # fmt: skip
@@ -162,10 +162,11 @@ class ActiveSetLQ:
         kind[Z], stage[Z], comp[Z] = 0, np.arange(N + 1)[:, None], np.arange(nx)[None, :]
         kind[V], stage[V], comp[V] = 1, np.arange(N)[:, None], np.arange(nu)[None, :]
         kind[fixed], stage[fixed], comp[fixed] = 2, np.arange(fixed.size), 0
-        self._vars = (kind, stage, comp)
+        variables = (kind, stage, comp)
         candidate = np.ones(ws.m, dtype=np.bool_)
         candidate[dyn.ravel()] = candidate[init] = False
-        self._candidate = candidate
+        indptr, indices, *stages = args  # (the kernel's fixed arguments, in its order)
+        self._maps = (indptr, indices, *rows, *variables, *stages, candidate)
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
         self._Aw = np.zeros(ws.m)
@@ -189,10 +190,9 @@ class ActiveSetLQ:
         ``lq`` set) whose arrays are its own."""
         t0 = time.perf_counter_ns()
         ws = self.ws
-        indptr, indices, Z, V, *maps = self._args
         code, self.last_active, self.last_changes = _klq.active_set_lq(
-            ws.P_data, q, ws.A_data, ws.l, ws.u, indptr, indices, *self._rows, *self._vars, Z, V, *maps,
-            self._candidate, ROW_TOL, self.max_changes, self._w, self._y, self._Aw, self._work,
+            ws.P_data, q, ws.A_data, ws.l, ws.u, *self._maps, ROW_TOL, self.max_changes, self._w, self._y,
+            self._Aw, self._work,
         )  # fmt: skip
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self.cone_check is None or self.cone_check(self._w))

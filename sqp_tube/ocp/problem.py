@@ -258,11 +258,9 @@ class ShootingProblem:
             return None
         if not self._q_curv_active:
             return lq.solve(self.ws.q)
-        self._q_cost[:] = self.ws.q
+        self._q_cost[:] = self.ws.q  # (a scratch array: _send sets it again before it uses it)
         self._q_cost += self._q_curv
-        info = lq.solve(self._q_cost)
-        self._q_cost[:] = self.ws.q
-        return info
+        return lq.solve(self._q_cost)
 
     def matvec_A(self, w: np.ndarray) -> np.ndarray:
         """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
@@ -407,13 +405,12 @@ class ShootingProblem:
         for it in range(n_iter):
             t_it = time.perf_counter_ns()
             if deadline_ns is not None:
-                left = (deadline_ns - t_it) * 1e-9 - reserve_s
-                if left < max(MIN_QP_S + post_qp_s, last_iter_s if it > 0 else 0.0):
+                limit = self._qp_time_limit(deadline_ns, reserve_s, post_qp_s, last_iter_s if it > 0 else 0.0)
+                if limit is None:
                     self.timing.cut_short = True
                     if good_status is None:
                         info = self._out_of_time()
                     break
-                limit = min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
                 self._deadline_ns = deadline_ns - int((reserve_s + MIN_QP_S) * 1e9)  # for the line search
             resumed = resume_qp and it == 0
             if (it > 0 or not linearized) and not resumed:
@@ -429,13 +426,12 @@ class ShootingProblem:
             else:  # the back-end solves: the data it has not had yet first
                 self._flush_push()
                 if deadline_ns is not None and not resumed:  # (the time left after the attempt)
-                    left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
-                    if left < MIN_QP_S + post_qp_s:
+                    limit = self._qp_time_limit(deadline_ns, reserve_s, post_qp_s)
+                    if limit is None:
                         self.timing.cut_short = True
                         if good_status is None:
                             info = self._out_of_time()
                         break
-                    limit = min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
                 if deadline_ns is not None:
                     self.ws.set_time_limit(limit)
                 if not (resumed or (it == 0 and self._continues_solver())):
@@ -492,6 +488,16 @@ class ShootingProblem:
         self.timing.usable = bool(info is not None and info.usable)
         self.timing.error = info.error if info is not None else ""
         return info
+
+    def _qp_time_limit(self, deadline_ns: int, reserve_s: float, post_qp_s: float, need_s: float = 0.0) -> float | None:
+        """The time limit of a QP started now under the deadline ``deadline_ns``, ``reserve_s``
+        kept after the solve, ``post_qp_s`` for the SQP iteration's work after its QP, one
+        iteration's measured overshoot in hand — or ``None`` if less than
+        ``max(MIN_QP_S + post_qp_s, need_s)`` is left."""
+        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+        if left < max(MIN_QP_S + post_qp_s, need_s):
+            return None
+        return min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
 
     def _out_of_time(self) -> SolveInfo:
         """The outcome of a solve that had no time for its first QP."""
