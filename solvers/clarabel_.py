@@ -257,30 +257,36 @@ class ClarabelBackend(QPBackend):
         cone_data: np.ndarray | None,
         cone_offset: np.ndarray | None,
     ) -> None:
-        kwargs: dict[str, np.ndarray] = {}
+        # Clarabel's Python binding reads a data vector element by element through the
+        # sequence protocol: from a NumPy array that makes a NumPy scalar per entry (about
+        # 60 ns each), from a list it reads the Python floats (about 35 ns, the ``tolist``
+        # included and timed as the update): Problem 2's full update (P, q, A, b: 1 302
+        # entries) takes 44 instead of 83 µs, with the same values
+        # (docs/results/hot-path-limits.md, tenth session).
+        data: dict[str, np.ndarray] = {}
         if q is not None:
             np.copyto(self._q, q)
-            kwargs["q"] = self._q
+            data["q"] = self._q
         if P_data is not None:
             np.copyto(self._P_data, P_data)
-            kwargs["P"] = self._P_data
+            data["P"] = self._P_data
         if A_data is not None or cone_data is not None:
             if A_data is not None:
                 self._src[: self._A_nnz] = A_data
             if cone_data is not None:
                 self._src[self._A_nnz :] = cone_data
             self._form.stack.fill(self._src, self._Ac_data)
-            kwargs["A"] = self._Ac_data
+            data["A"] = self._Ac_data
         if bounds or cone_offset is not None:
             if bounds:
                 self._write_lug_bounds()
             if cone_offset is not None:
                 self._lug[2 * self._m :] = cone_offset
             self._form.fill_b(self._lug, self._b)
-            kwargs["b"] = self._b
-        if kwargs:
+            data["b"] = self._b
+        if data:
             t0 = time.perf_counter_ns()
-            self._solver.update(**kwargs)
+            self._solver.update(**{key: values.tolist() for key, values in data.items()})
             self.update_wall_s += (time.perf_counter_ns() - t0) * 1e-9
 
     def _set_time_limit(self, seconds: float | None) -> None:
