@@ -32,7 +32,7 @@ from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path, Reference
 from sqp_tube.steptime import HorizonReference, slice_reference
 
-__all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
+__all__ = ["AncillaryProblem", "P2_CLARABEL_OPTIONS", "P2_OSQP_OPTIONS"]
 
 #: OSQP settings of Problem 2 under those of the configuration (``qp_options`` overrides
 #: them). One equilibration pass (OSQP re-equilibrates on every matrix update): with the QP
@@ -57,11 +57,25 @@ __all__ = ["AncillaryProblem", "P2_OSQP_OPTIONS"]
 #: closed-loop cost within 0.06 %, no fallback (``docs/results/osqp-scaling.md``).
 P2_OSQP_OPTIONS: dict = {"scaling": 1, "alpha": 1.4, "rho": 0.06}
 
+#: Clarabel settings of Problem 2 under those of the configuration: the KKT solves'
+#: iterative refinement stops at 1e-7 (1e-9 elsewhere, :data:`solvers.clarabel_.MPC_DEFAULTS`).
+#: Problem 2's QPs are feasible by construction (soft tube, set and terminal rows), so the
+#: tighter refinement that the infeasibility tests need buys nothing here. Measured by
+#: ``bench/clarabel_refinement.py`` on the 12 closed loops with exact cones (six scenarios,
+#: both prediction holds, 200 steps, the controllers side by side): the same mean
+#: interior-point iterations (the most at one step 13 instead of 12 on one run), no QP not
+#: solved, RMS errors after 2 s equal to 6 digits, thrusts within 0.022 N and tube sizes
+#: within 4.1e-6 of the runs at 1e-9, and the step 103-197 µs shorter (median of the
+#: per-step differences; 8-13 %). Without any refinement it is 208-304 µs shorter, but one
+#: of paper-w2's QPs then fails (a fallback; thrust 485 N off).
+P2_CLARABEL_OPTIONS: dict = {"iterative_refinement_reltol": 1e-7, "iterative_refinement_abstol": 1e-7}
+
 
 class AncillaryProblem(ShootingProblem):
     """Problem 2 on a fixed-structure QP."""
 
     OSQP_OPTIONS = P2_OSQP_OPTIONS
+    CLARABEL_OPTIONS = P2_CLARABEL_OPTIONS
     OSQP_RHO_RESTORE = True  # (ρ back to its setting before each linearisation's QP)
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend, path: Path | None = None) -> None:

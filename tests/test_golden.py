@@ -17,7 +17,10 @@ and restored before the next linearisation (``OSQPBackend.rho_restore``); the OS
 Clarabel cases again when Problem 1's QPs without an active inequality began to be solved as
 their LQ subproblem, exactly and without the back-end (``TubeMPCConfig.p1_lq_solve``: the
 back-ends' plans are within their tolerances of the exact ones, 1e-5, and the thrusts move
-by up to 1.1e-5 of the range), the former runs kept as the ``-p1-backend`` cases. Each case is a 20 s paper scenario
+by up to 1.1e-5 of the range), the former runs kept as the ``-p1-backend`` cases; the Clarabel
+cases (both) again when Problem 2's Clarabel began to stop its KKT refinement at 1e-7
+(``sqp_tube.ancillary.P2_CLARABEL_OPTIONS``, ``bench/clarabel_refinement.py``: thrusts
+within 5.3e-6 of the range, tube sizes within 4.1e-6). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 

@@ -11,7 +11,7 @@ import pytest
 
 import solvers
 from sqp_tube import AUVParams, ControllerDegraded, TubeMPC, TubeMPCConfig, model, paths, scenarios
-from sqp_tube.ancillary import P2_OSQP_OPTIONS
+from sqp_tube.ancillary import P2_CLARABEL_OPTIONS, P2_OSQP_OPTIONS
 from sqp_tube.baselines import ErrorModelMPC
 from sqp_tube.baselines.config import ErrorModelMPCConfig
 from sqp_tube.feasibility import RK4_REAL_STABILITY, fastest_mode
@@ -63,6 +63,17 @@ def test_qp_options_checked_against_the_backends_own_settings():
     # the user's options reach both problems, over the library's own per-problem ones
     assert ok.p1.ws.backend.settings.options == {**P1_OSQP_OPTIONS, "rho": 0.2, "alpha": 1.5}
     assert ok.p2.ws.backend.settings.options == {**P2_OSQP_OPTIONS, "rho": 0.2, "alpha": 1.5}
+    # the same for Clarabel: Problem 2's refinement tolerance, under the user's options
+    tight = {"iterative_refinement_reltol": 1e-10}
+    ok = TubeMPC(W1.path, PARAMS, TubeMPCConfig(qp_options=tight), backend="clarabel")
+    assert ok.p1.ws.backend.settings.options == tight
+    assert ok.p2.ws.backend.settings.options == {**P2_CLARABEL_OPTIONS, **tight}
+    built = ok.p2.ws.backend._settings()
+    assert built.iterative_refinement_reltol == 1e-10
+    assert built.iterative_refinement_abstol == P2_CLARABEL_OPTIONS["iterative_refinement_abstol"] == 1e-7
+    default = TubeMPC(W1.path, PARAMS, backend="clarabel")
+    assert default.p2.ws.backend._settings().iterative_refinement_reltol == 1e-7
+    assert default.p1.ws.backend._settings().iterative_refinement_reltol == 1e-9  # (MPC_DEFAULTS)
 
 
 @pytest.mark.parametrize("backend", [None, 3, 2.5])

@@ -106,6 +106,9 @@ class ShootingProblem:
     OSQP_OPTIONS: ClassVar[dict] = {}
     #: :attr:`solvers.osqp_.OSQPBackend.rho_restore` of that back-end.
     OSQP_RHO_RESTORE: ClassVar[bool] = False
+    #: This problem's Clarabel options under the configuration's, for a back-end built from
+    #: the name ``"clarabel"`` (:data:`solvers.clarabel_.MPC_DEFAULTS` under both).
+    CLARABEL_OPTIONS: ClassVar[dict] = {}
 
     @classmethod
     def osqp_backend(cls, settings: dict, extra: dict | None = None) -> QPBackend:
@@ -120,6 +123,9 @@ class ShootingProblem:
     def __init__(self, backend, settings: dict, sqp_iterations: int = 1, sqp_tol: float = 1e-8):
         if backend == "osqp":  # (the problem's own options: osqp_backend)
             backend = self.osqp_backend(settings)
+        elif backend == "clarabel" and self.CLARABEL_OPTIONS:
+            options = {**self.CLARABEL_OPTIONS, **settings["options"]}
+            backend = solvers.get("clarabel", **{**settings, "options": options})
         self.sqp_iterations = int(sqp_iterations)
         self.sqp_tol = float(sqp_tol)
         self.builder = SparsityBuilder()
