@@ -69,11 +69,7 @@ class NominalProblem(ShootingProblem):
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector
         if config.p1_lq_solve:  # (its QPs without the back-end while no inequality is active)
-            soc = self.state_set.mode is NormMode.SOC
-            self.lq = ActiveSetLQ(
-                self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows,
-                cone_check=(lambda w: self._cone_violation(w) <= 0.0) if soc else None,
-            )  # fmt: skip
+            self.lq = ActiveSetLQ(self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows)
 
     # -- layout (once) ---------------------------------------------------------------
     def _layout(self) -> None:

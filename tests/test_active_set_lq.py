@@ -211,6 +211,38 @@ def test_a_negative_slack_cost_is_not_taken():
     assert p1.lq.solve(q) is None and p1.lq.last_code == _klq.LQ_SLACK
 
 
+def test_the_cone_check_is_the_problems_own_norm_excess():
+    """With exact cones a solution is taken only if it meets every cone: the compiled check
+    on the QP's cone data (``G w + g``) against the problem's nonlinear norm excess
+    (``‖Z_k‖_Q̄ − ς − s_k``, ``‖Z_N‖_Q̄ − σ − s_N``), on plans around the closed loop's: the
+    same largest excess to rounding, hence the same verdict wherever it is not within
+    rounding of zero."""
+    sc = paper_w1()
+    ctrl = _controller(sc, backend="clarabel", mode="soc")
+    _run(ctrl, sc, 10)
+    p1, lq = ctrl.p1, ctrl.p1.lq
+    rng = np.random.default_rng(7)
+    base = p1.z.copy()
+    verdicts = set()
+    for scale in (0.0, 0.1, 1.0, 3.0):
+        for _ in range(25):
+            lq._w[:] = base + scale * rng.standard_normal(base.size)
+            nonlinear = np.concatenate([
+                p1.state_set.violation(lq._w[p1.Z[1:]], lq._w[p1.s_state[1:]][:, None], p1._zero_center[1:],
+                                       p1._beta_state),
+                p1.terminal.violation(lq._w[p1.Z[p1.N:]], lq._w[p1.s_term][:, None], p1._zero_center[:1],
+                                      p1._beta_term),
+            ])  # fmt: skip
+            indptr, indices, starts, work = lq._cones
+            excess = _klq.soc_excess(indptr, indices, p1.ws.G_data, p1.ws.g, starts, lq._w, work)
+            assert excess == pytest.approx(nonlinear.max(), abs=1e-12)
+            assert lq._cones_met() == (nonlinear.max() <= 0.0)
+            verdicts.add(lq._cones_met())
+    assert verdicts == {True, False}
+    lq._w[0] = np.nan
+    assert not lq._cones_met()
+
+
 def test_under_a_budget_the_back_ends_limit_is_the_time_left_after_the_attempt_and_the_push():
     """Where the active set does not end at the optimum, the back-end's time limit is what the
     budget leaves once the attempt and the data push (put off until then) are done."""

@@ -36,8 +36,8 @@ import numpy as np
 from sqp_tube.kernels._jit import jit
 
 __all__ = [
-    "active_set_lq", "lq_work", "LQ_SOLVED", "LQ_NOT_CONVEX", "LQ_NOT_SETTLED", "LQ_NOT_STAGED", "LQ_SLACK",
-    "LQ_DEPENDENT",
+    "active_set_lq", "lq_work", "soc_excess", "LQ_SOLVED", "LQ_NOT_CONVEX", "LQ_NOT_SETTLED", "LQ_NOT_STAGED",
+    "LQ_SLACK", "LQ_DEPENDENT",
 ]
 
 #: the solution meets the QP's KKT conditions: it is the QP's optimum
@@ -418,3 +418,29 @@ def active_set_lq(
     for j in range(fixed.shape[0]):
         y[fixed_rows[j]] = -red[j] / A_data[fixed_pos[j]]
     return LQ_SOLVED, r, changes
+
+
+@jit
+def soc_excess(g_indptr, g_indices, G_data, g, block_starts, w, s):
+    """The largest ``‖s_{r0+1 : r0+size}‖ − s_{r0}`` over the second-order-cone blocks of
+    ``s = G w + g`` (``G`` in CSC: ``g_indptr``, ``g_indices``, ``G_data``; block ``b`` the
+    rows ``block_starts[b] … block_starts[b+1] − 1``): ≤ 0 where ``w`` meets every cone
+    (:class:`solvers.SOCBlocks`); ``inf`` if a value is not finite. ``s`` is a work array."""
+    for i in range(s.shape[0]):
+        s[i] = g[i]
+    for col in range(g_indptr.shape[0] - 1):
+        wc = w[col]
+        if wc != 0.0:
+            for p in range(g_indptr[col], g_indptr[col + 1]):
+                s[g_indices[p]] += G_data[p] * wc
+    worst = -math.inf
+    for b in range(block_starts.shape[0] - 1):
+        r0, r1 = block_starts[b], block_starts[b + 1]
+        sq = 0.0
+        for i in range(r0 + 1, r1):
+            sq += s[i] * s[i]
+        excess = math.sqrt(sq) - s[r0]
+        if not math.isfinite(excess):
+            return math.inf
+        worst = max(worst, excess)
+    return worst

@@ -7,7 +7,10 @@ Hessian blocks, the dynamics rows, the other rows by row) and calls the compiled
 dynamics rows, every other variable (the exact-penalty slacks) at zero, and a small active
 set of the other rows added and dropped one at a time. Where that ends in a solution that
 meets the QP's KKT conditions, it is the QP's optimum and the back-end is neither updated
-nor called; otherwise the caller solves the QP with its back-end as before.
+nor called; otherwise the caller solves the QP with its back-end as before. A QP with
+second-order cones is solved here only where the solution meets all of them (checked on the
+QP's own cone data by :func:`sqp_tube.kernels.lq.soc_excess`): an active cone is the
+back-end's.
 
 Problem 1 uses it (``TubeMPCConfig.p1_lq_solve``): its nominal state decays towards the
 reference, so that after the approach its QPs have no active inequality, and in the approach
@@ -17,7 +20,6 @@ only a few (thrust rows at their limits, the terminal set's cut).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -75,9 +77,6 @@ class ActiveSetLQ:
         Every other variable (held at zero: slacks whose only bound is ``s ≥ 0``).
     fixed_rows : ndarray of int
         The row ``s ≥ 0`` of each of ``fixed``.
-    cone_check : callable, optional
-        ``cone_check(w) -> bool``: the solution ``w`` meets the problem's cones (required
-        when the QP has cones).
 
     Raises
     ------
@@ -96,7 +95,6 @@ class ActiveSetLQ:
         init_rows: np.ndarray,
         fixed: np.ndarray,
         fixed_rows: np.ndarray,
-        cone_check: Callable[[np.ndarray], bool] | None = None,
     ) -> None:
         Z, V = np.asarray(states, dtype=np.int64), np.asarray(inputs, dtype=np.int64)
         dyn, init = np.asarray(dyn_rows, dtype=np.int64), np.asarray(init_rows, dtype=np.int64)
@@ -107,8 +105,6 @@ class ActiveSetLQ:
             raise ValueError("ActiveSetLQ: states (N+1, nx), inputs (N, nu), dyn_rows (N, nx), init_rows (nx,) "
                              f"and one row per fixed variable expected; got {Z.shape}, {V.shape}, {dyn.shape}, "
                              f"{init.shape}, {fixed.shape} / {fixed_rows.shape}")  # fmt: skip
-        if ws.G_pattern is not None and cone_check is None:
-            raise ValueError("ActiveSetLQ: the QP has cones, and no cone_check was given")
         n = ws.n
         if np.sort(np.concatenate([Z.ravel(), V.ravel(), fixed])).tolist() != list(range(n)):
             raise ValueError("ActiveSetLQ: states, inputs and fixed variables must be the QP's variables, each once")
@@ -137,7 +133,12 @@ class ActiveSetLQ:
                 raise ValueError(f"ActiveSetLQ: the row {r} of fixed variable {j} must have one entry, on it")
         pos = lambda r, c: _csc_position(A, int(r), int(c))  # noqa: E731
         self.ws = ws
-        self.cone_check = cone_check
+        # the QP's second-order cones (if any), checked on its own data (G_data, g)
+        G = ws.G_pattern
+        self._cones = None if G is None else (
+            G.indptr.astype(np.int64), G.indices.astype(np.int64),
+            np.concatenate([[0], np.cumsum(ws.cone_sizes)]).astype(np.int64), np.zeros(G.shape[0]),
+        )  # fmt: skip
         args = (
             A.indptr.astype(np.int64), A.indices.astype(np.int64), Z, V,
             np.stack([_upper_positions(ws.P_pattern, Z[k]) for k in range(N + 1)]),
@@ -181,6 +182,11 @@ class ActiveSetLQ:
         #: the wall time (s) of the last attempt, the row check included
         self.last_s = 0.0
 
+    def _cones_met(self) -> bool:
+        """The solution meets every second-order cone of the QP (an active cone: not met)."""
+        indptr, indices, starts, work = self._cones
+        return _klq.soc_excess(indptr, indices, self.ws.G_data, self.ws.g, starts, self._w, work) <= 0.0
+
     def solve(self, q: np.ndarray) -> SolveInfo | None:
         """The QP's optimum from the workspace's current data with the linear term ``q``
         (the workspace's own, or with the linearisation's curvature term added), or
@@ -195,7 +201,7 @@ class ActiveSetLQ:
             self._Aw, self._work,
         )  # fmt: skip
         self.last_code = code
-        ok = code == _klq.LQ_SOLVED and (self.cone_check is None or self.cone_check(self._w))
+        ok = code == _klq.LQ_SOLVED and (self._cones is None or self._cones_met())
         self.last_s = (time.perf_counter_ns() - t0) * 1e-9
         if not ok:
             return None
