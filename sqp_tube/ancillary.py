@@ -61,13 +61,15 @@ P2_OSQP_OPTIONS: dict = {"scaling": 1, "alpha": 1.4, "rho": 0.06}
 #: iterative refinement stops at 1e-7 (1e-9 elsewhere, :data:`solvers.clarabel_.MPC_DEFAULTS`).
 #: Problem 2's QPs are feasible by construction (soft tube, set and terminal rows), so the
 #: tighter refinement that the infeasibility tests need buys nothing here. Measured by
-#: ``bench/clarabel_refinement.py`` on the 12 closed loops with exact cones (six scenarios,
-#: both prediction holds, 200 steps, the controllers side by side): the same mean
-#: interior-point iterations (the most at one step 13 instead of 12 on one run), no QP not
-#: solved, RMS errors after 2 s equal to 6 digits, thrusts within 0.022 N and tube sizes
-#: within 4.1e-6 of the runs at 1e-9, and the step 103-197 µs shorter (median of the
-#: per-step differences; 8-13 %). Without any refinement it is 208-304 µs shorter, but one
-#: of paper-w2's QPs then fails (a fallback; thrust 485 N off).
+#: ``bench/clarabel_settings.py`` on the 12 closed loops with exact cones (six scenarios,
+#: both prediction holds, 200 steps, the controllers side by side;
+#: ``bench/results/clarabel-settings/``): against 1e-9, the same mean interior-point
+#: iterations (the most at one step 13 instead of 12 on one run), no QP not solved, RMS
+#: errors after 2 s equal to 6 digits, thrusts within 0.022 N and tube sizes within 4.1e-6,
+#: and the step shorter by 48–192 µs (median of the per-step differences, in a slow phase of
+#: the machine; 103–197 µs, 8–13 %, in a faster one). Without any refinement it is shorter
+#: still, but one of paper-w2's QPs then fails (a fallback, the thrust 485 N off). Clarabel's
+#: supernodal factorisation (``direct_solve_method="faer"``) was no faster: −129 … +67 µs.
 P2_CLARABEL_OPTIONS: dict = {"iterative_refinement_reltol": 1e-7, "iterative_refinement_abstol": 1e-7}
 
 

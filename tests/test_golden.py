@@ -19,7 +19,7 @@ their LQ subproblem, exactly and without the back-end (``TubeMPCConfig.p1_lq_sol
 back-ends' plans are within their tolerances of the exact ones, 1e-5, and the thrusts move
 by up to 1.1e-5 of the range), the former runs kept as the ``-p1-backend`` cases; the Clarabel
 cases (both) again when Problem 2's Clarabel began to stop its KKT refinement at 1e-7
-(``sqp_tube.ancillary.P2_CLARABEL_OPTIONS``, ``bench/clarabel_refinement.py``: thrusts
+(``sqp_tube.ancillary.P2_CLARABEL_OPTIONS``, ``bench/clarabel_settings.py``: thrusts
 within 5.3e-6 of the range, tube sizes within 4.1e-6). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).

@@ -120,12 +120,21 @@ class ShootingProblem:
         backend.rho_restore = cls.OSQP_RHO_RESTORE
         return backend
 
+    @classmethod
+    def named_backend(cls, name: str, settings: dict) -> str | QPBackend:
+        """The back-end this problem builds from the registry name ``name`` and ``settings``
+        (a configuration's ``qp_settings()``): OSQP and Clarabel with this problem's own
+        options under the settings' (:meth:`osqp_backend`, :attr:`CLARABEL_OPTIONS`), any
+        other name as it is (the workspace builds it)."""
+        if name == "osqp":
+            return cls.osqp_backend(settings)
+        if name == "clarabel" and cls.CLARABEL_OPTIONS:
+            return solvers.get(name, **{**settings, "options": {**cls.CLARABEL_OPTIONS, **settings["options"]}})
+        return name
+
     def __init__(self, backend, settings: dict, sqp_iterations: int = 1, sqp_tol: float = 1e-8):
-        if backend == "osqp":  # (the problem's own options: osqp_backend)
-            backend = self.osqp_backend(settings)
-        elif backend == "clarabel" and self.CLARABEL_OPTIONS:
-            options = {**self.CLARABEL_OPTIONS, **settings["options"]}
-            backend = solvers.get("clarabel", **{**settings, "options": options})
+        if isinstance(backend, str):  # (the problem's own options: named_backend)
+            backend = self.named_backend(backend, settings)
         self.sqp_iterations = int(sqp_iterations)
         self.sqp_tol = float(sqp_tol)
         self.builder = SparsityBuilder()

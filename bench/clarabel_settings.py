@@ -1,26 +1,28 @@
-"""Problem 2's Clarabel refinement tolerance against the closed loop and the step time (not a test).
+"""Problem 2's Clarabel settings against the closed loop and the step time (not a test).
 
 Usage::
 
-    python bench/clarabel_refinement.py [--tols 1e-9,1e-8,1e-7,off] [--scenarios paper-w1,paper-w2]
-                                        [--holds error_input,thrust] [--out FILE]
+    python bench/clarabel_settings.py [--set KEY=V,KEY=V ...] [--scenarios paper-w1,paper-w2]
+                                      [--holds error_input,thrust] [--out FILE]
 
-For each scenario and prediction hold, one controller per tolerance (Clarabel with exact
-cones; Problem 1's back-end as shipped, Problem 2's with ``iterative_refinement_reltol`` and
-``_abstol`` set to the tolerance, or ``iterative_refinement_enable=False`` for ``off``). The
-controllers run the scenario side by side, each with its own plant, and at every instant
-their steps are timed one after the other, in an order that rotates from step to step, so
-that all of them see the same phase of the machine. Reported per tolerance: Problem 2's
-interior-point iterations (mean, most), its QPs not solved, fallbacks, the RMS of the
-position error after 2 s, the largest thrust (N) and tube-size differences from the first
-tolerance's run, and the median step time (µs) with its difference from the first's (the
-median of the per-step differences). It chose :data:`sqp_tube.ancillary.P2_CLARABEL_OPTIONS`
-(``docs/results/hot-path-limits.md``, tenth session).
+For each scenario and prediction hold, the controller as shipped (Clarabel with exact cones;
+Problem 2's options :data:`sqp_tube.ancillary.P2_CLARABEL_OPTIONS` over
+:data:`solvers.clarabel_.MPC_DEFAULTS`) and one more per ``--set``, whose Clarabel settings
+(names and values, as Python literals) replace those of Problem 2 only. The controllers run
+the scenario side by side, each with its own plant, and at every instant their steps are
+timed one after the other, in an order that rotates from step to step, so that all of them
+see the same phase of the machine. Reported per variant: Problem 2's interior-point
+iterations (mean, most), its QPs not solved, fallbacks, the RMS of the position error after
+2 s, the largest thrust (N) and tube-size differences from the shipped run, and the median
+step time (µs) with its difference from the shipped run's (the median of the per-step
+differences). It chose ``P2_CLARABEL_OPTIONS`` and the ``direct_solve_method`` of
+``MPC_DEFAULTS`` (``docs/results/hot-path-limits.md``, tenth session).
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import sys
 import time
 import warnings
@@ -32,33 +34,40 @@ import numpy as np  # noqa: E402
 
 import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
+from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
 
-def refinement(tol: str) -> dict:
-    """Clarabel options of one tolerance (``"off"``: no refinement)."""
-    if tol == "off":
-        return {"iterative_refinement_enable": False}
-    value = float(tol)
-    return {"iterative_refinement_reltol": value, "iterative_refinement_abstol": value}
+def parse_set(text: str) -> dict:
+    """``"KEY=V,KEY=V"`` → settings (values as Python literals, else strings)."""
+    out = {}
+    for item in text.split(","):
+        key, _, value = item.partition("=")
+        try:
+            out[key.strip()] = ast.literal_eval(value.strip())
+        except (ValueError, SyntaxError):
+            out[key.strip()] = value.strip()
+    return out
 
 
-def controller(sc, hold: str, tol: str) -> TubeMPC:
-    """The scenario's controller with exact cones, Problem 2's refinement at ``tol``."""
+def controller(sc, hold: str, extra: dict | None) -> TubeMPC:
+    """The scenario's controller with exact cones, Problem 2's Clarabel settings replaced by ``extra``."""
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode="soc")
+    if extra is None:
+        return TubeMPC(sc.path, config=cfg, backend="clarabel")
     settings = cfg.qp_settings()
-    b1 = solvers.get("clarabel", **{**settings, "options": {**NominalProblem.CLARABEL_OPTIONS, **settings["options"]}})
-    b2 = solvers.get("clarabel", **{**settings, "options": {**settings["options"], **refinement(tol)}})
-    return TubeMPC(sc.path, config=cfg, backend=(b1, b2))
+    options = {**AncillaryProblem.CLARABEL_OPTIONS, **settings["options"], **extra}
+    b2 = solvers.get("clarabel", **{**settings, "options": options})
+    return TubeMPC(sc.path, config=cfg, backend=(NominalProblem.named_backend("clarabel", settings), b2))
 
 
-def run(name: str, hold: str, tols: list[str]) -> list[dict]:
+def run(name: str, hold: str, variants: list[dict | None]) -> list[dict]:
     """The side-by-side closed loops of one scenario and hold."""
     sc = scenarios.get(name)
-    ctrls = [controller(sc, hold, t) for t in tols]
+    ctrls = [controller(sc, hold, v) for v in variants]
     plants = [Plant(c.params, sc.disturbance, sc.plant_substeps) for c in ctrls]
     xs = [sc.initial_state() for _ in ctrls]
     ns = np.zeros((len(ctrls), sc.n_steps))
@@ -89,23 +98,24 @@ def run(name: str, hold: str, tols: list[str]) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--tols", default="1e-9,1e-8,1e-7,off", help="the first is the reference")
+    ap.add_argument("--set", action="append", default=[], help="Problem 2's Clarabel settings of one variant")
     ap.add_argument("--scenarios", default=",".join(scenarios.names()))
     ap.add_argument("--holds", default="error_input,thrust")
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
-    tols = args.tols.split(",")
+    variants = [None, *(parse_set(v) for v in args.set)]
+    labels = ["as shipped", *args.set]
     table = StreamedTable([
-        "scenario", "prediction hold", "refinement tol", "P2 IPM iterations mean / most", "P2 not solved",
+        "scenario", "prediction hold", "Problem 2's settings", "P2 IPM iterations mean / most", "P2 not solved",
         "fallbacks", "RMS x+y+ψ after 2 s", "|Δ thrust| max N", "|Δ tube size| max", "step median µs",
         "Δ step median µs",
     ])  # fmt: skip
     warnings.simplefilter("ignore")  # (the scenarios' own warnings: first plans outside their sets)
     for name in args.scenarios.split(","):
         for hold in args.holds.split(","):
-            for tol, r in zip(tols, run(name, hold, tols), strict=True):
+            for label, r in zip(labels, run(name, hold, variants), strict=True):
                 table.row([
-                    name, hold, tol, f"{r['p2_iter']:.2f} / {r['p2_max']}", r["not_solved"], r["fallbacks"],
+                    name, hold, label, f"{r['p2_iter']:.2f} / {r['p2_max']}", r["not_solved"], r["fallbacks"],
                     f"{r['rms']:.6f}", f"{r['dtau']:.2e}", f"{r['dS']:.1e}", f"{r['step_us']:.0f}",
                     f"{r['dstep_us']:+.0f}",
                 ])  # fmt: skip
