@@ -155,6 +155,9 @@ def test_soak_reports_memory_and_drift(tmp_path):
     assert res["memory"]["rss_first10_mib"] > 0.0
     assert len(res["windows"]) == 10 and _ordered(res["latency"]["first10_ms"])
     assert isinstance(res["memory"]["no_growth"], bool) and isinstance(res["latency"]["no_drift"], bool)
+    # drift is one-sided: a run that ends faster than it began has not drifted
+    lat = res["latency"]
+    assert lat["no_drift"] == (lat["median_ratio_last_over_first"] <= 1.0 + lat["threshold_median_drift"])
 
 
 def test_soak_reports_each_budget_miss_with_the_machine_load(tmp_path, monkeypatch):

@@ -53,7 +53,13 @@ __all__ = ["rss_bytes", "soak", "run"]
 #: Growth thresholds for the verdicts (first 10 % vs last 10 %).
 MAX_TRACED_GROWTH_BYTES = 1 << 20  # 1 MiB
 MAX_RSS_GROWTH_BYTES = 8 << 20  # 8 MiB (allocator and page granularity)
-MAX_MEDIAN_DRIFT = 0.15  # ±15 % between the medians
+#: Latency drift: the last tenth's median step more than this above the first tenth's. One-sided:
+#: the controller growing slower over a run (a structure that grows, a cache that fills) is
+#: drift; a run that ends faster than it began is the machine changing speed, not the
+#: controller. (The machine's speed moves both ways: the 100 000-step soaks in
+#: bench/results/soak-budget/ ended between 20 % faster and 70 % slower than they began, so a
+#: slow-down is a verdict to read with the run's "others' CPU" and stall columns.)
+MAX_MEDIAN_DRIFT = 0.15
 WINDOWS = 10
 #: Other programs' CPU (cores) above which a step's time is the machine's as much as ours
 #: (bench/README.md, "Load").
@@ -321,7 +327,7 @@ def analyse(data: dict, steps: int, dt: float, budget: float | None = None) -> d
             "feedback_last10_ms": common.percentiles_ms(fb[last]),
             "median_ratio_last_over_first": median_ratio,
             "p99_ratio_last_over_first": p99_ratio,
-            "no_drift": bool(abs(median_ratio - 1.0) <= MAX_MEDIAN_DRIFT),
+            "no_drift": bool(median_ratio <= 1.0 + MAX_MEDIAN_DRIFT),
             "threshold_median_drift": MAX_MEDIAN_DRIFT,
             "untraced_steps_ms": common.percentiles_ms(tot[untraced]),
             "untraced_feedback_ms": common.percentiles_ms(fb[untraced]),
@@ -627,7 +633,7 @@ def _markdown(p: dict) -> str:
         md_table(["traced window (steps)", "allocated in it and still held at its end (KiB)", "peak (KiB)"], tr_rows),
         "",
         f"**Latency: {'no drift' if lat['no_drift'] else 'DRIFT'}** "
-        f"(median last/first within ±{100 * lat['threshold_median_drift']:.0f} %)",
+        f"(median last/first at most +{100 * lat['threshold_median_drift']:.0f} %)",
         "",
         md_table(["step time", "first 10 % (ms)", "last 10 % (ms)", "last / first"], lat_rows),
         "",
