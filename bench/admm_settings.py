@@ -33,22 +33,11 @@ import numpy as np  # noqa: E402
 
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
+from sqp_tube.benchmarks.common import parse_settings  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.simulation import simulate  # noqa: E402
-
-
-def parse_set(text: str) -> dict[str, float | int | bool]:
-    """``"alpha=1.4,rho=0.06"`` → ``{"alpha": 1.4, "rho": 0.06}`` (ints, floats, true/false)."""
-    out: dict[str, float | int | bool] = {}
-    for item in text.split(","):
-        name, _, value = item.partition("=")
-        if not name or not value:
-            raise SystemExit(f"--set: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
-        low = value.strip().lower()
-        out[name.strip()] = low == "true" if low in ("true", "false") else (int(low) if low.isdigit() else float(low))
-    return out
 
 
 def run(name: str, hold: str, problem: str, extra: dict, first: int) -> dict:
@@ -84,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first", type=int, default=10, help="steps after the cold start summed apart")
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
-    variants = [("as shipped", {})] + [(s, parse_set(s)) for s in args.sets]
+    variants = [("as shipped", {})] + [(s, parse_settings(s)) for s in args.sets]
     table = StreamedTable([
         "scenario", "prediction hold", f"{args.problem}'s OSQP options", "ADMM iterations a step: median / mean",
         "at the first step", f"over steps 1–{args.first}", "most at one step", "fallbacks",

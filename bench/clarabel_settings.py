@@ -22,7 +22,6 @@ differences). It chose ``P2_CLARABEL_OPTIONS`` and the ``direct_solve_method`` o
 from __future__ import annotations
 
 import argparse
-import ast
 import sys
 import time
 import warnings
@@ -32,36 +31,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 import numpy as np  # noqa: E402
 
-import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
+from sqp_tube.benchmarks.common import parse_settings  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
 from sqp_tube.markdown import StreamedTable  # noqa: E402
 from sqp_tube.nominal import NominalProblem  # noqa: E402
 from sqp_tube.plant import Plant  # noqa: E402
 
 
-def parse_set(text: str) -> dict:
-    """``"KEY=V,KEY=V"`` → settings (values as Python literals, else strings)."""
-    out = {}
-    for item in text.split(","):
-        key, _, value = item.partition("=")
-        try:
-            out[key.strip()] = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            out[key.strip()] = value.strip()
-    return out
-
-
 def controller(sc, hold: str, extra: dict | None) -> TubeMPC:
-    """The scenario's controller with exact cones, Problem 2's Clarabel settings replaced by ``extra``."""
+    """The scenario's controller with exact cones, ``extra`` over Problem 2's Clarabel settings
+    (None: as shipped)."""
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode="soc")
-    if extra is None:
-        return TubeMPC(sc.path, config=cfg, backend="clarabel")
     settings = cfg.qp_settings()
-    options = {**AncillaryProblem.CLARABEL_OPTIONS, **settings["options"], **extra}
-    b2 = solvers.get("clarabel", **{**settings, "options": options})
-    return TubeMPC(sc.path, config=cfg, backend=(NominalProblem.named_backend("clarabel", settings), b2))
+    p1 = NominalProblem.named_backend("clarabel", settings)
+    p2 = AncillaryProblem.named_backend("clarabel", settings, extra)
+    return TubeMPC(sc.path, config=cfg, backend=(p1, p2))
 
 
 def run(name: str, hold: str, variants: list[dict | None]) -> list[dict]:
@@ -103,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--holds", default="error_input,thrust")
     ap.add_argument("--out", type=Path, default=None, help="also write the table (Markdown) here")
     args = ap.parse_args(argv)
-    variants = [None, *(parse_set(v) for v in args.set)]
+    variants = [None, *(parse_settings(v) for v in args.set)]
     labels = ["as shipped", *args.set]
     table = StreamedTable([
         "scenario", "prediction hold", "Problem 2's settings", "P2 IPM iterations mean / most", "P2 not solved",

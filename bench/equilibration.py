@@ -26,7 +26,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 import numpy as np  # noqa: E402
 
-import solvers  # noqa: E402
 from sqp_tube import scenarios  # noqa: E402
 from sqp_tube.ancillary import AncillaryProblem  # noqa: E402
 from sqp_tube.controller import TubeMPC  # noqa: E402
@@ -36,14 +35,6 @@ from sqp_tube.plant import Plant  # noqa: E402
 
 #: per back-end: the setting that counts the passes, and the norm treatment run
 BACKENDS = {"osqp": ("scaling", "linearized"), "clarabel": ("equilibrate_max_iter", "soc")}
-
-
-def problem_backend(cls, backend: str, settings: dict, extra: dict):
-    """The back-end problem class ``cls`` builds from ``settings`` (OSQP: its own options,
-    ``ShootingProblem.osqp_backend``), with ``extra`` options over them."""
-    if backend == "osqp":
-        return cls.osqp_backend(settings, extra)
-    return solvers.get(backend, **{**settings, "options": {**settings["options"], **extra}})
 
 
 def run(
@@ -58,7 +49,7 @@ def run(
     cfg = sc.controller_config().replace(prediction_hold=hold, norm_mode=mode)
     settings = cfg.qp_settings()
     p1, p2 = (
-        problem_backend(cls, backend, settings, {option: passes} if problem in ("both", which) else {})
+        cls.named_backend(backend, settings, {option: passes} if problem in ("both", which) else {})
         for cls, which in ((NominalProblem, "p1"), (AncillaryProblem, "p2"))
     )
     ctrl = TubeMPC(sc.path, config=cfg, backend=(p1, p2))

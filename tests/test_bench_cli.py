@@ -307,3 +307,17 @@ def test_blas_threads_limit_applies_with_threadpoolctl(tmp_path):
     assert _bench("latency", "--backend", "osqp", "--steps", "3", "--no-plot", "--out", str(out), *TINY) == 0
     env = _load(out / "latency.json")["environment"]
     assert env["blas_threads_limit"] == 1
+
+
+def test_parse_settings_takes_literals_booleans_and_names():
+    """The benchmarks' ``--set`` values (``bench/admm_settings.py``, ``bench/clarabel_settings.py``)."""
+    from sqp_tube.benchmarks.common import parse_settings
+
+    got = parse_settings("alpha=1.4, max_iter=25,polishing=true,warm_starting=False,direct_solve_method=faer,tol=1e-7")
+    assert got == {
+        "alpha": 1.4, "max_iter": 25, "polishing": True, "warm_starting": False, "direct_solve_method": "faer",
+        "tol": 1e-7,
+    }  # fmt: skip
+    assert type(got["max_iter"]) is int and type(got["polishing"]) is bool
+    with pytest.raises(SystemExit, match=r"--set: expected NAME=VALUE.*'rho'"):
+        parse_settings("alpha=1.4,rho")

@@ -27,6 +27,7 @@ Percentiles are those of :data:`sqp_tube.metrics.LATENCY_PERCENTILES`, in ms.
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import gc
 import importlib.metadata
@@ -67,6 +68,7 @@ __all__ = [
     "write_json",
     "md_table",
     "fmt",
+    "parse_settings",
 ]
 
 #: Extra distributions recorded beside :data:`sqp_tube.provenance.LIBRARIES`.
@@ -784,3 +786,23 @@ def print_warning(message: str | None) -> None:
 
 def now() -> float:
     return time.perf_counter()
+
+
+def parse_settings(text: str, flag: str = "--set") -> dict[str, Any]:
+    """``"NAME=V,NAME=V"`` (a benchmark's ``--set`` value) → settings: each value a Python
+    literal (``1.4``, ``25``, ``True``; ``true`` / ``false`` too), else the string itself
+    (``qdldl``). An item without ``=`` is an error naming ``flag``."""
+    out: dict[str, Any] = {}
+    for item in text.split(","):
+        name, _, value = item.partition("=")
+        name, value = name.strip(), value.strip()
+        if not name or not value:
+            raise SystemExit(f"{flag}: expected NAME=VALUE[,NAME=VALUE...], got {item!r}")
+        if value.lower() in ("true", "false"):
+            out[name] = value.lower() == "true"
+            continue
+        try:
+            out[name] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[name] = value
+    return out

@@ -121,16 +121,18 @@ class ShootingProblem:
         return backend
 
     @classmethod
-    def named_backend(cls, name: str, settings: dict) -> str | QPBackend:
+    def named_backend(cls, name: str, settings: dict, extra: dict | None = None) -> str | QPBackend:
         """The back-end this problem builds from the registry name ``name`` and ``settings``
         (a configuration's ``qp_settings()``): OSQP and Clarabel with this problem's own
-        options under the settings' (:meth:`osqp_backend`, :attr:`CLARABEL_OPTIONS`), any
-        other name as it is (the workspace builds it)."""
+        options under the settings' (:meth:`osqp_backend`, :attr:`CLARABEL_OPTIONS`), and
+        ``extra`` over both (a benchmark's variant); without options of its own or
+        ``extra``, the name as it is (the workspace builds it)."""
         if name == "osqp":
-            return cls.osqp_backend(settings)
-        if name == "clarabel" and cls.CLARABEL_OPTIONS:
-            return solvers.get(name, **{**settings, "options": {**cls.CLARABEL_OPTIONS, **settings["options"]}})
-        return name
+            return cls.osqp_backend(settings, extra)
+        own = cls.CLARABEL_OPTIONS if name == "clarabel" else {}
+        if not own and not extra:
+            return name
+        return solvers.get(name, **{**settings, "options": {**own, **settings["options"], **(extra or {})}})
 
     def __init__(self, backend, settings: dict, sqp_iterations: int = 1, sqp_tol: float = 1e-8):
         if isinstance(backend, str):  # (the problem's own options: named_backend)
