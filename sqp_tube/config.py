@@ -262,7 +262,13 @@ class TubeMPCConfig:
         t = δ on paper-w2), so that under a ``step_budget`` Problem 2 has the budget to
         itself there. The records of those steps carry ``p1_ahead``, Problem 1's status and
         iterations of the look-ahead and no QP time. Default 20 (2 s: the nominal reaches
-        its terminal set in about 2 s on the paper's scenarios); 0: none.
+        its terminal set in about 2 s on the paper's scenarios); 0: none. Without
+        ``initialize()`` and without a ``step_budget``, the first step's cold start
+        (``cold_start="converge"``) looks ahead the same way: that step is longer (the
+        look-ahead's time is its ``p1_feedback_s``), the steps of the approach are not.
+        Measured on OSQP (3 s runs): the first step 14–15 → 18–24 ms on paper-w1 and
+        26 → 37–51 ms on paper-w2; the slowest later step 2.8–2.9 → 0.7–1.1 ms and
+        8.9–9.2 → 1.7 ms (the re-iteration at t = δ, before the latency's p99).
     p1_lq_solve : bool
         Problem 1's QP is first solved without the back-end: one Riccati recursion on the
         initial-state and dynamics rows, the slacks at zero, and a small active set of the

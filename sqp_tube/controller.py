@@ -390,7 +390,14 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif yields:
             self._yield_problem1(ref, rec)
         else:
+            cold_ahead = self._cold1 and deadline_ns is None and self.config.cold_start == "converge"
             self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
+            if cold_ahead and not (self._cold1 or rec.p1_fallback) and self.config.initialize_lookahead > 0:
+                # the unbudgeted cold start looks ahead as initialize() does: the re-iterations
+                # of the approach are this step's, not the next ones'
+                t_ahead = time.perf_counter_ns()
+                self._run_ahead(t, self.config.initialize_lookahead)
+                rec.p1_feedback_s += (time.perf_counter_ns() - t_ahead) * 1e-9
         if ahead or yields:
             self._p1_yields = max(self._p1_yields - 1, 0)
         t3 = time.perf_counter_ns()

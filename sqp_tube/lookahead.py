@@ -7,9 +7,10 @@ there (``TubeMPCConfig.initialize_lookahead`` instants), exactly as the steps wo
 a budget. A step at one of those instants takes its plan up instead of solving — Problem 1's
 re-iterations and slow first real-time QPs of the approach stage (8.6 ms at ``t = δ`` on
 paper-w2) leave the loop, and under a ``step_budget`` Problem 2 has the budget to itself
-there. A step off that schedule (another time, or a nominal state that is not the predicted
-one: a re-anchored or held step) drops what is left, and Problem 1 solves again from the
-last plan taken up.
+there. The first step of a run without ``initialize()`` and without a budget does the
+same after its cold start. A step off that schedule (another time, or a nominal state that
+is not the predicted one: a re-anchored or held step) drops what is left, and Problem 1
+solves again from the last plan taken up.
 
 >>> look = NominalLookahead()
 >>> len(look), look.take(0.1, np.zeros(6), None, None)

@@ -38,7 +38,9 @@ def test_the_default_is_converge_and_the_solver_is_built_at_construction() -> No
 
 def test_first_step_takes_up_the_plan_initialize_finds() -> None:
     x0 = W1.initial_state()
-    stepped = TubeMPC(W1.path, config=_config(W1), backend="osqp")
+    # (no look-ahead: it leaves Problem 1's QP data, whose bounds constraint_violation reads,
+    # at the last instant solved ahead; the plan it restores is the one checked here)
+    stepped = TubeMPC(W1.path, config=_config(W1, initialize_lookahead=0), backend="osqp")
     tau = stepped.step(0.0, x0)
     rec, p1 = stepped.last, stepped.p1
     assert not rec.fallback and not rec.p1_fallback
@@ -46,7 +48,7 @@ def test_first_step_takes_up_the_plan_initialize_finds() -> None:
     # inside its sets (paper-w1's first state reaches the terminal set at N1 = 7) and feasible
     assert p1.set_excess(p1.z) <= stepped.config.nominal_reiterate_tol
     assert p1.constraint_violation(p1.z) <= VIOL_TOL
-    initialized = TubeMPC(W1.path, config=_config(W1), backend="osqp")
+    initialized = TubeMPC(W1.path, config=_config(W1, initialize_lookahead=0), backend="osqp")
     initialized.initialize(0.0, x0)
     np.testing.assert_array_equal(p1.z, initialized.p1.z)  # the same solver on the same problem
     # the schedule's plan leaves its sets (what the default replaced; measured 0.097)

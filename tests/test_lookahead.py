@@ -1,6 +1,7 @@
-"""Problem 1's plans solved ahead by ``initialize()`` (``TubeMPCConfig.initialize_lookahead``,
-:mod:`sqp_tube.lookahead`): the run is the one without them, step for step; under a budget
-it is the unbudgeted run; a step off their schedule drops them."""
+"""Problem 1's plans solved ahead by ``initialize()`` and by the first step without a budget
+(``TubeMPCConfig.initialize_lookahead``, :mod:`sqp_tube.lookahead`): the run is the one
+without them, step for step; under a budget it is the unbudgeted run; a step off their
+schedule drops them."""
 
 from __future__ import annotations
 
@@ -17,9 +18,12 @@ from sqp_tube.simulation import simulate
 LOOKAHEAD = 10
 
 
-def _run(backend: str, mode: str, lookahead: int, budget: float | None = None, duration: float = 3.0):
+def _run(
+    backend: str, mode: str, lookahead: int, budget: float | None = None, duration: float = 3.0,
+    initialize: bool = True,
+):
     """paper-w2 (whose Problem 1 re-iterates at t = δ after the first plan) after
-    ``initialize()``, the controller's warnings ignored (its first plan keeps a slack),
+    ``initialize()`` (or without it), the controller's warnings ignored (its first plan keeps a slack),
     without a wall-clock QP limit, as the golden runs: a QP of ``initialize()`` that reaches
     the 50 ms ``qp_time_limit`` on a busy machine (Problem 2's OSQP QP around the converged
     plan takes 925–1770 iterations) is solved another way, and the run is another one. A
@@ -32,7 +36,7 @@ def _run(backend: str, mode: str, lookahead: int, budget: float | None = None, d
     ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return ctrl, sc, simulate(ctrl, sc, initialize=True)
+        return ctrl, sc, simulate(ctrl, sc, initialize=initialize)
 
 
 @pytest.mark.parametrize(("backend", "mode"), [("osqp", "linearized"), ("clarabel", "soc")])
@@ -107,11 +111,30 @@ def test_a_step_off_the_lookahead_schedule_drops_it():
     assert np.all(taus <= ctrl.params.tau_max) and np.all(taus >= ctrl.params.tau_min)
 
 
-def test_without_initialize_nothing_is_solved_ahead():
-    sc = paper_w1().replace(duration=0.5)
-    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized"), backend="osqp")
-    res = simulate(ctrl, sc)
-    assert not np.any(np.asarray(res.columns["p1_ahead"], dtype=bool))
+@pytest.mark.parametrize(("backend", "mode"), [("osqp", "linearized"), ("clarabel", "soc")])
+def test_the_first_step_without_initialize_solves_ahead(backend, mode):
+    """Without ``initialize()`` and without a budget, the first step's cold start looks
+    ahead as ``initialize()`` does: the run is the one without the look-ahead (thrusts
+    within 1e-9 N, the same nominal states and Problem 1 outcomes), the steps of the next
+    instants take their plans up — among them the re-iteration at t = δ — and the time
+    is the first step's. Under a budget the cold start runs across the steps: nothing is
+    solved ahead there."""
+    _, _, own = _run(backend, mode, 0, initialize=False)
+    _, _, ahead = _run(backend, mode, LOOKAHEAD, initialize=False)
+    np.testing.assert_allclose(ahead.thrust, own.thrust, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ahead.nominal_states, own.nominal_states, rtol=0, atol=1e-12)
+    flags = np.asarray(ahead.columns["p1_ahead"], dtype=bool)
+    assert list(flags[: LOOKAHEAD + 2]) == [False] + [True] * LOOKAHEAD + [False]
+    assert not np.any(np.asarray(own.columns["p1_ahead"], dtype=bool))
+    for name in ("p1_status", "p1_iterations", "p1_sqp_iterations", "p1_rescued", "p1_fallback"):
+        assert list(ahead.columns[name]) == list(own.columns[name]), name
+    assert own.columns["p1_sqp_iterations"][1] > 1  # (Problem 1 re-iterates at t = δ)
+    window = slice(1, LOOKAHEAD + 1)
+    assert np.all(np.asarray(ahead.columns["p1_qp_wall_s"])[window] == 0.0)
+    first = np.asarray(ahead.columns["p1_feedback_s"])[0]
+    assert first > np.asarray(own.columns["p1_feedback_s"])[0]  # (the look-ahead's time is there)
+    _, _, budgeted = _run(backend, mode, LOOKAHEAD, budget=0.02, initialize=False)
+    assert not np.any(np.asarray(budgeted.columns["p1_ahead"], dtype=bool))
 
 
 @pytest.mark.parametrize("bad", [-1, 2.5, True, "20"])
