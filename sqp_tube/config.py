@@ -268,7 +268,10 @@ class TubeMPCConfig:
         look-ahead's time is its ``p1_feedback_s``), the steps of the approach are not.
         Measured on OSQP (3 s runs): the first step 14–15 → 18–24 ms on paper-w1 and
         26 → 37–51 ms on paper-w2; the slowest later step 2.8–2.9 → 0.7–1.1 ms and
-        8.9–9.2 → 1.7 ms (the re-iteration at t = δ, before the latency's p99).
+        8.9–9.2 → 1.7 ms (the re-iteration at t = δ, before the latency's p99). While
+        steps take plans up, Problem 1's QP data (``TubeMPC.p1.ws``) is the last instant
+        solved ahead, not the step's (its plan ``p1.z`` is the step's); the next Problem 1
+        solve writes its own.
     p1_lq_solve : bool
         Problem 1's QP is first solved without the back-end: one Riccati recursion on the
         initial-state and dynamics rows, the slacks at zero, and a small active set of the

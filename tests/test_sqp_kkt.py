@@ -32,6 +32,7 @@ def _converged(norm_mode):
     cfg = TubeMPCConfig(
         sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
         norm_mode=norm_mode,
+        initialize_lookahead=0,  # (Problem 1's QP data must be its last step's, whose rows are checked)
     )
     path = paths.Sinusoid()
     ctrl = TubeMPC(path, AUVParams(), cfg, backend="clarabel")
