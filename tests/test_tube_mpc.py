@@ -95,9 +95,10 @@ def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backen
             monkeypatch.setattr(cls, "__init__", forbid(name))
     for prob in (ctrl.p1, ctrl.p2):
         monkeypatch.setattr(prob.ws.backend, "setup", forbid("backend.setup"))
-    closed_loop(ctrl, 10)
+    closed_loop(ctrl, 25)  # (past the first step's look-ahead: the last step solves Problem 1 itself)
     assert calls == []
     rec = ctrl.last
+    assert not rec.p1_ahead
     for field in (
         "preparation_s",
         "feedback_s",
