@@ -24,6 +24,7 @@ import numpy as np
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import half_step_times, rk4_error_input, rk4_thrust_hold
 from sqp_tube.model import reference_table
+from sqp_tube.ocp.active_lq import ActiveSetLQ
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -101,7 +102,15 @@ class AncillaryProblem(ShootingProblem):
         self.mu = config.tightening()
         self.kappa = float(config.slack_l1)  # scaled slacks, see NominalProblem
         super().__init__(backend, config.qp_settings(), config.sqp_iterations, config.sqp_tol)
+        mode = NormMode(config.norm_mode)
         self.qp_start = config.p2_qp_start
+        if config.p2_lq_solve and mode is NormMode.LINEARIZED:  # (the cut + box rows: see the option)
+            self.lq = ActiveSetLQ(
+                self.ws, np.concatenate([self.X, self.S[:, None]], axis=1),
+                np.concatenate([self.U, self.gamma[:, None]], axis=1),
+                np.concatenate([self.dyn.rows, self.sdyn_rows[:, None]], axis=1), self.init_rows, self.slacks,
+                self.slack_rows, min_norm_last_stage=True, row_shift=self.row_shift,
+            )  # fmt: skip
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)
         self.s0 = 0.0
@@ -319,6 +328,7 @@ class AncillaryProblem(ShootingProblem):
     ) -> tuple[np.ndarray, np.ndarray | None]:  # fmt: skip
         """Preparation: shift (or cold-start) along the new nominal plan, linearise, send;
         from ``guess`` (a copy of it, no duals) if given."""
+        self.finish_multipliers()  # (the shift reads them; the controller's step has done it)
         self.ref = ref
         self.set_nominal(z_bar, v_bar)
         self.s0 = s0
@@ -331,13 +341,14 @@ class AncillaryProblem(ShootingProblem):
         w[self.S[0]] = s0
         self.y_lin = y
         self._linearize(w)
-        self._push()
+        self._push(shift=not (cold or guess is not None))
         self.y_lin = None
         return w, y
 
     def prepare_again(self) -> tuple[np.ndarray, np.ndarray | None]:
         """Preparation at the same sampling instant from the last solution (no shift): after
         a cold start solved before the loop (:meth:`sqp_tube.TubeMPC.initialize`)."""
+        self.finish_multipliers()
         w, y = self.z.copy(), self.y
         w[self.S[0]] = self.s0
         self.y_lin = y
@@ -351,7 +362,8 @@ class AncillaryProblem(ShootingProblem):
         exact there, send the bounds; returns ``F0(x0, t0)`` (a work array, shape (3,))."""
         self.x0 = x0
         F0 = self.lin.insert_measurement(x0, self.s0, self.ref.table, w)
-        self.ws.push_bounds()
+        if not self._push_pending:  # (else the put-off push sends them, if the back-end solves)
+            self.ws.push_bounds()
         return F0
 
     def reject(self, w: np.ndarray, y: np.ndarray | None, own_qp: bool = True) -> None:

@@ -284,6 +284,20 @@ class TubeMPCConfig:
         (thrust rows at their limits, the terminal set's cut). The steps that take it are
         marked ``p1_lq`` (0 back-end iterations, no QP time: the recursion's time is the
         controller's own). ``False``: the back-end solves every QP.
+    p2_lq_solve : bool
+        Problem 2's QP is first solved the same way, with the linearised norms (cut + box
+        rows; with exact cones the tube's cone at the last stage is active at nearly every
+        step, and the QP is the back-end's). Its terminal equality pins ``X_N``, and the
+        tube's rows there then all bound ``S_N`` alone: their multipliers are not unique.
+        The recursion's are replaced by the least-norm ones
+        (:func:`sqp_tube.kernels.lq.last_stage_min_norm`), which the next linearisation's
+        curvature reads, as an interior-point or ADMM solver spreads them (the recursion's
+        own moved the closed loop: RMS after 2 s +6 % on paper-w1, +18 % on paper-w2; with
+        the least-norm ones cost and RMS within 0.1 % of OSQP's, ``bench/p2_riccati_duals.py``).
+        The feedback phase then runs no back-end on most steps (the QP with dependent
+        active rows, a few steps of 200, is OSQP's as before). Steps that take it are
+        marked ``p2_lq``. ``False``: the back-end solves every QP (the behaviour before
+        2026-12-24).
     """
 
     dt: float = 0.1
@@ -339,6 +353,7 @@ class TubeMPCConfig:
     cut_short_tol: float = 1e-2
     initialize_lookahead: int = 20
     p1_lq_solve: bool = True
+    p2_lq_solve: bool = True
 
     def __post_init__(self) -> None:
         self._check_matrices()
@@ -396,7 +411,7 @@ class TubeMPCConfig:
             sb = _real(self, "step_budget", "a number of seconds or None")
             if not (math.isfinite(sb) and sb > 0.0):
                 raise ValueError(f"TubeMPCConfig.step_budget must be positive and finite, or None; got {sb!r}")
-        for name in ("p1_rescue", "p2_rescue", "p1_lq_solve"):
+        for name in ("p1_rescue", "p2_rescue", "p1_lq_solve", "p2_lq_solve"):
             v = getattr(self, name)
             if not isinstance(v, bool | np.bool_):
                 raise ValueError(f"TubeMPCConfig.{name} must be True or False, got {v!r}")

@@ -599,6 +599,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if not finite:
             rec.p2_fallback = True
         t2 = time.perf_counter_ns()
+        p2.finish_multipliers()  # (after the thrust: the next linearisation reads them)
         if self._tube_resize is not None:  # (outside its tube, no recovery in the budget)
             s_next, self._tube_resize = self._tube_resize, None
             rec.tube_resized = True

@@ -457,6 +457,7 @@ def summarize(
     out["p1_ahead"] = int(np.sum(np.asarray(columns.get("p1_ahead", []), dtype=bool)))
     # Problem 1's QPs solved by the Riccati recursion and active set, without the back-end
     out["p1_lq"] = int(np.sum(np.asarray(columns.get("p1_lq", []), dtype=bool)))
+    out["p2_lq"] = int(np.sum(np.asarray(columns.get("p2_lq", []), dtype=bool)))
     # Problem 1 left the budget to Problem 2 (no QP, its shifted plan; not fallbacks)
     out["p1_yields"] = int(np.sum(np.asarray(columns.get("p1_yielded", []), dtype=bool)))
     out["p2_handovers"] = int(np.sum(np.asarray(columns.get("p2_handed_over", []), dtype=bool)))

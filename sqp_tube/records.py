@@ -144,6 +144,10 @@ class StepRecord:
         recursion with a small active set (``TubeMPCConfig.p1_lq_solve``,
         :class:`sqp_tube.ocp.active_lq.ActiveSetLQ`). ``p1_iterations`` is 0 and the QP times
         are 0: the recursion's time is the controller's own.
+    p2_lq : bool
+        Problem 2's QP of this instant was solved the same way (``TubeMPCConfig.p2_lq_solve``),
+        its last stage's multipliers the least-norm ones. ``p2_iterations`` is 0 and the QP
+        times are 0.
     p1_ahead : bool
         Problem 1 of this instant was solved ahead, by :meth:`TubeMPC.initialize`
         (``TubeMPCConfig.initialize_lookahead``): the step took its plan up. ``p1_status``,
@@ -226,6 +230,7 @@ class StepRecord:
     p1_ahead: bool = False
     p1_yielded: bool = False
     p1_lq: bool = False
+    p2_lq: bool = False
     p2_handed_over: bool = False
     tube_resized: bool = False
     p2_rescued: bool = False
@@ -265,6 +270,7 @@ class StepRecord:
             self.p2_qp_wall_s, self.p2_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p2_status, self.p2_iterations = timing.status, timing.iterations
             self.p2_sqp_iterations = timing.sqp_iterations
+            self.p2_lq = timing.lq
 
 
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}

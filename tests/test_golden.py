@@ -20,7 +20,10 @@ back-ends' plans are within their tolerances of the exact ones, 1e-5, and the th
 by up to 1.1e-5 of the range), the former runs kept as the ``-p1-backend`` cases; the Clarabel
 cases (both) again when Problem 2's Clarabel began to stop its KKT refinement at 1e-7
 (``sqp_tube.ancillary.P2_CLARABEL_OPTIONS``, ``bench/clarabel_settings.py``: thrusts
-within 5.3e-6 of the range, tube sizes within 4.1e-6). Each case is a 20 s paper scenario
+within 5.3e-6 of the range, tube sizes within 4.1e-6); the ``osqp-lin`` cases when Problem
+2's QPs began to be solved by the Riccati recursion with its active set guessed from the last
+solution's and the least-norm multipliers of its last stage (``TubeMPCConfig.p2_lq_solve``,
+2026-12-24), the former runs kept as the ``-p2-backend`` cases. Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -47,16 +50,20 @@ from sqp_tube.simulation import simulate
 GOLDEN_DIR = Path(__file__).parent / "golden"
 SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
 #: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``, whether
-#: Problem 1's QPs without an active inequality are solved as their LQ subproblem:
-#: ``p1_lq_solve``). The ``osqp-lin-shifted`` cases pin the shifted start, the default
-#: before ``"solver"``; they and the ``-p1-backend`` cases (the runs recorded before the LQ
-#: solve, which their files are) pin the back-end solving every QP of Problem 1.
+#: Problem 1's and Problem 2's QPs are first solved by the Riccati recursion with a small active
+#: set: ``p1_lq_solve``, ``p2_lq_solve``). The ``osqp-lin-shifted`` cases pin the shifted
+#: start, the default before ``"solver"``; they and the ``-p1-backend`` cases (the runs
+#: recorded before the LQ solve, which their files are) pin the back-end solving every QP of
+#: Problem 1; the ``-p2-backend`` cases (the ``osqp-lin`` runs before Problem 2's Riccati
+#: solve, their files renamed) OSQP solving every QP of Problem 2. With exact cones Problem 2
+#: has no Riccati solve (``p2_lq_solve`` applies to the linearised norms only).
 BACKENDS = {
-    "osqp-lin": ("osqp", "linearized", "solver", True),
-    "osqp-lin-p1-backend": ("osqp", "linearized", "solver", False),
-    "osqp-lin-shifted": ("osqp", "linearized", "shifted", False),
-    "clarabel-soc": ("clarabel", "soc", "solver", True),
-    "clarabel-soc-p1-backend": ("clarabel", "soc", "solver", False),
+    "osqp-lin": ("osqp", "linearized", "solver", True, True),
+    "osqp-lin-p2-backend": ("osqp", "linearized", "solver", True, False),
+    "osqp-lin-p1-backend": ("osqp", "linearized", "solver", False, False),
+    "osqp-lin-shifted": ("osqp", "linearized", "shifted", False, False),
+    "clarabel-soc": ("clarabel", "soc", "solver", True, True),
+    "clarabel-soc-p1-backend": ("clarabel", "soc", "solver", False, True),
 }
 HOLDS = ("error_input", "thrust")
 CASES = [(s, b, h) for s in SCENARIOS for b in BACKENDS for h in HOLDS]
@@ -73,10 +80,10 @@ def case_name(scenario: str, backend: str, hold: str) -> str:
 def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
     """One closed-loop run of a golden case; the per-step values the test compares."""
     sc = SCENARIOS[scenario]()
-    name, mode, start, interior = BACKENDS[backend]
+    name, mode, start, lq1, lq2 = BACKENDS[backend]
     # no wall-clock limit: a QP cut short by a busy machine must not change the run
     cfg = sc.controller_config().replace(
-        norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start, p1_lq_solve=interior
+        norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start, p1_lq_solve=lq1, p2_lq_solve=lq2
     )
     ctrl = TubeMPC(sc.path, config=cfg, backend=name)
     res = simulate(ctrl, sc)

@@ -115,6 +115,9 @@ def test_step_builds_no_sparse_matrix_and_fills_every_timing(monkeypatch, backen
         if rec.p1_lq and field.startswith("p1_qp"):  # (no back-end: p1_lq_solve)
             assert getattr(rec, field) == 0.0 and rec.p1_iterations == 0, field
             continue
+        if rec.p2_lq and field.startswith("p2_qp"):  # (no back-end: p2_lq_solve)
+            assert getattr(rec, field) == 0.0 and rec.p2_iterations == 0, field
+            continue
         assert getattr(rec, field) > 0.0, field
     assert rec.total_s >= rec.feedback_s
     assert rec.p2_qp_wall_s <= rec.p2_feedback_s
@@ -235,8 +238,9 @@ def test_long_fault_burst_falls_back_to_local_feedback_and_stays_bounded():
 @pytest.mark.parametrize("backend", ["osqp", "clarabel"])
 def test_the_record_times_the_back_ends_data_updates(backend):
     """``qp_update_s`` is the increase of the back-ends' ``update_wall_s`` over the step
-    (P1 and P2 send new matrices every step: positive), part of the step's time; the
-    updates of ``initialize()`` are not the first step's."""
+    (positive where a back-end solved: its new matrices are sent; zero where the Riccati
+    solves took both problems: nothing is sent), part of the step's time; the updates of
+    ``initialize()`` are not the first step's."""
     ctrl = TubeMPC(paths.Sinusoid(), config=TubeMPCConfig(), backend=backend)
     # Problem 1's and 2's and the cold start's solvers' (a step may re-iterate with them)
     backends = ctrl._qp_backends()
@@ -249,7 +253,10 @@ def test_the_record_times_the_back_ends_data_updates(backend):
         tau = ctrl.step(k * 0.1, x)
         rec = ctrl.last
         assert rec.qp_update_s == pytest.approx(sum(b.update_wall_s for b in backends) - before, abs=1e-12)
-        assert rec.qp_update_s > 0.0
+        if rec.p2_lq and (rec.p1_lq or rec.p1_ahead or k == 0):  # (k = 0: Problem 1 is initialize()'s)
+            assert rec.qp_update_s == 0.0
+        else:
+            assert rec.qp_update_s > 0.0
         if k > 0:  # (the first record's Problem 1 times are initialize()'s)
             assert rec.qp_update_s + rec.p1_qp_wall_s + rec.p2_qp_wall_s < rec.total_s
         x = plant.step(x, tau, k * 0.1, 0.1)

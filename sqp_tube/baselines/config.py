@@ -342,8 +342,10 @@ class ErrorModelMPCConfig(_NominalSettings):
 
     def problem_config(self) -> TubeMPCConfig:
         """The equivalent Problem 1 settings, with α = 1 (the actual thrust limits)."""
-        # (the comparison controllers' QPs all go to their back-ends: p1_lq_solve=False)
-        return TubeMPCConfig(n1=self.horizon, n2=self.horizon, alpha=1.0, p1_lq_solve=False, **self._nominal_fields())
+        # (the comparison controllers' QPs all go to their back-ends: p1_lq_solve=p2_lq_solve=False)
+        return TubeMPCConfig(
+            n1=self.horizon, n2=self.horizon, alpha=1.0, p1_lq_solve=False, p2_lq_solve=False, **self._nominal_fields()
+        )
 
 
 # ----------------------------------------------------------------------------- MPC2
@@ -416,7 +418,7 @@ class AncillaryTubeNMPCConfig(_NominalSettings):
     def nominal_config(self) -> TubeMPCConfig:
         """The settings of the nominal Problem 1 (and the shared QP settings)."""
         return TubeMPCConfig(  # (p1_lq_solve=False: as problem_config)
-            n1=self.n1, n2=self.n2, alpha=self.alpha, Q2=self.Q2, R2=self.R2, p1_lq_solve=False,
+            n1=self.n1, n2=self.n2, alpha=self.alpha, Q2=self.Q2, R2=self.R2, p1_lq_solve=False, p2_lq_solve=False,
             **self._nominal_fields(),
         )
 

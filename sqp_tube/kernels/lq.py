@@ -36,8 +36,9 @@ import numpy as np
 from sqp_tube.kernels._jit import jit
 
 __all__ = [
-    "active_set_lq", "lq_work", "soc_excess", "LQ_SOLVED", "LQ_NOT_CONVEX", "LQ_NOT_SETTLED", "LQ_NOT_STAGED",
-    "LQ_SLACK", "LQ_DEPENDENT",
+    "active_set_lq", "lq_prepare", "lq_feedback", "shifted_active_set", "lq_work", "soc_excess",
+    "last_stage_min_norm", "min_norm_work", "MIN_NORM_FAILED", "LQ_SOLVED", "LQ_NOT_CONVEX", "LQ_NOT_SETTLED",
+    "LQ_NOT_STAGED", "LQ_SLACK", "LQ_DEPENDENT",
 ]
 
 #: the solution meets the QP's KKT conditions: it is the QP's optimum
@@ -69,6 +70,8 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
         e(n), e((max_active, n)), e((max_active, max_active)), np.zeros((max_active, max_active)),  # w0 dW M Lm
         e(max_active), e(max_active), np.zeros(max_active, dtype=np.int64), e(max_active),  # lam b rows side
         e(n_fixed),  # red
+        e((N, nu)), np.zeros(1, dtype=np.int64),  # kff0 (the prepared solution's feedforward), prepared rows
+        np.zeros(max_active, dtype=np.int64),  # left_out (rows that would make the active ones dependent)
     )  # fmt: skip
 
 
@@ -187,8 +190,18 @@ def _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
 def _vector_pass(work):
     """The LQ solution ``Zs``, ``Vs`` for the linear terms ``gz``, ``gv``, the offsets ``c``
     and the initial state ``z0`` (all in ``work``) on the factorisation of :func:`_factor`."""
-    Aall, Ball, Sall, Kall, Lall = work[:5]
-    tmp, v, s, kff, g, Zs, Vs, gz, gv, c, z0 = work[11:22]
+    _backward_pass(work)
+    _forward_pass(work)
+
+
+@jit
+def _backward_pass(work):
+    """The backward half of :func:`_vector_pass`: the feedforward terms ``kff`` from ``gz``,
+    ``gv`` and ``c`` (the initial state is not read)."""
+    Aall, Ball, Sall = work[:3]
+    Lall = work[4]
+    tmp, v, s, kff, g = work[11:16]
+    gz, gv, c = work[18:21]
     N, nx, nu = Ball.shape
     for i in range(nx):
         s[i] = gz[N, i]
@@ -220,6 +233,18 @@ def _vector_pass(work):
             for m in range(nx):
                 acc += A[m, i] * v[m]
             s[i] = acc
+
+
+@jit
+def _forward_pass(work):
+    """The forward half of :func:`_vector_pass`: ``Zs``, ``Vs`` from ``z0``, ``kff``, the gains
+    and ``c``."""
+    Aall, Ball = work[:2]
+    Kall = work[3]
+    kff = work[14]
+    Zs, Vs = work[16:18]
+    c, z0 = work[20:22]
+    N, nx, nu = Ball.shape
     for i in range(nx):
         Zs[0, i] = z0[i]
     for k in range(N):
@@ -262,7 +287,8 @@ def active_set_lq(
     z_idx, v_idx, pz_pos, pv_pos, ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos,
     fixed, fixed_rows, fixed_pos, candidate, tol, max_iter, w, y, Aw, work,
 ):  # fmt: skip
-    """Solve the QP by the Riccati recursion with a small active set (module docstring).
+    """Solve the QP by the Riccati recursion with a small active set (module docstring):
+    :func:`lq_prepare` without a guess, then :func:`lq_feedback`.
 
     ``z_idx`` (N+1, nx), ``v_idx`` (N, nu): the state and input variables; ``var_kind``,
     ``var_stage``, ``var_comp`` (n): each variable's kind (0 state, 1 input, 2 fixed), stage
@@ -282,18 +308,72 @@ def active_set_lq(
     is the tuple of :func:`lq_work`. Returns ``(code, active rows, changes)``, ``code`` one
     of the ``LQ_*`` values.
     """
+    code = lq_prepare(
+        P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+        ax_pos, au_pos, next_pos, dyn_rows, work[28], work[29], 0, work,
+    )  # fmt: skip
+    if code != LQ_SOLVED:
+        return code, 0, 0
+    return lq_feedback(
+        P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
+        z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
+        False, w, y, Aw, work,
+    )  # fmt: skip
+
+
+@jit
+def _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, row, out, work):
+    """``out`` (n) ← the LQ response to the linear term of ``row``'s coefficients (zero
+    offsets and initial state), on the factorisation of :func:`_factor`."""
+    gz, gv, c, z0 = work[18:22]
+    Zs, Vs = work[16:18]
+    gz[:, :] = 0.0
+    gv[:, :] = 0.0
+    c[:, :] = 0.0
+    z0[:] = 0.0
+    for p in range(r_ptr[row], r_ptr[row + 1]):
+        col = r_col[p]
+        if var_kind[col] == 0:
+            gz[var_stage[col], var_comp[col]] = A_data[r_pos[p]]
+        elif var_kind[col] == 1:
+            gv[var_stage[col], var_comp[col]] = A_data[r_pos[p]]
+    _vector_pass(work)
+    _scatter(z_idx, v_idx, Zs, Vs, out)
+
+
+@jit
+def _listed(rows, n, row):
+    """``row`` is among ``rows[:n]``."""
+    for j in range(n):
+        if rows[j] == row:
+            return True
+    return False
+
+
+@jit
+def lq_prepare(
+    P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+    ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, work,
+):  # fmt: skip
+    """The part of the solve that does not read the initial state or the stage-0 rows'
+    bounds (a feedback phase writes those): the dynamics rows checked, the Riccati
+    factorisation, the backward pass of the solution without active rows (its feedforward
+    kept in ``work``), and the responses of the ``n_guess`` rows ``guess`` (sides
+    ``guess_side``: +1 upper, −1 lower) that the active set starts from in :func:`lq_feedback`.
+    Returns :data:`LQ_SOLVED` (prepared), :data:`LQ_NOT_STAGED` or :data:`LQ_NOT_CONVEX`."""
     N, nx = dyn_rows.shape
     for i in range(nx):  # the structure the recursion assumes, read from the data
-        if A_data[init_pos[i]] != 1.0 or l[init_rows[i]] != u[init_rows[i]]:
-            return LQ_NOT_STAGED, 0, 0
         for k in range(N):
             if A_data[next_pos[k, i]] != 1.0 or l[dyn_rows[k, i]] != u[dyn_rows[k, i]]:
-                return LQ_NOT_STAGED, 0, 0
+                return LQ_NOT_STAGED
+    prepared = work[32]
+    prepared[0] = -1
     if not _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
-        return LQ_NOT_CONVEX, 0, 0
-    Zs, Vs, gz, gv, c, z0, w0, dW, M, Lm, lam, b, act, side, red = work[16:]
-    max_active = lam.shape[0]
-    # w0: the LQ solution without extra rows
+        return LQ_NOT_CONVEX
+    gz, gv, c = work[18:21]
+    dW = work[23]
+    act, side = work[28], work[29]
+    kff, kff0 = work[14], work[31]
     for k in range(N + 1):
         for i in range(nx):
             gz[k, i] = q[z_idx[k, i]]
@@ -302,12 +382,55 @@ def active_set_lq(
             gv[k, i] = q[v_idx[k, i]]
         for i in range(nx):
             c[k, i] = l[dyn_rows[k, i]]
+    _backward_pass(work)
+    kff0[:, :] = kff
+    for j in range(n_guess):
+        row, sd = guess[j], guess_side[j]  # (read before act is written: they may be one array)
+        _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, row, dW[j], work)
+        act[j], side[j] = row, sd
+    prepared[0] = n_guess
+    return LQ_SOLVED
+
+
+@jit
+def lq_feedback(
+    P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
+    z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
+    skip_dependent, w, y, Aw, work,
+):  # fmt: skip
+    """The rest of the solve on a :func:`lq_prepare`-d QP: the forward pass from the initial
+    state, then the active set from the prepared rows — a row of the wrong sign leaves, the
+    most violated row joins, one at a time — until the KKT conditions hold; the multipliers.
+    A prepared set whose rows are dependent is dropped (the set starts empty). With
+    ``skip_dependent``, a row whose joining makes the active rows dependent is left out
+    instead of ending the solve, and the solution is taken only if it satisfies that row
+    too (its multiplier zero: the KKT conditions still hold); without, such a row ends it
+    (:data:`LQ_DEPENDENT`). Returns ``(code, active rows, changes)`` as
+    :func:`active_set_lq`."""
+    N, nx = dyn_rows.shape
+    prepared = work[32]
+    r = prepared[0]
+    prepared[0] = -1  # (used up: a solve needs its own preparation)
+    if r < 0:
+        return LQ_NOT_STAGED, 0, 0
+    for i in range(nx):
+        if A_data[init_pos[i]] != 1.0 or l[init_rows[i]] != u[init_rows[i]]:
+            return LQ_NOT_STAGED, 0, 0
+    Zs, Vs, gz, gv, c, z0, w0, dW, M, Lm, lam, b, act, side, red = work[16:31]
+    kff, kff0, left_out = work[14], work[31], work[33]
+    n_left = 0
+    max_active = lam.shape[0]
+    # w0: the LQ solution without extra rows (its backward pass prepared)
+    for k in range(N):
+        for i in range(nx):
+            c[k, i] = l[dyn_rows[k, i]]
     for i in range(nx):
         z0[i] = l[init_rows[i]]
-    _vector_pass(work)
+    kff[:, :] = kff0
+    _forward_pass(work)
     _scatter(z_idx, v_idx, Zs, Vs, w0)
-    r = 0
     changes = 0
+    just_added = -1
     while True:
         if r > 0:  # λ from C δW λ = d − C w0 (C δW = −C H⁻¹ Cᵀ: negative definite)
             for i in range(r):
@@ -316,7 +439,17 @@ def active_set_lq(
                 bound = u[act[i]] if side[i] > 0.0 else l[act[i]]
                 b[i] = -(bound - _row_dot(A_data, r_ptr, r_pos, r_col, act[i], w0))
             if not _cholesky(M, Lm, r):
-                return LQ_DEPENDENT, r, changes
+                if changes == 0:  # the prepared rows are dependent: start from none
+                    r = 0
+                    changes = 1
+                    continue
+                if not skip_dependent or just_added < 0 or n_left == left_out.shape[0]:
+                    return LQ_DEPENDENT, r, changes
+                r -= 1  # (the row that just joined: act[r]) leaves, and is not taken again
+                left_out[n_left] = act[r]
+                n_left += 1
+                just_added = -1
+                continue
             _cholesky_solve(Lm, r, b, lam)
         for p in range(w.shape[0]):
             acc = w0[p]
@@ -339,6 +472,7 @@ def active_set_lq(
             r -= 1
             act[worst], side[worst] = act[r], side[r]
             dW[worst, :] = dW[r, :]
+            just_added = -1
             continue
         # the most violated row joins
         Aw[:] = 0.0
@@ -352,28 +486,22 @@ def active_set_lq(
             v = Aw[row]
             if not (v == v):  # NaN: nothing to take
                 return LQ_NOT_CONVEX, r, changes
-            if v - u[row] > worst_v and candidate[row]:
+            if v - u[row] > worst_v and candidate[row] and not _listed(left_out, n_left, row):
                 worst, worst_v, worst_side = row, v - u[row], 1.0
-            elif l[row] - v > worst_v and candidate[row]:
+            elif l[row] - v > worst_v and candidate[row] and not _listed(left_out, n_left, row):
                 worst, worst_v, worst_side = row, l[row] - v, -1.0
         if worst < 0:
+            for j in range(n_left):  # a row left out must be met by the solution without it
+                row = left_out[j]
+                if Aw[row] - u[row] > tol or l[row] - Aw[row] > tol:
+                    return LQ_DEPENDENT, r, changes
             break
         if changes == max_iter or r == max_active:
             return LQ_NOT_SETTLED, r, changes
         changes += 1
         act[r], side[r] = worst, worst_side
-        gz[:, :] = 0.0
-        gv[:, :] = 0.0
-        c[:, :] = 0.0
-        z0[:] = 0.0
-        for p in range(r_ptr[worst], r_ptr[worst + 1]):
-            col = r_col[p]
-            if var_kind[col] == 0:
-                gz[var_stage[col], var_comp[col]] = A_data[r_pos[p]]
-            elif var_kind[col] == 1:
-                gv[var_stage[col], var_comp[col]] = A_data[r_pos[p]]
-        _vector_pass(work)
-        _scatter(z_idx, v_idx, Zs, Vs, dW[r])
+        _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, worst, dW[r], work)
+        just_added = worst
         r += 1
     # the slacks' reduced costs q_s + Σ λ a_s: a negative one would leave its zero
     for j in range(fixed.shape[0]):
@@ -444,3 +572,202 @@ def soc_excess(g_indptr, g_indices, G_data, g, block_starts, w, s):
             return math.inf
         worst = max(worst, excess)
     return worst
+
+
+#: :func:`last_stage_min_norm` found no multipliers it can vouch for (its active set did not
+#: settle, stationarity is not met to :data:`MIN_NORM_STAT_TOL`, or a slack's row would take a
+#: multiplier of the wrong sign): the solve's own multipliers stand
+MIN_NORM_FAILED = -1
+#: how far ``G y`` may end from the last stage's stationarity it must keep (relative)
+MIN_NORM_STAT_TOL = 1e-9
+
+
+def min_norm_work(n_vars: int, n_rows: int) -> tuple:
+    """The work arrays of :func:`last_stage_min_norm` for ``n_vars`` last-stage variables and
+    ``n_rows`` candidate rows (allocated once, by the caller)."""
+    e = np.empty
+    return (
+        e((n_vars, n_rows)), e(n_rows), e(n_rows), np.zeros(n_rows, dtype=np.bool_),  # G v sign held
+        e((n_vars, n_vars)), np.zeros((n_vars, n_vars)), e(n_vars), e(n_vars),  # M L nu h
+        e(n_rows), e(n_rows), e(n_rows), np.zeros(n_rows, dtype=np.int64),  # ve p kept rows
+    )  # fmt: skip
+
+
+@jit
+def last_stage_min_norm(
+    A_data, q, l, u, Aw, y, rows, g_pos, a_indptr, a_indices, fixed, fixed_rows, fixed_pos, tol, max_iter, work,
+):  # fmt: skip
+    """The least-norm multipliers of the last stage's rows at their bounds, in place in ``y``.
+
+    A QP whose last stage is pinned (Problem 2's terminal equality fixes ``X_N``) has that
+    stage's rows at their bounds linearly dependent: the tube's cut and box rows there all
+    bound ``S_N`` alone, and any split of one multiplier among them is optimal. The Riccati
+    solve puts it on the rows its active set took; an interior-point or ADMM solver spreads it
+    over all of them. The split matters beyond the QP: the next linearisation takes the cut
+    rows' multipliers for the norm's curvature. This picks the split of least norm:
+
+        min ½ Σ_i y_i²  over the rows i of ``rows`` at a bound of theirs (within ``tol``)
+        s.t. Σ_i y_i a_i = Σ_i y*_i a_i   (their gradient on the last stage's variables, so that
+                                            every other multiplier stays: the costates too)
+             y_i ≥ 0 at an upper bound, y_i ≤ 0 at a lower one (either at an equality row)
+
+    from the feasible start ``y*`` (the solve's), by a primal active-set method whose
+    equality-constrained steps are the least-norm solutions ``y_F = G_Fᵀ (G_F G_Fᵀ)⁻¹ h`` on
+    the rows not held at zero (``G`` the rows' coefficients on the last stage's variables,
+    ``g_pos`` (rows, n_vars) their positions in ``A_data``, −1 where absent). The rows of the
+    fixed variables (slacks at zero, ``s ≥ 0``) then take what stationarity in each slack
+    leaves, ``y_s = −(q_s + Σ_r a_rs y_r) / a_s``, as :func:`active_set_lq` computes them; one of
+    the wrong sign (above :data:`DUAL_TOL`) and the solve's multipliers are put back.
+
+    ``Aw`` is ``A w`` at the solution. Returns the number of active-set iterations, or
+    :data:`MIN_NORM_FAILED` (``y`` then as on entry).
+    """
+    G, v, sign, held, M, L, nu, h, ve, p, kept, idx = work
+    nv = g_pos.shape[1]
+    k = 0
+    for t in range(rows.shape[0]):
+        r = rows[t]
+        eq = l[r] == u[r]
+        at_u = abs(Aw[r] - u[r]) <= tol
+        at_l = abs(Aw[r] - l[r]) <= tol
+        if not (eq or at_u or at_l):
+            continue  # (off its bounds: its multiplier is zero, and stays)
+        idx[k] = r
+        sign[k] = 0.0 if (eq or (at_u and at_l)) else (1.0 if at_u else -1.0)
+        for i in range(nv):
+            pos = g_pos[t, i]
+            G[i, k] = A_data[pos] if pos >= 0 else 0.0
+        v[k] = y[r]
+        kept[k] = y[r]
+        held[k] = False
+        k += 1
+    if k < 2:
+        return 0
+    scale = 1.0
+    for i in range(nv):
+        acc = 0.0
+        for j in range(k):
+            acc += G[i, j] * v[j]
+        h[i] = acc
+        scale = max(scale, abs(acc))
+    iters = 0
+    done = False
+    while iters < max_iter:
+        iters += 1
+        # the least-norm solution on the rows not held: (G_F G_Fᵀ + ε I) ν = h, y_F = G_Fᵀ ν
+        # (ε: the rows' gradients may span less than the last stage's variables)
+        trace = 0.0
+        for i in range(nv):
+            for j in range(nv):
+                acc = 0.0
+                for c in range(k):
+                    if not held[c]:
+                        acc += G[i, c] * G[j, c]
+                M[i, j] = acc
+            trace += M[i, i]
+        eps = 1e-13 * (trace + 1.0)
+        for i in range(nv):
+            M[i, i] += eps
+        if not _cholesky(M, L, nv):
+            return MIN_NORM_FAILED
+        _cholesky_solve(L, nv, h, nu)
+        step = 0.0
+        vmax = 1.0
+        for c in range(k):
+            acc = 0.0
+            if not held[c]:
+                for i in range(nv):
+                    acc += G[i, c] * nu[i]
+            ve[c] = acc
+            p[c] = acc - v[c]
+            step = max(step, abs(p[c]))
+            vmax = max(vmax, abs(v[c]))
+        if step <= 1e-13 * vmax:
+            # at the subspace's optimum: a held row whose sign constraint pulls (its multiplier
+            # −(Gᵀν)_c · sign_c < 0) is released, the most negative first; else optimal
+            worst, worst_v = -1, -1e-12 * vmax
+            for c in range(k):
+                if held[c]:
+                    acc = 0.0
+                    for i in range(nv):
+                        acc += G[i, c] * nu[i]
+                    mu = -acc * sign[c]
+                    if mu < worst_v:
+                        worst, worst_v = c, mu
+            if worst < 0:
+                done = True
+                break
+            held[worst] = False
+            continue
+        # towards it, as far as the signs allow; the first row to reach zero is held there
+        alpha, block = 1.0, -1
+        for c in range(k):
+            if held[c] or sign[c] == 0.0:
+                continue
+            d = sign[c] * p[c]
+            if d < 0.0:
+                a = -sign[c] * v[c] / d
+                if a < alpha:
+                    alpha, block = a, c
+        for c in range(k):
+            if not held[c]:
+                v[c] += alpha * p[c]
+        if block >= 0:
+            v[block] = 0.0
+            held[block] = True
+    if not done:
+        return MIN_NORM_FAILED
+    for i in range(nv):  # the last stage's stationarity kept
+        acc = 0.0
+        for c in range(k):
+            acc += G[i, c] * v[c]
+        if abs(acc - h[i]) > MIN_NORM_STAT_TOL * scale:
+            return MIN_NORM_FAILED
+    for c in range(k):
+        y[idx[c]] = v[c]
+    if not _slack_rows(A_data, q, y, a_indptr, a_indices, fixed, fixed_rows, fixed_pos):
+        for c in range(k):
+            y[idx[c]] = kept[c]
+        _slack_rows(A_data, q, y, a_indptr, a_indices, fixed, fixed_rows, fixed_pos)
+        return MIN_NORM_FAILED
+    return iters
+
+
+@jit
+def _slack_rows(A_data, q, y, a_indptr, a_indices, fixed, fixed_rows, fixed_pos):
+    """The fixed variables' rows' multipliers from stationarity in each (the variable at zero,
+    its row ``s ≥ 0`` at its lower bound); False if one is positive beyond :data:`DUAL_TOL`."""
+    ok = True
+    for j in range(fixed.shape[0]):
+        col, own = fixed[j], fixed_rows[j]
+        acc = q[col]
+        for pos in range(a_indptr[col], a_indptr[col + 1]):
+            row = a_indices[pos]
+            if row != own:
+                acc += A_data[pos] * y[row]
+        y[own] = -acc / A_data[fixed_pos[j]]
+        if y[own] > DUAL_TOL:
+            ok = False
+    return ok
+
+
+@jit
+def shifted_active_set(act, side, r, row_shift, row_side, out_rows, out_side):
+    """The active rows ``act[:r]`` (sides ``side``) of one sampling instant's solution as the
+    next instant's guess: row ``i`` where the row it shifts from, ``row_shift[i]``, was
+    active (a stage-wise shift: the last stage's rows stay; rows that are not staged map to
+    themselves; −1: not guessed). ``row_side`` (m) is a zeroed work array (left zeroed). Returns the number of
+    rows written to ``out_rows`` / ``out_side`` (at most their size)."""
+    for j in range(r):
+        row_side[act[j]] = side[j]
+    n = 0
+    for i in range(row_shift.shape[0]):
+        if row_shift[i] < 0:
+            continue
+        sd = row_side[row_shift[i]]
+        if sd != 0.0 and n < out_rows.shape[0]:
+            out_rows[n], out_side[n] = i, sd
+            n += 1
+    for j in range(r):
+        row_side[act[j]] = 0.0
+    return n

@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.qp import QPWorkspace, SolveInfo
 
-__all__ = ["ActiveSetLQ", "ROW_TOL", "MAX_ACTIVE", "MAX_CHANGES"]
+__all__ = ["ActiveSetLQ", "ROW_TOL", "MAX_ACTIVE", "MAX_CHANGES", "AT_BOUND", "MIN_NORM_ITERATIONS"]
 
 #: How far (absolute, in the rows' own units) a row of the LQ solution may lie outside its
 #: bounds for the solution to count as the QP's: the dynamics rows hold to rounding, and an
@@ -38,6 +38,11 @@ ROW_TOL = 1e-9
 MAX_ACTIVE = 24
 #: The most additions and removals of rows in one solve before the back-end takes over.
 MAX_CHANGES = 40
+#: How close (absolute) to a bound a last-stage row must be for the least-norm multipliers
+#: to give it a share (``min_norm_last_stage``): as :data:`ROW_TOL`.
+AT_BOUND = ROW_TOL
+#: The most active-set iterations of the least-norm multipliers (the paper's scenarios: 25).
+MIN_NORM_ITERATIONS = 100
 
 
 def _csc_position(pattern: sp.csc_matrix, row: int, col: int) -> int:
@@ -77,6 +82,17 @@ class ActiveSetLQ:
         Every other variable (held at zero: slacks whose only bound is ``s ≥ 0``).
     fixed_rows : ndarray of int
         The row ``s ≥ 0`` of each of ``fixed``.
+    min_norm_last_stage : bool
+        Replace the multipliers of the last stage's rows (those whose variables other than
+        ``fixed`` are all ``Z_N``) by the least-norm ones with the same gradient on ``Z_N``
+        (:func:`sqp_tube.kernels.lq.last_stage_min_norm`): for a QP whose last stage is pinned
+        (Problem 2's terminal equality), where they are not unique. They are computed
+        after the solve, by :meth:`refine_duals` (the caller's, once the thrust is out).
+    row_shift : ndarray of int, optional
+        The problem's stage-wise row shift (:attr:`ShootingProblem.row_shift`): with it, the
+        solve can be split into :meth:`prepare` (everything that does not read the initial
+        state or the stage-0 rows' bounds, with the active set guessed from the last
+        solution's, shifted) and :meth:`solve` (the rest: a feedback phase's work).
 
     Raises
     ------
@@ -95,6 +111,8 @@ class ActiveSetLQ:
         init_rows: np.ndarray,
         fixed: np.ndarray,
         fixed_rows: np.ndarray,
+        min_norm_last_stage: bool = False,
+        row_shift: np.ndarray | None = None,
     ) -> None:
         Z, V = np.asarray(states, dtype=np.int64), np.asarray(inputs, dtype=np.int64)
         dyn, init = np.asarray(dyn_rows, dtype=np.int64), np.asarray(init_rows, dtype=np.int64)
@@ -167,6 +185,7 @@ class ActiveSetLQ:
         candidate = np.ones(ws.m, dtype=np.bool_)
         candidate[dyn.ravel()] = candidate[init] = False
         indptr, indices, *stages = args  # (the kernel's fixed arguments, in its order)
+        self._fixed_args = args[-3:]  # fixed, fixed_rows, fixed_pos
         self._maps = (indptr, indices, *rows, *variables, *stages, candidate)
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
@@ -176,16 +195,95 @@ class ActiveSetLQ:
         #: is solved here)
         self.max_changes = MAX_CHANGES
         self._y_cone = None if ws.G_pattern is None else np.zeros(ws.G_pattern.shape[0])
+        self._min_norm = self._last_stage_rows(A_csr, Z[N], fixed, candidate, pos) if min_norm_last_stage else None
+        self._q_solved = np.zeros(n)  # (the linear term of the last solve, for refine_duals)
+        #: the last solve's multipliers are the recursion's; :meth:`refine_duals` is due
+        self.duals_pending = False
+        # the split solve: the prepared guess of the active set, from the last solution
+        self.prepares = row_shift is not None
+        self._row_shift = (
+            None if row_shift is None
+            else self._guess_map(
+                np.asarray(row_shift, dtype=np.int64), A_csr, np.concatenate([Z[0], V[0]]), Z[N], fixed
+            )
+        )
+        self._row_side = np.zeros(ws.m)
+        self._guess = np.zeros(MAX_ACTIVE, dtype=np.int64)
+        self._guess_side = np.zeros(MAX_ACTIVE)
+        self._n_last = 0  # rows of the last solution's active set (the work arrays hold them)
+        self._prepared = False
+        m = self._maps  # (the split kernels' fixed arguments, in their orders)
+        self._prep_args = m[2:16]  # r_ptr … dyn_rows
+        self._feedback_args = (*m[:11], m[15], *m[16:22])  # a_indptr … pz_pos, dyn_rows, init_rows … candidate
+        #: the active-set iterations of the last least-norm multipliers (``min_norm_last_stage``;
+        #: :data:`sqp_tube.kernels.lq.MIN_NORM_FAILED`: the solve's own multipliers were kept)
+        self.last_min_norm = 0
         #: the code of the last attempt (:data:`sqp_tube.kernels.lq.LQ_SOLVED` …), its active
         #: rows and its changes of the active set
         self.last_code, self.last_active, self.last_changes = -1, 0, 0
         #: the wall time (s) of the last attempt, the row check included
         self.last_s = 0.0
 
+    def _last_stage_rows(self, A_csr, z_last: np.ndarray, fixed: np.ndarray, candidate: np.ndarray, pos) -> tuple:
+        """The arguments of :func:`~sqp_tube.kernels.lq.last_stage_min_norm` that do not
+        change: the candidate rows on the last stage's states (and fixed variables) only, the
+        positions of their coefficients on those states, the slacks' columns and rows."""
+        on_last, is_fixed = set(z_last.tolist()), set(fixed.tolist())
+        rows = []
+        for r in np.flatnonzero(candidate):
+            cols = [c for c in A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() if c not in is_fixed]
+            if cols and set(cols) <= on_last:
+                rows.append(int(r))
+        rows = np.array(rows, dtype=np.int64)
+        g_pos = np.array([[pos(r, c) for c in z_last] for r in rows], dtype=np.int64).reshape(rows.size, z_last.size)
+        fixed_args = self._maps[0], self._maps[1], *self._fixed_args
+        return rows, g_pos, *fixed_args, _klq.min_norm_work(z_last.size, rows.size)
+
     def _cones_met(self) -> bool:
         """The solution meets every second-order cone of the QP (an active cone: not met)."""
         indptr, indices, starts, work = self._cones
         return _klq.soc_excess(indptr, indices, self.ws.G_data, self.ws.g, starts, self._w, work) <= 0.0
+
+    @staticmethod
+    def _guess_map(row_shift: np.ndarray, A_csr, first: np.ndarray, z_last: np.ndarray, fixed) -> np.ndarray:
+        """The row shift for the guessed active set (−1: never guessed): a row on the last
+        stage's states stays there (it was active because that stage is the last) and is not
+        shifted into the stage before; a row on the first stage's variables alone (``first``)
+        is never guessed: the new measurement moves that stage most (and with its tube growth
+        at its bound too, Problem 2's ``S_N`` would be pinned, the last stage's box rows
+        dependent)."""
+        guess = row_shift.copy()
+        first, last, is_fixed = set(first.tolist()), set(z_last.tolist()), set(fixed.tolist())
+        on_last = np.zeros(row_shift.size, dtype=bool)
+        for r in range(row_shift.size):
+            cols = {c for c in A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() if c not in is_fixed}
+            on_last[r] = bool(cols) and cols <= last
+            if cols and cols <= first:
+                guess[r] = -1
+        guess[on_last[row_shift] & (row_shift != np.arange(row_shift.size))] = -1
+        return guess
+
+    def prepare(self, q: np.ndarray, shift: bool) -> bool:
+        """The solve's preparation for the QP now in the workspace with the linear term ``q``
+        (``row_shift`` given): factorisation, the backward pass, the responses of the active
+        set guessed from the last solution's (``shift``: one stage on, for the next sampling
+        instant's QP). The initial state and stage-0 rows' bounds may change until
+        :meth:`solve` (with the same ``q``), nothing else. Returns whether it is prepared (else
+        :meth:`solve` does everything)."""
+        ws, work = self.ws, self._work
+        act, side = work[28], work[29]
+        if shift:
+            n_guess = _klq.shifted_active_set(
+                act, side, self._n_last, self._row_shift, self._row_side, self._guess, self._guess_side
+            )
+        else:
+            n_guess = self._n_last
+            self._guess[:n_guess], self._guess_side[:n_guess] = act[:n_guess], side[:n_guess]
+        code = _klq.lq_prepare(
+            ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, self._guess, self._guess_side, n_guess, work
+        )
+        self._prepared = code == _klq.LQ_SOLVED
+        return self._prepared
 
     def solve(self, q: np.ndarray) -> SolveInfo | None:
         """The QP's optimum from the workspace's current data with the linear term ``q``
@@ -196,12 +294,24 @@ class ActiveSetLQ:
         ``lq`` set) whose arrays are its own."""
         t0 = time.perf_counter_ns()
         ws = self.ws
-        code, self.last_active, self.last_changes = _klq.active_set_lq(
-            ws.P_data, q, ws.A_data, ws.l, ws.u, *self._maps, ROW_TOL, self.max_changes, self._w, self._y,
-            self._Aw, self._work,
-        )  # fmt: skip
+        self.duals_pending = False
+        if self._prepared:
+            self._prepared = False
+            code, self.last_active, self.last_changes = _klq.lq_feedback(
+                ws.P_data, q, ws.A_data, ws.l, ws.u, *self._feedback_args, ROW_TOL, self.max_changes, True,
+                self._w, self._y, self._Aw, self._work,
+            )  # fmt: skip
+        else:
+            code, self.last_active, self.last_changes = _klq.active_set_lq(
+                ws.P_data, q, ws.A_data, ws.l, ws.u, *self._maps, ROW_TOL, self.max_changes, self._w, self._y,
+                self._Aw, self._work,
+            )  # fmt: skip
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self._cones is None or self._cones_met())
+        self._n_last = self.last_active if ok else 0
+        if ok and self._min_norm is not None:
+            self._q_solved[:] = q
+            self.duals_pending = True
         self.last_s = (time.perf_counter_ns() - t0) * 1e-9
         if not ok:
             return None
@@ -209,3 +319,37 @@ class ActiveSetLQ:
             usable=True, status="solved", z=self._w.copy(), y=self._y.copy(),
             y_cone=None if self._y_cone is None else self._y_cone.copy(), lq=True,
         )  # fmt: skip
+
+    def refine_duals(self, y: np.ndarray) -> int:
+        """The last solve's multipliers ``y`` (its own, or the caller's copy of them) with the
+        last stage's replaced by the least-norm ones (``min_norm_last_stage``,
+        :func:`sqp_tube.kernels.lq.last_stage_min_norm`), in place, before another solve;
+        returns its iterations (:data:`sqp_tube.kernels.lq.MIN_NORM_FAILED`: ``y`` unchanged)."""
+        if not self.duals_pending:
+            return 0
+        self.duals_pending = False
+        ws = self.ws
+        rows, g_pos, a_indptr, a_indices, fixed, fixed_rows, fixed_pos, work = self._min_norm
+        self.last_min_norm = _klq.last_stage_min_norm(
+            ws.A_data, self._q_solved, ws.l, ws.u, self._Aw, y, rows, g_pos, a_indptr, a_indices, fixed, fixed_rows,
+            fixed_pos, AT_BOUND, MIN_NORM_ITERATIONS, work,
+        )  # fmt: skip
+        return self.last_min_norm
+
+    def reset(self) -> None:
+        """Forget the last solution: no guess of the active set, nothing prepared or pending."""
+        self._n_last, self._prepared, self.duals_pending = 0, False, False
+
+    def warm_up(self, q: np.ndarray) -> None:
+        """Run every kernel of :meth:`prepare`, :meth:`solve` and :meth:`refine_duals` once on
+        the workspace's data (numba compiles them, or loads them from its cache, here and not
+        inside a step), then forget the outcome: no guess, nothing prepared or pending."""
+        if self.prepares:
+            self.prepare(q, shift=True)
+        self.solve(q)
+        if self._min_norm is not None:
+            self.duals_pending = True
+            self._q_solved[:] = q
+            self.refine_duals(self._y.copy())
+        self.reset()
+        self.last_code, self.last_active, self.last_changes, self.last_min_norm = -1, 0, 0, 0

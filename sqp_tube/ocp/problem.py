@@ -157,6 +157,7 @@ class ShootingProblem:
         #: the QP solved as its LQ subproblem while no inequality is active (a subclass sets
         #: it, :class:`~sqp_tube.ocp.active_lq.ActiveSetLQ`); None: always by the back-end
         self.lq: ActiveSetLQ | None = None
+        self._lq_y: np.ndarray | None = None  # (the multipliers of the lq solver's last solution)
         self._push_pending = False  # a _push() whose data the back-end has not had yet
         self._write_constant()
         self._P_const = self.ws.P_data.copy()  # cost Hessian; constraint curvature adds to it
@@ -241,13 +242,17 @@ class ShootingProblem:
         if self.lin.write(w, y_lin=self.y_lin, **kwargs):
             self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
 
-    def _push(self) -> None:
+    def _push(self, shift: bool = False) -> None:
         """Send this linearisation's QP data, with the curvature's linear term in ``q``
         (``ws.q`` itself keeps the cost's) — or, with an :attr:`lq` solver, only note
         that they are to be sent: the solve sends them (:meth:`_flush_push`) if the back-end
-        has to solve, and a QP solved without it sends nothing."""
+        has to solve, and a QP solved without it sends nothing. An :attr:`lq` solver that
+        splits its solve prepares it here (``shift``: the QP is the next sampling instant's,
+        its active set guessed from the last solution's one stage on)."""
         if self.lq is not None:
             self._push_pending = True
+            if self.lq.prepares:
+                self.lq.prepare(self._lq_q(), shift)
             return
         self._send()
 
@@ -273,11 +278,29 @@ class ShootingProblem:
         lq = self.lq
         if lq is None:
             return None
+        info = lq.solve(self._lq_q())
+        self._lq_y = None if info is None else info.y
+        return info
+
+    def _lq_q(self) -> np.ndarray:
+        """The QP's linear term for the :attr:`lq` solver: ``ws.q``, with the curvature's
+        term added in a scratch array if there is one (:meth:`_send` sets it again before it
+        uses it)."""
         if not self._q_curv_active:
-            return lq.solve(self.ws.q)
-        self._q_cost[:] = self.ws.q  # (a scratch array: _send sets it again before it uses it)
+            return self.ws.q
+        self._q_cost[:] = self.ws.q
         self._q_cost += self._q_curv
-        return lq.solve(self._q_cost)
+        return self._q_cost
+
+    def finish_multipliers(self) -> None:
+        """The :attr:`lq` solver's least-norm multipliers of the last stage
+        (:meth:`ActiveSetLQ.refine_duals`) in the accepted ``y``, if its last solve's are
+        still those of the recursion (once the thrust is out: the next linearisation reads
+        them, the thrust does not)."""
+        lq = self.lq
+        if lq is not None and lq.duals_pending and self.y is not None and self.y is self._lq_y:
+            lq.refine_duals(self.y)
+            flush_tiny(self.y, TINY)
 
     def matvec_A(self, w: np.ndarray) -> np.ndarray:
         """``A w`` with the current ``A_data`` (no sparse matrix is built)."""
@@ -298,9 +321,12 @@ class ShootingProblem:
         return g + self.ws.q
 
     def reset_warm_start(self) -> None:
-        """Forget the last accepted iterate: the next preparation starts cold."""
+        """Forget the last accepted iterate: the next preparation starts cold (the :attr:`lq`
+        solver's guess of the active set too)."""
         self.z = self.y = None
         self._solved_epoch = None
+        if self.lq is not None:
+            self.lq.reset()
 
     def _continues_solver(self) -> bool:
         """The first QP of this solve starts from the back-end's own iterate, not warm-started
@@ -346,12 +372,14 @@ class ShootingProblem:
 
     def warm_up(self, w: np.ndarray) -> None:
         """Call this problem's per-step kernels once on ``w`` — linearisation, cost, slacks,
-        the NLP's violation (the line search's) — so that numba compiles them, or loads them
-        from its cache, at construction and not inside a step (loading one inside a budgeted
-        step took 5.6–9.5 ms). It writes the QP arrays, which the next preparation rewrites;
-        no back-end is touched."""
+        the NLP's violation (the line search's), the :attr:`lq` solver's — so that numba
+        compiles them, or loads them from its cache, at construction and not inside a step
+        (loading one inside a budgeted step took 5.6–9.5 ms). It writes the QP arrays, which
+        the next preparation rewrites; no back-end is touched."""
         self._linearize(w)
         self.cost(w), self.max_slack(w), self.constraint_violation(w)
+        if self.lq is not None:  # (the Riccati solve's kernels)
+            self.lq.warm_up(self._lq_q())
 
     def max_slack(self, w: np.ndarray) -> float:
         """The largest unscaled slack of the iterate ``w`` (``slacks`` stored as ``κ s``)."""

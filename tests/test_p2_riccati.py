@@ -1,0 +1,258 @@
+"""Problem 2's QP solved by the Riccati recursion with a small active set (``TubeMPCConfig.p2_lq_solve``).
+
+Its solve is split: the preparation phase factorises and computes the responses of the
+active set guessed from the last solution (shifted one stage), the feedback phase runs the
+forward pass from the measured state and settles the active set. The last stage's
+multipliers, not unique there (the terminal equality pins ``X_N``), are replaced by the
+least-norm ones once the thrust is out. Checked here: the solutions taken meet the QP's KKT
+conditions and are Clarabel's; the least-norm multipliers are those of an independent solve
+of the least-norm problem; the prepared solve is the unprepared one; the closed loop is
+OSQP's to within its tolerance's effect.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from helpers.closed_loop import run_steps
+
+import solvers
+from sqp_tube import TubeMPC
+from sqp_tube.kernels import lq as _klq
+from sqp_tube.ocp.active_lq import AT_BOUND
+from sqp_tube.scenarios import paper_w1, paper_w2
+from sqp_tube.simulation import simulate
+
+STEPS = 40
+SCENARIOS = [paper_w1, paper_w2]
+IDS = ["paper-w1", "paper-w2"]
+
+
+def _controller(scenario, lq: bool = True, mode: str = "linearized", backend: str = "osqp") -> TubeMPC:
+    cfg = scenario.controller_config().replace(norm_mode=mode, qp_time_limit=None, p2_lq_solve=lq)
+    return TubeMPC(scenario.path, config=cfg, backend=backend)
+
+
+class _Capture:
+    """Problem 2's QP data at every Riccati solve, its solution, and the multipliers after
+    :meth:`ActiveSetLQ.refine_duals` (the ones the next linearisation reads)."""
+
+    def __init__(self, p2) -> None:
+        self.p2, self.lq = p2, p2.lq
+        self.solves: list[dict] = []
+        solve, refine = self.lq.solve, self.lq.refine_duals
+
+        def spy_solve(q):
+            ws = p2.ws
+            data = {"P": ws.P_data.copy(), "q": q.copy(), "A": ws.A_data.copy(), "l": ws.l.copy(), "u": ws.u.copy()}
+            info = solve(q)
+            data["info"] = info
+            data["y_own"] = None if info is None else info.y.copy()
+            self.solves.append(data)
+            return info
+
+        def spy_refine(y):
+            out = refine(y)
+            self.solves[-1]["y_refined"] = y.copy()
+            self.solves[-1]["min_norm"] = out
+            return out
+
+        self.lq.solve, self.lq.refine_duals = spy_solve, spy_refine
+
+
+def _matrices(ws, data):
+    P = sp.csc_matrix((data["P"], ws.P_pattern.indices, ws.P_pattern.indptr), shape=ws.P_pattern.shape)
+    A = sp.csc_matrix((data["A"], ws.A_pattern.indices, ws.A_pattern.indptr), shape=ws.A_pattern.shape)
+    return P, A
+
+
+def _kkt_residuals(ws, data, z, y):
+    """Stationarity, primal violation, wrong-signed multipliers (OSQP's convention)."""
+    P_up, A = _matrices(ws, data)
+    P = P_up + sp.triu(P_up, 1).T
+    stat = float(np.max(np.abs(P @ z + data["q"] + A.T @ y)))
+    Az = A @ z
+    primal = float(max(np.max(data["l"] - Az), np.max(Az - data["u"]), 0.0))
+    at_l, at_u = np.abs(Az - data["l"]) <= 1e-9, np.abs(Az - data["u"]) <= 1e-9
+    sign = float(max(np.max(np.where(at_u, 0.0, y), initial=0.0), np.max(np.where(at_l, 0.0, -y), initial=0.0)))
+    return stat, primal, sign
+
+
+def _run(ctrl, scenario, steps):
+    recs, _ = run_steps(ctrl, scenario, steps, quiet=True)
+    return recs
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_solutions_taken_meet_the_kkt_conditions_and_are_clarabels(scenario):
+    sc = scenario()
+    ctrl = _controller(sc)
+    cap = _Capture(ctrl.p2)
+    recs = _run(ctrl, sc, STEPS)
+    ws = ctrl.p2.ws
+    taken = [d for d in cap.solves if d["info"] is not None]
+    assert len(taken) >= STEPS - 4  # (the QPs right after the cold start may be OSQP's)
+    assert sum(r.p2_lq for r in recs) == len(taken)
+    for data in taken:
+        info = data["info"]
+        assert info.status == "solved" and info.lq and info.iterations == 0
+        for y in (data["y_own"], data["y_refined"]):  # both the recursion's and the least-norm ones
+            stat, primal, sign = _kkt_residuals(ws, data, info.z, y)
+            assert stat < 1e-8 and primal < 1e-8 and sign < 1e-9, (stat, primal, sign)
+        assert data["min_norm"] >= 0  # (the least-norm multipliers were found)
+    for data in (taken[0], taken[len(taken) // 2], taken[-1]):
+        P_up, A = _matrices(ws, data)
+        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
+        ref.setup(P_up, data["q"], A, data["l"], data["u"])
+        res = ref.solve()
+        assert res.status is solvers.QPStatus.SOLVED
+        assert np.max(np.abs(res.z - data["info"].z)) < 1e-5
+        P = P_up + sp.triu(P_up, 1).T
+        obj_lq, obj_ref = (0.5 * w @ (P @ w) + data["q"] @ w for w in (data["info"].z, res.z))
+        assert obj_lq <= obj_ref + 1e-9
+
+
+def _least_norm_reference(ctrl, data) -> tuple[np.ndarray, np.ndarray]:
+    """The least-norm problem of the last stage's rows, solved by Clarabel: min ½‖y_L‖² with
+    the rows' gradient on ``[X_N, S_N]`` kept and the signs of their bounds."""
+    p2, lq = ctrl.p2, ctrl.p2.lq
+    ws = p2.ws
+    rows = lq._min_norm[0]
+    _, A = _matrices(ws, data)
+    A = A.toarray()
+    z, y = data["info"].z, data["y_own"]
+    Az = A[rows] @ z
+    l, u = data["l"][rows], data["u"][rows]
+    eq = l == u
+    at_u, at_l = np.abs(Az - u) <= AT_BOUND, np.abs(Az - l) <= AT_BOUND
+    keep = eq | at_u | at_l
+    idx = rows[keep]
+    last = np.concatenate([p2.X[p2.N], [p2.S[p2.N]]])
+    G = A[np.ix_(idx, last)].T
+    h = G @ y[idx]
+    up = np.flatnonzero(at_u[keep] & ~at_l[keep] & ~eq[keep])
+    lo = np.flatnonzero(at_l[keep] & ~at_u[keep] & ~eq[keep])
+    k = idx.size
+    eye = np.eye(k)
+    A_c = sp.csc_matrix(np.vstack([G, -eye[up], eye[lo]]))
+    b_c = np.concatenate([h, np.zeros(up.size + lo.size)])
+    import clarabel
+
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-12
+    cones = [clarabel.ZeroConeT(G.shape[0]), clarabel.NonnegativeConeT(up.size + lo.size)]
+    sol = clarabel.DefaultSolver(sp.identity(k, format="csc"), np.zeros(k), A_c, b_c, cones, settings).solve()
+    assert str(sol.status) == "Solved"
+    return idx, np.asarray(sol.x)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_last_stages_multipliers_are_the_least_norm_ones(scenario):
+    """Against an interior-point solve of the same least-norm problem; they spread over the
+    last stage's rows at their bounds (the recursion's sit on a few), and only the last
+    stage's rows and the slacks' rows change."""
+    sc = scenario()
+    ctrl = _controller(sc)
+    cap = _Capture(ctrl.p2)
+    _run(ctrl, sc, STEPS)
+    taken = [d for d in cap.solves if d["info"] is not None and "y_refined" in d]
+    assert len(taken) >= STEPS // 2
+    spread = 0
+    rows_last = set(ctrl.p2.lq._min_norm[0].tolist()) | set(ctrl.p2.slack_rows.tolist())
+    for data in taken[:: max(1, len(taken) // 8)]:
+        idx, ref = _least_norm_reference(ctrl, data)
+        y = data["y_refined"]
+        assert np.max(np.abs(y[idx] - ref)) < 1e-6
+        assert np.sum(y[idx] ** 2) <= np.sum(data["y_own"][idx] ** 2) + 1e-12
+        changed = np.flatnonzero(np.abs(y - data["y_own"]) > 1e-12)
+        assert set(changed.tolist()) <= rows_last
+        spread += np.count_nonzero(np.abs(y[idx]) > 1e-9) > np.count_nonzero(np.abs(data["y_own"][idx]) > 1e-9)
+    assert spread > 0
+
+
+def test_the_least_norm_kernel_on_a_small_problem():
+    """Three rows at their upper bounds on one variable, multipliers 3, 0, 0: the least-norm
+    split is 1, 1, 1; a fourth row on it at its lower bound keeps its sign (y ≤ 0: zero here,
+    where the split wants it positive). With that row's coefficient −1 instead, it takes a
+    share: 0.75 each (norm² 2.25 against 3)."""
+    A_data = np.array([1.0, 1.0, 1.0, 1.0])  # row i's coefficient on the variable: A_data[i]
+    l = np.array([-np.inf, -np.inf, -np.inf, 0.0])
+    u = np.array([2.0, 2.0, 2.0, np.inf])
+    Aw = np.array([2.0, 2.0, 2.0, 0.0])
+    y = np.array([3.0, 0.0, 0.0, 0.0])
+    rows = np.arange(4, dtype=np.int64)
+    g_pos = np.arange(4, dtype=np.int64).reshape(4, 1)
+    none = np.zeros(0, dtype=np.int64)
+    work = _klq.min_norm_work(1, 4)
+    its = _klq.last_stage_min_norm(
+        A_data, np.zeros(1), l, u, Aw, y, rows, g_pos, np.zeros(2, dtype=np.int64), none, none, none, none, 1e-9,
+        50, work,
+    )  # fmt: skip
+    assert its > 0
+    np.testing.assert_allclose(y, [1.0, 1.0, 1.0, 0.0], atol=1e-12)
+    A_data[3] = -1.0
+    y[:] = [3.0, 0.0, 0.0, 0.0]
+    _klq.last_stage_min_norm(
+        A_data, np.zeros(1), l, u, Aw, y, rows, g_pos, np.zeros(2, dtype=np.int64), none, none, none, none, 1e-9,
+        50, work,
+    )  # fmt: skip
+    np.testing.assert_allclose(y, [0.75, 0.75, 0.75, -0.75], atol=1e-12)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_prepared_solve_is_the_unprepared_one(scenario):
+    """The split solve (preparation with the guessed active set, then the feedback phase's
+    part) on a QP of the run ends at the solution of the solve from no active row, with fewer
+    changes of the active set."""
+    sc = scenario()
+    ctrl = _controller(sc)
+    _run(ctrl, sc, STEPS)
+    p2, lq = ctrl.p2, ctrl.p2.lq
+    assert p2.timing.lq  # (the last step's QP was the Riccati solve's, prepared)
+    prepared_changes = lq.last_changes
+    z_prepared = p2.z.copy()
+    lq.reset()  # no guess, nothing prepared: the whole solve from no active row
+    info = lq.solve(p2._lq_q())
+    assert info is not None and lq.last_changes >= prepared_changes
+    np.testing.assert_allclose(info.z, z_prepared, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_closed_loop_is_osqps_to_its_tolerance(scenario):
+    """200 steps with and without Problem 2's Riccati solve: the same tracking (cost within
+    0.3 %, RMS after 2 s within 1 %), thrusts within 1e-2 of the actuator range (measured:
+    4.6e-3 / 6.4e-3), no fallback; the Riccati solve takes all but the QPs right after the
+    cold start, and the feedback phase is shorter on most steps."""
+    sc = scenario()
+    out = {}
+    for lq in (False, True):
+        ctrl = _controller(sc, lq)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # (the first plan keeps a slack)
+            out[lq] = simulate(ctrl, sc)
+    span = ctrl.params.tau_max - ctrl.params.tau_min
+    m0, m1 = out[False].metrics(), out[True].metrics()
+    assert abs(m1["closed_loop_cost"] / m0["closed_loop_cost"] - 1.0) < 3e-3
+    assert abs(m1["rms_x_e_after_2s"] / m0["rms_x_e_after_2s"] - 1.0) < 1e-2
+    assert np.max(np.abs(out[True].thrust - out[False].thrust) / span) < 1e-2
+    assert m0["fallbacks"] == m1["fallbacks"] == 0
+    n = len(out[True].thrust)
+    assert m0["p2_lq"] == 0 and m1["p2_lq"] >= n - 4
+    fb = {k: np.asarray(v.columns["feedback_s"])[1:] for k, v in out.items()}
+    assert np.mean(fb[True] < fb[False]) > 0.5
+
+
+def test_problem_2_without_the_riccati_solve():
+    """``p2_lq_solve=False``, and with exact cones (the tube's cone at the last stage is the
+    back-end's), Problem 2 has no Riccati solver: every QP is the back-end's."""
+    sc = paper_w1()
+    assert _controller(sc, lq=False).p2.lq is None
+    assert _controller(sc, mode="soc", backend="clarabel").p2.lq is None
+    ctrl = _controller(sc)
+    assert ctrl.p2.lq is not None and ctrl.p2.lq.prepares
+    with pytest.raises(ValueError, match="p2_lq_solve"):
+        sc.controller_config().replace(p2_lq_solve="yes")
