@@ -174,6 +174,12 @@ def _qp_start(p: argparse.ArgumentParser) -> None:
         help="TubeMPCConfig.p2_qp_start: solver (default: Problem 2's QP continues from the back-end's own "
         "last iterate where it keeps one, OSQP) or shifted (warm-started from the shifted solution)",
     )
+    p.add_argument(
+        "--p2-backend",
+        action="store_true",
+        help="every Problem 2 QP to the back-end (TubeMPCConfig.p2_lq_solve=False; default: the Riccati "
+        "solve first, with the linearised norms): to compare back-ends on Problem 2",
+    )
 
 
 def _norm(p: argparse.ArgumentParser) -> None:

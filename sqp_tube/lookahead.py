@@ -86,7 +86,7 @@ class NominalLookahead:
         self._plans.append(
             AheadPlan(
                 ref, nominal_state.copy(), p1.z.copy(), None if p1.y is None else p1.y.copy(),
-                dataclasses.replace(p1.timing, qp_wall_s=0.0, qp_solver_s=0.0), bool(rec.p1_fallback),
+                dataclasses.replace(p1.timing, qp_wall_s=0.0, qp_solver_s=0.0, lq_s=0.0), bool(rec.p1_fallback),
                 bool(rec.p1_rescued),
             )
         )

@@ -106,6 +106,10 @@ class StepRecord:
         Our wall time around the back-end call.
     p1_qp_solver_s, p2_qp_solver_s : float
         The time the solver reports for that call.
+    p1_lq_s, p2_lq_s : float
+        Wall time of the step's Riccati solves of Problem 1 / 2 (``p1_lq_solve``,
+        ``p2_lq_solve``), taken or not, with Problem 2's preparation of it: our own QP
+        solver's time, part of neither ``p*_qp_wall_s`` nor ``qp_update_s``.
     qp_update_s : float
         Wall time of this step inside the QP solvers' own data-update calls, both problems
         and phases, and the cold start's solvers' where the step used them
@@ -220,6 +224,8 @@ class StepRecord:
     p2_feedback_s: float = 0.0
     p2_qp_wall_s: float = 0.0
     p2_qp_solver_s: float = 0.0
+    p1_lq_s: float = 0.0
+    p2_lq_s: float = 0.0
     p2_status: str = ""
     p2_iterations: int = 0
     p2_sqp_iterations: int = 0
@@ -265,12 +271,12 @@ class StepRecord:
             self.p1_qp_wall_s, self.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p1_status, self.p1_iterations = timing.status, timing.iterations
             self.p1_sqp_iterations = timing.sqp_iterations
-            self.p1_lq = timing.lq
+            self.p1_lq, self.p1_lq_s = timing.lq, timing.lq_s
         else:
             self.p2_qp_wall_s, self.p2_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p2_status, self.p2_iterations = timing.status, timing.iterations
             self.p2_sqp_iterations = timing.sqp_iterations
-            self.p2_lq = timing.lq
+            self.p2_lq, self.p2_lq_s = timing.lq, timing.lq_s
 
 
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}

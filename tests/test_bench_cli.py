@@ -93,7 +93,9 @@ def test_latency_cold_start_option_reaches_the_controller(tmp_path):
 def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
     """``--p2-qp-start shifted`` reaches the controller's configuration (the default is
     ``solver``), is named in the run's label and record, and Problem 2 then needs more ADMM
-    iterations on OSQP (it is warm-started from the shifted solution on every step)."""
+    iterations on OSQP (it is warm-started from the shifted solution on every step) — with
+    ``--p2-backend``, which gives every Problem 2 QP to the back-end (named in the label and
+    record; without it the Riccati solve takes nearly all)."""
     spec = common.BenchmarkSpec(scenario="paper-w1", backend="osqp", p2_qp_start="shifted")
     sc = spec.build_scenario()
     assert spec.build_config(sc).p2_qp_start == "shifted" and spec.label.endswith("P2 start shifted")
@@ -101,12 +103,17 @@ def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
     runs = {}
     for start in ("shifted", "solver"):
         out = tmp_path / start
-        assert _bench("latency", "--backend", "osqp", "--steps", "30", "--p2-qp-start", start, "--out", str(out),
-                      "--no-plot", *TINY) == 0  # fmt: skip
+        assert _bench("latency", "--backend", "osqp", "--steps", "30", "--p2-qp-start", start, "--p2-backend",
+                      "--out", str(out), "--no-plot", *TINY) == 0  # fmt: skip
         (runs[start],) = _load(out / "latency.json")["runs"]
-        assert runs[start]["p2_qp_start"] == start
+        assert runs[start]["p2_qp_start"] == start and runs[start]["p2_lq_solve"] is False
+        assert runs[start]["qp_iterations"]["p2_lq"] == 0 and "P2 back-end only" in runs[start]["label"]
     assert "P2 start shifted" in runs["shifted"]["label"] and "P2 start" not in runs["solver"]["label"]
     assert runs["solver"]["qp_iterations"]["p2_median"] < runs["shifted"]["qp_iterations"]["p2_median"]
+    out = tmp_path / "riccati"
+    assert _bench("latency", "--backend", "osqp", "--steps", "30", "--out", str(out), "--no-plot", *TINY) == 0
+    (run,) = _load(out / "latency.json")["runs"]
+    assert run["p2_lq_solve"] is True and run["qp_iterations"]["p2_lq"] >= 25 and "P2 back-end" not in run["label"]
 
 
 def test_backends_ranks_runs_and_includes_soc(tmp_path):

@@ -132,7 +132,8 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
     (``P1_YIELD_STEPS`` = 0): with its shifted plans there the vehicle re-enters its tube at
     step 7 and OSQP's Problem 2 solves again from step 20 on (19 fallbacks instead of 59
     without the hand-over), which is not the failure the hand-over is for
-    (``tests/test_step_budget.py`` tests the yield)."""
+    (``tests/test_step_budget.py`` tests the yield). Every Problem 2 QP goes to the failing
+    back-end (``p2_lq_solve=False``)."""
     import solvers
     import sqp_tube.cold_start as cs
     import sqp_tube.controller as controller
@@ -152,7 +153,9 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
 
     monkeypatch.setattr(ColdStartSteps, "_p1_handed_over", failing_first)
     sc = paper_w1()
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
+    cfg = sc.controller_config().replace(
+        norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0, p2_lq_solve=False
+    )
     made = []
 
     def factory():

@@ -80,7 +80,10 @@ class WarmStartSpy(FaultInjectingBackend):
 
 def _cfg(sc, start: str):
     # no wall-clock limit: the runs must not depend on the machine's load
-    return sc.controller_config().replace(norm_mode="linearized", qp_time_limit=None, p2_qp_start=start)
+    # (every Problem 2 QP to the back-end: where its QP starts is the back-end's question)
+    return sc.controller_config().replace(
+        norm_mode="linearized", qp_time_limit=None, p2_qp_start=start, p2_lq_solve=False
+    )
 
 
 @pytest.mark.parametrize("rescue", [True, False], ids=["rescued", "fallback"])

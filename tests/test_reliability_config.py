@@ -76,6 +76,7 @@ BAD_VALUES: dict[str, list] = {
     "cut_short_tol": [-1e-3, NAN, INF],
     "initialize_lookahead": [-1, 2.5, True, "20", None],
     "p1_lq_solve": ["yes", 1, None],
+    "p2_lq_solve": ["yes", 1, None],
 }
 
 #: (field, value) that config.py does not reject, or rejects without naming the field.

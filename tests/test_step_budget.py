@@ -61,8 +61,9 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
         made.append(LimitRecorder(solvers.get("osqp", time_limit=0.05)))
         return made[-1]
 
-    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET),
-                   backend=factory)  # fmt: skip
+    # (every Problem 2 QP to the back-end, whose time limits are checked: p2_lq_solve=False)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, p2_lq_solve=False)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
     ctrl.initialize(0.0, sc.initial_state())  # outside the budget: the configured qp_time_limit
     assert all(b.limits == [0.05] for b in made)
     for b in made:
@@ -84,9 +85,11 @@ def test_every_qp_time_limit_fits_in_the_budget_and_gc_is_off_in_the_step():
 
 
 def test_faults_spending_the_time_limit_are_flagged_budget_and_the_run_recovers():
-    """10 % of the solves spend their whole time limit, then a 1 s burst of all solves."""
+    """10 % of the solves spend their whole time limit, then a 1 s burst of all solves (every
+    Problem 2 QP to the faulty back-end: ``p2_lq_solve=False``; its Riccati solve would take
+    nearly all and leave the faults nothing to hit)."""
     sc = paper_w1()
-    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, p2_lq_solve=False)
     clean = TubeMPC(sc.path, config=cfg, backend="osqp")
     clean.initialize(0.0, sc.initial_state())
     _, err_clean = run_steps(clean, sc, 120)
@@ -185,7 +188,7 @@ def test_initialize_converges_the_first_plan_into_its_sets():
     assert ctrl.p1.set_excess(ctrl.p1.z) <= tol  # the first plan is inside its sets
     tau = ctrl.step(0.0, sc.initial_state())
     assert np.all(np.isfinite(tau)) and not ctrl.last.fallback
-    assert ctrl.last.p1_status == "solved" and ctrl.last.p2_iterations > 0
+    assert ctrl.last.p1_status == "solved" and (ctrl.last.p2_iterations > 0 or ctrl.last.p2_lq)
     with pytest.raises(ValueError, match="initialize"):
         ctrl.initialize(0.1, sc.initial_state())
 

@@ -5,7 +5,10 @@ constraints are run *linearized* (any QP solver) and, where the back-end takes
 second-order cones, as exact *soc*. Per run: latency percentiles, QP iterations,
 closed-loop cost, largest slack, fallbacks (failed QPs), tube containment. The
 table is ranked: runs without fallbacks by median step time, then the others.
-Writes ``backends.json``, ``backends.md``, ``backends.png``.
+Problem 2's QPs all go to the back-end compared (``TubeMPCConfig.p2_lq_solve=False``: with
+its Riccati solve the feedback phase would be ours on every back-end); Problem 1's keep
+their Riccati solve (``p1_lq_solve``), as the controller runs. Writes ``backends.json``,
+``backends.md``, ``backends.png``.
 """
 
 from __future__ import annotations
@@ -39,8 +42,9 @@ def run(args: argparse.Namespace) -> int:
     names = check_backends(args.backends.split(",")) if args.backends else solvers.available()
     specs = [
         BenchmarkSpec(
-            scenario=args.scenario, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps
-        )
+            scenario=args.scenario, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps,
+            p2_lq_solve=False,
+        )  # fmt: skip
         for b in names
         for mode in norm_modes(b)
     ]

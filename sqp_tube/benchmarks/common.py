@@ -109,6 +109,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "p2_qp": c["p2_qp_wall_s"],
         "qp_update": update,
         "python": c["total_s"] - qp - update,
+        "lq": c.get("p1_lq_s", np.zeros_like(qp)) + c.get("p2_lq_s", np.zeros_like(qp)),
         "python_with_update": c["total_s"] - qp,
         "feedback_qp": c["p2_qp_wall_s"],
         "feedback_python": c["feedback_s"] - c["p2_qp_wall_s"],
@@ -270,6 +271,8 @@ class BenchmarkSpec(ClosedLoopSpec):
         Whether the closed loop calls ``initialize()`` before the first step.
     p2_qp_start : str
         ``TubeMPCConfig.p2_qp_start`` (``"solver"``, the default, or ``"shifted"``).
+    p2_lq_solve : bool
+        ``TubeMPCConfig.p2_lq_solve`` (default True: Problem 2's Riccati solve first).
     """
 
     prediction_hold: str = "error_input"
@@ -280,6 +283,7 @@ class BenchmarkSpec(ClosedLoopSpec):
     initialize: bool = False
     cold_start: str = "converge"
     p2_qp_start: str = "solver"
+    p2_lq_solve: bool = True
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -298,14 +302,15 @@ class BenchmarkSpec(ClosedLoopSpec):
         init = " initialize()" if self.initialize else ""
         cold = "" if self.cold_start == "converge" else f" cold start {self.cold_start}"
         start = "" if self.p2_qp_start == "solver" else f" P2 start {self.p2_qp_start}"
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}"
+        riccati = "" if self.p2_lq_solve else " P2 back-end only"
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}{riccati}"
 
     def config_changes(self) -> dict[str, Any]:
         """The norm treatment, the prediction hold, the step budget, the cold start, Problem 2's
         QP start and the horizons."""
         out = {
             **super().config_changes(), "prediction_hold": self.prediction_hold, "step_budget": self.step_budget,
-            "cold_start": self.cold_start, "p2_qp_start": self.p2_qp_start,
+            "cold_start": self.cold_start, "p2_qp_start": self.p2_qp_start, "p2_lq_solve": self.p2_lq_solve,
         }  # fmt: skip
         if self.n1 is not None:
             out.update(n1=self.n1, n2=self.n2 if self.n2 is not None else self.n1)
@@ -549,6 +554,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
     costs = [r.metrics()["closed_loop_cost"] for r in results]
     it1, it2 = _pooled(results, "p1_iterations", warmup), _pooled(results, "p2_iterations", warmup)
     lq1 = _pooled(results, "p1_lq", warmup) if all("p1_lq" in r.columns for r in results) else None
+    lq2 = _pooled(results, "p2_lq", warmup) if all("p2_lq" in r.columns for r in results) else None
     cold = [float(timing_columns(r.columns)["total"][0] * 1e3) for r in results]
     return {
         "label": spec.label,
@@ -558,6 +564,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "prediction_hold": spec.prediction_hold,
         "cold_start": spec.cold_start,
         "p2_qp_start": spec.p2_qp_start,
+        "p2_lq_solve": spec.p2_lq_solve,
         "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
         "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
         "repeats": len(results),
@@ -571,6 +578,10 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
             float(np.sum(timing["python_with_update"]) / np.sum(total)) if np.sum(total) > 0 else None
         ),
         "qp_share": float(np.sum(timing["qp"]) / np.sum(total)) if np.sum(total) > 0 else None,
+        # the same share with our own Riccati solves counted as QP solver time, not as ours
+        "python_share_lq_as_solver": (
+            float(np.sum(python - timing["lq"]) / np.sum(total)) if np.sum(total) > 0 else None
+        ),
         "deadline_s": dt,
         "deadline_misses": int(np.sum(total > dt)),
         **budget_misses(spec.step_budget, results),
@@ -582,6 +593,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
             "p2_max": int(np.max(it2)),
             # Problem 1's QPs solved by the Riccati recursion, without the back-end (timed steps)
             "p1_lq": None if lq1 is None else int(np.sum(lq1.astype(bool))),
+            "p2_lq": None if lq2 is None else int(np.sum(lq2.astype(bool))),
         },
         "closed_loop_cost": costs[0],
         "closed_loop_cost_runs": costs,

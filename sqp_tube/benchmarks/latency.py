@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         BenchmarkSpec(
             scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
             steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
-            cold_start=args.cold_start, p2_qp_start=args.p2_qp_start,
+            cold_start=args.cold_start, p2_qp_start=args.p2_qp_start, p2_lq_solve=not args.p2_backend,
         )  # fmt: skip
         for b in backends
     ]
@@ -177,9 +177,17 @@ def _default_backend() -> str:
 
 
 def _lq(r: dict) -> str:
-    """The count of Problem 1 QPs solved without the back-end, if the run has it."""
-    n = r["qp_iterations"].get("p1_lq")
-    return "" if not n else f"; Problem 1 without the back-end (Riccati + active set) on {n} of {r['steps_timed']}"
+    """The counts of Problem 1 and 2 QPs solved without the back-end, if the run has them, and
+    the share outside the solvers with those Riccati solves counted as solver time."""
+    out = ""
+    for problem in (1, 2):
+        n = r["qp_iterations"].get(f"p{problem}_lq")
+        if n:
+            out += f"; Problem {problem} without the back-end (Riccati + active set) on {n} of {r['steps_timed']}"
+    share = r.get("python_share_lq_as_solver")
+    if out and share is not None:
+        out += f"; {100 * share:.0f} % with those Riccati solves counted as the QP solver's"
+    return out
 
 
 def _with_update(run: dict) -> str:

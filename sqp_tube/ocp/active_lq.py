@@ -212,6 +212,7 @@ class ActiveSetLQ:
         self._guess_side = np.zeros(MAX_ACTIVE)
         self._n_last = 0  # rows of the last solution's active set (the work arrays hold them)
         self._prepared = False
+        self._prepare_s = 0.0
         m = self._maps  # (the split kernels' fixed arguments, in their orders)
         self._prep_args = m[2:16]  # r_ptr … dyn_rows
         self._feedback_args = (*m[:11], m[15], *m[16:22])  # a_indptr … pz_pos, dyn_rows, init_rows … candidate
@@ -221,7 +222,8 @@ class ActiveSetLQ:
         #: the code of the last attempt (:data:`sqp_tube.kernels.lq.LQ_SOLVED` …), its active
         #: rows and its changes of the active set
         self.last_code, self.last_active, self.last_changes = -1, 0, 0
-        #: the wall time (s) of the last attempt, the row check included
+        #: the wall time (s) of the last attempt, the row check and its preparation (if it had
+        #: one: :meth:`prepare`) included
         self.last_s = 0.0
 
     def _last_stage_rows(self, A_csr, z_last: np.ndarray, fixed: np.ndarray, candidate: np.ndarray, pos) -> tuple:
@@ -270,6 +272,7 @@ class ActiveSetLQ:
         instant's QP). The initial state and stage-0 rows' bounds may change until
         :meth:`solve` (with the same ``q``), nothing else. Returns whether it is prepared (else
         :meth:`solve` does everything)."""
+        t0 = time.perf_counter_ns()
         ws, work = self.ws, self._work
         act, side = work[28], work[29]
         if shift:
@@ -283,6 +286,7 @@ class ActiveSetLQ:
             ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, self._guess, self._guess_side, n_guess, work
         )
         self._prepared = code == _klq.LQ_SOLVED
+        self._prepare_s = (time.perf_counter_ns() - t0) * 1e-9
         return self._prepared
 
     def solve(self, q: np.ndarray) -> SolveInfo | None:
@@ -295,8 +299,10 @@ class ActiveSetLQ:
         t0 = time.perf_counter_ns()
         ws = self.ws
         self.duals_pending = False
+        prepare_s = 0.0
         if self._prepared:
             self._prepared = False
+            prepare_s = self._prepare_s
             code, self.last_active, self.last_changes = _klq.lq_feedback(
                 ws.P_data, q, ws.A_data, ws.l, ws.u, *self._feedback_args, ROW_TOL, self.max_changes, True,
                 self._w, self._y, self._Aw, self._work,
@@ -312,7 +318,7 @@ class ActiveSetLQ:
         if ok and self._min_norm is not None:
             self._q_solved[:] = q
             self.duals_pending = True
-        self.last_s = (time.perf_counter_ns() - t0) * 1e-9
+        self.last_s = (time.perf_counter_ns() - t0) * 1e-9 + prepare_s
         if not ok:
             return None
         return SolveInfo(

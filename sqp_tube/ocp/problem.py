@@ -61,11 +61,14 @@ class PhaseTiming:
     #: the last QP was solved without the back-end, by the Riccati recursion with a small
     #: active set (:class:`~sqp_tube.ocp.active_lq.ActiveSetLQ`)
     lq: bool = False
+    #: wall time (s) of this call's Riccati solves, taken or not, with their preparation
+    #: where it was split off (:meth:`ActiveSetLQ.prepare`): our own QP solver's time
+    lq_s: float = 0.0
 
     def skipped(self, usable: bool) -> None:
         """No QP ran in this call, for the step budget's sake (``cut_short``, status
         ``"unsolved"``); ``usable``: whether the problem keeps a plan it can go on with."""
-        self.qp_wall_s = self.qp_solver_s = 0.0
+        self.qp_wall_s = self.qp_solver_s = self.lq_s = 0.0
         self.iterations = self.sqp_iterations = 0
         self.status, self.usable, self.cut_short, self.lq = "unsolved", usable, True, False
 
@@ -434,6 +437,7 @@ class ShootingProblem:
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
         t_qp_wall = 0.0
         t_qp_solver = 0.0
+        t_lq = 0.0
         iters = 0
         info = None
         self.timing.sqp_iterations = 1
@@ -466,6 +470,8 @@ class ShootingProblem:
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
             solved = None if resumed else self._solve_lq()
+            if self.lq is not None and not resumed:
+                t_lq += self.lq.last_s
             if solved is not None:
                 info = solved
             else:  # the back-end solves: the data it has not had yet first
@@ -526,6 +532,7 @@ class ShootingProblem:
                 self._solved_epoch = self.ws.backend.iterate_epoch  # budget took up), full step
         self.timing.qp_wall_s = t_qp_wall
         self.timing.qp_solver_s = t_qp_solver
+        self.timing.lq_s = t_lq
         self.timing.qp_overrun_s = overrun
         self.timing.iterations = iters
         self.timing.status = info.status if info is not None else "unsolved"

@@ -44,11 +44,14 @@ def faulty_run(cfg: TubeMPCConfig, at, problem: int = 1, steps: int = 12, initia
     at the steps in ``at`` (``initialize``: :meth:`TubeMPC.initialize` first; ``quiet``: the
     controller's warnings ignored; ``wrap(backend, at)``: the failing wrapper instead of
     :class:`FailAt`). Returns the controller, the step records and the thrusts. Faults in
-    Problem 1 run it with ``p1_lq_solve=False``: every one of its QPs reaches the failing
-    back-end (with it, those without an active inequality would not)."""
+    Problem 1 run it with ``p1_lq_solve=False``, in Problem 2 with ``p2_lq_solve=False``:
+    every one of its QPs reaches the failing back-end (with the Riccati solve, those it
+    solves would not)."""
     sc = paper_w1()
     if problem == 1:
         cfg = cfg.replace(p1_lq_solve=False)
+    else:
+        cfg = cfg.replace(p2_lq_solve=False)
     made = []
 
     def factory():  # called for Problem 1, then Problem 2
