@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/budget_faults.py [--backend osqp] [--budget 0.002] [--steps 200] [--out DIR]
+    python bench/budget_faults.py [--backend osqp] [--budget 0.002] [--steps 200] [--p2-backend] [--out DIR]
 
 For paper-w1 and paper-w2: a controller with ``step_budget`` whose back-ends (one per
 problem) are wrapped by :class:`solvers.faults.FaultInjectingBackend` in mode
@@ -13,8 +13,12 @@ burst, steps 60–69, and on none outside it (another run). Every run starts wit
 the largest step time (the first step included), p99.9 and median, the steps over the
 budget and over budget + 0.2 ms, the steps flagged ``budget``, whether every thrust
 was finite and inside the limits, and the tracking (sum of RMS x_e + y_e + ψ_e over the
-last 5 s) against the same run without faults. Writes ``budget_faults.json`` and
-``budget_faults.md`` with the machine's load and the CPU other programs used.
+last 5 s) against the same run without faults. The faults are the back-ends': a QP that
+Problem 2's Riccati solve takes (``TubeMPCConfig.p2_lq_solve``, the default with the
+linearised norms; all but a few) never reaches them. ``--p2-backend`` gives every Problem 2
+QP to the faulty back-end (``p2_lq_solve=False``): the faults then hit every step's. Writes
+``budget_faults.json`` and ``budget_faults.md`` with the machine's load and the CPU other
+programs used.
 """
 
 from __future__ import annotations
@@ -40,8 +44,9 @@ BURST = range(60, 70)
 ALLOWANCE_S = common.BUDGET_ALLOWANCE_S
 
 
-def run(scenario: str, backend: str, budget: float, steps: int, faults: str) -> dict:
-    """One closed loop; ``faults`` is ``"none"``, ``"10 %"`` or ``"1 s burst"``."""
+def run(scenario: str, backend: str, budget: float, steps: int, faults: str, p2_lq: bool = True) -> dict:
+    """One closed loop; ``faults`` is ``"none"``, ``"10 %"`` or ``"1 s burst"``; ``p2_lq``:
+    ``TubeMPCConfig.p2_lq_solve``."""
     sc = scenarios.get(scenario).replace(duration=steps * 0.1)
     made: list[FaultInjectingBackend] = []
 
@@ -53,7 +58,8 @@ def run(scenario: str, backend: str, budget: float, steps: int, faults: str) -> 
         return made[-1]
 
     norm = "soc" if backend == "clarabel" else "linearized"
-    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode=norm, step_budget=budget), backend=factory)
+    cfg = sc.controller_config().replace(norm_mode=norm, step_budget=budget, p2_lq_solve=p2_lq)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     x = sc.initial_state()
     ctrl.initialize(0.0, x)
@@ -77,6 +83,7 @@ def run(scenario: str, backend: str, budget: float, steps: int, faults: str) -> 
         "scenario": scenario,
         "backend": backend,
         "faults": faults,
+        "p2_lq_solve": p2_lq,
         "budget_s": budget,
         "max_ms": float(total.max() * 1e3),
         "p999_ms": float(np.percentile(total, 99.9) * 1e3),
@@ -96,11 +103,12 @@ def main() -> int:
     ap.add_argument("--backend", default="osqp")
     ap.add_argument("--budget", type=float, default=None, help="seconds (default: 2 ms OSQP, 4 ms Clarabel)")
     ap.add_argument("--steps", type=int, default=200)
+    ap.add_argument("--p2-backend", action="store_true", help="every Problem 2 QP to the faulty back-end")
     ap.add_argument("--out", default="bench_results/budget_faults")
     args = ap.parse_args()
     budget = args.budget or (0.004 if args.backend == "clarabel" else 0.002)
     rows = [
-        run(sc, args.backend, budget, args.steps, faults)
+        run(sc, args.backend, budget, args.steps, faults, p2_lq=not args.p2_backend)
         for sc in ("paper-w1", "paper-w2")
         for faults in ("none", "10 %", "1 s burst")
     ]
@@ -116,7 +124,8 @@ def main() -> int:
           r["faults_injected"], "yes" if r["thrust_ok"] else "NO", fmt(r["rms_last_5s"], ".4f"),
           fmt(r["cpu"].get("others_cores"), ".2f")] for r in rows],
     )  # fmt: skip
-    (out / "budget_faults.md").write_text(f"# Step budget under faults ({args.backend})\n\n{table}\n")
+    which = "every Problem 2 QP to the back-end" if args.p2_backend else "Problem 2's Riccati solve first (default)"
+    (out / "budget_faults.md").write_text(f"# Step budget under faults ({args.backend}; {which})\n\n{table}\n")
     print(table)
     return 0
 
