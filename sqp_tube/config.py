@@ -286,9 +286,10 @@ class TubeMPCConfig:
         controller's own). ``False``: the back-end solves every QP.
     p2_lq_solve : bool
         Problem 2's QP is first solved the same way, with the linearised norms (cut + box
-        rows; with exact cones the tube's cone at the last stage is active at nearly every
-        step, and the QP is the back-end's). Its terminal equality pins ``X_N``, and the
-        tube's rows there then all bound ``S_N`` alone: their multipliers are not unique.
+        rows; with exact cones the QP is the back-end's: the Riccati solution, which cannot
+        hold a cone, left the tube's cones on all 200 steps of paper-w1 and paper-w2). Its
+        terminal equality pins ``X_N``, and the tube's rows there then all bound ``S_N``
+        alone: their multipliers are not unique.
         The recursion's are replaced by the least-norm ones
         (:func:`sqp_tube.kernels.lq.last_stage_min_norm`), which the next linearisation's
         curvature reads, as an interior-point or ADMM solver spreads them (the recursion's
