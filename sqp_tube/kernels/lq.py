@@ -342,6 +342,15 @@ def _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_
 
 
 @jit
+def _copy_rows(src, dst):
+    """``dst[:, :] = src`` as loops (an array assignment compiles numpy's broadcasting
+    checks: seconds of first-use compile time)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@jit
 def _listed(rows, n, row):
     """``row`` is among ``rows[:n]``."""
     for j in range(n):
@@ -383,7 +392,7 @@ def lq_prepare(
         for i in range(nx):
             c[k, i] = l[dyn_rows[k, i]]
     _backward_pass(work)
-    kff0[:, :] = kff
+    _copy_rows(kff, kff0)
     for j in range(n_guess):
         row, sd = guess[j], guess_side[j]  # (read before act is written: they may be one array)
         _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, row, dW[j], work)
@@ -426,7 +435,7 @@ def lq_feedback(
             c[k, i] = l[dyn_rows[k, i]]
     for i in range(nx):
         z0[i] = l[init_rows[i]]
-    kff[:, :] = kff0
+    _copy_rows(kff0, kff)
     _forward_pass(work)
     _scatter(z_idx, v_idx, Zs, Vs, w0)
     changes = 0
