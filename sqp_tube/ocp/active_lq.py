@@ -52,6 +52,17 @@ def _csc_position(pattern: sp.csc_matrix, row: int, col: int) -> int:
     return int(lo + hits[0]) if hits.size else -1
 
 
+def _rows_on(A_csr: sp.csr_matrix, variables: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+    """Mask of the rows of ``A_csr`` with an entry on ``variables`` and none on another
+    variable, the ``fixed`` ones aside."""
+    inside, is_fixed = set(variables.tolist()), set(fixed.tolist())
+    out = np.zeros(A_csr.shape[0], dtype=bool)
+    for r in range(A_csr.shape[0]):
+        cols = {c for c in A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() if c not in is_fixed}
+        out[r] = bool(cols) and cols <= inside
+    return out
+
+
 def _upper_positions(pattern: sp.csc_matrix, idx: np.ndarray) -> np.ndarray:
     """``(n, n)`` positions of the block ``idx × idx`` of the upper-triangle ``pattern``."""
     n = idx.size
@@ -185,7 +196,6 @@ class ActiveSetLQ:
         candidate = np.ones(ws.m, dtype=np.bool_)
         candidate[dyn.ravel()] = candidate[init] = False
         indptr, indices, *stages = args  # (the kernel's fixed arguments, in its order)
-        self._fixed_args = args[-3:]  # fixed, fixed_rows, fixed_pos
         self._maps = (indptr, indices, *rows, *variables, *stages, candidate)
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
@@ -195,7 +205,8 @@ class ActiveSetLQ:
         #: is solved here)
         self.max_changes = MAX_CHANGES
         self._y_cone = None if ws.G_pattern is None else np.zeros(ws.G_pattern.shape[0])
-        self._min_norm = self._last_stage_rows(A_csr, Z[N], fixed, candidate, pos) if min_norm_last_stage else None
+        on_last = _rows_on(A_csr, Z[N], fixed)  # (the rows on the last stage's states and slacks only)
+        self._min_norm = self._last_stage_rows(on_last & candidate, Z[N], pos) if min_norm_last_stage else None
         self._q_solved = np.zeros(n)  # (the linear term of the last solve, for refine_duals)
         #: the last solve's multipliers are the recursion's; :meth:`refine_duals` is due
         self.duals_pending = False
@@ -204,7 +215,7 @@ class ActiveSetLQ:
         self._row_shift = (
             None if row_shift is None
             else self._guess_map(
-                np.asarray(row_shift, dtype=np.int64), A_csr, np.concatenate([Z[0], V[0]]), Z[N], fixed
+                np.asarray(row_shift, dtype=np.int64), _rows_on(A_csr, np.concatenate([Z[0], V[0]]), fixed), on_last
             )
         )
         self._row_side = np.zeros(ws.m)
@@ -226,20 +237,15 @@ class ActiveSetLQ:
         #: one: :meth:`prepare`) included
         self.last_s = 0.0
 
-    def _last_stage_rows(self, A_csr, z_last: np.ndarray, fixed: np.ndarray, candidate: np.ndarray, pos) -> tuple:
+    def _last_stage_rows(self, which: np.ndarray, z_last: np.ndarray, pos) -> tuple:
         """The arguments of :func:`~sqp_tube.kernels.lq.last_stage_min_norm` that do not
-        change: the candidate rows on the last stage's states (and fixed variables) only, the
-        positions of their coefficients on those states, the slacks' columns and rows."""
-        on_last, is_fixed = set(z_last.tolist()), set(fixed.tolist())
-        rows = []
-        for r in np.flatnonzero(candidate):
-            cols = [c for c in A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() if c not in is_fixed]
-            if cols and set(cols) <= on_last:
-                rows.append(int(r))
-        rows = np.array(rows, dtype=np.int64)
+        change: the rows ``which`` (the candidate rows on the last stage's states and fixed
+        variables only), the positions of their coefficients on those states, the slacks'
+        columns and rows."""
+        rows = np.flatnonzero(which).astype(np.int64)
         g_pos = np.array([[pos(r, c) for c in z_last] for r in rows], dtype=np.int64).reshape(rows.size, z_last.size)
-        fixed_args = self._maps[0], self._maps[1], *self._fixed_args
-        return rows, g_pos, *fixed_args, _klq.min_norm_work(z_last.size, rows.size)
+        m = self._maps  # (a_indptr, a_indices; fixed, fixed_rows, fixed_pos)
+        return rows, g_pos, m[0], m[1], *m[18:21], _klq.min_norm_work(z_last.size, rows.size)
 
     def _cones_met(self) -> bool:
         """The solution meets every second-order cone of the QP (an active cone: not met)."""
@@ -247,21 +253,15 @@ class ActiveSetLQ:
         return _klq.soc_excess(indptr, indices, self.ws.G_data, self.ws.g, starts, self._w, work) <= 0.0
 
     @staticmethod
-    def _guess_map(row_shift: np.ndarray, A_csr, first: np.ndarray, z_last: np.ndarray, fixed) -> np.ndarray:
+    def _guess_map(row_shift: np.ndarray, on_first: np.ndarray, on_last: np.ndarray) -> np.ndarray:
         """The row shift for the guessed active set (−1: never guessed): a row on the last
-        stage's states stays there (it was active because that stage is the last) and is not
-        shifted into the stage before; a row on the first stage's variables alone (``first``)
-        is never guessed: the new measurement moves that stage most (and with its tube growth
-        at its bound too, Problem 2's ``S_N`` would be pinned, the last stage's box rows
-        dependent)."""
+        stage's states (``on_last``) stays there (it was active because that stage is the
+        last) and is not shifted into the stage before; a row on the first stage's variables
+        alone (``on_first``) is never guessed: the new measurement moves that stage most (and
+        with its tube growth at its bound too, Problem 2's ``S_N`` would be pinned, the last
+        stage's box rows dependent)."""
         guess = row_shift.copy()
-        first, last, is_fixed = set(first.tolist()), set(z_last.tolist()), set(fixed.tolist())
-        on_last = np.zeros(row_shift.size, dtype=bool)
-        for r in range(row_shift.size):
-            cols = {c for c in A_csr.indices[A_csr.indptr[r] : A_csr.indptr[r + 1]].tolist() if c not in is_fixed}
-            on_last[r] = bool(cols) and cols <= last
-            if cols and cols <= first:
-                guess[r] = -1
+        guess[on_first] = -1
         guess[on_last[row_shift] & (row_shift != np.arange(row_shift.size))] = -1
         return guess
 
