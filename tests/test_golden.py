@@ -23,7 +23,10 @@ cases (both) again when Problem 2's Clarabel began to stop its KKT refinement at
 within 5.3e-6 of the range, tube sizes within 4.1e-6); the ``osqp-lin`` cases when Problem
 2's QPs began to be solved by the Riccati recursion with its active set guessed from the last
 solution's and the least-norm multipliers of its last stage (``TubeMPCConfig.p2_lq_solve``,
-2026-12-24), the former runs kept as the ``-p2-backend`` cases. Each case is a 20 s paper scenario
+2026-12-24), the former runs kept as the ``-p2-backend`` cases, and again when that solve began
+to exchange a joining row that makes its active rows dependent for the active row whose
+multiplier reaches zero first (the QPs right after the cold start, OSQP's before: thrusts
+within 5.4e-4 of the range, tube sizes within 1.2e-4, error states within 1.3e-3). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 

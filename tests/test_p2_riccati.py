@@ -94,7 +94,7 @@ def test_the_solutions_taken_meet_the_kkt_conditions_and_are_clarabels(scenario)
     recs = _run(ctrl, sc, STEPS)
     ws = ctrl.p2.ws
     taken = [d for d in cap.solves if d["info"] is not None]
-    assert len(taken) >= STEPS - 4  # (the QPs right after the cold start may be OSQP's)
+    assert len(taken) == STEPS - 1  # (all but the cold start's own, on exact cones)
     assert sum(r.p2_lq for r in recs) == len(taken)
     for data in taken:
         info = data["info"]
@@ -225,8 +225,8 @@ def test_the_prepared_solve_is_the_unprepared_one(scenario):
 def test_the_closed_loop_is_osqps_to_its_tolerance(scenario):
     """200 steps with and without Problem 2's Riccati solve: the same tracking (cost within
     0.3 %, RMS after 2 s within 1 %), thrusts within 1e-2 of the actuator range (measured:
-    4.6e-3 / 6.4e-3), no fallback; the Riccati solve takes all but the QPs right after the
-    cold start, and the feedback phase is shorter on most steps."""
+    4.6e-3 / 6.4e-3), no fallback; the Riccati solve takes every QP but the cold start's, and
+    the feedback phase is shorter on most steps."""
     sc = scenario()
     out = {}
     for lq in (False, True):
@@ -241,9 +241,44 @@ def test_the_closed_loop_is_osqps_to_its_tolerance(scenario):
     assert np.max(np.abs(out[True].thrust - out[False].thrust) / span) < 1e-2
     assert m0["fallbacks"] == m1["fallbacks"] == 0
     n = len(out[True].thrust)
-    assert m0["p2_lq"] == 0 and m1["p2_lq"] >= n - 4
+    assert m0["p2_lq"] == 0 and m1["p2_lq"] == n - 1
     fb = {k: np.asarray(v.columns["feedback_s"])[1:] for k, v in out.items()}
     assert np.mean(fb[True] < fb[False]) > 0.5
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_a_row_that_makes_the_active_rows_dependent_is_exchanged(scenario):
+    """On the QPs right after the cold start the tube grows at its bound on every stage and
+    a joining row makes the active rows dependent. The solve without the exchange
+    (``active_set_lq``, Problem 1's) gives up there (``LQ_DEPENDENT``, and the back-end would
+    solve); the feedback phase's solve exchanges the joining row for the active row whose
+    multiplier reaches zero first along the dual step, and its solution meets the QP's KKT
+    conditions and is Clarabel's."""
+    sc = scenario()
+    ctrl = _controller(sc)
+    cap = _Capture(ctrl.p2)
+    _run(ctrl, sc, 4)
+    lq, ws = ctrl.p2.lq, ctrl.p2.ws
+    exchanged = 0
+    for data in cap.solves:
+        info = data["info"]
+        assert info is not None
+        w, y, Aw = np.empty(ws.q.size), np.empty(ws.l.size), np.empty(ws.l.size)
+        code, _, _ = _klq.active_set_lq(
+            data["P"], data["q"], data["A"], data["l"], data["u"], *lq._maps, 1e-9, lq.max_changes, w, y, Aw, lq._work
+        )  # fmt: skip
+        if code != _klq.LQ_DEPENDENT:
+            continue
+        exchanged += 1
+        stat, primal, sign = _kkt_residuals(ws, data, info.z, data["y_own"])
+        assert stat < 1e-8 and primal < 1e-8 and sign < 1e-9, (stat, primal, sign)
+        P_up, A = _matrices(ws, data)
+        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
+        ref.setup(P_up, data["q"], A, data["l"], data["u"])
+        res = ref.solve()
+        assert res.status is solvers.QPStatus.SOLVED
+        assert np.max(np.abs(res.z - info.z)) < 1e-5
+    assert exchanged >= 1
 
 
 def test_problem_2_without_the_riccati_solve():

@@ -402,6 +402,40 @@ def lq_prepare(
 
 
 @jit
+def _exchange(M, Lm, lam, alpha, act, side, dW, r, l, u):
+    """The row that just joined (``act[r − 1]``) made the active rows dependent: its
+    coefficients are, on the states and inputs, a combination ``Σ α_i`` of the others'
+    (``M_old α = M[:r−1, r−1]``). Along the dual step that gives it the multiplier
+    ``side · t`` and the others ``λ_i − side · t α_i`` (stationarity holds, the primal does
+    not move), the first inequality row whose multiplier reaches zero leaves, and the
+    joining row takes its place (Goldfarb and Idnani's step for a dependent constraint).
+    Returns False, changing nothing, where no row's multiplier reaches zero (the rows cannot
+    all hold: the QP needs a slack) or the rows before were not independent."""
+    n = r - 1
+    if n == 0 or not _cholesky(M, Lm, n):
+        return False
+    for i in range(n):
+        alpha[i] = M[i, n]
+    _cholesky_solve(Lm, n, alpha, alpha)
+    s_new = side[n]
+    leave, t_min = -1, math.inf
+    for i in range(n):
+        if l[act[i]] == u[act[i]]:
+            continue  # (an equality row's multiplier may take either sign)
+        rate = side[i] * s_new * alpha[i]
+        if rate > 1e-12:
+            t = side[i] * lam[i] / rate
+            if t < t_min:
+                leave, t_min = i, t
+    if leave < 0:
+        return False
+    act[leave], side[leave] = act[n], side[n]
+    for p in range(dW.shape[1]):
+        dW[leave, p] = dW[n, p]
+    return True
+
+
+@jit
 def lq_feedback(
     P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
     z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
@@ -411,9 +445,12 @@ def lq_feedback(
     state, then the active set from the prepared rows — a row of the wrong sign leaves, the
     most violated row joins, one at a time — until the KKT conditions hold; the multipliers.
     A prepared set whose rows are dependent is dropped (the set starts empty). With
-    ``skip_dependent``, a row whose joining makes the active rows dependent is left out
-    instead of ending the solve, and the solution is taken only if it satisfies that row
-    too (its multiplier zero: the KKT conditions still hold); without, such a row ends it
+    ``skip_dependent``, a row whose joining makes the active rows dependent takes the place
+    of the active row whose multiplier reaches zero first along the dual step
+    (:func:`_exchange`: on the QPs right after a cold start, where the tube grows at its
+    bound on every stage); where no multiplier does, it is left out instead of ending the
+    solve, and the solution is taken only if it satisfies that row too (its multiplier
+    zero: the KKT conditions still hold). Without, such a row ends it
     (:data:`LQ_DEPENDENT`). Returns ``(code, active rows, changes)`` as
     :func:`active_set_lq`."""
     N, nx = dyn_rows.shape
@@ -451,6 +488,10 @@ def lq_feedback(
                 if changes == 0:  # the prepared rows are dependent: start from none
                     r = 0
                     changes = 1
+                    continue
+                if skip_dependent and just_added >= 0 and _exchange(M, Lm, lam, b, act, side, dW, r, l, u):
+                    r -= 1  # (the joining row took the place of the row that left)
+                    just_added = -1
                     continue
                 if not skip_dependent or just_added < 0 or n_left == left_out.shape[0]:
                     return LQ_DEPENDENT, r, changes
