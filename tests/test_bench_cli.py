@@ -36,7 +36,9 @@ def test_latency_writes_json_markdown_plots(tmp_path):
     lat = run["latency_ms"]
     assert _ordered(lat["total"]) and lat["total"]["n"] == 5
     assert lat["qp"]["max"] <= lat["total"]["max"] + 1e-9  # time in the QP is part of the step
-    assert 0.0 < run["python_share"] < 1.0
+    # (every timed QP may be the Riccati solve's, none the back-end's: the share is then 1;
+    # counted as the solver's, those solves leave a share below it)
+    assert 0.0 < run["python_share"] <= 1.0 and 0.0 < run["python_share_lq_as_solver"] < 1.0
     assert {t["target"] for t in data["targets"]} == set(common.TARGETS)
     assert data["environment"]["load"]["cpu_count"] >= 1
     assert data["environment"]["blas_threads_limit"] in (None, 1)
