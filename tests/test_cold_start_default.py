@@ -120,7 +120,8 @@ def test_initialize_falls_back_on_problem_2_with_exact_cones() -> None:
     """``initialize()`` solves Problem 2 on the controller's back-end (the first step goes
     on from its solution and multipliers), with exact cones only if that fails."""
     x0 = W1.initial_state()
-    cfg = _config(W1, cold_start="schedule")
+    # (Problem 2's QPs to the back-end: the Riccati solve takes initialize()'s QP too)
+    cfg = _config(W1, cold_start="schedule", p2_lq_solve=False)
     ctrl = TubeMPC(W1.path, config=cfg, backend="osqp")
     assert ctrl._cold2_solver is None  # (built by initialize() on first use)
     ctrl.initialize(0.0, x0)
@@ -178,7 +179,8 @@ def test_problem_2_restores_its_osqp_step_size_before_each_linearisation() -> No
     from sqp_tube.ancillary import P2_OSQP_OPTIONS
 
     sc = paper_w2().replace(duration=3.0)
-    ctrl = TubeMPC(sc.path, config=_config(sc), backend="osqp")
+    # (Problem 2's QPs to OSQP: with the Riccati solve they reach it only at the cold start)
+    ctrl = TubeMPC(sc.path, config=_config(sc, p2_lq_solve=False), backend="osqp")
     b1, b2 = ctrl.p1.ws.backend, ctrl.p2.ws.backend
     rho0 = b2._ext.get_settings().rho
     assert rho0 == P2_OSQP_OPTIONS["rho"]

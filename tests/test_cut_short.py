@@ -114,7 +114,7 @@ def test_a_solve_outside_the_budget_never_takes_a_cut_short_iterate():
     sc = paper_w1()
     firsts = {}
     for budget in (None, BUDGET):
-        cfg = _cfg(step_budget=budget)
+        cfg = _cfg(step_budget=budget, p2_lq_solve=False)  # (the QP must reach the faulty back-end)
         made = []
 
         def factory(cfg=cfg, made=made):
