@@ -203,9 +203,23 @@ def _backward_pass(work):
     tmp, v, s, kff, g = work[11:16]
     gz, gv, c = work[18:21]
     N, nx, nu = Ball.shape
+    zero = True  # s_{k+1} = 0 and so far no term: a row's response is zero after its stage
     for i in range(nx):
         s[i] = gz[N, i]
+        zero = zero and s[i] == 0.0
     for k in range(N - 1, -1, -1):
+        if zero:
+            for i in range(nu):
+                zero = zero and gv[k, i] == 0.0
+            for i in range(nx):
+                zero = zero and c[k, i] == 0.0
+            if zero:  # k_k = 0, s_k = gz_k
+                for i in range(nu):
+                    kff[k, i] = 0.0
+                for i in range(nx):
+                    s[i] = gz[k, i]
+                    zero = zero and s[i] == 0.0
+                continue
         A, B, S = Aall[k], Ball[k], Sall[k + 1]
         for i in range(nx):  # tmp = S_{k+1} c_k + s_{k+1}
             acc = s[i]
@@ -220,14 +234,18 @@ def _backward_pass(work):
         _cholesky_solve(Lall[k], nu, g, g)
         for i in range(nu):
             kff[k, i] = -g[i]
-        for i in range(nx):  # v = tmp + S_{k+1} B k_k
+        for m in range(nx):  # v = tmp + S_{k+1} (B k_k), B k_k first (in the former's order)
+            bk = 0.0
+            for j in range(nu):
+                bk += B[m, j] * kff[k, j]
+            v[m] = bk
+        for i in range(nx):
             acc = tmp[i]
             for m in range(nx):
-                bk = 0.0
-                for j in range(nu):
-                    bk += B[m, j] * kff[k, j]
-                acc += S[i, m] * bk
-            v[i] = acc
+                acc += S[i, m] * v[m]
+            s[i] = acc
+        for i in range(nx):
+            v[i] = s[i]
         for i in range(nx):  # s_k = gz_k + Aᵀ v
             acc = gz[k, i]
             for m in range(nx):
