@@ -249,6 +249,13 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument(
         "--no-reference", action="store_true", help="skip our SQP to convergence with cones (the NLP reference)"
     )
+    p.add_argument(
+        "--rounds",
+        type=_positive_int,
+        default=1,
+        help="run ours and every peer in turn this many times, pooling each one's steps (default 1): the "
+        "speed-ups then come from runs that alternate through the machine's slow and fast phases",
+    )
     _common(p, "peer", repeats=1)
     p.set_defaults(func=_lazy("peer"), scenario="paper-w1,paper-w2")
     for action in p._actions:

@@ -57,6 +57,38 @@ def test_peer_command_tables_and_agreement(tmp_path, monkeypatch):
     assert "Wall time of the whole command" in (out / "peer.md").read_text(encoding="utf-8")
 
 
+def test_rounds_run_ours_and_the_peers_in_turn_and_pool_each_ones_steps(tmp_path, monkeypatch):
+    """``--rounds 2``: ours, the peer, ours, the peer (not ours twice, then the peer twice),
+    the priming steps only in the first round, and each controller's timed steps pooled over
+    both rounds (2 × 3 after the excluded cold step)."""
+    from sqp_tube.benchmarks import common, peer
+
+    order = []
+    run_closed_loop, timed_runs = common.run_closed_loop, peer._timed_runs
+
+    def ours(spec, repeats=1, prime_steps=10):
+        order.append(("ours", prime_steps))
+        return run_closed_loop(spec, repeats=repeats, prime_steps=prime_steps)
+
+    def theirs(make, sc, args, prime_steps=None):
+        order.append(("peer", prime_steps))
+        return timed_runs(make, sc, args, prime_steps)
+
+    monkeypatch.setattr(common, "run_closed_loop", ours)
+    monkeypatch.setattr(peer, "_timed_runs", theirs)
+    out = tmp_path / "peer"
+    argv = ["bench", "peer", "--scenario", "paper-w1", "--backends", "osqp", "--peers", "ipopt", "--no-reference"]
+    tiny = ["--prime-steps", "2", "--quiet", "--repeats", "1", "--no-plot", "--steps", "4"]
+    assert cli.main([*argv, "--rounds", "2", "--out", str(out), *tiny]) == 0
+    assert order == [("ours", 2), ("peer", 2), ("ours", 0), ("peer", 0)]
+    data = json.loads((out / "peer.json").read_text(encoding="utf-8"))
+    assert data["settings"]["rounds"] == 2
+    (block,) = data["scenarios"]
+    assert block["ours"][0]["steps_timed"] == 6 and block["peers"][0]["steps_timed"] == 6
+    assert len(block["peers"][0]["build_time_s"]) == 2
+    assert "in each of 2 round(s)" in (out / "peer-paper-w1.md").read_text(encoding="utf-8")
+
+
 def test_unknown_peer_is_an_error(tmp_path, capsys):
     rc = cli.main(["bench", "peer", "--peers", "snopt", "--out", str(tmp_path), *TINY])
     assert rc == 2 and "unknown peer 'snopt'" in capsys.readouterr().err

@@ -18,8 +18,11 @@ our fastest back-end first; and the agreement of the converged runs (fatrop
 against IPOPT: largest thrust difference over the actuator range; each against
 the reference: cost). A peer that cannot be built is listed with the reason.
 The peers' construction (``nlpsol`` built once) is timed and excluded from the
-steps. Writes ``peer.json``, ``peer.md``, ``peer-<scenario>.md`` and
-``peer-<scenario>.png``.
+steps. With ``--rounds R`` the whole sequence (ours, then each peer) runs R times in
+turn and each controller's steps are pooled: on a machine whose speed changes from one
+minute to the next, every controller then sees the same mix of its phases, and the
+speed-ups do not depend on which one happened to run in a slow phase. Writes
+``peer.json``, ``peer.md``, ``peer-<scenario>.md`` and ``peer-<scenario>.png``.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ import numpy as np
 
 from sqp_tube.benchmarks import common, plots
 from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
-from sqp_tube.benchmarks.latency import check_backends, measure
+from sqp_tube.benchmarks.latency import check_backends
 from sqp_tube.simulation import SimResult, simulate
 
 __all__ = ["run", "compare", "agreement", "fastest", "REFERENCE_LABEL"]
@@ -47,11 +50,15 @@ THRUST_TOLERANCE = 1e-4
 COST_TOLERANCE = 0.005
 
 
-def _timed_runs(make: Callable[[Any], Any], sc, args: argparse.Namespace) -> tuple[list[SimResult], list[float]]:
+def _timed_runs(
+    make: Callable[[Any], Any], sc, args: argparse.Namespace, prime_steps: int | None = None
+) -> tuple[list[SimResult], list[float]]:
     """``args.repeats`` closed-loop runs of fresh controllers ``make(scenario)`` after
-    ``args.prime_steps`` untimed steps; returns the results and the build times."""
-    if args.prime_steps > 0:
-        prime = sc.replace(duration=min(args.prime_steps, sc.n_steps) * sc.dt)
+    ``prime_steps`` (default ``args.prime_steps``) untimed steps; returns the results and the
+    build times."""
+    prime_steps = args.prime_steps if prime_steps is None else prime_steps
+    if prime_steps > 0:
+        prime = sc.replace(duration=min(prime_steps, sc.n_steps) * sc.dt)
         simulate(make(prime), prime)
     if args.wait_idle > 0:
         common.wait_for_idle(args.wait_idle)
@@ -74,46 +81,80 @@ def _summary(label: str, backend: str, norms: str, results: list[SimResult], war
     return s
 
 
-def _peer_runs(names: list[str], sc, args: argparse.Namespace):
-    """Every available peer on ``sc``: (summaries, timings, unavailable {name: reason})."""
+def _peer_maker(name: str) -> Callable[[Any], Any]:
+    from sqp_tube.peers.controller import CasadiTubeMPC
+
+    def make(s):
+        return CasadiTubeMPC(s.path, config=s.controller_config(), peer=name)
+
+    return make
+
+
+def _interleaved(specs: list[BenchmarkSpec], names: list[str], sc, args: argparse.Namespace):
+    """Our runs of ``specs`` and every available peer of ``names`` on ``sc``, ``args.rounds``
+    times in turn (ours, then each peer; ``args.repeats`` runs each per round, the priming
+    steps in the first round only), each one's runs pooled: ``(our summaries, our timings,
+    peer summaries, peer timings, unavailable {name: reason})``. A peer that cannot be built
+    or run is reported, not dropped."""
     from sqp_tube.peers import registry
 
-    summaries, timings, unavailable = [], [], {}
-    for name in names:
-        reason = registry.unavailable_reason(name)
-        if reason is None:
-            from sqp_tube.peers.controller import CasadiTubeMPC
-
-            def make(s, name=name):
-                return CasadiTubeMPC(s.path, config=s.controller_config(), peer=name)
-
+    ours: list[list[SimResult]] = [[] for _ in specs]
+    theirs: dict[str, tuple[list[SimResult], list[float]]] = {}
+    idle: list[Any] = [None] * len(specs)
+    unavailable: dict[str, str] = {}
+    rounds = getattr(args, "rounds", 1)
+    for rnd in range(rounds):
+        prime = args.prime_steps if rnd == 0 else 0
+        for i, spec in enumerate(specs):
+            idle[i] = common.wait_for_idle(args.wait_idle) if args.wait_idle > 0 else None
             if not args.quiet:
-                print(f"bench: {sc.name} / peer {name}", flush=True)
-            try:
-                results, builds = _timed_runs(make, sc, args)
-            except Exception as exc:  # a peer that cannot be built or run is reported, not dropped
-                reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1][:300]}"
-        if reason is not None:
-            unavailable[name] = reason
-            common.print_warning(f"peer {name} unavailable: {reason}")
-            continue
+                print(f"bench: {spec.scenario} / {spec.label}: {args.repeats} run(s), round {rnd + 1}/{rounds}",
+                      flush=True)  # fmt: skip
+            ours[i] += common.run_closed_loop(spec, repeats=args.repeats, prime_steps=prime)
+        for name in names:
+            if name in unavailable:
+                continue
+            reason = registry.unavailable_reason(name)
+            if reason is None:
+                if not args.quiet:
+                    print(f"bench: {sc.name} / peer {name}, round {rnd + 1}/{rounds}", flush=True)
+                try:
+                    results, builds = _timed_runs(_peer_maker(name), sc, args, prime)
+                except Exception as exc:  # a peer that cannot be built or run is reported, not dropped
+                    reason = f"{type(exc).__name__}: {str(exc).strip().splitlines()[-1][:300]}"
+            if reason is not None:
+                unavailable[name] = reason
+                theirs.pop(name, None)
+                common.print_warning(f"peer {name} unavailable: {reason}")
+                continue
+            pooled = theirs.setdefault(name, ([], []))
+            pooled[0].extend(results)
+            pooled[1].extend(builds)
+    our_summaries, our_timings = [], []
+    for spec, results, waited in zip(specs, ours, idle, strict=True):
+        summary = common.summarize_runs(spec, results, args.warmup)
+        summary["wait_idle"] = waited
+        others = summary["others_cores_max"]
+        if others is not None and others > 0.3:
+            common.print_warning(
+                f"{spec.label}: other programs used {others:.2f} cores during the run; "
+                "its latency figures are inflated (re-run on an idle machine, or use --wait-idle)"
+            )
+        our_summaries.append(summary)
+        our_timings.append(common.pooled_timing(results, args.warmup))
+    peer_summaries, peer_timings = [], []
+    for name, (results, builds) in theirs.items():
         peer = registry.get(name)
         norms = "squared norms" if peer.form == "squared" else "smoothed cut + box"
         label = f"CasADi {name} ({peer.description})"
-        summaries.append(
+        peer_summaries.append(
             _summary(
-                label,
-                peer.backend_name,
-                norms,
-                results,
-                args.warmup,
-                peer=name,
-                converged=peer.converged,
+                label, peer.backend_name, norms, results, args.warmup, peer=name, converged=peer.converged,
                 build_time_s=builds,
             )
-        )
-        timings.append(common.pooled_timing(results, args.warmup))
-    return summaries, timings, unavailable
+        )  # fmt: skip
+        peer_timings.append(common.pooled_timing(results, args.warmup))
+    return our_summaries, our_timings, peer_summaries, peer_timings, unavailable
 
 
 def _reference_run(sc, args: argparse.Namespace):
@@ -204,8 +245,7 @@ def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: ar
                 )
             )
     sc = specs[0].build_scenario()
-    ours, t_ours = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
-    theirs, t_theirs, unavailable = _peer_runs(peers, sc, args)
+    ours, t_ours, theirs, t_theirs, unavailable = _interleaved(specs, peers, sc, args)
     reference = None if args.no_reference else _reference_run(sc, args)
     from sqp_tube.params import AUVParams
 
@@ -260,6 +300,7 @@ def run(args: argparse.Namespace) -> int:
             "scenarios": scenario_names,
             "peers": peers,
             "repeats": args.repeats,
+            "rounds": getattr(args, "rounds", 1),
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
             "ipopt_options": dict(IPOPT_OPTIONS),

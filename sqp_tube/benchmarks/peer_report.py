@@ -102,7 +102,9 @@ def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> s
             f"# Ours against CasADi peers — scenario `{sc['name']}`",
             "",
             f"Same closed loop (plant simulated), same process, one after the other: {sc['steps']} steps per run, "
-            f"{st['repeats']} run(s), the first {st['warmup_steps_excluded_per_run']} step(s) of each excluded, "
+            f"{st['repeats']} run(s) in each of {st.get('rounds', 1)} round(s) (ours, then each peer, in turn; "
+            "each controller's steps pooled over the rounds), "
+            f"the first {st['warmup_steps_excluded_per_run']} step(s) of each run excluded, "
             f"{st['prime_steps_untimed']} untimed priming steps first. 'solver' column: the QP (ours) or "
             "CasADi's own `t_wall_total` of the `nlpsol` calls (peers).",
             "",
