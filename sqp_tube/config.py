@@ -295,8 +295,9 @@ class TubeMPCConfig:
         curvature reads, as an interior-point or ADMM solver spreads them (the recursion's
         own moved the closed loop: RMS after 2 s +6 % on paper-w1, +18 % on paper-w2; with
         the least-norm ones cost and RMS within 0.1 % of OSQP's, ``bench/p2_riccati_duals.py``).
-        The feedback phase then runs no back-end on most steps (the QP with dependent
-        active rows, a few steps of 200, is OSQP's as before). Steps that take it are
+        The feedback phase then runs no back-end (a joining row that makes the active rows
+        dependent takes the place of one whose multiplier reaches zero, as right after the
+        cold start; a QP it cannot solve is the back-end's, as before). Steps that take it are
         marked ``p2_lq``. ``False``: the back-end solves every QP (the behaviour before
         2026-12-24).
     """

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from helpers.closed_loop import run_steps
+from helpers.riccati import tight_solution, workspace_matrices
 
-import solvers
 from sqp_tube import TubeMPC
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import ActiveSetLQ
@@ -61,15 +61,9 @@ class _Capture:
         self.lq.solve = solve
 
 
-def _matrices(ws, data):
-    P = sp.csc_matrix((data["P"], ws.P_pattern.indices, ws.P_pattern.indptr), shape=ws.P_pattern.shape)
-    A = sp.csc_matrix((data["A"], ws.A_pattern.indices, ws.A_pattern.indptr), shape=ws.A_pattern.shape)
-    return P, A
-
-
 def _check_kkt(ws, data, info, tol=1e-9):
     """The QP's KKT conditions at ``info``'s solution and multipliers, on ``data``."""
-    P_up, A = _matrices(ws, data)
+    P_up, A = workspace_matrices(ws, data)
     P = P_up + sp.triu(P_up, 1).T
     z, y = info.z, info.y
     stat = P @ z + data["q"] + A.T @ y
@@ -98,11 +92,8 @@ def test_every_solution_taken_meets_the_qps_kkt_conditions_and_clarabels_solutio
         _check_kkt(ws, data, info)
     # the first with active rows and the last, against an interior point at tight tolerances
     for data, info, _ in (next(c for c in solved if c[2] > 0), solved[-1]):
-        P_up, A = _matrices(ws, data)
-        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
-        ref.setup(P_up, data["q"], A, data["l"], data["u"])
-        res = ref.solve()
-        assert res.status is solvers.QPStatus.SOLVED
+        res = tight_solution(ws, data)
+        P_up, _ = workspace_matrices(ws, data)
         assert np.max(np.abs(res.z - info.z)) < 1e-6
         P = P_up + sp.triu(P_up, 1).T
         obj_lq, obj_ref = (0.5 * w @ (P @ w) + data["q"] @ w for w in (info.z, res.z))

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from helpers.closed_loop import run_steps
+from helpers.riccati import tight_solution, workspace_matrices
 
-import solvers
 from sqp_tube import TubeMPC
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import AT_BOUND
@@ -63,15 +63,9 @@ class _Capture:
         self.lq.solve, self.lq.refine_duals = spy_solve, spy_refine
 
 
-def _matrices(ws, data):
-    P = sp.csc_matrix((data["P"], ws.P_pattern.indices, ws.P_pattern.indptr), shape=ws.P_pattern.shape)
-    A = sp.csc_matrix((data["A"], ws.A_pattern.indices, ws.A_pattern.indptr), shape=ws.A_pattern.shape)
-    return P, A
-
-
 def _kkt_residuals(ws, data, z, y):
     """Stationarity, primal violation, wrong-signed multipliers (OSQP's convention)."""
-    P_up, A = _matrices(ws, data)
+    P_up, A = workspace_matrices(ws, data)
     P = P_up + sp.triu(P_up, 1).T
     stat = float(np.max(np.abs(P @ z + data["q"] + A.T @ y)))
     Az = A @ z
@@ -104,11 +98,8 @@ def test_the_solutions_taken_meet_the_kkt_conditions_and_are_clarabels(scenario)
             assert stat < 1e-8 and primal < 1e-8 and sign < 1e-9, (stat, primal, sign)
         assert data["min_norm"] >= 0  # (the least-norm multipliers were found)
     for data in (taken[0], taken[len(taken) // 2], taken[-1]):
-        P_up, A = _matrices(ws, data)
-        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
-        ref.setup(P_up, data["q"], A, data["l"], data["u"])
-        res = ref.solve()
-        assert res.status is solvers.QPStatus.SOLVED
+        res = tight_solution(ws, data)
+        P_up, _ = workspace_matrices(ws, data)
         assert np.max(np.abs(res.z - data["info"].z)) < 1e-5
         P = P_up + sp.triu(P_up, 1).T
         obj_lq, obj_ref = (0.5 * w @ (P @ w) + data["q"] @ w for w in (data["info"].z, res.z))
@@ -121,7 +112,7 @@ def _least_norm_reference(ctrl, data) -> tuple[np.ndarray, np.ndarray]:
     p2, lq = ctrl.p2, ctrl.p2.lq
     ws = p2.ws
     rows = lq._min_norm[0]
-    _, A = _matrices(ws, data)
+    _, A = workspace_matrices(ws, data)
     A = A.toarray()
     z, y = data["info"].z, data["y_own"]
     Az = A[rows] @ z
@@ -272,11 +263,7 @@ def test_a_row_that_makes_the_active_rows_dependent_is_exchanged(scenario):
         exchanged += 1
         stat, primal, sign = _kkt_residuals(ws, data, info.z, data["y_own"])
         assert stat < 1e-8 and primal < 1e-8 and sign < 1e-9, (stat, primal, sign)
-        P_up, A = _matrices(ws, data)
-        ref = solvers.get("clarabel", eps_abs=1e-10, eps_rel=1e-10)
-        ref.setup(P_up, data["q"], A, data["l"], data["u"])
-        res = ref.solve()
-        assert res.status is solvers.QPStatus.SOLVED
+        res = tight_solution(ws, data)
         assert np.max(np.abs(res.z - info.z)) < 1e-5
     assert exchanged >= 1
 

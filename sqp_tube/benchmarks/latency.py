@@ -15,11 +15,15 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path as FilePath
+from typing import TYPE_CHECKING, Any
 
 from sqp_tube.benchmarks import common, plots, tables
 from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
 
-__all__ = ["measure", "run", "safe_name"]
+if TYPE_CHECKING:
+    from sqp_tube.simulation import SimResult
+
+__all__ = ["measure", "run", "safe_name", "summarize_spec"]
 
 
 def safe_name(name: str) -> str:
@@ -57,17 +61,26 @@ def measure(
         if not quiet:
             print(f"bench: {spec.scenario} / {spec.label}: {repeats} run(s)", flush=True)
         results = common.run_closed_loop(spec, repeats=repeats, prime_steps=prime_steps)
-        summary = common.summarize_runs(spec, results, warmup)
-        summary["wait_idle"] = idle
-        others = summary["others_cores_max"]
-        if others is not None and others > 0.3:
-            common.print_warning(
-                f"{spec.label}: other programs used {others:.2f} cores during the run; "
-                "its latency figures are inflated (re-run on an idle machine, or use --wait-idle)"
-            )
+        summary, timing = summarize_spec(spec, results, warmup, idle)
         summaries.append(summary)
-        timings.append(common.pooled_timing(results, warmup))
+        timings.append(timing)
     return summaries, timings
+
+
+def summarize_spec(
+    spec: BenchmarkSpec, results: Sequence[SimResult], warmup: int, idle: Any = None
+) -> tuple[dict, dict]:
+    """``(summary, pooled timing)`` of the runs ``results`` of ``spec`` (``idle``: what
+    waiting for an idle machine found), with a warning where other programs used the CPU."""
+    summary = common.summarize_runs(spec, results, warmup)
+    summary["wait_idle"] = idle
+    others = summary["others_cores_max"]
+    if others is not None and others > 0.3:
+        common.print_warning(
+            f"{spec.label}: other programs used {others:.2f} cores during the run; "
+            "its latency figures are inflated (re-run on an idle machine, or use --wait-idle)"
+        )
+    return summary, common.pooled_timing(results, warmup)
 
 
 def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:

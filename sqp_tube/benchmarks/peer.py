@@ -37,7 +37,7 @@ import numpy as np
 
 from sqp_tube.benchmarks import common, plots
 from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
-from sqp_tube.benchmarks.latency import check_backends
+from sqp_tube.benchmarks.latency import check_backends, summarize_spec
 from sqp_tube.simulation import SimResult, simulate
 
 __all__ = ["run", "compare", "agreement", "fastest", "REFERENCE_LABEL"]
@@ -102,7 +102,7 @@ def _interleaved(specs: list[BenchmarkSpec], names: list[str], sc, args: argpars
     theirs: dict[str, tuple[list[SimResult], list[float]]] = {}
     idle: list[Any] = [None] * len(specs)
     unavailable: dict[str, str] = {}
-    rounds = getattr(args, "rounds", 1)
+    rounds = args.rounds
     for rnd in range(rounds):
         prime = args.prime_steps if rnd == 0 else 0
         for i, spec in enumerate(specs):
@@ -132,16 +132,9 @@ def _interleaved(specs: list[BenchmarkSpec], names: list[str], sc, args: argpars
             pooled[1].extend(builds)
     our_summaries, our_timings = [], []
     for spec, results, waited in zip(specs, ours, idle, strict=True):
-        summary = common.summarize_runs(spec, results, args.warmup)
-        summary["wait_idle"] = waited
-        others = summary["others_cores_max"]
-        if others is not None and others > 0.3:
-            common.print_warning(
-                f"{spec.label}: other programs used {others:.2f} cores during the run; "
-                "its latency figures are inflated (re-run on an idle machine, or use --wait-idle)"
-            )
+        summary, timing = summarize_spec(spec, results, args.warmup, waited)
         our_summaries.append(summary)
-        our_timings.append(common.pooled_timing(results, args.warmup))
+        our_timings.append(timing)
     peer_summaries, peer_timings = [], []
     for name, (results, builds) in theirs.items():
         peer = registry.get(name)
@@ -300,7 +293,7 @@ def run(args: argparse.Namespace) -> int:
             "scenarios": scenario_names,
             "peers": peers,
             "repeats": args.repeats,
-            "rounds": getattr(args, "rounds", 1),
+            "rounds": args.rounds,
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
             "ipopt_options": dict(IPOPT_OPTIONS),

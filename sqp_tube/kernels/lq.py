@@ -234,7 +234,7 @@ def _backward_pass(work):
         _cholesky_solve(Lall[k], nu, g, g)
         for i in range(nu):
             kff[k, i] = -g[i]
-        for m in range(nx):  # v = tmp + S_{k+1} (B k_k), B k_k first (in the former's order)
+        for m in range(nx):  # v = B k_k, then tmp += S_{k+1} v (in the former's order)
             bk = 0.0
             for j in range(nu):
                 bk += B[m, j] * kff[k, j]
@@ -243,13 +243,11 @@ def _backward_pass(work):
             acc = tmp[i]
             for m in range(nx):
                 acc += S[i, m] * v[m]
-            s[i] = acc
-        for i in range(nx):
-            v[i] = s[i]
-        for i in range(nx):  # s_k = gz_k + Aᵀ v
+            tmp[i] = acc
+        for i in range(nx):  # s_k = gz_k + Aᵀ tmp
             acc = gz[k, i]
             for m in range(nx):
-                acc += A[m, i] * v[m]
+                acc += A[m, i] * tmp[m]
             s[i] = acc
 
 

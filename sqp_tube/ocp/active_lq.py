@@ -275,16 +275,11 @@ class ActiveSetLQ:
         t0 = time.perf_counter_ns()
         ws, work = self.ws, self._work
         act, side = work[28], work[29]
+        guess, guess_side, n_guess = act, side, self._n_last  # (the same set: lq_prepare reads it first)
         if shift:
-            n_guess = _klq.shifted_active_set(
-                act, side, self._n_last, self._row_shift, self._row_side, self._guess, self._guess_side
-            )
-        else:
-            n_guess = self._n_last
-            self._guess[:n_guess], self._guess_side[:n_guess] = act[:n_guess], side[:n_guess]
-        code = _klq.lq_prepare(
-            ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, self._guess, self._guess_side, n_guess, work
-        )
+            guess, guess_side = self._guess, self._guess_side
+            n_guess = _klq.shifted_active_set(act, side, n_guess, self._row_shift, self._row_side, guess, guess_side)
+        code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, guess, guess_side, n_guess, work)
         self._prepared = code == _klq.LQ_SOLVED
         self._prepare_s = (time.perf_counter_ns() - t0) * 1e-9
         return self._prepared
