@@ -52,18 +52,18 @@ def _final_counts(text: str) -> set[tuple[int, int]]:
 @pytest.mark.parametrize(
     "args",
     [
-        ["reproduce", "--quick", "--out", "rep"],
+        ["simulate", "--scenario", "paper-w1", "--duration", "1", "--out", "sim"],
         ["campaign", "--runs", "2", "--controllers", "mpc1", "--duration", "0.5", "--workers", "0",
          "--scenarios", "paper-w1", "--no-plots", "--out", "camp"],
     ],
-    ids=["reproduce", "campaign"],
+    ids=["simulate", "campaign"],
 )
 def test_progress_shows_under_a_terminal_and_not_with_quiet(args, tmp_path):
     shown = _under_pty(args, tmp_path)
     assert "\r" in shown  # redrawn in place
     done = _final_counts(shown)
-    if args[0] == "reproduce":
-        assert (50, 50) in done  # each 5 s quick run: 50 steps of 0.1 s, bar at 50/50
+    if args[0] == "simulate":
+        assert (10, 10) in done  # a 1 s run: 10 steps of 0.1 s, bar at 10/10
     else:
         assert (2, 2) in done  # the campaign's two runs
     quiet = _under_pty([*args[:-1], args[-1] + "_quiet", "--quiet"], tmp_path)
