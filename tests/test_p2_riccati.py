@@ -181,7 +181,7 @@ def test_the_least_norm_kernel_on_a_small_problem():
     work = _klq.min_norm_work(1, 4)
     its = _klq.last_stage_min_norm(
         A_data, np.zeros(1), l, u, Aw, y, rows, g_pos, np.zeros(2, dtype=np.int64), none, none, none, none, 1e-9,
-        50, work,
+        50, *work,
     )  # fmt: skip
     assert its > 0
     np.testing.assert_allclose(y, [1.0, 1.0, 1.0, 0.0], atol=1e-12)
@@ -189,7 +189,7 @@ def test_the_least_norm_kernel_on_a_small_problem():
     y[:] = [3.0, 0.0, 0.0, 0.0]
     _klq.last_stage_min_norm(
         A_data, np.zeros(1), l, u, Aw, y, rows, g_pos, np.zeros(2, dtype=np.int64), none, none, none, none, 1e-9,
-        50, work,
+        50, *work,
     )  # fmt: skip
     np.testing.assert_allclose(y, [0.75, 0.75, 0.75, -0.75], atol=1e-12)
 
@@ -256,7 +256,7 @@ def test_a_row_that_makes_the_active_rows_dependent_is_exchanged(scenario):
         assert info is not None
         w, y, Aw = np.empty(ws.q.size), np.empty(ws.l.size), np.empty(ws.l.size)
         code, _, _ = _klq.active_set_lq(
-            data["P"], data["q"], data["A"], data["l"], data["u"], *lq._maps, 1e-9, lq.max_changes, w, y, Aw, lq._work
+            data["P"], data["q"], data["A"], data["l"], data["u"], *lq._maps, 1e-9, lq.max_changes, w, y, Aw, *lq._work
         )  # fmt: skip
         if code != _klq.LQ_DEPENDENT:
             continue

@@ -36,9 +36,9 @@ import numpy as np
 from sqp_tube.kernels._jit import jit
 
 __all__ = [
-    "active_set_lq", "lq_prepare", "lq_feedback", "shifted_active_set", "lq_work", "soc_excess",
-    "last_stage_min_norm", "min_norm_work", "MIN_NORM_FAILED", "LQ_SOLVED", "LQ_NOT_CONVEX", "LQ_NOT_SETTLED",
-    "LQ_NOT_STAGED", "LQ_SLACK", "LQ_DEPENDENT",
+    "active_set_lq", "lq_prepare", "lq_feedback", "shifted_active_set", "lq_work", "lq_views", "soc_excess",
+    "last_stage_min_norm", "min_norm_work", "min_norm_views", "MIN_NORM_FAILED", "LQ_SOLVED", "LQ_NOT_CONVEX",
+    "LQ_NOT_SETTLED", "LQ_NOT_STAGED", "LQ_SLACK", "LQ_DEPENDENT",
 ]
 
 #: the solution meets the QP's KKT conditions: it is the QP's optimum
@@ -57,21 +57,98 @@ LQ_DEPENDENT = 5
 DUAL_TOL = 1e-10
 
 
-def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> tuple:
+def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> tuple[np.ndarray, np.ndarray]:
     """The work arrays of :func:`active_set_lq` for ``N`` stages, ``nx`` states, ``nu``
     inputs, ``n`` variables of which ``n_fixed`` fixed, and at most ``max_active`` active
-    rows (allocated once, by the caller)."""
-    e = np.empty
+    rows (allocated once, by the caller), as two flat buffers, ``(fwork, iwork)``: the float
+    and the integer arrays, zeroed (``iwork[:6]`` holds the sizes). The kernels take the
+    buffers and see the arrays as views (:func:`lq_views`): a call with two arrays instead of
+    a tuple of 34 costs numba's dispatch 0.4 instead of 5.3 µs (the tuple's type is worked out
+    element by element at every call)."""
+    ma = max_active
+    n_float = (
+        N * nx * nx + N * nx * nu + (N + 1) * nx * nx + N * nu * nx + N * nu * nu  # A B S K L
+        + 2 * nx * nx + nx * nu + 2 * nu * nu + nu * nx  # Q R SA SB H G
+        + 3 * nx + N * nu + nu  # tmp v s kff g
+        + 2 * (N + 1) * nx + 2 * N * nu + N * nx + nx  # Zs Vs gz gv c z0
+        + n + ma * n + 2 * ma * ma + 3 * ma + n_fixed + N * nu  # w0 dW M Lm lam b side red kff0
+    )  # fmt: skip
+    iwork = np.zeros(6 + 2 * ma + 1, dtype=np.int64)  # sizes, rows, prepared, left_out
+    iwork[:6] = (N, nx, nu, n, n_fixed, ma)
+    return np.zeros(n_float), iwork
+
+
+@jit
+def lq_views(fwork, iwork):
+    """The work arrays of :func:`lq_work`'s buffers, as the tuple the solve's parts read:
+    ``A B S K L | Q R SA SB H G | tmp v s kff g | Zs Vs gz gv c z0 | w0 dW M Lm lam b rows side
+    red | kff0 prepared left_out`` (views: no copy)."""
+    N, nx, nu, n, nf, ma = iwork[0], iwork[1], iwork[2], iwork[3], iwork[4], iwork[5]
+    f = fwork
+    o = 0
+    A = f[o : o + N * nx * nx].reshape((N, nx, nx))
+    o += N * nx * nx
+    B = f[o : o + N * nx * nu].reshape((N, nx, nu))
+    o += N * nx * nu
+    S = f[o : o + (N + 1) * nx * nx].reshape((N + 1, nx, nx))
+    o += (N + 1) * nx * nx
+    K = f[o : o + N * nu * nx].reshape((N, nu, nx))
+    o += N * nu * nx
+    L = f[o : o + N * nu * nu].reshape((N, nu, nu))
+    o += N * nu * nu
+    Q = f[o : o + nx * nx].reshape((nx, nx))
+    o += nx * nx
+    R = f[o : o + nu * nu].reshape((nu, nu))
+    o += nu * nu
+    SA = f[o : o + nx * nx].reshape((nx, nx))
+    o += nx * nx
+    SB = f[o : o + nx * nu].reshape((nx, nu))
+    o += nx * nu
+    H = f[o : o + nu * nu].reshape((nu, nu))
+    o += nu * nu
+    G = f[o : o + nu * nx].reshape((nu, nx))
+    o += nu * nx
+    tmp = f[o : o + nx]
+    v = f[o + nx : o + 2 * nx]
+    s = f[o + 2 * nx : o + 3 * nx]
+    o += 3 * nx
+    kff = f[o : o + N * nu].reshape((N, nu))
+    o += N * nu
+    g = f[o : o + nu]
+    o += nu
+    Zs = f[o : o + (N + 1) * nx].reshape((N + 1, nx))
+    o += (N + 1) * nx
+    Vs = f[o : o + N * nu].reshape((N, nu))
+    o += N * nu
+    gz = f[o : o + (N + 1) * nx].reshape((N + 1, nx))
+    o += (N + 1) * nx
+    gv = f[o : o + N * nu].reshape((N, nu))
+    o += N * nu
+    c = f[o : o + N * nx].reshape((N, nx))
+    o += N * nx
+    z0 = f[o : o + nx]
+    o += nx
+    w0 = f[o : o + n]
+    o += n
+    dW = f[o : o + ma * n].reshape((ma, n))
+    o += ma * n
+    M = f[o : o + ma * ma].reshape((ma, ma))
+    o += ma * ma
+    Lm = f[o : o + ma * ma].reshape((ma, ma))
+    o += ma * ma
+    lam = f[o : o + ma]
+    b = f[o + ma : o + 2 * ma]
+    side = f[o + 2 * ma : o + 3 * ma]
+    o += 3 * ma
+    red = f[o : o + nf]
+    o += nf
+    kff0 = f[o : o + N * nu].reshape((N, nu))
+    rows = iwork[6 : 6 + ma]
+    prepared = iwork[6 + ma : 7 + ma]
+    left_out = iwork[7 + ma : 7 + 2 * ma]
     return (
-        e((N, nx, nx)), e((N, nx, nu)), e((N + 1, nx, nx)), e((N, nu, nx)), np.zeros((N, nu, nu)),  # A B S K L
-        e((nx, nx)), e((nu, nu)), e((nx, nx)), e((nx, nu)), e((nu, nu)), e((nu, nx)),  # Q R SA SB H G
-        e(nx), e(nx), e(nx), e((N, nu)), e(nu),  # tmp v s kff g
-        e((N + 1, nx)), e((N, nu)), e((N + 1, nx)), e((N, nu)), e((N, nx)), e(nx),  # Zs Vs gz gv c z0
-        e(n), e((max_active, n)), e((max_active, max_active)), np.zeros((max_active, max_active)),  # w0 dW M Lm
-        e(max_active), e(max_active), np.zeros(max_active, dtype=np.int64), e(max_active),  # lam b rows side
-        e(n_fixed),  # red
-        e((N, nu)), np.zeros(1, dtype=np.int64),  # kff0 (the prepared solution's feedforward), prepared rows
-        np.zeros(max_active, dtype=np.int64),  # left_out (rows that would make the active ones dependent)
+        A, B, S, K, L, Q, R, SA, SB, H, G, tmp, v, s, kff, g, Zs, Vs, gz, gv, c, z0,
+        w0, dW, M, Lm, lam, b, rows, side, red, kff0, prepared, left_out,
     )  # fmt: skip
 
 
@@ -301,7 +378,7 @@ def _row_dot(A_data, r_ptr, r_pos, r_col, row, x):
 def active_set_lq(
     P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
     z_idx, v_idx, pz_pos, pv_pos, ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos,
-    fixed, fixed_rows, fixed_pos, candidate, tol, max_iter, w, y, Aw, work,
+    fixed, fixed_rows, fixed_pos, candidate, tol, max_iter, w, y, Aw, fwork, iwork,
 ):  # fmt: skip
     """Solve the QP by the Riccati recursion with a small active set (module docstring):
     :func:`lq_prepare` without a guess, then :func:`lq_feedback`.
@@ -321,16 +398,17 @@ def active_set_lq(
     of the active set (0: only a solution with no active row is taken).
 
     Writes the primal ``w`` (n), the multipliers ``y`` (m) and ``A w`` (``Aw``, m); ``work``
-    is the tuple of :func:`lq_work`. Returns ``(code, active rows, changes)``, ``code`` one
-    of the ``LQ_*`` values.
+    and ``iwork`` are the buffers of :func:`lq_work`. Returns ``(code, active rows, changes)``,
+    ``code`` one of the ``LQ_*`` values.
     """
-    code = lq_prepare(
+    work = lq_views(fwork, iwork)
+    code = _lq_prepare(
         P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
         ax_pos, au_pos, next_pos, dyn_rows, work[28], work[29], 0, work,
     )  # fmt: skip
     if code != LQ_SOLVED:
         return code, 0, 0
-    return lq_feedback(
+    return _lq_feedback(
         P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
         z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
         False, w, y, Aw, work,
@@ -376,7 +454,7 @@ def _listed(rows, n, row):
 
 
 @jit
-def lq_prepare(
+def _lq_prepare(
     P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
     ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, work,
 ):  # fmt: skip
@@ -452,7 +530,7 @@ def _exchange(M, Lm, lam, alpha, act, side, dW, r, l, u):
 
 
 @jit
-def lq_feedback(
+def _lq_feedback(
     P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
     z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
     skip_dependent, w, y, Aw, work,
@@ -615,6 +693,32 @@ def lq_feedback(
 
 
 @jit
+def lq_prepare(
+    P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+    ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, fwork, iwork,
+):  # fmt: skip
+    """:func:`_lq_prepare` on the buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+    return _lq_prepare(
+        P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+        ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, lq_views(fwork, iwork),
+    )  # fmt: skip
+
+
+@jit
+def lq_feedback(
+    P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
+    z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
+    skip_dependent, w, y, Aw, fwork, iwork,
+):  # fmt: skip
+    """:func:`_lq_feedback` on the buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+    return _lq_feedback(
+        P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
+        z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
+        skip_dependent, w, y, Aw, lq_views(fwork, iwork),
+    )  # fmt: skip
+
+
+@jit
 def soc_excess(g_indptr, g_indices, G_data, g, block_starts, w, s):
     """The largest ``‖s_{r0+1 : r0+size}‖ − s_{r0}`` over the second-order-cone blocks of
     ``s = G w + g`` (``G`` in CSC: ``g_indptr``, ``g_indices``, ``G_data``; block ``b`` the
@@ -648,20 +752,45 @@ MIN_NORM_FAILED = -1
 MIN_NORM_STAT_TOL = 1e-9
 
 
-def min_norm_work(n_vars: int, n_rows: int) -> tuple:
+def min_norm_work(n_vars: int, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The work arrays of :func:`last_stage_min_norm` for ``n_vars`` last-stage variables and
-    ``n_rows`` candidate rows (allocated once, by the caller)."""
-    e = np.empty
-    return (
-        e((n_vars, n_rows)), e(n_rows), e(n_rows), np.zeros(n_rows, dtype=np.bool_),  # G v sign held
-        e((n_vars, n_vars)), np.zeros((n_vars, n_vars)), e(n_vars), e(n_vars),  # M L nu h
-        e(n_rows), e(n_rows), e(n_rows), np.zeros(n_rows, dtype=np.int64),  # ve p kept rows
-    )  # fmt: skip
+    ``n_rows`` candidate rows (allocated once, by the caller), as three zeroed flat buffers
+    ``(fwork, iwork, bwork)`` — float, integer (``iwork[:2]`` holds the sizes), bool — seen as
+    arrays by :func:`min_norm_views` (see :func:`lq_work` for why)."""
+    iwork = np.zeros(2 + n_rows, dtype=np.int64)
+    iwork[:2] = (n_vars, n_rows)
+    n_float = n_vars * n_rows + 2 * n_rows + 2 * n_vars * n_vars + 2 * n_vars + 3 * n_rows
+    return np.zeros(n_float), iwork, np.zeros(n_rows, dtype=np.bool_)
+
+
+@jit
+def min_norm_views(fwork, iwork, bwork):
+    """The work arrays of :func:`min_norm_work`'s buffers: ``G v sign held M L nu h ve p
+    kept idx`` (views: no copy)."""
+    nv, nr = iwork[0], iwork[1]
+    f = fwork
+    G = f[: nv * nr].reshape((nv, nr))
+    o = nv * nr
+    v = f[o : o + nr]
+    sign = f[o + nr : o + 2 * nr]
+    o += 2 * nr
+    M = f[o : o + nv * nv].reshape((nv, nv))
+    o += nv * nv
+    L = f[o : o + nv * nv].reshape((nv, nv))
+    o += nv * nv
+    nu = f[o : o + nv]
+    h = f[o + nv : o + 2 * nv]
+    o += 2 * nv
+    ve = f[o : o + nr]
+    p = f[o + nr : o + 2 * nr]
+    kept = f[o + 2 * nr : o + 3 * nr]
+    return G, v, sign, bwork, M, L, nu, h, ve, p, kept, iwork[2 : 2 + nr]
 
 
 @jit
 def last_stage_min_norm(
-    A_data, q, l, u, Aw, y, rows, g_pos, a_indptr, a_indices, fixed, fixed_rows, fixed_pos, tol, max_iter, work,
+    A_data, q, l, u, Aw, y, rows, g_pos, a_indptr, a_indices, fixed, fixed_rows, fixed_pos, tol, max_iter,
+    fwork, iwork, bwork,
 ):  # fmt: skip
     """The least-norm multipliers of the last stage's rows at their bounds, in place in ``y``.
 
@@ -685,10 +814,11 @@ def last_stage_min_norm(
     leaves, ``y_s = −(q_s + Σ_r a_rs y_r) / a_s``, as :func:`active_set_lq` computes them; one of
     the wrong sign (above :data:`DUAL_TOL`) and the solve's multipliers are put back.
 
-    ``Aw`` is ``A w`` at the solution. Returns the number of active-set iterations, or
+    ``Aw`` is ``A w`` at the solution; ``fwork``, ``iwork``, ``bwork`` are the buffers of
+    :func:`min_norm_work`. Returns the number of active-set iterations, or
     :data:`MIN_NORM_FAILED` (``y`` then as on entry).
     """
-    G, v, sign, held, M, L, nu, h, ve, p, kept, idx = work
+    G, v, sign, held, M, L, nu, h, ve, p, kept, idx = min_norm_views(fwork, iwork, bwork)
     nv = g_pos.shape[1]
     k = 0
     for t in range(rows.shape[0]):

@@ -200,7 +200,8 @@ class ActiveSetLQ:
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
         self._Aw = np.zeros(ws.m)
-        self._work = _klq.lq_work(N, nx, nu, n, fixed.size, MAX_ACTIVE)
+        self._work = _klq.lq_work(N, nx, nu, n, fixed.size, MAX_ACTIVE)  # (fwork, iwork)
+        self._views = _klq.lq_views(*self._work)  # (the arrays in them, for the reads here)
         #: the most changes of the active set in one solve (0: only a QP without an active row
         #: is solved here)
         self.max_changes = MAX_CHANGES
@@ -274,12 +275,12 @@ class ActiveSetLQ:
         :meth:`solve` does everything)."""
         t0 = time.perf_counter_ns()
         ws, work = self.ws, self._work
-        act, side = work[28], work[29]
+        act, side = self._views[28], self._views[29]
         guess, guess_side, n_guess = act, side, self._n_last  # (the same set: lq_prepare reads it first)
         if shift:
             guess, guess_side = self._guess, self._guess_side
             n_guess = _klq.shifted_active_set(act, side, n_guess, self._row_shift, self._row_side, guess, guess_side)
-        code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, guess, guess_side, n_guess, work)
+        code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, guess, guess_side, n_guess, *work)
         self._prepared = code == _klq.LQ_SOLVED
         self._prepare_s = (time.perf_counter_ns() - t0) * 1e-9
         return self._prepared
@@ -300,12 +301,12 @@ class ActiveSetLQ:
             prepare_s = self._prepare_s
             code, self.last_active, self.last_changes = _klq.lq_feedback(
                 ws.P_data, q, ws.A_data, ws.l, ws.u, *self._feedback_args, ROW_TOL, self.max_changes, True,
-                self._w, self._y, self._Aw, self._work,
+                self._w, self._y, self._Aw, *self._work,
             )  # fmt: skip
         else:
             code, self.last_active, self.last_changes = _klq.active_set_lq(
                 ws.P_data, q, ws.A_data, ws.l, ws.u, *self._maps, ROW_TOL, self.max_changes, self._w, self._y,
-                self._Aw, self._work,
+                self._Aw, *self._work,
             )  # fmt: skip
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self._cones is None or self._cones_met())
@@ -333,7 +334,7 @@ class ActiveSetLQ:
         rows, g_pos, a_indptr, a_indices, fixed, fixed_rows, fixed_pos, work = self._min_norm
         self.last_min_norm = _klq.last_stage_min_norm(
             ws.A_data, self._q_solved, ws.l, ws.u, self._Aw, y, rows, g_pos, a_indptr, a_indices, fixed, fixed_rows,
-            fixed_pos, AT_BOUND, MIN_NORM_ITERATIONS, work,
+            fixed_pos, AT_BOUND, MIN_NORM_ITERATIONS, *work,
         )  # fmt: skip
         return self.last_min_norm
 
