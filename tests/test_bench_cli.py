@@ -139,6 +139,7 @@ def test_horizon_reports_growth(tmp_path):
     assert g["slope_ms_per_stage"] == pytest.approx((med[1] - med[0]) / 2.0)
 
 
+@pytest.mark.slow
 def test_soak_reports_memory_and_drift(tmp_path):
     out = tmp_path / "soak"
     assert (

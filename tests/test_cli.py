@@ -169,6 +169,7 @@ def test_python_dash_m_runs_the_cli():
 
 
 @needs_mpl
+@pytest.mark.slow
 def test_reproduce_compares_prediction_holds(tmp_path, monkeypatch):
     monkeypatch.setattr(cli, "QUICK_DURATION", 0.5)
     out = tmp_path / "repro"

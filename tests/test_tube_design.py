@@ -206,6 +206,7 @@ def test_tube_design_cli_writes_the_design(tmp_path, capsys) -> None:
     assert main(["tube-design", "--omega-bar", "1,2", "--out", str(out)]) == 2
 
 
+@pytest.mark.slow
 def test_report_section_shows_declared_and_computed_constants() -> None:
     from sqp_tube import scenarios
     from sqp_tube.report import tube_design_section

@@ -160,6 +160,7 @@ def test_campaign_cli_takes_config_json(tmp_path) -> None:
 
 
 # ----------------------------------------------------------- report: visited ball
+@pytest.mark.slow
 def test_report_section_designs_over_the_visited_ball() -> None:
     from sqp_tube.controller import TubeMPC
     from sqp_tube.report import tube_design_section, visited_radius
