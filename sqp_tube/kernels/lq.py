@@ -79,73 +79,64 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
 
 
 @jit
+def _take1(f, o, n):
+    """``f[o : o + n]`` and the offset after it."""
+    return f[o : o + n], o + n
+
+
+@jit
+def _take2(f, o, n0, n1):
+    """The next ``n0 × n1`` of ``f`` from ``o`` as a 2-D view, and the offset after it."""
+    return f[o : o + n0 * n1].reshape((n0, n1)), o + n0 * n1
+
+
+@jit
+def _take3(f, o, n0, n1, n2):
+    """The next ``n0 × n1 × n2`` of ``f`` from ``o`` as a 3-D view, and the offset after it."""
+    return f[o : o + n0 * n1 * n2].reshape((n0, n1, n2)), o + n0 * n1 * n2
+
+
+@jit
 def lq_views(fwork, iwork):
     """The work arrays of :func:`lq_work`'s buffers, as the tuple the solve's parts read:
     ``A B S K L | Q R SA SB H G | tmp v s kff g | Zs Vs gz gv c z0 | w0 dW M Lm lam b rows side
     red | kff0 prepared left_out`` (views: no copy)."""
     N, nx, nu, n, nf, ma = iwork[0], iwork[1], iwork[2], iwork[3], iwork[4], iwork[5]
     f = fwork
-    o = 0
-    A = f[o : o + N * nx * nx].reshape((N, nx, nx))
-    o += N * nx * nx
-    B = f[o : o + N * nx * nu].reshape((N, nx, nu))
-    o += N * nx * nu
-    S = f[o : o + (N + 1) * nx * nx].reshape((N + 1, nx, nx))
-    o += (N + 1) * nx * nx
-    K = f[o : o + N * nu * nx].reshape((N, nu, nx))
-    o += N * nu * nx
-    L = f[o : o + N * nu * nu].reshape((N, nu, nu))
-    o += N * nu * nu
-    Q = f[o : o + nx * nx].reshape((nx, nx))
-    o += nx * nx
-    R = f[o : o + nu * nu].reshape((nu, nu))
-    o += nu * nu
-    SA = f[o : o + nx * nx].reshape((nx, nx))
-    o += nx * nx
-    SB = f[o : o + nx * nu].reshape((nx, nu))
-    o += nx * nu
-    H = f[o : o + nu * nu].reshape((nu, nu))
-    o += nu * nu
-    G = f[o : o + nu * nx].reshape((nu, nx))
-    o += nu * nx
-    tmp = f[o : o + nx]
-    v = f[o + nx : o + 2 * nx]
-    s = f[o + 2 * nx : o + 3 * nx]
-    o += 3 * nx
-    kff = f[o : o + N * nu].reshape((N, nu))
-    o += N * nu
-    g = f[o : o + nu]
-    o += nu
-    Zs = f[o : o + (N + 1) * nx].reshape((N + 1, nx))
-    o += (N + 1) * nx
-    Vs = f[o : o + N * nu].reshape((N, nu))
-    o += N * nu
-    gz = f[o : o + (N + 1) * nx].reshape((N + 1, nx))
-    o += (N + 1) * nx
-    gv = f[o : o + N * nu].reshape((N, nu))
-    o += N * nu
-    c = f[o : o + N * nx].reshape((N, nx))
-    o += N * nx
-    z0 = f[o : o + nx]
-    o += nx
-    w0 = f[o : o + n]
-    o += n
-    dW = f[o : o + ma * n].reshape((ma, n))
-    o += ma * n
-    M = f[o : o + ma * ma].reshape((ma, ma))
-    o += ma * ma
-    Lm = f[o : o + ma * ma].reshape((ma, ma))
-    o += ma * ma
-    lam = f[o : o + ma]
-    b = f[o + ma : o + 2 * ma]
-    side = f[o + 2 * ma : o + 3 * ma]
-    o += 3 * ma
-    red = f[o : o + nf]
-    o += nf
-    kff0 = f[o : o + N * nu].reshape((N, nu))
-    rows = iwork[6 : 6 + ma]
-    prepared = iwork[6 + ma : 7 + ma]
-    left_out = iwork[7 + ma : 7 + 2 * ma]
+    A, o = _take3(f, 0, N, nx, nx)
+    B, o = _take3(f, o, N, nx, nu)
+    S, o = _take3(f, o, N + 1, nx, nx)
+    K, o = _take3(f, o, N, nu, nx)
+    L, o = _take3(f, o, N, nu, nu)
+    Q, o = _take2(f, o, nx, nx)
+    R, o = _take2(f, o, nu, nu)
+    SA, o = _take2(f, o, nx, nx)
+    SB, o = _take2(f, o, nx, nu)
+    H, o = _take2(f, o, nu, nu)
+    G, o = _take2(f, o, nu, nx)
+    tmp, o = _take1(f, o, nx)
+    v, o = _take1(f, o, nx)
+    s, o = _take1(f, o, nx)
+    kff, o = _take2(f, o, N, nu)
+    g, o = _take1(f, o, nu)
+    Zs, o = _take2(f, o, N + 1, nx)
+    Vs, o = _take2(f, o, N, nu)
+    gz, o = _take2(f, o, N + 1, nx)
+    gv, o = _take2(f, o, N, nu)
+    c, o = _take2(f, o, N, nx)
+    z0, o = _take1(f, o, nx)
+    w0, o = _take1(f, o, n)
+    dW, o = _take2(f, o, ma, n)
+    M, o = _take2(f, o, ma, ma)
+    Lm, o = _take2(f, o, ma, ma)
+    lam, o = _take1(f, o, ma)
+    b, o = _take1(f, o, ma)
+    side, o = _take1(f, o, ma)
+    red, o = _take1(f, o, nf)
+    kff0, o = _take2(f, o, N, nu)
+    rows, i = _take1(iwork, 6, ma)
+    prepared, i = _take1(iwork, i, 1)
+    left_out, i = _take1(iwork, i, ma)
     return (
         A, B, S, K, L, Q, R, SA, SB, H, G, tmp, v, s, kff, g, Zs, Vs, gz, gv, c, z0,
         w0, dW, M, Lm, lam, b, rows, side, red, kff0, prepared, left_out,
@@ -769,21 +760,16 @@ def min_norm_views(fwork, iwork, bwork):
     kept idx`` (views: no copy)."""
     nv, nr = iwork[0], iwork[1]
     f = fwork
-    G = f[: nv * nr].reshape((nv, nr))
-    o = nv * nr
-    v = f[o : o + nr]
-    sign = f[o + nr : o + 2 * nr]
-    o += 2 * nr
-    M = f[o : o + nv * nv].reshape((nv, nv))
-    o += nv * nv
-    L = f[o : o + nv * nv].reshape((nv, nv))
-    o += nv * nv
-    nu = f[o : o + nv]
-    h = f[o + nv : o + 2 * nv]
-    o += 2 * nv
-    ve = f[o : o + nr]
-    p = f[o + nr : o + 2 * nr]
-    kept = f[o + 2 * nr : o + 3 * nr]
+    G, o = _take2(f, 0, nv, nr)
+    v, o = _take1(f, o, nr)
+    sign, o = _take1(f, o, nr)
+    M, o = _take2(f, o, nv, nv)
+    L, o = _take2(f, o, nv, nv)
+    nu, o = _take1(f, o, nv)
+    h, o = _take1(f, o, nv)
+    ve, o = _take1(f, o, nr)
+    p, o = _take1(f, o, nr)
+    kept, o = _take1(f, o, nr)
     return G, v, sign, bwork, M, L, nu, h, ve, p, kept, iwork[2 : 2 + nr]
 
 

@@ -201,7 +201,8 @@ class ActiveSetLQ:
         self._y = np.zeros(ws.m)
         self._Aw = np.zeros(ws.m)
         self._work = _klq.lq_work(N, nx, nu, n, fixed.size, MAX_ACTIVE)  # (fwork, iwork)
-        self._views = _klq.lq_views(*self._work)  # (the arrays in them, for the reads here)
+        views = _klq.lq_views(*self._work)
+        self._act, self._side = views[28], views[29]  # (the active rows and sides in them, read here)
         #: the most changes of the active set in one solve (0: only a QP without an active row
         #: is solved here)
         self.max_changes = MAX_CHANGES
@@ -275,7 +276,7 @@ class ActiveSetLQ:
         :meth:`solve` does everything)."""
         t0 = time.perf_counter_ns()
         ws, work = self.ws, self._work
-        act, side = self._views[28], self._views[29]
+        act, side = self._act, self._side
         guess, guess_side, n_guess = act, side, self._n_last  # (the same set: lq_prepare reads it first)
         if shift:
             guess, guess_side = self._guess, self._guess_side
