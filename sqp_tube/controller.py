@@ -49,7 +49,7 @@ from sqp_tube.ocp.norms import NormMode, with_resolved_norm_mode
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
 from sqp_tube.records import StepRecord
-from sqp_tube.steptime import HorizonReference, ReferenceWindow
+from sqp_tube.steptime import REFERENCE_CHUNK, HorizonReference, ReferenceWindow
 from sqp_tube.tube import resolve_config
 
 # check_sample_time: the shared step contract's, importable from here as before
@@ -200,7 +200,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
         # a path that is a fixed function of time is evaluated 100 instants ahead at once
-        self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=100 if path.precomputable else 1)
+        self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=REFERENCE_CHUNK if path.precomputable else 1)
+        if path.precomputable:  # (the first chunk's evaluation is not the first step's)
+            self._refs.prefill(0.0)
         self._L_qbar = np.ascontiguousarray(self._chol_qbar)
         self._P = params.kernel_vector
         # work arrays of the feedback phase and the step record

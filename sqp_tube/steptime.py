@@ -9,7 +9,15 @@ from sqp_tube.paths import _REF_FIELDS, Path, Reference
 
 _R_M_ROW = _REF_FIELDS.index("r_m")  # (the row of r_m in a table)
 
-__all__ = ["HorizonReference", "ReferenceWindow", "slice_reference"]
+__all__ = ["HorizonReference", "ReferenceWindow", "slice_reference", "REFERENCE_CHUNK"]
+
+#: Sampling instants a :class:`ReferenceWindow` evaluates a precomputable path for at once.
+#: A path's evaluation costs about the same for 1 instant as for 100 (Sinusoid: 95 µs for
+#: 100 instants, 201 µs for 1 000, 765 µs for 6 000; a chunk's fill 118 / 236 µs): 100
+#: instants a chunk made every hundredth step 0.33 ms longer (paper-w1, OSQP: 0.66 against
+#: 0.33 ms median; such steps were 3 of a latency run's 6 longest). 1 000 instants cover a
+#: 200-step run from the fill at construction, and a long run refills once every 1 000 steps.
+REFERENCE_CHUNK = 1000
 
 
 def slice_reference(ref: Reference, sl: slice) -> Reference:
@@ -88,10 +96,11 @@ class ReferenceWindow:
     n : int
         Stages of the longest horizon.
     chunk : int
-        Instants per evaluation.
+        Instants per evaluation (:data:`REFERENCE_CHUNK`); fewer where the path cannot be
+        evaluated over that many (the chunk is halved until it can, down to one instant).
     """
 
-    def __init__(self, path: Path, dt: float, n: int, chunk: int = 100) -> None:
+    def __init__(self, path: Path, dt: float, n: int, chunk: int = REFERENCE_CHUNK) -> None:
         self.path, self.dt, self.n, self.chunk = path, float(dt), int(n), int(chunk)
         self._base: float | None = None
         self._table: np.ndarray | None = None
@@ -133,20 +142,31 @@ class ReferenceWindow:
             return None
         return int(i)
 
+    def prefill(self, t: float) -> None:
+        """Evaluate the chunk from the instant ``t`` now (e.g. at a controller's construction,
+        so that its first step does not): later calls of :meth:`at` on the grid from ``t``
+        read it."""
+        self._fill(float(t))
+
     def _fill(self, t: float) -> None:
         self._base = t
-        times = half_step_times(t, self.dt, self.n + self.chunk - 1)
-        try:
-            ref = self.path.reference(times)
-        except ValueError:  # e.g. the path is not defined over the whole chunk
-            self._count = 0
-            self._finite_cols = 0
-            return
-        if self._table is None:  # one table for the whole run, rewritten per chunk
-            self._table = np.empty((len(_REF_FIELDS), times.size))
-        table = self._table
+        chunk = self.chunk
+        while True:
+            times = half_step_times(t, self.dt, self.n + chunk - 1)
+            try:
+                ref = self.path.reference(times)
+                break
+            except ValueError:  # e.g. the path is not defined over the whole chunk: fewer instants
+                if chunk == 1:
+                    self._count = 0
+                    self._finite_cols = 0
+                    return
+                chunk = max(1, chunk // 2)
+        if self._table is None or self._table.shape[1] < times.size:  # one table for the run, rewritten per chunk
+            self._table = np.empty((len(_REF_FIELDS), 2 * (self.n + self.chunk) - 1))
+        table = self._table[:, : times.size]
         for i, f in enumerate(_REF_FIELDS):
             table[i] = getattr(ref, f)
         finite = np.isfinite(table).all(axis=0)
         self._finite_cols = int(np.argmin(finite)) if not finite.all() else finite.size
-        self._count = self.chunk
+        self._count = chunk

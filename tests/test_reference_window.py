@@ -1,0 +1,84 @@
+"""The reference window: the values it hands out, when it evaluates the path, and paths
+that cannot be evaluated over a whole chunk."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sqp_tube import TubeMPC, paths
+from sqp_tube.scenarios import get
+from sqp_tube.steptime import REFERENCE_CHUNK, HorizonReference, ReferenceWindow
+
+DT, N = 0.1, 30
+
+
+class CountingPath(paths.Sinusoid):
+    """The paper's sinusoid, counting its evaluations; optionally undefined after ``t_end``."""
+
+    precomputable = True
+
+    def __init__(self, t_end: float | None = None) -> None:
+        super().__init__()
+        self.calls = 0
+        self.t_end = t_end
+
+    def reference(self, t):
+        self.calls += 1
+        if self.t_end is not None and np.max(t) > self.t_end:
+            raise ValueError(f"path undefined after t = {self.t_end} s")
+        return super().reference(t)
+
+
+@pytest.mark.parametrize("k", [0, 1, 7, REFERENCE_CHUNK - 1, REFERENCE_CHUNK, REFERENCE_CHUNK + 3])
+def test_window_values_equal_direct_evaluation(k):
+    path = CountingPath()
+    window = ReferenceWindow(path, DT, N)
+    window.prefill(0.0)
+    for j in range(k):  # the steps before, as a controller makes them
+        window.at(j * DT)
+    t = k * DT
+    got = window.at(t).table
+    want = HorizonReference.evaluate(paths.Sinusoid(), t, DT, N).table
+    assert got.shape == want.shape == (9, 2 * N + 1)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_prefill_evaluates_once_for_a_whole_chunk():
+    path = CountingPath()
+    window = ReferenceWindow(path, DT, N)
+    window.prefill(0.0)
+    assert path.calls == 1
+    for k in range(REFERENCE_CHUNK):
+        window.at(k * DT)
+    assert path.calls == 1  # every instant of the chunk from the one evaluation
+    window.at(REFERENCE_CHUNK * DT)
+    assert path.calls == 2  # the next chunk
+
+
+def test_chunk_halves_where_the_path_ends():
+    t_end = 20.0  # a path defined over 20 s: 1 000 instants + the horizon do not fit
+    path = CountingPath(t_end=t_end)
+    window = ReferenceWindow(path, DT, N)
+    window.prefill(0.0)
+    # halved until the chunk and its horizon lie inside [0, t_end]: then kept for its instants
+    assert 0 < window._count < REFERENCE_CHUNK
+    assert (window._count + N - 1) * DT <= t_end
+    calls = path.calls
+    for k in range(window._count):
+        np.testing.assert_allclose(
+            window.at(k * DT).table, HorizonReference.evaluate(paths.Sinusoid(), k * DT, DT, N).table, atol=1e-12
+        )
+    assert path.calls == calls  # no evaluation per instant inside the chunk
+    with pytest.raises(ValueError, match="undefined after"):  # past the end: the path's own error
+        window.at(t_end)
+
+
+def test_controller_first_step_does_not_evaluate_the_path():
+    sc = get("paper-w1")
+    path = CountingPath()
+    ctrl = TubeMPC(path, config=sc.controller_config(), backend="osqp")
+    calls = path.calls
+    tau = ctrl.step(0.0, sc.initial_state())
+    assert np.all(np.isfinite(tau))
+    assert path.calls == calls  # the first chunk was evaluated at construction
