@@ -92,3 +92,64 @@ def test_rounds_run_ours_and_the_peers_in_turn_and_pool_each_ones_steps(tmp_path
 def test_unknown_peer_is_an_error(tmp_path, capsys):
     rc = cli.main(["bench", "peer", "--peers", "snopt", "--out", str(tmp_path), *TINY])
     assert rc == 2 and "unknown peer 'snopt'" in capsys.readouterr().err
+
+
+def _run(label, backend, norm_mode, n, lq1, lq2, median, cost):
+    return {
+        "label": label, "backend": backend, "norm_mode": norm_mode, "steps_timed": n,
+        "qp_iterations": {"p1_median": 0.0, "p2_median": 0.0, "p1_lq": lq1, "p2_lq": lq2},
+        "latency_ms": {"total": {"median": median}}, "closed_loop_cost": cost, "closed_loop_cost_runs": [cost],
+        "fallbacks": 0, "tube_containment_share": 1.0, "others_cores_max": 0.0,
+    }  # fmt: skip
+
+
+def test_same_computation_groups_runs_the_riccati_recursion_solved():
+    from sqp_tube.benchmarks import peer
+
+    runs = [
+        _run("osqp (linearized)", "osqp", "linearized", 200, 200, 199, 0.31, 4.47),
+        _run("clarabel (linearized)", "clarabel", "linearized", 200, 198, 200, 0.30, 4.47),
+        _run("clarabel (soc)", "clarabel", "soc", 200, 200, 0, 1.2, 4.49),  # exact cones: the back-end solves
+        _run("daqp (linearized)", "qpsolvers:daqp", "linearized", 200, 150, 200, 0.29, 4.47),  # 25 % to the back-end
+    ]
+    assert peer.same_computation(runs) == [0, 1]
+    assert peer.same_computation(runs[:1] + runs[2:]) == []  # one alone is not pooled
+
+
+def test_pooled_summary_pools_the_steps_of_its_runs():
+    from sqp_tube.benchmarks import peer
+
+    runs = [
+        _run("osqp (linearized)", "osqp", "linearized", 3, 3, 3, 0.0, 4.0),
+        _run("clarabel (linearized)", "clarabel", "linearized", 2, 2, 2, 0.0, 5.0),
+    ]
+    timings = [
+        {"total": np.array([1e-3, 2e-3, 3e-3]), "feedback": np.array([1e-4, 1e-4, 1e-4])},
+        {"total": np.array([10e-3, 20e-3]), "feedback": np.array([2e-4, 2e-4])},
+    ]
+    p = peer.pooled_summary(runs, timings)
+    assert p["steps_timed"] == 5 and p["pooled_from"] == ["osqp (linearized)", "clarabel (linearized)"]
+    assert p["latency_ms"]["total"]["median"] == pytest.approx(3.0)  # of 1, 2, 3, 10, 20 ms
+    assert p["latency_ms"]["total"]["max"] == pytest.approx(20.0)
+    assert p["closed_loop_cost"] == pytest.approx(4.5) and p["closed_loop_cost_runs"] == [4.0, 5.0]
+    assert p["qp_iterations"]["p1_lq"] == 5
+
+
+def test_peer_command_pools_back_ends_of_the_same_computation(tmp_path):
+    out = tmp_path / "peer"
+    argv = ["bench", "peer", "--scenario", "paper-w1", "--backends", "osqp,qpsolvers:daqp", "--peers", "ipopt",
+            "--no-reference", "--out", str(out), "--prime-steps", "0", "--quiet", "--repeats", "1", "--no-plot",
+            "--steps", "120"]  # fmt: skip (the one QP of the first steps that the back-end solves: < 1 %)
+    assert cli.main(argv) == 0
+    (block,) = json.loads((out / "peer.json").read_text(encoding="utf-8"))["scenarios"]
+    pooled = block["pooled_ours"]
+    # the steps after the cold start: every QP by the Riccati recursion on both back-ends
+    assert pooled["pooled_from"] == ["osqp (linearized)", "qpsolvers:daqp (linearized)"]
+    assert pooled["steps_timed"] == sum(r["steps_timed"] for r in block["ours"])
+    assert block["fastest_ours"] == pooled["label"]  # the only candidate: neither run alone
+    rows = [c for c in block["comparison"] if c["ours"] == pooled["label"]]
+    (peer_run,) = block["peers"]
+    assert rows[0]["speedup_median"] == pytest.approx(
+        peer_run["latency_ms"]["total"]["median"] / pooled["latency_ms"]["total"]["median"]
+    )
+    assert "are pooled into one entry" in (out / "peer.md").read_text(encoding="utf-8")

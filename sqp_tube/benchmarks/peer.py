@@ -14,7 +14,9 @@ the other, the same closed loop (plant simulated):
 Reported: per run the step-time distribution, solver time, closed-loop cost
 ``J = Σ δ (X̃ᵀQX̃ + UᵀRU)``, tube containment and fallbacks; the ratio of each
 peer's step time to each of ours (median, p99) with the cost difference, for
-our fastest back-end first; and the agreement of the converged runs (fatrop
+our fastest back-end first (runs whose QPs the Riccati recursion solved all but
+1 % of are the same computation: they are pooled into one entry, and that entry,
+not the least of their medians, competes for "fastest"); and the agreement of the converged runs (fatrop
 against IPOPT: largest thrust difference over the actuator range; each against
 the reference: cost). A peer that cannot be built is listed with the reason.
 The peers' construction (``nlpsol`` built once) is timed and excluded from the
@@ -40,7 +42,7 @@ from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
 from sqp_tube.benchmarks.latency import check_backends, summarize_spec
 from sqp_tube.simulation import SimResult, simulate
 
-__all__ = ["run", "compare", "agreement", "fastest", "REFERENCE_LABEL"]
+__all__ = ["run", "compare", "agreement", "fastest", "same_computation", "pooled_summary", "REFERENCE_LABEL"]
 
 DEFAULT_OURS = ("clarabel", "osqp", "qpsolvers:daqp")
 DEFAULT_SCENARIOS = ("paper-w1", "paper-w2")
@@ -48,6 +50,12 @@ REFERENCE_LABEL = "ours: clarabel (soc), SQP to convergence"
 #: Agreement required of the converged runs (thrust: share of the actuator range; cost: relative).
 THRUST_TOLERANCE = 1e-4
 COST_TOLERANCE = 0.005
+#: Our runs with linearised norms in which the Riccati recursion solved at least this share of
+#: both problems' timed QPs run the same computation whatever back-end they were given (it
+#: solves the rest): their step times differ by the machine's noise, and the least of their
+#: medians, taken as "the fastest back-end", would be biased low by the selection (about 3 %
+#: among three such runs). They are pooled into one entry (:func:`pooled_summary`).
+SAME_COMPUTATION_SHARE = 0.99
 
 
 def _timed_runs(
@@ -199,6 +207,49 @@ def fastest(ours: list[dict]) -> dict:
     return min(ours, key=lambda r: r["latency_ms"]["total"]["median"])
 
 
+def same_computation(ours: list[dict]) -> list[int]:
+    """Indices of our runs that compute the same steps: linearised norms, and at least
+    :data:`SAME_COMPUTATION_SHARE` of both problems' timed QPs solved by the Riccati recursion
+    (the back-end then solves almost nothing). Fewer than two: none."""
+    same = []
+    for i, r in enumerate(ours):
+        it, n = r["qp_iterations"], r["steps_timed"]
+        lq1, lq2 = it.get("p1_lq"), it.get("p2_lq")
+        if r["norm_mode"] == "linearized" and lq1 is not None and lq2 is not None and n > 0:
+            if min(lq1, lq2) >= SAME_COMPUTATION_SHARE * n:
+                same.append(i)
+    return same if len(same) >= 2 else []
+
+
+def pooled_summary(runs: list[dict], timings: list[dict[str, np.ndarray]]) -> dict:
+    """One entry for the runs ``runs`` of the same computation (:func:`same_computation`): their
+    steps pooled (``timings``: each run's :func:`~sqp_tube.benchmarks.common.pooled_timing`), the
+    closed-loop cost the mean of theirs, the fallbacks summed; labelled with their back-ends."""
+    from sqp_tube.metrics import percentiles_ms
+
+    keys = timings[0].keys()
+    pooled = {k: np.concatenate([t[k] for t in timings]) for k in keys}
+    return {
+        "label": "Riccati solves, linearized (pooled: " + ", ".join(r["backend"] for r in runs) + ")",
+        "backend": "+".join(r["backend"] for r in runs),
+        "norm_mode": "linearized",
+        "pooled_from": [r["label"] for r in runs],
+        "steps_timed": int(pooled["total"].size),
+        "latency_ms": {k: percentiles_ms(v) for k, v in pooled.items()},
+        "qp_iterations": {
+            "p1_median": float(np.median([r["qp_iterations"]["p1_median"] for r in runs])),
+            "p2_median": float(np.median([r["qp_iterations"]["p2_median"] for r in runs])),
+            "p1_lq": sum(r["qp_iterations"]["p1_lq"] for r in runs),
+            "p2_lq": sum(r["qp_iterations"]["p2_lq"] for r in runs),
+        },
+        "closed_loop_cost": float(np.mean([r["closed_loop_cost"] for r in runs])),
+        "closed_loop_cost_runs": [c for r in runs for c in r["closed_loop_cost_runs"]],
+        "fallbacks": int(sum(r["fallbacks"] for r in runs)),
+        "tube_containment_share": min(r["tube_containment_share"] for r in runs),
+        "others_cores_max": max((r.get("others_cores_max") or 0.0) for r in runs),
+    }
+
+
 def agreement(peers: list[dict], reference: dict | None, tau_range: np.ndarray) -> dict:
     """fatrop against IPOPT (largest thrust difference over the actuator range, cost) and
     each converged run against ``reference`` (relative cost difference)."""
@@ -243,14 +294,22 @@ def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: ar
     from sqp_tube.params import AUVParams
 
     p = AUVParams()
+    # runs of the same computation count as one (the least of their noisy medians is biased)
+    same = same_computation(ours)
+    candidates = [r for i, r in enumerate(ours) if i not in same]
+    pooled = None
+    if same:
+        pooled = pooled_summary([ours[i] for i in same], [t_ours[i] for i in same])
+        candidates.append(pooled)
     block = {
         "scenario": common.scenario_info(sc),
         "ours": ours,
         "peers": theirs,
         "unavailable": unavailable,
         "reference": reference,
-        "fastest_ours": fastest(ours)["label"],
-        "comparison": compare(ours, theirs),
+        "pooled_ours": pooled,
+        "fastest_ours": fastest(candidates)["label"],
+        "comparison": compare(ours + ([pooled] if pooled else []), theirs),
         "agreement": agreement(theirs, reference, p.tau_max - p.tau_min),
     }
     series = [(r["label"], t) for r, t in zip(ours + theirs, t_ours + t_theirs, strict=True)]

@@ -72,6 +72,20 @@ def fastest_table(block: Mapping[str, Any]) -> str:
     return md_table(_RATIO_HEADER, _ratio_rows(rows))
 
 
+def _pooled_lines(block: Mapping[str, Any]) -> list[str]:
+    """What the pooled entry is, if there is one (:func:`sqp_tube.benchmarks.peer.same_computation`)."""
+    pooled = block.get("pooled_ours")
+    if not pooled:
+        return []
+    return [
+        f"'{pooled['label']}': the runs {', '.join(pooled['pooled_from'])} solved (nearly) every QP by the "
+        "Riccati recursion, so they ran the same computation; their steps are pooled into one entry, which "
+        "stands for them in the choice of the fastest (the least of their medians would be biased low by "
+        "the selection).",
+        "",
+    ]
+
+
 def _agreement_lines(block: Mapping[str, Any]) -> list[str]:
     a = block["agreement"]
     lines = []
@@ -94,7 +108,8 @@ def _agreement_lines(block: Mapping[str, Any]) -> list[str]:
 def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> str:
     """All tables of one scenario (runs, unavailable peers, ratios, agreement) and provenance."""
     sc, st = block["scenario"], payload["settings"]
-    runs = block["ours"] + block["peers"] + ([block["reference"]] if block.get("reference") else [])
+    pooled = [block["pooled_ours"]] if block.get("pooled_ours") else []
+    runs = block["ours"] + pooled + block["peers"] + ([block["reference"]] if block.get("reference") else [])
     unavailable = [f"* `{k}`: {v}" for k, v in block["unavailable"].items()] or ["* none"]
     ref_cost = block["reference"]["closed_loop_cost"] if block.get("reference") else None
     return "\n".join(
@@ -113,6 +128,7 @@ def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> s
             "'cost vs converged NLP': against the last row, our SQP iterated to convergence with exact cones "
             "(the NLP's closed loop).",
             "",
+            *_pooled_lines(block),
             "Peers unavailable on this machine:",
             "",
             *unavailable,
@@ -152,6 +168,7 @@ def summary_markdown(payload: Mapping[str, Any]) -> str:
             "",
             fastest_table(block),
             "",
+            *_pooled_lines(block),
             *_agreement_lines(block),
             "",
         ]
