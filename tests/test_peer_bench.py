@@ -107,10 +107,10 @@ def test_same_computation_groups_runs_the_riccati_recursion_solved():
     from sqp_tube.benchmarks import peer
 
     runs = [
-        _run("osqp (linearized)", "osqp", "linearized", 200, 200, 199, 0.31, 4.47),
+        _run("osqp (linearized)", "osqp", "linearized", 200, 196, 199, 0.31, 4.47),  # 2 %: the same
         _run("clarabel (linearized)", "clarabel", "linearized", 200, 198, 200, 0.30, 4.47),
         _run("clarabel (soc)", "clarabel", "soc", 200, 200, 0, 1.2, 4.49),  # exact cones: the back-end solves
-        _run("daqp (linearized)", "qpsolvers:daqp", "linearized", 200, 150, 200, 0.29, 4.47),  # 25 % to the back-end
+        _run("daqp (linearized)", "qpsolvers:daqp", "linearized", 200, 195, 200, 0.29, 4.47),  # 2.5 % to the back-end
     ]
     assert peer.same_computation(runs) == [0, 1]
     assert peer.same_computation(runs[:1] + runs[2:]) == []  # one alone is not pooled
@@ -139,7 +139,7 @@ def test_peer_command_pools_back_ends_of_the_same_computation(tmp_path):
     out = tmp_path / "peer"
     argv = ["bench", "peer", "--scenario", "paper-w1", "--backends", "osqp,qpsolvers:daqp", "--peers", "ipopt",
             "--no-reference", "--out", str(out), "--prime-steps", "0", "--quiet", "--repeats", "1", "--no-plot",
-            "--steps", "120"]  # fmt: skip (the one QP of the first steps that the back-end solves: < 1 %)
+            "--steps", "60"]  # fmt: skip (the one QP of the first steps that the back-end solves: < 2 %)
     assert cli.main(argv) == 0
     (block,) = json.loads((out / "peer.json").read_text(encoding="utf-8"))["scenarios"]
     pooled = block["pooled_ours"]

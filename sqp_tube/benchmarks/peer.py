@@ -15,7 +15,7 @@ Reported: per run the step-time distribution, solver time, closed-loop cost
 ``J = Σ δ (X̃ᵀQX̃ + UᵀRU)``, tube containment and fallbacks; the ratio of each
 peer's step time to each of ours (median, p99) with the cost difference, for
 our fastest back-end first (runs whose QPs the Riccati recursion solved all but
-1 % of are the same computation: they are pooled into one entry, and that entry,
+2 % of are the same computation: they are pooled into one entry, and that entry,
 not the least of their medians, competes for "fastest"); and the agreement of the converged runs (fatrop
 against IPOPT: largest thrust difference over the actuator range; each against
 the reference: cost). A peer that cannot be built is listed with the reason.
@@ -52,10 +52,11 @@ THRUST_TOLERANCE = 1e-4
 COST_TOLERANCE = 0.005
 #: Our runs with linearised norms in which the Riccati recursion solved at least this share of
 #: both problems' timed QPs run the same computation whatever back-end they were given (it
-#: solves the rest): their step times differ by the machine's noise, and the least of their
+#: solves the rest: on paper-w2, Problem 1's re-iterations right after the cold start, 2 of a
+#: run's 199 QPs): their step times differ by the machine's noise, and the least of their
 #: medians, taken as "the fastest back-end", would be biased low by the selection (about 3 %
 #: among three such runs). They are pooled into one entry (:func:`pooled_summary`).
-SAME_COMPUTATION_SHARE = 0.99
+SAME_COMPUTATION_SHARE = 0.98
 
 
 def _timed_runs(
