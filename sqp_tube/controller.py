@@ -199,7 +199,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             check_time_limit(probe, start, config.qp_time_limit, b1, "TubeMPCConfig")
         z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
-        # a path that is a fixed function of time is evaluated 100 instants ahead at once
+        # a path that is a fixed function of time is evaluated REFERENCE_CHUNK instants ahead at once
         self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=REFERENCE_CHUNK if path.precomputable else 1)
         if path.precomputable:  # (the first chunk's evaluation is not the first step's)
             self._refs.prefill(0.0)

@@ -14,9 +14,10 @@ __all__ = ["HorizonReference", "ReferenceWindow", "slice_reference", "REFERENCE_
 #: Sampling instants a :class:`ReferenceWindow` evaluates a precomputable path for at once.
 #: A path's evaluation costs about the same for 1 instant as for 100 (Sinusoid: 95 µs for
 #: 100 instants, 201 µs for 1 000, 765 µs for 6 000; a chunk's fill 118 / 236 µs): 100
-#: instants a chunk made every hundredth step 0.33 ms longer (paper-w1, OSQP: 0.66 against
-#: 0.33 ms median; such steps were 3 of a latency run's 6 longest). 1 000 instants cover a
-#: 200-step run from the fill at construction, and a long run refills once every 1 000 steps.
+#: instants a chunk made every hundredth step about 0.3 ms longer (paper-w1, OSQP: 0.66
+#: against 0.33 ms median; in a 200-step run one of its two longest steps). 1 000 instants
+#: cover a 200-step run from the fill at construction; a long run refills once every 1 000
+#: steps, such a step 0.86–1.10 ms (docs/results/hot-path-limits.md, fourteenth session).
 REFERENCE_CHUNK = 1000
 
 
@@ -106,6 +107,7 @@ class ReferenceWindow:
         self._table: np.ndarray | None = None
         self._count = 0  # instants the table covers
         self._finite_cols = 0  # leading columns that are all finite
+        self._fail_end: float | None = None  # the earliest end of an evaluation that failed
         self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
         self._flip = 0
 
@@ -151,12 +153,16 @@ class ReferenceWindow:
     def _fill(self, t: float) -> None:
         self._base = t
         chunk = self.chunk
+        if self._fail_end is not None:  # a path that ends: not asked again past where it failed
+            chunk = max(1, min(chunk, int((self._fail_end - t) / self.dt + 1e-9) - self.n))
         while True:
             times = half_step_times(t, self.dt, self.n + chunk - 1)
             try:
                 ref = self.path.reference(times)
                 break
             except ValueError:  # e.g. the path is not defined over the whole chunk: fewer instants
+                end = float(times[-1])
+                self._fail_end = end if self._fail_end is None else min(self._fail_end, end)
                 if chunk == 1:
                     self._count = 0
                     self._finite_cols = 0

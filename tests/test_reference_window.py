@@ -82,3 +82,14 @@ def test_controller_first_step_does_not_evaluate_the_path():
     tau = ctrl.step(0.0, sc.initial_state())
     assert np.all(np.isfinite(tau))
     assert path.calls == calls  # the first chunk was evaluated at construction
+
+
+def test_a_path_that_ends_is_not_asked_for_the_full_chunk_at_every_refill():
+    path = CountingPath(t_end=20.0)
+    window = ReferenceWindow(path, DT, N)
+    window.prefill(0.0)
+    first = window._count
+    calls = path.calls
+    window.at(first * DT)  # the next refill asks only for what ends before the failed evaluations did
+    assert path.calls - calls <= 3  # (against 6 from the full chunk down)
+    assert (window._count + N - 1) * DT <= 20.0 - first * DT + 1e-9
