@@ -307,7 +307,12 @@ class ControllerBase:
         end = self._finish(rec)
         if budget is not None:
             budget.tail.add((end - t_thrust) * 1e-9)
+        self._after_step(t, rec)
         return tau_sat
+
+    def _after_step(self, t: float, rec: StepRecord) -> None:
+        """Work a controller may do at the end of a step, after its record is kept and the
+        budget's tail measured (none here); its time is added to ``rec.total_s``."""
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
         """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,

@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
-from sqp_tube.budget import NO_BUDGET, StepBudget, freeze_heap
+from sqp_tube.budget import NO_BUDGET, SAFETY, RollingMax, StepBudget, freeze_heap
 from sqp_tube.cold_start import ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
@@ -70,6 +70,12 @@ TAIL_FLOOR_S = 30e-6
 #: After a Problem 2 QP cut short by the step budget (a fallback), this many budgeted steps'
 #: Problem 1 solves no QP (its shifted plan): Problem 2 has the budget to itself there.
 P1_YIELD_STEPS = 3
+#: Under a budget, the path's next chunk is evaluated ahead after a step's thrust only where
+#: this share of the step's budget is left (and SAFETY times the longest prefetch measured) …
+PREFETCH_SHARE = 0.5
+#: … the first estimate of a prefetch being this multiple of one timed at construction
+#: (measured: a refill of 1 000 instants inside a step 0.5–0.8 ms, against 0.24 ms alone).
+PREFETCH_FIRST_FACTOR = 3.0
 
 
 def make_backends(backend: BackendSpec, count: int) -> list:
@@ -201,8 +207,16 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.p2.setup(ref0, z_bar, v_bar, config.initial_tube())
         # a path that is a fixed function of time is evaluated REFERENCE_CHUNK instants ahead at once
         self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=REFERENCE_CHUNK if path.precomputable else 1)
-        if path.precomputable:  # (the first chunk's evaluation is not the first step's)
-            self._refs.prefill(0.0)
+        fill_s = 0.0
+        if path.precomputable:  # (the first chunk's evaluation is not the first step's, nor the
+            self._refs.prefill(0.0)  # second's; the path's own one-off work is done by then)
+            self._refs.prefetch()
+            t_fill = time.perf_counter_ns()
+            self._refs.prefetch(again=True)  # (a refill, timed)
+            fill_s = (time.perf_counter_ns() - t_fill) * 1e-9
+        # a prefetch's time, until prefetches in the steps are measured (inside a step the
+        # caches are colder: PREFETCH_FIRST_FACTOR)
+        self._prefetch_s = RollingMax(PREFETCH_FIRST_FACTOR * fill_s, provisional=True)
         self._L_qbar = np.ascontiguousarray(self._chol_qbar)
         self._P = params.kernel_vector
         # work arrays of the feedback phase and the step record
@@ -326,6 +340,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         super().reset()
 
     def _reset_state(self) -> None:
+        if self.path.precomputable and not self._refs.covers(0.0):  # (a run from t = 0 again)
+            self._refs.prefill(0.0)
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
@@ -621,6 +637,30 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         )  # fmt: skip
         self.nominal_state = self._z_next[0].copy()
         flush_tiny(self.nominal_state, TINY)  # it decays to the origin: never into subnormals
+
+    def _after_step(self, t: float, rec: StepRecord) -> None:
+        """The path's next chunk evaluated ahead (:meth:`ReferenceWindow.prefetch`) when it is
+        due and, under a budget, only where this step has the time left for it —
+        :data:`PREFETCH_SHARE` of the budget and :data:`~sqp_tube.budget.SAFETY` times the
+        longest prefetch measured — so that a refill never takes a step's QP time (measured:
+        with 1 000 instants a chunk, the refill inside a budgeted step cut Problem 1 short at
+        one refill in nine). It is after the thrust and outside the budget's measured tail;
+        its time is the step's (``rec.total_s``, ``budget_left_s``; the history amended)."""
+        refs = self._refs
+        if not refs.due(t + self.config.dt):
+            return
+        budget = self._budget
+        if budget is not None:
+            left = budget.left(self._deadline_ns)
+            if left < PREFETCH_SHARE * budget.budget or left < SAFETY * self._prefetch_s.value():
+                return  # (a later step of the margin, or the refill at the chunk's end)
+        t0 = time.perf_counter_ns()
+        refs.prefetch()
+        spent = (time.perf_counter_ns() - t0) * 1e-9
+        self._prefetch_s.add(spent)
+        rec.total_s += spent
+        rec.budget_left_s -= spent  # (NaN without a budget stays NaN)
+        self.history.amend_last(rec, ("total_s", "budget_left_s"))
 
     def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:
         cut = self.p1.timing.cut_short or self.p2.timing.cut_short

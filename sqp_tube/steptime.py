@@ -9,7 +9,7 @@ from sqp_tube.paths import _REF_FIELDS, Path, Reference
 
 _R_M_ROW = _REF_FIELDS.index("r_m")  # (the row of r_m in a table)
 
-__all__ = ["HorizonReference", "ReferenceWindow", "slice_reference", "REFERENCE_CHUNK"]
+__all__ = ["HorizonReference", "ReferenceWindow", "slice_reference", "REFERENCE_CHUNK", "PREFETCH_MARGIN"]
 
 #: Sampling instants a :class:`ReferenceWindow` evaluates a precomputable path for at once.
 #: A path's evaluation costs about the same for 1 instant as for 100 (Sinusoid: 95 µs for
@@ -19,6 +19,9 @@ __all__ = ["HorizonReference", "ReferenceWindow", "slice_reference", "REFERENCE_
 #: cover a 200-step run from the fill at construction; a long run refills once every 1 000
 #: steps, such a step 0.86–1.10 ms (docs/results/hot-path-limits.md, fourteenth session).
 REFERENCE_CHUNK = 1000
+#: Instants before a chunk's end from which the next one may be evaluated ahead
+#: (:meth:`ReferenceWindow.due`): the steps in which a controller can do it after its thrust.
+PREFETCH_MARGIN = 100
 
 
 def slice_reference(ref: Reference, sl: slice) -> Reference:
@@ -80,6 +83,29 @@ class HorizonReference:
         return self.table[_R_M_ROW, : 2 * n + 1]
 
 
+class _Chunk:
+    """One evaluation of the path: the table of ``count`` instants from ``base`` (its first
+    ``finite_cols`` columns finite)."""
+
+    __slots__ = ("base", "table", "count", "finite_cols")
+
+    def __init__(self) -> None:
+        self.base: float | None = None
+        self.table: np.ndarray | None = None
+        self.count = 0
+        self.finite_cols = 0
+
+    def index(self, t: float, dt: float) -> int | None:
+        """``i`` with ``t = base + i δ`` (to 1e-9 δ), or None off that grid or before ``base``."""
+        if self.base is None:
+            return None
+        x = (t - self.base) / dt
+        i = round(x)
+        if i < 0 or abs(x - i) > 1e-9:
+            return None
+        return int(i)
+
+
 class ReferenceWindow:
     """The reference of successive sampling instants, evaluated in chunks.
 
@@ -88,6 +114,9 @@ class ReferenceWindow:
     path once for ``chunk`` instants ahead and hands out views of that table; an
     instant off the grid, or a path that cannot be evaluated over a whole chunk (a
     ``ValueError`` or a non-finite value somewhere in it), is evaluated on its own.
+    The chunk after the current one can be evaluated ahead, when the caller has the time
+    (:meth:`due`, :meth:`prefetch`: a controller does it after a step's thrust, where its
+    budget allows); :meth:`at` then switches to it without evaluating the path.
 
     Parameters
     ----------
@@ -99,14 +128,15 @@ class ReferenceWindow:
     chunk : int
         Instants per evaluation (:data:`REFERENCE_CHUNK`); fewer where the path cannot be
         evaluated over that many (the chunk is halved until it can, down to one instant).
+    margin : int
+        :meth:`due` from this many instants before the current chunk's end
+        (:data:`PREFETCH_MARGIN`).
     """
 
-    def __init__(self, path: Path, dt: float, n: int, chunk: int = REFERENCE_CHUNK) -> None:
+    def __init__(self, path: Path, dt: float, n: int, chunk: int = REFERENCE_CHUNK, margin: int = 0) -> None:
         self.path, self.dt, self.n, self.chunk = path, float(dt), int(n), int(chunk)
-        self._base: float | None = None
-        self._table: np.ndarray | None = None
-        self._count = 0  # instants the table covers
-        self._finite_cols = 0  # leading columns that are all finite
+        self.margin = int(margin) if margin else min(PREFETCH_MARGIN, max(self.chunk // 2, 1))
+        self._cur, self._next = _Chunk(), _Chunk()  # the chunk read now; the one evaluated ahead
         self._fail_end: float | None = None  # the earliest end of an evaluation that failed
         self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
         self._flip = 0
@@ -116,18 +146,25 @@ class ReferenceWindow:
 
         Its table is one of two buffers, valid until the next call but one — or, with
         ``own``, an array of its own (an allocation: not for the steps)."""
-        i = self._index(t)
-        if i is None or i + 1 > self._count:
-            self._fill(t)
-            i = self._index(t)
-        if i is not None and 2 * (i + self.n) < self._finite_cols:
+        cur, dt = self._cur, self.dt
+        i = cur.index(t, dt)
+        if i is None or i + 1 > cur.count:
+            j = self._next.index(t, dt)
+            if j is not None and j + 1 <= self._next.count:  # evaluated ahead: switch to it
+                self._cur, self._next = self._next, cur
+                self._next.base, self._next.count = None, 0
+            else:
+                self._fill(cur, t)
+            cur = self._cur
+            i = cur.index(t, dt)
+        if i is not None and 2 * (i + self.n) < cur.finite_cols:
             # a C-contiguous copy (the kernels are compiled for one array layout), into one
             # of two buffers: this instant's reference stays valid while the next is built
             if own:
-                return HorizonReference(t, self._table[:, 2 * i : 2 * (i + self.n) + 1].copy())
+                return HorizonReference(t, cur.table[:, 2 * i : 2 * (i + self.n) + 1].copy())
             out = self._out[self._flip]
             self._flip ^= 1
-            np.copyto(out, self._table[:, 2 * i : 2 * (i + self.n) + 1])
+            np.copyto(out, cur.table[:, 2 * i : 2 * (i + self.n) + 1])
             return HorizonReference(t, out)
         ref = HorizonReference.evaluate(self.path, t, self.dt, self.n)
         if not np.isfinite(ref.table).all():  # the field is named only on failure
@@ -135,23 +172,37 @@ class ReferenceWindow:
             raise ValueError(f"{bad} is not finite")
         return ref
 
-    def _index(self, t: float) -> int | None:
-        if self._base is None:
-            return None
-        x = (t - self._base) / self.dt
-        i = round(x)
-        if i < 0 or abs(x - i) > 1e-9:
-            return None
-        return int(i)
-
     def prefill(self, t: float) -> None:
         """Evaluate the chunk from the instant ``t`` now (e.g. at a controller's construction,
         so that its first step does not): later calls of :meth:`at` on the grid from ``t``
         read it."""
-        self._fill(float(t))
+        self._fill(self._cur, float(t))
+        self._next.base, self._next.count = None, 0
 
-    def _fill(self, t: float) -> None:
-        self._base = t
+    def covers(self, t: float) -> bool:
+        """The current chunk holds the instant ``t`` (no evaluation needed for it)."""
+        i = self._cur.index(t, self.dt)
+        return i is not None and i + 1 <= self._cur.count
+
+    def due(self, t: float) -> bool:
+        """The chunk after the current one is worth evaluating now: the instant ``t`` lies in
+        the current chunk, fewer than :attr:`margin` instants before its end, the chunk was
+        evaluated in full (not halved at the path's end) and the next one is not evaluated yet."""
+        cur = self._cur
+        if self._next.count or cur.count < self.chunk:
+            return False
+        i = cur.index(t, self.dt)
+        return i is not None and cur.count - self.margin <= i < cur.count
+
+    def prefetch(self, again: bool = False) -> None:
+        """Evaluate the chunk after the current one (see :meth:`due`) into the second table
+        (``again``: even if it was evaluated already, e.g. to time a refill)."""
+        cur = self._cur
+        if cur.base is not None and (again or not self._next.count):
+            self._fill(self._next, cur.base + cur.count * self.dt)
+
+    def _fill(self, target: _Chunk, t: float) -> None:
+        target.base = t
         chunk = self.chunk
         if self._fail_end is not None:  # a path that ends: not asked again past where it failed
             chunk = max(1, min(chunk, int((self._fail_end - t) / self.dt + 1e-9) - self.n))
@@ -164,15 +215,14 @@ class ReferenceWindow:
                 end = float(times[-1])
                 self._fail_end = end if self._fail_end is None else min(self._fail_end, end)
                 if chunk == 1:
-                    self._count = 0
-                    self._finite_cols = 0
+                    target.count = target.finite_cols = 0
                     return
                 chunk = max(1, chunk // 2)
-        if self._table is None or self._table.shape[1] < times.size:  # one table for the run, rewritten per chunk
-            self._table = np.empty((len(_REF_FIELDS), 2 * (self.n + self.chunk) - 1))
-        table = self._table[:, : times.size]
+        if target.table is None:  # one table per chunk buffer for the run, rewritten per chunk
+            target.table = np.empty((len(_REF_FIELDS), 2 * (self.n + self.chunk) - 1))
+        table = target.table[:, : times.size]
         for i, f in enumerate(_REF_FIELDS):
             table[i] = getattr(ref, f)
         finite = np.isfinite(table).all(axis=0)
-        self._finite_cols = int(np.argmin(finite)) if not finite.all() else finite.size
-        self._count = chunk
+        target.finite_cols = int(np.argmin(finite)) if not finite.all() else finite.size
+        target.count = chunk

@@ -3,6 +3,8 @@ that cannot be evaluated over a whole chunk."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -62,10 +64,10 @@ def test_chunk_halves_where_the_path_ends():
     window = ReferenceWindow(path, DT, N)
     window.prefill(0.0)
     # halved until the chunk and its horizon lie inside [0, t_end]: then kept for its instants
-    assert 0 < window._count < REFERENCE_CHUNK
-    assert (window._count + N - 1) * DT <= t_end
+    assert 0 < window._cur.count < REFERENCE_CHUNK
+    assert (window._cur.count + N - 1) * DT <= t_end
     calls = path.calls
-    for k in range(window._count):
+    for k in range(window._cur.count):
         np.testing.assert_allclose(
             window.at(k * DT).table, HorizonReference.evaluate(paths.Sinusoid(), k * DT, DT, N).table, atol=1e-12
         )
@@ -88,8 +90,80 @@ def test_a_path_that_ends_is_not_asked_for_the_full_chunk_at_every_refill():
     path = CountingPath(t_end=20.0)
     window = ReferenceWindow(path, DT, N)
     window.prefill(0.0)
-    first = window._count
+    first = window._cur.count
     calls = path.calls
     window.at(first * DT)  # the next refill asks only for what ends before the failed evaluations did
     assert path.calls - calls <= 3  # (against 6 from the full chunk down)
-    assert (window._count + N - 1) * DT <= 20.0 - first * DT + 1e-9
+    assert (window._cur.count + N - 1) * DT <= 20.0 - first * DT + 1e-9
+
+
+def test_the_next_chunk_evaluated_ahead_is_switched_to_without_evaluating_the_path():
+    path = CountingPath()
+    window = ReferenceWindow(path, DT, N, chunk=50, margin=10)
+    window.prefill(0.0)
+    assert [window.due(k * DT) for k in (0, 39, 40, 49, 50)] == [False, False, True, True, False]
+    window.prefetch()
+    assert path.calls == 2 and not window.due(45 * DT)  # evaluated once, then no longer due
+    for k in range(101):  # across the switch at 50: no evaluation, the values of the path
+        np.testing.assert_allclose(
+            window.at(k * DT).table, HorizonReference.evaluate(paths.Sinusoid(), k * DT, DT, N).table, atol=1e-12
+        )
+    assert path.calls == 3  # the chunk from 100 was evaluated when asked (nothing prefetched it)
+    assert window.covers(100 * DT) and not window.covers(0.0)
+
+
+def _small_chunks(monkeypatch, chunk: int = 50) -> None:
+    import sqp_tube.controller as controller
+
+    monkeypatch.setattr(controller, "REFERENCE_CHUNK", chunk)
+
+
+@pytest.mark.parametrize("budget", [None, 0.004])
+def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, budget):
+    """With chunks of 50 instants (margin 25) over 120 steps: every evaluation of the path
+    after the construction is a prefetch at the end of a step, outside the preparation, and
+    its time is in the step's total."""
+    _small_chunks(monkeypatch)
+    from sqp_tube.simulation import simulate
+
+    path = CountingPath()
+    sc = get("paper-w1").replace(duration=12.0, path=path)
+    ctrl = TubeMPC(path, config=sc.controller_config().replace(step_budget=budget), backend="osqp")
+    refs = ctrl._refs
+    where, prefetch = [], refs.prefetch
+
+    def watched_prefetch(again=False):
+        where.append(ctrl._t_last)
+        t0 = time.perf_counter()
+        prefetch(again)
+        spent.append(time.perf_counter() - t0)
+
+    spent: list[float] = []
+    refs.prefetch = watched_prefetch
+    fills, fill = [], refs._fill
+    refs._fill = lambda target, t: (fills.append(target is refs._next), fill(target, t))
+    res = simulate(ctrl, sc, initialize=budget is not None)
+    h = ctrl.history
+    # 0-49 at construction, 50-99 ahead at construction, 100-149 ahead after a step's thrust
+    assert fills == [True] and len(where) == 1  # the window evaluated the path in a prefetch only
+    steps = [int(round(t / sc.dt)) for t in where]
+    assert all((k + 1) % 50 >= 25 for k in steps)  # the next instant inside its chunk's last 25
+    total = h.column("total_s")
+    for k, s in zip(steps, spent, strict=True):
+        assert total[k] >= s  # the prefetch's time is the step's
+    assert res.fallbacks == 0
+    if budget is not None:
+        assert np.all(total[1:] <= budget + 2e-4)
+
+
+def test_reset_evaluates_the_first_chunk_again(monkeypatch):
+    _small_chunks(monkeypatch)
+    sc = get("paper-w1")
+    path = CountingPath()
+    ctrl = TubeMPC(path, config=sc.controller_config(), backend="osqp")
+    ctrl._refs.at(70 * DT)  # (a later chunk is current, as after a long run)
+    ctrl.reset()
+    calls = path.calls
+    assert ctrl._refs.covers(0.0)
+    ctrl.step(0.0, sc.initial_state())
+    assert path.calls == calls
