@@ -307,12 +307,18 @@ class ControllerBase:
         end = self._finish(rec)
         if budget is not None:
             budget.tail.add((end - t_thrust) * 1e-9)
-        self._after_step(t, rec)
+        spent = self._after_step(t)
+        if spent:  # (the step's time, outside the budget's measured tail)
+            rec.total_s += spent
+            rec.budget_left_s -= spent  # NaN without a budget stays NaN
+            self.history.amend_last(rec, _AMENDED)
         return tau_sat
 
-    def _after_step(self, t: float, rec: StepRecord) -> None:
-        """Work a controller may do at the end of a step, after its record is kept and the
-        budget's tail measured (none here); its time is added to ``rec.total_s``."""
+    def _after_step(self, t: float) -> float:
+        """Work a controller may do at the end of the step at ``t``, after its record is kept
+        and the budget's tail measured (none here); returns its time (s, 0 if none), which is
+        added to the record's ``total_s`` and taken from its ``budget_left_s``."""
+        return 0.0
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
         """A step whose input was bad: the held thrust with ``on_bad_measurement="hold"``,

@@ -638,29 +638,27 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.nominal_state = self._z_next[0].copy()
         flush_tiny(self.nominal_state, TINY)  # it decays to the origin: never into subnormals
 
-    def _after_step(self, t: float, rec: StepRecord) -> None:
+    def _after_step(self, t: float) -> float:
         """The path's next chunk evaluated ahead (:meth:`ReferenceWindow.prefetch`) when it is
         due and, under a budget, only where this step has the time left for it —
         :data:`PREFETCH_SHARE` of the budget and :data:`~sqp_tube.budget.SAFETY` times the
         longest prefetch measured — so that a refill never takes a step's QP time (measured:
         with 1 000 instants a chunk, the refill inside a budgeted step cut Problem 1 short at
         one refill in nine). It is after the thrust and outside the budget's measured tail;
-        its time is the step's (``rec.total_s``, ``budget_left_s``; the history amended)."""
+        its time is the step's (:meth:`ControllerBase._complete_step` adds it)."""
         refs = self._refs
         if not refs.due(t + self.config.dt):
-            return
+            return 0.0
         budget = self._budget
         if budget is not None:
             left = budget.left(self._deadline_ns)
             if left < PREFETCH_SHARE * budget.budget or left < SAFETY * self._prefetch_s.value():
-                return  # (a later step of the margin, or the refill at the chunk's end)
+                return 0.0  # (a later step of the margin, or the refill at the chunk's end)
         t0 = time.perf_counter_ns()
         refs.prefetch()
         spent = (time.perf_counter_ns() - t0) * 1e-9
         self._prefetch_s.add(spent)
-        rec.total_s += spent
-        rec.budget_left_s -= spent  # (NaN without a budget stays NaN)
-        self.history.amend_last(rec, ("total_s", "budget_left_s"))
+        return spent
 
     def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:
         cut = self.p1.timing.cut_short or self.p2.timing.cut_short

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sqp_tube.discretization import half_step_times
@@ -95,15 +97,19 @@ class _Chunk:
         self.count = 0
         self.finite_cols = 0
 
-    def index(self, t: float, dt: float) -> int | None:
-        """``i`` with ``t = base + i δ`` (to 1e-9 δ), or None off that grid or before ``base``."""
+    def slot(self, t: float, dt: float) -> int | None:
+        """``i`` with ``t = base + i δ`` (to 1e-9 δ) if the chunk holds that instant, else None."""
         if self.base is None:
             return None
         x = (t - self.base) / dt
         i = round(x)
-        if i < 0 or abs(x - i) > 1e-9:
+        if i < 0 or i >= self.count or abs(x - i) > 1e-9:
             return None
         return int(i)
+
+    def clear(self) -> None:
+        """Hold nothing (its table is kept for the next evaluation)."""
+        self.base, self.count = None, 0
 
 
 class ReferenceWindow:
@@ -128,15 +134,20 @@ class ReferenceWindow:
     chunk : int
         Instants per evaluation (:data:`REFERENCE_CHUNK`); fewer where the path cannot be
         evaluated over that many (the chunk is halved until it can, down to one instant).
-    margin : int
-        :meth:`due` from this many instants before the current chunk's end
-        (:data:`PREFETCH_MARGIN`).
+    margin : int, optional
+        :meth:`due` from this many instants before the current chunk's end (default
+        :data:`PREFETCH_MARGIN`, at most half a chunk).
     """
 
-    def __init__(self, path: Path, dt: float, n: int, chunk: int = REFERENCE_CHUNK, margin: int = 0) -> None:
+    def __init__(
+        self, path: Path, dt: float, n: int, chunk: int = REFERENCE_CHUNK, margin: int | None = None
+    ) -> None:
         self.path, self.dt, self.n, self.chunk = path, float(dt), int(n), int(chunk)
-        self.margin = int(margin) if margin else min(PREFETCH_MARGIN, max(self.chunk // 2, 1))
+        self.margin = min(PREFETCH_MARGIN, max(self.chunk // 2, 1)) if margin is None else int(margin)
         self._cur, self._next = _Chunk(), _Chunk()  # the chunk read now; the one evaluated ahead
+        # the instants from which and until which the next chunk is due (inf: not due; set
+        # once per chunk, so that the steps' test of it is two comparisons)
+        self._due_from = self._due_to = math.inf
         self._fail_end: float | None = None  # the earliest end of an evaluation that failed
         self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
         self._flip = 0
@@ -147,16 +158,18 @@ class ReferenceWindow:
         Its table is one of two buffers, valid until the next call but one — or, with
         ``own``, an array of its own (an allocation: not for the steps)."""
         cur, dt = self._cur, self.dt
-        i = cur.index(t, dt)
-        if i is None or i + 1 > cur.count:
-            j = self._next.index(t, dt)
-            if j is not None and j + 1 <= self._next.count:  # evaluated ahead: switch to it
+        i = cur.slot(t, dt)
+        if i is None:
+            if self._next.slot(t, dt) is not None:  # evaluated ahead: switch to it
                 self._cur, self._next = self._next, cur
-                self._next.base, self._next.count = None, 0
+                self._next.clear()
+                self._set_due()
             else:
                 self._fill(cur, t)
+                self._next.clear()  # (a fill off the chunks' sequence: what follows it is not known)
+                self._set_due()
             cur = self._cur
-            i = cur.index(t, dt)
+            i = cur.slot(t, dt)
         if i is not None and 2 * (i + self.n) < cur.finite_cols:
             # a C-contiguous copy (the kernels are compiled for one array layout), into one
             # of two buffers: this instant's reference stays valid while the next is built
@@ -177,22 +190,18 @@ class ReferenceWindow:
         so that its first step does not): later calls of :meth:`at` on the grid from ``t``
         read it."""
         self._fill(self._cur, float(t))
-        self._next.base, self._next.count = None, 0
+        self._next.clear()
+        self._set_due()
 
     def covers(self, t: float) -> bool:
         """The current chunk holds the instant ``t`` (no evaluation needed for it)."""
-        i = self._cur.index(t, self.dt)
-        return i is not None and i + 1 <= self._cur.count
+        return self._cur.slot(t, self.dt) is not None
 
     def due(self, t: float) -> bool:
-        """The chunk after the current one is worth evaluating now: the instant ``t`` lies in
-        the current chunk, fewer than :attr:`margin` instants before its end, the chunk was
+        """The chunk after the current one is worth evaluating now: the instant ``t`` is no
+        more than :attr:`margin` instants before the current chunk's end, the chunk was
         evaluated in full (not halved at the path's end) and the next one is not evaluated yet."""
-        cur = self._cur
-        if self._next.count or cur.count < self.chunk:
-            return False
-        i = cur.index(t, self.dt)
-        return i is not None and cur.count - self.margin <= i < cur.count
+        return self._due_from <= t < self._due_to
 
     def prefetch(self, again: bool = False) -> None:
         """Evaluate the chunk after the current one (see :meth:`due`) into the second table
@@ -200,6 +209,16 @@ class ReferenceWindow:
         cur = self._cur
         if cur.base is not None and (again or not self._next.count):
             self._fill(self._next, cur.base + cur.count * self.dt)
+            self._due_from = math.inf
+
+    def _set_due(self) -> None:
+        """:attr:`_due_from` for the current chunk (nothing evaluated ahead of it yet)."""
+        cur, dt = self._cur, self.dt
+        if cur.base is None or cur.count < self.chunk:
+            self._due_from = self._due_to = math.inf
+            return
+        self._due_from = cur.base + (cur.count - self.margin - 1e-9) * dt
+        self._due_to = cur.base + (cur.count - 1e-9) * dt
 
     def _fill(self, target: _Chunk, t: float) -> None:
         target.base = t

@@ -313,3 +313,39 @@ def test_the_back_ends_overshoot_estimate_is_not_decayed_by_the_solves_without_i
     seen.append(ctrl.p1._qp_overshoot_s)
     assert not ctrl.history.column("p1_lq")[1:4].any() and ctrl.history.column("p1_lq")[4:].all()
     assert seen[0] > 0.0 and all(v == seen[0] for v in seen)
+
+
+def _tile(views, buffers) -> dict[int, int]:
+    """Elements of each buffer the views cover, checking that they do not overlap."""
+    covered = {}
+    for buf in buffers:
+        base = buf.__array_interface__["data"][0]
+        spans = []
+        for v in views:
+            if v.size and np.shares_memory(v, buf):
+                start = (v.__array_interface__["data"][0] - base) // buf.itemsize
+                spans.append((start, start + v.size))
+        spans.sort()
+        assert all(a[1] <= b[0] for a, b in zip(spans, spans[1:], strict=False))  # no overlap
+        covered[id(buf)] = sum(b - a for a, b in spans)
+    return covered
+
+
+@pytest.mark.parametrize("sizes", [(7, 6, 3, 120, 5, 24), (30, 6, 3, 400, 31, 24), (1, 2, 1, 9, 1, 1)])
+def test_lq_work_buffers_are_exactly_the_views_the_kernels_see(sizes):
+    """lq_work sizes its buffers by hand; lq_views carves them: they must agree, array by array."""
+    fwork, iwork = _klq.lq_work(*sizes)
+    views = _klq.lq_views(fwork, iwork)
+    assert len(views) == 34
+    covered = _tile(views, (fwork, iwork))
+    assert covered[id(fwork)] == fwork.size
+    assert covered[id(iwork)] == iwork.size - 6  # (iwork[:6]: the sizes)
+
+
+@pytest.mark.parametrize("sizes", [(7, 13), (6, 1), (13, 40)])
+def test_min_norm_work_buffers_are_exactly_the_views_the_kernel_sees(sizes):
+    fwork, iwork, bwork = _klq.min_norm_work(*sizes)
+    views = _klq.min_norm_views(fwork, iwork, bwork)
+    covered = _tile(views, (fwork, iwork, bwork))
+    assert covered[id(fwork)] == fwork.size
+    assert covered[id(iwork)] == iwork.size - 2 and covered[id(bwork)] == bwork.size
