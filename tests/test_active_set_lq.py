@@ -349,3 +349,33 @@ def test_min_norm_work_buffers_are_exactly_the_views_the_kernel_sees(sizes):
     covered = _tile(views, (fwork, iwork, bwork))
     assert covered[id(fwork)] == fwork.size
     assert covered[id(iwork)] == iwork.size - 2 and covered[id(bwork)] == bwork.size
+
+
+@pytest.mark.parametrize("n", [1, 4, 17])
+def test_a_factor_grown_row_by_row_is_the_factor_at_once(n):
+    """The active set's factor gains a row per joining row (``_cholesky_from``): grown one row
+    at a time it must be, to the bit, the factor of the whole matrix, and L Lᵀ the matrix."""
+    rng = np.random.default_rng(n)
+    G = rng.standard_normal((n, n + 2))
+    H = G @ G.T + 0.1 * np.eye(n)
+    whole, grown = np.zeros((n, n)), np.zeros((n, n))
+    assert _klq._cholesky(H, whole, n)
+    for k in range(n):
+        assert _klq._cholesky_from(H, grown, k, k + 1)
+    assert np.array_equal(np.tril(grown), np.tril(whole))
+    L = np.tril(whole)
+    assert np.max(np.abs(L @ L.T - H)) < 1e-12 * np.max(np.abs(H))
+
+
+def test_a_dependent_row_is_refused_where_it_joins():
+    """A row that makes the matrix singular is refused when it joins, the rows before it kept."""
+    rng = np.random.default_rng(3)
+    C = rng.standard_normal((3, 5))
+    C = np.vstack([C, C[0] + 2.0 * C[2]])  # row 3 depends on rows 0 and 2
+    H = C @ C.T
+    L = np.zeros((4, 4))
+    assert _klq._cholesky_from(H, L, 0, 3)
+    before = L[:3, :3].copy()
+    assert not _klq._cholesky_from(H, L, 3, 4)
+    assert not _klq._cholesky(H, np.zeros((4, 4)), 4)
+    assert np.array_equal(L[:3, :3], before)

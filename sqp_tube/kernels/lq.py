@@ -157,18 +157,28 @@ def _sym_block(P_data, pos, out):
 @jit
 def _cholesky(H, L, n):
     """``L`` (lower) with ``L Lᵀ = H[:n, :n]``; False if not (numerically) positive definite."""
-    for j in range(n):
-        d = H[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 1e-13 * (1.0 + abs(H[j, j])):
-            return False
-        L[j, j] = math.sqrt(d)
-        for i in range(j + 1, n):
+    return _cholesky_from(H, L, 0, n)
+
+
+@jit
+def _cholesky_from(H, L, start, n):
+    """Rows ``start … n−1`` of the lower ``L`` with ``L Lᵀ = H[:n, :n]``, its rows before
+    ``start`` being those of ``H[:start, :start]`` already (a factor grown by rows: those
+    rows, unchanged, are the factor of the leading block); False if not (numerically)
+    positive definite. Row by row, each entry from the same terms in the same order as
+    column by column: the factor does not depend on how many rows were there before."""
+    for i in range(start, n):
+        for j in range(i):
             s = H[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / L[j, j]
+        d = H[i, i]
+        for k in range(i):
+            d -= L[i, k] * L[i, k]
+        if not d > 1e-13 * (1.0 + abs(H[i, i])):
+            return False
+        L[i, i] = math.sqrt(d)
     return True
 
 
@@ -560,37 +570,60 @@ def _lq_feedback(
     _copy_rows(kff0, kff)
     _forward_pass(work)
     _scatter(z_idx, v_idx, Zs, Vs, w0)
+    w[:] = 0.0  # (its states and inputs are written below, the rest stays zero)
     changes = 0
     just_added = -1
+    # the leading rows of the active set whose entries of M and b and rows of its factor Lm
+    # are up to date: a row that joins adds one row to each (r² row products and an r³
+    # factorisation per change otherwise: 20 changes after a cold start took 0.18 ms)
+    n_valid = 0
     while True:
         if r > 0:  # λ from C δW λ = d − C w0 (C δW = −C H⁻¹ Cᵀ: negative definite)
-            for i in range(r):
-                for j in range(r):
+            for i in range(n_valid, r):
+                for j in range(i):
                     M[i, j] = -_row_dot(A_data, r_ptr, r_pos, r_col, act[i], dW[j])
+                    M[j, i] = -_row_dot(A_data, r_ptr, r_pos, r_col, act[j], dW[i])
+                M[i, i] = -_row_dot(A_data, r_ptr, r_pos, r_col, act[i], dW[i])
                 bound = u[act[i]] if side[i] > 0.0 else l[act[i]]
                 b[i] = -(bound - _row_dot(A_data, r_ptr, r_pos, r_col, act[i], w0))
-            if not _cholesky(M, Lm, r):
+            if not _cholesky_from(M, Lm, n_valid, r):
                 if changes == 0:  # the prepared rows are dependent: start from none
-                    r = 0
+                    r = n_valid = 0
                     changes = 1
                     continue
-                if skip_dependent and just_added >= 0 and _exchange(M, Lm, lam, b, act, side, dW, r, l, u):
-                    r -= 1  # (the joining row took the place of the row that left)
-                    just_added = -1
-                    continue
+                if skip_dependent and just_added >= 0:
+                    exchanged = _exchange(M, Lm, lam, b, act, side, dW, r, l, u)
+                    n_valid = 0  # (its dual step is worked out in b; the rows after the one that left move)
+                    if exchanged:
+                        r -= 1  # (the joining row took the place of the row that left)
+                        just_added = -1
+                        continue
                 if not skip_dependent or just_added < 0 or n_left == left_out.shape[0]:
                     return LQ_DEPENDENT, r, changes
                 r -= 1  # (the row that just joined: act[r]) leaves, and is not taken again
+                n_valid = min(n_valid, r)
                 left_out[n_left] = act[r]
                 n_left += 1
                 just_added = -1
                 continue
+            n_valid = r
             _cholesky_solve(Lm, r, b, lam)
-        for p in range(w.shape[0]):
-            acc = w0[p]
-            for j in range(r):
-                acc += lam[j] * dW[j, p]
-            w[p] = acc
+        # w = w0 + δW λ on the states and inputs (w0 and the responses are zero elsewhere:
+        # on the slacks, most of the variables)
+        for k in range(N + 1):
+            for i in range(nx):
+                p = z_idx[k, i]
+                acc = w0[p]
+                for j in range(r):
+                    acc += lam[j] * dW[j, p]
+                w[p] = acc
+        for k in range(N):
+            for i in range(v_idx.shape[1]):
+                p = v_idx[k, i]
+                acc = w0[p]
+                for j in range(r):
+                    acc += lam[j] * dW[j, p]
+                w[p] = acc
         # an active row whose multiplier has the wrong sign leaves (y > 0 at an upper bound;
         # an equality row's may have either)
         worst, worst_v = -1, -DUAL_TOL
@@ -607,6 +640,7 @@ def _lq_feedback(
             r -= 1
             act[worst], side[worst] = act[r], side[r]
             dW[worst, :] = dW[r, :]
+            n_valid = min(n_valid, worst)  # (the last row took the place of the one that left)
             just_added = -1
             continue
         # the most violated row joins
