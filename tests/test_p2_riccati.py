@@ -213,6 +213,31 @@ def test_the_prepared_solve_is_the_unprepared_one(scenario):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_prepared_rows_responses_are_each_rows_own(scenario):
+    """The preparation computes the guessed rows' responses all at once (``_responses``, a
+    column per row); each must be, to the bit, the row's response computed alone
+    (``_row_response``, the one a joining row gets). (That the responses are right is what
+    the KKT tests of the solutions check.)"""
+    sc = scenario()
+    ctrl = _controller(sc)
+    _run(ctrl, sc, STEPS)
+    p2, lq = ctrl.p2, ctrl.p2.lq
+    views = _klq.lq_views(*lq._work)
+    n = int(lq._n_last)
+    assert n >= 5  # (Problem 2's tube growth rows at their bounds, the last stage's rows)
+    guess, side = views[28][:n].copy(), views[29][:n].copy()
+    ws = lq.ws
+    code = _klq.lq_prepare(ws.P_data, p2._lq_q(), ws.A_data, ws.l, ws.u, *lq._prep_args, guess, side, n, *lq._work)
+    assert code == _klq.LQ_SOLVED
+    batch = views[23][:n].copy()
+    alone = np.zeros(batch.shape[1])
+    for j, row in enumerate(guess):
+        _klq._row_response(ws.A_data, *lq._prep_args[:8], row, alone, views)
+        assert np.array_equal(alone, batch[j])
+        assert np.any(alone != 0.0)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
 def test_the_closed_loop_is_osqps_to_its_tolerance(scenario):
     """200 steps with and without Problem 2's Riccati solve: the same tracking (cost within
     0.3 %, RMS after 2 s within 1 %), thrusts within 1e-2 of the actuator range (measured:

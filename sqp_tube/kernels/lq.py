@@ -72,6 +72,7 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
         + 3 * nx + N * nu + nu  # tmp v s kff g
         + 2 * (N + 1) * nx + 2 * N * nu + N * nx + nx  # Zs Vs gz gv c z0
         + n + ma * n + 2 * ma * ma + 3 * ma + n_fixed + N * nu  # w0 dW M Lm lam b side red kff0
+        + ma * (3 * nx + N * nu + nu + 2 * (N + 1) * nx + 2 * N * nu)  # the same by columns: tmp … gv
     )  # fmt: skip
     iwork = np.zeros(6 + 2 * ma + 1, dtype=np.int64)  # sizes, rows, prepared, left_out
     iwork[:6] = (N, nx, nu, n, n_fixed, ma)
@@ -100,7 +101,8 @@ def _take3(f, o, n0, n1, n2):
 def lq_views(fwork, iwork):
     """The work arrays of :func:`lq_work`'s buffers, as the tuple the solve's parts read:
     ``A B S K L | Q R SA SB H G | tmp v s kff g | Zs Vs gz gv c z0 | w0 dW M Lm lam b rows side
-    red | kff0 prepared left_out`` (views: no copy)."""
+    red | kff0 prepared left_out | tmp v s kff g Zs Vs gz gv`` (views: no copy; the last nine
+    with a trailing column per right-hand side, for :func:`_responses`)."""
     N, nx, nu, n, nf, ma = iwork[0], iwork[1], iwork[2], iwork[3], iwork[4], iwork[5]
     f = fwork
     A, o = _take3(f, 0, N, nx, nx)
@@ -134,12 +136,22 @@ def lq_views(fwork, iwork):
     side, o = _take1(f, o, ma)
     red, o = _take1(f, o, nf)
     kff0, o = _take2(f, o, N, nu)
+    tmp_b, o = _take2(f, o, nx, ma)  # (one column per right-hand side: _responses)
+    v_b, o = _take2(f, o, nx, ma)
+    s_b, o = _take2(f, o, nx, ma)
+    kff_b, o = _take3(f, o, N, nu, ma)
+    g_b, o = _take2(f, o, nu, ma)
+    Zs_b, o = _take3(f, o, N + 1, nx, ma)
+    Vs_b, o = _take3(f, o, N, nu, ma)
+    gz_b, o = _take3(f, o, N + 1, nx, ma)
+    gv_b, o = _take3(f, o, N, nu, ma)
     rows, i = _take1(iwork, 6, ma)
     prepared, i = _take1(iwork, i, 1)
     left_out, i = _take1(iwork, i, ma)
     return (
         A, B, S, K, L, Q, R, SA, SB, H, G, tmp, v, s, kff, g, Zs, Vs, gz, gv, c, z0,
         w0, dW, M, Lm, lam, b, rows, side, red, kff0, prepared, left_out,
+        tmp_b, v_b, s_b, kff_b, g_b, Zs_b, Vs_b, gz_b, gv_b,
     )  # fmt: skip
 
 
@@ -437,6 +449,133 @@ def _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_
 
 
 @jit
+def _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, rows, nb, dW, work):
+    """``dW[j]`` (n) ← the LQ response to the linear term of ``rows[j]``'s coefficients, for
+    ``j < nb``: :func:`_row_response` of ``nb`` rows at once, the recursion of
+    :func:`_vector_pass` (zero offsets and initial state) on one column per row. Each column's
+    sums are the single pass's, term by term in the same order, so the responses are the same
+    numbers; the columns are updated side by side (measured on Problem 2's 13 prepared rows:
+    13 µs against 35 µs one row after the other; one row alone is faster by itself)."""
+    Aall, Ball, Sall, Kall, Lall = work[:5]
+    tmp, v, s, kff, g, Zs, Vs, gz, gv = work[34:43]
+    N, nx, nu = Ball.shape
+    for k in range(N + 1):
+        for i in range(nx):
+            for j in range(nb):
+                gz[k, i, j] = 0.0
+    for k in range(N):
+        for i in range(nu):
+            for j in range(nb):
+                gv[k, i, j] = 0.0
+    for j in range(nb):
+        row = rows[j]
+        for p in range(r_ptr[row], r_ptr[row + 1]):
+            col = r_col[p]
+            if var_kind[col] == 0:
+                gz[var_stage[col], var_comp[col], j] = A_data[r_pos[p]]
+            elif var_kind[col] == 1:
+                gv[var_stage[col], var_comp[col], j] = A_data[r_pos[p]]
+    # backward: k_k = −H⁻¹ (gv_k + Bᵀ s_{k+1}), s_k = gz_k + Aᵀ (s_{k+1} + S_{k+1} B k_k)
+    zero = True  # (no term yet in any column: the responses are zero after their stages)
+    for i in range(nx):
+        for j in range(nb):
+            s[i, j] = gz[N, i, j]
+            zero = zero and s[i, j] == 0.0
+    for k in range(N - 1, -1, -1):
+        if zero:
+            for i in range(nu):
+                for j in range(nb):
+                    zero = zero and gv[k, i, j] == 0.0
+            if zero:
+                for i in range(nu):
+                    for j in range(nb):
+                        kff[k, i, j] = 0.0
+                for i in range(nx):
+                    for j in range(nb):
+                        s[i, j] = gz[k, i, j]
+                        zero = zero and s[i, j] == 0.0
+                continue
+        A, B, S, L = Aall[k], Ball[k], Sall[k + 1], Lall[k]
+        for i in range(nx):
+            for j in range(nb):
+                tmp[i, j] = s[i, j]
+        for i in range(nu):
+            for j in range(nb):
+                g[i, j] = gv[k, i, j]
+            for m in range(nx):
+                bm = B[m, i]
+                for j in range(nb):
+                    g[i, j] += bm * tmp[m, j]
+        for i in range(nu):  # (_cholesky_solve, by columns)
+            for j in range(nb):
+                acc = g[i, j]
+                for q in range(i):
+                    acc -= L[i, q] * g[q, j]
+                g[i, j] = acc / L[i, i]
+        for i in range(nu - 1, -1, -1):
+            for j in range(nb):
+                acc = g[i, j]
+                for q in range(i + 1, nu):
+                    acc -= L[q, i] * g[q, j]
+                g[i, j] = acc / L[i, i]
+        for i in range(nu):
+            for j in range(nb):
+                kff[k, i, j] = -g[i, j]
+        for m in range(nx):
+            for j in range(nb):
+                v[m, j] = 0.0
+            for q in range(nu):
+                bq = B[m, q]
+                for j in range(nb):
+                    v[m, j] += bq * kff[k, q, j]
+        for i in range(nx):
+            for m in range(nx):
+                sm = S[i, m]
+                for j in range(nb):
+                    tmp[i, j] += sm * v[m, j]
+        for i in range(nx):
+            for j in range(nb):
+                s[i, j] = gz[k, i, j]
+            for m in range(nx):
+                am = A[m, i]
+                for j in range(nb):
+                    s[i, j] += am * tmp[m, j]
+    # forward from Z_0 = 0: V_k = k_k + K_k Z_k, Z_{k+1} = A_k Z_k + B_k V_k
+    for i in range(nx):
+        for j in range(nb):
+            Zs[0, i, j] = 0.0
+    for k in range(N):
+        A, B, K = Aall[k], Ball[k], Kall[k]
+        for i in range(nu):
+            for j in range(nb):
+                Vs[k, i, j] = kff[k, i, j]
+            for m in range(nx):
+                km = K[i, m]
+                for j in range(nb):
+                    Vs[k, i, j] += km * Zs[k, m, j]
+        for i in range(nx):
+            for j in range(nb):
+                Zs[k + 1, i, j] = 0.0
+            for m in range(nx):
+                am = A[i, m]
+                for j in range(nb):
+                    Zs[k + 1, i, j] += am * Zs[k, m, j]
+            for m in range(nu):
+                bm = B[i, m]
+                for j in range(nb):
+                    Zs[k + 1, i, j] += bm * Vs[k, m, j]
+    for j in range(nb):  # (_scatter, column j)
+        out = dW[j]
+        out[:] = 0.0
+        for k in range(z_idx.shape[0]):
+            for i in range(z_idx.shape[1]):
+                out[z_idx[k, i]] = Zs[k, i, j]
+        for k in range(v_idx.shape[0]):
+            for i in range(v_idx.shape[1]):
+                out[v_idx[k, i]] = Vs[k, i, j]
+
+
+@jit
 def _copy_rows(src, dst):
     """``dst[:, :] = src`` as loops (an array assignment compiles numpy's broadcasting
     checks: seconds of first-use compile time)."""
@@ -488,10 +627,9 @@ def _lq_prepare(
             c[k, i] = l[dyn_rows[k, i]]
     _backward_pass(work)
     _copy_rows(kff, kff0)
-    for j in range(n_guess):
-        row, sd = guess[j], guess_side[j]  # (read before act is written: they may be one array)
-        _row_response(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, row, dW[j], work)
-        act[j], side[j] = row, sd
+    for j in range(n_guess):  # (guess may be act itself)
+        act[j], side[j] = guess[j], guess_side[j]
+    _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, act, n_guess, dW, work)
     prepared[0] = n_guess
     return LQ_SOLVED
 
