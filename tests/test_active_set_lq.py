@@ -336,7 +336,7 @@ def test_lq_work_buffers_are_exactly_the_views_the_kernels_see(sizes):
     """lq_work sizes its buffers by hand; lq_views carves them: they must agree, array by array."""
     fwork, iwork = _klq.lq_work(*sizes)
     views = _klq.lq_views(fwork, iwork)
-    assert len(views) == 43
+    assert len(views) == 35
     covered = _tile(views, (fwork, iwork))
     assert covered[id(fwork)] == fwork.size
     assert covered[id(iwork)] == iwork.size - 6  # (iwork[:6]: the sizes)

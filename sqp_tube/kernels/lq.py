@@ -72,7 +72,7 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
         + 3 * nx + N * nu + nu  # tmp v s kff g
         + 2 * (N + 1) * nx + 2 * N * nu + N * nx + nx  # Zs Vs gz gv c z0
         + n + ma * n + 2 * ma * ma + 3 * ma + n_fixed + N * nu  # w0 dW M Lm lam b side red kff0
-        + ma * (3 * nx + N * nu + nu + 2 * (N + 1) * nx + 2 * N * nu)  # the same by columns: tmp … gv
+        + ma * (5 * nx + 2 * N * nu + 2 * nu + (N + 1) * nx)  # by columns, for _responses
     )  # fmt: skip
     iwork = np.zeros(6 + 2 * ma + 1, dtype=np.int64)  # sizes, rows, prepared, left_out
     iwork[:6] = (N, nx, nu, n, n_fixed, ma)
@@ -101,8 +101,8 @@ def _take3(f, o, n0, n1, n2):
 def lq_views(fwork, iwork):
     """The work arrays of :func:`lq_work`'s buffers, as the tuple the solve's parts read:
     ``A B S K L | Q R SA SB H G | tmp v s kff g | Zs Vs gz gv c z0 | w0 dW M Lm lam b rows side
-    red | kff0 prepared left_out | tmp v s kff g Zs Vs gz gv`` (views: no copy; the last nine
-    with a trailing column per right-hand side, for :func:`_responses`)."""
+    red | kff0 prepared left_out | by_columns`` (views: no copy; the last one flat, the work
+    arrays of :func:`_responses`)."""
     N, nx, nu, n, nf, ma = iwork[0], iwork[1], iwork[2], iwork[3], iwork[4], iwork[5]
     f = fwork
     A, o = _take3(f, 0, N, nx, nx)
@@ -136,22 +136,13 @@ def lq_views(fwork, iwork):
     side, o = _take1(f, o, ma)
     red, o = _take1(f, o, nf)
     kff0, o = _take2(f, o, N, nu)
-    tmp_b, o = _take2(f, o, nx, ma)  # (one column per right-hand side: _responses)
-    v_b, o = _take2(f, o, nx, ma)
-    s_b, o = _take2(f, o, nx, ma)
-    kff_b, o = _take3(f, o, N, nu, ma)
-    g_b, o = _take2(f, o, nu, ma)
-    Zs_b, o = _take3(f, o, N + 1, nx, ma)
-    Vs_b, o = _take3(f, o, N, nu, ma)
-    gz_b, o = _take3(f, o, N + 1, nx, ma)
-    gv_b, o = _take3(f, o, N, nu, ma)
+    by_columns, o = _take1(f, o, f.size - o)  # (carved by _responses for its number of columns)
     rows, i = _take1(iwork, 6, ma)
     prepared, i = _take1(iwork, i, 1)
     left_out, i = _take1(iwork, i, ma)
     return (
         A, B, S, K, L, Q, R, SA, SB, H, G, tmp, v, s, kff, g, Zs, Vs, gz, gv, c, z0,
-        w0, dW, M, Lm, lam, b, rows, side, red, kff0, prepared, left_out,
-        tmp_b, v_b, s_b, kff_b, g_b, Zs_b, Vs_b, gz_b, gv_b,
+        w0, dW, M, Lm, lam, b, rows, side, red, kff0, prepared, left_out, by_columns,
     )  # fmt: skip
 
 
@@ -457,8 +448,18 @@ def _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx
     numbers; the columns are updated side by side (measured on Problem 2's 13 prepared rows:
     13 µs against 35 µs one row after the other; one row alone is faster by itself)."""
     Aall, Ball, Sall, Kall, Lall = work[:5]
-    tmp, v, s, kff, g, Zs, Vs, gz, gv = work[34:43]
     N, nx, nu = Ball.shape
+    f = work[34]  # (arrays of nb columns, packed: the fewer columns, the less memory touched)
+    tmp, o = _take2(f, 0, nx, nb)
+    v, o = _take2(f, o, nx, nb)
+    s, o = _take2(f, o, nx, nb)
+    g, o = _take2(f, o, nu, nb)
+    kff, o = _take3(f, o, N, nu, nb)
+    Z, o = _take2(f, o, nx, nb)  # Z_k, then Z_{k+1}: the forward pass scatters as it goes
+    Zn, o = _take2(f, o, nx, nb)
+    V, o = _take2(f, o, nu, nb)
+    gz, o = _take3(f, o, N + 1, nx, nb)
+    gv, o = _take3(f, o, N, nu, nb)
     for k in range(N + 1):
         for i in range(nx):
             for j in range(nb):
@@ -540,39 +541,44 @@ def _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx
                 am = A[m, i]
                 for j in range(nb):
                     s[i, j] += am * tmp[m, j]
-    # forward from Z_0 = 0: V_k = k_k + K_k Z_k, Z_{k+1} = A_k Z_k + B_k V_k
+    # forward from Z_0 = 0: V_k = k_k + K_k Z_k, Z_{k+1} = A_k Z_k + B_k V_k, each stage
+    # written into the responses as it is computed (:func:`_scatter`)
+    for j in range(nb):
+        dW[j, :] = 0.0
     for i in range(nx):
         for j in range(nb):
-            Zs[0, i, j] = 0.0
+            Z[i, j] = 0.0
     for k in range(N):
         A, B, K = Aall[k], Ball[k], Kall[k]
         for i in range(nu):
             for j in range(nb):
-                Vs[k, i, j] = kff[k, i, j]
+                V[i, j] = kff[k, i, j]
             for m in range(nx):
                 km = K[i, m]
                 for j in range(nb):
-                    Vs[k, i, j] += km * Zs[k, m, j]
+                    V[i, j] += km * Z[m, j]
         for i in range(nx):
             for j in range(nb):
-                Zs[k + 1, i, j] = 0.0
+                Zn[i, j] = 0.0
             for m in range(nx):
                 am = A[i, m]
                 for j in range(nb):
-                    Zs[k + 1, i, j] += am * Zs[k, m, j]
+                    Zn[i, j] += am * Z[m, j]
             for m in range(nu):
                 bm = B[i, m]
                 for j in range(nb):
-                    Zs[k + 1, i, j] += bm * Vs[k, m, j]
-    for j in range(nb):  # (_scatter, column j)
-        out = dW[j]
-        out[:] = 0.0
-        for k in range(z_idx.shape[0]):
-            for i in range(z_idx.shape[1]):
-                out[z_idx[k, i]] = Zs[k, i, j]
-        for k in range(v_idx.shape[0]):
-            for i in range(v_idx.shape[1]):
-                out[v_idx[k, i]] = Vs[k, i, j]
+                    Zn[i, j] += bm * V[m, j]
+        for j in range(nb):
+            for i in range(nx):
+                dW[j, z_idx[k, i]] = Z[i, j]
+            for i in range(nu):
+                dW[j, v_idx[k, i]] = V[i, j]
+        for i in range(nx):
+            for j in range(nb):
+                Z[i, j] = Zn[i, j]
+    for j in range(nb):
+        for i in range(nx):
+            dW[j, z_idx[N, i]] = Z[i, j]
 
 
 @jit
