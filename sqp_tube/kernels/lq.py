@@ -203,15 +203,18 @@ def _cholesky_solve(L, n, b, x):
 @jit
 def _product_into(X, Y, out, transpose_x):
     """``out += X Y`` (``transpose_x``: ``out += Xᵀ Y``), each entry summed in the order of
-    the inner index; ``out`` holds the term to add to on entry."""
+    the inner index; ``out`` holds the term to add to on entry. A row's entries are updated
+    side by side, and a zero coefficient of ``X`` is skipped (its terms are ±0: the sums keep
+    their values; the problems' dynamics and costs are block-diagonal, e.g. Problem 2's tube
+    size apart from the error state)."""
     n_out, m_out = out.shape
     inner = X.shape[0] if transpose_x else X.shape[1]
     for i in range(n_out):
-        for j in range(m_out):
-            acc = out[i, j]
-            for m in range(inner):
-                acc += (X[m, i] if transpose_x else X[i, m]) * Y[m, j]
-            out[i, j] = acc
+        for m in range(inner):
+            x = X[m, i] if transpose_x else X[i, m]
+            if x != 0.0:
+                for j in range(m_out):
+                    out[i, j] += x * Y[m, j]
 
 
 @jit
@@ -251,15 +254,20 @@ def _factor(P_data, A_data, pz_pos, pv_pos, ax_pos, au_pos, work):
                 Kall[k, i, j] = -g[i]
         # S_k = Q_k + Aᵀ S A + Gᵀ K_k
         _sym_block(P_data, pz_pos[k], Q)
-        Sk = Sall[k]
-        for i in range(nx):
+        Sk, Kk = Sall[k], Kall[k]
+        for i in range(nx):  # (as _product_into: Q, then the terms in the order of m)
             for j in range(nx):
-                acc = Q[i, j]
-                for m in range(nx):
-                    acc += A[m, i] * SA[m, j]
-                for m in range(nu):
-                    acc += G[m, i] * Kall[k, m, j]
-                Sk[i, j] = acc
+                Sk[i, j] = Q[i, j]
+            for m in range(nx):
+                a = A[m, i]
+                if a != 0.0:
+                    for j in range(nx):
+                        Sk[i, j] += a * SA[m, j]
+            for m in range(nu):
+                gm = G[m, i]
+                if gm != 0.0:
+                    for j in range(nx):
+                        Sk[i, j] += gm * Kk[m, j]
         for i in range(nx):
             for j in range(i + 1, nx):
                 a = 0.5 * (Sk[i, j] + Sk[j, i])
