@@ -211,9 +211,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if path.precomputable:  # (the first chunk's evaluation is not the first step's, nor the
             self._refs.prefill(0.0)  # second's; the path's own one-off work is done by then)
             self._refs.prefetch()
-            t_fill = time.perf_counter_ns()
-            self._refs.prefetch(again=True)  # (a refill, timed)
-            fill_s = (time.perf_counter_ns() - t_fill) * 1e-9
+            self._refs.prefetch(again=True)  # (a refill, timed: its CPU time)
+            fill_s = self._refs.last_fill_cpu_s
         # a prefetch's time, until prefetches in the steps are measured (inside a step the
         # caches are colder: PREFETCH_FIRST_FACTOR)
         self._prefetch_s = RollingMax(PREFETCH_FIRST_FACTOR * fill_s, provisional=True)
@@ -642,11 +641,17 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         """The path's next chunk evaluated ahead (:meth:`ReferenceWindow.prefetch`) when it is
         due and, under a budget, only where this step has the time left for it —
         :data:`PREFETCH_SHARE` of the budget and :data:`~sqp_tube.budget.SAFETY` times the
-        longest prefetch measured — so that a refill never takes a step's QP time (measured:
+        longest prefetch measured (the thread's CPU time of the last prefetches, or of a refill
+        the step had to do itself) — so that a refill never takes a step's QP time (measured:
         with 1 000 instants a chunk, the refill inside a budgeted step cut Problem 1 short at
         one refill in nine). It is after the thrust and outside the budget's measured tail;
         its time is the step's (:meth:`ControllerBase._complete_step` adds it)."""
         refs = self._refs
+        if refs.refill_cpu_s is not None:  # this step's reference was evaluated in the step (no
+            # prefetch had had the time): the same work, measured — else a first estimate too
+            # high for any step's time left would never be replaced
+            self._prefetch_s.add(refs.refill_cpu_s)
+            refs.refill_cpu_s = None
         if not refs.due(t + self.config.dt):
             return 0.0
         budget = self._budget
@@ -657,7 +662,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         t0 = time.perf_counter_ns()
         refs.prefetch()
         spent = (time.perf_counter_ns() - t0) * 1e-9
-        self._prefetch_s.add(spent)
+        # the estimate takes the thread's CPU time: a prefetch during which the virtual CPU
+        # stalled would otherwise keep its successors out of the steps for a whole window
+        self._prefetch_s.add(refs.last_fill_cpu_s)
         return spent
 
     def _finish_step(self, t: float, rec: StepRecord, t_start: int, t_thrust: int, prepared_here: bool) -> np.ndarray:

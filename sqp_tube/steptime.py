@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -151,6 +152,12 @@ class ReferenceWindow:
         self._fail_end: float | None = None  # the earliest end of an evaluation that failed
         self._out = np.empty((2, len(_REF_FIELDS), 2 * self.n + 1))
         self._flip = 0
+        #: the thread's CPU time (s) of the window's last evaluation of the path
+        self.last_fill_cpu_s = 0.0
+        #: the CPU time (s) of an evaluation :meth:`at` had to do (nothing evaluated the
+        #: instant's chunk ahead), for the caller's estimate of a prefetch; None if none since
+        #: the caller last reset it
+        self.refill_cpu_s: float | None = None
 
     def at(self, t: float, own: bool = False) -> HorizonReference:
         """The horizon reference from ``t``, all finite (``ValueError`` for a bad path).
@@ -166,6 +173,7 @@ class ReferenceWindow:
                 self._set_due()
             else:
                 self._fill(cur, t)
+                self.refill_cpu_s = self.last_fill_cpu_s
                 self._next.clear()  # (a fill off the chunks' sequence: what follows it is not known)
                 self._set_due()
             cur = self._cur
@@ -192,6 +200,7 @@ class ReferenceWindow:
         self._fill(self._cur, float(t))
         self._next.clear()
         self._set_due()
+        self.refill_cpu_s = None
 
     def covers(self, t: float) -> bool:
         """The current chunk holds the instant ``t`` (no evaluation needed for it)."""
@@ -221,6 +230,11 @@ class ReferenceWindow:
         self._due_to = cur.base + (cur.count - 1e-9) * dt
 
     def _fill(self, target: _Chunk, t: float) -> None:
+        cpu = time.thread_time_ns()
+        self._fill_chunk(target, t)
+        self.last_fill_cpu_s = (time.thread_time_ns() - cpu) * 1e-9
+
+    def _fill_chunk(self, target: _Chunk, t: float) -> None:
         target.base = t
         chunk = self.chunk
         if self._fail_end is not None:  # a path that ends: not asked again past where it failed

@@ -156,6 +156,39 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
         assert np.all(total[1:] <= budget + 2e-4)
 
 
+def test_a_first_estimate_too_high_for_any_step_is_replaced_by_the_refill_it_causes(monkeypatch):
+    """Under a budget the prefetch waits for a step with the time left for it, judged by the
+    longest prefetch measured. A first estimate (timed at construction) too high for any step
+    would keep every chunk's evaluation in the steps: the refill a step then does itself is
+    measured (the thread's CPU time) and replaces it, so that the next chunk is a prefetch
+    again. Chunks of 50 instants, 180 steps, the estimate set to 1 s."""
+    _small_chunks(monkeypatch)
+    from sqp_tube.budget import RollingMax
+    from sqp_tube.simulation import simulate
+
+    path = CountingPath()
+    sc = get("paper-w1").replace(duration=18.0, path=path)
+    ctrl = TubeMPC(path, config=sc.controller_config().replace(step_budget=0.004), backend="osqp")
+    ctrl._prefetch_s = RollingMax(1.0, provisional=True)  # (a construction that stalled)
+    refs = ctrl._refs
+    fills, fill = [], refs._fill
+
+    def watched_fill(target, t):  # (the chunk's first instant, ahead or not, the last step done)
+        fills.append((round(t / sc.dt), target is refs._next, round(ctrl._t_last / sc.dt)))
+        fill(target, t)
+
+    refs._fill = watched_fill
+    simulate(ctrl, sc, initialize=True)
+    # 0-49 and 50-99 at construction; 100-149 in step 100 (no step had 1.5 s left); then each
+    # chunk ahead, after the thrust of a step whose next instant is among the last 25 of the
+    # chunk before
+    assert fills[0] == (100, False, 99)
+    assert [(base, ahead) for base, ahead, _ in fills[1:]] == [(150, True), (200, True)]
+    assert all(base - 26 <= done <= base - 2 for base, _, done in fills[1:])
+    assert ctrl._prefetch_s.value() < 0.05  # (measured: a fraction of a millisecond)
+    assert refs.refill_cpu_s is None  # (taken up by the controller)
+
+
 def test_reset_evaluates_the_first_chunk_again(monkeypatch):
     _small_chunks(monkeypatch)
     sc = get("paper-w1")
