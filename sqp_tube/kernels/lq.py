@@ -505,16 +505,9 @@ def _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx
                         zero = zero and s[i, j] == 0.0
                 continue
         A, B, S, L = Aall[k], Ball[k], Sall[k + 1], Lall[k]
-        for i in range(nx):
-            for j in range(nb):
-                tmp[i, j] = s[i, j]
-        for i in range(nu):
-            for j in range(nb):
-                g[i, j] = gv[k, i, j]
-            for m in range(nx):
-                bm = B[m, i]
-                for j in range(nb):
-                    g[i, j] += bm * tmp[m, j]
+        _copy_rows(s, tmp)  # tmp = s_{k+1}
+        _copy_rows(gv[k], g)  # g = gv_k + Bᵀ tmp
+        _product_into(B, tmp, g, True)
         for i in range(nu):  # (_cholesky_solve, by columns)
             for j in range(nb):
                 acc = g[i, j]
@@ -530,60 +523,28 @@ def _responses(A_data, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx
         for i in range(nu):
             for j in range(nb):
                 kff[k, i, j] = -g[i, j]
-        for m in range(nx):
-            for j in range(nb):
-                v[m, j] = 0.0
-            for q in range(nu):
-                bq = B[m, q]
-                for j in range(nb):
-                    v[m, j] += bq * kff[k, q, j]
-        for i in range(nx):
-            for m in range(nx):
-                sm = S[i, m]
-                for j in range(nb):
-                    tmp[i, j] += sm * v[m, j]
-        for i in range(nx):
-            for j in range(nb):
-                s[i, j] = gz[k, i, j]
-            for m in range(nx):
-                am = A[m, i]
-                for j in range(nb):
-                    s[i, j] += am * tmp[m, j]
+        v[:, :] = 0.0  # v = B k_k, then tmp += S_{k+1} v
+        _product_into(B, kff[k], v, False)
+        _product_into(S, v, tmp, False)
+        _copy_rows(gz[k], s)  # s_k = gz_k + Aᵀ tmp
+        _product_into(A, tmp, s, True)
     # forward from Z_0 = 0: V_k = k_k + K_k Z_k, Z_{k+1} = A_k Z_k + B_k V_k, each stage
     # written into the responses as it is computed (:func:`_scatter`)
     for j in range(nb):
         dW[j, :] = 0.0
-    for i in range(nx):
-        for j in range(nb):
-            Z[i, j] = 0.0
+    Z[:, :] = 0.0
     for k in range(N):
-        A, B, K = Aall[k], Ball[k], Kall[k]
-        for i in range(nu):
-            for j in range(nb):
-                V[i, j] = kff[k, i, j]
-            for m in range(nx):
-                km = K[i, m]
-                for j in range(nb):
-                    V[i, j] += km * Z[m, j]
-        for i in range(nx):
-            for j in range(nb):
-                Zn[i, j] = 0.0
-            for m in range(nx):
-                am = A[i, m]
-                for j in range(nb):
-                    Zn[i, j] += am * Z[m, j]
-            for m in range(nu):
-                bm = B[i, m]
-                for j in range(nb):
-                    Zn[i, j] += bm * V[m, j]
+        _copy_rows(kff[k], V)
+        _product_into(Kall[k], Z, V, False)
+        Zn[:, :] = 0.0
+        _product_into(Aall[k], Z, Zn, False)
+        _product_into(Ball[k], V, Zn, False)
         for j in range(nb):
             for i in range(nx):
                 dW[j, z_idx[k, i]] = Z[i, j]
             for i in range(nu):
                 dW[j, v_idx[k, i]] = V[i, j]
-        for i in range(nx):
-            for j in range(nb):
-                Z[i, j] = Zn[i, j]
+        _copy_rows(Zn, Z)
     for j in range(nb):
         for i in range(nx):
             dW[j, z_idx[N, i]] = Z[i, j]
