@@ -683,7 +683,6 @@ def _lq_feedback(
     _copy_rows(kff0, kff)
     _forward_pass(work)
     _scatter(z_idx, v_idx, Zs, Vs, w0)
-    w[:] = 0.0  # (its states and inputs are written below, the rest stays zero)
     changes = 0
     just_added = -1
     # the leading rows of the active set whose entries of M and b and rows of its factor Lm
@@ -721,22 +720,11 @@ def _lq_feedback(
                 continue
             n_valid = r
             _cholesky_solve(Lm, r, b, lam)
-        # w = w0 + δW λ on the states and inputs (w0 and the responses are zero elsewhere:
-        # on the slacks, most of the variables)
-        for k in range(N + 1):
-            for i in range(nx):
-                p = z_idx[k, i]
-                acc = w0[p]
-                for j in range(r):
-                    acc += lam[j] * dW[j, p]
-                w[p] = acc
-        for k in range(N):
-            for i in range(v_idx.shape[1]):
-                p = v_idx[k, i]
-                acc = w0[p]
-                for j in range(r):
-                    acc += lam[j] * dW[j, p]
-                w[p] = acc
+        for p in range(w.shape[0]):
+            acc = w0[p]
+            for j in range(r):
+                acc += lam[j] * dW[j, p]
+            w[p] = acc
         # an active row whose multiplier has the wrong sign leaves (y > 0 at an upper bound;
         # an equality row's may have either)
         worst, worst_v = -1, -DUAL_TOL
