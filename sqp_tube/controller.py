@@ -209,10 +209,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._refs = ReferenceWindow(path, config.dt, config.n1, chunk=REFERENCE_CHUNK if path.precomputable else 1)
         fill_s = 0.0
         if path.precomputable:  # (the first chunk's evaluation is not the first step's, nor the
-            self._refs.prefill(0.0)  # second's; the path's own one-off work is done by then)
+            self._refs.prefill(0.0)  # second's; the path's own one-off work is in the first)
             self._refs.prefetch()
-            self._refs.prefetch(again=True)  # (a refill, timed: its CPU time)
-            fill_s = self._refs.last_fill_cpu_s
+            fill_s = self._refs.last_fill_cpu_s  # (the second: a refill's CPU time)
         # a prefetch's time, until prefetches in the steps are measured (inside a step the
         # caches are colder: PREFETCH_FIRST_FACTOR)
         self._prefetch_s = RollingMax(PREFETCH_FIRST_FACTOR * fill_s, provisional=True)

@@ -212,11 +212,11 @@ class ReferenceWindow:
         evaluated in full (not halved at the path's end) and the next one is not evaluated yet."""
         return self._due_from <= t < self._due_to
 
-    def prefetch(self, again: bool = False) -> None:
-        """Evaluate the chunk after the current one (see :meth:`due`) into the second table
-        (``again``: even if it was evaluated already, e.g. to time a refill)."""
+    def prefetch(self) -> None:
+        """Evaluate the chunk after the current one (see :meth:`due`) into the second table,
+        unless it is there already."""
         cur = self._cur
-        if cur.base is not None and (again or not self._next.count):
+        if cur.base is not None and not self._next.count:
             self._fill(self._next, cur.base + cur.count * self.dt)
             self._due_from = math.inf
 

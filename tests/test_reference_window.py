@@ -132,10 +132,10 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
     refs = ctrl._refs
     where, prefetch = [], refs.prefetch
 
-    def watched_prefetch(again=False):
+    def watched_prefetch():
         where.append(ctrl._t_last)
         t0 = time.perf_counter()
-        prefetch(again)
+        prefetch()
         spent.append(time.perf_counter() - t0)
 
     spent: list[float] = []
