@@ -5,6 +5,7 @@ schedule drops them."""
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -20,7 +21,7 @@ LOOKAHEAD = 10
 
 def _run(
     backend: str, mode: str, lookahead: int, budget: float | None = None, duration: float = 3.0,
-    initialize: bool = True,
+    initialize: bool = True, watch=None,
 ):
     """paper-w2 (whose Problem 1 re-iterates at t = δ after the first plan) after
     ``initialize()`` (or without it), the controller's warnings ignored (its first plan keeps a slack),
@@ -34,6 +35,8 @@ def _run(
         norm_mode=mode, initialize_lookahead=lookahead, step_budget=budget, qp_time_limit=None
     )
     ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    if watch is not None:
+        watch(ctrl)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return ctrl, sc, simulate(ctrl, sc, initialize=initialize)
@@ -123,8 +126,20 @@ def test_the_first_step_without_initialize_solves_ahead(backend, mode):
     instants take their plans up — among them the re-iteration at t = δ — and the time
     is the first step's. Under a budget the cold start runs across the steps: nothing is
     solved ahead there."""
+    spent: list[float] = []
+
+    def watch(ctrl):  # times the look-ahead in the run itself (not against another run's time)
+        run_ahead = ctrl._run_ahead
+
+        def timed(*args):
+            t0 = time.perf_counter()
+            run_ahead(*args)
+            spent.append(time.perf_counter() - t0)
+
+        ctrl._run_ahead = timed
+
     _, _, own = _run(backend, mode, 0, initialize=False)
-    _, _, ahead = _run(backend, mode, LOOKAHEAD, initialize=False)
+    _, _, ahead = _run(backend, mode, LOOKAHEAD, initialize=False, watch=watch)
     np.testing.assert_allclose(ahead.thrust, own.thrust, rtol=0, atol=1e-9)
     np.testing.assert_allclose(ahead.nominal_states, own.nominal_states, rtol=0, atol=1e-12)
     flags = np.asarray(ahead.columns["p1_ahead"], dtype=bool)
@@ -136,7 +151,7 @@ def test_the_first_step_without_initialize_solves_ahead(backend, mode):
     window = slice(1, LOOKAHEAD + 1)
     assert np.all(np.asarray(ahead.columns["p1_qp_wall_s"])[window] == 0.0)
     first = np.asarray(ahead.columns["p1_feedback_s"])[0]
-    assert first > np.asarray(own.columns["p1_feedback_s"])[0]  # (the look-ahead's time is there)
+    assert len(spent) == 1 and first >= spent[0] > 0.0  # (the look-ahead's time is the first step's)
     _, _, budgeted = _run(backend, mode, LOOKAHEAD, budget=0.02, initialize=False)
     assert not np.any(np.asarray(budgeted.columns["p1_ahead"], dtype=bool))
 

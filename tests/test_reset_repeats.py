@@ -37,10 +37,11 @@ def _range() -> np.ndarray:
 @pytest.mark.parametrize("backend", ["osqp", "clarabel"])
 def test_second_run_repeats_a_fresh_controller(backend: str) -> None:
     sc = paper_w1().replace(duration=3.0)
-    ctrl = TubeMPC(sc.path, config=sc.controller_config(), backend=backend)
+    cfg = sc.controller_config().replace(qp_time_limit=None)  # (the solvers' result, not the machine's speed)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
     first = _thrust(ctrl, sc)
     second = _thrust(ctrl, sc)
-    fresh = _thrust(TubeMPC(sc.path, config=sc.controller_config(), backend=backend), sc)
+    fresh = _thrust(TubeMPC(sc.path, config=cfg, backend=backend), sc)
     np.testing.assert_array_equal(first, fresh)  # (construction is deterministic)
     err = np.max(np.abs(second - fresh) / _range())
     if backend == "clarabel":  # an interior-point solver carries nothing over
@@ -56,7 +57,10 @@ def test_comparison_controller_repeats(name: str) -> None:
     state was not reset, and a second run of mpc1 differed from the first by 0.63 N, lmpc's
     by 0.36 N, mpc3's by 0.085 N within 6 s of paper-w1)."""
     sc = paper_w1().replace(duration=2.0)
-    ctrl = CONTROLLERS[name](sc.path, AUVParams(), sc.controller_config(), "osqp")
+    # no wall-clock QP limit: mpc1's first OSQP QP takes 5 700 iterations (38 ms on an idle
+    # machine), and the 50 ms default cut it short in one of the two runs on a busy one
+    cfg = sc.controller_config().replace(qp_time_limit=None)
+    ctrl = CONTROLLERS[name](sc.path, AUVParams(), cfg, "osqp")
     first = _thrust(ctrl, sc)
     second = _thrust(ctrl, sc)
     assert np.max(np.abs(second - first) / _range()) <= REPEAT_TOL

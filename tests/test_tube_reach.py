@@ -109,8 +109,10 @@ def test_osqp_fails_problem_1_where_the_terminal_set_is_out_of_reach() -> None:
     slack = {}
     for backend in ("clarabel", "osqp"):
         # the controller's own back-end on the first problem: the schedule, without the rescue
-        # (the cold start's solver, on Clarabel, would solve it whatever the back-end)
-        cfg = W1.controller_config().replace(n1=3, n2=3, p1_rescue=False, cold_start="schedule")
+        # (the cold start's solver, on Clarabel, would solve it whatever the back-end); no QP
+        # time limit, so that OSQP's own termination decides and not the machine's speed (with
+        # the default 50 ms a slow phase of a CI machine ends the same QP at 'time_limit')
+        cfg = W1.controller_config().replace(n1=3, n2=3, p1_rescue=False, cold_start="schedule", qp_time_limit=None)
         ctrl = TubeMPC(W1.path, config=cfg, backend=backend)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the OSQP fallback warns (ControllerDegraded)
