@@ -17,3 +17,15 @@ from pathlib import Path
 _TESTS = str(Path(__file__).resolve().parent)
 if _TESTS not in sys.path:
     sys.path.insert(0, _TESTS)
+
+
+def pytest_configure(config) -> None:
+    """Under pytest-xdist (``-n``), compile the kernels in the controlling process before the
+    workers start (:mod:`helpers.kernels`); a serial run compiles them as it goes."""
+    if getattr(config, "workerinput", None) is not None or not getattr(config.option, "numprocesses", None):
+        return
+    if getattr(config.option, "collectonly", False):
+        return
+    from helpers.kernels import compile_kernels
+
+    compile_kernels()
