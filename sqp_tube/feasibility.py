@@ -19,7 +19,7 @@ runs them before its first step, over the time span of the run (its ``duration``
   ``ω̄_i ≤ min_t min(F_max,i − F0_i(t), F0_i(t) − F_min,i)``.
 * :func:`check_time_limit` — ``qp_time_limit`` against one solve of Problem 1's first QP
   (from the local controller's roll-out, the QP the first step starts with) on the chosen
-  back-end, measured at construction (0.8 ms on Clarabel, 0.3 ms on OSQP for the paper's
+  back-end, measured at construction (0.44 ms on Clarabel, 0.14 ms on OSQP for the paper's
   scenario, against the default limit of 50 ms): a limit shorter than that makes the
   solves ``time_limit`` fallbacks.
 """

@@ -46,8 +46,10 @@ def test_disturbance_bound_beyond_the_thrust_margin_names_omega_bar():
 
 @pytest.mark.parametrize("backend", ["clarabel", "osqp"])
 def test_time_limit_shorter_than_one_solve_names_qp_time_limit(backend):
-    with pytest.raises(ValueError, match=rf"TubeMPCConfig\.qp_time_limit = 0\.0001 s is shorter .* on {backend}"):
-        TubeMPC(W1.path, PARAMS, W1.controller_config().replace(qp_time_limit=1e-4), backend=backend)
+    # 1 µs: shorter than any solve of the first QP (5 OSQP iterations take 0.13-0.15 ms here,
+    # and a 0.1 ms limit was accepted in a fast phase of a CI machine)
+    with pytest.raises(ValueError, match=rf"TubeMPCConfig\.qp_time_limit = 1e-06 s is shorter .* on {backend}"):
+        TubeMPC(W1.path, PARAMS, W1.controller_config().replace(qp_time_limit=1e-6), backend=backend)
 
 
 def test_qp_options_checked_against_the_backends_own_settings():

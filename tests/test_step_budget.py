@@ -343,8 +343,8 @@ def test_comparison_controllers_refuse_a_budget_shorter_than_their_last_qp(name)
 
     sc = paper_w1()
     cfg = sc.controller_config()
-    with pytest.raises(ValueError, match=r"step_budget=2e-05 s cannot be kept: the step's last QP alone takes"):
-        CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=2e-5), "osqp")
+    with pytest.raises(ValueError, match=r"step_budget=1e-06 s cannot be kept: the step's last QP alone takes"):
+        CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=1e-6), "osqp")
     ctrl = CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=0.5), "osqp")
     free = CONTROLLERS[name](sc.path, None, cfg, "osqp")
     recs, _ = run_steps(ctrl, sc, 5, quiet=True)
@@ -465,9 +465,9 @@ def test_a_budget_shorter_than_problem_2s_qp_is_refused_at_construction():
     time. A budget the QPs fit is accepted."""
     sc = paper_w1()
     cfg = sc.controller_config().replace(norm_mode="linearized")
-    refused = r"TubeMPCConfig.step_budget=2e-05 s cannot be kept: Problem 2's QP alone takes [0-9.]+ ms of CPU"
+    refused = r"TubeMPCConfig.step_budget=1e-06 s cannot be kept: Problem 2's QP alone takes [0-9.]+ ms of CPU"
     with pytest.raises(ValueError, match=refused):
-        TubeMPC(sc.path, config=cfg.replace(step_budget=2e-5), backend="osqp")
+        TubeMPC(sc.path, config=cfg.replace(step_budget=1e-6), backend="osqp")
     ctrl = TubeMPC(sc.path, config=cfg.replace(step_budget=BUDGET), backend="osqp")
     assert ctrl._budget.budget == BUDGET
 
