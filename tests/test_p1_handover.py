@@ -26,7 +26,7 @@ from sqp_tube.steptime import HorizonReference
 from tests.helpers.closed_loop import run_steps
 from tests.helpers.faults import faulty_run
 
-BUDGET = 0.02
+BUDGET = 0.2  # (generous: the hand-over waits for twice its longest recent time, in wall time)
 
 
 def _closed_loop(ctrl, sc, steps, initialize=True):

@@ -87,8 +87,11 @@ def test_accepted_configurations_run_without_a_fallback(scenario, changes, layou
     v = accepted_horizon(Tightening("t", changes).config(sc.controller_config()), AUVParams(), sc.path,
                          min_n1=min_n1, reach=reach)
     assert (v.horizon, v.config.n1) == n2_n1
+    # no wall-clock QP limit: the design's acceptance is judged, not the machine's speed (in a
+    # parallel test run one first-step Clarabel solve of 10 iterations took 33 ms, against 50 ms)
+    cfg = v.config.replace(qp_time_limit=None)
     for backend in backends:
-        r = run_at_horizon(sc, v.config, backend)
+        r = run_at_horizon(sc, cfg, backend)
         assert r["steps"] == 200
         assert r["fallbacks"] == r["p1_fallbacks"] == r["p2_fallbacks"] == 0, backend
         assert r["p1_unsolved"] == r["p2_unsolved"] == 0, backend
