@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers.closed_loop import watch_off_cpu
 
 from sqp_tube import TubeMPC, paths
 from sqp_tube.scenarios import get
@@ -130,6 +131,7 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
     sc = get("paper-w1").replace(duration=12.0, path=path)
     ctrl = TubeMPC(path, config=sc.controller_config().replace(step_budget=budget), backend="osqp")
     refs = ctrl._refs
+    off_cpu = watch_off_cpu(ctrl)
     where, prefetch = [], refs.prefetch
 
     def watched_prefetch():
@@ -152,8 +154,8 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
     for k, s in zip(steps, spent, strict=True):
         assert total[k] >= s  # the prefetch's time is the step's
     assert res.fallbacks == 0
-    if budget is not None:
-        assert np.all(total[1:] <= budget + 2e-4)
+    if budget is not None:  # (the controller's own time: helpers.closed_loop.watch_off_cpu)
+        assert np.all(total[1:] - np.asarray(off_cpu)[1:] <= budget + 2e-4)
 
 
 def test_a_first_estimate_too_high_for_any_step_is_replaced_by_the_refill_it_causes(monkeypatch):

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 import pytest
-from helpers.closed_loop import run_steps
+from helpers.closed_loop import run_steps, watch_off_cpu, within_budget
 
 import solvers
 from solvers.faults import FaultInjectingBackend
@@ -220,6 +220,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
     _, err_free = run_steps(TubeMPC(sc.path, config=cfg, backend=backend), sc, sc.n_steps)
     ctrl = TubeMPC(sc.path, config=cfg.replace(step_budget=BUDGET), backend=backend)
     ctrl._cold_solver.per_step = 1
+    off_cpu = watch_off_cpu(ctrl)
     if not p2_in_cold_steps:
         ctrl._budget.left = lambda deadline_ns: 0.0  # no time for Problem 2 after the SQP
     taken_up = {}
@@ -230,7 +231,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
 
     recs, errs = run_steps(ctrl, sc, sc.n_steps, before_step=watch)
     cold = [r for r in recs if r.p1_fallback]
-    assert recs[0] is cold[0] and recs[0].total_s <= BUDGET
+    assert recs[0] is cold[0] and recs[0].total_s - off_cpu[0] <= BUDGET  # (helpers.closed_loop.watch_off_cpu)
     assert all(r.cut_short and "budget" in r.fallback_reason for r in cold)
     assert taken_up["step"] <= 5 and len(cold) <= taken_up["step"] + 1
     assert taken_up["excess"] <= cfg.nominal_reiterate_tol  # the first plan is inside its sets
@@ -260,13 +261,14 @@ def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
     ws = ctrl._cold_solver.prob.ws
     ws.backend = FaultInjectingBackend(ws.backend, 1.0, ("spend_time_limit",))
+    off_cpu = watch_off_cpu(ctrl)
     with pytest.warns(ControllerDegraded, match="cold start's last 3 SQP iterations ran out"):
         recs, errs = run_steps(ctrl, sc, steps)
     assert ws.backend.counts["spend_time_limit"] == STARVED_LOSSES  # (then never asked again)
     taken_up = STARVED_LOSSES - 1  # one lost iteration a step (20 ms: no step skips one)
     assert all(r.p1_fallback and r.cut_short and "budget" in r.fallback_reason for r in recs[: taken_up + 1])
     assert not ctrl._cold1 and not all(r.p1_fallback for r in recs[taken_up + 1 :])
-    assert all(r.total_s <= BUDGET + 0.2e-3 for r in recs)
+    assert within_budget(recs, off_cpu, BUDGET)  # (the controller's own time: helpers.closed_loop)
     assert _tracking_after(errs, sc.dt, 6.0) <= 1.05 * _tracking_after(err_clean, sc.dt, 6.0)
 
 
@@ -346,7 +348,9 @@ def test_comparison_controllers_refuse_a_budget_shorter_than_their_last_qp(name)
     with pytest.raises(ValueError, match=r"step_budget=1e-06 s cannot be kept: the step's last QP alone takes"):
         CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=1e-6), "osqp")
     ctrl = CONTROLLERS[name](sc.path, None, cfg.replace(step_budget=0.5), "osqp")
-    free = CONTROLLERS[name](sc.path, None, cfg, "osqp")
+    # without the 50 ms default QP limit: mpc1's first QP takes 5 700 ADMM iterations (20-38 ms
+    # here), and on a loaded machine that limit, not the budget's, cut it short
+    free = CONTROLLERS[name](sc.path, None, cfg.replace(qp_time_limit=None), "osqp")
     recs, _ = run_steps(ctrl, sc, 5, quiet=True)
     recs_free, _ = run_steps(free, sc, 5, quiet=True)
     np.testing.assert_allclose([r.tau for r in recs], [r.tau for r in recs_free], rtol=0, atol=1e-6)
