@@ -119,7 +119,9 @@ def _small_chunks(monkeypatch, chunk: int = 50) -> None:
     monkeypatch.setattr(controller, "REFERENCE_CHUNK", chunk)
 
 
-@pytest.mark.parametrize("budget", [None, 0.004])
+# (a 4 ms budget was cut short by a loaded machine's wall clock, 2 fallbacks in 120 steps beside a
+# busy-loop: the prefetch's place is what is tested, so the budget is generous)
+@pytest.mark.parametrize("budget", [None, 0.02])
 def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, budget):
     """With chunks of 50 instants (margin 25) over 120 steps: every evaluation of the path
     after the construction is a prefetch at the end of a step, outside the preparation, and
