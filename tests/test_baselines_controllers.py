@@ -43,11 +43,13 @@ _RUNS: dict = {}
 
 
 def run(name, scenario_name, backend):
-    """One 5 s closed-loop run per (controller, scenario, back-end), cached for the module."""
+    """One 5 s closed-loop run per (controller, scenario, back-end), cached for the module,
+    without the wall-clock QP limit: these runs judge the solvers' results, and MPC1's first
+    OSQP QP takes 5 700 ADMM iterations (19-38 ms here), near the 50 ms default."""
     key = (name, scenario_name, backend)
     if key not in _RUNS:
         sc = scenarios.get(scenario_name).replace(duration=DURATION)
-        ctrl = build(name, sc, backend)
+        ctrl = build(name, sc, backend, qp_time_limit=None)
         _RUNS[key] = (ctrl, simulate(ctrl, sc))
     return _RUNS[key]
 
