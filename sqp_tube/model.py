@@ -182,8 +182,10 @@ def reference_table(ref: Reference, shape: tuple[int, ...] | None = None) -> np.
 
 
 def _rows(a: np.ndarray, shape: tuple[int, ...], width: int) -> np.ndarray:
-    """``a`` (..., width) broadcast to ``shape + (width,)`` as a C-contiguous (n, width) array."""
-    return np.ascontiguousarray(np.broadcast_to(a, shape + (width,)).reshape(-1, width), dtype=float)
+    """``a`` (..., width) broadcast to ``shape + (width,)`` as a C-contiguous (n, width) array,
+    always a writable copy: a read-only view (``broadcast_to`` without broadcasting) would be
+    a second argument type, and numba compiles each kernel once per type."""
+    return np.array(np.broadcast_to(a, shape + (width,)).reshape(-1, width), dtype=float, order="C")
 
 
 def _on_rows(kernel, Z: ArrayLike, ref: Reference, tail: tuple[int, ...], *extra) -> np.ndarray:

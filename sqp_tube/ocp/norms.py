@@ -107,7 +107,7 @@ class SoftNormConstraints:
         self.mode = NormMode(mode)
         self.K, dim = x.shape
         self.rhs_coef = np.asarray(rhs_coef, dtype=float)
-        self.Qbar = np.ascontiguousarray(shape, dtype=float)
+        self.Qbar = np.array(shape, dtype=float, order="C")  # (writable: one kernel signature, not two)
         self.L = np.ascontiguousarray(np.linalg.cholesky(self.Qbar).T)  # Q̄ = LᵀL, L upper triangular
         self.box_w = np.ascontiguousarray(np.sqrt(np.diag(np.linalg.inv(self.Qbar))))
         self.x_idx = x
