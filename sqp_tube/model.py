@@ -188,6 +188,11 @@ def _rows(a: np.ndarray, shape: tuple[int, ...], width: int) -> np.ndarray:
     return np.array(np.broadcast_to(a, shape + (width,)).reshape(-1, width), dtype=float, order="C")
 
 
+def _flat(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a writable C-contiguous 1-D copy (as :func:`_rows`)."""
+    return np.array(np.broadcast_to(a, shape), dtype=float, order="C").ravel()
+
+
 def _on_rows(kernel, Z: ArrayLike, ref: Reference, tail: tuple[int, ...], *extra) -> np.ndarray:
     """``kernel(rows of Z, reference table, *extra, out)`` over the broadcast of ``Z``'s leading
     axes with the reference's, the result reshaped to ``shape + tail``."""
@@ -266,7 +271,7 @@ def error_rhs(
     rm = np.asarray(ref.r_m if r_m is None else r_m, dtype=float)
     shape = np.broadcast_shapes(Z.shape[:-1], V.shape[:-1], rm.shape)
     out = np.empty((int(np.prod(shape)), 6))
-    _km.kinematics_rows(_rows(Z, shape, 6), _rows(V, shape, 3), np.broadcast_to(rm, shape).ravel(), out)
+    _km.kinematics_rows(_rows(Z, shape, 6), _rows(V, shape, 3), _flat(rm, shape), out)
     out = out.reshape(shape + (6,))
     if omega is not None:
         p = params or _DEFAULT
@@ -296,7 +301,7 @@ def error_jacobians(
     rm = np.asarray(ref.r_m if r_m is None else r_m, dtype=float)
     shape = np.broadcast_shapes(Z.shape[:-1], rm.shape)
     A = np.empty((int(np.prod(shape)), 6, 6))
-    _krk4.error_jacobian_rows(_rows(Z, shape, 6), np.broadcast_to(rm, shape).ravel(), A)
+    _krk4.error_jacobian_rows(_rows(Z, shape, 6), _flat(rm, shape), A)
     return A.reshape(shape + (6, 6)), ERROR_INPUT_MATRIX.copy()
 
 

@@ -117,7 +117,9 @@ def _plan_excess(params: AUVParams, path: Path, config: TubeMPCConfig, z0: np.nd
     prob = NominalProblem(params, cfg, "clarabel")
     ref = HorizonReference.evaluate(path, t0, cfg.dt, n1)
     prob.setup(ref)
-    w, y = prob.prepare(ref, z0, True)
+    # a writable copy: a read-only z0 (a scenario's frozen initial error) would compile the
+    # linearisation kernel a second time, for a second argument type
+    w, y = prob.prepare(ref, np.array(z0, dtype=float), True)
     info = prob.solve_cold(w, y, iterations)
     if info is None or not info.usable or prob.z is None:
         return float("inf")

@@ -4,13 +4,18 @@ With ``-n 2`` (pytest-xdist) two worker processes would otherwise compile the sa
 the same time on a fresh clone and write the same on-disk cache entries concurrently, which
 numba does not guard against (numba issues #4807 and #10128). ``tests/conftest.py`` calls
 :func:`compile_kernels` in the controlling process; the workers then load the kernels from
-the cache. On a machine whose cache is already filled this takes about a second.
+the cache. On a machine whose cache is already filled this takes about a second. It covers the
+controllers' steps and the public model functions: after it, a parallel run of the suite added
+no entry to a fresh cache (checked by listing numba's index files before and after).
 """
 
 from __future__ import annotations
 
 import warnings
 
+import numpy as np
+
+from sqp_tube import model
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import CONTROLLERS
 from sqp_tube.scenarios import paper_w1
@@ -26,9 +31,25 @@ TUBE_CONFIGS = (
 )
 
 
+def _model_functions(sc) -> None:
+    """The public model functions (their own row kernels), for one instant and for several."""
+    for t in (0.0, np.array([0.0, 0.1, 0.2])):
+        ref = sc.path.reference(t)
+        Z = np.broadcast_to(sc.initial_error, np.shape(t) + (6,))
+        V = np.zeros(np.shape(t) + (3,))
+        x = model.vehicle_state(Z, ref)
+        model.error_state(x, ref)
+        model.error_rhs(Z, V, ref)
+        model.error_jacobians(Z, ref)
+        model.thrust_offset(Z, ref)
+        model.thrust(Z, V, ref)
+        model.thrust_offset_jacobian(Z, ref)
+
+
 def compile_kernels(steps: int = 3) -> None:
     """Build the tube MPC in each of :data:`TUBE_CONFIGS` and every comparison controller, and
-    run ``steps`` steps of paper-w1 with each (warnings ignored: only the compilation counts)."""
+    run ``steps`` steps of paper-w1 with each (warnings ignored: only the compilation counts);
+    then the public model functions."""
     sc = paper_w1()
     x = sc.initial_state()
     with warnings.catch_warnings():
@@ -42,3 +63,4 @@ def compile_kernels(steps: int = 3) -> None:
                 ctrl = CONTROLLERS[name](sc.path, AUVParams(), sc.controller_config(), "osqp")
                 for k in range(steps):
                     ctrl.step(k * sc.dt, x)
+        _model_functions(sc)
