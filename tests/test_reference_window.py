@@ -7,9 +7,9 @@ import time
 
 import numpy as np
 import pytest
-from helpers.closed_loop import watch_off_cpu
 
 from sqp_tube import TubeMPC, paths
+from sqp_tube.benchmarks.common import StepCPU
 from sqp_tube.scenarios import get
 from sqp_tube.steptime import REFERENCE_CHUNK, HorizonReference, ReferenceWindow
 
@@ -133,7 +133,7 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
     sc = get("paper-w1").replace(duration=12.0, path=path)
     ctrl = TubeMPC(path, config=sc.controller_config().replace(step_budget=budget), backend="osqp")
     refs = ctrl._refs
-    off_cpu = watch_off_cpu(ctrl)
+    cpu = StepCPU(ctrl, sc.n_steps)  # (the step's own CPU time: not the time the OS gave others)
     where, prefetch = [], refs.prefetch
 
     def watched_prefetch():
@@ -156,8 +156,8 @@ def test_the_controller_evaluates_the_next_chunk_after_a_thrust(monkeypatch, bud
     for k, s in zip(steps, spent, strict=True):
         assert total[k] >= s  # the prefetch's time is the step's
     assert res.fallbacks == 0
-    if budget is not None:  # (the controller's own time: helpers.closed_loop.watch_off_cpu)
-        assert np.all(total[1:] - np.asarray(off_cpu)[1:] <= budget + 2e-4)
+    if budget is not None:
+        assert cpu.count == len(total) and np.all(cpu.cpu_s[1:] <= budget + 2e-4)
 
 
 def test_a_first_estimate_too_high_for_any_step_is_replaced_by_the_refill_it_causes(monkeypatch):

@@ -15,11 +15,12 @@ import time
 
 import numpy as np
 import pytest
-from helpers.closed_loop import run_steps, watch_off_cpu, within_budget
+from helpers.closed_loop import run_steps
 
 import solvers
 from solvers.faults import FaultInjectingBackend
 from sqp_tube import TubeMPC
+from sqp_tube.benchmarks.common import StepCPU
 from sqp_tube.scenarios import paper_w1
 
 BUDGET = 0.02  # generous: these tests must not depend on the machine's load
@@ -220,7 +221,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
     _, err_free = run_steps(TubeMPC(sc.path, config=cfg, backend=backend), sc, sc.n_steps)
     ctrl = TubeMPC(sc.path, config=cfg.replace(step_budget=BUDGET), backend=backend)
     ctrl._cold_solver.per_step = 1
-    off_cpu = watch_off_cpu(ctrl)
+    cpu = StepCPU(ctrl, sc.n_steps)  # (the step's own CPU time: not the time the OS gave others)
     if not p2_in_cold_steps:
         ctrl._budget.left = lambda deadline_ns: 0.0  # no time for Problem 2 after the SQP
     taken_up = {}
@@ -231,7 +232,7 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
 
     recs, errs = run_steps(ctrl, sc, sc.n_steps, before_step=watch)
     cold = [r for r in recs if r.p1_fallback]
-    assert recs[0] is cold[0] and recs[0].total_s - off_cpu[0] <= BUDGET  # (helpers.closed_loop.watch_off_cpu)
+    assert recs[0] is cold[0] and cpu.cpu_s[0] <= BUDGET
     assert all(r.cut_short and "budget" in r.fallback_reason for r in cold)
     assert taken_up["step"] <= 5 and len(cold) <= taken_up["step"] + 1
     assert taken_up["excess"] <= cfg.nominal_reiterate_tol  # the first plan is inside its sets
@@ -261,14 +262,14 @@ def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
     ws = ctrl._cold_solver.prob.ws
     ws.backend = FaultInjectingBackend(ws.backend, 1.0, ("spend_time_limit",))
-    off_cpu = watch_off_cpu(ctrl)
+    cpu = StepCPU(ctrl, steps)  # (the step's own CPU time: not the time the OS gave others)
     with pytest.warns(ControllerDegraded, match="cold start's last 3 SQP iterations ran out"):
         recs, errs = run_steps(ctrl, sc, steps)
     assert ws.backend.counts["spend_time_limit"] == STARVED_LOSSES  # (then never asked again)
     taken_up = STARVED_LOSSES - 1  # one lost iteration a step (20 ms: no step skips one)
     assert all(r.p1_fallback and r.cut_short and "budget" in r.fallback_reason for r in recs[: taken_up + 1])
     assert not ctrl._cold1 and not all(r.p1_fallback for r in recs[taken_up + 1 :])
-    assert within_budget(recs, off_cpu, BUDGET)  # (the controller's own time: helpers.closed_loop)
+    assert cpu.count == steps and np.all(cpu.cpu_s <= BUDGET + 0.2e-3)
     assert _tracking_after(errs, sc.dt, 6.0) <= 1.05 * _tracking_after(err_clean, sc.dt, 6.0)
 
 
