@@ -189,8 +189,8 @@ def _rows(a: np.ndarray, shape: tuple[int, ...], width: int) -> np.ndarray:
 
 
 def _flat(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """``a`` broadcast to ``shape`` as a writable C-contiguous 1-D copy (as :func:`_rows`)."""
-    return np.array(np.broadcast_to(a, shape), dtype=float, order="C").ravel()
+    """``a`` broadcast to ``shape`` as a writable C-contiguous 1-D copy (:func:`_rows` of width 1)."""
+    return _rows(np.asarray(a)[..., None], shape, 1).ravel()
 
 
 def _on_rows(kernel, Z: ArrayLike, ref: Reference, tail: tuple[int, ...], *extra) -> np.ndarray:

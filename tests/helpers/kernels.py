@@ -11,9 +11,8 @@ no entry to a fresh cache (checked by listing numba's index files before and aft
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
+from helpers.closed_loop import run_steps
 
 from sqp_tube import model
 from sqp_tube.params import AUVParams
@@ -48,19 +47,13 @@ def _model_functions(sc) -> None:
 
 def compile_kernels(steps: int = 3) -> None:
     """Build the tube MPC in each of :data:`TUBE_CONFIGS` and every comparison controller, and
-    run ``steps`` steps of paper-w1 with each (warnings ignored: only the compilation counts);
-    then the public model functions."""
+    run ``steps`` closed-loop steps of paper-w1 with each (warnings ignored: only the
+    compilation counts); then the public model functions."""
     sc = paper_w1()
-    x = sc.initial_state()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for backend, changes in TUBE_CONFIGS:
-            ctrl = CONTROLLERS["tube"](sc.path, AUVParams(), sc.controller_config().replace(**changes), backend)
-            for k in range(steps):
-                ctrl.step(k * sc.dt, x)
-        for name in CONTROLLERS:
-            if name != "tube":
-                ctrl = CONTROLLERS[name](sc.path, AUVParams(), sc.controller_config(), "osqp")
-                for k in range(steps):
-                    ctrl.step(k * sc.dt, x)
-        _model_functions(sc)
+    for backend, changes in TUBE_CONFIGS:
+        ctrl = CONTROLLERS["tube"](sc.path, AUVParams(), sc.controller_config().replace(**changes), backend)
+        run_steps(ctrl, sc, steps, quiet=True)
+    for name in CONTROLLERS:
+        if name != "tube":
+            run_steps(CONTROLLERS[name](sc.path, AUVParams(), sc.controller_config(), "osqp"), sc, steps, quiet=True)
+    _model_functions(sc)
