@@ -12,8 +12,8 @@ no entry to a fresh cache (checked by listing numba's index files before and aft
 from __future__ import annotations
 
 import numpy as np
-from helpers.closed_loop import run_steps
 
+from helpers.closed_loop import run_steps
 from sqp_tube import model
 from sqp_tube.params import AUVParams
 from sqp_tube.registry import CONTROLLERS
