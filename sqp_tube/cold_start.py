@@ -33,7 +33,11 @@ vehicle follows the current iterate meanwhile — Problem 2 around it if the tim
 allows, else the local law around it, ``U = V̄_0 + K (X̃ − Z̄_0)`` — so that the problem
 each step poses is the one the last iterate predicted, and the SQP converges in 2–5 steps
 on the paper's scenarios. Once the plan is usable, Problem 1 takes it up: the tube MPC
-starts from that instant, its nominal state evolving from there as the design's.
+starts from that instant, its nominal state evolving from there as the design's, and that
+step looks ahead as the unbudgeted first step does, as far as its budget holds. What the
+unbudgeted steps do beyond that — the re-iteration by this solver, the first Problem 2 with
+exact cones — the budgeted ones do too wherever their measured time is left, so that a
+budget that does not bind runs as no budget.
 """
 
 from __future__ import annotations
@@ -89,6 +93,14 @@ RECENT = 3
 #: (tracking after 2 s 6.8 against 0.18, all 200 steps fallbacks); on a slow machine the
 #: same happened without faults in 2 of 5 runs.
 STARVED_LOSSES = 3
+#: A budgeted re-iteration by the cold start's solver (``nominal_reiterate_tol``) is expected
+#: to take at least this many of its SQP iterations (its minimum per call,
+#: :meth:`ColdStartSolver.advance`) until re-iterations are measured.
+REITERATE_MIN_ITERATIONS = 2
+#: A budgeted first Problem 2 with exact cones (:class:`AncillaryColdStart`) is expected to
+#: take this many of its real-time iterations' time (``rti_s``) until one is measured: the
+#: 4–7 SQP iterations measured on the paper's first instants, rounded up.
+P2_COLD_ITERATIONS = 8
 #: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
 #: the cold start's problem (exact cones, interior point) after a plan taken up from it,
 #: until this many of its real-time iterations in a row were usable (measured:
@@ -281,11 +293,21 @@ class ColdStartSolver:
             self.usable = True
         return self.usable
 
-    def run(self) -> bool:
-        """:meth:`advance` without a deadline until the plan is usable, a QP failed or the
-        iterations are used up; returns :attr:`done`."""
-        while not self.done and not self.failed and self.iterations < self.max_iterations:
-            self.advance()
+    def run(self, deadline_ns: int | None = None, reserve_s: float = 0.0) -> bool:
+        """:meth:`advance` until the plan is usable, a QP failed or the iterations are used
+        up; returns :attr:`done`. With a ``deadline_ns`` the same iterations run, each QP
+        limited to the time left before ``reserve_s`` ahead of it (:meth:`advance`; no
+        :attr:`per_step` cap): if the deadline cuts any of them short (or leaves no time
+        for the next), the run stops and returns False — a plan found that way would not be
+        the one the run without a deadline finds."""
+        per_step, self.per_step = self.per_step, None
+        try:
+            while not self.done and not self.failed and self.iterations < self.max_iterations:
+                self.advance(deadline_ns, reserve_s)
+                if deadline_ns is not None and self.prob.timing.cut_short:
+                    return False
+        finally:
+            self.per_step = per_step
         return self.done
 
     def skip(self) -> None:
@@ -402,6 +424,9 @@ class ColdStartSteps:
         self._p2_handover = Handover(self._cold2_solver)
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
         self._tube_resize: float | None = None  # the tube size to carry, once (_begin_p2_handover)
+        self._reiterate_s = RollingMax(0.0, RECENT)  # budgeted re-iterations by the cold start's solver
+        self._p1_own_s = RollingMax(0.0, RECENT)  # budgeted warm solves of Problem 1's own back-end
+        self._p2_cold_s = RollingMax(0.0, RECENT)  # budgeted cold solves of Problem 2 with exact cones
 
     def _cold_solver_for(self, ref: HorizonReference, measure: bool = False) -> ColdStartSolver:
         """The cold start's solver, built on first use — at construction (``measure``: one
@@ -443,6 +468,26 @@ class ColdStartSteps:
         p2.solve_from(w2, y2, linearized=True, iterations=iterations)
         if not p2.timing.usable and not exact_first and solver is not None:
             solver.solve_into(p2)
+
+    def _p2_cold_within(self, deadline_ns: int, reserve_s: float) -> bool:
+        """The first Problem 2 of a budgeted run, prepared and with its measurement, solved
+        as the step without a budget solves it — with exact cones first
+        (:class:`AncillaryColdStart`, where the controller's own Problem 2 has the
+        linearised norms) — if :data:`~sqp_tube.budget.SAFETY` times its expected time is
+        left before ``reserve_s`` and Problem 2's own measured time (so that the own
+        back-end's solve still fits if it fails); taken up if usable. Returns whether it
+        was (if not, the caller solves on the own back-end in the time left)."""
+        solver = self._cold2_solver_for(self._ref)
+        if solver is None:
+            return False
+        keep = reserve_s + self._budget.p2.value()
+        t_start = time.perf_counter_ns()
+        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * solver.rti_s)
+        if (deadline_ns - t_start) * 1e-9 - keep < SAFETY * expected:
+            return False
+        usable = solver.solve_into(self.p2, deadline_ns=deadline_ns, reserve_s=keep)
+        self._p2_cold_s.add((time.perf_counter_ns() - t_start) * 1e-9)
+        return usable
 
     def initialize(self, t0: float, x0) -> None:
         """Cold start before the loop, outside any budget, for a first step at ``t0`` from the
@@ -498,16 +543,31 @@ class ColdStartSteps:
             self._begin_handover()
         self._update_mark = self._update_wall()  # (its updates are not the first step's)
 
-    def _adopt_converged(self, t: float, ref: HorizonReference, inside_only: bool = False) -> bool:
-        """Problem 1 of instant ``t`` solved by the cold start's solver, without a deadline,
-        from the local-law roll-out at the nominal state; its plan taken up by Problem 1
-        (with the solver's timing) if usable — with ``inside_only``, only if it is also
-        inside its sets. Returns whether it was taken up. For :meth:`initialize`, the first
-        step of ``cold_start="converge"`` and the rescue of a failed Problem 1."""
+    def _adopt_converged(
+        self, t: float, ref: HorizonReference, inside_only: bool = False, deadline_ns: int | None = None,
+        reserve_s: float = 0.0,
+    ) -> bool:  # fmt: skip
+        """Problem 1 of instant ``t`` solved by the cold start's solver from the local-law
+        roll-out at the nominal state; its plan taken up by Problem 1 (with the solver's
+        timing) if usable — with ``inside_only``, only if it is also inside its sets.
+        Returns whether it was taken up. For :meth:`initialize`, the first step of
+        ``cold_start="converge"``, the rescue of a failed Problem 1 and the re-iteration.
+
+        With a ``deadline_ns`` (a budgeted re-iteration) it runs only if :data:`~sqp_tube.budget.SAFETY`
+        times its measured time (:meth:`_reiteration_estimate`) is left before ``reserve_s``
+        ahead of the deadline, and its plan is taken up only if no iteration was cut short:
+        then it is the plan the step without a budget takes up. Otherwise Problem 1 is left
+        as it was and the caller's own real-time iteration goes on in the time left."""
         p1 = self.p1
         solver = self._cold_solver_for(ref)
+        if deadline_ns is not None:
+            t_start = time.perf_counter_ns()
+            if (deadline_ns - t_start) * 1e-9 - reserve_s < SAFETY * self._reiteration_estimate():
+                return False
         solver.start(t, ref, self.nominal_state)
-        usable = solver.run()
+        usable = solver.run(deadline_ns, reserve_s)
+        if deadline_ns is not None:
+            self._reiterate_s.add((time.perf_counter_ns() - t_start) * 1e-9)  # (a run cut short: at least that)
         excess = solver.prob.set_excess(solver.w) if usable else 0.0
         usable = usable and not (inside_only and excess > solver.set_tol)
         if usable:
@@ -551,6 +611,13 @@ class ColdStartSteps:
         p1.cancel_cold()
         p1.timing.after_failed(failed)
         return True
+
+    def _reiteration_estimate(self) -> float:
+        """The time (s) a budgeted re-iteration by the cold start's solver is expected to
+        take: the longest of the last :data:`RECENT` (including those cut short), and at
+        least :data:`REITERATE_MIN_ITERATIONS` of its SQP iterations as measured
+        (:meth:`ColdStartSolver.iteration_s`)."""
+        return max(self._reiterate_s.value(), REITERATE_MIN_ITERATIONS * self._cold_solver.iteration_s())
 
     # -- state -------------------------------------------------------------------------
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import NO_BUDGET, SAFETY, RollingMax, StepBudget, freeze_heap
-from sqp_tube.cold_start import ColdStartSteps
+from sqp_tube.cold_start import HANDOVER_MARGIN, ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
 from sqp_tube.feasibility import (
@@ -242,19 +242,35 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
-    def _run_ahead(self, t0: float, steps: int) -> None:
+    def _run_ahead(self, t0: float, steps: int, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         """Problem 1 of the instants ``t0 + kδ``, ``k = 1 … steps``, solved now as the steps
         would without a budget, each from the nominal state its predecessor's plan leads to
-        (:mod:`sqp_tube.lookahead`); for :meth:`initialize`, once the instant ``t0`` is
-        prepared. It stops early at an instant whose reference cannot be evaluated (a path
-        that ends) or whose plan falls back. The controller is left as it was, prepared for
-        ``t0``, with Problem 1's state of the last instant solved kept for the step that
-        takes that plan up."""
+        (:mod:`sqp_tube.lookahead`); for :meth:`initialize` and the cold start's step, once
+        the instant ``t0`` is prepared. It stops early at an instant whose reference cannot
+        be evaluated (a path that ends) or whose plan falls back. The controller is left as
+        it was, prepared for ``t0``, with Problem 1's state of the last instant solved kept
+        for the step that takes that plan up.
+
+        With a ``deadline_ns`` (the budgeted cold start's step that takes its plan up) each
+        instant is solved under it, ``reserve_s`` kept: an instant starts only if
+        :data:`~sqp_tube.budget.SAFETY` times the longest instant so far is left (at first
+        the cold start's measured SQP iteration), and the look-ahead ends, without that
+        instant, where the deadline cut a solve short. The instants kept are solved as
+        without a budget, so the steps that take them up run as the unbudgeted ones; no
+        hand-over to exact cones follows them (their own back-end's QPs are warm)."""
         p1, dt = self.p1, self.config.dt
         ref0, z_nom0 = self._ref, self.nominal_state
         z0, y0, timing0, instant0 = p1.z, p1.y, dataclasses.replace(p1.timing), (p1.ref, p1.z_nom0)
+        handover = self._p1_handover.left
+        self._p1_handover.left = 0  # (the instants ahead are solved as without a budget)
+        longest: float | None = None  # (the longest instant ahead so far, under a deadline)
         try:
             for k in range(1, steps + 1):
+                t_k = time.perf_counter_ns()
+                if deadline_ns is not None:
+                    expected = self._cold_solver.iteration_s() if longest is None else longest
+                    if (deadline_ns - t_k) * 1e-9 - reserve_s < SAFETY * expected:
+                        break
                 self._advance_nominal(p1.z[p1.V][:1])  # (with the previous instant's reference)
                 t = t0 + k * dt
                 try:
@@ -263,12 +279,17 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 except ValueError:
                     break
                 rec = StepRecord()
-                self._solve_problem1(t, ref, rec, None, 0.0)
+                self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
+                if deadline_ns is not None:
+                    if p1.timing.cut_short:  # (not the unbudgeted plan: the step solves it itself)
+                        break
+                    longest = max(longest or 0.0, (time.perf_counter_ns() - t_k) * 1e-9)
                 self._ahead.add(ref, self.nominal_state, p1, rec)
                 if rec.p1_fallback:  # (a step solves from there again, with its own data)
                     break
         finally:
             self._ref, self.nominal_state, self._cold_phase = ref0, z_nom0, False
+            self._p1_handover.left = 0 if self._ahead else handover
             p1.z, p1.y = z0, y0
             p1.set_instant(*instant0)
             p1.timing.copy_from(timing0)
@@ -406,13 +427,16 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif yields:
             self._yield_problem1(ref, rec)
         else:
-            cold_ahead = self._cold1 and deadline_ns is None and self.config.cold_start == "converge"
+            cold_ahead = self._cold1 and self.config.cold_start == "converge"
             self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
-            if cold_ahead and not (self._cold1 or rec.p1_fallback) and self.config.initialize_lookahead > 0:
-                # the unbudgeted cold start looks ahead as initialize() does: the re-iterations
-                # of the approach are this step's, not the next ones'
+            if (
+                cold_ahead and not (self._cold1 or rec.p1_fallback or self._cold_phase)
+                and self.config.initialize_lookahead > 0
+            ):  # fmt: skip
+                # the cold start looks ahead as initialize() does: the re-iterations of the
+                # approach are this step's, not the next ones' (under a budget, those that fit)
                 t_ahead = time.perf_counter_ns()
-                self._run_ahead(t, self.config.initialize_lookahead)
+                self._run_ahead(t, self.config.initialize_lookahead, deadline_ns, reserve_s)
                 rec.p1_feedback_s += (time.perf_counter_ns() - t_ahead) * 1e-9
         if ahead or yields:
             self._p1_yields = max(self._p1_yields - 1, 0)
@@ -449,18 +473,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         elif cold1:  # converged by the cold start's own solver, or the schedule on ours
             if not (self.config.cold_start == "converge" and self._adopt_converged(t, ref)):
                 p1.solve_cold(w1, y1, self._iterations(True))
-        elif not (
-            handed_over := deadline_ns is not None
-            and self._p1_handover.left > 0
-            and self._p1_handed_over(t, ref, w1, deadline_ns, reserve_s)
-        ):
-            reiterate = p1.reiterates()
-            # a re-iteration without a budget: converged by the cold start's solver if it can
-            if not (
-                reiterate and deadline_ns is None and self.config.cold_start == "converge"
-                and self._adopt_converged(t, ref, inside_only=True)
-            ):
-                p1.solve_warm(w1, y1, deadline_ns, reserve_s, reiterate=reiterate)
+        else:
+            handed_over = self._solve_problem1_warm(t, ref, w1, y1, deadline_ns, reserve_s)
         if deadline_ns is None and not p1.timing.usable and self.config.p1_rescue:
             rec.p1_rescued = self._rescue_p1(t, ref)  # (the cold start's own solver; no budget)
         rec.p1_handed_over = bool(handed_over)
@@ -482,6 +496,54 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         rec.p1_preparation_s = (t2 - t1) * 1e-9
         rec.p1_feedback_s = (t3 - t2) * 1e-9
         rec.set_solve(1, timing1)
+
+    def _solve_problem1_warm(
+        self, t: float, ref: HorizonReference, w1: np.ndarray, y1: np.ndarray | None, deadline_ns: int | None,
+        reserve_s: float,
+    ) -> bool:  # fmt: skip
+        """Problem 1 of a warm step from its prepared ``(w1, y1)``, as the step without a
+        budget solves it wherever the budget leaves the time: a re-iteration
+        (``nominal_reiterate_tol``) converged by the cold start's solver, else the own
+        back-end's real-time iteration. Under a budget the re-iteration runs only where its
+        measured time and the own solve's after it are left; after a take-up from the cold
+        start (its :class:`~sqp_tube.cold_start.Handover` pending) the own back-end's solve
+        goes first only where the hand-over's :data:`~sqp_tube.cold_start.HANDOVER_MARGIN`
+        times its measured time is left after it, and the hand-over follows a solve that was
+        not usable (or runs alone). Returns whether Problem 1 was handed over."""
+        p1, handover = self.p1, self._p1_handover
+        reiterate = p1.reiterates()
+        if deadline_ns is None:
+            if not (reiterate and self.config.cold_start == "converge" and self._adopt_converged(t, ref, True)):
+                p1.solve_warm(w1, y1, reiterate=reiterate)
+            return False
+        keep = reserve_s
+        if handover.left > 0:  # (what the hand-over needs if the own solve is not usable)
+            keep += HANDOVER_MARGIN * handover.estimate()
+        own_s = SAFETY * self._p1_own_s.value()
+        if reiterate and self.config.cold_start == "converge" and self._adopt_converged(
+            t, ref, True, deadline_ns, keep + own_s
+        ):
+            handover.left = 0
+            return False
+        own_first = handover.left == 0 or (deadline_ns - time.perf_counter_ns()) * 1e-9 - keep >= own_s
+        if own_first:
+            self._solve_own_problem1(w1, y1, deadline_ns, keep, reiterate)
+            if handover.left == 0 or p1.timing.usable:
+                handover.left = 0
+                return False
+        if self._p1_handed_over(t, ref, w1, deadline_ns, reserve_s):
+            return True
+        if not own_first:  # (no time for the hand-over: the own back-end in what is left)
+            self._solve_own_problem1(w1, y1, deadline_ns, reserve_s, reiterate)
+        return False
+
+    def _solve_own_problem1(
+        self, w1: np.ndarray, y1: np.ndarray | None, deadline_ns: int, reserve_s: float, reiterate: bool
+    ) -> None:
+        """Problem 1's own back-end from ``(w1, y1)`` under the deadline, its time measured."""
+        t_own = time.perf_counter_ns()
+        self.p1.solve_warm(w1, y1, deadline_ns, reserve_s, reiterate=reiterate)
+        self._p1_own_s.add((time.perf_counter_ns() - t_own) * 1e-9)
 
     def _yield_problem1(self, ref: HorizonReference, rec: StepRecord) -> None:
         """Problem 1 of a budgeted step that leaves the budget to Problem 2 (after a Problem 2
@@ -574,6 +636,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         p2_handed = False
         if cold2 and deadline is None and cfg.cold_start == "converge":  # exact cones first
             self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
+        elif cold2 and cfg.cold_start == "converge" and self._p2_cold_within(deadline, reserve):
+            pass  # (the same, under a budget that holds it)
         elif not (
             p2_handed := deadline is not None
             and self._p2_handover.left > 0

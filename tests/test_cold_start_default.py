@@ -60,7 +60,7 @@ def test_first_step_takes_up_the_plan_initialize_finds() -> None:
 def test_the_schedule_follows_when_the_solver_finds_no_plan() -> None:
     x0 = W1.initial_state()
     ctrl = TubeMPC(W1.path, config=_config(W1), backend="osqp")
-    ctrl._cold_solver.run = lambda: False  # the cold start's solver finds no usable plan
+    ctrl._cold_solver.run = lambda *args: False  # the cold start's solver finds no usable plan
     ctrl.step(0.0, x0)
     schedule = TubeMPC(W1.path, config=_config(W1, cold_start="schedule"), backend="osqp")
     schedule.step(0.0, x0)

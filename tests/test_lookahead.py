@@ -76,15 +76,15 @@ def test_the_plans_solved_ahead_are_the_steps_own(backend, mode):
 
 def test_under_a_budget_after_initialize_the_run_is_the_unbudgeted_one():
     """A budget that cuts no QP short (20 ms) after ``initialize()``: with the plans solved
-    ahead (the default), the run is the unbudgeted one thrust for thrust. Without them,
-    Problem 1's re-iteration at t = δ runs under the budget (handed over to exact cones,
-    as many SQP iterations as fit) and the run is another one."""
+    ahead (the default), the run is the unbudgeted one thrust for thrust, and the steps
+    solve no Problem 1 of their own in the look-ahead's window. (Without the look-ahead a
+    budget that holds Problem 1's re-iteration at t = δ gives the unbudgeted run too:
+    ``tests/test_step_budget.py::test_a_budget_that_does_not_bind_runs_as_no_budget``.)"""
     _, _, free = _run("osqp", "linearized", 20)
     _, _, budgeted = _run("osqp", "linearized", 20, budget=0.02)
     np.testing.assert_allclose(budgeted.thrust, free.thrust, rtol=0, atol=1e-6)
     assert not np.any(np.asarray(budgeted.columns["fallback"], dtype=bool))
-    _, _, own = _run("osqp", "linearized", 0, budget=0.02)
-    assert np.max(np.abs(own.thrust - free.thrust)) > 1.0
+    assert np.all(np.asarray(budgeted.columns["p1_ahead"], dtype=bool)[1:21])
 
 
 def test_a_step_off_the_lookahead_schedule_drops_it():
@@ -124,8 +124,8 @@ def test_the_first_step_without_initialize_solves_ahead(backend, mode):
     ahead as ``initialize()`` does: the run is the one without the look-ahead (thrusts
     within 1e-9 N, the same nominal states and Problem 1 outcomes), the steps of the next
     instants take their plans up — among them the re-iteration at t = δ — and the time
-    is the first step's. Under a budget the cold start runs across the steps: nothing is
-    solved ahead there."""
+    is the first step's. Under a budget that holds the cold start and the look-ahead
+    (1 s), the first step does the same, and the run is the unbudgeted one."""
     spent: list[float] = []
 
     def watch(ctrl):  # times the look-ahead in the run itself (not against another run's time)
@@ -152,8 +152,9 @@ def test_the_first_step_without_initialize_solves_ahead(backend, mode):
     assert np.all(np.asarray(ahead.columns["p1_qp_wall_s"])[window] == 0.0)
     first = np.asarray(ahead.columns["p1_feedback_s"])[0]
     assert len(spent) == 1 and first >= spent[0] > 0.0  # (the look-ahead's time is the first step's)
-    _, _, budgeted = _run(backend, mode, LOOKAHEAD, budget=0.02, initialize=False)
-    assert not np.any(np.asarray(budgeted.columns["p1_ahead"], dtype=bool))
+    _, _, budgeted = _run(backend, mode, LOOKAHEAD, budget=1.0, initialize=False)
+    assert list(np.asarray(budgeted.columns["p1_ahead"], dtype=bool)) == list(flags)
+    np.testing.assert_allclose(budgeted.thrust, own.thrust, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize("bad", [-1, 2.5, True, "20"])

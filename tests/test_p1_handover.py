@@ -29,12 +29,36 @@ from tests.helpers.faults import faulty_run
 BUDGET = 0.2  # (generous: the hand-over waits for twice its longest recent time, in wall time)
 
 
+@pytest.fixture
+def tight(monkeypatch):
+    """:func:`_tighten` for the test."""
+    _tighten(monkeypatch)
+
+
+def _tighten(monkeypatch):
+    """Problem 1's own back-end's solve measured longer than the budget, as on a budget
+    that binds (2 ms): the own solve does not go first after a take-up, the hand-over runs
+    alone. (On a budget that holds both, the own back-end solves first, as without a
+    budget, and the hand-over follows only a solve that was not usable:
+    ``tests/test_step_budget.py::test_a_budget_that_does_not_bind_runs_as_no_budget``.)"""
+    from sqp_tube.budget import RollingMax
+    from sqp_tube.cold_start import RECENT
+
+    reset = ColdStartSteps._reset_cold
+
+    def long_own_solve(self):
+        reset(self)
+        self._p1_own_s = RollingMax(10 * BUDGET, RECENT)
+
+    monkeypatch.setattr(ColdStartSteps, "_reset_cold", long_own_solve)
+
+
 def _closed_loop(ctrl, sc, steps, initialize=True):
     """The records of ``steps`` quiet closed-loop steps (thrusts checked, :func:`run_steps`)."""
     return run_steps(ctrl, sc, steps, initialize=initialize, quiet=True)[0]
 
 
-def test_initialize_under_a_budget_hands_problem1_over(monkeypatch):
+def test_initialize_under_a_budget_hands_problem1_over(monkeypatch, tight):
     """After ``initialize()`` without plans solved ahead, the next HANDOVER_STEPS steps' Problem 1 is one real-time
     iteration of the exact-cone problem from Problem 1's shifted plan — the same solution
     as an independent solve of that QP — and then Problem 1 is its own back-end's again."""
@@ -69,7 +93,7 @@ def test_initialize_under_a_budget_hands_problem1_over(monkeypatch):
         assert np.max(np.abs(own.z - z_taken)) < 1e-6
 
 
-def test_the_handovers_are_counted():
+def test_the_handovers_are_counted(tight):
     """``simulate`` carries the flag as a column, the metrics count it."""
     sc = paper_w2().replace(duration=0.8)
     cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET, initialize_lookahead=0)
@@ -82,7 +106,7 @@ def test_the_handovers_are_counted():
     assert res.metrics()["p1_handovers"] == HANDOVER_STEPS
 
 
-def test_a_problem1_solve_out_of_time_later_falls_back_without_a_handover():
+def test_a_problem1_solve_out_of_time_later_falls_back_without_a_handover(tight):
     """The steps right after ``initialize()`` hand over; a Problem 1 QP that reports
     ``time_limit`` later under a budget falls back (the shifted plan) and the next steps
     are the own back-end's again — a hand-over there took Problem 2's time under faults.
@@ -176,7 +200,7 @@ def _out_of_tube_run(monkeypatch, steps=60, p2_handover_steps=None, p2_rti_s=Non
     return ctrl, recs
 
 
-def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch):
+def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch, tight):
     """Outside its tube OSQP's Problem 2 fails on every step (primal infeasibility with
     slacks of 1e3-1e4 in its scaled variables) and, without the hand-over, the run falls
     back on all of its last 10 steps; with it, Problem 2 is solved with exact cones from
@@ -188,6 +212,7 @@ def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch):
     assert all(r.p2_fallback for r in without[-10:]) and not any(r.p2_handed_over for r in without)
 
     monkeypatch.undo()
+    _tighten(monkeypatch)
     _, recs = _out_of_tube_run(monkeypatch)
     flags = [r.p2_handed_over for r in recs]
     assert any(flags[1:8]) and flags[8]  # (the first step after the faults: exact cones)
@@ -196,7 +221,7 @@ def test_problem2_outside_its_tube_is_handed_over_and_recovers(monkeypatch):
     assert max(r.tube_distance - r.tube_size for r in recs[-10:]) <= 0.0
 
 
-def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
+def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch, tight):
     """The hand-over's Problem 2 is one real-time iteration of the exact-cone Problem 2 from
     Problem 2's own prepared iterate: an independent solve of that QP agrees."""
     from sqp_tube.ancillary import AncillaryProblem
@@ -228,7 +253,7 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch):
         own.reset_warm_start()
 
 
-def test_where_the_budget_cannot_hold_the_problem2_handover_the_tube_is_resized(monkeypatch):
+def test_where_the_budget_cannot_hold_the_problem2_handover_the_tube_is_resized(monkeypatch, tight):
     """A Problem 2 hand-over whose reserve exceeds P2_HANDOVER_SHARE of the budget is never
     begun. Instead, the first failed step outside the tube re-sizes the tube carried to the
     next step to one that holds the vehicle's distance (TUBE_RESIZE_MARGIN times it, plus

@@ -289,8 +289,11 @@ def test_a_cold_start_with_no_time_for_any_qp_is_starved_too():
     prob = ctrl._cold_solver.prob
     solve_from = prob.solve_from
     prob.solve_from = lambda *a, **k: solve_from(*a, **{**k, "deadline_ns": time.perf_counter_ns() - 1})
+    # (the losses when it starved: the re-iterations after the take-up reuse the solver afresh)
+    starved, warn = [], ctrl.health.cold_start_starved
+    ctrl.health.cold_start_starved = lambda t, losses, budget_s: (starved.append(losses), warn(t, losses, budget_s))
     recs, _ = run_steps(ctrl, sc, STARVED_LOSSES * (MAX_SKIPS + 1), quiet=True)
-    assert ctrl._cold_solver.losses >= STARVED_LOSSES and not ctrl._cold1
+    assert len(starved) == 1 and starved[0] >= STARVED_LOSSES and not ctrl._cold1
     lost = [r for r in recs if r.p1_status == "time_limit"]
     assert len(lost) >= STARVED_LOSSES and all(r.p1_fallback and r.p1_iterations == 0 for r in lost)
 
@@ -505,3 +508,41 @@ def test_after_a_problem2_cut_short_problem1_leaves_the_budget_to_it():
     _, recs, _ = faulty_run(cfg.replace(step_budget=None), at={24}, problem=2, steps=27, initialize=True,
                             mode="time_limit")  # fmt: skip
     assert not any(r.p1_fallback or r.p1_yielded for r in recs)  # (no budget: nothing to leave)
+
+
+@pytest.mark.parametrize(
+    ("name", "backend", "mode", "lookahead"),
+    [
+        ("paper-w2", "osqp", "linearized", 20),  # the cold start's look-ahead inside the first step
+        ("paper-w2", "osqp", "linearized", 0),  # re-iterations and the first steps after the take-up
+        ("paper-w2", "clarabel", "soc", 0),
+    ],
+)
+def test_a_budget_that_does_not_bind_runs_as_no_budget(name, backend, mode, lookahead):
+    """A budget far above every step's time changes nothing: the budgeted cold start ends in
+    its first step and looks ahead, the re-iterations of Problem 1 are the cold start's
+    converged solves, the first Problem 2 is solved with exact cones and no hand-over
+    follows the take-up — as without a budget. Every thrust and tube size is the
+    unbudgeted run's (before, a 1 s budget on paper-w2 / OSQP differed by 3.9 % of the
+    thrust range at step 1 and ended with a closed-loop cost 2.5 % higher)."""
+    from sqp_tube.scenarios import get
+
+    sc = get(name)
+    runs = []
+    for budget in (None, 1.0):
+        cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget, initialize_lookahead=lookahead)
+        ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+        runs.append(run_steps(ctrl, sc, 60, quiet=True)[0])
+    free, budgeted = runs
+    span = np.asarray(ctrl._tau_max) - np.asarray(ctrl._tau_min)
+    for k, (a, b) in enumerate(zip(free, budgeted, strict=True)):
+        assert np.max(np.abs(a.tau - b.tau) / span) <= 1e-9, k
+        assert abs(a.tube_size - b.tube_size) <= 1e-10, k
+        assert (a.p1_ahead, a.p1_sqp_iterations) == (b.p1_ahead, b.p1_sqp_iterations), k
+        assert not (b.cut_short or b.fallback or b.p1_handed_over or b.p2_handed_over), k
+        assert b.budget_s == 1.0
+    assert not budgeted[0].p1_fallback  # (the plan taken up at the first step)
+    if lookahead:
+        assert all(r.p1_ahead for r in budgeted[1 : lookahead + 1])
+    else:  # (the re-iterations ran under the budget)
+        assert any(r.p1_sqp_iterations > 1 for r in budgeted[1:])
