@@ -425,6 +425,7 @@ class ColdStartSteps:
         self._p2_prep_s = RollingMax(0.0, RECENT)  # Problem 2's preparation under a budget, measured
         self._tube_resize: float | None = None  # the tube size to carry, once (_begin_p2_handover)
         self._reiterate_s = RollingMax(0.0, RECENT)  # budgeted re-iterations by the cold start's solver
+        self._reiteration_skipped = False  # the last budgeted one did not run, or was cut short
         self._p1_own_s = RollingMax(0.0, RECENT)  # budgeted warm solves of Problem 1's own back-end
         self._p2_cold_s = RollingMax(0.0, RECENT)  # budgeted cold solves of Problem 2 with exact cones
 
@@ -563,11 +564,13 @@ class ColdStartSteps:
         if deadline_ns is not None:
             t_start = time.perf_counter_ns()
             if (deadline_ns - t_start) * 1e-9 - reserve_s < SAFETY * self._reiteration_estimate():
+                self._reiteration_skipped = True
                 return False
         solver.start(t, ref, self.nominal_state)
         usable = solver.run(deadline_ns, reserve_s)
         if deadline_ns is not None:
             self._reiterate_s.add((time.perf_counter_ns() - t_start) * 1e-9)  # (a run cut short: at least that)
+            self._reiteration_skipped = solver.prob.timing.cut_short
         excess = solver.prob.set_excess(solver.w) if usable else 0.0
         usable = usable and not (inside_only and excess > solver.set_tol)
         if usable:

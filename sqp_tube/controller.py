@@ -255,7 +255,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         instant is solved under it, ``reserve_s`` kept: an instant starts only if
         :data:`~sqp_tube.budget.SAFETY` times the longest instant so far is left (at first
         the cold start's measured SQP iteration), and the look-ahead ends, without that
-        instant, where the deadline cut a solve short. The instants kept are solved as
+        instant, where the deadline cut a solve short or left a re-iteration to the own
+        back-end (:meth:`_adopt_converged`). The instants kept are solved as
         without a budget, so the steps that take them up run as the unbudgeted ones; no
         hand-over to exact cones follows them (their own back-end's QPs are warm)."""
         p1, dt = self.p1, self.config.dt
@@ -279,9 +280,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 except ValueError:
                     break
                 rec = StepRecord()
+                self._reiteration_skipped = False
                 self._solve_problem1(t, ref, rec, deadline_ns, reserve_s)
                 if deadline_ns is not None:
-                    if p1.timing.cut_short:  # (not the unbudgeted plan: the step solves it itself)
+                    # (not the unbudgeted plan — a solve cut short, or a re-iteration the budget
+                    # left to the own back-end: the step at that instant solves it itself)
+                    if p1.timing.cut_short or self._reiteration_skipped:
                         break
                     longest = max(longest or 0.0, (time.perf_counter_ns() - t_k) * 1e-9)
                 self._ahead.add(ref, self.nominal_state, p1, rec)

@@ -546,3 +546,20 @@ def test_a_budget_that_does_not_bind_runs_as_no_budget(name, backend, mode, look
         assert all(r.p1_ahead for r in budgeted[1 : lookahead + 1])
     else:  # (the re-iterations ran under the budget)
         assert any(r.p1_sqp_iterations > 1 for r in budgeted[1:])
+
+
+def test_the_budgeted_look_ahead_keeps_only_instants_solved_as_without_a_budget():
+    """Under a budget the cold start's step looks ahead only as far as each instant is
+    solved as the unbudgeted step would: an instant whose re-iteration the budget leaves to
+    the own back-end (here its expected time exceeds any budget) ends the look-ahead without
+    it, and the step at that instant solves Problem 1 itself."""
+    from sqp_tube.scenarios import paper_w2
+
+    sc = paper_w2()
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=1.0)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ctrl._reiteration_estimate = lambda: 10.0  # (no budgeted re-iteration fits)
+    recs, _ = run_steps(ctrl, sc, 3, quiet=True)
+    assert not recs[0].p1_fallback  # (the plan taken up at the first step)
+    assert not recs[1].p1_ahead and recs[1].p1_sqp_iterations > 1  # (t = δ re-iterates, in its own step)
+    assert not recs[1].p1_fallback
