@@ -563,3 +563,33 @@ def test_the_budgeted_look_ahead_keeps_only_instants_solved_as_without_a_budget(
     assert not recs[0].p1_fallback  # (the plan taken up at the first step)
     assert not recs[1].p1_ahead and recs[1].p1_sqp_iterations > 1  # (t = δ re-iterates, in its own step)
     assert not recs[1].p1_fallback
+
+
+@pytest.mark.parametrize(
+    ("name", "backend", "mode", "budget"),
+    [
+        ("paper-w1", "osqp", "linearized", 0.004),
+        ("paper-w2", "osqp", "linearized", 0.008),
+        ("paper-w2", "osqp", "linearized", 0.016),
+        ("paper-w1", "clarabel", "soc", 0.008),
+        ("paper-w2", "clarabel", "soc", 0.016),
+    ],
+)
+def test_budgets_between_binding_and_not_keep_the_contract(name, backend, mode, budget):
+    """Budgets where the cold start, its look-ahead, the converged re-iteration and the first
+    exact-cone Problem 2 fit in part (which parts depends on the machine's speed): every
+    thrust finite and inside the limits, every record carries the budget, the cold start's
+    plan is taken up, and no step after it falls back for a reason other than the budget."""
+    from sqp_tube.scenarios import get
+
+    sc = get(name)
+    cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
+    ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
+    recs, _ = run_steps(ctrl, sc, 40, quiet=True)  # (run_steps checks every thrust's limits too)
+    taus = np.array([r.tau for r in recs])
+    assert np.all(np.isfinite(taus))
+    assert np.all(taus >= ctrl.params.tau_min - 1e-9) and np.all(taus <= ctrl.params.tau_max + 1e-9)
+    assert all(r.budget_s == budget for r in recs)
+    assert not ctrl._cold1
+    taken = next(k for k, r in enumerate(recs) if not r.p1_fallback)
+    assert all("budget" in r.fallback_reason for r in recs[taken:] if r.fallback)
