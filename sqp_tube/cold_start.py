@@ -539,9 +539,10 @@ class ColdStartSteps:
             p2.reset_warm_start()
             self._w2, self._y2 = p2.prepare(ref, z_bar, v_bar, self.tube_size, True)
         self._prepared_t = t0
-        self._run_ahead(t0, cfg.initialize_lookahead)  # (Problem 1 of the next instants)
-        if not self._ahead:  # the first real-time QPs after the take-up are the steps'
-            self._begin_handover()
+        # Problem 1 of the next instants; without plans solved ahead, the first real-time QPs
+        # after the take-up are the steps' (the look-ahead keeps the hand-over only then)
+        self._begin_handover()
+        self._run_ahead(t0, cfg.initialize_lookahead)
         self._update_mark = self._update_wall()  # (its updates are not the first step's)
 
     def _adopt_converged(

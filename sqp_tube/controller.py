@@ -516,23 +516,22 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         not usable (or runs alone). Returns whether Problem 1 was handed over."""
         p1, handover = self.p1, self._p1_handover
         reiterate = p1.reiterates()
-        if deadline_ns is None:
-            if not (reiterate and self.config.cold_start == "converge" and self._adopt_converged(t, ref, True)):
-                p1.solve_warm(w1, y1, reiterate=reiterate)
-            return False
-        keep = reserve_s
-        if handover.left > 0:  # (what the hand-over needs if the own solve is not usable)
-            keep += HANDOVER_MARGIN * handover.estimate()
-        own_s = SAFETY * self._p1_own_s.value()
+        budgeted = deadline_ns is not None
+        pending = budgeted and handover.left > 0  # (a take-up's hand-over; its time is kept for it)
+        keep = reserve_s + (HANDOVER_MARGIN * handover.estimate() if pending else 0.0)
+        own_s = SAFETY * self._p1_own_s.value() if budgeted and (reiterate or pending) else 0.0
         if reiterate and self.config.cold_start == "converge" and self._adopt_converged(
             t, ref, True, deadline_ns, keep + own_s
         ):
             handover.left = 0
             return False
-        own_first = handover.left == 0 or (deadline_ns - time.perf_counter_ns()) * 1e-9 - keep >= own_s
+        if not budgeted:
+            p1.solve_warm(w1, y1, reiterate=reiterate)
+            return False
+        own_first = not pending or (deadline_ns - time.perf_counter_ns()) * 1e-9 - keep >= own_s
         if own_first:
             self._solve_own_problem1(w1, y1, deadline_ns, keep, reiterate)
-            if handover.left == 0 or p1.timing.usable:
+            if not pending or p1.timing.usable:
                 handover.left = 0
                 return False
         if self._p1_handed_over(t, ref, w1, deadline_ns, reserve_s):
