@@ -22,7 +22,7 @@ from helpers.riccati import tight_solution, workspace_matrices
 
 from sqp_tube import TubeMPC
 from sqp_tube.kernels import lq as _klq
-from sqp_tube.ocp.active_lq import AT_BOUND
+from sqp_tube.ocp.active_lq import AT_BOUND, MAX_ACTIVE
 from sqp_tube.scenarios import paper_w1, paper_w2
 from sqp_tube.simulation import simulate
 
@@ -210,6 +210,33 @@ def test_the_prepared_solve_is_the_unprepared_one(scenario):
     info = lq.solve(p2._lq_q())
     assert info is not None and lq.last_changes >= prepared_changes
     np.testing.assert_allclose(info.z, z_prepared, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_after_the_exact_cone_problem_2_the_guess_is_its_equality_rows(scenario):
+    """The first instant's Problem 2 is solved on exact cones, so the next one has no last
+    active set to shift: its preparation guesses the equality rows (the terminal set's,
+    which every solution has active), and the solve ends at the solution of the solve from
+    no active row, with fewer changes of the active set."""
+    sc = scenario()
+    ctrl = _controller(sc)
+    recs = _run(ctrl, sc, 2)
+    p2, lq = ctrl.p2, ctrl.p2.lq
+    assert not recs[0].p2_lq and recs[1].p2_lq  # (exact cones, then the prepared Riccati solve)
+    guess, side = np.zeros(MAX_ACTIVE, dtype=np.int64), np.zeros(MAX_ACTIVE)
+    n = _klq.equality_rows(p2.ws.l, p2.ws.u, lq._guessable, guess, side)
+    assert sorted(guess[:n].tolist()) == sorted(np.ravel(p2.term_rows).tolist())
+    views = _klq.lq_views(*lq._work)
+    active = set(views[28][: lq.last_active].tolist())
+    assert set(guess[:n].tolist()) <= active  # (they are in the solution's active set)
+    guessed_changes, z_guessed = lq.last_changes, p2.z.copy()
+    lq.reset()
+    lq._solved_last = True  # (as if the last solve had been this solver's, with no active row)
+    assert lq.prepare(p2._lq_q(), shift=False)  # the same QP, prepared from no active row
+    info = lq.solve(p2._lq_q())
+    assert info is not None
+    assert lq.last_changes >= guessed_changes + n  # (each equality row a change of its own there)
+    np.testing.assert_allclose(info.z, z_guessed, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)

@@ -1088,3 +1088,17 @@ def shifted_active_set(act, side, r, row_shift, row_side, out_rows, out_side):
     for j in range(r):
         row_side[act[j]] = 0.0
     return n
+
+
+@jit
+def equality_rows(l, u, guessable, out_rows, out_side):
+    """The ``guessable`` equality rows (``l == u``), the active set a QP's solution has at
+    least (sides +1: an equality row's may be either); the guess where no last active set
+    is known. Returns the number of rows written to ``out_rows`` / ``out_side`` (at most
+    their size)."""
+    n = 0
+    for row in range(l.shape[0]):
+        if guessable[row] and l[row] == u[row] and n < out_rows.shape[0]:
+            out_rows[n], out_side[n] = row, 1.0
+            n += 1
+    return n

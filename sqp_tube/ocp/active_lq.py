@@ -214,16 +214,20 @@ class ActiveSetLQ:
         self.duals_pending = False
         # the split solve: the prepared guess of the active set, from the last solution
         self.prepares = row_shift is not None
-        self._row_shift = (
-            None if row_shift is None
-            else self._guess_map(
-                np.asarray(row_shift, dtype=np.int64), _rows_on(A_csr, np.concatenate([Z[0], V[0]]), fixed), on_last
-            )
-        )
+        self._row_shift = self._guessable = None
+        if self.prepares:
+            on_first = _rows_on(A_csr, np.concatenate([Z[0], V[0]]), fixed)
+            self._row_shift = self._guess_map(np.asarray(row_shift, dtype=np.int64), on_first, on_last)
+            # the rows guessed where no last active set is known: no dynamics, initial-state
+            # or slack row, none on the first stage's variables (the measurement moves them)
+            self._guessable = candidate & ~on_first
+            self._guessable[fixed_rows] = False
         self._row_side = np.zeros(ws.m)
         self._guess = np.zeros(MAX_ACTIVE, dtype=np.int64)
         self._guess_side = np.zeros(MAX_ACTIVE)
         self._n_last = 0  # rows of the last solution's active set (the work arrays hold them)
+        #: the last solve was this solver's: its active set is the guess
+        self._solved_last = False
         self._prepared = False
         self._prepare_s = 0.0
         m = self._maps  # (the split kernels' fixed arguments, in their orders)
@@ -273,12 +277,25 @@ class ActiveSetLQ:
         set guessed from the last solution's (``shift``: one stage on, for the next sampling
         instant's QP). The initial state and stage-0 rows' bounds may change until
         :meth:`solve` (with the same ``q``), nothing else. Returns whether it is prepared (else
-        :meth:`solve` does everything)."""
+        :meth:`solve` does everything).
+
+        Where the last solve was not this solver's (none since :meth:`reset`, the back-end's,
+        an exact-cone solve) the guess is the equality rows
+        (:func:`sqp_tube.kernels.lq.equality_rows`: Problem 2's terminal rows), which every
+        solution has active. After the cold start's exact-cone Problem 2 the next instant's
+        feedback phase, from no guess, added 18–20 rows one at a time; the 6 terminal rows
+        guessed take 10–11 changes and about 0.1 ms off it (``docs/results/hot-path-limits.md``,
+        nineteenth session). The rows at their bounds at the linearisation point guessed
+        worse (28 changes on paper-w1), the shifted active set of the first instant's own
+        linearised QP hardly better than none (19)."""
         t0 = time.perf_counter_ns()
         ws, work = self.ws, self._work
         act, side = self._act, self._side
         guess, guess_side, n_guess = act, side, self._n_last  # (the same set: lq_prepare reads it first)
-        if shift:
+        if not self._solved_last:
+            guess, guess_side = self._guess, self._guess_side
+            n_guess = _klq.equality_rows(ws.l, ws.u, self._guessable, guess, guess_side)
+        elif shift:
             guess, guess_side = self._guess, self._guess_side
             n_guess = _klq.shifted_active_set(act, side, n_guess, self._row_shift, self._row_side, guess, guess_side)
         code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, guess, guess_side, n_guess, *work)
@@ -312,6 +329,7 @@ class ActiveSetLQ:
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self._cones is None or self._cones_met())
         self._n_last = self.last_active if ok else 0
+        self._solved_last = ok
         if ok and self._min_norm is not None:
             self._q_solved[:] = q
             self.duals_pending = True
@@ -340,8 +358,9 @@ class ActiveSetLQ:
         return self.last_min_norm
 
     def reset(self) -> None:
-        """Forget the last solution: no guess of the active set, nothing prepared or pending."""
-        self._n_last, self._prepared, self.duals_pending = 0, False, False
+        """Forget the last solution: nothing prepared or pending, and the next preparation's
+        guess of the active set is the equality rows (:meth:`prepare`)."""
+        self._n_last, self._prepared, self.duals_pending, self._solved_last = 0, False, False, False
 
     def warm_up(self, q: np.ndarray) -> None:
         """Run every kernel of :meth:`prepare`, :meth:`solve` and :meth:`refine_duals` once on
