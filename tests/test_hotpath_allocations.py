@@ -104,6 +104,7 @@ def test_no_sparse_matrix_and_no_setup_after_construction(backend: str, mode: st
 _NO_COMPILES = r"""
 import json, sys, warnings
 import numba
+import sqp_tube.kernels.lq as kl
 import sqp_tube.kernels.model as km
 import sqp_tube.kernels.rk4 as kr
 import sqp_tube.kernels.rows as kw
@@ -119,7 +120,7 @@ warnings.simplefilter("ignore")
 def signatures():
     return {
         mod.__name__ + "." + name: len(obj.signatures)
-        for mod in (km, kr, kw, ks, kt)
+        for mod in (kl, km, kr, kw, ks, kt)
         for name, obj in vars(mod).items()
         if isinstance(obj, numba.core.registry.CPUDispatcher)
     }
@@ -127,19 +128,22 @@ def signatures():
 
 sc = paper_w2()
 new = {}
-for mode, backend, budget in json.loads(sys.argv[1]):
+for mode, backend, budget, initialize in json.loads(sys.argv[1]):
     cfg = sc.controller_config().replace(norm_mode=mode, step_budget=budget)
     ctrl = TubeMPC(sc.path, config=cfg, backend=backend)
-    if budget is not None:  # the cold start across the first steps: its own code paths,
+    x = sc.initial_state()
+    if initialize:  # the cold start before the loop: the steps after it have their own paths
+        ctrl.initialize(0.0, x)
+    elif budget is not None:  # the cold start across the first steps: its own code paths,
         ctrl._cold_solver.per_step = 2  # the line search of a step's second SQP iteration too
     before = signatures()
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
     for k in range(15):
         tau = ctrl.step(k * sc.dt, x)
         x = plant.step(x, tau, k * sc.dt, sc.dt)
     after = signatures()
-    new[f"{mode}/{backend}/{budget}"] = {k: (before.get(k), v) for k, v in after.items() if before.get(k) != v}
+    added = {k: (before.get(k), v) for k, v in after.items() if before.get(k) != v}
+    new[f"{mode}/{backend}/{budget}/{initialize}"] = added
 print(json.dumps(new))
 """
 
@@ -147,19 +151,25 @@ print(json.dumps(new))
 def test_no_kernel_compiles_during_the_steps():
     """Every kernel a step calls is compiled (or loaded from the cache) at construction
     with the hot path's argument types: the steps add no signature to any dispatcher,
-    the steps of a budgeted cold start included. In a fresh interpreter, the budgeted
-    controller first: in this process earlier tests have loaded most kernels, and an
-    unbudgeted first step loads the cold start's (loading one inside a budgeted cold step
-    took 7–9 ms)."""
+    the steps of a budgeted cold start and those after ``initialize()`` included. In a
+    fresh interpreter, the budgeted controllers first: in this process earlier tests have
+    loaded most kernels, and an unbudgeted first step loads the cold start's (loading one
+    inside a budgeted cold step took 7–9 ms; loading the Riccati solve's shifted guess in
+    the first step after ``initialize()`` took 3–4 ms and cut Problem 2 short)."""
     import json
     import subprocess
     import sys
 
-    cases = [["linearized", "osqp", 0.02], ["linearized", "osqp", None], ["soc", "clarabel", None]]
+    cases = [
+        ["linearized", "osqp", 0.02, True],
+        ["linearized", "osqp", 0.02, False],
+        ["linearized", "osqp", None, False],
+        ["soc", "clarabel", None, False],
+    ]
     proc = subprocess.run(
         [sys.executable, "-c", _NO_COMPILES, json.dumps(cases)], capture_output=True, text=True, timeout=300
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     new = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert set(new) == {f"{m}/{b}/{s}" for m, b, s in cases}
+    assert set(new) == {f"{m}/{b}/{s}/{i}" for m, b, s, i in cases}
     assert all(not added for added in new.values()), new

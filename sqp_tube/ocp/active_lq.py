@@ -367,7 +367,9 @@ class ActiveSetLQ:
         the workspace's data (numba compiles them, or loads them from its cache, here and not
         inside a step), then forget the outcome: no guess, nothing prepared or pending."""
         if self.prepares:
-            self.prepare(q, shift=True)
+            self.prepare(q, shift=True)  # (no last solve: the equality rows' guess)
+            self._solved_last = True
+            self.prepare(q, shift=True)  # (the last solution's active set, shifted)
         self.solve(q)
         if self._min_norm is not None:
             self.duals_pending = True
