@@ -30,7 +30,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["StepBudget", "RollingMax", "freeze_heap", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE", "TAIL_SHARE"]
+__all__ = [
+    "StepBudget", "RollingMax", "freeze_heap", "time_left", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE", "TAIL_SHARE",
+]
 
 #: Steps over which a reserve's largest duration is kept.
 WINDOW = 32
@@ -41,6 +43,13 @@ P2_SHARE = 0.6
 #: The largest share of the budget that Problem 2's QP leaves for the tail (thrust,
 #: record, nominal update: typically 30–60 µs, so the cap only ever clips outliers).
 TAIL_SHARE = 0.2
+
+
+def time_left(deadline_ns: int, reserve_s: float = 0.0, now_ns: int | None = None) -> float:
+    """Seconds from ``now_ns`` (``perf_counter_ns``; default: now) to ``reserve_s`` before the
+    deadline ``deadline_ns`` (negative past it): what a part of a step may still spend."""
+    now = time.perf_counter_ns() if now_ns is None else now_ns
+    return (deadline_ns - now) * 1e-9 - reserve_s
 
 
 class RollingMax:
@@ -122,7 +131,7 @@ class StepBudget:
     @staticmethod
     def left(deadline_ns: int) -> float:
         """Seconds to the deadline (negative past it)."""
-        return (deadline_ns - time.perf_counter_ns()) * 1e-9
+        return time_left(deadline_ns)
 
     # -- the collector -----------------------------------------------------------------
     def __enter__(self) -> StepBudget:

@@ -48,7 +48,7 @@ import time
 import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
-from sqp_tube.budget import SAFETY, TAIL_SHARE, RollingMax
+from sqp_tube.budget import SAFETY, TAIL_SHARE, RollingMax, time_left
 from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.model import error_state
@@ -259,7 +259,7 @@ class ColdStartSolver:
         timing = prob.timing
         self._budgeted = deadline_ns is not None
         if deadline_ns is not None:
-            left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+            left = time_left(deadline_ns, reserve_s)
             if left < ITERATION_MARGIN * self.iteration_s() and self._skips < MAX_SKIPS:
                 self._skips += 1  # an interior-point QP cut short is lost: wait for a step with time
                 self.skip()
@@ -484,7 +484,7 @@ class ColdStartSteps:
         keep = reserve_s + self._budget.p2.value()
         t_start = time.perf_counter_ns()
         expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * solver.rti_s)
-        if (deadline_ns - t_start) * 1e-9 - keep < SAFETY * expected:
+        if time_left(deadline_ns, keep, t_start) < SAFETY * expected:
             return False
         usable = solver.solve_into(self.p2, deadline_ns=deadline_ns, reserve_s=keep)
         self._p2_cold_s.add((time.perf_counter_ns() - t_start) * 1e-9)
@@ -564,7 +564,7 @@ class ColdStartSteps:
         solver = self._cold_solver_for(ref)
         if deadline_ns is not None:
             t_start = time.perf_counter_ns()
-            if (deadline_ns - t_start) * 1e-9 - reserve_s < SAFETY * self._reiteration_estimate():
+            if time_left(deadline_ns, reserve_s, t_start) < SAFETY * self._reiteration_estimate():
                 self._reiteration_skipped = True
                 return False
         solver.start(t, ref, self.nominal_state)
@@ -703,7 +703,7 @@ class ColdStartSteps:
         hand-over."""
         p1, handover = self.p1, self._p1_handover
         t_start = time.perf_counter_ns()
-        if (deadline_ns - t_start) * 1e-9 - reserve_s < HANDOVER_MARGIN * handover.estimate():
+        if time_left(deadline_ns, reserve_s, t_start) < HANDOVER_MARGIN * handover.estimate():
             return False
         prob = handover.solver.prob
         prob.set_instant(ref, self.nominal_state)
@@ -763,7 +763,7 @@ class ColdStartSteps:
         have, which failed the last time)."""
         handover = self._p2_handover
         t_start = time.perf_counter_ns()
-        if (deadline_ns - t_start) * 1e-9 - reserve_s < handover.estimate():
+        if time_left(deadline_ns, reserve_s, t_start) < handover.estimate():
             return False
         solver = handover.solver
         usable = solver.solve_into(self.p2, iterations=1, deadline_ns=deadline_ns, reserve_s=reserve_s, guess=w2)

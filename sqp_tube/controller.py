@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from sqp_tube.ancillary import AncillaryProblem
-from sqp_tube.budget import NO_BUDGET, SAFETY, RollingMax, StepBudget, freeze_heap
+from sqp_tube.budget import NO_BUDGET, SAFETY, RollingMax, StepBudget, freeze_heap, time_left
 from sqp_tube.cold_start import HANDOVER_MARGIN, ColdStartSteps
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.control_base import ControllerBase, PathError, check_sample_time
@@ -270,7 +270,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 t_k = time.perf_counter_ns()
                 if deadline_ns is not None:
                     expected = self._cold_solver.iteration_s() if longest is None else longest
-                    if (deadline_ns - t_k) * 1e-9 - reserve_s < SAFETY * expected:
+                    if time_left(deadline_ns, reserve_s, t_k) < SAFETY * expected:
                         break
                 self._advance_nominal(p1.z[p1.V][:1])  # (with the previous instant's reference)
                 t = t0 + k * dt
@@ -528,7 +528,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if not budgeted:
             p1.solve_warm(w1, y1, reiterate=reiterate)
             return False
-        own_first = not pending or (deadline_ns - time.perf_counter_ns()) * 1e-9 - keep >= own_s
+        own_first = not pending or time_left(deadline_ns, keep) >= own_s
         if own_first:
             self._solve_own_problem1(w1, y1, deadline_ns, keep, reiterate)
             if not pending or p1.timing.usable:

@@ -19,6 +19,7 @@ import numpy as np
 
 import solvers
 from solvers import QPBackend
+from sqp_tube.budget import time_left
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.tiny import TINY, flush_tiny
 from sqp_tube.ocp.active_lq import ActiveSetLQ
@@ -546,7 +547,7 @@ class ShootingProblem:
         kept after the solve, ``post_qp_s`` for the SQP iteration's work after its QP, one
         iteration's measured overshoot in hand — or ``None`` if less than
         ``max(MIN_QP_S + post_qp_s, need_s)`` is left."""
-        left = (deadline_ns - time.perf_counter_ns()) * 1e-9 - reserve_s
+        left = time_left(deadline_ns, reserve_s)
         if left < max(MIN_QP_S + post_qp_s, need_s):
             return None
         return min(left - post_qp_s - OVERSHOOT_SAFETY * self._qp_overshoot_s, self._qp_limit)
