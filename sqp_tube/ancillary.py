@@ -116,6 +116,10 @@ class AncillaryProblem(ShootingProblem):
         self.s0 = 0.0
         self.z_bar = np.zeros((self.N + 1, 6))
         self.v_bar = np.zeros((self.N, 3))
+        self.lin.bind(
+            self.z_bar[1:], self._beta_tube, self._center_set, self._beta_set,
+            substeps=self.substeps, thrust_hold=self.thrust_hold, z_track=self.z_bar, W_track=self._W_track,
+        )  # fmt: skip
 
     def _layout(self) -> None:
         b, N, cfg = self.builder, self.N, self.cfg
@@ -262,11 +266,7 @@ class AncillaryProblem(ShootingProblem):
             R = self.ref.table
         self._init_vals[:6] = self.x0
         self._init_vals[6] = self.s0
-        self._write_linearization(
-            w, R=R, init_vals=self._init_vals,
-            center0=self.z_bar[1:], beta0=self._beta_tube, center1=self._center_set, beta1=self._beta_set,
-            substeps=self.substeps, thrust_hold=self.thrust_hold, z_track=self.z_bar, W_track=self._W_track,
-        )  # fmt: skip
+        self._write_linearization(w, R, self._init_vals)
 
     def _fine_table(self) -> np.ndarray:
         """The reference table on the substep grid of the thrust hold (once per instant)."""

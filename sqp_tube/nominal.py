@@ -135,6 +135,7 @@ class NominalProblem(ShootingProblem):
             self, N, self.params, self.f_min, self.f_max, cfg.dt, (self.state_set, self.terminal),
             {"init": self.init_rows, "var_x": self.Z, "var_u": self.V},
         )  # fmt: skip
+        self.lin.bind(self._zero_center[1:], self._beta_state, self._zero_center[:1], self._beta_term)
         self.ref = None
 
     def setup(self, ref: HorizonReference) -> None:
@@ -200,11 +201,7 @@ class NominalProblem(ShootingProblem):
         )  # fmt: skip
 
     def _linearize(self, w: np.ndarray) -> None:
-        self._write_linearization(
-            w, R=self.ref.table, init_vals=self.z_nom0,
-            center0=self._zero_center[1:], beta0=self._beta_state,
-            center1=self._zero_center[:1], beta1=self._beta_term,
-        )  # fmt: skip
+        self._write_linearization(w, self.ref.table, self.z_nom0)
 
     def _nonlinear_row_blocks(self):
         blocks = [self.dyn.rows, self.thrust.rows]

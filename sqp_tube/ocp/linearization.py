@@ -80,35 +80,55 @@ class Linearization:
         self.J = np.empty((N, 3, 6))
         self._no_W = np.zeros((6, 6))
         self.F0_x0 = np.empty((1, 3))
+        ws = self.ws
+        # the kernel's arguments in its order, built once: the per-call ones are replaced in
+        # place (:meth:`write`), the problem's own arrays bound once (:meth:`bind`): a step
+        # then pays neither the attribute look-ups nor the keyword arguments (2.2 µs of 14.3 a
+        # linearisation, paired in one process: ``docs/results/hot-path-limits.md``, twentieth
+        # session)
+        self._args: list = [
+            None, None, self.P, self.m_inv, self.f_min, self.f_max, self.dt, 1, False,
+            self.pack.data, self.pack.offsets, None,
+            None, None, None, None, self.Qbar, self.box_w, self.L, self.soc,
+            False, self._no_y, self.floor,
+            _EMPTY2, self._no_W,
+            ws.A_data, ws.l, ws.u, ws.q, self.g, ws.P_data, self.q_curv,
+            self.Xh, self.Uh, self.Xn, self.Ad, self.Bd, self.F0, self.J,
+        ]  # fmt: skip
 
-    def write(
+    def bind(
         self,
-        w: np.ndarray,
-        R: np.ndarray,
-        init_vals: np.ndarray,
         center0: np.ndarray,
         beta0: np.ndarray,
         center1: np.ndarray,
         beta1: np.ndarray,
-        y_lin: np.ndarray | None,
         *,
         substeps: int = 1,
         thrust_hold: bool = False,
         z_track: np.ndarray = _EMPTY2,
         W_track: np.ndarray | None = None,
-    ) -> bool:
-        """Linearise at ``w`` and write the QP data; True if norm curvature was added
-        (``y_lin`` given and a multiplier positive, linearised norms only)."""
-        ws = self.ws
-        return _rows.linearize(
-            w, R, self.P, self.m_inv, self.f_min, self.f_max, self.dt, substeps, thrust_hold,
-            self.pack.data, self.pack.offsets, init_vals,
-            center0, beta0, center1, beta1, self.Qbar, self.box_w, self.L, self.soc,
-            y_lin is not None, self._no_y if y_lin is None else y_lin, self.floor,
-            z_track, self._no_W if W_track is None else W_track,
-            ws.A_data, ws.l, ws.u, ws.q, self.g, ws.P_data, self.q_curv,
-            self.Xh, self.Uh, self.Xn, self.Ad, self.Bd, self.F0, self.J,
-        )  # fmt: skip
+    ) -> None:
+        """The problem's arrays that every linearisation reads, bound once: they are the
+        problem's own and it updates them in place (centres and bounds of the two norm
+        families, the tracking reference ``z_track`` with its weight ``W_track``; the thrust
+        hold's ``substeps``)."""
+        a = self._args
+        a[7], a[8] = int(substeps), bool(thrust_hold)
+        a[12], a[13], a[14], a[15] = center0, beta0, center1, beta1
+        a[23] = z_track
+        a[24] = self._no_W if W_track is None else W_track
+
+    def write(self, w: np.ndarray, R: np.ndarray, init_vals: np.ndarray, y_lin: np.ndarray | None) -> bool:
+        """Linearise at ``w`` (reference table ``R``, initial-state rows' values
+        ``init_vals``) and write the QP data; True if norm curvature was added (``y_lin``
+        given and a multiplier positive, linearised norms only). :meth:`bind` first."""
+        a = self._args
+        a[0], a[1], a[11] = w, R, init_vals
+        if y_lin is None:
+            a[20], a[21] = False, self._no_y
+        else:
+            a[20], a[21] = True, y_lin
+        return _rows.linearize(*a)
 
     def insert_measurement(self, x0: np.ndarray, s0: float, R: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Feedback: ``X_0 = x0`` (and ``S_0 = s0``), the stage-0 thrust row exact at ``x0``
