@@ -342,6 +342,30 @@ def test_lq_work_buffers_are_exactly_the_views_the_kernels_see(sizes):
     assert covered[id(iwork)] == iwork.size - 6  # (iwork[:6]: the sizes)
 
 
+@pytest.mark.parametrize("name", ["paper-w1", "paper-w2"])
+def test_the_packed_index_maps_are_the_maps_array_by_array(name):
+    """lq_maps packs the solve's 21 index maps into one buffer; lq_map_views must give each
+    back, entry for entry and of its own shape, and the buffer holds nothing else."""
+    sc = {"paper-w1": paper_w1, "paper-w2": paper_w2}[name]()
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized"), backend="osqp")
+    for lq in (ctrl.p1.lq, ctrl.p2.lq):
+        maps = lq._maps[:-1]
+        views = _klq.lq_map_views(lq._imap)
+        assert len(views) == len(maps) == len(_klq.MAP_NDIMS)
+        for m, v in zip(maps, views, strict=True):
+            assert v.shape == m.shape and np.array_equal(v, m)
+            assert np.shares_memory(v, lq._imap)
+        assert lq._imap.size == 4 * len(maps) + sum(m.size for m in maps)
+
+
+def test_index_maps_of_the_wrong_count_or_dimension_are_refused():
+    maps = [np.zeros(3, dtype=np.int64) for _ in _klq.MAP_NDIMS]
+    with pytest.raises(ValueError, match="21 index maps expected, got 20"):
+        _klq.lq_maps(*maps[:-1])
+    with pytest.raises(ValueError, match="map 8 has 1 dimensions, 2 expected"):
+        _klq.lq_maps(*maps)
+
+
 @pytest.mark.parametrize("sizes", [(7, 13), (6, 1), (13, 40)])
 def test_min_norm_work_buffers_are_exactly_the_views_the_kernel_sees(sizes):
     fwork, iwork, bwork = _klq.min_norm_work(*sizes)

@@ -254,12 +254,12 @@ def test_the_prepared_rows_responses_are_each_rows_own(scenario):
     assert n >= 5  # (Problem 2's tube growth rows at their bounds, the last stage's rows)
     guess, side = views[28][:n].copy(), views[29][:n].copy()
     ws = lq.ws
-    code = _klq.lq_prepare(ws.P_data, p2._lq_q(), ws.A_data, ws.l, ws.u, *lq._prep_args, guess, side, n, *lq._work)
+    code = _klq.lq_prepare(ws.P_data, p2._lq_q(), ws.A_data, ws.l, ws.u, lq._imap, guess, side, n, *lq._work)
     assert code == _klq.LQ_SOLVED
     batch = views[23][:n].copy()
     alone = np.zeros(batch.shape[1])
     for j, row in enumerate(guess):
-        _klq._row_response(ws.A_data, *lq._prep_args[:8], row, alone, views)
+        _klq._row_response(ws.A_data, *lq._maps[2:10], row, alone, views)
         assert np.array_equal(alone, batch[j])
         assert np.any(alone != 0.0)
 
@@ -308,7 +308,8 @@ def test_a_row_that_makes_the_active_rows_dependent_is_exchanged(scenario):
         assert info is not None
         w, y, Aw = np.empty(ws.q.size), np.empty(ws.l.size), np.empty(ws.l.size)
         code, _, _ = _klq.active_set_lq(
-            data["P"], data["q"], data["A"], data["l"], data["u"], *lq._maps, 1e-9, lq.max_changes, w, y, Aw, *lq._work
+            data["P"], data["q"], data["A"], data["l"], data["u"], lq._imap, lq._candidate, 1e-9, lq.max_changes,
+            w, y, Aw, *lq._work,
         )  # fmt: skip
         if code != _klq.LQ_DEPENDENT:
             continue

@@ -36,7 +36,8 @@ import numpy as np
 from sqp_tube.kernels._jit import jit
 
 __all__ = [
-    "active_set_lq", "lq_prepare", "lq_feedback", "shifted_active_set", "lq_work", "lq_views", "soc_excess",
+    "active_set_lq", "lq_prepare", "lq_feedback", "shifted_active_set", "lq_work", "lq_views", "lq_maps",
+    "lq_map_views", "MAP_NDIMS", "soc_excess",
     "last_stage_min_norm", "min_norm_work", "min_norm_views", "MIN_NORM_FAILED", "LQ_SOLVED", "LQ_NOT_CONVEX",
     "LQ_NOT_SETTLED", "LQ_NOT_STAGED", "LQ_SLACK", "LQ_DEPENDENT",
 ]
@@ -77,6 +78,64 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
     iwork = np.zeros(6 + 2 * ma + 1, dtype=np.int64)  # sizes, rows, prepared, left_out
     iwork[:6] = (N, nx, nu, n, n_fixed, ma)
     return np.zeros(n_float), iwork
+
+
+#: The dimensions of the index maps :func:`lq_maps` packs, in their order: ``a_indptr,
+#: a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+#: ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos``
+#: (:func:`active_set_lq`'s docstring says what each one is).
+MAP_NDIMS = (1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 3, 3, 3, 3, 2, 2, 1, 1, 1, 1, 1)
+
+
+def lq_maps(*maps: np.ndarray) -> np.ndarray:
+    """The solve's index maps (built once, in :data:`MAP_NDIMS`' order) packed into one
+    ``int64`` buffer, ``imap``: a header of ``(offset, d0, d1, d2)`` per map, then their
+    entries. The kernels take the buffer and see the maps as views (:func:`lq_map_views`):
+    numba's dispatch unboxes every array argument at every call, so one buffer instead of 21
+    maps takes 0.6–1.5 µs off each call of the three solve kernels (paired in one process on
+    the 2-core EPYC: ``docs/results/hot-path-limits.md``, twentieth session)."""
+    if len(maps) != len(MAP_NDIMS):
+        raise ValueError(f"lq_maps: {len(MAP_NDIMS)} index maps expected, got {len(maps)}")
+    head = 4 * len(maps)
+    header, parts, o = [], [], head
+    for i, (m, nd) in enumerate(zip(maps, MAP_NDIMS, strict=True)):
+        a = np.ascontiguousarray(m, dtype=np.int64)
+        if a.ndim != nd:
+            raise ValueError(f"lq_maps: map {i} has {a.ndim} dimensions, {nd} expected")
+        dims = list(a.shape) + [1] * (3 - nd)
+        header += [o, *dims]
+        parts.append(a.ravel())
+        o += a.size
+    return np.concatenate([np.array(header, dtype=np.int64), *parts])
+
+
+@jit
+def _map1(imap, i):
+    o, d0 = imap[4 * i], imap[4 * i + 1]
+    return imap[o : o + d0]
+
+
+@jit
+def _map2(imap, i):
+    o, d0, d1 = imap[4 * i], imap[4 * i + 1], imap[4 * i + 2]
+    return imap[o : o + d0 * d1].reshape((d0, d1))
+
+
+@jit
+def _map3(imap, i):
+    o, d0, d1, d2 = imap[4 * i], imap[4 * i + 1], imap[4 * i + 2], imap[4 * i + 3]
+    return imap[o : o + d0 * d1 * d2].reshape((d0, d1, d2))
+
+
+@jit
+def lq_map_views(imap):
+    """The index maps of :func:`lq_maps`' buffer as views, in :data:`MAP_NDIMS`' order."""
+    return (
+        _map1(imap, 0), _map1(imap, 1), _map1(imap, 2), _map1(imap, 3), _map1(imap, 4), _map1(imap, 5),
+        _map1(imap, 6), _map1(imap, 7), _map2(imap, 8), _map2(imap, 9), _map3(imap, 10), _map3(imap, 11),
+        _map3(imap, 12), _map3(imap, 13), _map2(imap, 14), _map2(imap, 15), _map1(imap, 16), _map1(imap, 17),
+        _map1(imap, 18), _map1(imap, 19), _map1(imap, 20),
+    )  # fmt: skip
 
 
 @jit
@@ -387,7 +446,19 @@ def _row_dot(A_data, r_ptr, r_pos, r_col, row, x):
 
 
 @jit
-def active_set_lq(
+def active_set_lq(P_data, q, A_data, l, u, imap, candidate, tol, max_iter, w, y, Aw, fwork, iwork):
+    """:func:`_active_set_lq` with the index maps of :func:`lq_maps`' buffer ``imap``."""
+    (a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+     ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos) = lq_map_views(imap)
+    return _active_set_lq(
+        P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
+        z_idx, v_idx, pz_pos, pv_pos, ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos,
+        fixed, fixed_rows, fixed_pos, candidate, tol, max_iter, w, y, Aw, fwork, iwork,
+    )  # fmt: skip
+
+
+@jit
+def _active_set_lq(
     P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
     z_idx, v_idx, pz_pos, pv_pos, ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos,
     fixed, fixed_rows, fixed_pos, candidate, tol, max_iter, w, y, Aw, fwork, iwork,
@@ -819,11 +890,11 @@ def _lq_feedback(
 
 
 @jit
-def lq_prepare(
-    P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
-    ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, fwork, iwork,
-):  # fmt: skip
-    """:func:`_lq_prepare` on the buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+def lq_prepare(P_data, q, A_data, l, u, imap, guess, guess_side, n_guess, fwork, iwork):
+    """:func:`_lq_prepare` with the index maps of :func:`lq_maps`' buffer ``imap``, on the
+    buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+    (_, _, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
+     ax_pos, au_pos, next_pos, dyn_rows, _, _, _, _, _) = lq_map_views(imap)
     return _lq_prepare(
         P_data, q, A_data, l, u, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
         ax_pos, au_pos, next_pos, dyn_rows, guess, guess_side, n_guess, lq_views(fwork, iwork),
@@ -831,12 +902,11 @@ def lq_prepare(
 
 
 @jit
-def lq_feedback(
-    P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
-    z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,
-    skip_dependent, w, y, Aw, fwork, iwork,
-):  # fmt: skip
-    """:func:`_lq_feedback` on the buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+def lq_feedback(P_data, q, A_data, l, u, imap, candidate, tol, max_iter, skip_dependent, w, y, Aw, fwork, iwork):
+    """:func:`_lq_feedback` with the index maps of :func:`lq_maps`' buffer ``imap``, on the
+    buffers of :func:`lq_work` (``fwork``, ``iwork``)."""
+    (a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, _,
+     _, _, _, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos) = lq_map_views(imap)
     return _lq_feedback(
         P_data, q, A_data, l, u, a_indptr, a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp,
         z_idx, v_idx, pz_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos, candidate, tol, max_iter,

@@ -197,6 +197,7 @@ class ActiveSetLQ:
         candidate[dyn.ravel()] = candidate[init] = False
         indptr, indices, *stages = args  # (the kernel's fixed arguments, in its order)
         self._maps = (indptr, indices, *rows, *variables, *stages, candidate)
+        self._candidate = candidate
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
         self._Aw = np.zeros(ws.m)
@@ -230,9 +231,8 @@ class ActiveSetLQ:
         self._solved_last = False
         self._prepared = False
         self._prepare_s = 0.0
-        m = self._maps  # (the split kernels' fixed arguments, in their orders)
-        self._prep_args = m[2:16]  # r_ptr … dyn_rows
-        self._feedback_args = (*m[:11], m[15], *m[16:22])  # a_indptr … pz_pos, dyn_rows, init_rows … candidate
+        # the maps in one buffer, as the kernels take them (:func:`sqp_tube.kernels.lq.lq_maps`)
+        self._imap = _klq.lq_maps(*self._maps[:-1])
         #: the active-set iterations of the last least-norm multipliers (``min_norm_last_stage``;
         #: :data:`sqp_tube.kernels.lq.MIN_NORM_FAILED`: the solve's own multipliers were kept)
         self.last_min_norm = 0
@@ -298,7 +298,7 @@ class ActiveSetLQ:
         elif shift:
             guess, guess_side = self._guess, self._guess_side
             n_guess = _klq.shifted_active_set(act, side, n_guess, self._row_shift, self._row_side, guess, guess_side)
-        code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, *self._prep_args, guess, guess_side, n_guess, *work)
+        code = _klq.lq_prepare(ws.P_data, q, ws.A_data, ws.l, ws.u, self._imap, guess, guess_side, n_guess, *work)
         self._prepared = code == _klq.LQ_SOLVED
         self._prepare_s = (time.perf_counter_ns() - t0) * 1e-9
         return self._prepared
@@ -318,13 +318,13 @@ class ActiveSetLQ:
             self._prepared = False
             prepare_s = self._prepare_s
             code, self.last_active, self.last_changes = _klq.lq_feedback(
-                ws.P_data, q, ws.A_data, ws.l, ws.u, *self._feedback_args, ROW_TOL, self.max_changes, True,
+                ws.P_data, q, ws.A_data, ws.l, ws.u, self._imap, self._candidate, ROW_TOL, self.max_changes, True,
                 self._w, self._y, self._Aw, *self._work,
             )  # fmt: skip
         else:
             code, self.last_active, self.last_changes = _klq.active_set_lq(
-                ws.P_data, q, ws.A_data, ws.l, ws.u, *self._maps, ROW_TOL, self.max_changes, self._w, self._y,
-                self._Aw, *self._work,
+                ws.P_data, q, ws.A_data, ws.l, ws.u, self._imap, self._candidate, ROW_TOL, self.max_changes,
+                self._w, self._y, self._Aw, *self._work,
             )  # fmt: skip
         self.last_code = code
         ok = code == _klq.LQ_SOLVED and (self._cones is None or self._cones_met())
