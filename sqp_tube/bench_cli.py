@@ -208,6 +208,12 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
     _norm(p)
     _budget(p)
     _qp_start(p)
+    p.add_argument(
+        "--paced",
+        action="store_true",
+        help="call each step at its sampling instant in wall-clock time (sleep until k δ), as a vehicle loop at "
+        "δ does, instead of back-to-back: a 200-step run then takes 20 s",
+    )
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 
@@ -255,6 +261,12 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         default=1,
         help="run ours and every peer in turn this many times, pooling each one's steps (default 1): the "
         "speed-ups then come from runs that alternate through the machine's slow and fast phases",
+    )
+    p.add_argument(
+        "--paced",
+        action="store_true",
+        help="call every controller's steps at their sampling instants in wall-clock time (sleep until k δ), "
+        "as a vehicle loop at δ does, instead of back-to-back",
     )
     _common(p, "peer", repeats=1)
     p.set_defaults(func=_lazy("peer"), scenario="paper-w1,paper-w2")

@@ -455,6 +455,14 @@ def _settings(controller) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     return np.array(cfg.Q), np.array(cfg.R), np.array(cfg.Qbar), float(cfg.sigma)
 
 
+def _pace_until(instant: float) -> None:
+    """Sleep until ``time.perf_counter()`` reaches ``instant`` (s; at once if it has passed):
+    the wait of a paced closed loop (:func:`simulate` with ``paced=True``) before a step."""
+    left = instant - time.perf_counter()
+    if left > 0.0:
+        time.sleep(left)
+
+
 def simulate(
     controller,
     scenario: Scenario,
@@ -462,6 +470,7 @@ def simulate(
     progress: bool | Callable[[int, int], None] = False,
     plant: Plant | None = None,
     initialize: bool = False,
+    paced: bool = False,
 ) -> SimResult:
     """Run ``controller`` in closed loop on ``scenario``.
 
@@ -482,6 +491,14 @@ def simulate(
         Call ``controller.initialize(0, x0)`` before the loop (the cold start solved
         outside the loop and any step budget, :meth:`sqp_tube.TubeMPC.initialize`);
         controllers without the method start cold as always.
+    paced : bool, optional
+        Call each step at its sampling instant in wall-clock time, as a vehicle loop at δ
+        does: step ``k`` starts ``k δ`` after step 0 (the loop sleeps until then), so that a
+        step follows an idle period instead of the previous step and the plant's simulation
+        (the default: back-to-back, the scenario as fast as the machine runs it). The
+        controller computes the same; its step times are those of a paced loop, which were
+        2–3.5 times the back-to-back ones on the 2-core EPYC (``bench/README.md``, "Paced
+        steps").
 
     Returns
     -------
@@ -522,6 +539,8 @@ def simulate(
         for k in range(n):
             t = float(times[k])
             states[k] = x
+            if paced:
+                _pace_until(t_wall + t)
             tau = np.asarray(controller.step(t, x), dtype=float)
             thrust[k] = tau
             omega[k] = plant.disturbance_at(t, x)

@@ -92,6 +92,29 @@ def test_latency_cold_start_option_reaches_the_controller(tmp_path):
     assert run["cold_start"] == "schedule" and "cold start schedule" in run["label"]
 
 
+def test_latency_paced_calls_each_step_at_its_sampling_instant(tmp_path):
+    """``--paced`` reaches the closed loop: a run of 4 steps at δ = 0.1 s takes at least the
+    3 periods between its steps (back-to-back it takes a fraction of one), it is named in the
+    label, the record and the notes, and the controller computes the same thrusts."""
+    import time
+
+    out = tmp_path / "lat"
+    t0 = time.perf_counter()
+    assert _bench("latency", "--backend", "osqp", "--steps", "4", "--paced", "--out", str(out), "--no-plot",
+                  *TINY) == 0  # fmt: skip
+    assert time.perf_counter() - t0 >= 0.3
+    data = _load(out / "latency.json")
+    (run,) = data["runs"]
+    assert run["paced"] is True and run["label"].endswith(" paced") and data["settings"]["paced"] is True
+    assert "Paced: each step called at its sampling instant" in data["notes"]
+    spec = common.BenchmarkSpec(scenario="paper-w1", backend="osqp", steps=4)
+    paced = common.run_closed_loop(common.BenchmarkSpec(scenario="paper-w1", backend="osqp", steps=4, paced=True),
+                                   prime_steps=0)[0]  # fmt: skip
+    back_to_back = common.run_closed_loop(spec, prime_steps=0)[0]
+    assert np.allclose(paced.thrust, back_to_back.thrust, rtol=0.0, atol=1e-9)
+    assert not common.summarize_runs(spec, [back_to_back], 1)["paced"]
+
+
 def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
     """``--p2-qp-start shifted`` reaches the controller's configuration (the default is
     ``solver``), is named in the run's label and record, and Problem 2 then needs more ADMM

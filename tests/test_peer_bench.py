@@ -153,3 +153,25 @@ def test_peer_command_pools_back_ends_of_the_same_computation(tmp_path):
         peer_run["latency_ms"]["total"]["median"] / pooled["latency_ms"]["total"]["median"]
     )
     assert "are pooled into one entry" in (out / "peer.md").read_text(encoding="utf-8")
+
+
+def test_paced_runs_every_closed_loop_at_its_sampling_instants(tmp_path):
+    """``--paced`` reaches ours, the peer and the reference: 3 runs of 4 steps at δ = 0.1 s
+    take at least 3 × 0.3 s, the settings and the report say so, and the closed loops
+    compute what they do back-to-back."""
+    import time
+
+    argv = ["bench", "peer", "--scenario", "paper-w1", "--backends", "osqp", "--peers", "ipopt", *TINY]
+    t0 = time.perf_counter()
+    assert cli.main([*argv, "--paced", "--out", str(tmp_path / "paced")]) == 0
+    assert time.perf_counter() - t0 >= 0.9
+    assert cli.main([*argv, "--out", str(tmp_path / "b2b")]) == 0
+    paced, b2b = (json.loads((tmp_path / d / "peer.json").read_text(encoding="utf-8")) for d in ("paced", "b2b"))
+    assert paced["settings"]["paced"] is True and b2b["settings"]["paced"] is False
+    (bp,), (bb,) = paced["scenarios"], b2b["scenarios"]
+    assert bp["ours"][0]["paced"] and bp["ours"][0]["label"].endswith(" paced")
+    for a, b in ((bp["ours"][0], bb["ours"][0]), (bp["peers"][0], bb["peers"][0]), (bp["reference"], bb["reference"])):
+        assert a["closed_loop_cost"] == pytest.approx(b["closed_loop_cost"], rel=1e-9)
+    assert np.allclose(bp["peers"][0]["thrust"], bb["peers"][0]["thrust"], rtol=0.0, atol=1e-6)
+    md = (tmp_path / "paced" / "peer-paper-w1.md").read_text(encoding="utf-8")
+    assert "paced: each step called at its sampling instant" in md

@@ -171,3 +171,23 @@ def test_progress_callback_and_checks(scenario):
         simulate(LocalGainController(other.path), scenario)
     with pytest.raises(ValueError, match="dt"):
         simulate(LocalGainController(scenario.path, config=TubeMPCConfig(dt=0.05)), scenario)
+
+
+def test_a_paced_loop_calls_each_step_at_its_sampling_instant(scenario):
+    """``paced=True``: step k is called no earlier than k δ after step 0 (and not a period
+    late), and the closed loop is the back-to-back one."""
+    import time
+
+    short = scenario.replace(duration=4 * scenario.dt)
+    calls = []
+
+    class Timed(LocalGainController):
+        def step(self, t, x):
+            calls.append(time.perf_counter())
+            return super().step(t, x)
+
+    paced = simulate(Timed(short.path), short, paced=True)
+    starts = np.array(calls) - calls[0]
+    k = np.arange(4)
+    assert np.all(starts >= k * short.dt - 1e-4) and np.all(starts < k * short.dt + 0.05)
+    assert np.array_equal(paced.thrust, simulate(LocalGainController(short.path), short).thrust)

@@ -273,6 +273,9 @@ class BenchmarkSpec(ClosedLoopSpec):
         ``TubeMPCConfig.p2_qp_start`` (``"solver"``, the default, or ``"shifted"``).
     p2_lq_solve : bool
         ``TubeMPCConfig.p2_lq_solve`` (default True: Problem 2's Riccati solve first).
+    paced : bool
+        Each step called at its sampling instant in wall-clock time
+        (:func:`sqp_tube.simulation.simulate` with ``paced=True``; default False: back-to-back).
     """
 
     prediction_hold: str = "error_input"
@@ -284,6 +287,7 @@ class BenchmarkSpec(ClosedLoopSpec):
     cold_start: str = "converge"
     p2_qp_start: str = "solver"
     p2_lq_solve: bool = True
+    paced: bool = False
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -303,7 +307,8 @@ class BenchmarkSpec(ClosedLoopSpec):
         cold = "" if self.cold_start == "converge" else f" cold start {self.cold_start}"
         start = "" if self.p2_qp_start == "solver" else f" P2 start {self.p2_qp_start}"
         riccati = "" if self.p2_lq_solve else " P2 back-end only"
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}{riccati}"
+        paced = " paced" if self.paced else ""
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}{riccati}{paced}"
 
     def config_changes(self) -> dict[str, Any]:
         """The norm treatment, the prediction hold, the step budget, the cold start, Problem 2's
@@ -521,7 +526,7 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
         ctrl = spec.build_controller(sc)
         cpu = StepCPU(ctrl, sc.n_steps)
         mon = LoadMonitor()
-        res = simulate(ctrl, sc, initialize=spec.initialize)
+        res = simulate(ctrl, sc, initialize=spec.initialize, paced=spec.paced)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
         res.step_cpu = cpu  # type: ignore[attr-defined]
         results.append(res)
@@ -565,6 +570,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "cold_start": spec.cold_start,
         "p2_qp_start": spec.p2_qp_start,
         "p2_lq_solve": spec.p2_lq_solve,
+        "paced": spec.paced,
         "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
         "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
         "repeats": len(results),

@@ -144,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
             scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
             steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
             cold_start=args.cold_start, p2_qp_start=args.p2_qp_start, p2_lq_solve=not args.p2_backend,
+            paced=args.paced,
         )  # fmt: skip
         for b in backends
     ]
@@ -157,13 +158,21 @@ def run(args: argparse.Namespace) -> int:
             "repeats": args.repeats,
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
+            "paced": bool(args.paced),
             "qp": {s.backend: common.qp_settings_record(s) for s in specs},
         },
         "notes": (
             f"Closed loop with the plant simulated ({sc.n_steps} steps of δ = {sc.dt:g} s per run, "
             f"{args.repeats} run(s) per back-end, warm-started RTI). Excluded: an untimed priming run of "
             f"{args.prime_steps} steps, then the first {args.warmup} step(s) of every run (cold start). "
-            "Times are perf_counter_ns wall times recorded by the controller itself."
+            "Times are perf_counter_ns wall times recorded by the controller itself. "
+            + (
+                "Paced: each step called at its sampling instant in wall-clock time (the loop sleeps until "
+                "k δ after step 0), as in a vehicle loop at δ."
+                if args.paced
+                else "Back-to-back: each step right after the previous one and the plant's simulation "
+                "(--paced calls them at their sampling instants, as a vehicle loop does)."
+            )
         ),
         "runs": summaries,
         "targets": common.evaluate_targets(summaries),

@@ -23,7 +23,9 @@ The peers' construction (``nlpsol`` built once) is timed and excluded from the
 steps. With ``--rounds R`` the whole sequence (ours, then each peer) runs R times in
 turn and each controller's steps are pooled: on a machine whose speed changes from one
 minute to the next, every controller then sees the same mix of its phases, and the
-speed-ups do not depend on which one happened to run in a slow phase. Writes
+speed-ups do not depend on which one happened to run in a slow phase. With ``--paced`` every
+closed loop (ours, the peers', the reference) calls each step at its sampling instant in
+wall-clock time, as a vehicle loop at δ does, instead of back-to-back. Writes
 ``peer.json``, ``peer.md``, ``peer-<scenario>.md`` and ``peer-<scenario>.png``.
 """
 
@@ -77,7 +79,7 @@ def _timed_runs(
         ctrl = make(sc)
         builds.append(float(getattr(ctrl, "build_time_s", time.perf_counter() - t0)))
         mon = common.LoadMonitor()
-        res = simulate(ctrl, sc)
+        res = simulate(ctrl, sc, paced=args.paced)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]
         results.append(res)
     return results, builds
@@ -286,7 +288,8 @@ def _scenario_block(name: str, ours_names: list[str], peers: list[str], args: ar
         for mode in ("linearized", "soc") if solvers.get(b).supports_cones else ("linearized",):
             specs.append(
                 BenchmarkSpec(
-                    scenario=name, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps
+                    scenario=name, backend=b, norm_mode=mode, prediction_hold=args.prediction_hold, steps=args.steps,
+                    paced=args.paced,
                 )
             )
     sc = specs[0].build_scenario()
@@ -354,6 +357,7 @@ def run(args: argparse.Namespace) -> int:
             "peers": peers,
             "repeats": args.repeats,
             "rounds": args.rounds,
+            "paced": bool(args.paced),
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
             "ipopt_options": dict(IPOPT_OPTIONS),

@@ -120,8 +120,13 @@ def scenario_markdown(block: Mapping[str, Any], payload: Mapping[str, Any]) -> s
             f"{st['repeats']} run(s) in each of {st.get('rounds', 1)} round(s) (ours, then each peer, in turn; "
             "each controller's steps pooled over the rounds), "
             f"the first {st['warmup_steps_excluded_per_run']} step(s) of each run excluded, "
-            f"{st['prime_steps_untimed']} untimed priming steps first. 'solver' column: the QP (ours) or "
-            "CasADi's own `t_wall_total` of the `nlpsol` calls (peers).",
+            f"{st['prime_steps_untimed']} untimed priming steps first; "
+            + (
+                "paced: each step called at its sampling instant in wall-clock time, as a vehicle loop at δ does. "
+                if st.get("paced")
+                else "back-to-back: each step right after the previous one. "
+            )
+            + "'solver' column: the QP (ours) or CasADi's own `t_wall_total` of the `nlpsol` calls (peers).",
             "",
             md_table(_RUN_HEADER, [_run_row(r, ref_cost) for r in runs]),
             "",

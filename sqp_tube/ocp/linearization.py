@@ -123,6 +123,8 @@ class Linearization:
         ``init_vals``) and write the QP data; True if norm curvature was added (``y_lin``
         given and a multiplier positive, linearised norms only). :meth:`bind` first."""
         a = self._args
+        if a[12] is None:
+            raise RuntimeError("Linearization.write before bind(): the problem's norm centres and bounds are not bound")
         a[0], a[1], a[11] = w, R, init_vals
         if y_lin is None:
             a[20], a[21] = False, self._no_y
