@@ -497,7 +497,7 @@ def simulate(
         step follows an idle period instead of the previous step and the plant's simulation
         (the default: back-to-back, the scenario as fast as the machine runs it). The
         controller computes the same; its step times are those of a paced loop, which were
-        2–3.5 times the back-to-back ones on the 2-core EPYC (``bench/README.md``, "Paced
+        1.2–5 times the back-to-back ones on the 2-core EPYC (``bench/README.md``, "Paced
         steps").
 
     Returns
