@@ -83,7 +83,7 @@ def lq_work(N: int, nx: int, nu: int, n: int, n_fixed: int, max_active: int) -> 
 #: The dimensions of the index maps :func:`lq_maps` packs, in their order: ``a_indptr,
 #: a_indices, r_ptr, r_pos, r_col, var_kind, var_stage, var_comp, z_idx, v_idx, pz_pos, pv_pos,
 #: ax_pos, au_pos, next_pos, dyn_rows, init_rows, init_pos, fixed, fixed_rows, fixed_pos``
-#: (:func:`active_set_lq`'s docstring says what each one is).
+#: (:func:`_active_set_lq`'s docstring says what each one is).
 MAP_NDIMS = (1, 1, 1, 1, 1, 1, 1, 1, 2, 2, 3, 3, 3, 3, 2, 2, 1, 1, 1, 1, 1)
 
 
