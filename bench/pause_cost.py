@@ -64,21 +64,19 @@ def _spin(seconds: float) -> None:
         pass
 
 
-_pause = _spin
 
-
-def _median_after(pause_s: float, call, n: int) -> float:
+def _median_after(pause, pause_s: float, call, n: int) -> float:
     times = []
     for _ in range(n):
         if pause_s > 0.0:
-            _pause(pause_s)
+            pause(pause_s)
         t0 = time.perf_counter_ns()
         call()
         times.append(time.perf_counter_ns() - t0)
     return float(np.median(times[1:])) * 1e-3
 
 
-def _step_median(ctrl, sc, pause_s: float, steps: int) -> float:
+def _step_median(ctrl, sc, pause, pause_s: float, steps: int) -> float:
     from sqp_tube.plant import Plant
 
     ctrl.reset()
@@ -87,7 +85,7 @@ def _step_median(ctrl, sc, pause_s: float, steps: int) -> float:
     times = []
     for k in range(steps):
         if pause_s > 0.0:
-            _pause(pause_s)
+            pause(pause_s)
         t0 = time.perf_counter_ns()
         tau = ctrl.step(k * sc.dt, x)
         times.append(time.perf_counter_ns() - t0)
@@ -104,8 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--series", type=int, default=2)
     ap.add_argument("--sleep", action="store_true", help="pause with time.sleep instead of a spin")
     args = ap.parse_args(argv)
-    global _pause
-    _pause = time.sleep if args.sleep else _spin
+    pause = time.sleep if args.sleep else _spin
     warnings.simplefilter("ignore")
     from sqp_tube import TubeMPC, scenarios
 
@@ -123,10 +120,10 @@ def main(argv: list[str] | None = None) -> int:
         for p in pauses:
             s = p * 1e-3
             row = rows.setdefault(p, {"step": [], "arith": [], **{kb: [] for kb in cycles}})
-            row["step"].append(_step_median(ctrl, sc, s, args.steps))
-            row["arith"].append(_median_after(s, lambda: _arithmetic(n_arith, data), 60))
+            row["step"].append(_step_median(ctrl, sc, pause, s, args.steps))
+            row["arith"].append(_median_after(pause, s, lambda: _arithmetic(n_arith, data), 60))
             for kb, c in cycles.items():
-                row[kb].append(_median_after(s, lambda c=c: _chase(c, 20_000), 60))
+                row[kb].append(_median_after(pause, s, lambda c=c: _chase(c, 20_000), 60))
     kind = "sleep" if args.sleep else "spin"
     print(f"{sc.name}, {args.backend} ({mode}); pauses: {kind}; medians in µs, one per series")
     print()

@@ -114,12 +114,7 @@ class AncillaryProblem(ShootingProblem):
         self.ref: HorizonReference | None = None
         self.x0 = np.zeros(6)
         self.s0 = 0.0
-        self.z_bar = np.zeros((self.N + 1, 6))
         self.v_bar = np.zeros((self.N, 3))
-        self.lin.bind(
-            self.z_bar[1:], self._beta_tube, self._center_set, self._beta_set,
-            substeps=self.substeps, thrust_hold=self.thrust_hold, z_track=self.z_bar, W_track=self._W_track,
-        )  # fmt: skip
 
     def _layout(self) -> None:
         b, N, cfg = self.builder, self.N, self.cfg
@@ -207,10 +202,13 @@ class AncillaryProblem(ShootingProblem):
         self._center_set = np.zeros((N, 6))
         self._init_vals = np.zeros(7)
         self._W_track = np.ascontiguousarray(cfg.Q2 + cfg.Q2.T)
+        self.z_bar = np.zeros((N + 1, 6))  # (Problem 1's plan, set in place: set_nominal)
         self.lin = Linearization(
             self, N, self.params, self.f_min, self.f_max, cfg.dt, (self.tube, self.xset),
             {"init": self.init_rows, "var_x": self.X, "var_u": self.U, "track_q": self.X[:N],
              "term_rows": self.term_rows},
+            center0=self.z_bar[1:], beta0=self._beta_tube, center1=self._center_set, beta1=self._beta_set,
+            substeps=self.substeps, thrust_hold=self.thrust_hold, z_track=self.z_bar, W_track=self._W_track,
         )  # fmt: skip
 
     def setup(self, ref: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray, s0: float) -> None:

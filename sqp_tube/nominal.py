@@ -134,8 +134,9 @@ class NominalProblem(ShootingProblem):
         self.lin = Linearization(
             self, N, self.params, self.f_min, self.f_max, cfg.dt, (self.state_set, self.terminal),
             {"init": self.init_rows, "var_x": self.Z, "var_u": self.V},
+            center0=self._zero_center[1:], beta0=self._beta_state, center1=self._zero_center[:1],
+            beta1=self._beta_term,
         )  # fmt: skip
-        self.lin.bind(self._zero_center[1:], self._beta_state, self._zero_center[:1], self._beta_term)
         self.ref = None
 
     def setup(self, ref: HorizonReference) -> None:

@@ -349,7 +349,7 @@ def test_the_packed_index_maps_are_the_maps_array_by_array(name):
     sc = {"paper-w1": paper_w1, "paper-w2": paper_w2}[name]()
     ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized"), backend="osqp")
     for lq in (ctrl.p1.lq, ctrl.p2.lq):
-        maps = lq._maps[:-1]
+        maps = lq._maps
         views = _klq.lq_map_views(lq._imap)
         assert len(views) == len(maps) == len(_klq.MAP_NDIMS)
         for m, v in zip(maps, views, strict=True):

@@ -196,7 +196,7 @@ class ActiveSetLQ:
         candidate = np.ones(ws.m, dtype=np.bool_)
         candidate[dyn.ravel()] = candidate[init] = False
         indptr, indices, *stages = args  # (the kernel's fixed arguments, in its order)
-        self._maps = (indptr, indices, *rows, *variables, *stages, candidate)
+        self._maps = (indptr, indices, *rows, *variables, *stages)  # (kernels.lq.MAP_NDIMS' order)
         self._candidate = candidate
         self._w = np.zeros(n)
         self._y = np.zeros(ws.m)
@@ -232,7 +232,7 @@ class ActiveSetLQ:
         self._prepared = False
         self._prepare_s = 0.0
         # the maps in one buffer, as the kernels take them (:func:`sqp_tube.kernels.lq.lq_maps`)
-        self._imap = _klq.lq_maps(*self._maps[:-1])
+        self._imap = _klq.lq_maps(*self._maps)
         #: the active-set iterations of the last least-norm multipliers (``min_norm_last_stage``;
         #: :data:`sqp_tube.kernels.lq.MIN_NORM_FAILED`: the solve's own multipliers were kept)
         self.last_min_norm = 0

@@ -40,6 +40,16 @@ class Linearization:
         The problem's norm families, in the order of the kernel's two family slots.
     extra : dict
         Further problem-level blocks (``init``, ``var_x``, ``var_u``, ``track_q``, ``term_rows``).
+    center0, beta0, center1, beta1 : ndarray
+        The two norm families' centres and bounds: the problem's own arrays, which it updates
+        in place and every linearisation reads (kept, not copied).
+    substeps : int, optional
+        RK4 steps per stage of the thrust hold.
+    thrust_hold : bool, optional
+        The prediction holds the thrust (else the error input).
+    z_track, W_track : ndarray, optional
+        The tracking reference and its weight (``q = −δ W_track z_track``, Problem 2), kept
+        as the centres are.
     """
 
     def __init__(
@@ -52,6 +62,15 @@ class Linearization:
         dt: float,
         families: tuple[SoftNormConstraints, SoftNormConstraints],
         extra: dict,
+        *,
+        center0: np.ndarray,
+        beta0: np.ndarray,
+        center1: np.ndarray,
+        beta1: np.ndarray,
+        substeps: int = 1,
+        thrust_hold: bool = False,
+        z_track: np.ndarray = _EMPTY2,
+        W_track: np.ndarray | None = None,
     ) -> None:
         slots = problem.slots
         blocks = {**problem.dyn.index_blocks(slots), **problem.thrust.index_blocks(slots), **extra}
@@ -81,50 +100,25 @@ class Linearization:
         self._no_W = np.zeros((6, 6))
         self.F0_x0 = np.empty((1, 3))
         ws = self.ws
-        # the kernel's arguments in its order, built once: the per-call ones are replaced in
-        # place (:meth:`write`), the problem's own arrays bound once (:meth:`bind`): a step
-        # then pays neither the attribute look-ups nor the keyword arguments (2.2 µs of 14.3 a
-        # linearisation, paired in one process: ``docs/results/hot-path-limits.md``, twentieth
-        # session)
+        # the kernel's arguments in its order, built once with the problem's own arrays: a
+        # call replaces the four that change (:meth:`write`), so a step pays neither the
+        # attribute look-ups nor the keyword arguments (2.2 µs of 14.3 a linearisation,
+        # paired in one process: ``docs/results/hot-path-limits.md``, twentieth session)
         self._args: list = [
-            None, None, self.P, self.m_inv, self.f_min, self.f_max, self.dt, 1, False,
+            None, None, self.P, self.m_inv, self.f_min, self.f_max, self.dt, int(substeps), bool(thrust_hold),
             self.pack.data, self.pack.offsets, None,
-            None, None, None, None, self.Qbar, self.box_w, self.L, self.soc,
+            center0, beta0, center1, beta1, self.Qbar, self.box_w, self.L, self.soc,
             False, self._no_y, self.floor,
-            _EMPTY2, self._no_W,
+            z_track, self._no_W if W_track is None else W_track,
             ws.A_data, ws.l, ws.u, ws.q, self.g, ws.P_data, self.q_curv,
             self.Xh, self.Uh, self.Xn, self.Ad, self.Bd, self.F0, self.J,
         ]  # fmt: skip
 
-    def bind(
-        self,
-        center0: np.ndarray,
-        beta0: np.ndarray,
-        center1: np.ndarray,
-        beta1: np.ndarray,
-        *,
-        substeps: int = 1,
-        thrust_hold: bool = False,
-        z_track: np.ndarray = _EMPTY2,
-        W_track: np.ndarray | None = None,
-    ) -> None:
-        """The problem's arrays that every linearisation reads, bound once: they are the
-        problem's own and it updates them in place (centres and bounds of the two norm
-        families, the tracking reference ``z_track`` with its weight ``W_track``; the thrust
-        hold's ``substeps``)."""
-        a = self._args
-        a[7], a[8] = int(substeps), bool(thrust_hold)
-        a[12], a[13], a[14], a[15] = center0, beta0, center1, beta1
-        a[23] = z_track
-        a[24] = self._no_W if W_track is None else W_track
-
     def write(self, w: np.ndarray, R: np.ndarray, init_vals: np.ndarray, y_lin: np.ndarray | None) -> bool:
         """Linearise at ``w`` (reference table ``R``, initial-state rows' values
         ``init_vals``) and write the QP data; True if norm curvature was added (``y_lin``
-        given and a multiplier positive, linearised norms only). :meth:`bind` first."""
+        given and a multiplier positive, linearised norms only)."""
         a = self._args
-        if a[12] is None:
-            raise RuntimeError("Linearization.write before bind(): the problem's norm centres and bounds are not bound")
         a[0], a[1], a[11] = w, R, init_vals
         if y_lin is None:
             a[20], a[21] = False, self._no_y

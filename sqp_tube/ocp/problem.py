@@ -239,15 +239,13 @@ class ShootingProblem:
 
     def _write_linearization(self, w: np.ndarray, R: np.ndarray, init_vals: np.ndarray) -> None:
         """Linearise at ``w`` through the compiled :class:`~sqp_tube.ocp.linearization.Linearization`
-        (``self.lin``, its problem arrays bound), with the norm curvature at ``y_lin`` in
+        (``self.lin``), with the norm curvature at ``y_lin`` in
         linearised mode: ``P_data`` is first reset to the cost Hessian, and the curvature's
         flags are set if any was added."""
-        ws = self.ws
-        if ws.P_curved:
-            self.reset_hessian()
+        self.reset_hessian()
         self._q_curv_active = False
         if self.lin.write(w, R, init_vals, self.y_lin):
-            ws.P_curved = ws.P_dirty = self._q_curv_active = True
+            self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
 
     def _push(self, shift: bool = False) -> None:
         """Send this linearisation's QP data, with the curvature's linear term in ``q``
