@@ -214,6 +214,12 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="call each step at its sampling instant in wall-clock time (sleep until k δ), as a vehicle loop at "
         "δ does, instead of back-to-back: a 200-step run then takes 20 s",
     )
+    p.add_argument(
+        "--split",
+        action="store_true",
+        help="run the phases apart, as a real-time-iteration loop does: feedback(t, x) at the measurement, "
+        "prepare(t + δ) right after the thrust (default: one step() call per instant)",
+    )
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 

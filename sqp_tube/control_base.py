@@ -17,9 +17,18 @@ owns everything a step does that does not depend on the control law:
 * a hold that lasts longer than ``hold_limit_s`` gives way to zero thrust, with a
   :class:`~sqp_tube.health.ControllerDegraded` warning (:meth:`ControllerBase._hold`); a
   failing path is held as such (``"bad path: …"``), not as a bad measurement;
-* the step record and history (:meth:`ControllerBase._finish`), the run's
-  :attr:`ControllerBase.health` (fallback counts and the warnings of design §10),
-  ``reset`` of the step state, :attr:`ControllerBase.expected_time` and ``step = feedback``.
+* the step record and history, the run's :attr:`ControllerBase.health` (fallback counts
+  and the warnings of design §10), ``reset`` of the step state,
+  :attr:`ControllerBase.expected_time` and ``step = feedback``.
+
+The thrust leaves before the step's record is complete. What only the record needs (its
+copies of the plans, its summaries, the history's row) is done after the return, when the
+record is first read (:attr:`ControllerBase.last`, :attr:`ControllerBase.history`) or at the
+start of the controller's next call, whichever comes first
+(:meth:`ControllerBase._complete_pending`): the feedback phase of a loop that runs
+``prepare()`` between the thrust and the next measurement, as real-time iterations do, no
+longer waits for it. Its time is the record's (``total_s``); the call it ran in counts it in
+its own ``thrust_s``, not in its ``total_s``.
 
 A subclass implements ``prepare``, ``feedback`` (calling :meth:`_check_step`
 first and :meth:`_bad_step` on a ``ValueError``) and ``_reset_state``.
@@ -41,6 +50,8 @@ from sqp_tube.records import History, StepRecord
 
 #: Record fields that :meth:`ControllerBase._finish` completes after the history copied the record.
 _AMENDED = ("total_s", "budget_left_s")
+#: The field a record's completion after the thrust adds its time to (:meth:`ControllerBase._complete_pending`).
+_COMPLETED = ("total_s",)
 
 __all__ = ["ControllerBase", "PathError", "check_measurement", "check_sample_time", "GRID_TOL"]
 
@@ -115,9 +126,10 @@ class ControllerBase:
     path, params, config
         The constructor's arguments (``config`` defaults to ``config_type()``).
     last : StepRecord
-        Record of the latest step.
+        Record of the latest step (completed on first access: module docstring).
     history : History
-        Ring buffer of the scalar fields of the last ``config.history_size`` records.
+        Ring buffer of the scalar fields of the last ``config.history_size`` records (the
+        latest one completed on access, as ``last``).
     health : Health
         Fallback counters of the run (``fallbacks``, ``consecutive``, ``last_reason``);
         it issues the :class:`~sqp_tube.health.ControllerDegraded` warnings.
@@ -138,7 +150,11 @@ class ControllerBase:
             raise TypeError(f"config must be {self.config_type.__name__}, got {type(config).__name__}")
         self.path, self.params, self.config = path, params, config
         self._tau_min, self._tau_max = params.tau_min, params.tau_max
-        self.history = History(config.history_size)
+        self._history = History(config.history_size)
+        #: The latest step's record while its completion is pending (:meth:`_complete_pending`).
+        self._pending: StepRecord | None = None
+        #: The time (s) the current call spent completing an earlier record (not its own).
+        self._completed_s = 0.0
         self.health = Health(self.name, config.degraded_after)
         self._budget: StepBudget | None = None  # config.step_budget's, set by _use_budget
         self._deadline_ns: int | None = None  # the current budgeted call's deadline
@@ -151,8 +167,10 @@ class ControllerBase:
         """Forget the run: the step state, the history, the controller's own state and what its
         QP solvers carried over from solve to solve (:meth:`solvers.QPBackend.reset`): a run
         after ``reset()`` repeats a freshly built controller's."""
-        self.last = StepRecord()
-        self.history.clear()
+        self._pending = None  # (the run is forgotten: its last record with it)
+        self._completed_s = 0.0
+        self._last = StepRecord()
+        self._history.clear()
         self._t_last: float | None = None
         self._tau_safe = np.zeros(3)
         self._prepared_t: float | None = None
@@ -176,6 +194,22 @@ class ControllerBase:
     def _reset_state(self) -> None:  # pragma: no cover - abstract
         """Forget the controller's own state (warm starts, observers, plans)."""
         raise NotImplementedError
+
+    @property
+    def last(self) -> StepRecord:
+        """Record of the latest step (:class:`~sqp_tube.records.StepRecord`), completed if it
+        was not yet (module docstring)."""
+        if self._pending is not None:
+            self._complete_pending()
+        return self._last
+
+    @property
+    def history(self) -> History:
+        """The records of the last ``config.history_size`` steps, the latest one completed if
+        it was not yet (module docstring)."""
+        if self._pending is not None:
+            self._complete_pending()
+        return self._history
 
     @property
     def expected_time(self) -> float | None:
@@ -232,25 +266,64 @@ class ControllerBase:
         return self.config.on_bad_measurement == "hold"
 
     # -- records -----------------------------------------------------------------------
+    def _end_record(self, rec: StepRecord) -> None:
+        """The step state that ``rec`` ends, before the thrust is returned: a fresh record for
+        the next step, the held-step count, the health counters (their warnings with the step
+        that caused them)."""
+        self._rec = StepRecord()
+        if not (rec.bad_measurement or rec.fallback_reason.startswith("bad path")):
+            self._held_steps = 0
+        self.health.record(rec.t, rec.fallback, rec.fallback_reason)
+
+    def _keep_record(self, rec: StepRecord) -> None:
+        """``rec`` as :attr:`last` and in the history."""
+        self._last = rec
+        self._history.append(rec)
+
+    def _complete_record(self, rec: StepRecord) -> None:
+        """The fields of ``rec`` that the controller fills after the thrust was returned
+        (none here; :meth:`_complete_pending` calls it before the record is kept)."""
+
+    def _complete_pending(self) -> float:
+        """Complete the latest step's record if it is pending (module docstring): its fields
+        (:meth:`_complete_record`), the back-ends' update time since the step before, the
+        record kept. Its time is added to the record's ``total_s``. Returns that time (s; 0 if
+        nothing was pending)."""
+        rec = self._pending
+        if rec is None:
+            return 0.0
+        self._pending = None
+        t0 = time.perf_counter_ns()
+        self._complete_record(rec)
+        wall = self._update_wall()  # (the back-ends' data updates since the last step)
+        rec.qp_update_s, self._update_mark = wall - self._update_mark, wall
+        self._keep_record(rec)
+        spent = (time.perf_counter_ns() - t0) * 1e-9
+        rec.total_s += spent
+        self._history.amend_last(rec, _COMPLETED)
+        return spent
+
+    def _complete_in_call(self) -> None:
+        """At the start of a call: the latest step's record completed if it is pending, its
+        time noted as this call's (:attr:`_completed_s`, part of this call's ``thrust_s``, not
+        of its ``total_s``)."""
+        self._completed_s += self._complete_pending()
+
     def _finish(self, rec: StepRecord) -> int:
-        """Keep the step's record (``last``, the history, the health counters).
+        """Keep the record of a held step now (``last``, the history, the health counters).
 
         This bookkeeping runs before the thrust is returned, so it is part of the step:
         its time is added to ``rec.total_s`` (and taken from ``rec.budget_left_s``) and the
         history's copy amended. Returns the ``perf_counter_ns`` time at its end.
         """
         t0 = time.perf_counter_ns()
-        self.last = rec
-        self._rec = StepRecord()
-        if not (rec.bad_measurement or rec.fallback_reason.startswith("bad path")):
-            self._held_steps = 0
-        self.health.record(rec.t, rec.fallback, rec.fallback_reason)
-        self.history.append(rec)
+        self._end_record(rec)
+        self._keep_record(rec)
         end = time.perf_counter_ns()
         own = (end - t0) * 1e-9
         rec.total_s += own
         rec.budget_left_s -= own  # NaN without a budget stays NaN
-        self.history.amend_last(rec, _AMENDED)
+        self._history.amend_last(rec, _AMENDED)
         return end
 
     def _refuse_short_budget(
@@ -289,35 +362,36 @@ class ControllerBase:
         cut_short: bool,
     ) -> np.ndarray:  # fmt: skip
         """The end of every controller's step once its thrust ``tau_sat`` is known: the step
-        state, ``rec``'s total time and budget fields, the record kept (:meth:`_finish`), and
-        the budget's measured tail (``t_thrust`` on: what follows the thrust). ``cut_short``:
-        a solve of this step was ended by the budget. Returns ``tau_sat``."""
+        state, ``rec``'s times and budget fields, the record pending (kept by
+        :meth:`_complete_pending` after the return), and the budget's measured tail
+        (``t_thrust`` on: what follows the thrust in this call). ``cut_short``: a solve of this
+        step was ended by the budget. Returns ``tau_sat``."""
         self._t_last = t
         self._tau_safe = tau_sat
         self._prepared_t = None
+        self._end_record(rec)
+        self._pending = rec
         end = time.perf_counter_ns()
-        rec.total_s = (end - t_start) * 1e-9 + (0.0 if prepared_here else rec.preparation_s)
-        wall = self._update_wall()  # (the back-ends' data updates since the last step)
-        rec.qp_update_s, self._update_mark = wall - self._update_mark, wall
+        rec.thrust_s = (end - t_start) * 1e-9
+        rec.total_s = rec.thrust_s - self._completed_s + (0.0 if prepared_here else rec.preparation_s)
+        self._completed_s = 0.0
         budget = self._budget
         if budget is not None:
             rec.budget_s = budget.budget
             rec.budget_left_s = (self._deadline_ns - end) * 1e-9
             rec.cut_short = bool(rec.cut_short or cut_short)
-        end = self._finish(rec)
-        if budget is not None:
             budget.tail.add((end - t_thrust) * 1e-9)
         spent = self._after_step(t)
         if spent:  # (the step's time, outside the budget's measured tail)
+            rec.thrust_s += spent
             rec.total_s += spent
             rec.budget_left_s -= spent  # NaN without a budget stays NaN
-            self.history.amend_last(rec, _AMENDED)
         return tau_sat
 
     def _after_step(self, t: float) -> float:
-        """Work a controller may do at the end of the step at ``t``, after its record is kept
-        and the budget's tail measured (none here); returns its time (s, 0 if none), which is
-        added to the record's ``total_s`` and taken from its ``budget_left_s``."""
+        """Work a controller may do at the end of the step at ``t``, after the budget's tail
+        was measured (none here); returns its time (s, 0 if none), which is added to the
+        record's ``thrust_s`` and ``total_s`` and taken from its ``budget_left_s``."""
         return 0.0
 
     def _bad_step(self, t, exc: ValueError, t_start: int) -> np.ndarray:
@@ -348,6 +422,9 @@ class ControllerBase:
         rec.bad_measurement = not path
         rec.fallback = True
         rec.fallback_reason = f"{'bad path' if path else 'bad measurement'}: {reason}{note}"
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
-        self._finish(rec)
+        completed, self._completed_s = self._completed_s, 0.0
+        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 - completed
+        self._finish(rec)  # (kept now: a held step has nothing to complete after its thrust)
+        rec.thrust_s = rec.total_s + completed
+        self._history.amend_last(rec, ("thrust_s",))
         return tau.copy()

@@ -371,6 +371,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._p1_yields = 0  # budgeted steps left whose Problem 1 leaves the budget to Problem 2
         self._cold_phase = False  # a budgeted cold start still running across steps
+        self._unrecorded = None  # what the last step's record is completed from (_complete_record)
         self._reset_cold()
         self._deadline_ns: int | None = None
         self._ahead = NominalLookahead()  # Problem 1's plans solved by initialize()
@@ -405,6 +406,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         start = time.perf_counter_ns()
         # this call's own budget; Problem 2's preparation follows Problem 1
         with budget or NO_BUDGET:
+            self._complete_pending()  # (the last step's record: its time is that record's)
             try:
                 t = self.expected_time if t is None else self._check_time(t)
                 if t is None or self.nominal_state is None:
@@ -588,6 +590,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             return self._feedback_call(t, x, t_start, budget.deadline(t_start))
 
     def _feedback_call(self, t, x, t_start: int, deadline_ns: int | None) -> np.ndarray:
+        self._complete_in_call()
         rec = self._rec
         try:
             t, x = self._check_step(t, x)
@@ -682,13 +685,16 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if not finite:
             rec.p2_fallback = True
         t2 = time.perf_counter_ns()
-        p2.finish_multipliers()  # (after the thrust: the next linearisation reads them)
         if self._tube_resize is not None:  # (outside its tube, no recovery in the budget)
             s_next, self._tube_resize = self._tube_resize, None
             rec.tube_resized = True
-        self._record(rec, t, x_err, saturated, timing2, s_next, t0, t1, t2)
+        rec.t = t
+        rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
+        rec.fallback_reason = _fallback_reason(rec, p1.timing, timing2)  # (the health counters' now)
+        # the rest of the record after the thrust (_complete_record), from what this step leaves
+        self._unrecorded = (saturated, timing2, s_next, t0, t1, t2, self.nominal_state, self.tube_size)
         # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
-        self._advance_nominal(rec.nominal_inputs[:1])
+        self._advance_nominal(p1.z[p1.V[:1]])
         self.tube_size = s_next
         if self._budget is not None:
             self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
@@ -737,18 +743,26 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         cut = self.p1.timing.cut_short or self.p2.timing.cut_short
         return self._complete_step(t, rec, self._tau_sat.copy(), t_start, t_thrust, prepared_here, cut)
 
-    def _record(self, rec: StepRecord, t, x_err, saturated, timing2, s_next, t0, t1, t2) -> None:
-        """The step record's fields (after the thrust: not part of the feedback latency)."""
+    def _complete_record(self, rec: StepRecord) -> None:
+        """The record's fields of a step that solved Problem 2 (:meth:`_record`), and Problem 2's
+        least-norm multipliers, after the thrust was returned: the next call completes them
+        first, or the first read of the record (:meth:`ControllerBase._complete_pending`)."""
+        unrecorded, self._unrecorded = self._unrecorded, None
+        if unrecorded is None:  # (the step's record is complete: a cold step's)
+            return
+        self.p2.finish_multipliers()  # (the next linearisation reads them, the thrust does not)
+        self._record(rec, self._x_err2d[0], *unrecorded)
+
+    def _record(
+        self, rec: StepRecord, x_err, saturated, timing2, s_next, t0, t1, t2, z_nom: np.ndarray, tube_size: float
+    ) -> None:
+        """The step record's fields (after the thrust: not part of the feedback latency), from
+        the error state ``x_err``, the nominal state ``z_nom`` and tube size of the step and the
+        plans it left."""
         cfg, p1, p2 = self.config, self.p1, self.p2
-        z_nom = self.nominal_state
         z1, w = p1.z, p2.z
         rec.saturated = bool(saturated)
-        rec.t, rec.tau = t, self._tau_sat.copy()
-        rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
-        rec.fallback_reason = (
-            ("P1 " + _reason(p1.timing) + " " if rec.p1_fallback else "")
-            + ("P2 " + _reason(timing2) if rec.p2_fallback else "")
-        ).strip()
+        rec.tau = self._tau_sat.copy()
         rec.bad_measurement = False
         rec.p2_feedback_s = (t2 - t0) * 1e-9
         rec.set_solve(2, timing2)
@@ -759,9 +773,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         rec.ancillary_plan, rec.ancillary_inputs = w[p2.X], w[p2.U]
         rec.tube_plan = w[p2.S]
         dist, set0, state0 = _kstep.tube_summary(x_err, z_nom, rec.nominal_plan[p2.N], self._L_qbar)
-        rec.tube_size, rec.tube_size_next = self.tube_size, s_next
+        rec.tube_size, rec.tube_size_next = tube_size, s_next
         rec.tube_distance = dist
-        rec.tube_violation = dist - self.tube_size
+        rec.tube_violation = dist - tube_size
         rec.max_slack_excl0 = max(p1.max_slack(z1), p2.max_slack(w), 0.0)
         # Stage 0 is fixed by data (its norm rows are not in the QPs): its slacks are the
         # violations of the measured/nominal initial states themselves.
@@ -782,5 +796,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
 def _reason(timing) -> str:
     """A failed solve's reason for the record: ``budget`` if the step budget cut it short."""
     return "budget" if timing.cut_short else timing.status
+
+
+def _fallback_reason(rec: StepRecord, timing1, timing2) -> str:
+    """The record's ``fallback_reason`` of a step whose Problem 1 or 2 fell back."""
+    p1 = "P1 " + _reason(timing1) + " " if rec.p1_fallback else ""
+    return (p1 + ("P2 " + _reason(timing2) if rec.p2_fallback else "")).strip()
 
 

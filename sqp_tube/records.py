@@ -89,7 +89,13 @@ class StepRecord:
         Measurement → thrust: error state, Problem 2's feedback, the thrust map
         and saturation.
     total_s : float
-        The whole step (``preparation_s + feedback_s`` plus bookkeeping).
+        The whole step (``preparation_s + feedback_s`` plus bookkeeping): its work, the
+        completion of its record after the thrust included (wherever that ran:
+        :mod:`sqp_tube.control_base`), the completion of an earlier step's record not.
+    thrust_s : float
+        The latency its caller saw: from the entry of the call that returned the thrust
+        (``feedback()`` after a ``prepare()``, or ``step()``) to the return; the completion
+        of the step before's record included when it ran at this call's start.
     budget_s, budget_left_s : float
         The step budget (``TubeMPCConfig.step_budget``; NaN without one) and the time
         left of it when the thrust was returned (negative: over budget).
@@ -209,6 +215,7 @@ class StepRecord:
     preparation_s: float = 0.0
     feedback_s: float = 0.0
     total_s: float = 0.0
+    thrust_s: float = 0.0
     budget_s: float = float("nan")
     budget_left_s: float = float("nan")
     cut_short: bool = False

@@ -471,6 +471,7 @@ def simulate(
     plant: Plant | None = None,
     initialize: bool = False,
     paced: bool = False,
+    split: bool = False,
 ) -> SimResult:
     """Run ``controller`` in closed loop on ``scenario``.
 
@@ -499,6 +500,13 @@ def simulate(
         controller computes the same; its step times are those of a paced loop, which were
         1.2–5 times the back-to-back ones on the 2-core EPYC (``bench/README.md``, "Paced
         steps").
+    split : bool, optional
+        Run the phases as a real-time-iteration loop does: ``feedback(t, x)`` when the
+        measurement is taken, then at once ``prepare(t + δ)`` for the next instant (the
+        preparation, and the completion of the step's record, between the thrust and the next
+        measurement), instead of ``step(t, x)``. The controller computes the same; its records'
+        ``thrust_s`` are then the feedback calls' latencies. Needs a controller with
+        ``prepare``.
 
     Returns
     -------
@@ -511,6 +519,8 @@ def simulate(
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f"scenario must be a Scenario, got {type(scenario).__name__}")
+    if split and not callable(getattr(controller, "prepare", None)):
+        raise ValueError(f"split=True needs a controller with prepare(); {type(controller).__name__} has none")
     if getattr(controller, "path", scenario.path) is not scenario.path:
         raise ValueError("controller.path is not scenario.path: build the controller on the scenario's path")
     dt = scenario.dt
@@ -541,7 +551,12 @@ def simulate(
             states[k] = x
             if paced:
                 _pace_until(t_wall + t)
-            tau = np.asarray(controller.step(t, x), dtype=float)
+            if split:
+                tau = np.asarray(controller.feedback(t, x), dtype=float)
+                if k + 1 < n:  # (the next instant prepared before its measurement)
+                    controller.prepare(float(times[k + 1]))
+            else:
+                tau = np.asarray(controller.step(t, x), dtype=float)
             thrust[k] = tau
             omega[k] = plant.disturbance_at(t, x)
             records.append(_copy_record(controller.last))

@@ -115,6 +115,26 @@ def test_latency_paced_calls_each_step_at_its_sampling_instant(tmp_path):
     assert not common.summarize_runs(spec, [back_to_back], 1)["paced"]
 
 
+def test_latency_split_runs_the_phases_apart(tmp_path):
+    """``--split`` reaches the closed loop: named in the label, the record and the notes; the
+    phase table has the calls' latency, which with the phases apart is the feedback call's
+    (shorter than the step); the controller computes the same thrusts."""
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "6", "--split", "--out", str(out), "--no-plot",
+                  *TINY) == 0  # fmt: skip
+    data = _load(out / "latency.json")
+    (run,) = data["runs"]
+    assert run["split"] is True and run["label"].endswith(" split") and data["settings"]["split"] is True
+    assert "Split: feedback(t, x) at the measurement" in data["notes"]
+    lat = run["latency_ms"]
+    assert lat["thrust"]["median"] < lat["total"]["median"]
+    assert "the call's latency (entry → thrust returned)" in (out / "latency.md").read_text(encoding="utf-8")
+    spec = common.BenchmarkSpec(scenario="paper-w1", backend="osqp", steps=6)
+    split = common.run_closed_loop(common.BenchmarkSpec(scenario="paper-w1", backend="osqp", steps=6, split=True),
+                                   prime_steps=0)[0]  # fmt: skip
+    assert np.allclose(split.thrust, common.run_closed_loop(spec, prime_steps=0)[0].thrust, rtol=0.0, atol=1e-9)
+
+
 def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
     """``--p2-qp-start shifted`` reaches the controller's configuration (the default is
     ``solver``), is named in the run's label and record, and Problem 2 then needs more ADMM

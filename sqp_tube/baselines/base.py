@@ -105,6 +105,7 @@ class BaselineController(ControllerBase):
             The sampling instant being prepared (s); default the last one plus δ.
         """
         self._prepared_t = None
+        self._complete_pending()  # (the last step's record: its time is that record's)
         try:
             t = self.expected_time if t is None else self._check_time(t)
         except ValueError:
@@ -138,6 +139,7 @@ class BaselineController(ControllerBase):
             return self._feedback_call(t, x, t_start)
 
     def _feedback_call(self, t, x, t_start: int) -> np.ndarray:
+        self._complete_in_call()
         rec = self._rec
         budget = self._budget
         try:

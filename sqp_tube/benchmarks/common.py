@@ -5,7 +5,9 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
 
 ``total``        the whole step, ``total_s`` (P1 + P2 + bookkeeping);
 ``preparation``  ``preparation_s`` (all of Problem 1 + Problem 2's preparation);
-``feedback``     ``feedback_s`` (measurement → thrust);
+``feedback``     ``feedback_s`` (the feedback phase: error state → thrust);
+``thrust``       ``thrust_s``: the latency the caller saw, from the call's entry to the thrust
+                 returned (``step()``, or ``feedback()`` after ``prepare()``);
 ``p1``, ``p2``   ``p*_preparation_s + p*_feedback_s``;
 ``qp``           ``p1_qp_wall_s + p2_qp_wall_s``: wall time inside the back-ends'
                  ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
@@ -20,7 +22,7 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
                  this name before the updates were timed on their own);
 ``feedback_qp``  ``p2_qp_wall_s``, ``feedback_python`` = ``feedback − feedback_qp``;
 ``bookkeeping``  ``total − preparation − feedback``: the step record (slacks, cost,
-                 plan copies), the nominal update, validation.
+                 plan copies; completed after the thrust), the nominal update, validation.
 
 Percentiles are those of :data:`sqp_tube.metrics.LATENCY_PERCENTILES`, in ms.
 """
@@ -101,6 +103,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "total": c["total_s"],
         "preparation": c["preparation_s"],
         "feedback": c["feedback_s"],
+        "thrust": c.get("thrust_s", c["total_s"]),
         "p1": c["p1_preparation_s"] + c["p1_feedback_s"],
         "p2": c["p2_preparation_s"] + c["p2_feedback_s"],
         "qp": qp,
@@ -276,6 +279,10 @@ class BenchmarkSpec(ClosedLoopSpec):
     paced : bool
         Each step called at its sampling instant in wall-clock time
         (:func:`sqp_tube.simulation.simulate` with ``paced=True``; default False: back-to-back).
+    split : bool
+        The phases called as a real-time-iteration loop calls them: ``feedback()`` at the
+        measurement, ``prepare()`` of the next instant right after the thrust
+        (:func:`sqp_tube.simulation.simulate` with ``split=True``; default False: ``step()``).
     """
 
     prediction_hold: str = "error_input"
@@ -288,6 +295,7 @@ class BenchmarkSpec(ClosedLoopSpec):
     p2_qp_start: str = "solver"
     p2_lq_solve: bool = True
     paced: bool = False
+    split: bool = False
 
     def __post_init__(self) -> None:
         if self.norm_mode == "auto":
@@ -308,7 +316,8 @@ class BenchmarkSpec(ClosedLoopSpec):
         start = "" if self.p2_qp_start == "solver" else f" P2 start {self.p2_qp_start}"
         riccati = "" if self.p2_lq_solve else " P2 back-end only"
         paced = " paced" if self.paced else ""
-        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}{riccati}{paced}"
+        split = " split" if self.split else ""
+        return f"{self.backend} ({self.norm_mode}){horizon}{budget}{init}{cold}{start}{riccati}{paced}{split}"
 
     def config_changes(self) -> dict[str, Any]:
         """The norm treatment, the prediction hold, the step budget, the cold start, Problem 2's
@@ -526,7 +535,7 @@ def run_closed_loop(spec: BenchmarkSpec, repeats: int = 1, prime_steps: int = 10
         ctrl = spec.build_controller(sc)
         cpu = StepCPU(ctrl, sc.n_steps)
         mon = LoadMonitor()
-        res = simulate(ctrl, sc, initialize=spec.initialize, paced=spec.paced)
+        res = simulate(ctrl, sc, initialize=spec.initialize, paced=spec.paced, split=spec.split)
         res.bench_cpu = mon.stop()  # type: ignore[attr-defined]  # CPU use during this run
         res.step_cpu = cpu  # type: ignore[attr-defined]
         results.append(res)
@@ -571,6 +580,7 @@ def summarize_runs(spec: BenchmarkSpec, results: Sequence[SimResult], warmup: in
         "p2_qp_start": spec.p2_qp_start,
         "p2_lq_solve": spec.p2_lq_solve,
         "paced": spec.paced,
+        "split": spec.split,
         "n1": spec.n1 if spec.n1 is not None else TubeMPCConfig().n1,
         "n2": spec.n2 if spec.n2 is not None else (spec.n1 or TubeMPCConfig().n2),
         "repeats": len(results),

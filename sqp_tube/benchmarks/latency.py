@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             scenario=args.scenario, backend=b, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
             steps=args.steps, step_budget=args.step_budget, initialize=args.initialize,
             cold_start=args.cold_start, p2_qp_start=args.p2_qp_start, p2_lq_solve=not args.p2_backend,
-            paced=args.paced,
+            paced=args.paced, split=args.split,
         )  # fmt: skip
         for b in backends
     ]
@@ -159,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
             "warmup_steps_excluded_per_run": args.warmup,
             "prime_steps_untimed": args.prime_steps,
             "paced": bool(args.paced),
+            "split": bool(args.split),
             "qp": {s.backend: common.qp_settings_record(s) for s in specs},
         },
         "notes": (
@@ -172,6 +173,12 @@ def run(args: argparse.Namespace) -> int:
                 if args.paced
                 else "Back-to-back: each step right after the previous one and the plant's simulation "
                 "(--paced calls them at their sampling instants, as a vehicle loop does)."
+            )
+            + (
+                " Split: feedback(t, x) at the measurement, prepare(t + δ) right after the thrust, as a "
+                "real-time-iteration loop runs them; 'the call's latency' is then the feedback call's."
+                if args.split
+                else " Each instant one step(t, x) call (--split runs feedback() and prepare() apart)."
             )
         ),
         "runs": summaries,

@@ -100,7 +100,8 @@ def phase_table(run: Mapping[str, Any]) -> str:
     names = {
         "total": "step (P1 + P2)",
         "preparation": "preparation (P1 + P2 prep.)",
-        "feedback": "feedback (measurement → thrust)",
+        "feedback": "feedback phase (error state → thrust)",
+        "thrust": "the call's latency (entry → thrust returned)",
         "p1": "Problem 1 (nominal)",
         "p2": "Problem 2 (ancillary)",
         "qp": "inside QP back-end (wall)",
@@ -109,7 +110,7 @@ def phase_table(run: Mapping[str, Any]) -> str:
         "python": "our Python (step − QP solve − QP update)",
         "feedback_qp": "feedback: QP wall",
         "feedback_python": "feedback: our Python",
-        "bookkeeping": "bookkeeping (record, nominal update)",
+        "bookkeeping": "bookkeeping (record after the thrust, nominal update)",
     }
     lat = run["latency_ms"]
     total_mean = lat["total"]["mean"] or float("nan")

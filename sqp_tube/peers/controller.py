@@ -189,7 +189,7 @@ class CasadiTubeMPC:
         rec = self._record(t, tau, res1, res2, w1, w2, x_err, z_bar, v_bar, s_next)
         self.nominal_state = rk4_error_input(self.nominal_state[None], v_bar[:1], r_half[:3], cfg.dt, False)[0][0]
         self.tube_size = s_next
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9
+        rec.total_s = rec.thrust_s = (time.perf_counter_ns() - t_start) * 1e-9
         rec.preparation_s = 0.0
         rec.feedback_s = rec.total_s
         self.last = rec

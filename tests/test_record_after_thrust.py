@@ -1,0 +1,177 @@
+"""The thrust leaves before the step's record is complete (``sqp_tube.control_base``): the
+record is completed at the next call or at its first read, it is the same record either way,
+and its times count its completion once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sqp_tube import scenarios
+from sqp_tube.controller import TubeMPC
+from sqp_tube.params import AUVParams
+from sqp_tube.plant import Plant
+from sqp_tube.registry import CONTROLLERS
+from sqp_tube.simulation import simulate
+
+STEPS = 30
+#: Record fields compared between a loop that reads every record and one that reads none.
+FIELDS = ("t", "tube_size", "tube_size_next", "tube_distance", "tube_violation", "max_slack", "max_slack_excl0",
+          "nominal_cost", "saturated", "fallback", "p1_status", "p2_status")  # fmt: skip
+ARRAYS = ("tau", "error_state", "nominal_state", "nominal_plan", "nominal_inputs", "ancillary_plan", "tube_plan")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return scenarios.get("paper-w1").replace(duration=STEPS * 0.1)
+
+
+def _tube(sc):
+    return TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="linearized"), backend="osqp")
+
+
+class _Spy:
+    """Logs, in call order, each feedback call's return and each record's completion with its
+    time (wrapping the controller's own methods on the instance)."""
+
+    def __init__(self, ctrl) -> None:
+        self.events: list[tuple[str, float]] = []
+        self.spent: dict[float, float] = {}
+        feedback, complete = ctrl.feedback, ctrl._complete_pending
+
+        def logged_feedback(t, x):
+            tau = feedback(t, x)
+            self.events.append(("thrust", t))
+            return tau
+
+        def logged_complete():
+            rec = ctrl._pending
+            spent = complete()
+            if rec is not None:
+                self.events.append(("completed", rec.t))
+                self.spent[rec.t] = spent
+            return spent
+
+        ctrl.feedback, ctrl._complete_pending = logged_feedback, logged_complete
+
+
+def _run(ctrl, sc, read_each: bool, split: bool = False):
+    """A closed loop of ``sc``; returns the thrusts and, with ``read_each``, a copy of every
+    record read right after its step."""
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    thrusts, records = [], []
+    for k in range(sc.n_steps):
+        t = k * sc.dt
+        tau = ctrl.feedback(t, x) if split else ctrl.step(t, x)
+        thrusts.append(tau.copy())
+        if split:
+            ctrl.prepare(t + sc.dt)
+        if read_each:
+            records.append(ctrl.last)
+        x = plant.step(x, tau, t, sc.dt)
+    return np.array(thrusts), records
+
+
+def test_the_feedback_call_returns_before_its_record_is_completed(scenario):
+    """In a real-time-iteration loop (feedback, then prepare of the next instant) each record is
+    completed in the prepare() after its thrust returned, never inside the feedback call; once
+    completed it holds that thrust and the step's plans."""
+    ctrl = _tube(scenario)
+    spy = _Spy(ctrl)
+    thrusts, records = _run(ctrl, scenario, read_each=True, split=True)
+    times = [k * scenario.dt for k in range(STEPS)]
+    assert spy.events == [e for t in times for e in (("thrust", t), ("completed", t))]
+    for tau, rec in zip(thrusts, records, strict=True):
+        assert np.array_equal(rec.tau, tau)
+        assert rec.nominal_plan.shape == (ctrl.config.n1 + 1, 6) and np.all(np.isfinite(rec.nominal_plan))
+        assert rec.ancillary_plan.shape == (ctrl.config.n2 + 1, 6) and np.all(np.isfinite(rec.ancillary_plan))
+
+
+def test_a_loop_that_reads_no_record_keeps_the_same_records(scenario):
+    """Records completed at the next call (no record read in the loop) equal those completed at
+    their first read after each step: the same thrusts, fields and plans, and the history
+    holds every one of them in order."""
+    read_thrusts, read = _run(_tube(scenario), scenario, read_each=True)
+    ctrl = _tube(scenario)
+    thrusts, _ = _run(ctrl, scenario, read_each=False)
+    assert np.allclose(thrusts, read_thrusts, rtol=0.0, atol=1e-9)
+    history = ctrl.history  # (completes the last record)
+    assert len(history) == STEPS
+    for name in FIELDS:
+        kept = history.column(name)
+        expected = np.array([getattr(r, name) for r in read])
+        if kept.dtype.kind == "f":
+            assert np.allclose(kept, expected, rtol=0.0, atol=1e-9), name
+        else:
+            assert np.array_equal(kept.astype(expected.dtype), expected), name
+    for name in ARRAYS:
+        assert np.allclose(history.column(name), np.stack([getattr(r, name) for r in read]), rtol=0.0, atol=1e-9), name
+    assert np.array_equal(ctrl.last.tau, thrusts[-1])
+
+
+@pytest.mark.parametrize("split", [False, True], ids=["step", "split"])
+def test_each_completion_is_counted_once_in_the_times(scenario, split):
+    """``total_s`` holds the record's own completion and not the one its call ran first;
+    ``thrust_s``, the call's latency, holds the one it ran first: with the completions timed
+    by a spy, ``total_s = thrust_s − (the earlier record's completion, if this call ran it) +
+    (preparation_s, if prepared in an earlier call) + its own completion``, step by step, and
+    the history holds the completed times."""
+    ctrl = _tube(scenario)
+    spy = _Spy(ctrl)
+    _run(ctrl, scenario, read_each=False, split=split)
+    history = ctrl.history
+    t, total, thrust = history.column("t"), history.column("total_s"), history.column("thrust_s")
+    preparation = history.column("preparation_s")
+    assert len(spy.spent) == STEPS and all(s > 0.0 for s in spy.spent.values())
+    for k in range(STEPS):
+        own = spy.spent[t[k]]
+        earlier = spy.spent[t[k - 1]] if (k > 0 and not split) else 0.0  # (split: the prepare ran it)
+        prepared_before = preparation[k] if (split and k > 0) else 0.0
+        assert total[k] == pytest.approx(thrust[k] - earlier + prepared_before + own, rel=1e-9, abs=1e-12), k
+        assert thrust[k] >= history.column("feedback_s")[k]
+
+
+def test_a_split_simulation_computes_the_same_and_times_the_feedback_calls(scenario):
+    """``simulate(split=True)`` runs feedback() and prepare() apart: the same thrusts as with
+    step(), and each record's call latency is its feedback call's (shorter than its step)."""
+    split = simulate(_tube(scenario), scenario, split=True)
+    whole = simulate(_tube(scenario), scenario)
+    assert np.allclose(split.thrust, whole.thrust, rtol=0.0, atol=1e-9)
+    thrust_s = split.columns["thrust_s"][1:]
+    assert np.all(thrust_s < split.columns["total_s"][1:])
+    assert np.all(thrust_s + split.columns["preparation_s"][1:] <= split.columns["total_s"][1:] + 1e-12)
+
+
+def test_a_split_simulation_needs_a_controller_with_prepare(scenario):
+    class NoPrepare:
+        path, params = scenario.path, AUVParams()
+
+    with pytest.raises(ValueError, match="split=True needs a controller with prepare"):
+        simulate(NoPrepare(), scenario, split=True)
+
+
+@pytest.mark.parametrize("name", ["mpc1", "lmpc"])
+def test_comparison_controllers_complete_their_records_after_the_thrust(scenario, name):
+    """The comparison controllers share the mechanism: a loop that reads no record keeps every
+    one, each with the thrust its step returned."""
+    ctrl = CONTROLLERS[name](scenario.path, AUVParams(), scenario.controller_config(), "osqp")
+    thrusts, _ = _run(ctrl, scenario, read_each=False)
+    history = ctrl.history
+    assert len(history) == STEPS
+    assert np.array_equal(history.column("tau"), thrusts)
+    assert np.allclose(history.column("t"), np.arange(STEPS) * scenario.dt, rtol=0.0, atol=1e-12)
+    assert np.all(history.column("thrust_s") > 0.0)
+
+
+def test_reset_forgets_a_pending_record(scenario):
+    """reset() drops the run with its last record, pending or not: the next run's history starts
+    empty and holds only its own records."""
+    ctrl = _tube(scenario)
+    x = scenario.initial_state()
+    ctrl.step(0.0, x)
+    ctrl.step(0.1, x)
+    ctrl.reset()
+    assert len(ctrl.history) == 0 and ctrl.last.t == 0.0 and ctrl.last.tau is None
+    ctrl.step(0.0, x)
+    assert len(ctrl.history) == 1 and ctrl.last.t == 0.0
