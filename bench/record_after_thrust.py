@@ -16,8 +16,13 @@ timed window — the same work as a feedback call that completes its record befo
 after). Before each feedback call the loop sleeps for each pause of ``--pauses`` (ms; 0: no
 sleep, back-to-back): after 6 ms or more the caches are cold, as in a vehicle loop at δ
 (``docs/results/hot-path-limits.md``, twentieth session). The first 26 steps (the approach
-and the instants solved ahead) are left out. Prints a markdown table; ``--out`` writes it
-with a JSON of the figures.
+and the instants solved ahead) are left out.
+
+A second table compares, in the same way (alternating step by step in one run), two places
+for ``prepare()`` in a loop that sleeps before each measurement: right after the thrust (the
+preparation then waits through the sleep with the rest), or right before the feedback call,
+after the sleep (as a loop does that starts the preparation a little before the measurement
+is due). Prints markdown tables; ``--out`` writes them with a JSON of the figures.
 """
 
 from __future__ import annotations
@@ -66,6 +71,36 @@ def paired_series(ctrl: TubeMPC, sc, pause_s: float) -> tuple[np.ndarray, np.nda
     return np.array(after), np.array(inside)
 
 
+def prepare_place_series(ctrl: TubeMPC, sc, pause_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """One closed loop of ``sc`` sleeping ``pause_s`` before each feedback call, the next
+    instant prepared right after the thrust before even steps and right before the feedback
+    call (after the sleep) before odd ones; returns the feedback calls' wall times (µs) of
+    each kind. Every record is read after its step (its completion outside the timed calls)."""
+    ctrl.reset()
+    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
+    x = sc.initial_state()
+    after, before = [], []
+    for k in range(sc.n_steps):
+        t = k * sc.dt
+        time.sleep(pause_s)
+        if k % 2:
+            ctrl.prepare(t)
+        t0 = time.perf_counter_ns()
+        tau = ctrl.feedback(t, x)
+        t1 = time.perf_counter_ns()
+        if k % 2:  # (the next, even, instant prepared now)
+            ctrl.prepare(t + sc.dt)
+        ctrl.last  # noqa: B018
+        if k >= SKIP:
+            (before if k % 2 else after).append((t1 - t0) * 1e-3)
+        x = plant.step(x, tau, t, sc.dt)
+    return np.array(after), np.array(before)
+
+
+def _median_p99(values: np.ndarray) -> str:
+    return f"{np.median(values):.0f} / {np.percentile(values, 99):.0f}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-w1")
@@ -91,13 +126,30 @@ def main(argv: list[str] | None = None) -> int:
             }  # fmt: skip
             fig["ratio_median"] = fig["after_median_us"] / fig["inside_median_us"]
             figures.append(fig)
-            rows.append([
-                f"{pause_ms:g}", str(series + 1), f"{fig['after_median_us']:.0f} / {fig['after_p99_us']:.0f}",
-                f"{fig['inside_median_us']:.0f} / {fig['inside_p99_us']:.0f}", f"{fig['ratio_median']:.2f}",
-            ])  # fmt: skip
+            rows.append([f"{pause_ms:g}", str(series + 1), _median_p99(after), _median_p99(inside),
+                         f"{fig['ratio_median']:.2f}"])  # fmt: skip
     head = ["sleep before each feedback call, ms", "series", "record completed after the return: median / p99 µs",
             "completed inside the call: median / p99 µs", "after ÷ inside (medians)"]  # fmt: skip
     table = markdown_table(head, rows)
+    place_rows = []
+    for pause_ms in (float(p) for p in args.pauses.split(",") if float(p) > 0.0):
+        for series in range(args.series):
+            after, before = prepare_place_series(ctrl, sc, pause_ms * 1e-3)
+            figures.append({
+                "pause_ms": pause_ms, "series": series, "steps_each": int(after.size),
+                "prepare_after_thrust_median_us": float(np.median(after)),
+                "prepare_after_thrust_p99_us": float(np.percentile(after, 99)),
+                "prepare_before_feedback_median_us": float(np.median(before)),
+                "prepare_before_feedback_p99_us": float(np.percentile(before, 99)),
+            })  # fmt: skip
+            ratio = np.median(before) / np.median(after)
+            place_rows.append([f"{pause_ms:g}", str(series + 1), _median_p99(after), _median_p99(before),
+                               f"{ratio:.2f}"])  # fmt: skip
+    place_head = ["sleep before each feedback call, ms", "series", "prepare() right after the thrust: median / p99 µs",
+                  "prepare() right before the feedback call: median / p99 µs", "before ÷ after (medians)"]  # fmt: skip
+    if place_rows:
+        place = markdown_table(place_head, place_rows)
+        table += "\n\n## Where prepare() runs (the feedback call's wall time)\n\n" + place
     title = f"# The feedback call with the record completed after the thrust — {args.scenario}, {args.backend} ({norm})"
     print(title, "", table, sep="\n")
     if args.out is not None:
