@@ -690,11 +690,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             rec.tube_resized = True
         rec.t = t
         rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
-        rec.fallback_reason = _fallback_reason(rec, p1.timing, timing2)  # (the health counters' now)
-        # the rest of the record after the thrust (_complete_record), from what this step leaves
-        self._unrecorded = (saturated, timing2, s_next, t0, t1, t2, self.nominal_state, self.tube_size)
-        # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
-        self._advance_nominal(p1.z[p1.V[:1]])
+        rec.fallback_reason = _fallback_reason(rec, p1.timing, timing2)  # (with the thrust: health reads them)
+        # the rest of the record and the nominal state's advance after the thrust
+        # (_complete_record), from what this step leaves
+        self._unrecorded = (self.tube_size, saturated, timing2, s_next, t0, t1, t2)
         self.tube_size = s_next
         if self._budget is not None:
             self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
@@ -703,11 +702,11 @@ class TubeMPC(ColdStartSteps, ControllerBase):
     def _advance_nominal(self, v0: np.ndarray) -> None:
         """``Z_nom(t0+δ) = Φ(Z_nom, V_0)`` with the reference of this instant."""
         _krk4.rk4_error_input_into(
-            self.nominal_state.reshape(1, 6), np.ascontiguousarray(v0), self._ref.r_half(1), self.config.dt,
+            self._nominal.reshape(1, 6), np.ascontiguousarray(v0), self._ref.r_half(1), self.config.dt,
             self._z_next, self._no_sens6, self._no_sens3, False,
         )  # fmt: skip
-        self.nominal_state = self._z_next[0].copy()
-        flush_tiny(self.nominal_state, TINY)  # it decays to the origin: never into subnormals
+        self._nominal = self._z_next[0].copy()
+        flush_tiny(self._nominal, TINY)  # it decays to the origin: never into subnormals
 
     def _after_step(self, t: float) -> float:
         """The path's next chunk evaluated ahead (:meth:`ReferenceWindow.prefetch`) when it is
@@ -743,18 +742,34 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         cut = self.p1.timing.cut_short or self.p2.timing.cut_short
         return self._complete_step(t, rec, self._tau_sat.copy(), t_start, t_thrust, prepared_here, cut)
 
+    @property
+    def nominal_state(self) -> np.ndarray | None:
+        """The nominal error state ``Z_nom`` of the next step (None before the first): advanced
+        by the last step's first nominal input after its thrust, when its record is completed
+        (:meth:`_complete_record`)."""
+        if self._pending is not None:
+            self._complete_pending()
+        return self._nominal
+
+    @nominal_state.setter
+    def nominal_state(self, value: np.ndarray | None) -> None:
+        self._nominal = value
+
     def _complete_record(self, rec: StepRecord) -> None:
-        """The record's fields of a step that solved Problem 2 (:meth:`_record`), and Problem 2's
-        least-norm multipliers, after the thrust was returned: the next call completes them
-        first, or the first read of the record (:meth:`ControllerBase._complete_pending`)."""
+        """After the thrust of a step that solved Problem 2: the record's fields (:meth:`_record`),
+        Problem 2's least-norm multipliers and the nominal state's advance. The next call does
+        them first, or the first read of the record or of :attr:`nominal_state`
+        (:meth:`ControllerBase._complete_pending`)."""
         unrecorded, self._unrecorded = self._unrecorded, None
         if unrecorded is None:  # (the step's record is complete: a cold step's)
             return
         self.p2.finish_multipliers()  # (the next linearisation reads them, the thrust does not)
-        self._record(rec, self._x_err2d[0], *unrecorded)
+        self._record(rec, self._x_err2d[0], self._nominal, *unrecorded)
+        # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
+        self._advance_nominal(self.p1.z[self.p1.V[:1]])
 
     def _record(
-        self, rec: StepRecord, x_err, saturated, timing2, s_next, t0, t1, t2, z_nom: np.ndarray, tube_size: float
+        self, rec: StepRecord, x_err, z_nom: np.ndarray, tube_size: float, saturated, timing2, s_next, t0, t1, t2
     ) -> None:
         """The step record's fields (after the thrust: not part of the feedback latency), from
         the error state ``x_err``, the nominal state ``z_nom`` and tube size of the step and the
@@ -799,7 +814,7 @@ def _reason(timing) -> str:
 
 
 def _fallback_reason(rec: StepRecord, timing1, timing2) -> str:
-    """The record's ``fallback_reason`` of a step whose Problem 1 or 2 fell back."""
+    """The record's ``fallback_reason``: which problem fell back and why (``""`` if neither)."""
     p1 = "P1 " + _reason(timing1) + " " if rec.p1_fallback else ""
     return (p1 + ("P2 " + _reason(timing2) if rec.p2_fallback else "")).strip()
 

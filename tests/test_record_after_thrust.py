@@ -164,6 +164,25 @@ def test_comparison_controllers_complete_their_records_after_the_thrust(scenario
     assert np.all(history.column("thrust_s") > 0.0)
 
 
+def test_the_nominal_state_read_after_a_step_is_the_next_steps(scenario):
+    """The nominal state is advanced after the thrust; read right after a step it is already the
+    next instant's: the ``nominal_state`` the next step's record holds, and reading it changes
+    nothing the controller computes."""
+    ctrl = _tube(scenario)
+    plant = Plant(ctrl.params, scenario.disturbance, scenario.plant_substeps)
+    x = scenario.initial_state()
+    read, thrusts = [], []
+    for k in range(STEPS):
+        tau = ctrl.step(k * scenario.dt, x)
+        read.append(ctrl.nominal_state.copy())
+        thrusts.append(tau.copy())
+        x = plant.step(x, tau, k * scenario.dt, scenario.dt)
+    recorded = ctrl.history.column("nominal_state")
+    assert np.array_equal(np.array(read[:-1]), recorded[1:])
+    unread, _ = _run(_tube(scenario), scenario, read_each=False)
+    assert np.allclose(np.array(thrusts), unread, rtol=0.0, atol=1e-9)
+
+
 def test_reset_forgets_a_pending_record(scenario):
     """reset() drops the run with its last record, pending or not: the next run's history starts
     empty and holds only its own records."""
