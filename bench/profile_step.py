@@ -47,7 +47,7 @@ from sqp_tube.plant import Plant  # noqa: E402
 SOLVER_FUNCS = ("_solve",)
 #: … and the Riccati solves that take the back-end's place (``sqp_tube.ocp.active_lq``:
 #: the preparation and the solve, as ``bench latency`` counts them).
-RICCATI_FUNCS = ("prepare", "solve")
+RICCATI_FUNCS = ("prepare", "attempt")
 
 #: ``--phases``: the parts of a step timed by wrapping them (attribute paths on the
 #: controller), with their parent part (None: the step itself) and their kind — "solver"
@@ -60,19 +60,21 @@ PHASES = (
     ("p1._linearize", "p1.prepare", "linearisation"),
     ("p1.solve_warm", None, "ours"),
     ("p1.lq.prepare", "p1.solve_warm", "solver"),
-    ("p1.lq.solve", "p1.solve_warm", "solver"),
+    ("p1.lq.attempt", "p1.solve_warm", "solver"),
     ("p1.ws.solve", "p1.solve_warm", "solver"),
     ("p2.prepare", None, "ours"),
     ("p2._linearize", "p2.prepare", "linearisation"),
     ("p2.lq.prepare", "p2.prepare", "solver"),
     ("p2.insert_measurement", None, "ours"),
     ("p2.solve_from", None, "ours"),
-    ("p2.lq.solve", "p2.solve_from", "solver"),
+    ("p2.lq.attempt", "p2.solve_from", "solver"),
     ("p2.ws.solve", "p2.solve_from", "solver"),
-    ("p2.finish_multipliers", None, "ours"),
-    ("_record", None, "ours"),
-    ("_advance_nominal", None, "ours"),
     ("_finish_step", None, "ours"),
+    # the last step's record completed after its thrust, at the start of this step's call
+    ("_complete_pending", None, "ours"),
+    ("p2.finish_multipliers", "_complete_pending", "ours"),
+    ("_record", "_complete_pending", "ours"),
+    ("_advance_nominal", "_complete_pending", "ours"),
 )
 
 
@@ -86,7 +88,7 @@ def _loop(ctrl, plant, sc, steps: int, on_step=None):
 
 
 def _resolve(ctrl, path: str):
-    """The object holding the attribute ``path`` ("p1.lq.solve") and the attribute's name."""
+    """The object holding the attribute ``path`` ("p1.lq.attempt") and the attribute's name."""
     *owners, name = path.split(".")
     obj = ctrl
     for part in owners:

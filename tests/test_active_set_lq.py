@@ -47,18 +47,18 @@ class _Capture:
         self.calls: list[tuple[dict, object]] = []
         self.codes: list[int] = []
         self.active: list[int] = []
-        inner = self.lq.solve
+        inner = self.lq.attempt
 
-        def solve(q):
+        def attempt(q):
             ws = self.problem.ws
             data = {"P": ws.P_data.copy(), "q": q.copy(), "A": ws.A_data.copy(), "l": ws.l.copy(), "u": ws.u.copy()}
-            info = inner(q)
-            self.calls.append((data, info))
+            ok = inner(q)
+            self.calls.append((data, self.lq.solution() if ok else None))
             self.codes.append(self.lq.last_code)
             self.active.append(self.lq.last_active)
-            return info
+            return ok
 
-        self.lq.solve = solve
+        self.lq.attempt = attempt  # (every solve goes through it: ActiveSetLQ.solve too)
 
 
 def _check_kkt(ws, data, info, tol=1e-9):
@@ -132,17 +132,17 @@ def test_the_back_end_gets_the_data_of_the_step_it_solves():
     sc = paper_w1()
     ctrl = _controller(sc)
     p1 = ctrl.p1
-    inner = p1._solve_lq
+    inner = p1.lq.attempt
     seen = {}
 
-    def solve_lq():
-        info = inner()
-        if len(seen) == 0 and ctrl.history is not None and len(ctrl.history) == STEPS - 1 and info is not None:
-            seen["exact"] = info.z.copy()
-            return None  # the back-end solves this one
-        return info
+    def attempt(q):
+        ok = inner(q)
+        if len(seen) == 0 and len(ctrl.history) == STEPS - 1 and ok:
+            seen["exact"] = p1.lq.solution().z
+            return False  # the back-end solves this one
+        return ok
 
-    p1._solve_lq = solve_lq
+    p1.lq.attempt = attempt
     _run(ctrl, sc, STEPS)
     assert "exact" in seen
     assert not p1.timing.lq and p1.timing.iterations > 0

@@ -43,16 +43,17 @@ class _Capture:
     def __init__(self, p2) -> None:
         self.p2, self.lq = p2, p2.lq
         self.solves: list[dict] = []
-        solve, refine = self.lq.solve, self.lq.refine_duals
+        attempt, refine = self.lq.attempt, self.lq.refine_duals
 
-        def spy_solve(q):
+        def spy_attempt(q):
             ws = p2.ws
             data = {"P": ws.P_data.copy(), "q": q.copy(), "A": ws.A_data.copy(), "l": ws.l.copy(), "u": ws.u.copy()}
-            info = solve(q)
+            ok = attempt(q)
+            info = self.lq.solution() if ok else None
             data["info"] = info
             data["y_own"] = None if info is None else info.y.copy()
             self.solves.append(data)
-            return info
+            return ok
 
         def spy_refine(y):
             out = refine(y)
@@ -60,7 +61,7 @@ class _Capture:
             self.solves[-1]["min_norm"] = out
             return out
 
-        self.lq.solve, self.lq.refine_duals = spy_solve, spy_refine
+        self.lq.attempt, self.lq.refine_duals = spy_attempt, spy_refine  # (ActiveSetLQ.solve calls attempt)
 
 
 def _kkt_residuals(ws, data, z, y):

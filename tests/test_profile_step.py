@@ -23,5 +23,5 @@ def test_the_phase_breakdown_adds_up(capsys, tmp_path):
     outside = int(re.search(r"outside the solver (\d+) %", text).group(1))
     assert abs(outside - (100 - int(shares["solver"]))) <= 1
     # the Riccati solves ran (the linearised norms' default) and are the solver's rows
-    assert re.search(r"\| p2\.lq\.solve \| solver \| [\d.]+ \|", text)
+    assert re.search(r"\| p2\.lq\.attempt \| solver \| [\d.]+ \|", text)
     assert re.search(r"\| p1\._linearize \| linearisation \| [\d.]+ \|", text)

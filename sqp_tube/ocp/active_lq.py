@@ -310,6 +310,19 @@ class ActiveSetLQ:
         rows, a slack off zero, an active set that does not settle: the back-end must
         solve). The result is a new :class:`SolveInfo` (status ``"solved"``, 0 iterations,
         ``lq`` set) whose arrays are its own."""
+        return self.solution() if self.attempt(q) else None
+
+    def solution(self) -> SolveInfo:
+        """The last successful :meth:`attempt`'s solution as a new :class:`SolveInfo` (status
+        ``"solved"``, 0 iterations, ``lq`` set) whose arrays are its own."""
+        return SolveInfo(
+            usable=True, status="solved", z=self._w.copy(), y=self._y.copy(),
+            y_cone=None if self._y_cone is None else self._y_cone.copy(), lq=True,
+        )  # fmt: skip
+
+    def attempt(self, q: np.ndarray) -> bool:
+        """:meth:`solve` without its result object: whether the solve ended at the QP's
+        optimum (its solution then in :meth:`solution`)."""
         t0 = time.perf_counter_ns()
         ws = self.ws
         self.duals_pending = False
@@ -334,12 +347,7 @@ class ActiveSetLQ:
             self._q_solved[:] = q
             self.duals_pending = True
         self.last_s = (time.perf_counter_ns() - t0) * 1e-9 + prepare_s
-        if not ok:
-            return None
-        return SolveInfo(
-            usable=True, status="solved", z=self._w.copy(), y=self._y.copy(),
-            y_cone=None if self._y_cone is None else self._y_cone.copy(), lq=True,
-        )  # fmt: skip
+        return ok
 
     def refine_duals(self, y: np.ndarray) -> int:
         """The last solve's multipliers ``y`` (its own, or the caller's copy of them) with the

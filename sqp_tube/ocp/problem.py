@@ -434,9 +434,21 @@ class ShootingProblem:
         ``continued``: the call goes on with an SQP of an earlier call (``y`` its last
         multipliers), so its first linearisation takes the norms' curvature at ``y`` as
         every later iteration does.
+
+        A real-time iteration (one iteration from a linearised ``(w, y)``) whose QP the
+        :attr:`lq` solver solves takes its solution without the SQP loop (:meth:`_take_lq`);
+        where the Riccati solve does not end at the optimum the loop's back-end solves it (the
+        attempt's time counted in ``timing.lq_s``).
         """
         sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
+        lq_tried = False  # (the first QP's Riccati solve ran already, and did not end at its optimum)
+        if n_iter == 1 and linearized and not resume_qp and self.lq is not None and (
+            deadline_ns is None or self._qp_time_limit(deadline_ns, reserve_s, 0.0) is not None
+        ):  # fmt: skip
+            if self.lq.attempt(self._lq_q()):
+                return self._take_lq()
+            self._lq_y, lq_tried = None, True
         t_qp_wall = 0.0
         t_qp_solver = 0.0
         t_lq = 0.0
@@ -471,7 +483,7 @@ class ShootingProblem:
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            solved = None if resumed else self._solve_lq()
+            solved = None if resumed or lq_tried else self._solve_lq()
             if self.lq is not None and not resumed:
                 t_lq += self.lq.last_s
             if solved is not None:
@@ -532,16 +544,34 @@ class ShootingProblem:
             self._keep(w, y)
             if w is info.z and not info.lq:  # the back-end's own solution (or the iterate a
                 self._solved_epoch = self.ws.backend.iterate_epoch  # budget took up), full step
-        self.timing.qp_wall_s = t_qp_wall
-        self.timing.qp_solver_s = t_qp_solver
-        self.timing.lq_s = t_lq
-        self.timing.qp_overrun_s = overrun
-        self.timing.iterations = iters
-        self.timing.status = info.status if info is not None else "unsolved"
-        self.timing.lq = bool(info is not None and info.lq)
-        self.timing.usable = bool(info is not None and info.usable)
-        self.timing.error = info.error if info is not None else ""
+        self._set_timing(info, t_qp_wall, t_qp_solver, t_lq, overrun, iters)
         return info
+
+    def _take_lq(self) -> SolveInfo:
+        """The :attr:`lq` solver's solution as this problem's real-time iteration: what the
+        SQP loop of :meth:`solve_from` does with the QP of its one iteration, solved."""
+        info = self.lq.solution()
+        self._lq_y = info.y
+        self.y_lin = None
+        self._keep(info.z, info.y)
+        timing = self.timing
+        timing.sqp_iterations, timing.cut_short = 1, False
+        self._set_timing(info, 0.0, 0.0, self.lq.last_s, 0.0, 0)
+        return info
+
+    def _set_timing(
+        self, info: SolveInfo | None, qp_wall_s: float, qp_solver_s: float, lq_s: float, overrun_s: float,
+        iterations: int,
+    ) -> None:  # fmt: skip
+        """This instant's :attr:`timing` from a solve's outcome ``info`` (None: no QP ran)."""
+        timing = self.timing
+        timing.qp_wall_s, timing.qp_solver_s, timing.lq_s = qp_wall_s, qp_solver_s, lq_s
+        timing.qp_overrun_s, timing.iterations = overrun_s, iterations
+        if info is None:
+            timing.status, timing.lq, timing.usable, timing.error = "unsolved", False, False, ""
+        else:
+            timing.status, timing.error = info.status, info.error
+            timing.lq, timing.usable = bool(info.lq), bool(info.usable)
 
     def _qp_time_limit(self, deadline_ns: int, reserve_s: float, post_qp_s: float, need_s: float = 0.0) -> float | None:
         """The time limit of a QP started now under the deadline ``deadline_ns``, ``reserve_s``
