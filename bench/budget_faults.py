@@ -64,20 +64,22 @@ def run(scenario: str, backend: str, budget: float, steps: int, faults: str, p2_
     x = sc.initial_state()
     ctrl.initialize(0.0, x)
     mon = common.LoadMonitor()
-    total, errs, flagged, ok = [], [], 0, True
+    errs, ok = [], True
+    records = []  # (read after the run: each call completes the record before it, as in a loop reading none)
     for k in range(sc.n_steps):
         for b in made:
             b.rate = {"none": 0.0, "10 %": 0.1, "1 s burst": 1.0 if k in BURST else 0.0}[faults]
         t = k * sc.dt
         tau = ctrl.step(t, x)
-        rec = ctrl.last
-        total.append(rec.total_s)
-        flagged += int("budget" in rec.fallback_reason)
+        records.append(ctrl.latest_record(complete=False))
         ok &= bool(np.all(np.isfinite(tau)))
         ok &= bool(np.all(tau >= ctrl.params.tau_min) and np.all(tau <= ctrl.params.tau_max))
         errs.append(error_state(x, sc.path.reference(t)))
         x = plant.step(x, tau, t, sc.dt)
-    total, errs = np.array(total), np.array(errs)
+    ctrl.last  # noqa: B018  (the last record, completed)
+    total = np.array([rec.thrust_s for rec in records])  # each call's latency: what the budget bounds
+    flagged = sum("budget" in rec.fallback_reason for rec in records)
+    errs = np.array(errs)
     tail = slice(max(sc.n_steps - 50, 0), sc.n_steps)
     return {
         "scenario": scenario,

@@ -82,7 +82,7 @@ def run(name: str, backend: str, mode: str, budget: float | None = None, initial
     if initialize:
         excess.append(float("nan"))
     m = res.metrics()
-    total = np.asarray(res.columns["total_s"], dtype=float)
+    total = np.asarray(res.columns["thrust_s"], dtype=float)  # each call's latency: what the budget bounds
     return {
         "take_up_step": next((k for k, r in enumerate(res.records) if not r.p1_fallback), None),
         "tracking_after_2s": m["rms_x_e_after_2s"] + m["rms_y_e_after_2s"] + m["rms_psi_e_after_2s"],

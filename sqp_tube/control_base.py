@@ -203,6 +203,22 @@ class ControllerBase:
             self._complete_pending()
         return self._last
 
+    def latest_record(self, complete: bool = True) -> StepRecord:
+        """The latest step's record: as :attr:`last`, or with ``complete=False`` as it is, its
+        completion left to the controller's next call or first read (the record object is the
+        same: read it after that). For a loop that reads its records one step late, so that
+        each call completes the record before it, as in a loop that reads none (the benchmarks'
+        closed loops: :func:`sqp_tube.simulation.simulate`).
+
+        Parameters
+        ----------
+        complete : bool, optional
+            Complete a pending record first (default), as :attr:`last` does.
+        """
+        if complete or self._pending is None:
+            return self.last
+        return self._pending
+
     @property
     def history(self) -> History:
         """The records of the last ``config.history_size`` steps, the latest one completed if

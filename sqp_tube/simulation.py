@@ -433,6 +433,15 @@ def json_ready(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------------- simulate
+def _step_record(controller) -> StepRecord:
+    """The record of the step just taken, left pending where the controller completes its
+    records after the thrust (:meth:`~sqp_tube.control_base.ControllerBase.latest_record`):
+    its next call completes it, as in a loop that reads no record, so that the steps' times
+    are such a loop's."""
+    latest = getattr(controller, "latest_record", None)
+    return controller.last if latest is None else latest(complete=False)
+
+
 def _copy_record(rec: StepRecord) -> StepRecord:
     out = copy.copy(rec)
     for name in StepRecord.__slots__:
@@ -559,7 +568,7 @@ def simulate(
                 tau = np.asarray(controller.step(t, x), dtype=float)
             thrust[k] = tau
             omega[k] = plant.disturbance_at(t, x)
-            records.append(_copy_record(controller.last))
+            records.append(_step_record(controller))
             x = plant.step(x, tau, t, dt)
             if bar is not None:
                 bar.update()
@@ -568,6 +577,9 @@ def simulate(
     finally:
         if bar is not None:
             bar.close()
+        if records:  # (the last step's record, completed now)
+            records[-1] = controller.last
+        records = [_copy_record(rec) for rec in records]
         health = getattr(controller, "health", None)
         if health is not None:  # warnings a step budget held back for a next step
             health.flush()

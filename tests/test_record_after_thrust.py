@@ -143,6 +143,55 @@ def test_a_split_simulation_computes_the_same_and_times_the_feedback_calls(scena
     assert np.all(thrust_s + split.columns["preparation_s"][1:] <= split.columns["total_s"][1:] + 1e-12)
 
 
+def test_simulate_leaves_each_record_to_the_next_call(scenario):
+    """``simulate`` reads its records one step late (``latest_record(complete=False)``): every
+    record but the last is completed inside the next step's call, as in a vehicle loop that
+    reads none, so that the calls' latencies (``thrust_s``) hold that work; the result's
+    records are complete, in order."""
+    ctrl = _tube(scenario)
+    spy = _Spy(ctrl)
+    inside = {"call": False}
+    step = ctrl.step
+
+    def step_in_call(t, x):
+        inside["call"] = True
+        try:
+            return step(t, x)
+        finally:
+            inside["call"] = False
+
+    ctrl.step = step_in_call
+    where = []  # (the record completed, whether a step's call completed it)
+    complete = ctrl._complete_pending  # (the spy's)
+
+    def noted():
+        if ctrl._pending is not None:
+            where.append((round(ctrl._pending.t, 9), inside["call"]))
+        return complete()
+
+    ctrl._complete_pending = noted
+    result = simulate(ctrl, scenario)
+    times = [round(k * scenario.dt, 9) for k in range(STEPS)]
+    assert [t for kind, t in spy.events if kind == "completed"] == pytest.approx(times, abs=1e-12)
+    assert where == [(t, True) for t in times[:-1]] + [(times[-1], False)]  # (the last: after the loop)
+    assert [r.t for r in result.records] == pytest.approx(list(np.arange(STEPS) * scenario.dt), abs=1e-12)
+    assert all(r.nominal_plan is not None and r.tau is not None for r in result.records)
+    assert np.array_equal(np.array([r.tau for r in result.records]), result.thrust)
+
+
+def test_latest_record_without_completing_is_the_same_object(scenario):
+    """``latest_record(complete=False)`` gives the pending record as it is (not yet complete);
+    the next call completes that very object."""
+    ctrl = _tube(scenario)
+    x = scenario.initial_state()
+    tau = ctrl.step(0.0, x)
+    rec = ctrl.latest_record(complete=False)
+    assert rec.nominal_plan is None and rec.tau is None  # (its completion is pending)
+    ctrl.step(0.1, x)
+    assert np.array_equal(rec.tau, tau) and rec.nominal_plan is not None
+    assert ctrl.history.column("t")[0] == 0.0
+
+
 def test_a_split_simulation_needs_a_controller_with_prepare(scenario):
     class NoPrepare:
         path, params = scenario.path, AUVParams()

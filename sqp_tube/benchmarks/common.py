@@ -650,8 +650,9 @@ def slowest_part(parts: Mapping[str, np.ndarray], medians: Mapping[str, float], 
 
 
 def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
-    """Steps over the step budget, all steps (the first included): the count over the
-    budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
+    """Steps over the step budget, all steps (the first included), by the latency of the call
+    that returned each thrust (``StepRecord.thrust_s``: what the budget bounds): the count over
+    the budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
     step beyond the allowance (the first :data:`MISSES_LISTED`) with where its time went:
     its phases, its QPs' wall times against their medians over the runs, its fallback
     reason, the CPU other programs used during its run and, for runs of
@@ -660,19 +661,21 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     if budget is None:
         return {"step_budget_s": None}
     cols = [timing_columns(r.columns) for r in results]
-    total = np.concatenate([c["total"] for c in cols])
-    parts = [step_parts(c["p1_qp"], c["p2_qp"], c["total"]) for c in cols]
+    # the calls' latencies: what the budget bounds (in these closed loops each call completes
+    # the record before it, as in a loop that reads none: simulate())
+    total = np.concatenate([c["thrust"] for c in cols])
+    parts = [step_parts(c["p1_qp"], c["p2_qp"], c["thrust"]) for c in cols]
     med = {name: float(np.median(np.concatenate([p[name] for p in parts]))) for name in parts[0]}
     beyond = []
     limit = budget + BUDGET_ALLOWANCE_S
     for run, (res, c) in enumerate(zip(results, cols, strict=True)):
         step_cpu = getattr(res, "step_cpu", None)
-        for k in np.flatnonzero(c["total"] > limit)[: MISSES_LISTED - len(beyond)]:
+        for k in np.flatnonzero(c["thrust"] > limit)[: MISSES_LISTED - len(beyond)]:
             part, excess = slowest_part(parts[run], med, k)
             cpu_s = float(step_cpu.cpu_s[k]) if step_cpu is not None and k < step_cpu.count else None
             switches = int(step_cpu.switches[k]) if cpu_s is not None else None
             beyond.append({
-                "run": run, "step": int(k), "ms": float(c["total"][k] * 1e3),
+                "run": run, "step": int(k), "ms": float(c["thrust"][k] * 1e3),
                 "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
                 "p1_qp_ms": float(c["p1_qp"][k] * 1e3), "p2_qp_ms": float(c["p2_qp"][k] * 1e3),
                 "qp_update_ms": float(c["qp_update"][k] * 1e3),
@@ -680,7 +683,7 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
                 "involuntary_switches": switches,
-                **miss_usage(float(c["total"][k]), cpu_s, switches, None, part, limit,
+                **miss_usage(float(c["thrust"][k]), cpu_s, switches, None, part, limit,
                              fixed_work_ratio(c["p2_preparation"], int(k))),
             })  # fmt: skip
     return {

@@ -125,15 +125,16 @@ def trace_windows(steps: int) -> tuple[tuple[int, int], tuple[int, int]]:
 
 def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: bool = False) -> dict:
     """Run the soak; returns per-step arrays, checkpoints, windows and traced windows."""
-    from sqp_tube.model import thrust_offset
+    from sqp_tube.model import error_state, thrust_offset
     from sqp_tube.plant import Plant
+    from sqp_tube.simulation import _step_record
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
     ctrl = spec.build_controller(sc)
     # the problems' per-instant timings (Problems 1 and 2 of the tube MPC; none elsewhere)
     timings = [p.timing for p in (getattr(ctrl, "p1", None), getattr(ctrl, "p2", None)) if hasattr(p, "timing")]
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    total = np.zeros(steps)
+    total = np.zeros(steps)  # each step() call's latency (StepRecord.thrust_s)
     preparation = np.zeros(steps)
     feedback = np.zeros(steps)
     qp = np.zeros(steps)
@@ -167,6 +168,22 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     dt = sc.dt
     mon = common.LoadMonitor()
     block_mon = common.LoadMonitor()
+
+    def take(j: int, rec) -> None:
+        """Step ``j``'s record, once complete (read one step late: each call completes the
+        record before it, as in a vehicle loop that reads none). Its time is the call's
+        latency, ``thrust_s``: what the budget bounds."""
+        total[j], feedback[j], preparation[j] = rec.thrust_s, rec.feedback_s, rec.preparation_s
+        if limit is not None and rec.thrust_s > limit:
+            miss_reasons[j] = rec.fallback_reason
+        p1_qp[j], p2_qp[j] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
+        p2_prep[j] = rec.p2_preparation_s
+        qp[j] = p1_qp[j] + p2_qp[j]
+        fallback[j] = rec.fallback
+        if rec.fallback:
+            reasons[min(j // win, WINDOWS)][rec.fallback_reason[:60]] += 1
+
+    pending = None
     t_wall = time.perf_counter()
     tracing = False
     for k in range(steps):
@@ -185,20 +202,14 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         t = k * dt
         tau = ctrl.step(t, x)
         probe[k] = common.cpu_probe()  # (outside the step: how fast the CPU runs just now)
-        rec = ctrl.last
-        total[k], feedback[k], preparation[k] = rec.total_s, rec.feedback_s, rec.preparation_s
-        if limit is not None and rec.total_s > limit:
-            miss_reasons[k] = rec.fallback_reason
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
-        p1_qp[k], p2_qp[k] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
-        p2_prep[k] = rec.p2_preparation_s
-        qp[k] = p1_qp[k] + p2_qp[k]
-        fallback[k] = rec.fallback
-        if rec.fallback:
-            reasons[min(k // win, WINDOWS)][rec.fallback_reason[:60]] += 1
+        if pending is not None:
+            take(k - 1, pending)
+        pending = _step_record(ctrl)
         traced_step[k] = tracing
-        e = rec.error_state
-        u = (tau - thrust_offset(e, sc.path.reference(t), ctrl.params)) / m_diag  # applied U_k
+        ref = sc.path.reference(t)
+        e = error_state(x, ref)
+        u = (tau - thrust_offset(e, ref, ctrl.params)) / m_diag  # applied U_k
         cost[k] = dt * (e @ Q @ e + u @ R @ u)
         x = plant.step(x, tau, t, dt)
         if (k % every == 0 or k == steps - 1) and not tracing:
@@ -215,6 +226,8 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             if not quiet:
                 print(f"soak: {k + 1}/{steps} steps, {time.perf_counter() - t_wall:.0f} s", file=sys.stderr, flush=True)
     wall = time.perf_counter() - t_wall
+    if pending is not None:
+        take(steps - 1, ctrl.last)  # (completed now)
     if tracing:
         tracemalloc.stop()
     return {
