@@ -127,7 +127,6 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     """Run the soak; returns per-step arrays, checkpoints, windows and traced windows."""
     from sqp_tube.model import error_state, thrust_offset
     from sqp_tube.plant import Plant
-    from sqp_tube.simulation import _step_record
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
     ctrl = spec.build_controller(sc)
@@ -205,7 +204,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
         if pending is not None:
             take(k - 1, pending)
-        pending = _step_record(ctrl)
+        pending = ctrl.latest_record(complete=False)
         traced_step[k] = tracing
         ref = sc.path.reference(t)
         e = error_state(x, ref)
