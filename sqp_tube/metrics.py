@@ -50,7 +50,7 @@ TRACKED_AXES = ("x_e", "y_e", "psi_e")
 #: Thrust components ``τ = [F_u, F_v, F_r]``.
 THRUST_AXES = ("F_u", "F_v", "F_r")
 #: Step-record timing fields whose percentiles are reported.
-LATENCY_FIELDS = ("total_s", "preparation_s", "feedback_s", "p1_qp_wall_s", "p2_qp_wall_s")
+LATENCY_FIELDS = ("total_s", "thrust_s", "preparation_s", "feedback_s", "p1_qp_wall_s", "p2_qp_wall_s")
 #: Percentiles reported by :func:`latency_percentiles`: key -> percentile.
 LATENCY_PERCENTILES = {"median": 50.0, "p90": 90.0, "p99": 99.0, "p99.9": 99.9, "max": 100.0}
 

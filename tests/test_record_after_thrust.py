@@ -141,6 +141,9 @@ def test_a_split_simulation_computes_the_same_and_times_the_feedback_calls(scena
     thrust_s = split.columns["thrust_s"][1:]
     assert np.all(thrust_s < split.columns["total_s"][1:])
     assert np.all(thrust_s + split.columns["preparation_s"][1:] <= split.columns["total_s"][1:] + 1e-12)
+    m = split.metrics()  # (the calls' latency among the reported latencies, first step excluded)
+    assert m["latency_thrust_ms"]["median"] == pytest.approx(1e3 * float(np.median(thrust_s)), rel=1e-9)
+    assert m["latency_thrust_ms"]["median"] < m["latency_total_ms"]["median"]
 
 
 def test_simulate_leaves_each_record_to_the_next_call(scenario):
