@@ -28,6 +28,7 @@ __all__ = [
     "TRACKED_AXES",
     "THRUST_AXES",
     "LATENCY_FIELDS",
+    "LATENCY_LABELS",
     "rms",
     "max_abs",
     "tracking_errors",
@@ -51,6 +52,8 @@ TRACKED_AXES = ("x_e", "y_e", "psi_e")
 THRUST_AXES = ("F_u", "F_v", "F_r")
 #: Step-record timing fields whose percentiles are reported.
 LATENCY_FIELDS = ("total_s", "thrust_s", "preparation_s", "feedback_s", "p1_qp_wall_s", "p2_qp_wall_s")
+#: How the reports and figures name those fields (the field's name without ``_s`` otherwise).
+LATENCY_LABELS = {"thrust_s": "call → thrust"}
 #: Percentiles reported by :func:`latency_percentiles`: key -> percentile.
 LATENCY_PERCENTILES = {"median": 50.0, "p90": 90.0, "p99": 99.0, "p99.9": 99.9, "max": 100.0}
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from sqp_tube.metrics import LATENCY_FIELDS, weighted_norm
+from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_LABELS, weighted_norm
 from sqp_tube.model import vehicle_state
 from sqp_tube.params import AUVParams
 from sqp_tube.paths import Path
@@ -402,7 +402,8 @@ def plot_latency(result: Run, path: str | FilePath, skip_first: int = 1) -> File
         v = 1e3 * np.asarray(result.columns[name], dtype=float)[skip_first:]
         v = np.sort(v[np.isfinite(v) & (v > 0)])
         if v.size:
-            ax2.step(v, np.arange(1, v.size + 1) / v.size, where="post", lw=1.2, label=name[:-2])
+            label = LATENCY_LABELS.get(name, name[:-2])
+            ax2.step(v, np.arange(1, v.size + 1) / v.size, where="post", lw=1.2, label=label)
     ax2.axvline(deadline_ms, color="k", ls="--", lw=1.0, label=f"δ = {deadline_ms:g} ms")
     ax2.set_xscale("log")
     _plain_log_ticks(ax2.xaxis)

@@ -17,7 +17,7 @@ import numpy as np
 
 from sqp_tube import provenance
 from sqp_tube.markdown import fmt, markdown_table
-from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_PERCENTILES
+from sqp_tube.metrics import LATENCY_FIELDS, LATENCY_LABELS, LATENCY_PERCENTILES
 from sqp_tube.simulation import SimResult
 
 __all__ = [
@@ -124,7 +124,7 @@ def latency_table(results: Sequence[SimResult], metrics: Sequence[dict] | None =
                 rows.append(
                     [
                         f"{r.controller} ({r.backend})",
-                        name[:-2],
+                        LATENCY_LABELS.get(name, name[:-2]),
                         *(_num(lat.get(k), 3) for k in keys),
                     ]
                 )

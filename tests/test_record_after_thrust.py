@@ -144,6 +144,10 @@ def test_a_split_simulation_computes_the_same_and_times_the_feedback_calls(scena
     m = split.metrics()  # (the calls' latency among the reported latencies, first step excluded)
     assert m["latency_thrust_ms"]["median"] == pytest.approx(1e3 * float(np.median(thrust_s)), rel=1e-9)
     assert m["latency_thrust_ms"]["median"] < m["latency_total_ms"]["median"]
+    from sqp_tube.report import latency_table
+
+    table = latency_table([split])
+    assert "| call → thrust |" in table and "| total |" in table
 
 
 def test_simulate_leaves_each_record_to_the_next_call(scenario):
