@@ -414,6 +414,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 deadline = None if budget is None else budget.deadline(start)
                 reserve = 0.0 if budget is None else budget.reserve_for_tail()
                 self._prepare(t, self._rec, deadline, reserve)
+                self._rec.prepare_call_s = (time.perf_counter_ns() - start) * 1e-9
             except ValueError:
                 if not self._holds_bad_steps():
                     raise

@@ -96,6 +96,9 @@ class StepRecord:
         The latency its caller saw: from the entry of the call that returned the thrust
         (``feedback()`` after a ``prepare()``, or ``step()``) to the return; the completion
         of the step before's record included when it ran at this call's start.
+    prepare_call_s : float
+        The latency of the ``prepare()`` call that prepared this step, the completion of the
+        step before's record included (0 if the step prepared itself: ``step()``).
     budget_s, budget_left_s : float
         The step budget (``TubeMPCConfig.step_budget``; NaN without one) and the time
         left of it when the thrust was returned (negative: over budget).
@@ -216,6 +219,7 @@ class StepRecord:
     feedback_s: float = 0.0
     total_s: float = 0.0
     thrust_s: float = 0.0
+    prepare_call_s: float = 0.0
     budget_s: float = float("nan")
     budget_left_s: float = float("nan")
     cut_short: bool = False

@@ -140,6 +140,11 @@ def test_a_split_simulation_computes_the_same_and_times_the_feedback_calls(scena
     assert np.allclose(split.thrust, whole.thrust, rtol=0.0, atol=1e-9)
     thrust_s = split.columns["thrust_s"][1:]
     assert np.all(thrust_s < split.columns["total_s"][1:])
+    # each later step was prepared by a prepare() call of its own: its latency recorded, the
+    # preparation and the record completed in it (step() prepares in the call: 0)
+    prepare_call = split.columns["prepare_call_s"]
+    assert prepare_call[0] == 0.0 and np.all(prepare_call[1:] > split.columns["preparation_s"][1:])
+    assert np.all(whole.columns["prepare_call_s"] == 0.0)
     assert np.all(thrust_s + split.columns["preparation_s"][1:] <= split.columns["total_s"][1:] + 1e-12)
     m = split.metrics()  # (the calls' latency among the reported latencies, first step excluded)
     assert m["latency_thrust_ms"]["median"] == pytest.approx(1e3 * float(np.median(thrust_s)), rel=1e-9)
@@ -250,3 +255,28 @@ def test_reset_forgets_a_pending_record(scenario):
     assert len(ctrl.history) == 0 and ctrl.last.t == 0.0 and ctrl.last.tau is None
     ctrl.step(0.0, x)
     assert len(ctrl.history) == 1 and ctrl.last.t == 0.0
+
+
+def test_the_budget_checks_take_a_steps_longer_call():
+    """``budget_misses`` compares each step's longer call with the budget: the feedback call's
+    latency (``thrust_s``) or, with the phases split, its ``prepare()`` call's, not the step's
+    work (``total_s``), which may hold a record's completion run after the call."""
+    from types import SimpleNamespace
+
+    from sqp_tube.benchmarks import common
+    from sqp_tube.records import StepRecord
+
+    ms = 1e-3
+    zeros = np.zeros(3)
+    columns = {name: zeros for name in ("preparation_s", "feedback_s", "p1_preparation_s", "p2_preparation_s",
+                                        "p1_feedback_s", "p2_feedback_s", "p1_qp_wall_s", "p2_qp_wall_s",
+                                        "p1_qp_solver_s", "p2_qp_solver_s", "qp_update_s")}  # fmt: skip
+    columns.update(
+        total_s=np.array([1.3, 0.6, 0.5]) * ms, thrust_s=np.array([0.5, 0.6, 0.5]) * ms,
+        prepare_call_s=np.array([0.0, 1.5, 0.4]) * ms, cut_short=np.zeros(3, dtype=bool),
+    )  # fmt: skip
+    res = SimpleNamespace(columns=columns, records=[StepRecord() for _ in range(3)])
+    out = common.budget_misses(1.0 * ms, [res])
+    assert out["budget_misses"] == 1 and out["budget_misses_beyond_allowance"] == 1
+    assert out["budget_max_step_ms"] == pytest.approx(1.5)
+    assert [m["step"] for m in out["budget_beyond_allowance"]] == [1]

@@ -105,6 +105,7 @@ class BaselineController(ControllerBase):
             The sampling instant being prepared (s); default the last one plus δ.
         """
         self._prepared_t = None
+        start = time.perf_counter_ns()
         self._complete_pending()  # (the last step's record: its time is that record's)
         try:
             t = self.expected_time if t is None else self._check_time(t)
@@ -120,7 +121,9 @@ class BaselineController(ControllerBase):
             self._deadline_ns = budget.deadline(t0)
         with budget or NO_BUDGET:
             self._prepare(t, self._rec)
-        self._rec.preparation_s = (time.perf_counter_ns() - t0) * 1e-9
+        end = time.perf_counter_ns()
+        self._rec.preparation_s = (end - t0) * 1e-9
+        self._rec.prepare_call_s = (end - start) * 1e-9
         self._prepared_t = t
 
     def feedback(self, t: float, x) -> np.ndarray:

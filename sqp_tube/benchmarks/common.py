@@ -8,6 +8,8 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
 ``feedback``     ``feedback_s`` (the feedback phase: error state → thrust);
 ``thrust``       ``thrust_s``: the latency the caller saw, from the call's entry to the thrust
                  returned (``step()``, or ``feedback()`` after ``prepare()``);
+``prepare_call`` ``prepare_call_s``: the latency of the ``prepare()`` call that prepared the
+                 step (0 for ``step()``);
 ``p1``, ``p2``   ``p*_preparation_s + p*_feedback_s``;
 ``qp``           ``p1_qp_wall_s + p2_qp_wall_s``: wall time inside the back-ends'
                  ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
@@ -104,6 +106,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "preparation": c["preparation_s"],
         "feedback": c["feedback_s"],
         "thrust": c.get("thrust_s", c["total_s"]),
+        "prepare_call": c.get("prepare_call_s", np.zeros_like(c["total_s"])),
         "p1": c["p1_preparation_s"] + c["p1_feedback_s"],
         "p2": c["p2_preparation_s"] + c["p2_feedback_s"],
         "qp": qp,
@@ -651,7 +654,8 @@ def slowest_part(parts: Mapping[str, np.ndarray], medians: Mapping[str, float], 
 
 def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
     """Steps over the step budget, all steps (the first included), by the latency of the call
-    that returned each thrust (``StepRecord.thrust_s``: what the budget bounds): the count over
+    that returned each thrust (``StepRecord.thrust_s``: what the budget bounds) or, with the
+    phases split, of the step's ``prepare()`` call if that was longer: the count over
     the budget, the count over budget + :data:`BUDGET_ALLOWANCE_S`, the largest step, and each
     step beyond the allowance (the first :data:`MISSES_LISTED`) with where its time went:
     its phases, its QPs' wall times against their medians over the runs, its fallback
@@ -662,20 +666,23 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
         return {"step_budget_s": None}
     cols = [timing_columns(r.columns) for r in results]
     # the calls' latencies: what the budget bounds (in these closed loops each call completes
-    # the record before it, as in a loop that reads none: simulate())
-    total = np.concatenate([c["thrust"] for c in cols])
-    parts = [step_parts(c["p1_qp"], c["p2_qp"], c["thrust"]) for c in cols]
+    # the record before it, as in a loop that reads none: simulate()); with the phases split,
+    # a step's longer call: its prepare() or its feedback()
+    for c in cols:
+        c["call"] = np.maximum(c["thrust"], c["prepare_call"])
+    total = np.concatenate([c["call"] for c in cols])
+    parts = [step_parts(c["p1_qp"], c["p2_qp"], c["call"]) for c in cols]
     med = {name: float(np.median(np.concatenate([p[name] for p in parts]))) for name in parts[0]}
     beyond = []
     limit = budget + BUDGET_ALLOWANCE_S
     for run, (res, c) in enumerate(zip(results, cols, strict=True)):
         step_cpu = getattr(res, "step_cpu", None)
-        for k in np.flatnonzero(c["thrust"] > limit)[: MISSES_LISTED - len(beyond)]:
+        for k in np.flatnonzero(c["call"] > limit)[: MISSES_LISTED - len(beyond)]:
             part, excess = slowest_part(parts[run], med, k)
             cpu_s = float(step_cpu.cpu_s[k]) if step_cpu is not None and k < step_cpu.count else None
             switches = int(step_cpu.switches[k]) if cpu_s is not None else None
             beyond.append({
-                "run": run, "step": int(k), "ms": float(c["thrust"][k] * 1e3),
+                "run": run, "step": int(k), "ms": float(c["call"][k] * 1e3),
                 "preparation_ms": float(c["preparation"][k] * 1e3), "feedback_ms": float(c["feedback"][k] * 1e3),
                 "p1_qp_ms": float(c["p1_qp"][k] * 1e3), "p2_qp_ms": float(c["p2_qp"][k] * 1e3),
                 "qp_update_ms": float(c["qp_update"][k] * 1e3),
@@ -683,7 +690,7 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
                 "fallback_reason": res.records[k].fallback_reason if k < len(res.records) else "",
                 "others_cores": (getattr(res, "bench_cpu", None) or {}).get("others_cores"),
                 "involuntary_switches": switches,
-                **miss_usage(float(c["thrust"][k]), cpu_s, switches, None, part, limit,
+                **miss_usage(float(c["call"][k]), cpu_s, switches, None, part, limit,
                              fixed_work_ratio(c["p2_preparation"], int(k))),
             })  # fmt: skip
     return {

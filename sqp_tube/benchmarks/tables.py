@@ -102,6 +102,7 @@ def phase_table(run: Mapping[str, Any]) -> str:
         "preparation": "preparation (P1 + P2 prep.)",
         "feedback": "feedback phase (error state → thrust)",
         "thrust": "the call's latency (entry → thrust returned)",
+        "prepare_call": "the prepare() call's latency (split)",
         "p1": "Problem 1 (nominal)",
         "p2": "Problem 2 (ancillary)",
         "qp": "inside QP back-end (wall)",
