@@ -47,54 +47,60 @@ from sqp_tube.plant import Plant  # noqa: E402
 SKIP = 26
 
 
-def paired_series(ctrl: TubeMPC, sc, pause_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One closed loop of ``sc`` run as a real-time-iteration loop, sleeping ``pause_s``
-    before each feedback call; returns the feedback calls' wall times (µs) with the record
-    completed after the return, and with it completed inside the timed window."""
+def _alternating(ctrl: TubeMPC, sc, pause_s: float, before=None, inside=None, after=None):
+    """One closed loop of ``sc``, sleeping ``pause_s`` before each feedback call (none at 0):
+    ``before(k, t)`` after the sleep, ``inside(k)`` right after the feedback call inside its
+    timed window, ``after(k, t)`` after it. Returns the feedback calls' wall times (µs) of the
+    even and of the odd steps, the first :data:`SKIP` left out."""
     ctrl.reset()
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
     x = sc.initial_state()
-    after, inside = [], []
+    even, odd = [], []
     for k in range(sc.n_steps):
         t = k * sc.dt
         if pause_s > 0.0:
             time.sleep(pause_s)
+        if before is not None:
+            before(k, t)
         t0 = time.perf_counter_ns()
         tau = ctrl.feedback(t, x)
+        if inside is not None:
+            inside(k)
+        t1 = time.perf_counter_ns()
+        after(k, t)
+        if k >= SKIP:
+            (odd if k % 2 else even).append((t1 - t0) * 1e-3)
+        x = plant.step(x, tau, t, sc.dt)
+    return np.array(even), np.array(odd)
+
+
+def paired_series(ctrl: TubeMPC, sc, pause_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The real-time-iteration loop (``prepare()`` right after each thrust): the feedback
+    calls' wall times (µs) with the record completed after the return (even steps), and with
+    it completed inside the timed window (odd steps: ``controller.last`` read there)."""
+
+    def inside(k: int) -> None:
         if k % 2:
             ctrl.last  # noqa: B018  (the completion, timed with the call)
-        t1 = time.perf_counter_ns()
-        ctrl.prepare(t + sc.dt)
-        if k >= SKIP:
-            (inside if k % 2 else after).append((t1 - t0) * 1e-3)
-        x = plant.step(x, tau, t, sc.dt)
-    return np.array(after), np.array(inside)
+
+    return _alternating(ctrl, sc, pause_s, inside=inside, after=lambda k, t: ctrl.prepare(t + sc.dt))
 
 
 def prepare_place_series(ctrl: TubeMPC, sc, pause_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One closed loop of ``sc`` sleeping ``pause_s`` before each feedback call, the next
-    instant prepared right after the thrust before even steps and right before the feedback
-    call (after the sleep) before odd ones; returns the feedback calls' wall times (µs) of
+    """The next instant prepared right after the thrust before even steps and right before
+    the feedback call (after the sleep) before odd ones: the feedback calls' wall times (µs) of
     each kind. Every record is read after its step (its completion outside the timed calls)."""
-    ctrl.reset()
-    plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    x = sc.initial_state()
-    after, before = [], []
-    for k in range(sc.n_steps):
-        t = k * sc.dt
-        time.sleep(pause_s)
+
+    def before(k: int, t: float) -> None:
         if k % 2:
             ctrl.prepare(t)
-        t0 = time.perf_counter_ns()
-        tau = ctrl.feedback(t, x)
-        t1 = time.perf_counter_ns()
+
+    def after(k: int, t: float) -> None:
         if k % 2:  # (the next, even, instant prepared now)
             ctrl.prepare(t + sc.dt)
         ctrl.last  # noqa: B018
-        if k >= SKIP:
-            (before if k % 2 else after).append((t1 - t0) * 1e-3)
-        x = plant.step(x, tau, t, sc.dt)
-    return np.array(after), np.array(before)
+
+    return _alternating(ctrl, sc, pause_s, before=before, after=after)
 
 
 def _median_p99(values: np.ndarray) -> str:

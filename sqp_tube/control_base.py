@@ -49,7 +49,7 @@ from sqp_tube.paths import Path
 from sqp_tube.records import History, StepRecord
 
 #: Record fields that :meth:`ControllerBase._finish` completes after the history copied the record.
-_AMENDED = ("total_s", "budget_left_s")
+_AMENDED = ("total_s", "thrust_s", "budget_left_s")
 #: The field a record's completion after the thrust adds its time to (:meth:`ControllerBase._complete_pending`).
 _COMPLETED = ("total_s",)
 
@@ -215,8 +215,11 @@ class ControllerBase:
         complete : bool, optional
             Complete a pending record first (default), as :attr:`last` does.
         """
-        if complete or self._pending is None:
-            return self.last
+        if self._pending is None:
+            return self._last
+        if complete:
+            self._complete_pending()
+            return self._last
         return self._pending
 
     @property
@@ -322,15 +325,16 @@ class ControllerBase:
     def _complete_in_call(self) -> None:
         """At the start of a call: the latest step's record completed if it is pending, its
         time noted as this call's (:attr:`_completed_s`, part of this call's ``thrust_s``, not
-        of its ``total_s``)."""
-        self._completed_s += self._complete_pending()
+        of its ``total_s``; a call that raised leaves no such time to the next one)."""
+        self._completed_s = self._complete_pending()
 
     def _finish(self, rec: StepRecord) -> int:
         """Keep the record of a held step now (``last``, the history, the health counters).
 
         This bookkeeping runs before the thrust is returned, so it is part of the step:
-        its time is added to ``rec.total_s`` (and taken from ``rec.budget_left_s``) and the
-        history's copy amended. Returns the ``perf_counter_ns`` time at its end.
+        its time is added to ``rec.total_s`` and ``rec.thrust_s`` (and taken from
+        ``rec.budget_left_s``) and the history's copy amended. Returns the ``perf_counter_ns``
+        time at its end.
         """
         t0 = time.perf_counter_ns()
         self._end_record(rec)
@@ -338,6 +342,7 @@ class ControllerBase:
         end = time.perf_counter_ns()
         own = (end - t0) * 1e-9
         rec.total_s += own
+        rec.thrust_s += own
         rec.budget_left_s -= own  # NaN without a budget stays NaN
         self._history.amend_last(rec, _AMENDED)
         return end
@@ -438,9 +443,8 @@ class ControllerBase:
         rec.bad_measurement = not path
         rec.fallback = True
         rec.fallback_reason = f"{'bad path' if path else 'bad measurement'}: {reason}{note}"
-        completed, self._completed_s = self._completed_s, 0.0
-        rec.total_s = (time.perf_counter_ns() - t_start) * 1e-9 - completed
+        rec.thrust_s = (time.perf_counter_ns() - t_start) * 1e-9
+        rec.total_s = rec.thrust_s - self._completed_s
+        self._completed_s = 0.0
         self._finish(rec)  # (kept now: a held step has nothing to complete after its thrust)
-        rec.thrust_s = rec.total_s + completed
-        self._history.amend_last(rec, ("thrust_s",))
         return tau.copy()

@@ -371,7 +371,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._p1_yields = 0  # budgeted steps left whose Problem 1 leaves the budget to Problem 2
         self._cold_phase = False  # a budgeted cold start still running across steps
-        self._unrecorded = None  # what the last step's record is completed from (_complete_record)
+        self._unrecorded = False  # the last step's record is to be completed (_complete_record)
         self._reset_cold()
         self._deadline_ns: int | None = None
         self._ahead = NominalLookahead()  # Problem 1's plans solved by initialize()
@@ -636,7 +636,6 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             return self._feedback_cold(t, x_err, rec, t_start, t0, prepared_here)
         w2, y2 = self._w2, self._y2
         F0 = p2.insert_measurement(w2, x_err)
-        t1 = time.perf_counter_ns()
         deadline = self._deadline_ns
         reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
         cold2 = self._cold2 and not self._cold_reanchors()  # (one QP a step during a cold start)
@@ -689,12 +688,12 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if self._tube_resize is not None:  # (outside its tube, no recovery in the budget)
             s_next, self._tube_resize = self._tube_resize, None
             rec.tube_resized = True
-        rec.t = t
+        rec.t, rec.saturated = t, bool(saturated)
+        rec.p2_feedback_s = rec.feedback_s = (t2 - t0) * 1e-9
+        rec.tube_size, rec.tube_size_next = self.tube_size, s_next
         rec.fallback = bool(rec.p1_fallback or rec.p2_fallback)
         rec.fallback_reason = _fallback_reason(rec, p1.timing, timing2)  # (with the thrust: health reads them)
-        # the rest of the record and the nominal state's advance after the thrust
-        # (_complete_record), from what this step leaves
-        self._unrecorded = (self.tube_size, saturated, timing2, s_next, t0, t1, t2)
+        self._unrecorded = True  # (the rest of the record and the nominal's advance: _complete_record)
         self.tube_size = s_next
         if self._budget is not None:
             self._budget.p2.add(rec.p2_preparation_s + (t2 - t0) * 1e-9)
@@ -761,35 +760,30 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         Problem 2's least-norm multipliers and the nominal state's advance. The next call does
         them first, or the first read of the record or of :attr:`nominal_state`
         (:meth:`ControllerBase._complete_pending`)."""
-        unrecorded, self._unrecorded = self._unrecorded, None
-        if unrecorded is None:  # (the step's record is complete: a cold step's)
+        if not self._unrecorded:  # (the step's record is complete: a cold step's)
             return
+        self._unrecorded = False
         self.p2.finish_multipliers()  # (the next linearisation reads them, the thrust does not)
-        self._record(rec, self._x_err2d[0], self._nominal, *unrecorded)
+        self._record(rec, self._x_err2d[0], self._nominal)
         # advance the nominal system exactly: Z_nom(t0+δ) = Φ(Z_nom, V̄_0)
         self._advance_nominal(self.p1.z[self.p1.V[:1]])
 
-    def _record(
-        self, rec: StepRecord, x_err, z_nom: np.ndarray, tube_size: float, saturated, timing2, s_next, t0, t1, t2
-    ) -> None:
-        """The step record's fields (after the thrust: not part of the feedback latency), from
-        the error state ``x_err``, the nominal state ``z_nom`` and tube size of the step and the
-        plans it left."""
+    def _record(self, rec: StepRecord, x_err: np.ndarray, z_nom: np.ndarray) -> None:
+        """The step record's fields that the thrust does not need (after it: not part of the
+        feedback latency), from the error state ``x_err`` and nominal state ``z_nom`` of the step,
+        the tube size its record holds and the plans and Problem 2 solve it left."""
         cfg, p1, p2 = self.config, self.p1, self.p2
         z1, w = p1.z, p2.z
-        rec.saturated = bool(saturated)
+        tube_size = rec.tube_size
         rec.tau = self._tau_sat.copy()
         rec.bad_measurement = False
-        rec.p2_feedback_s = (t2 - t0) * 1e-9
-        rec.set_solve(2, timing2)
-        rec.feedback_s = (t2 - t0) * 1e-9
+        rec.set_solve(2, p2.timing)
         rec.error_state = x_err.copy()
         rec.nominal_state = z_nom.copy()
         rec.nominal_plan, rec.nominal_inputs = z1[p1.Z], z1[p1.V]
         rec.ancillary_plan, rec.ancillary_inputs = w[p2.X], w[p2.U]
         rec.tube_plan = w[p2.S]
         dist, set0, state0 = _kstep.tube_summary(x_err, z_nom, rec.nominal_plan[p2.N], self._L_qbar)
-        rec.tube_size, rec.tube_size_next = tube_size, s_next
         rec.tube_distance = dist
         rec.tube_violation = dist - tube_size
         rec.max_slack_excl0 = max(p1.max_slack(z1), p2.max_slack(w), 0.0)

@@ -280,3 +280,19 @@ def test_the_budget_checks_take_a_steps_longer_call():
     assert out["budget_misses"] == 1 and out["budget_misses_beyond_allowance"] == 1
     assert out["budget_max_step_ms"] == pytest.approx(1.5)
     assert [m["step"] for m in out["budget_beyond_allowance"]] == [1]
+
+
+def test_a_call_that_raised_leaves_no_completion_time_to_the_next(scenario):
+    """A call that completes the record before it and then rejects its input (raise mode)
+    counts that completion nowhere: the next call's record holds its own time only,
+    ``total_s = thrust_s + its own completion``."""
+    ctrl = _tube(scenario)
+    spy = _Spy(ctrl)
+    x = scenario.initial_state()
+    ctrl.step(0.0, x)
+    with pytest.raises(ValueError, match="x must be finite"):
+        ctrl.step(0.1, np.full(6, np.nan))  # (completes the record of t = 0 first)
+    ctrl.step(0.1, x)
+    rec = ctrl.last
+    assert spy.spent[0.0] > 0.0
+    assert rec.total_s == pytest.approx(rec.thrust_s + spy.spent[0.1], rel=1e-9, abs=1e-12)

@@ -9,7 +9,8 @@ Timings come from the controller's step records (:mod:`sqp_tube.records`, all
 ``thrust``       ``thrust_s``: the latency the caller saw, from the call's entry to the thrust
                  returned (``step()``, or ``feedback()`` after ``prepare()``);
 ``prepare_call`` ``prepare_call_s``: the latency of the ``prepare()`` call that prepared the
-                 step (0 for ``step()``);
+                 step (0 for ``step()``); ``call`` the longer of the two calls, what a step
+                 budget bounds;
 ``p1``, ``p2``   ``p*_preparation_s + p*_feedback_s``;
 ``qp``           ``p1_qp_wall_s + p2_qp_wall_s``: wall time inside the back-ends'
                  ``solve`` calls (for ``qpsolvers:*`` this includes qpsolvers' own
@@ -101,12 +102,15 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     c = {k: np.asarray(v, dtype=float) for k, v in columns.items() if k.endswith("_s")}
     qp = c["p1_qp_wall_s"] + c["p2_qp_wall_s"]
     update = c.get("qp_update_s", np.zeros_like(qp))
+    thrust = c.get("thrust_s", c["total_s"])
+    prepare_call = c.get("prepare_call_s", np.zeros_like(qp))
     return {
         "total": c["total_s"],
         "preparation": c["preparation_s"],
         "feedback": c["feedback_s"],
-        "thrust": c.get("thrust_s", c["total_s"]),
-        "prepare_call": c.get("prepare_call_s", np.zeros_like(c["total_s"])),
+        "thrust": thrust,
+        "prepare_call": prepare_call,
+        "call": np.maximum(thrust, prepare_call),
         "p1": c["p1_preparation_s"] + c["p1_feedback_s"],
         "p2": c["p2_preparation_s"] + c["p2_feedback_s"],
         "qp": qp,
@@ -666,10 +670,7 @@ def budget_misses(budget: float | None, results: Sequence[SimResult]) -> dict:
         return {"step_budget_s": None}
     cols = [timing_columns(r.columns) for r in results]
     # the calls' latencies: what the budget bounds (in these closed loops each call completes
-    # the record before it, as in a loop that reads none: simulate()); with the phases split,
-    # a step's longer call: its prepare() or its feedback()
-    for c in cols:
-        c["call"] = np.maximum(c["thrust"], c["prepare_call"])
+    # the record before it, as in a loop that reads none: simulate())
     total = np.concatenate([c["call"] for c in cols])
     parts = [step_parts(c["p1_qp"], c["p2_qp"], c["call"]) for c in cols]
     med = {name: float(np.median(np.concatenate([p[name] for p in parts]))) for name in parts[0]}
