@@ -370,33 +370,59 @@ def thread_usage() -> tuple[int, int]:
 
 class StepCPU:
     """The calling thread's CPU time, involuntary context switches and page faults of each
-    of the first ``steps`` ``step()`` calls of ``ctrl``, measured around the call
-    (``thread_time_ns``, ``getrusage``: ~2 µs per step, outside the step's own timing) into
-    preallocated arrays (a soak's memory verdict must not see them grow). The step's wall
-    time minus its CPU time is time the thread was not running: preempted by another task
-    (a context switch) or, without one, the virtual CPU stopped (measured on the 2-core VM:
-    gaps of 2–4 ms with 0.03 ms of CPU time and no switch)."""
+    of the first ``steps`` steps of ``ctrl``, measured around its calls (``thread_time_ns``,
+    ``getrusage``: ~2 µs per call, outside the step's own timing) into preallocated arrays
+    (a soak's memory verdict must not see them grow). The step's wall time minus its CPU
+    time is time the thread was not running: preempted by another task (a context switch)
+    or, without one, the virtual CPU stopped (measured on the 2-core VM: gaps of 2–4 ms with
+    0.03 ms of CPU time and no switch).
+
+    A step is the call that returns its thrust (``step()`` or ``feedback()``); with the
+    phases split, also the ``prepare()`` call before it, which prepared it. Its entry is the
+    longer of the two by wall time, the call the budget checks take
+    (:func:`timing_columns`' ``call``). A call made inside another (``step()`` calls
+    ``feedback()``) is the outer call's."""
 
     def __init__(self, ctrl, steps: int) -> None:
         self.cpu_s = np.zeros(steps)
         self.switches = np.zeros(steps, dtype=np.int32)
         self.faults = np.zeros(steps, dtype=np.int32)
         self.count = 0
-        step = ctrl.step
+        self._steps = steps
+        self._depth = 0
+        self._prepared: tuple[int, int, int, int] | None = None  # (wall, CPU ns, switches, faults)
+        for name in ("step", "feedback"):
+            setattr(ctrl, name, self._timed(getattr(ctrl, name), thrust=True))  # (this instance only)
+        if callable(getattr(ctrl, "prepare", None)):
+            ctrl.prepare = self._timed(ctrl.prepare, thrust=False)
 
-        def timed(t, x):
-            (s0, f0), c0 = thread_usage(), time.thread_time_ns()
+    def _timed(self, call, thrust: bool):
+        def timed(*args, **kwargs):
+            if self._depth:  # (inside an outer call: that call's)
+                return call(*args, **kwargs)
+            self._depth = 1
+            (s0, f0), c0, w0 = thread_usage(), time.thread_time_ns(), time.perf_counter_ns()
             try:
-                return step(t, x)
+                return call(*args, **kwargs)
             finally:
-                cpu = time.thread_time_ns() - c0
+                wall, cpu = time.perf_counter_ns() - w0, time.thread_time_ns() - c0
                 s1, f1 = thread_usage()
-                k = self.count
-                if k < steps:
-                    self.cpu_s[k], self.switches[k], self.faults[k] = cpu * 1e-9, s1 - s0, f1 - f0
-                    self.count = k + 1
+                self._depth = 0
+                self._took((wall, cpu, s1 - s0, f1 - f0), thrust)
 
-        ctrl.step = timed  # (an instance attribute: this controller only)
+        return timed
+
+    def _took(self, usage: tuple[int, int, int, int], thrust: bool) -> None:
+        if not thrust:  # (a prepare(): kept for the step it prepared)
+            self._prepared = usage
+            return
+        k = self.count
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None and prepared[0] > usage[0]:
+            usage = prepared
+        if k < self._steps:
+            self.cpu_s[k], self.switches[k], self.faults[k] = usage[1] * 1e-9, usage[2], usage[3]
+            self.count = k + 1
 
 
 #: Why a step ended beyond the budget's allowance (:func:`miss_cause`).

@@ -44,7 +44,7 @@ def budget_table(runs: Sequence[Mapping[str, Any]]) -> str:
             r["budget_misses"],
             r["budget_misses_beyond_allowance"],
             fmt(r.get("budget_cpu_max_ms")),
-            r.get("budget_cpu_beyond_allowance", "—"),
+            fmt(r.get("budget_cpu_beyond_allowance")),
             r["cut_short_steps"],
             r["fallbacks"],
         ]
