@@ -356,22 +356,34 @@ def analyse(data: dict, steps: int, dt: float, budget: float | None = None) -> d
         },
         "windows": windows,
         "budget": _budget_misses(data, budget, windows, win),
-        "fallbacks": int(np.sum(data["fallback"])),
-        "first_fallback_step": int(np.argmax(data["fallback"])) if np.any(data["fallback"]) else None,
+        # (the untraced steps; the traced windows' apart, as the budget's misses)
+        "fallbacks": int(np.sum(data["fallback"] & ~data["traced_step"])),
+        "first_fallback_step": _first(data["fallback"] & ~data["traced_step"]),
+        "traced_fallbacks": int(np.sum(data["fallback"] & data["traced_step"])),
         "closed_loop_cost_per_100s": float(np.sum(data["cost"]) / (data["sim_time_s"] / 100.0)),
     }
 
 
+def _first(mask: np.ndarray) -> int | None:
+    """The first index where ``mask`` holds (None if nowhere)."""
+    return int(np.argmax(mask)) if np.any(mask) else None
+
+
 def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: int) -> dict | None:
-    """The steps over the budget; each one beyond the allowance with what the machine was doing
-    meanwhile: the CPU other programs used during its block of :data:`LOAD_BLOCK` steps (from
-    ``/proc/stat``; the 10 % window's if the run has no block samples), its phases and its
-    fallback reason."""
+    """The untraced steps over the budget; each one beyond the allowance with what the machine
+    was doing meanwhile: the CPU other programs used during its block of :data:`LOAD_BLOCK`
+    steps (from ``/proc/stat``; the 10 % window's if the run has no block samples), its phases
+    and its fallback reason. The traced windows' steps are counted apart (``traced_*``):
+    tracemalloc slows allocations about 3x, and a step it pushed over the budget is the
+    tracing's (measured on paper-w1, OSQP, 2 ms, 20 000 steps: 102–766 budget fallbacks in
+    each traced window, 0–2 in each untraced one)."""
     if budget is None:
         return None
     tot = data["total"]
+    traced = np.asarray(data["traced_step"], dtype=bool)
+    counted = ~traced
     limit = budget + common.BUDGET_ALLOWANCE_S
-    over = np.flatnonzero(tot > limit)
+    over = np.flatnonzero((tot > limit) & counted)
     blocks = data.get("block_cpu") or []
     prep = data.get("preparation", np.full(tot.shape, np.nan))
     reasons = data.get("miss_reasons", {})
@@ -421,18 +433,22 @@ def _budget_misses(data: dict, budget: float | None, windows: list[dict], win: i
         for i in over
     ]
     busy = [m for m in listed if m["others_cores"] is not None and m["others_cores"] >= BUSY_CORES]
+    kept = tot[counted]
     return {
         "step_budget_s": budget,
         "allowance_s": common.BUDGET_ALLOWANCE_S,
-        "misses": int(np.sum(tot > budget)),
+        "misses": int(np.sum(kept > budget)),
         "misses_beyond_allowance": int(over.size),
         "beyond_allowance_while_others_busy": len(busy),
         "busy_threshold_cores": BUSY_CORES,
         "load_block_steps": LOAD_BLOCK,
-        "max_ms": float(tot.max() * 1e3),
-        "p999_ms": float(np.percentile(tot, 99.9) * 1e3),
-        "median_ms": float(np.median(tot) * 1e3),
-        **common.cpu_summary(cpu, limit),
+        "max_ms": float(kept.max() * 1e3),
+        "p999_ms": float(np.percentile(kept, 99.9) * 1e3),
+        "median_ms": float(np.median(kept) * 1e3),
+        **common.cpu_summary(None if cpu is None else cpu[counted], limit),
+        "traced_steps": int(traced.sum()),
+        "traced_misses": int(np.sum(tot[traced] > budget)),
+        "traced_misses_beyond_allowance": int(np.sum(tot[traced] > limit)),
         "beyond_allowance": listed[:200],
         "causes": dict(Counter(m["cause"] for m in listed)),
         "part_medians_ms": {k: v * 1e3 for k, v in med.items()},
@@ -587,6 +603,23 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
     ]
 
 
+def _traced_counts(r: dict) -> str:
+    """The traced windows' own budget misses and fallbacks (a sentence; empty untraced)."""
+    budget = r.get("budget")
+    n = None if budget is None else budget["traced_steps"]
+    if not n and not r.get("traced_fallbacks"):
+        return ""
+    misses = (
+        ""
+        if budget is None
+        else f"{budget['traced_misses']} over the budget, {budget['traced_misses_beyond_allowance']} beyond +0.2 ms, "
+    )
+    return (
+        f" In the traced windows{'' if n is None else f' ({n} steps)'}, where tracemalloc slows allocations about "
+        f"3x and which the counts above leave out: {misses}{r['traced_fallbacks']} fallbacks."
+    )
+
+
 def _markdown(p: dict) -> str:
     r = p["result"]
     mem, lat = r["memory"], r["latency"]
@@ -656,13 +689,13 @@ def _markdown(p: dict) -> str:
             ""
             if r.get("budget") is None
             else f"step budget {fmt(r['budget']['step_budget_s'] * 1e3)} ms: "
-            f"{r['budget']['misses']} steps over it, {r['budget']['misses_beyond_allowance']} beyond "
-            f"+0.2 ms (max {fmt(r['budget']['max_ms'])} ms); the steps' own CPU time: max "
+            f"{r['budget']['misses']} untraced steps over it, {r['budget']['misses_beyond_allowance']} beyond "
+            f"+0.2 ms (max {fmt(r['budget']['max_ms'])} ms); their own CPU time: max "
             f"{fmt(r['budget'].get('cpu_max_ms'))} ms, p99.9 {fmt(r['budget'].get('cpu_p999_ms'))} ms, "
-            f"{r['budget'].get('cpu_beyond_allowance', '—')} steps beyond the budget + 0.2 ms; "
+            f"{fmt(r['budget'].get('cpu_beyond_allowance'))} steps beyond the budget + 0.2 ms; "
         )
         + f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
-        f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s.",
+        f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s." + _traced_counts(r),
         "",
         "Slowest steps: "
         + ", ".join(

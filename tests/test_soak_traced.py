@@ -1,0 +1,67 @@
+"""The soak's budget misses and fallbacks leave the traced windows out and count them apart."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from sqp_tube.benchmarks.soak import WINDOWS, analyse, trace_windows
+
+
+def _data(steps: int, budget: float) -> dict:
+    """A soak's arrays: every step at half the budget, except inside the traced windows, where
+    every 4th step is 3x the budget and falls back; one untraced step beyond the allowance."""
+    total = np.full(steps, 0.5 * budget)
+    traced = np.zeros(steps, dtype=bool)
+    for a, b in trace_windows(steps):
+        traced[a:b] = True
+    slow = traced & (np.arange(steps) % 4 == 0)
+    total[slow] = 3.0 * budget
+    total[7] = 2.0 * budget  # (untraced, beyond budget + 0.2 ms)
+    fallback = slow.copy()
+    fallback[7] = True
+    return {
+        "checkpoints": {"rss_mib": np.full(10, 100.0), "gc_objects": np.full(10, 1000)},
+        "traced": [],
+        "total": total,
+        "feedback": 0.2 * total,
+        "preparation": 0.5 * total,
+        "window_cpu": [{"others_cores": 0.0}] * WINDOWS,
+        "traced_step": traced,
+        "fallback": fallback,
+        "fallback_reasons": [Counter() for _ in range(WINDOWS + 1)],
+        "miss_reasons": {},
+        "cost": np.zeros(steps),
+        "sim_time_s": steps * 0.1,
+        "cpu": 0.9 * total,
+    }
+
+
+def test_traced_steps_are_not_the_controllers_misses_or_fallbacks():
+    steps, budget = 400, 0.002
+    data = _data(steps, budget)
+    res = analyse(data, steps, 0.1, budget)
+    b = res["budget"]
+    traced = data["traced_step"]
+    slow_traced = int(np.sum(traced & (np.arange(steps) % 4 == 0)))
+    assert b["traced_steps"] == int(traced.sum()) == 80
+    assert b["traced_misses"] == b["traced_misses_beyond_allowance"] == slow_traced == 20
+    # the untraced steps: the one step at 2x the budget, nothing else
+    assert b["misses"] == b["misses_beyond_allowance"] == 1
+    assert [m["step"] for m in b["beyond_allowance"]] == [7]
+    assert b["max_ms"] == 2.0 * budget * 1e3
+    assert b["cpu_max_ms"] == 0.9 * 2.0 * budget * 1e3 and b["cpu_beyond_allowance"] == 1
+    assert res["fallbacks"] == 1 and res["first_fallback_step"] == 7
+    assert res["traced_fallbacks"] == slow_traced
+
+
+def test_an_untraced_soak_counts_every_step():
+    steps, budget = 200, 0.002
+    data = _data(steps, budget)
+    data["traced_step"][:] = False
+    res = analyse(data, steps, 0.1, budget)
+    b = res["budget"]
+    assert b["traced_steps"] == b["traced_misses"] == res["traced_fallbacks"] == 0
+    n_slow = int(np.sum(data["total"] > budget))
+    assert b["misses"] == n_slow and res["fallbacks"] == int(np.sum(data["fallback"]))
