@@ -65,3 +65,15 @@ def test_an_untraced_soak_counts_every_step():
     assert b["traced_steps"] == b["traced_misses"] == res["traced_fallbacks"] == 0
     n_slow = int(np.sum(data["total"] > budget))
     assert b["misses"] == n_slow and res["fallbacks"] == int(np.sum(data["fallback"]))
+
+
+def test_the_report_gives_the_traced_windows_counts_in_a_sentence_of_their_own():
+    from sqp_tube.benchmarks.soak import _traced_counts
+
+    steps, budget = 400, 0.002
+    res = analyse(_data(steps, budget), steps, 0.1, budget)
+    text = _traced_counts(res)
+    assert "(80 steps)" in text and "20 over the budget, 20 beyond +0.2 ms, 20 fallbacks" in text
+    # untraced runs and runs without a budget that had no traced fallback: nothing to add
+    assert _traced_counts({"budget": None, "traced_fallbacks": 0}) == ""
+    assert _traced_counts({"budget": {"traced_steps": 0}, "traced_fallbacks": 0}) == ""

@@ -605,18 +605,18 @@ def _misses_markdown(budget: dict | None, stalls: dict | None = None, limit: int
 
 def _traced_counts(r: dict) -> str:
     """The traced windows' own budget misses and fallbacks (a sentence; empty untraced)."""
-    budget = r.get("budget")
-    n = None if budget is None else budget["traced_steps"]
-    if not n and not r.get("traced_fallbacks"):
+    budget = r.get("budget") or {}
+    n = budget.get("traced_steps")
+    if not n and not r.get("traced_fallbacks"):  # (untraced, or a result from before the split)
         return ""
     misses = (
-        ""
-        if budget is None
-        else f"{budget['traced_misses']} over the budget, {budget['traced_misses_beyond_allowance']} beyond +0.2 ms, "
+        f"{budget['traced_misses']} over the budget, {budget['traced_misses_beyond_allowance']} beyond +0.2 ms, "
+        if n
+        else ""
     )
     return (
-        f" In the traced windows{'' if n is None else f' ({n} steps)'}, where tracemalloc slows allocations about "
-        f"3x and which the counts above leave out: {misses}{r['traced_fallbacks']} fallbacks."
+        f" In the traced windows{f' ({n} steps)' if n else ''}, where tracemalloc slows allocations about "
+        f"3x and which the counts above leave out: {misses}{r.get('traced_fallbacks', 0)} fallbacks."
     )
 
 
