@@ -244,6 +244,12 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--stall-probe", type=float, default=10.0,
         help="seconds of the machine-stall probe before and after the run (default 10; 0: none)",
     )  # fmt: skip
+    p.add_argument(
+        "--split",
+        action="store_true",
+        help="run the phases apart: feedback(t, x), then prepare(t + δ) after the thrust; a step's latency is "
+        "its longer call (default: one step() call per instant)",
+    )
     _norm(p)
     _budget(p)
     _common(p, "soak", steps=False)

@@ -77,3 +77,33 @@ def test_the_report_gives_the_traced_windows_counts_in_a_sentence_of_their_own()
     # untraced runs and runs without a budget that had no traced fallback: nothing to add
     assert _traced_counts({"budget": None, "traced_fallbacks": 0}) == ""
     assert _traced_counts({"budget": {"traced_steps": 0}, "traced_fallbacks": 0}) == ""
+
+
+def test_a_split_soak_times_each_step_by_its_longer_call(monkeypatch):
+    """``bench soak --split``: feedback(t, x), then prepare(t + δ); a step's time is the longer
+    of its feedback call and the prepare() call that prepared it (each call has the budget to
+    itself), as the controller's own records give them."""
+    from sqp_tube.benchmarks import soak as soak_mod
+    from sqp_tube.benchmarks.common import BenchmarkSpec
+
+    built = []
+    build = BenchmarkSpec.build_controller
+
+    def keep(self, sc, params=None):
+        ctrl = build(self, sc, params)
+        built.append(ctrl)
+        return ctrl
+
+    monkeypatch.setattr(BenchmarkSpec, "build_controller", keep)
+    spec = BenchmarkSpec(scenario="paper-w1", backend="osqp", step_budget=0.05, initialize=True, split=True)
+    steps = 100
+    data = soak_mod.soak(spec, steps, 5, trace=False, quiet=True)
+    ctrl = built[-1]
+    thrust, prepare = ctrl.history.column("thrust_s"), ctrl.history.column("prepare_call_s")
+    assert thrust.shape == (steps,)
+    assert prepare[0] == 0.0 and np.all(prepare[1:] > 0.0)  # (step 0 was prepared by initialize())
+    np.testing.assert_array_equal(data["total"], np.maximum(thrust, prepare))
+    # a plain soak: the step() calls, no prepare() call of their own
+    plain = soak_mod.soak(BenchmarkSpec(scenario="paper-w1", backend="osqp", step_budget=0.05), steps, 5, False, True)
+    assert np.all(built[-1].history.column("prepare_call_s") == 0.0)
+    np.testing.assert_array_equal(plain["total"], built[-1].history.column("thrust_s"))

@@ -130,10 +130,12 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
     ctrl = spec.build_controller(sc)
+    if spec.split and not callable(getattr(ctrl, "prepare", None)):
+        raise BenchError(f"--split needs a controller with prepare(); {type(ctrl).__name__} has none")
     # the problems' per-instant timings (Problems 1 and 2 of the tube MPC; none elsewhere)
     timings = [p.timing for p in (getattr(ctrl, "p1", None), getattr(ctrl, "p2", None)) if hasattr(p, "timing")]
     plant = Plant(ctrl.params, sc.disturbance, sc.plant_substeps)
-    total = np.zeros(steps)  # each step() call's latency (StepRecord.thrust_s)
+    total = np.zeros(steps)  # each step's call latency (the longer call with the phases split)
     preparation = np.zeros(steps)
     feedback = np.zeros(steps)
     qp = np.zeros(steps)
@@ -171,9 +173,12 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     def take(j: int, rec) -> None:
         """Step ``j``'s record, once complete (read one step late: each call completes the
         record before it, as in a vehicle loop that reads none). Its time is the call's
-        latency, ``thrust_s``: what the budget bounds."""
-        total[j], feedback[j], preparation[j] = rec.thrust_s, rec.feedback_s, rec.preparation_s
-        if limit is not None and rec.thrust_s > limit:
+        latency, ``thrust_s`` (with the phases split, the longer of it and the ``prepare()``
+        call's that prepared the step, ``prepare_call_s``: each call has the budget to
+        itself): what the budget bounds."""
+        total[j] = max(rec.thrust_s, rec.prepare_call_s)
+        feedback[j], preparation[j] = rec.feedback_s, rec.preparation_s
+        if limit is not None and total[j] > limit:
             miss_reasons[j] = rec.fallback_reason
         p1_qp[j], p2_qp[j] = rec.p1_qp_wall_s, rec.p2_qp_wall_s
         p2_prep[j] = rec.p2_preparation_s
@@ -199,7 +204,12 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             tracemalloc.start()
             tracing = True
         t = k * dt
-        tau = ctrl.step(t, x)
+        if spec.split:  # (as a real-time iteration: the next instant prepared after the thrust)
+            tau = ctrl.feedback(t, x)
+            if k + 1 < steps:
+                ctrl.prepare(t + dt)
+        else:
+            tau = ctrl.step(t, x)
         probe[k] = common.cpu_probe()  # (outside the step: how fast the CPU runs just now)
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
         if pending is not None:
@@ -492,6 +502,7 @@ def run(args: argparse.Namespace) -> int:
     spec = BenchmarkSpec(
         scenario=args.scenario, backend=backend, norm_mode=args.norm_mode, prediction_hold=args.prediction_hold,
         step_budget=args.step_budget, initialize=args.initialize, cold_start=args.cold_start,
+        split=bool(getattr(args, "split", False)),
     )  # fmt: skip
     env = common.environment()
     probe = float(getattr(args, "stall_probe", 0.0) or 0.0)
@@ -511,6 +522,7 @@ def run(args: argparse.Namespace) -> int:
         "simulated_time_s": data["sim_time_s"],
         "wall_time_s": data["wall_s"],
         "tracemalloc": not args.no_tracemalloc,
+        "split": spec.split,
         "what_is_simulated": (
             "closed loop with the plant integrated as usual (RK4, 10 substeps, disturbance "
             f"{type(sc.disturbance).__name__}); the controller gets the simulated vehicle state each step"
@@ -662,7 +674,8 @@ def _markdown(p: dict) -> str:
     sites = [[s["window"], s["site"], fmt(s["size_kib"], ".1f"), s["blocks"]] for s in r.get("retained_sites", [])]
     u = lat["untraced_steps_ms"]
     lines = [
-        f"# Soak — {p['steps']} controller steps ({p['simulated_time_s']:.0f} s simulated), back-end {p['backend']}",
+        f"# Soak — {p['steps']} controller steps ({p['simulated_time_s']:.0f} s simulated), back-end {p['backend']}"
+        + (", the phases split (feedback(t, x), then prepare(t + δ))" if p.get("split") else ""),
         "",
         f"What runs: {p['what_is_simulated']}. Scenario `{p['scenario']['name']}`'s path and disturbance for "
         f"{p['simulated_time_s']:.0f} s. Wall time {p['wall_time_s']:.0f} s. Memory is sampled after a full "
