@@ -679,8 +679,13 @@ def _markdown(p: dict) -> str:
         "",
         f"What runs: {p['what_is_simulated']}. Scenario `{p['scenario']['name']}`'s path and disturbance for "
         f"{p['simulated_time_s']:.0f} s. Wall time {p['wall_time_s']:.0f} s. Memory is sampled after a full "
-        "gc.collect() between steps; tracemalloc runs only in the 2nd and the 9th tenth of the run (it slows "
-        "allocations about 3x), so the latency windows compared — the first and the last tenth — are untraced.",
+        "gc.collect() between steps; "
+        + (
+            "tracemalloc runs only in the 2nd and the 9th tenth of the run (it slows allocations about 3x), so the "
+            "latency windows compared — the first and the last tenth — are untraced."
+            if p.get("tracemalloc", True)
+            else "tracemalloc is off (--no-tracemalloc): RSS and gc-tracked objects only."
+        ),
         "",
         f"**Memory: {'no growth' if mem['no_growth'] else 'GROWTH'}** (thresholds: RSS growth ≤ "
         f"{mem['thresholds']['rss_mib']:g} MiB first vs last 10 %; retained by a traced window ≤ "
