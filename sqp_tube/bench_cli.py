@@ -182,6 +182,16 @@ def _qp_start(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _split(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--split",
+        action="store_true",
+        help="run the phases apart, as a real-time-iteration loop does: feedback(t, x) at the measurement, "
+        "prepare(t + δ) right after the thrust; the budget checks (and the soak's step times) take a step's "
+        "longer call (default: one step() call per instant)",
+    )
+
+
 def _norm(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--norm-mode",
@@ -214,12 +224,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         help="call each step at its sampling instant in wall-clock time (sleep until k δ), as a vehicle loop at "
         "δ does, instead of back-to-back: a 200-step run then takes 20 s",
     )
-    p.add_argument(
-        "--split",
-        action="store_true",
-        help="run the phases apart, as a real-time-iteration loop does: feedback(t, x) at the measurement, "
-        "prepare(t + δ) right after the thrust (default: one step() call per instant)",
-    )
+    _split(p)
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 
@@ -244,12 +249,7 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         "--stall-probe", type=float, default=10.0,
         help="seconds of the machine-stall probe before and after the run (default 10; 0: none)",
     )  # fmt: skip
-    p.add_argument(
-        "--split",
-        action="store_true",
-        help="run the phases apart: feedback(t, x), then prepare(t + δ) after the thrust; a step's latency is "
-        "its longer call (default: one step() call per instant)",
-    )
+    _split(p)
     _norm(p)
     _budget(p)
     _common(p, "soak", steps=False)
