@@ -107,3 +107,21 @@ def test_a_split_soak_times_each_step_by_its_longer_call(monkeypatch):
     plain = soak_mod.soak(BenchmarkSpec(scenario="paper-w1", backend="osqp", step_budget=0.05), steps, 5, False, True)
     assert np.all(built[-1].history.column("prepare_call_s") == 0.0)
     np.testing.assert_array_equal(plain["total"], built[-1].history.column("thrust_s"))
+
+
+def test_the_report_names_the_first_fallback_only_where_there_was_one():
+    from sqp_tube.benchmarks.soak import _markdown
+
+    steps, budget = 400, 0.002
+    data = _data(steps, budget)
+    data["traced_step"][:] = False
+    data["fallback"][:] = False
+    res = analyse(data, steps, 0.1, budget)
+    payload = {
+        "result": res, "steps": steps, "simulated_time_s": 40.0, "backend": "osqp", "what_is_simulated": "x",
+        "scenario": {"name": "paper-w1"}, "wall_time_s": 1.0, "tracemalloc": False, "environment": {},
+        "load_after": {},
+    }  # fmt: skip
+    res["retained_sites"] = []
+    line = next(li for li in _markdown(payload).splitlines() if li.startswith("All untraced"))
+    assert "fallbacks 0;" in line and "None" not in line

@@ -712,7 +712,9 @@ def _markdown(p: dict) -> str:
             f"{fmt(r['budget'].get('cpu_max_ms'))} ms, p99.9 {fmt(r['budget'].get('cpu_p999_ms'))} ms, "
             f"{fmt(r['budget'].get('cpu_beyond_allowance'))} steps beyond the budget + 0.2 ms; "
         )
-        + f"fallbacks {r['fallbacks']} (first at step {r['first_fallback_step']}); "
+        + f"fallbacks {r['fallbacks']}"
+        + ("" if r["first_fallback_step"] is None else f" (first at step {r['first_fallback_step']})")
+        + "; "
         f"closed-loop cost {r['closed_loop_cost_per_100s']:.4f} per 100 s." + _traced_counts(r),
         "",
         "Slowest steps: "
