@@ -199,9 +199,7 @@ class ControllerBase:
     def last(self) -> StepRecord:
         """Record of the latest step (:class:`~sqp_tube.records.StepRecord`), completed if it
         was not yet (module docstring)."""
-        if self._pending is not None:
-            self._complete_pending()
-        return self._last
+        return self.latest_record()
 
     def latest_record(self, complete: bool = True) -> StepRecord:
         """The latest step's record: as :attr:`last`, or with ``complete=False`` as it is, its
@@ -215,19 +213,15 @@ class ControllerBase:
         complete : bool, optional
             Complete a pending record first (default), as :attr:`last` does.
         """
-        if self._pending is None:
-            return self._last
         if complete:
             self._complete_pending()
-            return self._last
-        return self._pending
+        return self._last if self._pending is None else self._pending
 
     @property
     def history(self) -> History:
         """The records of the last ``config.history_size`` steps, the latest one completed if
         it was not yet (module docstring)."""
-        if self._pending is not None:
-            self._complete_pending()
+        self._complete_pending()
         return self._history
 
     @property
@@ -328,6 +322,14 @@ class ControllerBase:
         of its ``total_s``; a call that raised leaves no such time to the next one)."""
         self._completed_s = self._complete_pending()
 
+    def _call_times(self, rec: StepRecord, t_start: int, end: int) -> None:
+        """``rec.thrust_s``, the call's latency from its entry ``t_start`` to ``end``
+        (``perf_counter_ns``), and ``rec.total_s``, that time without the completion of an
+        earlier record at the call's start (:meth:`_complete_in_call`), which is that record's."""
+        rec.thrust_s = (end - t_start) * 1e-9
+        rec.total_s = rec.thrust_s - self._completed_s
+        self._completed_s = 0.0
+
     def _finish(self, rec: StepRecord) -> int:
         """Keep the record of a held step now (``last``, the history, the health counters).
 
@@ -393,9 +395,9 @@ class ControllerBase:
         self._end_record(rec)
         self._pending = rec
         end = time.perf_counter_ns()
-        rec.thrust_s = (end - t_start) * 1e-9
-        rec.total_s = rec.thrust_s - self._completed_s + (0.0 if prepared_here else rec.preparation_s)
-        self._completed_s = 0.0
+        self._call_times(rec, t_start, end)
+        if not prepared_here:  # (its preparation ran in an earlier prepare() call)
+            rec.total_s += rec.preparation_s
         budget = self._budget
         if budget is not None:
             rec.budget_s = budget.budget
@@ -443,8 +445,6 @@ class ControllerBase:
         rec.bad_measurement = not path
         rec.fallback = True
         rec.fallback_reason = f"{'bad path' if path else 'bad measurement'}: {reason}{note}"
-        rec.thrust_s = (time.perf_counter_ns() - t_start) * 1e-9
-        rec.total_s = rec.thrust_s - self._completed_s
-        self._completed_s = 0.0
+        self._call_times(rec, t_start, time.perf_counter_ns())
         self._finish(rec)  # (kept now: a held step has nothing to complete after its thrust)
         return tau.copy()

@@ -747,7 +747,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         """The nominal error state ``Z_nom`` of the next step (None before the first): advanced
         by the last step's first nominal input after its thrust, when its record is completed
         (:meth:`_complete_record`)."""
-        if self._pending is not None:
+        if self._pending is not None:  # (read inside every step: no call where none is pending)
             self._complete_pending()
         return self._nominal
 
@@ -812,5 +812,3 @@ def _fallback_reason(rec: StepRecord, timing1, timing2) -> str:
     """The record's ``fallback_reason``: which problem fell back and why (``""`` if neither)."""
     p1 = "P1 " + _reason(timing1) + " " if rec.p1_fallback else ""
     return (p1 + ("P2 " + _reason(timing2) if rec.p2_fallback else "")).strip()
-
-

@@ -47,7 +47,7 @@ from sqp_tube.records import (
 )
 from sqp_tube.scenarios import Scenario
 
-__all__ = ["SimResult", "simulate", "simresult_columns"]
+__all__ = ["SimResult", "simulate", "simresult_columns", "closed_loop_call"]
 
 _ARRAYS = (
     "times",
@@ -433,6 +433,37 @@ def json_ready(obj: Any) -> Any:
 
 
 # ------------------------------------------------------------------------- simulate
+def closed_loop_call(controller, t: float, x: np.ndarray, t_next: float | None, split: bool) -> np.ndarray:
+    """The thrust for the measurement ``x`` at ``t``: ``step(t, x)``, or with ``split`` as a
+    real-time-iteration loop runs it, ``feedback(t, x)`` and at once ``prepare(t_next)`` for
+    the next instant.
+
+    Parameters
+    ----------
+    controller
+        A controller with the ``TubeMPC`` interface (``prepare`` too, with ``split``).
+    t : float
+        The sampling instant (s).
+    x : ndarray, shape (6,)
+        The measured vehicle state.
+    t_next : float or None
+        The next sampling instant, prepared with ``split`` (None after the last step).
+    split : bool
+        Run the phases apart instead of one ``step()`` call.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        The thrust.
+    """
+    if not split:
+        return controller.step(t, x)
+    tau = controller.feedback(t, x)
+    if t_next is not None:  # (the next instant prepared before its measurement)
+        controller.prepare(t_next)
+    return tau
+
+
 def _step_record(controller) -> StepRecord:
     """The record of the step just taken, left pending where the controller completes its
     records after the thrust (:meth:`~sqp_tube.control_base.ControllerBase.latest_record`):
@@ -560,12 +591,8 @@ def simulate(
             states[k] = x
             if paced:
                 _pace_until(t_wall + t)
-            if split:
-                tau = np.asarray(controller.feedback(t, x), dtype=float)
-                if k + 1 < n:  # (the next instant prepared before its measurement)
-                    controller.prepare(float(times[k + 1]))
-            else:
-                tau = np.asarray(controller.step(t, x), dtype=float)
+            t_next = float(times[k + 1]) if k + 1 < n else None
+            tau = np.asarray(closed_loop_call(controller, t, x, t_next, split), dtype=float)
             thrust[k] = tau
             omega[k] = plant.disturbance_at(t, x)
             records.append(_step_record(controller))

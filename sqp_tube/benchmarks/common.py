@@ -97,6 +97,14 @@ class BenchError(Exception):
 
 
 # ------------------------------------------------------------------------ timing
+def call_latency(thrust_s, prepare_call_s):
+    """A step's latency as the budget bounds it: its call that returned the thrust, or with
+    the phases split the ``prepare()`` call that prepared it if that was longer (each call has
+    the budget to itself; ``StepRecord.thrust_s``, ``prepare_call_s``: 0 for ``step()``).
+    Scalars or arrays."""
+    return np.maximum(thrust_s, prepare_call_s)
+
+
 def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The per-step timing breakdown (seconds) from step-record columns (module doc)."""
     c = {k: np.asarray(v, dtype=float) for k, v in columns.items() if k.endswith("_s")}
@@ -110,7 +118,7 @@ def timing_columns(columns: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         "feedback": c["feedback_s"],
         "thrust": thrust,
         "prepare_call": prepare_call,
-        "call": np.maximum(thrust, prepare_call),
+        "call": call_latency(thrust, prepare_call),
         "p1": c["p1_preparation_s"] + c["p1_feedback_s"],
         "p2": c["p2_preparation_s"] + c["p2_feedback_s"],
         "qp": qp,

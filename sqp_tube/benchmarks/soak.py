@@ -127,6 +127,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
     """Run the soak; returns per-step arrays, checkpoints, windows and traced windows."""
     from sqp_tube.model import error_state, thrust_offset
     from sqp_tube.plant import Plant
+    from sqp_tube.simulation import closed_loop_call
 
     sc = spec.build_scenario().replace(duration=steps * scenarios_dt(spec))
     ctrl = spec.build_controller(sc)
@@ -176,7 +177,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
         latency, ``thrust_s`` (with the phases split, the longer of it and the ``prepare()``
         call's that prepared the step, ``prepare_call_s``: each call has the budget to
         itself): what the budget bounds."""
-        total[j] = max(rec.thrust_s, rec.prepare_call_s)
+        total[j] = common.call_latency(rec.thrust_s, rec.prepare_call_s)
         feedback[j], preparation[j] = rec.feedback_s, rec.preparation_s
         if limit is not None and total[j] > limit:
             miss_reasons[j] = rec.fallback_reason
@@ -204,12 +205,7 @@ def soak(spec: BenchmarkSpec, steps: int, checkpoints: int, trace: bool, quiet: 
             tracemalloc.start()
             tracing = True
         t = k * dt
-        if spec.split:  # (as a real-time iteration: the next instant prepared after the thrust)
-            tau = ctrl.feedback(t, x)
-            if k + 1 < steps:
-                ctrl.prepare(t + dt)
-        else:
-            tau = ctrl.step(t, x)
+        tau = closed_loop_call(ctrl, t, x, t + dt if k + 1 < steps else None, spec.split)
         probe[k] = common.cpu_probe()  # (outside the step: how fast the CPU runs just now)
         overrun[k] = max((tm.qp_overrun_s for tm in timings), default=0.0)
         if pending is not None:
