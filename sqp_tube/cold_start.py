@@ -3,15 +3,17 @@
 The cold start is Problem 1 of the first instant from the local-law roll-out: a plan that
 must reach the terminal set within N1 δ under the scaled thrust limits, which the optimum
 does with bang-bang thrust. :class:`ColdStartSolver` solves it by SQP with the norms as
-exact second-order cones on Clarabel (a dependency of the package), whatever the
-controller's own back-end and norm treatment: the solution is the same KKT point (at a
-converged plan the cut of the linearised treatment is the cone), but each interior-point
-QP takes 10–15 iterations (0.5–0.8 ms) whatever the guess, and with exact cones the SQP
-needs no homotopy of the terminal radius. Measured (``docs/results/cold-start.md``): a
-usable plan of paper-w1 / paper-w2's first instant after 5 / 13 line-searched SQP
-iterations, against 17 QPs and 7000 ADMM iterations (≈ 30 ms) / no convergence (a QP at
-``max_iter``) for the default schedule on OSQP, whose QPs there need 50–2700 ADMM
-iterations each.
+exact second-order cones, whatever the controller's own back-end and norm treatment: the
+solution is the same KKT point (at a converged plan the cut of the linearised treatment is
+the cone), and with exact cones the SQP needs no homotopy of the terminal radius. Its QPs
+go to the compiled stage-structured interior point
+(:class:`~sqp_tube.ocp.cone_ipm.ConeInteriorPoint`, 7–14 iterations a QP warm-started within
+a solve at 13–25 µs each, 0.1–0.4 ms a QP), and to Clarabel (:data:`COLD_BACKEND`, a
+dependency of the package: 10–15 iterations, 0.5–0.8 ms a QP) where that does not end at
+the optimum. Measured (``docs/results/cold-start.md``): a usable plan of paper-w1 /
+paper-w2's first instant after 5 / 13 line-searched SQP iterations on either, against 17
+QPs and 7000 ADMM iterations (≈ 30 ms) / no convergence (a QP at ``max_iter``) for the
+default schedule on OSQP, whose QPs there need 50–2700 ADMM iterations each.
 
 A plan is *usable* (taken up) once the L1 violation of its rows is below :data:`VIOL_TOL`
 and it lies inside its sets (:meth:`NominalProblem.set_excess` ≤ ``nominal_reiterate_tol``)
@@ -59,7 +61,8 @@ from sqp_tube.steptime import HorizonReference
 
 __all__ = ["COLD_BACKEND", "VIOL_TOL", "STALL_TOL", "AncillaryColdStart", "ColdStartSolver", "ColdStartSteps"]
 
-#: The back-end of the cold start's own Problem 1 (with exact cones) …
+#: The back-end of the cold start's own Problem 1 (with exact cones; its QPs go to the
+#: compiled interior point first, :class:`~sqp_tube.ocp.cone_ipm.ConeInteriorPoint`) …
 COLD_BACKEND = "clarabel"
 #: … and its settings: the KKT solves refined to 1e-8 instead of 1e-13/1e-12 and no
 #: equilibration (the problem is scaled already: slacks stored as κ s) take 10–13
@@ -188,6 +191,11 @@ class ColdStartSolver:
         self.prob.setup(ref0)
         if cfg.step_budget is not None:  # per-solve limits on our clock from now on
             self.prob.ws.set_time_limit(self.prob._qp_limit)
+        # its QPs by the compiled interior point, Clarabel where that does not end at the
+        # optimum (ConeInteriorPoint): a QP 3-5 times faster, more of them in a budgeted step
+        # — and the same numbers with or without a budget (a budget that does not bind runs
+        # as no budget)
+        self.prob.use_interior_point()
         self.set_tol = cfg.nominal_reiterate_tol if cfg.nominal_reiterate_tol is not None else 1e-3
         self.max_iterations = int(cfg.cold_start_converge_iterations)
         self._iter_s: list[float] = []
@@ -213,6 +221,8 @@ class ColdStartSolver:
         self.prob.set_instant(self.ref, self.z0)
         self.w = self.prob.cold_guess(self.z0)
         self.y: np.ndarray | None = None
+        if self.prob.lq is not None:  # (nothing carried over from an earlier cold start)
+            self.prob.lq.reset()
         self.iterations = 0
         self.usable = self.failed = False
         self._prev_excess: float | None = None

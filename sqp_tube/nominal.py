@@ -19,6 +19,7 @@ from sqp_tube.discretization import rk4_error_input
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
 from sqp_tube.ocp.active_lq import ActiveSetLQ
+from sqp_tube.ocp.cone_ipm import ConeInteriorPoint
 from sqp_tube.ocp.linearization import Linearization
 from sqp_tube.ocp.norms import NormMode, SoftNormConstraints, with_resolved_norm_mode
 from sqp_tube.ocp.problem import ShootingProblem, quadratic_entries
@@ -68,6 +69,7 @@ class NominalProblem(ShootingProblem):
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector
+        self._cone_qp: ConeInteriorPoint | None = None  # (use_interior_point)
         if config.p1_lq_solve:  # (its QPs without the back-end while no inequality is active)
             self.lq = ActiveSetLQ(self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows)
 
@@ -203,6 +205,27 @@ class NominalProblem(ShootingProblem):
 
     def _linearize(self, w: np.ndarray) -> None:
         self._write_linearization(w, self.ref.table, self.z_nom0)
+        if self._cone_qp is not None:
+            self._cone_qp.linearized_at(w)
+
+    def use_interior_point(self, enabled: bool = True) -> ConeInteriorPoint | None:
+        """Solve this problem's QPs (exact cones) by the compiled stage-structured interior
+        point, after the active-set solve if there is one, before the back-end
+        (:class:`~sqp_tube.ocp.cone_ipm.ConeInteriorPoint`); returns it. ``enabled=False``:
+        by the active-set solve and the back-end again (returns None).
+
+        Parameters
+        ----------
+        enabled : bool, optional
+            Attach the interior point (default) or detach it.
+        """
+        if not enabled:
+            if self._cone_qp is not None:
+                self.lq, self._cone_qp = self._cone_qp.first, None
+            return None
+        if self._cone_qp is None:
+            self._cone_qp = self.lq = ConeInteriorPoint(self)
+        return self._cone_qp
 
     def _nonlinear_row_blocks(self):
         blocks = [self.dyn.rows, self.thrust.rows]

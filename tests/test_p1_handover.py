@@ -83,6 +83,7 @@ def test_initialize_under_a_budget_hands_problem1_over(monkeypatch, tight):
         assert r.p1_status == "solved" and not r.p1_fallback
     # the hand-over's plan is the exact-cone RTI iteration, solved independently here
     own = NominalProblem(ctrl.params, cfg.replace(norm_mode="soc", qp_options=dict(COLD_OPTIONS)), COLD_BACKEND)
+    own.use_interior_point()  # (as the cold start's problem: ColdStartSolver)
     assert len(seen) == HANDOVER_STEPS
     for t, table, w1, z0, z_taken in seen:
         ref = HorizonReference(t, table)

@@ -244,7 +244,8 @@ def test_budgeted_cold_start_joins_the_unbudgeted_run(name, backend, mode, p2_in
 def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name):
     """Every QP of the budgeted cold start's own problem spends its whole time limit and
     reports ``time_limit`` (a cold start that never fits the budget: an interior-point QP cut
-    short gives no iterate). After STARVED_LOSSES lost iterations the roll-out of its iterate
+    short gives no iterate; the compiled interior point is detached, so that every QP goes to
+    the faulty back-end). After STARVED_LOSSES lost iterations the roll-out of its iterate
     is taken up, flagged and warned (ControllerDegraded), and Problem 1's real-time
     iterations on the own back-end go on from it: the run tracks from 6 s on as the
     fault-free budgeted run does (within 5 %). Before this, such a controller never left
@@ -260,6 +261,7 @@ def test_a_cold_start_whose_qps_never_fit_the_budget_takes_its_roll_out_up(name)
     clean._cold_solver.per_step = 1
     _, err_clean = run_steps(clean, sc, steps, quiet=True)
     ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ctrl._cold_solver.prob.use_interior_point(False)  # (every QP on the faulty back-end)
     ws = ctrl._cold_solver.prob.ws
     ws.backend = FaultInjectingBackend(ws.backend, 1.0, ("spend_time_limit",))
     cpu = StepCPU(ctrl, steps)  # (the step's own CPU time: not the time the OS gave others)

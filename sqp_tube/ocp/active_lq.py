@@ -19,6 +19,7 @@ only a few (thrust rows at their limits, the terminal set's cut).
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -303,13 +304,14 @@ class ActiveSetLQ:
         self._prepare_s = (time.perf_counter_ns() - t0) * 1e-9
         return self._prepared
 
-    def solve(self, q: np.ndarray) -> SolveInfo | None:
+    def solve(self, q: np.ndarray, time_limit: float = math.inf) -> SolveInfo | None:
         """The QP's optimum from the workspace's current data with the linear term ``q``
         (the workspace's own, or with the linearisation's curvature term added), or
         ``None`` if the active-set solve does not end at it (an active cone, dependent active
         rows, a slack off zero, an active set that does not settle: the back-end must
         solve). The result is a new :class:`SolveInfo` (status ``"solved"``, 0 iterations,
-        ``lq`` set) whose arrays are its own."""
+        ``lq`` set) whose arrays are its own. ``time_limit``: not used (a solve is bounded by
+        :data:`MAX_CHANGES`)."""
         return self.solution() if self.attempt(q) else None
 
     def solution(self) -> SolveInfo:
@@ -364,6 +366,10 @@ class ActiveSetLQ:
             fixed_pos, AT_BOUND, MIN_NORM_ITERATIONS, *work,
         )  # fmt: skip
         return self.last_min_norm
+
+    def begin_solve(self) -> None:
+        """A solve of the problem begins (:meth:`ShootingProblem.solve_from`): nothing to do
+        here (the active set guessed from the last solution carries over)."""
 
     def reset(self) -> None:
         """Forget the last solution: nothing prepared or pending, and the next preparation's

@@ -11,6 +11,7 @@ and the optional full SQP with a merit-function line search
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, fields
 from typing import ClassVar
@@ -276,14 +277,14 @@ class ShootingProblem:
         self.ws.push()
         self.ws.q[:] = self._q_cost
 
-    def _solve_lq(self) -> SolveInfo | None:
+    def _solve_lq(self, time_limit: float = math.inf) -> SolveInfo | None:
         """The QP solved by the Riccati recursion with a small active set (:attr:`lq`), or
         ``None`` if there is no such solver or it does not end at the QP's optimum (the
-        back-end must solve)."""
+        back-end must solve). ``time_limit`` (s): what a solver that iterates may take."""
         lq = self.lq
         if lq is None:
             return None
-        info = lq.solve(self._lq_q())
+        info = lq.solve(self._lq_q(), time_limit)
         self._lq_y = None if info is None else info.y
         return info
 
@@ -442,6 +443,8 @@ class ShootingProblem:
         """
         sqp_tol = self.sqp_tol if tol is None else float(tol)
         n_iter = max(1, self.sqp_iterations if iterations is None else int(iterations))
+        if self.lq is not None:
+            self.lq.begin_solve()
         lq_tried = False  # (the first QP's Riccati solve ran already, and did not end at its optimum)
         if n_iter == 1 and linearized and not resume_qp and self.lq is not None and (
             deadline_ns is None or self._qp_time_limit(deadline_ns, reserve_s, 0.0) is not None
@@ -483,7 +486,10 @@ class ShootingProblem:
                 self._linearize(w)
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
-            solved = None if resumed or lq_tried else self._solve_lq()
+            solved = None
+            if not (resumed or lq_tried):  # (an lq solver that iterates gets the time left)
+                lq_limit = math.inf if deadline_ns is None else self._qp_time_limit(deadline_ns, reserve_s, post_qp_s)
+                solved = self._solve_lq(0.0 if lq_limit is None else lq_limit)
             if self.lq is not None and not resumed:
                 t_lq += self.lq.last_s
             if solved is not None:
