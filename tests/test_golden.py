@@ -26,7 +26,12 @@ solution's and the least-norm multipliers of its last stage (``TubeMPCConfig.p2_
 2026-12-24), the former runs kept as the ``-p2-backend`` cases, and again when that solve began
 to exchange a joining row that makes its active rows dependent for the active row whose
 multiplier reaches zero first (the QPs right after the cold start, OSQP's before: thrusts
-within 5.4e-4 of the range, tube sizes within 1.2e-4, error states within 1.3e-3). Each case is a 20 s paper scenario
+within 5.4e-4 of the range, tube sizes within 1.2e-4, error states within 1.3e-3); all of them when
+the cold start's QPs began to be solved by the compiled interior point
+(:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`, 2026-12-25: its QPs end at μ ≤ 1e-6, Clarabel's
+at its own tolerances, and the cold start stops where its plan is usable: thrusts within 1.4e-4
+of the range in the first steps and 2.3e-8 after 10 s, tube sizes within 1.3e-5, error states
+within 3.2e-4, no fallback added). Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
