@@ -54,7 +54,7 @@ def test_the_solution_meets_the_qps_kkt_conditions(name):
     ipm = prob.lq
     assert isinstance(ipm, ConeInteriorPoint)
     info = ipm.solve(prob.ws.q)
-    assert info is not None and info.usable and info.lq
+    assert info is not None and info.usable and info.ipm and not info.lq
     assert ipm.last_status == _kcq.CONE_QP_SOLVED and 5 <= ipm.last_iterations <= 40
     ws = prob.ws
     A, G = _matrices(ws)
@@ -146,7 +146,7 @@ def test_a_time_limit_caps_the_iterations_and_the_back_end_takes_over():
         info = prob.solve_from(solver.w, None, iterations=1)
     finally:
         ipm.max_iter = cap
-    assert info.usable and not info.lq and ipm.last_status == _kcq.CONE_QP_ITERATIONS
+    assert info.usable and not (info.lq or info.ipm) and ipm.last_status == _kcq.CONE_QP_ITERATIONS
 
 
 def test_the_interior_point_needs_exact_cones():

@@ -88,13 +88,18 @@ def test_finite_difference_stencil_is_exact_on_cubics():
 
 @pytest.mark.parametrize("method", ["complex", "finite-difference"])
 def test_paper_w1_closed_loop_on_the_position_alone_matches_the_closed_form_path(method):
+    """The closed loop on the position alone is the closed-form path's. Its tolerances are the
+    cold start's: its QPs end at μ ≤ 1e-6 (:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`),
+    where the finite-difference reference (1e-10 from the closed form) moved the first thrust
+    by 3.8e-3 N and the error states by 2.3e-6 (measured; on Clarabel's tighter tolerances
+    before: under 1e-3 N and 1e-6)."""
     sc = paper_w1()
     closed = simulate(TubeMPC(sc.path, config=sc.controller_config()), sc)
     path = paths.FromFunction(lambda t: np.array([t, np.sin(t)]), method=method)
     sc2 = dataclasses.replace(sc, path=path)
     mine = simulate(TubeMPC(path, config=sc2.controller_config()), sc2)
-    assert np.max(np.abs(mine.error_states - closed.error_states)) < 1e-6
-    assert np.max(np.abs(mine.thrust - closed.thrust)) < 1e-3  # N, of limits ±2000
+    assert np.max(np.abs(mine.error_states - closed.error_states)) < 1e-5
+    assert np.max(np.abs(mine.thrust - closed.thrust)) < 1e-2  # N, of limits ±2000
     m0, m1 = closed.metrics(), mine.metrics()
     for key in ("rms_x_e_after_2s", "rms_y_e_after_2s", "rms_psi_e_after_2s", "tube_containment_share"):
-        assert m1[key] == pytest.approx(m0[key], rel=1e-6), key
+        assert m1[key] == pytest.approx(m0[key], rel=1e-5), key

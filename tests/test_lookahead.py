@@ -63,10 +63,9 @@ def test_the_plans_solved_ahead_are_the_steps_own(backend, mode):
         assert list(ahead.columns[name]) == list(own.columns[name]), name
     assert own.columns["p1_sqp_iterations"][1] > 1  # (Problem 1 re-iterates at t = δ)
     window = slice(1, LOOKAHEAD + 1)
-    def qp_time(res):  # (the back-ends' and the Riccati solves': active set, interior point)
-        return np.asarray(res.columns["p1_qp_wall_s"])[window] + np.asarray(res.columns["p1_lq_s"])[window]
-
-    assert np.all(qp_time(ahead) == 0.0) and np.all(qp_time(own) > 0.0)
+    assert np.all(np.asarray(ahead.columns["p1_qp_wall_s"])[window] == 0.0)
+    solved_own = ~np.asarray(own.columns["p1_lq"], dtype=bool)[window]  # (else without a back-end)
+    assert solved_own[0] and np.all(np.asarray(own.columns["p1_qp_wall_s"])[window][solved_own] > 0.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         again = simulate(ctrl, sc, initialize=True)

@@ -109,7 +109,8 @@ class ConeInteriorPoint:
     def solve(self, q: np.ndarray, time_limit: float = math.inf) -> SolveInfo | None:
         """The QP's optimum by the active-set solve or else the interior point, or None if
         neither ends at it within ``time_limit`` (s; the interior point's iterations are
-        capped by it over their measured time); a new :class:`SolveInfo` with ``lq`` set."""
+        capped by it over their measured time); a new :class:`SolveInfo` (``lq`` set if the
+        active-set solve solved it, ``ipm`` if the interior point did)."""
         return self.solution() if self.attempt(q, time_limit) else None
 
     def solution(self) -> SolveInfo:
@@ -119,19 +120,18 @@ class ConeInteriorPoint:
         return self._solution
 
     def attempt(self, q: np.ndarray, time_limit: float = math.inf) -> bool:
-        """:meth:`solve` without its result object."""
-        t0 = time.perf_counter_ns()
+        """:meth:`solve` without its result object. :attr:`last_s` is the active-set solve's
+        time (the problem's ``lq_s``); the interior point's is its solution's
+        ``wall_time_s`` (a QP solver's, as a back-end's)."""
         first = self.first
         self.duals_pending = False
         self._from_first = first is not None and first.attempt(q)
+        self.last_s = first.last_s if first is not None else 0.0
         if self._from_first:
             self.duals_pending = first.duals_pending
             self.last_status, self.last_iterations = -1, 0
-            self.last_s = first.last_s
             return True
-        ok = self._interior_point(time_limit - (first.last_s if first is not None else 0.0))
-        self.last_s = (time.perf_counter_ns() - t0) * 1e-9
-        return ok
+        return self._interior_point(time_limit - self.last_s)
 
     def refine_duals(self, y: np.ndarray) -> int:
         """The active-set solve's least-norm multipliers, where its solution was taken."""
@@ -196,7 +196,8 @@ class ConeInteriorPoint:
         self._warm = status == _kcq.CONE_QP_SOLVED
         if status != _kcq.CONE_QP_SOLVED:
             return False
-        self._solution = self._result(w)
+        self._solution = info = self._result(w)
+        info.wall_time_s = info.solver_time_s = (time.perf_counter_ns() - t0) * 1e-9
         return True
 
     def _result(self, w: np.ndarray) -> SolveInfo:
@@ -220,4 +221,4 @@ class ConeInteriorPoint:
         r += np.bincount(p._a_cols, weights=p.ws.A_data * y[p._a_rows], minlength=p.n)
         y[self._init_rows] = -r[self._z0]
         its = self.last_iterations
-        return SolveInfo(usable=True, status="solved", iterations=its, z=z, y=y, y_cone=y_cone, lq=True)
+        return SolveInfo(usable=True, status="solved", iterations=its, z=z, y=y, y_cone=y_cone, ipm=True)

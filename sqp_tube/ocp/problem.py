@@ -511,7 +511,7 @@ class ShootingProblem:
             t_qp_wall += info.wall_time_s
             t_qp_solver += info.solver_time_s
             iters += info.iterations
-            if deadline_ns is not None and not info.lq:  # (the back-end's solves only)
+            if deadline_ns is not None and not (info.lq or info.ipm):  # (the back-end's solves only)
                 if info.status == "time_limit":
                     self.timing.cut_short = True
                 overrun = max(overrun, info.wall_time_s - limit)
@@ -548,7 +548,7 @@ class ShootingProblem:
         self._deadline_ns = None
         if info is not None and info.usable:
             self._keep(w, y)
-            if w is info.z and not info.lq:  # the back-end's own solution (or the iterate a
+            if w is info.z and not (info.lq or info.ipm):  # the back-end's own solution (or the iterate a
                 self._solved_epoch = self.ws.backend.iterate_epoch  # budget took up), full step
         self._set_timing(info, t_qp_wall, t_qp_solver, t_lq, overrun, iters)
         return info

@@ -51,6 +51,10 @@ class SolveInfo:
     lq : bool
         The QP was solved without the back-end, by the Riccati recursion with a small active
         set (:class:`sqp_tube.ocp.active_lq.ActiveSetLQ`).
+    ipm : bool
+        The QP was solved without the back-end, by the compiled interior point
+        (:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`); ``iterations`` and the times are
+        its own.
     """
 
     usable: bool = False
@@ -63,6 +67,7 @@ class SolveInfo:
     y_cone: np.ndarray | None = None
     error: str = ""
     lq: bool = False
+    ipm: bool = False
 
 
 def _copy(a) -> np.ndarray:
