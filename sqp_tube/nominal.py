@@ -16,6 +16,7 @@ import numpy as np
 
 from sqp_tube.config import TubeMPCConfig
 from sqp_tube.discretization import rk4_error_input
+from sqp_tube.kernels import rows as _rows
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.kernels.model import R_M
 from sqp_tube.ocp.active_lq import ActiveSetLQ
@@ -69,6 +70,7 @@ class NominalProblem(ShootingProblem):
         self.ref: HorizonReference | None = None
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector
+        self._setup_violation()
         self._cone_qp: ConeInteriorPoint | None = None  # (use_interior_point)
         if config.p1_lq_solve:  # (its QPs without the back-end while no inequality is active)
             self.lq = ActiveSetLQ(self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows)
@@ -233,36 +235,48 @@ class NominalProblem(ShootingProblem):
             blocks += [self.state_set.cut_rows, self.terminal.cut_rows]
         return blocks
 
-    def _cone_violation(self, w: np.ndarray) -> float:
-        if self.state_set.mode is not NormMode.SOC:
-            return 0.0
-        Z, N = w[self.Z], self.N
-        # violation() takes the raw (scaled) slack variables: its coefficients carry 1/κ
-        v_state = self.state_set.violation(
-            Z[1:], w[self.s_state[1:]][:, None], self._zero_center[1:], self._beta_state
-        )
-        v_term = self.terminal.violation(Z[N:], w[self.s_term][:, None], self._zero_center[:1], self._beta_term)
-        return float(np.sum(np.maximum(v_state, 0.0)) + np.sum(np.maximum(v_term, 0.0)))
+    def _setup_violation(self) -> None:
+        """The arguments of the compiled NLP rows (:func:`sqp_tube.kernels.rows.nominal_nlp_rows`,
+        :func:`~sqp_tube.kernels.rows.nominal_violation`), built once: the problem's index
+        arrays, its live QP arrays and norm bounds, and the work arrays."""
+        N, lin = self.N, self.state_set.mode is NormMode.LINEARIZED
+
+        def ix(a) -> np.ndarray:
+            return np.ascontiguousarray(a, dtype=np.int64)
+
+        none = np.zeros(0, dtype=np.int64)
+        ws = self.ws
+        self._rows_args = [
+            None, ix(self._a_rows), ix(self._a_cols), ws.A_data, ws.l, ws.u, ix(self.Z), ix(self.V),
+            ix(self.dyn.rows), ix(self.thrust.rows).reshape(N, 3), None, float(self.cfg.dt), self._P, self.m_inv,
+            self.f_min, self.f_max,
+            ix(self.Z[1:]), ix(np.ravel(self.s_state)[1:]), self._beta_state,
+            ix(self.state_set.cut_rows) if lin else none,
+            ix(self.Z[N:]), ix(np.ravel(self.s_term)), self._beta_term,
+            ix(self.terminal.cut_rows) if lin else none,
+            self.kappa,
+        ]  # fmt: skip
+        m = self.m
+        self._rows_work = (
+            np.empty((N, 6)), np.empty((N, 3)), np.empty((N, 6)), np.empty((0, 6, 6)), np.empty((0, 6, 3)),
+            np.empty((N, 3)), np.empty(m), np.empty(m), np.empty(m),
+        )  # fmt: skip
+        self._soc = not lin
+
+    def constraint_violation(self, w: np.ndarray) -> float:
+        """L1 violation of the NLP's constraints at ``w`` (its rows, and the norm constraints
+        held as exact cones), one compiled call (:func:`sqp_tube.kernels.rows.nominal_violation`)."""
+        a = self._rows_args
+        a[0], a[10] = w, self.ref.table
+        return _rows.nominal_violation(*a, self._soc, *self._rows_work)
 
     def _nlp_rows(self, w: np.ndarray):
-        ws, N, cfg = self.ws, self.N, self.cfg
-        c = self.matvec_A(w)
-        lo, hi = ws.l.copy(), ws.u.copy()
-        Z, V = w[self.Z], w[self.V]
-        Zn = rk4_error_input(Z[:N], V, self.ref.r_half(N), cfg.dt, False)[0]
-        c[self.dyn.rows] = Z[1:] - Zn
-        lo[self.dyn.rows] = hi[self.dyn.rows] = 0.0
-        c[self.thrust.rows] = self.thrust.offsets(Z[:N], self.ref.table, self._P) * self.m_inv + V
-        lo[self.thrust.rows] = self.f_min * self.m_inv
-        hi[self.thrust.rows] = self.f_max * self.m_inv
-        if self.state_set.mode is NormMode.LINEARIZED:
-            for nc, x, s, beta in (
-                (self.state_set, Z[1:], w[self.s_state[1:]] / self.kappa, self._beta_state),
-                (self.terminal, Z[N:], w[self.s_term] / self.kappa, self._beta_term),
-            ):
-                c[nc.cut_rows] = np.linalg.norm(x, axis=1) - s
-                hi[nc.cut_rows] = beta
-        return c, lo, hi
+        a = self._rows_args
+        a[0], a[10] = w, self.ref.table
+        work = self._rows_work
+        _rows.nominal_nlp_rows(*a, *work)
+        c, lo, hi = work[-3:]
+        return c.copy(), lo.copy(), hi.copy()
 
     def prepare(
         self, ref: HorizonReference, z_nom0: np.ndarray, cold: bool

@@ -38,6 +38,8 @@ __all__ = [
     "dynamics_rows",
     "thrust_rows",
     "norm_rows",
+    "nominal_nlp_rows",
+    "nominal_violation",
     "norm_curvature",
     "first_thrust_row",
     "SEGMENTS",
@@ -313,3 +315,92 @@ def insert_measurement(x0, s0, R, j, P, m_inv, f_min, f_max, ip, io, A_data, l, 
     vx = _seg(ip, io, VAR_X)
     for i in range(6):
         w[vx[i]] = x0[i]
+
+
+
+@jit
+def _norm_family(w, x_idx, s_idx, beta, kappa, k):
+    """``‖Z‖ − s/κ − β`` of the ``k``-th constraint of a norm family (Problem 1's sets:
+    ``Q̄ = I``, centre 0; ``x_idx`` (K, 6), ``s_idx`` (K,) variable indices)."""
+    sq = 0.0
+    for i in range(6):
+        x = w[x_idx[k, i]]
+        sq += x * x
+    return math.sqrt(sq) - w[s_idx[k]] / kappa - beta[k]
+
+
+@jit
+def nominal_nlp_rows(
+    w, a_rows, a_cols, A_data, l, u, z_idx, v_idx, dyn_rows, thrust_rows, R, dt, P, m_inv, f_min, f_max,
+    x0, s0, beta0, cut0, x1, s1, beta1, cut1, kappa, Zb, Vb, Zn, no6, no3, F0, c, lo, hi,
+):  # fmt: skip
+    """Problem 1's NLP rows at ``w`` and their bounds into ``c``, ``lo``, ``hi`` (the QP's
+    rows with the nonlinear ones evaluated): ``c = A w`` with the QP's bounds; the dynamics
+    rows ``Z_{k+1} − Φ_k(Z_k, V_k)`` in ``[0, 0]`` (RK4, the error input held, ``r_m`` on the
+    half-step grid of ``R``); the thrust rows ``M⁻¹ F0(Z_k, t_k) + V_k`` in ``M⁻¹[F_min,
+    F_max]`` (reference column ``2k``); and the cut rows of the linearised norms (``cut0``,
+    ``cut1``: the state and terminal sets' rows, empty with exact cones), ``‖Z‖ − s/κ ≤ β`` with
+    the families' state variables ``x0``/``x1`` (K, 6), slack variables ``s0``/``s1`` and
+    bounds ``beta0``/``beta1`` (the problem's own arrays: a homotopy moves ``beta1``).
+    ``Zb``, ``Vb``, ``Zn`` (N, 6 / 3), ``no6``, ``no3`` (empty sensitivities), ``F0`` (N, 3):
+    work."""
+    m = c.shape[0]
+    for i in range(m):
+        c[i] = 0.0
+        lo[i] = l[i]
+        hi[i] = u[i]
+    for e in range(A_data.shape[0]):
+        c[a_rows[e]] += A_data[e] * w[a_cols[e]]
+    N = v_idx.shape[0]
+    for k in range(N):
+        for i in range(6):
+            Zb[k, i] = w[z_idx[k, i]]
+        for i in range(3):
+            Vb[k, i] = w[v_idx[k, i]]
+    rk4_error_input_into(Zb, Vb, R[R_M, : 2 * N + 1], dt, Zn, no6, no3, False)
+    for k in range(N):
+        for i in range(6):
+            r = dyn_rows[k, i]
+            c[r] = w[z_idx[k + 1, i]] - Zn[k, i]
+            lo[r] = 0.0
+            hi[r] = 0.0
+        thrust_offset_row(Zb, k, R, 2 * k, P, F0, k)
+        for a in range(3):
+            r = thrust_rows[k, a]
+            c[r] = F0[k, a] * m_inv[a] + Vb[k, a]
+            lo[r] = f_min[a] * m_inv[a]
+            hi[r] = f_max[a] * m_inv[a]
+    for j in range(cut0.shape[0]):
+        c[cut0[j]] = _norm_family(w, x0, s0, beta0, kappa, j) + beta0[j]
+        hi[cut0[j]] = beta0[j]
+    for j in range(cut1.shape[0]):
+        c[cut1[j]] = _norm_family(w, x1, s1, beta1, kappa, j) + beta1[j]
+        hi[cut1[j]] = beta1[j]
+
+
+@jit
+def nominal_violation(
+    w, a_rows, a_cols, A_data, l, u, z_idx, v_idx, dyn_rows, thrust_rows, R, dt, P, m_inv, f_min, f_max,
+    x0, s0, beta0, cut0, x1, s1, beta1, cut1, kappa, soc, Zb, Vb, Zn, no6, no3, F0, c, lo, hi,
+):  # fmt: skip
+    """The L1 violation of Problem 1's NLP constraints at ``w``: its rows
+    (:func:`nominal_nlp_rows`, the same arguments but ``soc``) and, with ``soc``, its norms
+    held as exact cones, ``Σ max(‖Z‖ − s/κ − β, 0)`` over both families. NaN if a row is NaN."""
+    nominal_nlp_rows(
+        w, a_rows, a_cols, A_data, l, u, z_idx, v_idx, dyn_rows, thrust_rows, R, dt, P, m_inv, f_min, f_max,
+        x0, s0, beta0, cut0, x1, s1, beta1, cut1, kappa, Zb, Vb, Zn, no6, no3, F0, c, lo, hi,
+    )  # fmt: skip
+    total = 0.0
+    for i in range(c.shape[0]):
+        if c[i] != c[i]:
+            return math.nan
+        if c[i] > hi[i]:
+            total += c[i] - hi[i]
+        elif c[i] < lo[i]:
+            total += lo[i] - c[i]
+    if soc:
+        for j in range(x0.shape[0]):
+            total += max(_norm_family(w, x0, s0, beta0, kappa, j), 0.0)
+        for j in range(x1.shape[0]):
+            total += max(_norm_family(w, x1, s1, beta1, kappa, j), 0.0)
+    return total

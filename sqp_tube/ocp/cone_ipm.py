@@ -89,6 +89,9 @@ class ConeInteriorPoint:
         self._Z, self._V = np.zeros((N + 1, 6)), np.zeros((N, 3))
         self._d = np.zeros((N, 6))
         self._warm = False
+        #: the interior point solved a QP of this solve: its later QPs skip the active-set
+        #: attempt (in the cold start it fails on an active cone, 20-30 µs a QP)
+        self._cones_active = False
         self._iteration_s = FIRST_ITERATION_S
         self._solution: SolveInfo | None = None
         self._from_first = False
@@ -123,7 +126,7 @@ class ConeInteriorPoint:
         """:meth:`solve` without its result object. :attr:`last_s` is the active-set solve's
         time (the problem's ``lq_s``); the interior point's is its solution's
         ``wall_time_s`` (a QP solver's, as a back-end's)."""
-        first = self.first
+        first = None if self._cones_active else self.first
         self.duals_pending = False
         self._from_first = first is not None and first.attempt(q)
         self.last_s = first.last_s if first is not None else 0.0
@@ -144,13 +147,13 @@ class ConeInteriorPoint:
         """A solve of the problem begins (:meth:`ShootingProblem.solve_from`): its first QP
         starts from the identity, its later ones warm (so that a solve's outcome depends on
         its own data only, not on the solves before it)."""
-        self._warm = False
+        self._warm = self._cones_active = False
         if self.first is not None:
             self.first.begin_solve()
 
     def reset(self) -> None:
         """Forget the last solution: the next interior point starts from the identity."""
-        self._warm = False
+        self._warm = self._cones_active = False
         self._solution = None
         if self.first is not None:
             self.first.reset()
@@ -196,6 +199,7 @@ class ConeInteriorPoint:
         self._warm = status == _kcq.CONE_QP_SOLVED
         if status != _kcq.CONE_QP_SOLVED:
             return False
+        self._cones_active = True
         self._solution = info = self._result(w)
         info.wall_time_s = info.solver_time_s = (time.perf_counter_ns() - t0) * 1e-9
         return True
