@@ -667,6 +667,8 @@ class ColdStartSteps:
         p1.adopt(solver.w.copy() if done else p1.rollout(solver.w), None)
         if done:  # take the plan up at this instant
             self._cold1 = False
+            self._took_up_now = True
+            self._p1_yields = 0  # (set by a cold step's Problem 2 cut short: not for the approach)
             solver.t0 = None
             self._begin_handover()
             excess = solver.prob.set_excess(solver.w)

@@ -68,7 +68,11 @@ DEFAULT_BACKEND = "clarabel"
 #: update: 30–60 µs measured): with Problem 2's QP, the floor below which a budget is refused.
 TAIL_FLOOR_S = 30e-6
 #: After a Problem 2 QP cut short by the step budget (a fallback), this many budgeted steps'
-#: Problem 1 solves no QP (its shifted plan): Problem 2 has the budget to itself there.
+#: Problem 1 solves no QP (its shifted plan): Problem 2 has the budget to itself there. Not
+#: after a cold step's or the cold start's take-up step's (the approach follows, where Problem
+#: 1's optimum moves most: with those yields a 4 ms budget on Clarabel took paper-w1's
+#: closed-loop cost to +45.8 % of the converged NLP's and its vehicle out of the tube at 4
+#: steps, without them +6.6 % and none; ``docs/results/cold-start.md``).
 P1_YIELD_STEPS = 3
 #: Under a budget, the path's next chunk is evaluated ahead after a step's thrust only where
 #: this share of the step's budget is left (and SAFETY times the longest prefetch measured) …
@@ -370,6 +374,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold1 = self._cold2 = True
         self._p2_failures = 0  # consecutive failed Problem 2 solves
         self._p1_yields = 0  # budgeted steps left whose Problem 1 leaves the budget to Problem 2
+        self._took_up_now = False  # this step took the budgeted cold start's plan up
         self._cold_phase = False  # a budgeted cold start still running across steps
         self._unrecorded = False  # the last step's record is to be completed (_complete_record)
         self._reset_cold()
@@ -421,6 +426,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
 
     def _prepare(self, t: float, rec: StepRecord, deadline_ns: int | None = None, reserve_s: float = 0.0) -> None:
         t_start = time.perf_counter_ns()
+        self._took_up_now = False
         if deadline_ns is not None and self._p2_handover.left > 0:  # Problem 2's recovery first
             reserve_s = max(reserve_s, self._p2_handover_reserve())
         self._ref = ref = self._horizon_reference(t)
@@ -667,7 +673,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._p2_failures = 0
         else:  # shifted previous plan, re-saturated; warm start reset
             self._p2_failures += 1
-            if deadline is not None and timing2.cut_short:  # Problem 2 first in the next steps
+            # Problem 2 first in the next steps — not after the cold start's steps or its take-up:
+            # they begin the approach, where Problem 1 must solve (P1_YIELD_STEPS)
+            if deadline is not None and timing2.cut_short and not (self._took_up_now or self._cold_reanchors()):
                 self._p1_yields = P1_YIELD_STEPS
             if self._p2_failures <= p2.N and not self._cold_reanchors():
                 u0 = p2.first_input(w2)

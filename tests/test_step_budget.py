@@ -593,3 +593,43 @@ def test_budgets_between_binding_and_not_keep_the_contract(name, backend, mode, 
     assert np.all(taus >= ctrl.params.tau_min - 1e-9) and np.all(taus <= ctrl.params.tau_max + 1e-9)
     assert all(r.budget_s == budget for r in recs)
     assert not ctrl._cold1 and any(not r.p1_fallback for r in recs)  # (the plan taken up)
+
+
+def test_problem1_does_not_yield_for_a_problem2_cut_short_at_the_cold_starts_take_up():
+    """A Problem 2 cut short in the step that takes the budgeted cold start's plan up (or in a
+    cold step, where Problem 2 tracks an iterate) leaves Problem 1 to solve in the next steps:
+    they are the approach, where Problem 1's optimum moves most. Measured with Clarabel at 4 ms
+    (``python bench/cold_start.py``): Problem 1 yielding there for P1_YIELD_STEPS steps took
+    paper-w1's closed-loop cost to +45.8 % of the converged NLP's and its vehicle out of the
+    tube at 4 steps; without those yields +6.6 % and none. One step later the yield is as
+    before (the step after it solves no QP of Problem 1)."""
+    from sqp_tube.controller import P1_YIELD_STEPS
+    from sqp_tube.scenarios import get
+
+    sc = get("paper-w1")
+    # (no plans solved ahead: a step that takes one up solves no QP of Problem 1 anyway)
+    cfg = sc.controller_config().replace(norm_mode="soc", step_budget=BUDGET, initialize_lookahead=0)
+    for delay, yields in ((0, False), (1, True)):
+        ctrl = TubeMPC(sc.path, config=cfg, backend="clarabel")
+        ctrl._cold_solver.per_step = 1  # (the cold start across steps, whatever the machine)
+        solve_from = ctrl.p2.solve_from
+        state = {"after": None, "cut": None}
+
+        def cut_short_once(*args, ctrl=ctrl, solve_from=solve_from, state=state, delay=delay, **kwargs):
+            info = solve_from(*args, **kwargs)
+            if not ctrl._cold1:
+                state["after"] = 0 if state["after"] is None else state["after"] + 1
+                if state["after"] == delay and state["cut"] is None:
+                    state["cut"] = ctrl.expected_time
+                    ctrl.p2.timing.cut_short, ctrl.p2.timing.usable, ctrl.p2.timing.status = True, False, "time_limit"
+            return info
+
+        ctrl.p2.solve_from = cut_short_once
+        recs, _ = run_steps(ctrl, sc, 12, quiet=True)
+        k = next(i for i, r in enumerate(recs) if r.p2_fallback and r.p2_status == "time_limit")
+        assert not recs[k].p1_fallback and recs[k].cut_short
+        after = recs[k + 1 : k + 1 + P1_YIELD_STEPS]
+        if yields:
+            assert all(r.p1_yielded and r.p1_status == "unsolved" for r in after), k
+        else:
+            assert not any(r.p1_yielded for r in after) and all(r.p1_status == "solved" for r in after), k
