@@ -49,10 +49,10 @@ class _Capture:
         self.active: list[int] = []
         inner = self.lq.attempt
 
-        def attempt(q):
+        def attempt(q, *time_limit):
             ws = self.problem.ws
             data = {"P": ws.P_data.copy(), "q": q.copy(), "A": ws.A_data.copy(), "l": ws.l.copy(), "u": ws.u.copy()}
-            ok = inner(q)
+            ok = inner(q, *time_limit)
             self.calls.append((data, self.lq.solution() if ok else None))
             self.codes.append(self.lq.last_code)
             self.active.append(self.lq.last_active)
@@ -135,8 +135,8 @@ def test_the_back_end_gets_the_data_of_the_step_it_solves():
     inner = p1.lq.attempt
     seen = {}
 
-    def attempt(q):
-        ok = inner(q)
+    def attempt(q, *time_limit):
+        ok = inner(q, *time_limit)
         if len(seen) == 0 and len(ctrl.history) == STEPS - 1 and ok:
             seen["exact"] = p1.lq.solution().z
             return False  # the back-end solves this one

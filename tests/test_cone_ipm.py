@@ -170,3 +170,19 @@ def test_a_first_state_other_than_the_iterates_goes_to_the_back_end():
     prob.lq.first = None  # (the active-set solve aside: the interior point's check alone)
     assert prob.lq.solve(prob.ws.q) is None and prob.lq.last_status == _kcq.CONE_QP_FAILED
     assert CONE_QP_TOL > 0 and math.isfinite(prob.lq._iteration_s)
+
+
+def test_a_real_time_iteration_on_the_interior_point_records_its_qp():
+    """One real-time iteration from a linearised point (the fast path of ``solve_from``) with
+    the interior point: its iterations and time are the QP's in the timing, and under a
+    deadline already past it does not start (the back-end's path reports no time left)."""
+    import time
+
+    solver = _first_qp("paper-w2")
+    prob = solver.prob
+    info = prob.solve_from(solver.w, None, linearized=True, iterations=1)
+    assert info.usable and info.ipm and prob.timing.usable
+    assert prob.timing.iterations == prob.lq.last_iterations > 0 and prob.timing.qp_wall_s > 0.0
+    prob._linearize(solver.w)
+    info = prob.solve_from(solver.w, None, linearized=True, iterations=1, deadline_ns=time.perf_counter_ns())
+    assert not info.usable and info.status == "time_limit" and prob.timing.cut_short

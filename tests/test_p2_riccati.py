@@ -45,10 +45,10 @@ class _Capture:
         self.solves: list[dict] = []
         attempt, refine = self.lq.attempt, self.lq.refine_duals
 
-        def spy_attempt(q):
+        def spy_attempt(q, *time_limit):
             ws = p2.ws
             data = {"P": ws.P_data.copy(), "q": q.copy(), "A": ws.A_data.copy(), "l": ws.l.copy(), "u": ws.u.copy()}
-            ok = attempt(q)
+            ok = attempt(q, *time_limit)
             info = self.lq.solution() if ok else None
             data["info"] = info
             data["y_own"] = None if info is None else info.y.copy()

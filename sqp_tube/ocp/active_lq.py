@@ -322,9 +322,9 @@ class ActiveSetLQ:
             y_cone=None if self._y_cone is None else self._y_cone.copy(), lq=True,
         )  # fmt: skip
 
-    def attempt(self, q: np.ndarray) -> bool:
+    def attempt(self, q: np.ndarray, time_limit: float = math.inf) -> bool:
         """:meth:`solve` without its result object: whether the solve ended at the QP's
-        optimum (its solution then in :meth:`solution`)."""
+        optimum (its solution then in :meth:`solution`). ``time_limit``: not used."""
         t0 = time.perf_counter_ns()
         ws = self.ws
         self.duals_pending = False

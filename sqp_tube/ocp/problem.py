@@ -446,12 +446,12 @@ class ShootingProblem:
         if self.lq is not None:
             self.lq.begin_solve()
         lq_tried = False  # (the first QP's Riccati solve ran already, and did not end at its optimum)
-        if n_iter == 1 and linearized and not resume_qp and self.lq is not None and (
-            deadline_ns is None or self._qp_time_limit(deadline_ns, reserve_s, 0.0) is not None
-        ):  # fmt: skip
-            if self.lq.attempt(self._lq_q()):
-                return self._take_lq()
-            self._lq_y, lq_tried = None, True
+        if n_iter == 1 and linearized and not resume_qp and self.lq is not None:
+            lq_limit = math.inf if deadline_ns is None else self._qp_time_limit(deadline_ns, reserve_s, 0.0)
+            if lq_limit is not None:  # (an lq solver that iterates gets the time left)
+                if self.lq.attempt(self._lq_q(), lq_limit):
+                    return self._take_lq()
+                self._lq_y, lq_tried = None, True
         t_qp_wall = 0.0
         t_qp_solver = 0.0
         t_lq = 0.0
@@ -562,7 +562,8 @@ class ShootingProblem:
         self._keep(info.z, info.y)
         timing = self.timing
         timing.sqp_iterations, timing.cut_short = 1, False
-        self._set_timing(info, 0.0, 0.0, self.lq.last_s, 0.0, 0)
+        # (an active-set solution has no QP time or iterations; an interior point's has them)
+        self._set_timing(info, info.wall_time_s, info.solver_time_s, self.lq.last_s, 0.0, info.iterations)
         return info
 
     def _set_timing(
