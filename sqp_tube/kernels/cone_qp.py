@@ -173,6 +173,143 @@ def _chol_solve_small(A, n, b):
 
 
 @jit
+def _max_step(u, z, du, dz, nL, nk):
+    """The largest step (at most 1e30) along ``(du, dz)`` that keeps ``u`` and ``z`` in their
+    cones (``nL`` scalar rows, then ``nk`` cones)."""
+    alpha = 1e30
+    for i in range(nL):
+        alpha = min(alpha, _jordan_step(u, du, i, 1), _jordan_step(z, dz, i, 1))
+    for i in range(nk):
+        o = nL + _C * i
+        alpha = min(alpha, _jordan_step(u, du, o, _C), _jordan_step(z, dz, o, _C))
+    return alpha
+
+
+@jit
+def _start(u, z, s, lam, c0, nL, nk, warm, delta):
+    """The starting slacks and multipliers: with ``warm`` the last solve's (``s``, ``u``, ``z``,
+    ``lam`` as passed in), each at least ``delta`` (a cone's first entry ``delta`` beyond the
+    norm of the others); else the slacks ``u`` at the constraints' values at the step 0
+    (``c0``) pushed inside, ``z`` at the identity, ``s`` and ``lam`` at zero."""
+    if warm:  # the last QP's slacks and multipliers, pushed into the interior
+        for i in range(nL):
+            u[i] = max(u[i], delta)
+            z[i] = max(z[i], delta)
+        for i in range(nk):
+            o = nL + _C * i
+            nu_ = 0.0
+            nz_ = 0.0
+            for b in range(1, _C):
+                nu_ += u[o + b] * u[o + b]
+                nz_ += z[o + b] * z[o + b]
+            u[o] = max(u[o], math.sqrt(nu_) + delta)
+            z[o] = max(z[o], math.sqrt(nz_) + delta)
+    else:
+        s[:] = 0.0
+        lam[:] = 0.0
+        for i in range(nL):
+            u[i] = max(c0[i], 1.0)
+            z[i] = 1.0
+        for i in range(nk):
+            o = nL + _C * i
+            nrm = 0.0
+            for b in range(1, _C):
+                u[o + b] = c0[o + b]
+                nrm += c0[o + b] * c0[o + b]
+            u[o] = max(c0[o], math.sqrt(nrm) + 1.0)
+            z[o] = 1.0
+            for b in range(1, _C):
+                z[o + b] = 0.0
+
+
+@jit
+def _riccati_factor(A, B, Hxx, Hxu, Huu, P, Kf, Lq, QuxS, T66, T63, T33, Tb):
+    """The backward Riccati factorisation of the Newton system's LQ problem (stage Hessians
+    ``Hxx``, ``Hxu``, ``Huu``; dynamics ``A``, ``B``): the cost-to-go ``P``, the gains ``Kf``
+    and the factors of ``Q_uu`` (``Lq``) with ``Q_ux`` (``QuxS``); ``T*``: work. False if a
+    ``Q_uu`` is not positive definite."""
+    N = A.shape[0]
+    for a in range(6):
+        for b in range(6):
+            P[N, a, b] = Hxx[N, a, b]
+    for k in range(N - 1, -1, -1):
+        # T = P_{k+1} A_k (6×6), T63 = P_{k+1} B_k
+        for a in range(6):
+            for b in range(6):
+                acc = 0.0
+                for l in range(6):
+                    acc += P[k + 1, a, l] * A[k, l, b]
+                T66[a, b] = acc
+            for b in range(3):
+                acc = 0.0
+                for l in range(6):
+                    acc += P[k + 1, a, l] * B[k, l, b]
+                T63[a, b] = acc
+        for a in range(3):
+            for b in range(3):
+                acc = Huu[k, a, b]
+                for l in range(6):
+                    acc += B[k, l, a] * T63[l, b]
+                Lq[k, a, b] = acc
+            for b in range(6):
+                acc = Hxu[k, b, a]
+                for l in range(6):
+                    acc += B[k, l, a] * T66[l, b]
+                QuxS[k, a, b] = acc
+        for a in range(3):
+            for b in range(3):
+                T33[a, b] = Lq[k, a, b]
+        for a in range(3):
+            for b in range(6):
+                Tb[a, b] = QuxS[k, a, b]
+            Tb[a, 6] = 0.0
+        if not _chol_solve_small(T33, 3, Tb):
+            return False
+        for a in range(3):
+            for b in range(3):
+                Lq[k, a, b] = T33[a, b]  # (the factor)
+            for b in range(6):
+                Kf[k, a, b] = -Tb[a, b]
+        if k == 0:
+            break
+        for a in range(6):
+            for b in range(6):
+                acc = Hxx[k, a, b]
+                for l in range(6):
+                    acc += A[k, l, a] * T66[l, b]
+                for l in range(3):
+                    acc += QuxS[k, l, a] * Kf[k, l, b]
+                P[k, a, b] = acc
+        for a in range(6):  # (symmetrise)
+            for b in range(a):
+                v = 0.5 * (P[k, a, b] + P[k, b, a])
+                P[k, a, b] = v
+                P[k, b, a] = v
+    return True
+
+
+@jit
+def _objective(Z, V, x, uu, s, Q, R, Qf, dt, l2k):
+    """The QP's objective at the step ``(x, uu)`` and the slacks ``s``."""
+    N = V.shape[0]
+    nk = N + 1
+    f = 0.0
+    for k in range(1, N + 1):
+        Wm = Q if k < N else Qf
+        wk = dt if k < N else 0.5
+        for a in range(6):
+            for b in range(6):
+                f += wk * (Z[k, a] + x[k, a]) * Wm[a, b] * (Z[k, b] + x[k, b])
+    for k in range(N):
+        for a in range(3):
+            for b in range(3):
+                f += dt * (V[k, a] + uu[k, a]) * R[a, b] * (V[k, b] + uu[k, b])
+    for j in range(nk):
+        f += s[j] + l2k * s[j] * s[j]
+    return f
+
+
+@jit
 def cone_qp_solve(
     Z, V, A, B, d, F0, JF, m_diag, f_lo, f_hi, Q, R, Qf, dt, varsigma, sigma, kappa, l2, max_iter, tol,
     x, uu, s, u, z, lam, info, warm, delta,
@@ -272,35 +409,7 @@ def cone_qp_solve(
     # start: x, u, s' at zero, u (slacks) pushed inside, z at the identity
     x[:] = 0.0
     uu[:] = 0.0
-    if warm:  # the last QP's slacks and multipliers, pushed into the interior
-        for i in range(nL):
-            u[i] = max(u[i], delta)
-            z[i] = max(z[i], delta)
-        for i in range(nk):
-            o = nL + _C * i
-            nu_ = 0.0
-            nz_ = 0.0
-            for b in range(1, _C):
-                nu_ += u[o + b] * u[o + b]
-                nz_ += z[o + b] * z[o + b]
-            u[o] = max(u[o], math.sqrt(nu_) + delta)
-            z[o] = max(z[o], math.sqrt(nz_) + delta)
-    else:
-        s[:] = 0.0
-        lam[:] = 0.0
-        for i in range(nL):
-            u[i] = max(c0[i], 1.0)
-            z[i] = 1.0
-        for i in range(nk):
-            o = nL + _C * i
-            nrm = 0.0
-            for b in range(1, _C):
-                u[o + b] = c0[o + b]
-                nrm += c0[o + b] * c0[o + b]
-            u[o] = max(c0[o], math.sqrt(nrm) + 1.0)
-            z[o] = 1.0
-            for b in range(1, _C):
-                z[o + b] = 0.0
+    _start(u, z, s, lam, c0, nL, nk, warm, delta)
     status = 1
     it = 0
     mu = rpn = rdn = sig = 0.0
@@ -464,64 +573,7 @@ def cone_qp_solve(
                 for b in range(6):
                     Hxx[kk, a, b] += M_[1 + a, 1 + b] - hs_b[i, a] * hs_b[i, b] / aa
         # Riccati factorisation (backward): P_k, K_k, Quu_k
-        for a in range(6):
-            for b in range(6):
-                P[N, a, b] = Hxx[N, a, b]
-        ok = True
-        for k in range(N - 1, -1, -1):
-            # T = P_{k+1} A_k (6×6), T63 = P_{k+1} B_k
-            for a in range(6):
-                for b in range(6):
-                    acc = 0.0
-                    for l in range(6):
-                        acc += P[k + 1, a, l] * A[k, l, b]
-                    T66[a, b] = acc
-                for b in range(3):
-                    acc = 0.0
-                    for l in range(6):
-                        acc += P[k + 1, a, l] * B[k, l, b]
-                    T63[a, b] = acc
-            for a in range(3):
-                for b in range(3):
-                    acc = Huu[k, a, b]
-                    for l in range(6):
-                        acc += B[k, l, a] * T63[l, b]
-                    Lq[k, a, b] = acc
-                for b in range(6):
-                    acc = Hxu[k, b, a]
-                    for l in range(6):
-                        acc += B[k, l, a] * T66[l, b]
-                    QuxS[k, a, b] = acc
-            for a in range(3):
-                for b in range(3):
-                    T33[a, b] = Lq[k, a, b]
-            for a in range(3):
-                for b in range(6):
-                    Tb[a, b] = QuxS[k, a, b]
-                Tb[a, 6] = 0.0
-            if not _chol_solve_small(T33, 3, Tb):
-                ok = False
-                break
-            for a in range(3):
-                for b in range(3):
-                    Lq[k, a, b] = T33[a, b]  # (the factor)
-                for b in range(6):
-                    Kf[k, a, b] = -Tb[a, b]
-            if k == 0:
-                break
-            for a in range(6):
-                for b in range(6):
-                    acc = Hxx[k, a, b]
-                    for l in range(6):
-                        acc += A[k, l, a] * T66[l, b]
-                    for l in range(3):
-                        acc += QuxS[k, l, a] * Kf[k, l, b]
-                    P[k, a, b] = acc
-            for a in range(6):  # (symmetrise)
-                for b in range(a):
-                    v = 0.5 * (P[k, a, b] + P[k, b, a])
-                    P[k, a, b] = v
-                    P[k, b, a] = v
+        ok = _riccati_factor(A, B, Hxx, Hxu, Huu, P, Kf, Lq, QuxS, T66, T63, T33, Tb)
         if not ok:
             status = 0 if best <= 1e2 * tol else 2
             break
@@ -689,13 +741,7 @@ def cone_qp_solve(
                         acc += Mc[i, a, b] * Jd[o + b]
                     dzc[o + a] = tt[o + a] - acc
             if phase == 0:
-                alpha = 1e30
-                for i in range(nL):
-                    alpha = min(alpha, _jordan_step(u, duc, i, 1), _jordan_step(z, dzc, i, 1))
-                for i in range(nk):
-                    o = nL + _C * i
-                    alpha = min(alpha, _jordan_step(u, duc, o, _C), _jordan_step(z, dzc, o, _C))
-                alpha = min(1.0, alpha)
+                alpha = min(1.0, _max_step(u, z, duc, dzc, nL, nk))
                 mu_a = 0.0
                 for i in range(m):
                     mu_a += (u[i] + alpha * duc[i]) * (z[i] + alpha * dzc[i])
@@ -704,13 +750,7 @@ def cone_qp_solve(
                 for i in range(m):
                     duc_a[i] = duc[i]
                     dzc_a[i] = dzc[i]
-        alpha = 1e30
-        for i in range(nL):
-            alpha = min(alpha, _jordan_step(u, duc, i, 1), _jordan_step(z, dzc, i, 1))
-        for i in range(nk):
-            o = nL + _C * i
-            alpha = min(alpha, _jordan_step(u, duc, o, _C), _jordan_step(z, dzc, o, _C))
-        alpha = min(1.0, 0.99 * alpha)
+        alpha = min(1.0, 0.99 * _max_step(u, z, duc, dzc, nL, nk))
         if not alpha > 1e-10:  # (no progress left, or NaN)
             status = 0 if best <= 1e2 * tol else 2
             break
@@ -735,20 +775,7 @@ def cone_qp_solve(
         z[:] = bZ
         lam[:] = bl
         mu, rpn, rdn = binfo[0], binfo[1], binfo[2]
-    # the objective
-    f = 0.0
-    for k in range(1, N + 1):
-        Wm = Q if k < N else Qf
-        wk = dt if k < N else 0.5
-        for a in range(6):
-            for b in range(6):
-                f += wk * (Z[k, a] + x[k, a]) * Wm[a, b] * (Z[k, b] + x[k, b])
-    for k in range(N):
-        for a in range(3):
-            for b in range(3):
-                f += dt * (V[k, a] + uu[k, a]) * R[a, b] * (V[k, b] + uu[k, b])
-    for j in range(nk):
-        f += s[j] + l2k * s[j] * s[j]
+    f = _objective(Z, V, x, uu, s, Q, R, Qf, dt, l2k)
     info[0] = status
     info[1] = it
     info[2] = mu
