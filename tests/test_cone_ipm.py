@@ -169,7 +169,7 @@ def test_a_first_state_other_than_the_iterates_goes_to_the_back_end():
     assert prob.lq.first is not None
     prob.lq.first = None  # (the active-set solve aside: the interior point's check alone)
     assert prob.lq.solve(prob.ws.q) is None and prob.lq.last_status == _kcq.CONE_QP_FAILED
-    assert CONE_QP_TOL > 0 and math.isfinite(prob.lq._iteration_s)
+    assert CONE_QP_TOL > 0 and math.isfinite(prob.lq._iteration_s.value())
 
 
 def test_a_real_time_iteration_on_the_interior_point_records_its_qp():
@@ -186,3 +186,29 @@ def test_a_real_time_iteration_on_the_interior_point_records_its_qp():
     prob._linearize(solver.w)
     info = prob.solve_from(solver.w, None, linearized=True, iterations=1, deadline_ns=time.perf_counter_ns())
     assert not info.usable and info.status == "time_limit" and prob.timing.cut_short
+
+
+def test_the_iteration_cap_follows_the_cpu_time_of_the_last_solves():
+    """The cap of a budgeted solve is the time left over the largest CPU time per iteration of
+    the last RECENT_SOLVES solves: a solve whose wall time a preemption stretched does not
+    count (its CPU time does), and a slow solve ages out after RECENT_SOLVES others."""
+    import time
+
+    from sqp_tube.ocp.cone_ipm import RECENT_SOLVES
+
+    solver = _first_qp("paper-w1")
+    prob, ipm = solver.prob, solver.prob.lq
+    ipm.first = None
+    q = prob.ws.q
+    t0 = time.perf_counter_ns()
+    assert ipm.solve(q) is not None
+    wall_per_iteration = (time.perf_counter_ns() - t0) * 1e-9 / ipm.last_iterations
+    assert 0.0 < ipm._iteration_s.value() <= 2.0 * wall_per_iteration + 1e-6
+    ipm._iteration_s.add(1.0)  # (a slow solve: 1 s an iteration)
+    ipm.begin_solve()
+    assert ipm.solve(q, time_limit=0.5) is None and ipm.last_iterations == 0  # (declined)
+    for _ in range(RECENT_SOLVES):
+        ipm.begin_solve()
+        assert ipm.solve(q) is not None
+    ipm.begin_solve()
+    assert ipm.solve(q, time_limit=0.5) is not None  # (aged out)

@@ -27,11 +27,12 @@ import time
 
 import numpy as np
 
+from sqp_tube.budget import RollingMax
 from sqp_tube.kernels import cone_qp as _kcq
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.ocp.qp import SolveInfo
 
-__all__ = ["ConeInteriorPoint", "CONE_QP_TOL", "CONE_QP_MAX_ITER", "WARM_DELTA"]
+__all__ = ["ConeInteriorPoint", "CONE_QP_TOL", "CONE_QP_MAX_ITER", "WARM_DELTA", "FIRST_ITERATION_S", "RECENT_SOLVES"]
 
 #: The interior point's tolerance on its primal and dual residuals and on μ (absolute; the
 #: problem is scaled: thrust rows by their half-range, slacks by κ). 1e-6 took 55 / 313
@@ -44,8 +45,12 @@ CONE_QP_MAX_ITER = 40
 #: 1 gave 44 / 201, 35 / 179 and 35 / 177 iterations on the cold starts above).
 WARM_DELTA = 1.0
 #: First estimate (s) of one interior-point iteration, until one is measured: a budget
-#: caps the iterations by the time left over it.
+#: caps the iterations by the time left over it …
 FIRST_ITERATION_S = 30e-6
+#: … the largest of the last this many solves' CPU time per iteration (the thread's: a solve
+#: preempted by another task does not inflate it, where wall time over a decaying maximum let
+#: one preempted solve hold the cap below the iterations a QP needs for dozens of solves).
+RECENT_SOLVES = 3
 
 
 class ConeInteriorPoint:
@@ -92,7 +97,7 @@ class ConeInteriorPoint:
         #: the interior point solved a QP of this solve: its later QPs skip the active-set
         #: attempt (in the cold start it fails on an active cone, 20-30 µs a QP)
         self._cones_active = False
-        self._iteration_s = FIRST_ITERATION_S
+        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
         self._solution: SolveInfo | None = None
         self._from_first = False
         # the problem's rows and variables in the kernel's order
@@ -164,7 +169,7 @@ class ConeInteriorPoint:
         if self.first is not None:
             self.first.warm_up(q)
         self._interior_point(math.inf)  # (numba compiles or loads it: not an iteration's time)
-        self._iteration_s = FIRST_ITERATION_S
+        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
         self._interior_point(math.inf)
         self.reset()
 
@@ -180,21 +185,20 @@ class ConeInteriorPoint:
             return False
         max_iter = self.max_iter
         if time_limit < math.inf:
-            max_iter = min(max_iter, int(time_limit / self._iteration_s))
+            max_iter = min(max_iter, int(time_limit / self._iteration_s.value()))
             if max_iter < 1:
                 self.last_status, self.last_iterations = _kcq.CONE_QP_ITERATIONS, 0
                 return False
         lin = p.lin
         np.subtract(lin.Xn, Z[1:], out=self._d)
-        t0 = time.perf_counter_ns()
+        t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
         status = _kcq.cone_qp_solve(
             Z, V, lin.Ad, lin.Bd, self._d, lin.F0, lin.J, *self._args, max_iter, self.tol,
             self._x, self._uu, self._s, self._u, self._z, self._lam, self._info, self._warm, WARM_DELTA,
         )  # fmt: skip
         its = int(self._info[1])
-        if its:  # (a decaying maximum of the measured time per iteration)
-            per = (time.perf_counter_ns() - t0) * 1e-9 / its
-            self._iteration_s = max(0.9 * self._iteration_s, per)
+        if its:
+            self._iteration_s.add((time.thread_time_ns() - cpu0) * 1e-9 / its)
         self.last_status, self.last_iterations = status, its
         self._warm = status == _kcq.CONE_QP_SOLVED
         if status != _kcq.CONE_QP_SOLVED:
