@@ -212,3 +212,33 @@ def test_the_iteration_cap_follows_the_cpu_time_of_the_last_solves():
         assert ipm.solve(q) is not None
     ipm.begin_solve()
     assert ipm.solve(q, time_limit=0.5) is not None  # (aged out)
+
+
+def test_a_cold_start_across_steps_warm_starts_its_first_qp_from_the_last_steps():
+    """Under a budget the cold start's SQP runs one call per step; each call's first QP starts
+    from the last call's last QP (``carry_warm``), set for that call only. Without a budget
+    (one call) nothing carries over."""
+    from sqp_tube.cold_start import ColdStartSolver
+
+    solver = _first_qp("paper-w2")
+    ipm = solver.prob.lq
+    seen = []
+    run = ConeInteriorPoint._interior_point
+
+    def traced(self, time_limit):
+        seen.append((self.carry_warm, self._warm))
+        return run(self, time_limit)
+
+    ConeInteriorPoint._interior_point = traced
+    try:
+        solver.per_step = 1
+        solver._budgeted = True
+        far = 10**18  # (a deadline that does not bind)
+        ColdStartSolver.advance(solver, far)
+        first_call = len(seen)
+        ColdStartSolver.advance(solver, far)
+    finally:
+        ConeInteriorPoint._interior_point = run
+    assert seen[0] == (False, False)  # (the first call's first QP: from the identity)
+    assert seen[first_call] == (True, True)  # (the next call's first QP: warm)
+    assert not ipm.carry_warm

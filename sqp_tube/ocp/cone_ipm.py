@@ -94,6 +94,12 @@ class ConeInteriorPoint:
         self._Z, self._V = np.zeros((N + 1, 6)), np.zeros((N, 3))
         self._d = np.zeros((N, 6))
         self._warm = False
+        #: The next solve's first QP starts warm from the last solve's last one (set by the
+        #: budgeted cold start across steps, :meth:`ColdStartSolver.advance`, for one solve:
+        #: its QPs are the last step's, one instant on; from the identity, paper-w2's took
+        #: 28 interior-point iterations there, warm about 10). Otherwise each solve starts
+        #: from the identity and its outcome depends on its own data only.
+        self.carry_warm = False
         #: the interior point solved a QP of this solve: its later QPs skip the active-set
         #: attempt (in the cold start it fails on an active cone, 20-30 µs a QP)
         self._cones_active = False
@@ -150,9 +156,11 @@ class ConeInteriorPoint:
 
     def begin_solve(self) -> None:
         """A solve of the problem begins (:meth:`ShootingProblem.solve_from`): its first QP
-        starts from the identity, its later ones warm (so that a solve's outcome depends on
-        its own data only, not on the solves before it)."""
-        self._warm = self._cones_active = False
+        starts from the identity (unless :attr:`carry_warm`), its later ones warm (so that a
+        solve's outcome depends on its own data only, not on the solves before it)."""
+        if not self.carry_warm:
+            self._warm = False
+        self._cones_active = False
         if self.first is not None:
             self.first.begin_solve()
 
