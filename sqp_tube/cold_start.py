@@ -55,7 +55,6 @@ from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.model import error_state
 from sqp_tube.nominal import NominalProblem
-from sqp_tube.ocp.cone_ipm import ConeInteriorPoint
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference
@@ -281,7 +280,7 @@ class ColdStartSolver:
         self._t_iter = time.perf_counter_ns()
         # (at least 2: one iteration alone would be a full step without the line search)
         n = max(2, self.max_iterations - self.iterations)
-        ipm = prob.lq if isinstance(prob.lq, ConeInteriorPoint) else None
+        ipm = prob.interior_point
         if ipm is not None:  # a cold start across steps: its first QP warm from the last step's
             ipm.carry_warm = deadline_ns is not None and self.iterations > 0
         try:

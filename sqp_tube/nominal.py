@@ -210,6 +210,12 @@ class NominalProblem(ShootingProblem):
         if self._cone_qp is not None:
             self._cone_qp.linearized_at(w)
 
+    @property
+    def interior_point(self) -> ConeInteriorPoint | None:
+        """The compiled interior point solving this problem's QPs (:meth:`use_interior_point`),
+        or None."""
+        return self._cone_qp
+
     def use_interior_point(self, enabled: bool = True) -> ConeInteriorPoint | None:
         """Solve this problem's QPs (exact cones) by the compiled stage-structured interior
         point, after the active-set solve if there is one, before the back-end

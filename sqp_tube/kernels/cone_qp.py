@@ -32,6 +32,7 @@ import math
 import numpy as np
 
 from sqp_tube.kernels._jit import jit
+from sqp_tube.kernels.lq import _cholesky, _cholesky_solve
 
 __all__ = ["cone_qp_solve", "CONE_QP_SOLVED", "CONE_QP_ITERATIONS", "CONE_QP_FAILED"]
 
@@ -142,34 +143,37 @@ def _cone_product(a, b, o, out):
 
 
 @jit
-def _chol_solve_small(A, n, b):
-    """Solve ``A y = b`` in place (``A`` symmetric positive definite, n ≤ 6; ``A`` is
-    overwritten by its Cholesky factor)."""
-    for j in range(n):
-        d = A[j, j]
-        for l in range(j):
-            d -= A[j, l] * A[j, l]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        A[j, j] = d
-        for i in range(j + 1, n):
-            acc = A[i, j]
-            for l in range(j):
-                acc -= A[i, l] * A[j, l]
-            A[i, j] = acc / d
-    for c in range(b.shape[1]):
-        for i in range(n):
-            acc = b[i, c]
-            for l in range(i):
-                acc -= A[i, l] * b[l, c]
-            b[i, c] = acc / A[i, i]
-        for i in range(n - 1, -1, -1):
-            acc = b[i, c]
-            for l in range(i + 1, n):
-                acc -= A[l, i] * b[l, c]
-            b[i, c] = acc / A[i, i]
-    return True
+def _minus_jt(gx, gu, gs, v, Jt, Mt, kappa, nL, hs_a, hs_b, eliminate, out_x, out_u, out_s):
+    """``(out_x, out_u, out_s) = (gx, gu, gs) − Jᵀ v``: a vector ``v`` on the constraints (the thrust
+    rows, the slacks' rows, then the cones, the layout of the module) taken back to the steps
+    ``x``, ``u`` and the slacks — the dual residual from the multipliers, or the Newton
+    system's linear terms from the scaled right-hand side. ``eliminate``: each cone's slack,
+    eliminated, moves its linear term to the state of its stage (``hs_a``, ``hs_b``)."""
+    N = gu.shape[0]
+    nk = N + 1
+    for k in range(N + 1):
+        for a in range(6):
+            out_x[k, a] = gx[k, a]
+    for k in range(N):
+        for a in range(3):
+            out_u[k, a] = gu[k, a]
+    for j in range(nk):
+        out_s[j] = gs[j] - v[6 * N + j]
+    for k in range(N):
+        for a in range(3):
+            w = v[6 * k + a] - v[6 * k + 3 + a]
+            out_u[k, a] -= w * Mt[a]
+            for b in range(6):
+                out_x[k, b] -= w * Jt[k, a, b]
+    for i in range(nk):
+        o = nL + _C * i
+        kk = i + 1 if i < N else N
+        out_s[i] -= v[o] / kappa
+        for b in range(6):
+            out_x[kk, b] -= v[o + 1 + b]
+        if eliminate:
+            for b in range(6):
+                out_x[kk, b] -= hs_b[i, b] * out_s[i] / hs_a[i]
 
 
 @jit
@@ -226,8 +230,9 @@ def _start(u, z, s, lam, c0, nL, nk, warm, delta):
 def _riccati_factor(A, B, Hxx, Hxu, Huu, P, Kf, Lq, QuxS, T66, T63, T33, Tb):
     """The backward Riccati factorisation of the Newton system's LQ problem (stage Hessians
     ``Hxx``, ``Hxu``, ``Huu``; dynamics ``A``, ``B``): the cost-to-go ``P``, the gains ``Kf``
-    and the factors of ``Q_uu`` (``Lq``) with ``Q_ux`` (``QuxS``); ``T*``: work. False if a
-    ``Q_uu`` is not positive definite."""
+    and the factors of ``Q_uu`` (``Lq``; the active-set solve's Cholesky,
+    :mod:`sqp_tube.kernels.lq`) with ``Q_ux`` (``QuxS``); ``T*``: work. False if a ``Q_uu`` is
+    not positive definite."""
     N = A.shape[0]
     for a in range(6):
         for b in range(6):
@@ -256,18 +261,16 @@ def _riccati_factor(A, B, Hxx, Hxu, Huu, P, Kf, Lq, QuxS, T66, T63, T33, Tb):
                 for l in range(6):
                     acc += B[k, l, a] * T66[l, b]
                 QuxS[k, a, b] = acc
-        for a in range(3):
-            for b in range(3):
-                T33[a, b] = Lq[k, a, b]
+        if not _cholesky(Lq[k], T33, 3):
+            return False
         for a in range(3):
             for b in range(6):
                 Tb[a, b] = QuxS[k, a, b]
-            Tb[a, 6] = 0.0
-        if not _chol_solve_small(T33, 3, Tb):
-            return False
+        for b in range(6):  # K_k = −Q_uu⁻¹ Q_ux, by columns
+            _cholesky_solve(T33, 3, Tb[:, b], Tb[:, b])
         for a in range(3):
-            for b in range(3):
-                Lq[k, a, b] = T33[a, b]  # (the factor)
+            for b in range(a + 1):
+                Lq[k, a, b] = T33[a, b]  # (the factor: its lower triangle)
             for b in range(6):
                 Kf[k, a, b] = -Tb[a, b]
         if k == 0:
@@ -403,7 +406,7 @@ def cone_qp_solve(
     T66 = np.empty((6, 6))
     T63 = np.empty((6, 3))
     T33 = np.empty((3, 3))
-    Tb = np.empty((3, 7))
+    Tb = np.empty((3, 6))
     v6 = np.empty(6)
     wv = np.empty((2, _C))
     # start: x, u, s' at zero, u (slacks) pushed inside, z at the identity
@@ -454,26 +457,7 @@ def cone_qp_solve(
         for j in range(nk):
             gs[j] = 1.0 + 2.0 * l2k * s[j]
         # dual residuals r = ∇f − Jᵀz − (dynamics)ᵀλ; λ[k+1] of x_{k+1} = A x_k + B u_k + d_k
-        for k in range(N + 1):
-            for a in range(6):
-                rx[k, a] = gx[k, a]
-        for k in range(N):
-            for a in range(3):
-                ru[k, a] = gu[k, a]
-        for j in range(nk):
-            rs[j] = gs[j] - z[6 * N + j]
-        for k in range(N):
-            for a in range(3):
-                w = z[6 * k + a] - z[6 * k + 3 + a]
-                ru[k, a] -= w * Mt[a]
-                for b in range(6):
-                    rx[k, b] -= w * Jt[k, a, b]
-        for i in range(nk):
-            o = nL + _C * i
-            kk = i + 1 if i < N else N
-            rs[i] -= z[o] / kappa
-            for b in range(6):
-                rx[kk, b] -= z[o + 1 + b]
+        _minus_jt(gx, gu, gs, z, Jt, Mt, kappa, nL, hs_a, hs_b, False, rx, ru, rs)
         for k in range(N):  # −(A_kᵀ λ_{k+1}), −(B_kᵀ λ_{k+1}), +λ_{k+1} on x_{k+1}
             for a in range(6):
                 acc = 0.0
@@ -620,29 +604,7 @@ def cone_qp_solve(
                     for b in range(_C):
                         acc += Mc[i, a, b] * (-rp[o + b] + We[o + b])
                     tt[o + a] = acc
-            for k in range(N + 1):
-                for a in range(6):
-                    qx[k, a] = rx[k, a]
-            for k in range(N):
-                for a in range(3):
-                    qu[k, a] = ru[k, a]
-            for j in range(nk):
-                qs[j] = rs[j] - tt[6 * N + j]
-            for k in range(N):
-                for a in range(3):
-                    w = tt[6 * k + a] - tt[6 * k + 3 + a]
-                    qu[k, a] -= w * Mt[a]
-                    for b in range(6):
-                        qx[k, b] -= w * Jt[k, a, b]
-            for i in range(nk):
-                o = nL + _C * i
-                kk = i + 1 if i < N else N
-                qs[i] -= tt[o] / kappa
-                for b in range(6):
-                    qx[kk, b] -= tt[o + 1 + b]
-                # the slack eliminated: its linear term moves to x
-                for b in range(6):
-                    qx[kk, b] -= hs_b[i, b] * qs[i] / hs_a[i]
+            _minus_jt(rx, ru, rs, tt, Jt, Mt, kappa, nL, hs_a, hs_b, True, qx, qu, qs)
             # backward: p_N = q_N; p_k = q_x + Aᵀ(P d̂ + p) + Q_uxᵀ k_ff, with d̂ = r_eq (the
             # step's dynamics: Δx_{k+1} = A Δx + B Δu + req)
             for a in range(6):
@@ -659,19 +621,7 @@ def cone_qp_solve(
                         acc += B[k, b, a] * v6[b]
                     kf[k, a] = acc
                 # k_ff = −Quu⁻¹ (q_u + Bᵀ(P d̂ + p))
-                for a in range(3):
-                    for b in range(3):
-                        T33[a, b] = Lq[k, a, b]
-                for a in range(3):
-                    acc = kf[k, a]
-                    for l in range(a):
-                        acc -= T33[a, l] * kf[k, l]
-                    kf[k, a] = acc / T33[a, a]
-                for a in range(2, -1, -1):
-                    acc = kf[k, a]
-                    for l in range(a + 1, 3):
-                        acc -= T33[l, a] * kf[k, l]
-                    kf[k, a] = acc / T33[a, a]
+                _cholesky_solve(Lq[k], 3, kf[k], kf[k])
                 for a in range(3):
                     kf[k, a] = -kf[k, a]
                 if k == 0:

@@ -30,6 +30,7 @@ import numpy as np
 from sqp_tube.kernels._jit import jit
 from sqp_tube.kernels.model import R_M, thrust_offset_jacobian_row, thrust_offset_row
 from sqp_tube.kernels.rk4 import rk4_error_input_into, rk4_thrust_hold_into
+from sqp_tube.kernels.step import bound_excess_l1
 
 __all__ = [
     "IndexPack",
@@ -317,7 +318,6 @@ def insert_measurement(x0, s0, R, j, P, m_inv, f_min, f_max, ip, io, A_data, l, 
         w[vx[i]] = x0[i]
 
 
-
 @jit
 def _norm_family(w, x_idx, s_idx, beta, kappa, k):
     """``‖Z‖ − s/κ − β`` of the ``k``-th constraint of a norm family (Problem 1's sets:
@@ -390,14 +390,9 @@ def nominal_violation(
         w, a_rows, a_cols, A_data, l, u, z_idx, v_idx, dyn_rows, thrust_rows, R, dt, P, m_inv, f_min, f_max,
         x0, s0, beta0, cut0, x1, s1, beta1, cut1, kappa, Zb, Vb, Zn, no6, no3, F0, c, lo, hi,
     )  # fmt: skip
-    total = 0.0
-    for i in range(c.shape[0]):
-        if c[i] != c[i]:
-            return math.nan
-        if c[i] > hi[i]:
-            total += c[i] - hi[i]
-        elif c[i] < lo[i]:
-            total += lo[i] - c[i]
+    total = bound_excess_l1(c, lo, hi)
+    if total != total:
+        return math.nan
     if soc:
         for j in range(x0.shape[0]):
             total += max(_norm_family(w, x0, s0, beta0, kappa, j), 0.0)

@@ -487,7 +487,7 @@ class ShootingProblem:
                 self._push()
                 self._linearize_s = (time.perf_counter_ns() - t_lin) * 1e-9
             solved = None
-            if not (resumed or lq_tried):  # (an lq solver that iterates gets the time left)
+            if self.lq is not None and not (resumed or lq_tried):  # (one that iterates gets the time left)
                 lq_limit = math.inf if deadline_ns is None else self._qp_time_limit(deadline_ns, reserve_s, post_qp_s)
                 solved = self._solve_lq(0.0 if lq_limit is None else lq_limit)
             if self.lq is not None and not resumed:
