@@ -646,9 +646,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         reserve = 0.0 if deadline is None else self._budget.reserve_for_tail()
         cold2 = self._cold2 and not self._cold_reanchors()  # (one QP a step during a cold start)
         p2_handed = False
-        if cold2 and deadline is None and cfg.cold_start == "converge":  # exact cones first
-            self._solve_p2_cold(w2, y2, self._iterations(True), exact_first=True)
-        elif cold2 and cfg.cold_start == "converge" and self._p2_cold_within(deadline, reserve):
+        if cold2 and deadline is None and cfg.cold_start == "converge":  # converged first
+            self._solve_p2_cold(w2, y2, self._iterations(True), first_step=True)
+        elif cold2 and cfg.cold_start == "converge" and self._p2_cold_within(w2, y2, deadline, reserve):
             pass  # (the same, under a budget that holds it)
         elif not (
             p2_handed := deadline is not None

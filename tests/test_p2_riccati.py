@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from helpers.closed_loop import run_steps
 from helpers.riccati import tight_solution, workspace_matrices
 
-from sqp_tube import TubeMPC
+from sqp_tube import TubeMPC, cold_start
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import AT_BOUND, MAX_ACTIVE
 from sqp_tube.scenarios import paper_w1, paper_w2
@@ -89,15 +89,21 @@ def test_the_solutions_taken_meet_the_kkt_conditions_and_are_clarabels(scenario)
     recs = _run(ctrl, sc, STEPS)
     ws = ctrl.p2.ws
     taken = [d for d in cap.solves if d["info"] is not None]
-    assert len(taken) == STEPS - 1  # (all but the cold start's own, on exact cones)
-    assert sum(r.p2_lq for r in recs) == len(taken)
+    # every step's QP, the first step's SQP iterations too (its Riccati solve alone converged)
+    first = int(recs[0].p2_sqp_iterations)
+    assert recs[0].p2_lq and first > 1
+    assert len(taken) == STEPS - 1 + first
+    assert sum(r.p2_lq for r in recs) == STEPS
     for data in taken:
         info = data["info"]
         assert info.status == "solved" and info.lq and info.iterations == 0
-        for y in (data["y_own"], data["y_refined"]):  # both the recursion's and the least-norm ones
+        for y in (data["y_own"], data.get("y_refined")):  # both the recursion's and the least-norm ones
+            if y is None:  # (an earlier SQP iteration's QP of the first step: not refined)
+                continue
             stat, primal, sign = _kkt_residuals(ws, data, info.z, y)
             assert stat < 1e-8 and primal < 1e-8 and sign < 1e-9, (stat, primal, sign)
-        assert data["min_norm"] >= 0  # (the least-norm multipliers were found)
+    refined = [d for d in taken if "y_refined" in d]
+    assert len(refined) == STEPS and all(d["min_norm"] >= 0 for d in refined)  # (each step's last QP; found)
     for data in (taken[0], taken[len(taken) // 2], taken[-1]):
         res = tight_solution(ws, data)
         P_up, _ = workspace_matrices(ws, data)
@@ -214,11 +220,13 @@ def test_the_prepared_solve_is_the_unprepared_one(scenario):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
-def test_after_the_exact_cone_problem_2_the_guess_is_its_equality_rows(scenario):
-    """The first instant's Problem 2 is solved on exact cones, so the next one has no last
-    active set to shift: its preparation guesses the equality rows (the terminal set's,
-    which every solution has active), and the solve ends at the solution of the solve from
-    no active row, with fewer changes of the active set."""
+def test_after_the_exact_cone_problem_2_the_guess_is_its_equality_rows(scenario, monkeypatch):
+    """Where the first instant's Problem 2 is solved on exact cones (the Riccati solve alone
+    did not converge: here its attempt is capped at one SQP iteration, which never counts as
+    converged), the next one has no last active set to shift: its preparation guesses the
+    equality rows (the terminal set's, which every solution has active), and the solve ends
+    at the solution of the solve from no active row, with fewer changes of the active set."""
+    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)
     sc = scenario()
     ctrl = _controller(sc)
     recs = _run(ctrl, sc, 2)
@@ -266,11 +274,14 @@ def test_the_prepared_rows_responses_are_each_rows_own(scenario):
 
 
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
-def test_the_closed_loop_is_osqps_to_its_tolerance(scenario):
+def test_the_closed_loop_is_osqps_to_its_tolerance(scenario, monkeypatch):
     """200 steps with and without Problem 2's Riccati solve: the same tracking (cost within
     0.3 %, RMS after 2 s within 1 %), thrusts within 1e-2 of the actuator range (measured:
     4.6e-3 / 6.4e-3), no fallback; the Riccati solve takes every QP but the cold start's, and
-    the feedback phase is shorter on most steps."""
+    the feedback phase is shorter on most steps. Both runs solve the first Problem 2 on exact
+    cones (the Riccati solve's own first attempt capped out), so that only the QP solver of
+    the steps differs (the first Problem 2 by the Riccati solve: the test below)."""
+    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)
     sc = scenario()
     out = {}
     for lq in (False, True):
@@ -332,3 +343,52 @@ def test_problem_2_without_the_riccati_solve():
     assert ctrl.p2.lq is not None and ctrl.p2.lq.prepares
     with pytest.raises(ValueError, match="p2_lq_solve"):
         sc.controller_config().replace(p2_lq_solve="yes")
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_first_problem_2_by_the_riccati_solve_is_the_exact_cones_one(scenario, monkeypatch):
+    """Without a budget the first step's Problem 2 is converged by the Riccati solve alone
+    (linearised norms, every QP without the back-end) before the exact cones are tried: its
+    thrust is the exact-cone solve's to within 1e-4 of the actuator range (measured: 2.7e-5
+    / 8.3e-6 on paper-w1 / paper-w2), in fewer SQP iterations than the attempt's cap."""
+    sc = scenario()
+    rec = _run(_controller(sc), sc, 1)[0]
+    assert rec.p2_lq and 1 < rec.p2_sqp_iterations < cold_start.P2_LQ_FIRST_ITERATIONS
+    assert rec.p2_qp_wall_s == 0.0 and rec.p2_lq_s > 0.0 and not rec.fallback
+    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)  # (the attempt capped out: exact cones)
+    ctrl = _controller(sc)
+    exact = _run(ctrl, sc, 1)[0]
+    assert not exact.p2_lq and exact.p2_qp_wall_s > 0.0
+    span = ctrl.params.tau_max - ctrl.params.tau_min
+    assert np.max(np.abs(rec.tau - exact.tau) / span) < 1e-4
+
+
+def test_a_declined_first_attempt_leaves_problem_2_as_it_was():
+    """paper-w1 under the thrust hold: the first QP of the Riccati attempt has dependent
+    active rows, so the attempt declines; Problem 2 is then as before it — its iterate, the
+    QP data linearised at the prepared point (to rounding), no last active set, nothing
+    sent to OSQP (``lq_only``) — and the exact cones solve the step."""
+    sc = paper_w1()
+    cfg = sc.controller_config().replace(norm_mode="linearized", qp_time_limit=None, prediction_hold="thrust")
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    p2, seen = ctrl.p2, {}
+    attempt = ctrl._p2_cold_by_lq
+
+    def spy(w2, y2, *args):
+        ws = p2.ws
+        before = {k: getattr(ws, k).copy() for k in ("P_data", "q", "A_data", "l", "u")}
+        z, y, sent = p2.z, p2.y, p2.ws.backend.update_wall_s
+        out = attempt(w2, y2, *args)
+        seen.update(out=out, same_iterate=p2.z is z and p2.y is y, code=p2.lq.last_code)
+        seen["sent"] = p2.ws.backend.update_wall_s != sent
+        seen["diff"] = max(float(np.max(np.abs(getattr(ws, k) - v))) for k, v in before.items())
+        seen["guess"] = p2.lq._solved_last
+        return out
+
+    ctrl._p2_cold_by_lq = spy
+    rec = _run(ctrl, sc, 1)[0]
+    assert seen["out"][0] is False and seen["out"][1] > 0.0
+    assert seen["code"] != _klq.LQ_SOLVED
+    assert seen["same_iterate"] and not seen["guess"] and not seen["sent"]
+    assert seen["diff"] < 1e-9, seen["diff"]  # (measured: 0, the same arithmetic)
+    assert not rec.p2_lq and rec.p2_status == "solved" and not rec.fallback

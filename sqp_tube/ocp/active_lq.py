@@ -35,8 +35,9 @@ __all__ = ["ActiveSetLQ", "ROW_TOL", "MAX_ACTIVE", "MAX_CHANGES", "AT_BOUND", "M
 #: inequality row this close to its bound is met to within 1e-9 (OSQP's own tolerance at
 #: the settings of this package is 1e-5).
 ROW_TOL = 1e-9
-#: The most rows the active set may hold (the approach of the paper's scenarios has up to 8).
-MAX_ACTIVE = 24
+#: The most rows the active set may hold (the approach of the paper's scenarios has up to 8
+#: after the first step; the first Problem 2 of paper-w1, from the cold guess, 22–24).
+MAX_ACTIVE = 48
 #: The most additions and removals of rows in one solve before the back-end takes over.
 MAX_CHANGES = 40
 #: How close (absolute) to a bound a last-stage row must be for the least-norm multipliers

@@ -415,6 +415,7 @@ class ShootingProblem:
         resume_qp: bool = False,
         until=None,
         continued: bool = False,
+        lq_only: bool = False,
     ) -> SolveInfo:
         """Linearise at ``w`` (unless already done), warm-start, solve; SQP if requested.
 
@@ -434,7 +435,10 @@ class ShootingProblem:
         ``until(w, k)``, if given, ends the SQP after its ``k``-th iteration when true.
         ``continued``: the call goes on with an SQP of an earlier call (``y`` its last
         multipliers), so its first linearisation takes the norms' curvature at ``y`` as
-        every later iteration does.
+        every later iteration does. ``lq_only``: every QP by the :attr:`lq` solver, none by
+        the back-end (nothing is sent to it): at the first QP the former does not solve, the
+        solve ends unusable (status ``"unsolved"``, even after accepted iterations; the
+        caller solves otherwise).
 
         A real-time iteration (one iteration from a linearised ``(w, y)``) whose QP the
         :attr:`lq` solver solves takes its solution without the SQP loop (:meth:`_take_lq`);
@@ -494,6 +498,9 @@ class ShootingProblem:
                 t_lq += self.lq.last_s
             if solved is not None:
                 info = solved
+            elif lq_only:  # (the caller solves otherwise: the iterates so far are not kept)
+                info = SolveInfo(error=f"SQP iteration {it + 1}: not solved without the back-end")
+                break
             else:  # the back-end solves: the data it has not had yet first
                 self._flush_push()
                 if deadline_ns is not None and not resumed:  # (the time left after the attempt)
