@@ -49,6 +49,7 @@ import time
 
 import numpy as np
 
+from sqp_tube import ancillary_start as _start
 from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.budget import SAFETY, TAIL_SHARE, RollingMax, time_left
 from sqp_tube.kernels import model as _km
@@ -104,12 +105,6 @@ REITERATE_MIN_ITERATIONS = 2
 #: take this many of its real-time iterations' time (``rti_s``) until one is measured: the
 #: 4–7 SQP iterations measured on the paper's first instants, rounded up.
 P2_COLD_ITERATIONS = 8
-#: An unbudgeted first Problem 2 goes to the controller's own Riccati solve first (linearised
-#: norms, no back-end) for at most this many SQP iterations: it converged in 7–10 on the
-#: 12 first instants of the six scenarios (both prediction holds) where it converged at all
-#: (8 of 12; on the others a QP needed the back-end, and the exact cones solve). The first
-#: step took 4.6–10.8 ms instead of 10.1–24.8 ms there (``docs/results/cold-start.md``).
-P2_LQ_FIRST_ITERATIONS = 20
 #: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
 #: the cold start's problem (exact cones, interior point) after a plan taken up from it,
 #: until this many of its real-time iterations in a row were usable (measured:
@@ -467,36 +462,44 @@ class ColdStartSteps:
         return self._cold_solver
 
     def _cold2_solver_for(self, ref: HorizonReference) -> AncillaryColdStart | None:
-        """Problem 2's cold-start solver (:class:`AncillaryColdStart`), built on first use
-        (at construction with ``cold_start="converge"`` and no budget, else by
-        ``initialize()``); None for a controller whose Problem 2 has exact cones already."""
-        if self._cold2_solver is None and self.p2.cfg.norm_mode != NormMode.SOC.value:
+        """Problem 2's cold-start solvers, built on first use (at construction with
+        ``cold_start="converge"`` or a budget, else by ``initialize()``): for a controller
+        whose Problem 2 has the linearised norms :class:`AncillaryColdStart` (exact cones,
+        returned), for one with exact cones :class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart`
+        (the linearised norms by the Riccati solve alone, ``_p2_riccati``; None returned)."""
+        soc = self.p2.cfg.norm_mode == NormMode.SOC.value
+        if (self._p2_riccati if soc else self._cold2_solver) is None:
             z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
-            self._cold2_solver = AncillaryColdStart(self.p2, ref, z_bar, v_bar)
-            self._backends += (self._cold2_solver.prob.ws.backend,)
+            if soc:
+                self._p2_riccati = _start.AncillaryRiccatiStart(self.p2, ref, z_bar, v_bar)
+            else:
+                self._cold2_solver = AncillaryColdStart(self.p2, ref, z_bar, v_bar)
+                self._backends += (self._cold2_solver.prob.ws.backend,)
         return self._cold2_solver
 
     def _solve_p2_cold(self, w2: np.ndarray, y2: np.ndarray | None, iterations: int, first_step: bool) -> None:
-        """Problem 2 of a cold start without a deadline, where the controller's Problem 2 has
-        the linearised norms: with ``first_step`` (its solution is the step's, and the next
-        instant's QP is warm-started from it shifted) converged by the controller's own
-        Riccati solve alone (:meth:`_p2_cold_by_lq`), else by :class:`AncillaryColdStart`
-        (exact cones), else ``iterations`` SQP iterations on the controller's back-end.
-        Without it (``initialize()``: the first step then solves the same instant again on
-        the controller's back-end, which goes faster from its own solution and multipliers
-        than from one taken up without them: on paper-w1 under a 2 ms budget OSQP ran out of
-        time from the latter) the controller's back-end first, :class:`AncillaryColdStart`
-        only if it finds no usable plan."""
+        """Problem 2 of a cold start without a deadline: with ``first_step`` (its solution is
+        the step's, and the next instant's QP is warm-started from it shifted) converged by a
+        Riccati solve alone (:meth:`_p2_cold_by_lq`), else with exact cones
+        (:class:`AncillaryColdStart`, where the controller's Problem 2 has the linearised
+        norms), else by ``iterations`` SQP iterations on the controller's back-end. Without
+        it (``initialize()``: the first step then solves the same instant again on the
+        controller's back-end, which goes faster from its own solution and multipliers than
+        from one taken up without them: on paper-w1 under a 2 ms budget OSQP ran out of time
+        from the latter) the controller's back-end first, :class:`AncillaryColdStart` only if
+        it finds no usable plan."""
         p2 = self.p2
         solver = self._cold2_solver_for(self._ref)
-        if first_step and solver is not None:
+        lq_s = 0.0
+        if first_step:
             converged, lq_s = self._p2_cold_by_lq(w2, y2)
             if converged:
                 return
-            if solver.solve_into(p2):
+            if solver is not None and solver.solve_into(p2):
                 p2.timing.lq_s += lq_s
                 return
         p2.solve_from(w2, y2, linearized=True, iterations=iterations)
+        p2.timing.lq_s += lq_s  # (the Riccati attempt's, declined)
         if not p2.timing.usable and not first_step and solver is not None:
             solver.solve_into(p2)
 
@@ -504,51 +507,50 @@ class ColdStartSteps:
         self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
     ) -> tuple[bool, float]:
         """The first Problem 2 of a run (prepared, with its measurement: ``(w2, y2)``)
-        converged by the controller's own Riccati solve alone (``solve_from(lq_only=True)``,
-        fewer than :data:`P2_LQ_FIRST_ITERATIONS` SQP iterations, none cut short by
-        ``deadline_ns``), before the exact cones of :class:`AncillaryColdStart`. Returns
-        whether it converged there and the Riccati solves' time (s, ``lq_s``). If it did not,
-        ``p2`` is left as it was — its iterate, its QP linearised at ``w2`` again, its Riccati
-        solve without a last active set (the next preparation guesses the equality rows, as
-        after the exact cones)."""
+        converged by a Riccati solve alone (:mod:`sqp_tube.ancillary_start`): the
+        controller's own where its Problem 2 has one, else that of
+        :class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart` (exact cones), under
+        ``deadline_ns`` if given. Returns whether it converged (the solution then taken up)
+        and the Riccati solves' time (s, ``lq_s``). If it did not, ``p2`` is left as it was —
+        its iterate, its QP linearised at ``w2`` again, its Riccati solve without a last
+        active set (the next preparation guesses the equality rows, as after the exact
+        cones)."""
         p2 = self.p2
         if p2.lq is None:
-            return False, 0.0
+            aux = self._p2_riccati
+            return (False, 0.0) if aux is None else aux.solve_into(p2, deadline_ns, reserve_s)
         z, y = p2.z, p2.y
-        info = p2.solve_from(
-            w2, y2, linearized=True, iterations=P2_LQ_FIRST_ITERATIONS, deadline_ns=deadline_ns,
-            reserve_s=reserve_s, lq_only=True,
-        )  # fmt: skip
-        timing = p2.timing
-        if info.usable and timing.sqp_iterations < P2_LQ_FIRST_ITERATIONS and not timing.cut_short:
-            return True, timing.lq_s
+        if _start.converge_by_lq(p2, w2, y2, deadline_ns, reserve_s):
+            return True, p2.timing.lq_s
         p2.z, p2.y = z, y
         p2.lq.reset()
         p2.y_lin = y2  # (as its preparation linearised)
         p2._linearize(w2)
         p2._push()
         p2.y_lin = None
-        return False, timing.lq_s
+        return False, p2.timing.lq_s
 
     def _p2_cold_within(self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int, reserve_s: float) -> bool:
         """The first Problem 2 of a budgeted run, prepared and with its measurement
-        (``(w2, y2)``), solved as the step without a budget solves it — by the Riccati solve
+        (``(w2, y2)``), solved as the step without a budget solves it — by a Riccati solve
         alone first (:meth:`_p2_cold_by_lq`), then with exact cones
         (:class:`AncillaryColdStart`, where the controller's own Problem 2 has the
-        linearised norms) — if :data:`~sqp_tube.budget.SAFETY` times its expected time is
+        linearised norms) — if :data:`~sqp_tube.budget.SAFETY` times its expected time (the
+        exact cones', or the Riccati solve's where there are no others) is
         left before ``reserve_s`` and Problem 2's own measured time (so that the own
         back-end's solve still fits if it fails); taken up if usable. Returns whether it
         was (if not, the caller solves on the own back-end in the time left)."""
         solver = self._cold2_solver_for(self._ref)
-        if solver is None:
+        if solver is None and self._p2_riccati is None:
             return False
         keep = reserve_s + self._budget.p2.value()
         t_start = time.perf_counter_ns()
-        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * solver.rti_s)
+        rti_s = self._p2_riccati.rti_s if solver is None else solver.rti_s
+        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * rti_s)
         if time_left(deadline_ns, keep, t_start) < SAFETY * expected:
             return False
         usable, lq_s = self._p2_cold_by_lq(w2, y2, deadline_ns, keep)
-        if not usable:
+        if not usable and solver is not None:
             usable = solver.solve_into(self.p2, deadline_ns=deadline_ns, reserve_s=keep)
             if usable:
                 self.p2.timing.lq_s += lq_s

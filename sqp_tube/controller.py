@@ -239,10 +239,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         # the cold start's own solver (exact cones): built here for a budget or cold_start="converge",
         # else on first use (initialize() or a rescue)
         self._backends = (self.p1.ws.backend, self.p2.ws.backend)  # (+ the cold start's solvers', once built)
-        self._cold_solver = self._cold2_solver = None
+        self._cold_solver = self._cold2_solver = self._p2_riccati = None
         if config.step_budget is not None or config.cold_start == "converge":
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
-            self._cold2_solver_for(ref0)  # (Problem 2 with exact cones: the rescue, the hand-over)
+            self._cold2_solver_for(ref0)  # (Problem 2's first instant, the rescue, the hand-over)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 

@@ -199,9 +199,11 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
 
 
 def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monkeypatch, capsys, tmp_path):
-    """``sqp-tube simulate`` with a controller whose Problem 2 always fails (every QP a
+    """``sqp-tube simulate`` with a controller whose back-end always fails (every QP a
     max_iter fault): exit 0, one ``sqp-tube: warning:`` line per warning, and the summary
-    says DEGRADED."""
+    says DEGRADED. The first step's Problem 2 converges without the back-end (the Riccati
+    solve of :mod:`sqp_tube.ancillary_start`), so the fallbacks start at t = 0.1 s: 9 of
+    the 10 steps."""
     from sqp_tube import cli, registry
 
     def faulty(path, params, config, backend):
@@ -220,8 +222,8 @@ def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monk
     rescue = [ln for ln in warn_lines if "p1_rescue" in ln]
     fallback = [ln for ln in warn_lines if "p1_rescue" not in ln]
     assert len(rescue) == 1 and "failed 5 steps in a row" in rescue[0]
-    assert len(fallback) == 2 and "fell back at t = 0 s" in fallback[0] and "5 consecutive" in fallback[1]
-    assert "DEGRADED: fell back on 100.0 % of steps" in captured.out
+    assert len(fallback) == 2 and "fell back at t = 0.1 s" in fallback[0] and "5 consecutive" in fallback[1]
+    assert "DEGRADED: fell back on 90.0 % of steps" in captured.out
 
 
 def test_comparison_controllers_share_the_health_tracker():

@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from helpers.closed_loop import run_steps
 from helpers.riccati import tight_solution, workspace_matrices
 
-from sqp_tube import TubeMPC, cold_start
+from sqp_tube import TubeMPC, ancillary_start
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import AT_BOUND, MAX_ACTIVE
 from sqp_tube.scenarios import paper_w1, paper_w2
@@ -226,7 +226,7 @@ def test_after_the_exact_cone_problem_2_the_guess_is_its_equality_rows(scenario,
     converged), the next one has no last active set to shift: its preparation guesses the
     equality rows (the terminal set's, which every solution has active), and the solve ends
     at the solution of the solve from no active row, with fewer changes of the active set."""
-    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)
+    monkeypatch.setattr(ancillary_start, "P2_LQ_FIRST_ITERATIONS", 1)
     sc = scenario()
     ctrl = _controller(sc)
     recs = _run(ctrl, sc, 2)
@@ -281,7 +281,7 @@ def test_the_closed_loop_is_osqps_to_its_tolerance(scenario, monkeypatch):
     the feedback phase is shorter on most steps. Both runs solve the first Problem 2 on exact
     cones (the Riccati solve's own first attempt capped out), so that only the QP solver of
     the steps differs (the first Problem 2 by the Riccati solve: the test below)."""
-    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)
+    monkeypatch.setattr(ancillary_start, "P2_LQ_FIRST_ITERATIONS", 1)
     sc = scenario()
     out = {}
     for lq in (False, True):
@@ -353,9 +353,9 @@ def test_the_first_problem_2_by_the_riccati_solve_is_the_exact_cones_one(scenari
     / 8.3e-6 on paper-w1 / paper-w2), in fewer SQP iterations than the attempt's cap."""
     sc = scenario()
     rec = _run(_controller(sc), sc, 1)[0]
-    assert rec.p2_lq and 1 < rec.p2_sqp_iterations < cold_start.P2_LQ_FIRST_ITERATIONS
+    assert rec.p2_lq and 1 < rec.p2_sqp_iterations < ancillary_start.P2_LQ_FIRST_ITERATIONS
     assert rec.p2_qp_wall_s == 0.0 and rec.p2_lq_s > 0.0 and not rec.fallback
-    monkeypatch.setattr(cold_start, "P2_LQ_FIRST_ITERATIONS", 1)  # (the attempt capped out: exact cones)
+    monkeypatch.setattr(ancillary_start, "P2_LQ_FIRST_ITERATIONS", 1)  # (the attempt capped out: exact cones)
     ctrl = _controller(sc)
     exact = _run(ctrl, sc, 1)[0]
     assert not exact.p2_lq and exact.p2_qp_wall_s > 0.0
@@ -392,3 +392,34 @@ def test_a_declined_first_attempt_leaves_problem_2_as_it_was():
     assert seen["same_iterate"] and not seen["guess"] and not seen["sent"]
     assert seen["diff"] < 1e-9, seen["diff"]  # (measured: 0, the same arithmetic)
     assert not rec.p2_lq and rec.p2_status == "solved" and not rec.fallback
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_a_controller_with_exact_cones_takes_its_first_problem_2_from_the_riccati_solve(scenario, monkeypatch):
+    """On Clarabel with exact cones the first step's Problem 2 is converged by the Riccati
+    solve of a Problem 2 with the linearised norms (:class:`AncillaryRiccatiStart`): no QP of
+    that step goes to Clarabel or to the helper's own back-end, and the thrust is the
+    exact-cone solve's to within 1e-4 of the actuator range (measured: 1.7e-5 / 1.2e-6)."""
+    sc = scenario()
+    ctrl = _controller(sc, mode="soc", backend="clarabel")
+    aux = ctrl._p2_riccati
+    assert isinstance(aux, ancillary_start.AncillaryRiccatiStart) and aux.rti_s > 0.0
+    sent = aux.prob.ws.backend.update_wall_s
+    rec = _run(ctrl, sc, 1)[0]
+    assert rec.p2_lq and rec.p2_qp_wall_s == 0.0 and rec.p2_iterations == 0 and not rec.fallback
+    assert 1 < rec.p2_sqp_iterations < ancillary_start.P2_LQ_FIRST_ITERATIONS
+    assert aux.prob.ws.backend.update_wall_s == sent
+    monkeypatch.setattr(ancillary_start, "P2_LQ_FIRST_ITERATIONS", 1)  # (declined: Clarabel's own solve)
+    exact_ctrl = _controller(sc, mode="soc", backend="clarabel")
+    exact = _run(exact_ctrl, sc, 1)[0]
+    assert not exact.p2_lq and exact.p2_qp_wall_s > 0.0 and exact.p2_iterations > 0
+    span = ctrl.params.tau_max - ctrl.params.tau_min
+    assert np.max(np.abs(rec.tau - exact.tau) / span) < 1e-4
+
+
+def test_the_riccati_start_is_for_exact_cones_only():
+    sc = paper_w1()
+    ctrl = _controller(sc)  # (linearised norms: its own Problem 2 has the Riccati solve)
+    assert ctrl._p2_riccati is None
+    with pytest.raises(ValueError, match="norm_mode='soc'"):
+        ancillary_start.AncillaryRiccatiStart(ctrl.p2, ctrl._ref, ctrl.p2.z_bar, ctrl.p2.v_bar)

@@ -15,7 +15,7 @@ import pytest
 
 import solvers
 from solvers.faults import FAULT_MODES, FaultInjectingBackend
-from sqp_tube import scenarios
+from sqp_tube import ancillary_start, scenarios
 from sqp_tube.controller import TubeMPC
 from sqp_tube.plant import Plant
 
@@ -134,10 +134,13 @@ def test_random_faults_in_both_problems(name, rate):
     assert np.max(e[(t >= 2.0) & (t < FAULTS_UNTIL)]) < 1.0
 
 
-def test_failed_cold_start_of_problem2_goes_warm():
+def test_failed_cold_start_of_problem2_goes_warm(monkeypatch):
     """A failure of the first (cold, iterated) solve of Problem 2 is not retried cold:
     under random faults a cold retry needs cold_start_iterations clean solves in a row,
-    so Problem 2 would fail nearly every step (with 50 % faults: 200 of 200 steps)."""
+    so Problem 2 would fail nearly every step (with 50 % faults: 200 of 200 steps). (The
+    Riccati solve that comes first without the back-end, :mod:`sqp_tube.ancillary_start`,
+    is capped out here, so that the first solve is the faulty back-end's.)"""
+    monkeypatch.setattr(ancillary_start, "P2_LQ_FIRST_ITERATIONS", 1)
     sc = scenarios.paper_w1().replace(duration=1.0)
     cfg = config(sc)
     made = []
