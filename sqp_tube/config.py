@@ -283,7 +283,12 @@ class TubeMPCConfig:
         after the approach its QPs have no active inequality, and in the approach a few
         (thrust rows at their limits, the terminal set's cut). The steps that take it are
         marked ``p1_lq`` (0 back-end iterations, no QP time: the recursion's time is the
-        controller's own). ``False``: the back-end solves every QP.
+        controller's own). With exact cones (``norm_mode="soc"``) a QP it does not solve (a
+        cone active: the approach) goes next to the compiled stage-structured interior point
+        (:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`, the cold start's), then to the
+        back-end where that does not end at the optimum; its solves count as a QP solver's
+        (``StepRecord.p1_qp_wall_s``, its iterations). ``False``: the back-end solves every
+        QP.
     p2_lq_solve : bool
         Problem 2's QP is first solved the same way, with the linearised norms (cut + box
         rows; with exact cones the QP is the back-end's: the Riccati solution, which cannot

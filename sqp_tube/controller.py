@@ -197,6 +197,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         if config.norm_mode == NormMode.SOC.value:
             self.backend_name += "+soc"
         self.p1 = NominalProblem(params, config, b1)
+        if config.norm_mode == NormMode.SOC.value and config.p1_lq_solve:
+            self.p1.use_interior_point()  # (its QPs with an active cone before the back-end)
         self.p2 = AncillaryProblem(params, config, b2, path=path)
         self._mass = params.mass_matrix_diag
         self._chol_qbar = np.linalg.cholesky(config.Qbar).T

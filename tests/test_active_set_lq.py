@@ -171,11 +171,45 @@ def test_the_closed_loop_is_the_back_ends_to_its_accuracy(name, backend, mode, h
     runs = {}
     for lq in (False, True):
         ctrl = _controller(sc, backend, mode, hold, lq)
+        ctrl.p1.use_interior_point(False)  # (with exact cones: the LQ solver alone, not the interior point)
         runs[lq] = (_run(ctrl, sc, n), ctrl.history.column("tube_size"), ctrl.history.column("p1_lq"))
     span = ctrl.params.tau_max - ctrl.params.tau_min
     assert not runs[False][2].any()
     assert runs[True][2].sum() >= n // 2
     assert np.max(np.abs(runs[True][0] - runs[False][0]) / span) < 1e-4
+    assert np.max(np.abs(runs[True][1] - runs[False][1])) < 1e-6
+
+
+@pytest.mark.parametrize("name", ["paper-w1", "paper-w2"])
+def test_with_exact_cones_problem_1s_interior_point_keeps_the_closed_loop(name):
+    """With exact cones (``p1_lq_solve``) the QPs the LQ solver does not solve (an active
+    cone, in the approach) go to the compiled interior point before Clarabel: 200 steps
+    with it and without it (Clarabel there) agree to within its tolerance's effect — thrusts
+    within 1e-3 of the actuator range (measured: 2.2e-4 / 2.0e-4, in the approach), tube
+    sizes within 1e-6 (1.5e-8 / 4.0e-9) — no fallback, and it solved QPs that Clarabel
+    solves without it."""
+    sc = {"paper-w1": paper_w1, "paper-w2": paper_w2}[name]()
+    n = int(round(sc.duration / sc.dt))
+    runs, solved = {}, []
+    for ipm in (False, True):
+        ctrl = _controller(sc, "clarabel", "soc")
+        if not ipm:
+            ctrl.p1.use_interior_point(False)
+        else:
+            point = ctrl.p1.interior_point
+            attempt = point._interior_point
+
+            def spy(time_limit, attempt=attempt):
+                ok = attempt(time_limit)
+                solved.append(ok)
+                return ok
+
+            point._interior_point = spy
+        runs[ipm] = (_run(ctrl, sc, n), ctrl.history.column("tube_size"), ctrl.history.column("fallback"))
+    span = ctrl.params.tau_max - ctrl.params.tau_min
+    assert sum(solved) > 0
+    assert not runs[True][2].any() and not runs[False][2].any()
+    assert np.max(np.abs(runs[True][0] - runs[False][0]) / span) < 1e-3
     assert np.max(np.abs(runs[True][1] - runs[False][1])) < 1e-6
 
 
@@ -211,7 +245,7 @@ def test_the_cone_check_is_the_problems_own_norm_excess():
     sc = paper_w1()
     ctrl = _controller(sc, backend="clarabel", mode="soc")
     _run(ctrl, sc, 10)
-    p1, lq = ctrl.p1, ctrl.p1.lq
+    p1, lq = ctrl.p1, ctrl.p1.interior_point.first  # (the active-set solve, before the interior point)
     rng = np.random.default_rng(7)
     base = p1.z.copy()
     verdicts = set()

@@ -200,7 +200,8 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
 
 def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monkeypatch, capsys, tmp_path):
     """``sqp-tube simulate`` with a controller whose back-end always fails (every QP a
-    max_iter fault): exit 0, one ``sqp-tube: warning:`` line per warning, and the summary
+    max_iter fault; Problem 1 without its own solves, ``p1_lq_solve=False``, so that its
+    QPs reach it): exit 0, one ``sqp-tube: warning:`` line per warning, and the summary
     says DEGRADED. The first step's Problem 2 converges without the back-end (the Riccati
     solve of :mod:`sqp_tube.ancillary_start`), so the fallbacks start at t = 0.1 s: 9 of
     the 10 steps."""
@@ -210,7 +211,7 @@ def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monk
         def factory():
             return FaultInjectingBackend(solvers.get(backend), rate=1.0, seed=0, modes=("max_iter",))
 
-        return TubeMPC(path, params, config, backend=factory)
+        return TubeMPC(path, params, config.replace(p1_lq_solve=False), backend=factory)
 
     monkeypatch.setitem(registry.CONTROLLERS, "faulty", faulty)
     code = cli.main(["simulate", "--controller", "faulty", "--duration", "1", "--out", str(tmp_path), "--quiet"])

@@ -78,8 +78,11 @@ def config(scenario):
     """The scenario's settings without the QP time limit: the only fallbacks are then the
     injected ones (a real time limit depends on the machine's load); without the rescue of
     Problem 1 by the cold start's solver, so that every injected fault reaches the fallback
-    these tests are about (the rescue under faults: ``tests/test_p1_rescue.py``)."""
-    return scenario.controller_config().replace(qp_time_limit=None, p1_rescue=False)
+    these tests are about (the rescue under faults: ``tests/test_p1_rescue.py``); and
+    without Problem 1's own solves (``p1_lq_solve``: the Riccati solve and, with exact
+    cones, the interior point, which take its QPs in and after the approach), so that its
+    QPs reach the faulty back-end."""
+    return scenario.controller_config().replace(qp_time_limit=None, p1_rescue=False, p1_lq_solve=False)
 
 
 def position_error(err):
