@@ -337,10 +337,7 @@ class AncillaryProblem(ShootingProblem):
         else:
             w, y = self.shifted_guess()
         w[self.S[0]] = s0
-        self.y_lin = y
-        self._linearize(w)
-        self._push(shift=not (cold or guess is not None))
-        self.y_lin = None
+        self.linearize_at(w, y, shift=not (cold or guess is not None))
         return w, y
 
     def prepare_again(self) -> tuple[np.ndarray, np.ndarray | None]:
@@ -349,10 +346,7 @@ class AncillaryProblem(ShootingProblem):
         self.finish_multipliers()
         w, y = self.z.copy(), self.y
         w[self.S[0]] = self.s0
-        self.y_lin = y
-        self._linearize(w)
-        self._push()
-        self.y_lin = None
+        self.linearize_at(w, y)
         return w, y
 
     def insert_measurement(self, w: np.ndarray, x0: np.ndarray) -> np.ndarray:

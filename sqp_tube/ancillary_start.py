@@ -42,11 +42,28 @@ def converge_by_lq(
     prob: AncillaryProblem, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None,
     reserve_s: float = 0.0,
 ) -> bool:  # fmt: skip
-    """Problem 2 ``prob``, prepared at ``(w, y)`` with its measurement, solved by its lq
-    solver alone (:meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from` with ``lq_only``):
-    whether it converged — usable, fewer than :data:`P2_LQ_FIRST_ITERATIONS` SQP
-    iterations, none cut short by ``deadline_ns`` (``reserve_s`` kept before it). Its
-    timing is ``prob.timing`` either way (``lq_s``: the Riccati solves' time)."""
+    """Problem 2, prepared with its measurement, solved by its lq solver alone
+    (:meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from` with ``lq_only``).
+
+    Parameters
+    ----------
+    prob : AncillaryProblem
+        A Problem 2 with an :attr:`~sqp_tube.ocp.problem.ShootingProblem.lq` solver
+        (linearised norms, ``p2_lq_solve``), prepared at ``(w, y)``.
+    w, y : ndarray
+        The prepared iterate and multipliers (``y`` may be None).
+    deadline_ns : int, optional
+        ``perf_counter_ns`` time by which the solve ends (none by default) …
+    reserve_s : float, optional
+        … this long before it.
+
+    Returns
+    -------
+    bool
+        Whether it converged: usable, fewer than :data:`P2_LQ_FIRST_ITERATIONS` SQP
+        iterations, none cut short by the deadline. ``prob.timing`` holds the solve's
+        outcome either way (``lq_s``: the Riccati solves' time).
+    """
     info = prob.solve_from(
         w, y, linearized=True, iterations=P2_LQ_FIRST_ITERATIONS, deadline_ns=deadline_ns, reserve_s=reserve_s,
         lq_only=True,
@@ -92,11 +109,27 @@ class AncillaryRiccatiStart:
     def solve_into(
         self, p2: AncillaryProblem, deadline_ns: int | None = None, reserve_s: float = 0.0
     ) -> tuple[bool, float]:
-        """Solve the instant ``p2`` was prepared for (its reference, nominal plan, tube size
-        and measurement) from the cold guess (:func:`converge_by_lq`, under ``deadline_ns``
-        if given); if it converged, ``p2`` takes the solution up (without multipliers: they
-        belong to the cut + box rows) with this solve's timing. Returns whether it did (if
-        not, ``p2`` is left as it was) and the Riccati solves' time (s)."""
+        """Solve the instant ``p2`` was prepared for from the cold guess
+        (:func:`converge_by_lq`); if it converged, ``p2`` takes the solution up (without
+        multipliers: they belong to the cut + box rows) with this solve's timing.
+
+        Parameters
+        ----------
+        p2 : AncillaryProblem
+            The controller's Problem 2, prepared (reference, nominal plan, tube size) and
+            with its measurement.
+        deadline_ns : int, optional
+            ``perf_counter_ns`` time by which the solve ends (none by default) …
+        reserve_s : float, optional
+            … this long before it.
+
+        Returns
+        -------
+        converged : bool
+            Whether ``p2`` took a solution up (if not, it is left as it was).
+        lq_s : float
+            The Riccati solves' time (s).
+        """
         prob = self.prob
         w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True)
         prob.insert_measurement(w, p2.x0)

@@ -524,10 +524,7 @@ class ColdStartSteps:
             return True, p2.timing.lq_s
         p2.z, p2.y = z, y
         p2.lq.reset()
-        p2.y_lin = y2  # (as its preparation linearised)
-        p2._linearize(w2)
-        p2._push()
-        p2.y_lin = None
+        p2.linearize_at(w2, y2)  # (as its preparation posed it)
         return False, p2.timing.lq_s
 
     def _p2_cold_within(self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int, reserve_s: float) -> bool:

@@ -295,10 +295,7 @@ class NominalProblem(ShootingProblem):
         else:
             w, y = self.shifted_guess()
         w[self.Z[0]] = z_nom0
-        self.y_lin = y
-        self._linearize(w)
-        self._push()
-        self.y_lin = None
+        self.linearize_at(w, y)
         return w, y
 
     def solve_cold(self, w: np.ndarray, y: np.ndarray | None, iterations: int):

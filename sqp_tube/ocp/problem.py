@@ -262,6 +262,25 @@ class ShootingProblem:
             return
         self._send()
 
+    def linearize_at(self, w: np.ndarray, y: np.ndarray | None = None, shift: bool = False) -> None:
+        """Pose the QP at ``w`` and send it, or note it to be sent (:meth:`_push`): what a
+        preparation does, and what restores it after a solve that linearised elsewhere.
+
+        Parameters
+        ----------
+        w : ndarray
+            The iterate to linearise at.
+        y : ndarray, optional
+            Multipliers for the norms' curvature (linearised mode; none by default).
+        shift : bool, optional
+            The QP is the next sampling instant's (an :attr:`lq` solver that prepares
+            guesses its active set from the last solution's one stage on).
+        """
+        self.y_lin = y
+        self._linearize(w)
+        self._push(shift)
+        self.y_lin = None
+
     def _flush_push(self) -> None:
         """Send the data of a :meth:`_push` that was put off (nothing if none was)."""
         if self._push_pending:
