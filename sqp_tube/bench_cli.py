@@ -225,6 +225,13 @@ def add_bench_parser(subparsers: Any) -> argparse.ArgumentParser:
         "δ does, instead of back-to-back: a 200-step run then takes 20 s",
     )
     _split(p)
+    p.add_argument(
+        "--fresh",
+        type=_nonnegative_int,
+        default=3,
+        help="then time the first step of this many fresh processes per back-end (import, construction, "
+        "initialize() if given, one step: the first step a vehicle's process makes; default 3, 0: none)",
+    )
     _common(p, "latency", repeats=3)
     p.set_defaults(func=_lazy("latency"))
 

@@ -12,6 +12,7 @@ from sqp_tube import cli
 from sqp_tube.benchmarks import common
 
 TINY = ["--prime-steps", "0", "--quiet", "--repeats", "1"]
+LATENCY_TINY = [*TINY, "--fresh", "0"]  # (the fresh-process first steps: their own test)
 
 
 def _bench(*args: str) -> int:
@@ -29,7 +30,7 @@ def _ordered(p: dict) -> bool:
 
 def test_latency_writes_json_markdown_plots(tmp_path):
     out = tmp_path / "lat"
-    assert _bench("latency", "--backend", "osqp", "--steps", "6", "--out", str(out), *TINY) == 0
+    assert _bench("latency", "--backend", "osqp", "--steps", "6", "--out", str(out), *LATENCY_TINY) == 0
     data = _load(out / "latency.json")
     (run,) = data["runs"]
     assert run["steps_timed"] == 5 and run["warmup_excluded_per_run"] == 1
@@ -59,7 +60,7 @@ def test_latency_lists_each_step_beyond_the_budget_with_its_phases(tmp_path, mon
     monkeypatch.setattr(sqp_tube.controller, "TAIL_FLOOR_S", -1.0)
     out = tmp_path / "lat"
     assert _bench("latency", "--backend", "osqp", "--steps", "6", "--step-budget", "0.00002", "--out", str(out),
-                  "--no-plot", *TINY) == 0  # fmt: skip
+                  "--no-plot", *LATENCY_TINY) == 0  # fmt: skip
     (run,) = _load(out / "latency.json")["runs"]
     listed = run["budget_beyond_allowance"]
     assert 0 < len(listed) == min(run["budget_misses_beyond_allowance"], common.MISSES_LISTED)
@@ -78,6 +79,35 @@ def test_latency_lists_each_step_beyond_the_budget_with_its_phases(tmp_path, mon
     assert "own CPU time: max ms" in md and "not running ms" in md
 
 
+def test_latency_times_the_first_step_of_fresh_processes(tmp_path):
+    """``--fresh 2``: each back-end's first step in two fresh processes (import,
+    construction, ``initialize()``, one step under the budget), as the record times it:
+    positive, within the call's own wall time around it, the budget's table counts the
+    steps over it; the Markdown has the table."""
+    out = tmp_path / "lat"
+    assert _bench("latency", "--backend", "osqp", "--steps", "4", "--step-budget", "0.05", "--initialize",
+                  "--fresh", "2", "--out", str(out), "--no-plot", *TINY) == 0  # fmt: skip
+    (run,) = _load(out / "latency.json")["runs"]
+    fresh = run["fresh_first_step"]
+    assert fresh["processes"] == 2 and len(fresh["first_step_ms"]) == 2
+    assert all(0.0 < ms for ms in fresh["first_step_ms"])
+    assert fresh["first_step_ms_max"] == max(fresh["first_step_ms"])
+    assert fresh["import_s"] > 0.0 and fresh["construct_s"] > 0.0 and fresh["initialize_s"] > 0.0
+    assert fresh["fallbacks"] == 0  # (50 ms: the first step after initialize() fits)
+    md = (out / "latency.md").read_text(encoding="utf-8")
+    assert "## The first step of a fresh process" in md and "| osqp (linearized) budget 50 ms initialize() | 2 |" in md
+
+
+def test_a_fresh_process_measures_its_own_first_call():
+    """One fresh process: the record's step time is inside the call's wall time around it."""
+    from sqp_tube.benchmarks import first_step
+
+    (m,) = first_step.fresh_first_steps(common.BenchmarkSpec(backend="osqp"), 1)
+    assert 0.0 < m["first_step_s"] <= m["call_s"] and not m["cut_short"]
+    with pytest.raises(common.BenchError, match="--fresh must be a positive integer"):
+        first_step.fresh_first_steps(common.BenchmarkSpec(backend="osqp"), 0)
+
+
 def test_latency_cold_start_option_reaches_the_controller(tmp_path):
     """``--cold-start schedule`` reaches the controller's configuration (the default is
     ``converge``) and is named in the run's label and record."""
@@ -87,7 +117,7 @@ def test_latency_cold_start_option_reaches_the_controller(tmp_path):
     assert common.BenchmarkSpec(scenario="paper-w1", backend="osqp").build_config(sc).cold_start == "converge"
     out = tmp_path / "lat"
     assert _bench("latency", "--backend", "osqp", "--steps", "4", "--cold-start", "schedule", "--out", str(out),
-                  "--no-plot", *TINY) == 0  # fmt: skip
+                  "--no-plot", *LATENCY_TINY) == 0  # fmt: skip
     (run,) = _load(out / "latency.json")["runs"]
     assert run["cold_start"] == "schedule" and "cold start schedule" in run["label"]
 
@@ -101,7 +131,7 @@ def test_latency_paced_calls_each_step_at_its_sampling_instant(tmp_path):
     out = tmp_path / "lat"
     t0 = time.perf_counter()
     assert _bench("latency", "--backend", "osqp", "--steps", "4", "--paced", "--out", str(out), "--no-plot",
-                  *TINY) == 0  # fmt: skip
+                  *LATENCY_TINY) == 0  # fmt: skip
     assert time.perf_counter() - t0 >= 0.3
     data = _load(out / "latency.json")
     (run,) = data["runs"]
@@ -121,7 +151,7 @@ def test_latency_split_runs_the_phases_apart(tmp_path):
     (shorter than the step); the controller computes the same thrusts."""
     out = tmp_path / "lat"
     assert _bench("latency", "--backend", "osqp", "--steps", "6", "--split", "--out", str(out), "--no-plot",
-                  *TINY) == 0  # fmt: skip
+                  *LATENCY_TINY) == 0  # fmt: skip
     data = _load(out / "latency.json")
     (run,) = data["runs"]
     assert run["split"] is True and run["label"].endswith(" split") and data["settings"]["split"] is True
@@ -149,14 +179,14 @@ def test_latency_p2_qp_start_option_reaches_the_controller(tmp_path):
     for start in ("shifted", "solver"):
         out = tmp_path / start
         assert _bench("latency", "--backend", "osqp", "--steps", "30", "--p2-qp-start", start, "--p2-backend",
-                      "--out", str(out), "--no-plot", *TINY) == 0  # fmt: skip
+                      "--out", str(out), "--no-plot", *LATENCY_TINY) == 0  # fmt: skip
         (runs[start],) = _load(out / "latency.json")["runs"]
         assert runs[start]["p2_qp_start"] == start and runs[start]["p2_lq_solve"] is False
         assert runs[start]["qp_iterations"]["p2_lq"] == 0 and "P2 back-end only" in runs[start]["label"]
     assert "P2 start shifted" in runs["shifted"]["label"] and "P2 start" not in runs["solver"]["label"]
     assert runs["solver"]["qp_iterations"]["p2_median"] < runs["shifted"]["qp_iterations"]["p2_median"]
     out = tmp_path / "riccati"
-    assert _bench("latency", "--backend", "osqp", "--steps", "30", "--out", str(out), "--no-plot", *TINY) == 0
+    assert _bench("latency", "--backend", "osqp", "--steps", "30", "--out", str(out), "--no-plot", *LATENCY_TINY) == 0
     (run,) = _load(out / "latency.json")["runs"]
     assert run["p2_lq_solve"] is True and run["qp_iterations"]["p2_lq"] >= 25 and "P2 back-end" not in run["label"]
 
@@ -345,19 +375,21 @@ def test_bench_defaults_are_the_librarys_norm_mode(tmp_path):
 
     library = TubeMPC(paths.Sinusoid()).config.norm_mode  # what a user gets by default
     out = tmp_path / "lat"
-    assert _bench("latency", "--steps", "3", "--no-plot", "--out", str(out), *TINY) == 0
+    assert _bench("latency", "--steps", "3", "--no-plot", "--out", str(out), *LATENCY_TINY) == 0
     (run,) = _load(out / "latency.json")["runs"]
     assert (run["backend"], run["norm_mode"]) == (DEFAULT_BACKEND, library)
     assert run["controller_backend"] == TubeMPC(paths.Sinusoid()).backend_name
     assert common.BenchmarkSpec(backend="osqp").norm_mode == "linearized"  # auto on a back-end without cones
-    assert _bench("latency", "--norm-mode", "auto", "--backend", "osqp", "--steps", "3", "--out", str(out), *TINY) == 0
+    assert _bench(
+        "latency", "--norm-mode", "auto", "--backend", "osqp", "--steps", "3", "--out", str(out), *LATENCY_TINY
+    ) == 0
     assert _load(out / "latency.json")["runs"][0]["norm_mode"] == "linearized"
 
 
 def test_blas_threads_limit_applies_with_threadpoolctl(tmp_path):
     pytest.importorskip("threadpoolctl")
     out = tmp_path / "lat"
-    assert _bench("latency", "--backend", "osqp", "--steps", "3", "--no-plot", "--out", str(out), *TINY) == 0
+    assert _bench("latency", "--backend", "osqp", "--steps", "3", "--no-plot", "--out", str(out), *LATENCY_TINY) == 0
     env = _load(out / "latency.json")["environment"]
     assert env["blas_threads_limit"] == 1
 

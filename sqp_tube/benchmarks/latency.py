@@ -6,8 +6,10 @@ the whole controller step (P1 + P2), split into preparation and feedback, into
 Problem 1 and Problem 2, and into time inside the QP back-end against our
 Python (see :mod:`sqp_tube.benchmarks.common`). Warm-up: an untimed priming
 run, then the first ``warmup`` steps of every timed run (the cold start) are
-excluded. Writes ``latency.json``, ``latency.md``, ``latency.png`` (histogram
-and CDF) and ``latency_phases_<backend>.png``.
+excluded. Then, with ``--fresh N`` (default 3), the first step of N fresh processes
+per back-end (:mod:`sqp_tube.benchmarks.first_step`: the first step a vehicle's process
+makes, without the priming run's warm code paths). Writes ``latency.json``,
+``latency.md``, ``latency.png`` (histogram and CDF) and ``latency_phases_<backend>.png``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path as FilePath
 from typing import TYPE_CHECKING, Any
 
-from sqp_tube.benchmarks import common, plots, tables
+from sqp_tube.benchmarks import common, first_step, plots, tables
 from sqp_tube.benchmarks.common import BenchError, BenchmarkSpec
 
 if TYPE_CHECKING:
@@ -97,6 +99,18 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
         tables.latency_table(runs),
         "",
     ]
+    fresh = fresh_table(runs)
+    if fresh is not None:
+        md += [
+            "## The first step of a fresh process",
+            "",
+            "Each process: import, construction, `initialize()` where the run has it, one `step()` at the "
+            "scenario's initial state — the first step a vehicle's process makes (the runs above follow a "
+            "priming run in their process). The first step is the record's `thrust_s`.",
+            "",
+            fresh,
+            "",
+        ]
     if any(r.get("step_budget_s") is not None for r in runs):
         md += ["## Step budget", "", tables.budget_table(runs), ""]
         misses = tables.budget_miss_table(runs)
@@ -151,6 +165,12 @@ def run(args: argparse.Namespace) -> int:
     env = common.environment()
     sc = specs[0].build_scenario()
     summaries, timings = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
+    fresh = getattr(args, "fresh", 0)
+    for spec, summary in zip(specs, summaries, strict=True):
+        if fresh:
+            if not args.quiet:
+                print(f"bench: {spec.scenario} / {spec.label}: the first step of {fresh} fresh process(es)", flush=True)
+            summary["fresh_first_step"] = first_step.summarize(first_step.fresh_first_steps(spec, fresh))
     payload = {
         "benchmark": "latency",
         "scenario": common.scenario_info(sc),
@@ -160,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
             "prime_steps_untimed": args.prime_steps,
             "paced": bool(args.paced),
             "split": bool(args.split),
+            "fresh_processes": fresh,
             "qp": {s.backend: common.qp_settings_record(s) for s in specs},
         },
         "notes": (
@@ -188,6 +209,9 @@ def run(args: argparse.Namespace) -> int:
     }
     files = report(payload, timings, FilePath(args.out), not args.no_plot)
     print(tables.latency_table(summaries))
+    fresh_md = fresh_table(summaries)
+    if fresh_md is not None:
+        print(fresh_md)
     if args.step_budget is not None:
         print(tables.budget_table(summaries))
         misses = tables.budget_miss_table(summaries)
@@ -197,6 +221,36 @@ def run(args: argparse.Namespace) -> int:
     print(common.targets_markdown(payload["targets"]))
     print("wrote: " + ", ".join(str(f) for f in files))
     return 0
+
+
+def fresh_table(runs: Sequence[dict]) -> str | None:
+    """The runs' fresh-process first steps (:mod:`sqp_tube.benchmarks.first_step`) as a
+    Markdown table, or None if no run has them.
+
+    Parameters
+    ----------
+    runs : sequence of dict
+        The runs' summaries (``fresh_first_step`` where measured).
+    """
+    rows = [r for r in runs if r.get("fresh_first_step")]
+    if not rows:
+        return None
+    out = [
+        "| run | processes | import s (median) | construction s (median) | initialize() s (median) "
+        "| first step ms: median / max | over the budget | cut short | fallbacks |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        f = r["fresh_first_step"]
+        budget = r.get("step_budget_s")
+        over = "—" if budget is None else str(sum(ms > 1e3 * budget for ms in f["first_step_ms"]))
+        init = f"{f['initialize_s']:.3f}" if f["initialize_s"] > 0 else "—"
+        out.append(
+            f"| {r['label']} | {f['processes']} | {f['import_s']:.2f} | {f['construct_s']:.3f} | {init} "
+            f"| {f['first_step_ms_median']:.3f} / {f['first_step_ms_max']:.3f} | {over} | {f['cut_short']} "
+            f"| {f['fallbacks']} |"
+        )
+    return "\n".join(out)
 
 
 def _default_backend() -> str:
