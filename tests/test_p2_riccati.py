@@ -404,6 +404,10 @@ def test_a_controller_with_exact_cones_takes_its_first_problem_2_from_the_riccat
     ctrl = _controller(sc, mode="soc", backend="clarabel")
     aux = ctrl._p2_riccati
     assert isinstance(aux, ancillary_start.AncillaryRiccatiStart) and aux.rti_s > 0.0
+    # (its solution is taken up as is: the two problems' variables are laid out alike)
+    assert aux.prob.n == ctrl.p2.n
+    for name in ("X", "U", "S", "gamma", "slacks"):
+        assert np.array_equal(getattr(aux.prob, name), getattr(ctrl.p2, name)), name
     sent = aux.prob.ws.backend.update_wall_s
     rec = _run(ctrl, sc, 1)[0]
     assert rec.p2_lq and rec.p2_qp_wall_s == 0.0 and rec.p2_iterations == 0 and not rec.fallback
