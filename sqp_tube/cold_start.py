@@ -466,8 +466,11 @@ class ColdStartSteps:
         ``cold_start="converge"`` or a budget, else by ``initialize()``): for a controller
         whose Problem 2 has the linearised norms :class:`AncillaryColdStart` (exact cones,
         returned), for one with exact cones :class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart`
-        (the linearised norms by the Riccati solve alone, ``_p2_riccati``; None returned)."""
+        (the linearised norms by the Riccati solve alone, ``_p2_riccati``, unless
+        ``p2_lq_solve=False``; None returned)."""
         soc = self.p2.cfg.norm_mode == NormMode.SOC.value
+        if soc and not self.p2.cfg.p2_lq_solve:  # (every Problem 2 QP the back-end's)
+            return None
         if (self._p2_riccati if soc else self._cold2_solver) is None:
             z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
             if soc:

@@ -292,7 +292,9 @@ class TubeMPCConfig:
     p2_lq_solve : bool
         Problem 2's QP is first solved the same way, with the linearised norms (cut + box
         rows; with exact cones the QP is the back-end's: the Riccati solution, which cannot
-        hold a cone, left the tube's cones on all 200 steps of paper-w1 and paper-w2). Its
+        hold a cone, left the tube's cones on all 200 steps of paper-w1 and paper-w2 — except
+        the first instant's, converged with the linearised norms by a Problem 2 of its own,
+        :mod:`sqp_tube.ancillary_start`, whose solution the exact cones' then go on from). Its
         terminal equality pins ``X_N``, and the tube's rows there then all bound ``S_N``
         alone: their multipliers are not unique.
         The recursion's are replaced by the least-norm ones

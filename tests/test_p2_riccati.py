@@ -427,3 +427,13 @@ def test_the_riccati_start_is_for_exact_cones_only():
     assert ctrl._p2_riccati is None
     with pytest.raises(ValueError, match="norm_mode='soc'"):
         ancillary_start.AncillaryRiccatiStart(ctrl.p2, ctrl._ref, ctrl.p2.z_bar, ctrl.p2.v_bar)
+
+
+def test_without_p2_lq_solve_the_exact_cone_controller_has_no_riccati_start():
+    """``p2_lq_solve=False``: every Problem 2 QP is the back-end's, the first instant's too."""
+    sc = paper_w1()
+    ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="soc", p2_lq_solve=False),
+                   backend="clarabel")  # fmt: skip
+    assert ctrl._p2_riccati is None
+    rec = _run(ctrl, sc, 1)[0]
+    assert not rec.p2_lq and rec.p2_iterations > 0 and rec.p2_qp_wall_s > 0.0
