@@ -216,20 +216,27 @@ def test_the_iteration_cap_follows_the_cpu_time_of_the_last_solves():
 
 def test_a_cold_start_across_steps_warm_starts_its_first_qp_from_the_last_steps():
     """Under a budget the cold start's SQP runs one call per step; each call's first QP starts
-    from the last call's last QP (``carry_warm``), set for that call only. Without a budget
-    (one call) nothing carries over."""
+    from the last call's last QP (``carry_warm``), set for that call only, and skips the
+    active-set attempt, which failed on the last call's QPs (their cones active). Without a
+    budget (one call) nothing carries over."""
     from sqp_tube.cold_start import ColdStartSolver
 
     solver = _first_qp("paper-w2")
     ipm = solver.prob.lq
-    seen = []
+    seen, attempts = [], []
     run = ConeInteriorPoint._interior_point
+    first_attempt = ipm.first.attempt
 
     def traced(self, time_limit):
-        seen.append((self.carry_warm, self._warm))
+        seen.append((self.carry_warm, self._warm, len(attempts)))
         return run(self, time_limit)
 
+    def counted(q, *args):
+        attempts.append(len(seen))
+        return first_attempt(q, *args)
+
     ConeInteriorPoint._interior_point = traced
+    ipm.first.attempt = counted
     try:
         solver.per_step = 1
         solver._budgeted = True
@@ -239,6 +246,8 @@ def test_a_cold_start_across_steps_warm_starts_its_first_qp_from_the_last_steps(
         ColdStartSolver.advance(solver, far)
     finally:
         ConeInteriorPoint._interior_point = run
-    assert seen[0] == (False, False)  # (the first call's first QP: from the identity)
-    assert seen[first_call] == (True, True)  # (the next call's first QP: warm)
+        ipm.first.attempt = first_attempt
+    assert seen[0] == (False, False, 1)  # (the first call's first QP: from the identity, after the attempt)
+    assert seen[first_call][:2] == (True, True)  # (the next call's first QP: warm …)
+    assert seen[first_call][2] == seen[first_call - 1][2]  # (… with no active-set attempt before it)
     assert not ipm.carry_warm

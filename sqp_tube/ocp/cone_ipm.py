@@ -94,7 +94,8 @@ class ConeInteriorPoint:
         self._Z, self._V = np.zeros((N + 1, 6)), np.zeros((N, 3))
         self._d = np.zeros((N, 6))
         self._warm = False
-        #: The next solve's first QP starts warm from the last solve's last one (set by the
+        #: The next solve's first QP starts warm from the last solve's last one, without the
+        #: active-set attempt where the last solve needed the interior point (set by the
         #: budgeted cold start across steps, :meth:`ColdStartSolver.advance`, for one solve:
         #: its QPs are the last step's, one instant on; from the identity, paper-w2's took
         #: 28 interior-point iterations there, warm about 10). Otherwise each solve starts
@@ -156,11 +157,14 @@ class ConeInteriorPoint:
 
     def begin_solve(self) -> None:
         """A solve of the problem begins (:meth:`ShootingProblem.solve_from`): its first QP
-        starts from the identity (unless :attr:`carry_warm`), its later ones warm (so that a
-        solve's outcome depends on its own data only, not on the solves before it)."""
+        starts from the identity, its later ones warm (so that a solve's outcome depends on
+        its own data only, not on the solves before it) — unless :attr:`carry_warm`: then
+        the first QP starts warm too, and skips the active-set attempt if the last solve
+        needed the interior point (the last step's QPs one instant on have their cones
+        active as well: the attempt failed there on every step, 40–90 µs of a 2 ms step)."""
         if not self.carry_warm:
             self._warm = False
-        self._cones_active = False
+            self._cones_active = False
         if self.first is not None:
             self.first.begin_solve()
 
