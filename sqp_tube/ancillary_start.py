@@ -28,7 +28,7 @@ from sqp_tube.ancillary import AncillaryProblem
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.steptime import HorizonReference
 
-__all__ = ["P2_LQ_FIRST_ITERATIONS", "AncillaryRiccatiStart", "converge_by_lq"]
+__all__ = ["P2_LQ_FIRST_ITERATIONS", "AncillaryRiccatiStart", "OwnProblem2", "converge_by_lq"]
 
 #: The most SQP iterations of the Riccati solve's attempt; converged means it ended before
 #: them (measured: 7–16 where it converged).
@@ -72,7 +72,51 @@ def converge_by_lq(
     return bool(info.usable) and timing.sqp_iterations < P2_LQ_FIRST_ITERATIONS and not timing.cut_short
 
 
-class AncillaryRiccatiStart:
+class OwnProblem2:
+    """A Problem 2 of its own, in another norm treatment than the controller's, for the
+    controller's first instants: set up and its kernels loaded at construction; it poses the
+    instant the controller's Problem 2 was prepared for and hands a usable solution over.
+    The base of :class:`AncillaryRiccatiStart` and :class:`~sqp_tube.cold_start.AncillaryColdStart`.
+
+    Parameters
+    ----------
+    p2 : AncillaryProblem
+        The controller's Problem 2.
+    cfg : TubeMPCConfig
+        This problem's configuration (the controller's with another ``norm_mode``).
+    backend : str
+        This problem's back-end.
+    ref0 : HorizonReference
+        A reference to set the problem up with (construction only).
+    z_bar, v_bar : ndarray
+        A nominal plan to set it up with.
+    """
+
+    def __init__(self, p2: AncillaryProblem, cfg, backend: str, ref0: HorizonReference, z_bar: np.ndarray,
+                 v_bar: np.ndarray) -> None:  # fmt: skip
+        self.prob = AncillaryProblem(p2.params, cfg, backend, path=p2.path)
+        self.s0 = cfg.initial_tube()
+        self.prob.setup(ref0, z_bar, v_bar, self.s0)
+        self.prob.warm_up(self.prob.cold_guess(self.s0))  # (numba loads its kernels here, no back-end)
+
+    def _pose(self, p2: AncillaryProblem, guess: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """This problem prepared at ``p2``'s instant (its reference, nominal plan, tube size,
+        measurement) from the cold guess, or from ``guess``; returns the prepared iterate."""
+        w, y = self.prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True, guess=guess)
+        self.prob.insert_measurement(w, p2.x0)
+        return w, y
+
+    def _hand_over(self, p2: AncillaryProblem, usable: bool) -> None:
+        """``p2`` takes this problem's solution up with its timing if ``usable`` (no
+        multipliers: they belong to the other norm treatment's rows); this problem then
+        forgets it (its next solve starts from the cold guess)."""
+        if usable:
+            p2.adopt(self.prob.z.copy(), None)
+            p2.timing.copy_from(self.prob.timing)
+        self.prob.reset_warm_start()
+
+
+class AncillaryRiccatiStart(OwnProblem2):
     """The first instant's Problem 2 with the linearised norms, solved by the Riccati solve
     alone, for a controller whose own Problem 2 has exact cones (the first thrusts of the
     two converged solutions differ by 1.7e-5 of the actuator range on paper-w1's first
@@ -93,11 +137,8 @@ class AncillaryRiccatiStart:
         if p2.cfg.norm_mode != NormMode.SOC.value:
             raise ValueError("AncillaryRiccatiStart is for a Problem 2 with norm_mode='soc'")
         cfg = p2.cfg.replace(norm_mode=NormMode.LINEARIZED.value, p2_lq_solve=True, qp_options={})
-        self.prob = AncillaryProblem(p2.params, cfg, RICCATI_START_BACKEND, path=p2.path)
-        s0 = cfg.initial_tube()
-        self.prob.setup(ref0, z_bar, v_bar, s0)
-        self.prob.warm_up(self.prob.cold_guess(s0))  # (numba loads the Riccati kernels here)
-        w, y = self.prob.prepare(ref0, z_bar, v_bar, s0, True)
+        super().__init__(p2, cfg, RICCATI_START_BACKEND, ref0, z_bar, v_bar)
+        w, y = self.prob.prepare(ref0, z_bar, v_bar, self.s0, True)
         self.prob.insert_measurement(w, z_bar[0])
         t0 = time.perf_counter_ns()
         converge_by_lq(self.prob, w, y)  # (and the attempt's own paths)
@@ -130,13 +171,8 @@ class AncillaryRiccatiStart:
         lq_s : float
             The Riccati solves' time (s).
         """
-        prob = self.prob
-        w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True)
-        prob.insert_measurement(w, p2.x0)
-        converged = converge_by_lq(prob, w, y, deadline_ns, reserve_s)
-        lq_s = prob.timing.lq_s
-        if converged:
-            p2.adopt(prob.z.copy(), None)
-            p2.timing.copy_from(prob.timing)
-        prob.reset_warm_start()
+        w, y = self._pose(p2)
+        converged = converge_by_lq(self.prob, w, y, deadline_ns, reserve_s)
+        lq_s = self.prob.timing.lq_s
+        self._hand_over(p2, converged)
         return converged, lq_s

@@ -367,7 +367,7 @@ class ColdStartSolver:
         prob.reset_warm_start()
 
 
-class AncillaryColdStart:
+class AncillaryColdStart(_start.OwnProblem2):
     """Problem 2 of the cold start's instant solved by SQP with exact cones on
     :data:`COLD_BACKEND`, for a controller whose own Problem 2 has the linearised norms.
 
@@ -391,16 +391,13 @@ class AncillaryColdStart:
 
     def __init__(self, p2: AncillaryProblem, ref0: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray) -> None:
         cfg = p2.cfg.replace(norm_mode=NormMode.SOC.value, qp_options=dict(COLD_OPTIONS))
-        self.prob = AncillaryProblem(p2.params, cfg, COLD_BACKEND, path=p2.path)
-        s0 = cfg.initial_tube()
-        self.prob.setup(ref0, z_bar, v_bar, s0)
+        super().__init__(p2, cfg, COLD_BACKEND, ref0, z_bar, v_bar)
         if cfg.step_budget is not None:  # per-solve limits on our clock from now on
             self.prob.ws.set_time_limit(self.prob._qp_limit)
         #: One real-time iteration from the construction data (s), the faster of two (the
         #: first call of a solver also loads its code paths): the first estimate of a
         #: budgeted hand-over of Problem 2.
-        self.prob.warm_up(self.prob.cold_guess(s0))
-        self.rti_s = min(_timed_rti(self.prob, self.prob.cold_guess(s0)) for _ in range(2))
+        self.rti_s = min(_timed_rti(self.prob, self.prob.cold_guess(self.s0)) for _ in range(2))
         self.prob.reset_warm_start()
         self.max_iterations = int(cfg.cold_start_converge_iterations)
 
@@ -415,16 +412,11 @@ class AncillaryColdStart:
         ``cold_start_converge_iterations``) SQP iterations; with a ``deadline_ns`` the solve
         ends ``reserve_s`` before it (:meth:`ShootingProblem.solve_from`); from ``guess``
         (e.g. ``p2``'s own prepared iterate) instead of the cold guess if given."""
-        prob = self.prob
-        w, y = prob.prepare(p2.ref, p2.z_bar, p2.v_bar, p2.s0, True, guess=guess)
-        prob.insert_measurement(w, p2.x0)
+        w, y = self._pose(p2, guess)
         n = self.max_iterations if iterations is None else int(iterations)
-        info = prob.solve_from(w, y, linearized=True, iterations=n, deadline_ns=deadline_ns, reserve_s=reserve_s)
+        info = self.prob.solve_from(w, y, linearized=True, iterations=n, deadline_ns=deadline_ns, reserve_s=reserve_s)
         usable = bool(info.usable)
-        if usable:
-            p2.adopt(prob.z.copy(), None)  # (no duals: they belong to the cone rows' layout)
-            p2.timing.copy_from(prob.timing)
-        prob.reset_warm_start()
+        self._hand_over(p2, usable)
         return usable
 
 
@@ -462,49 +454,65 @@ class ColdStartSteps:
         return self._cold_solver
 
     def _cold2_solver_for(self, ref: HorizonReference) -> AncillaryColdStart | None:
-        """Problem 2's cold-start solvers, built on first use (at construction with
-        ``cold_start="converge"`` or a budget, else by ``initialize()``): for a controller
-        whose Problem 2 has the linearised norms :class:`AncillaryColdStart` (exact cones,
-        returned), for one with exact cones :class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart`
-        (the linearised norms by the Riccati solve alone, ``_p2_riccati``, unless
-        ``p2_lq_solve=False``; None returned)."""
-        soc = self.p2.cfg.norm_mode == NormMode.SOC.value
-        if soc and not self.p2.cfg.p2_lq_solve:  # (every Problem 2 QP the back-end's)
-            return None
-        if (self._p2_riccati if soc else self._cold2_solver) is None:
+        """Problem 2's cold-start solver (:class:`AncillaryColdStart`), built on first use
+        (at construction with ``cold_start="converge"`` or a budget, else by
+        ``initialize()``); None for a controller whose Problem 2 has exact cones already."""
+        if self._cold2_solver is None and self.p2.cfg.norm_mode != NormMode.SOC.value:
             z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
-            if soc:
-                self._p2_riccati = _start.AncillaryRiccatiStart(self.p2, ref, z_bar, v_bar)
-            else:
-                self._cold2_solver = AncillaryColdStart(self.p2, ref, z_bar, v_bar)
-                self._backends += (self._cold2_solver.prob.ws.backend,)
+            self._cold2_solver = AncillaryColdStart(self.p2, ref, z_bar, v_bar)
+            self._backends += (self._cold2_solver.prob.ws.backend,)
         return self._cold2_solver
+
+    def _p2_riccati_for(self, ref: HorizonReference) -> _start.AncillaryRiccatiStart | None:
+        """The Riccati start of a controller whose Problem 2 has exact cones
+        (:class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart`), built on first use (as
+        :meth:`_cold2_solver_for`); None for one with the linearised norms (its own Problem 2
+        has the Riccati solve) or with ``p2_lq_solve=False`` (every Problem 2 QP the
+        back-end's)."""
+        cfg = self.p2.cfg
+        if self._p2_riccati is None and cfg.norm_mode == NormMode.SOC.value and cfg.p2_lq_solve:
+            z_bar, v_bar = self.p1.unpack(self.p1.cold_guess(np.zeros(6)))
+            self._p2_riccati = _start.AncillaryRiccatiStart(self.p2, ref, z_bar, v_bar)
+        return self._p2_riccati
 
     def _solve_p2_cold(self, w2: np.ndarray, y2: np.ndarray | None, iterations: int, first_step: bool) -> None:
         """Problem 2 of a cold start without a deadline: with ``first_step`` (its solution is
-        the step's, and the next instant's QP is warm-started from it shifted) converged by a
-        Riccati solve alone (:meth:`_p2_cold_by_lq`), else with exact cones
-        (:class:`AncillaryColdStart`, where the controller's Problem 2 has the linearised
-        norms), else by ``iterations`` SQP iterations on the controller's back-end. Without
-        it (``initialize()``: the first step then solves the same instant again on the
-        controller's back-end, which goes faster from its own solution and multipliers than
-        from one taken up without them: on paper-w1 under a 2 ms budget OSQP ran out of time
-        from the latter) the controller's back-end first, :class:`AncillaryColdStart` only if
-        it finds no usable plan."""
+        the step's, and the next instant's QP is warm-started from it shifted) converged
+        first (:meth:`_p2_first_converged`), else by ``iterations`` SQP iterations on the
+        controller's back-end. Without it (``initialize()``: the first step then solves the
+        same instant again on the controller's back-end, which goes faster from its own
+        solution and multipliers than from one taken up without them: on paper-w1 under a 2
+        ms budget OSQP ran out of time from the latter) the controller's back-end first,
+        :class:`AncillaryColdStart` only if it finds no usable plan."""
         p2 = self.p2
-        solver = self._cold2_solver_for(self._ref)
         lq_s = 0.0
         if first_step:
-            converged, lq_s = self._p2_cold_by_lq(w2, y2)
-            if converged:
-                return
-            if solver is not None and solver.solve_into(p2):
-                p2.timing.lq_s += lq_s
+            taken, lq_s = self._p2_first_converged(w2, y2)
+            if taken:
                 return
         p2.solve_from(w2, y2, linearized=True, iterations=iterations)
         p2.timing.lq_s += lq_s  # (the Riccati attempt's, declined)
+        solver = self._cold2_solver_for(self._ref)
         if not p2.timing.usable and not first_step and solver is not None:
             solver.solve_into(p2)
+
+    def _p2_first_converged(
+        self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
+    ) -> tuple[bool, float]:
+        """The first Problem 2 of a run (prepared, with its measurement: ``(w2, y2)``),
+        converged by a Riccati solve alone (:meth:`_p2_cold_by_lq`), else with exact cones
+        (:class:`AncillaryColdStart`, where the controller's Problem 2 has the linearised
+        norms), under ``deadline_ns`` if given. Returns whether ``p2`` took a solution up
+        (its timing then counts the declined Riccati attempt's time, ``lq_s``) and, if not,
+        that attempt's time."""
+        converged, lq_s = self._p2_cold_by_lq(w2, y2, deadline_ns, reserve_s)
+        if converged:
+            return True, 0.0
+        solver = self._cold2_solver_for(self._ref)
+        if solver is not None and solver.solve_into(self.p2, deadline_ns=deadline_ns, reserve_s=reserve_s):
+            self.p2.timing.lq_s += lq_s
+            return True, 0.0
+        return False, lq_s
 
     def _p2_cold_by_lq(
         self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int | None = None, reserve_s: float = 0.0
@@ -520,7 +528,7 @@ class ColdStartSteps:
         cones)."""
         p2 = self.p2
         if p2.lq is None:
-            aux = self._p2_riccati
+            aux = self._p2_riccati_for(self._ref)
             return (False, 0.0) if aux is None else aux.solve_into(p2, deadline_ns, reserve_s)
         z, y = p2.z, p2.y
         if _start.converge_by_lq(p2, w2, y2, deadline_ns, reserve_s):
@@ -532,28 +540,22 @@ class ColdStartSteps:
 
     def _p2_cold_within(self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int, reserve_s: float) -> bool:
         """The first Problem 2 of a budgeted run, prepared and with its measurement
-        (``(w2, y2)``), solved as the step without a budget solves it — by a Riccati solve
-        alone first (:meth:`_p2_cold_by_lq`), then with exact cones
-        (:class:`AncillaryColdStart`, where the controller's own Problem 2 has the
-        linearised norms) — if :data:`~sqp_tube.budget.SAFETY` times its expected time (the
-        exact cones', or the Riccati solve's where there are no others) is
-        left before ``reserve_s`` and Problem 2's own measured time (so that the own
-        back-end's solve still fits if it fails); taken up if usable. Returns whether it
-        was (if not, the caller solves on the own back-end in the time left)."""
+        (``(w2, y2)``), solved as the step without a budget solves it
+        (:meth:`_p2_first_converged`) if :data:`~sqp_tube.budget.SAFETY` times its expected
+        time (the exact cones', or the Riccati start's where there are no others) is left
+        before ``reserve_s`` and Problem 2's own measured time (so that the own back-end's
+        solve still fits if it fails); taken up if usable. Returns whether it was (if not,
+        the caller solves on the own back-end in the time left)."""
         solver = self._cold2_solver_for(self._ref)
-        if solver is None and self._p2_riccati is None:
+        first = solver if solver is not None else self._p2_riccati_for(self._ref)
+        if first is None:
             return False
         keep = reserve_s + self._budget.p2.value()
         t_start = time.perf_counter_ns()
-        rti_s = self._p2_riccati.rti_s if solver is None else solver.rti_s
-        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * rti_s)
+        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * first.rti_s)
         if time_left(deadline_ns, keep, t_start) < SAFETY * expected:
             return False
-        usable, lq_s = self._p2_cold_by_lq(w2, y2, deadline_ns, keep)
-        if not usable and solver is not None:
-            usable = solver.solve_into(self.p2, deadline_ns=deadline_ns, reserve_s=keep)
-            if usable:
-                self.p2.timing.lq_s += lq_s
+        usable, _ = self._p2_first_converged(w2, y2, deadline_ns, keep)
         self._p2_cold_s.add((time.perf_counter_ns() - t_start) * 1e-9)
         return usable
 

@@ -244,7 +244,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self._cold_solver = self._cold2_solver = self._p2_riccati = None
         if config.step_budget is not None or config.cold_start == "converge":
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
-            self._cold2_solver_for(ref0)  # (Problem 2's first instant, the rescue, the hand-over)
+            self._cold2_solver_for(ref0)  # (Problem 2 with exact cones: the rescue, the hand-over)
+            self._p2_riccati_for(ref0)  # (an exact-cone Problem 2's first instant)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 

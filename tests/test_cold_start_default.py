@@ -109,7 +109,7 @@ def test_first_problem_2_is_solved_with_exact_cones() -> None:
     np.testing.assert_allclose(p2.z, prob.z, rtol=0, atol=1e-9)
     # without it, OSQP's own cold start of Problem 2 falls back
     own = TubeMPC(W1.path, config=cfg, backend="osqp")
-    own._cold2_solver.solve_into = lambda p2: False
+    own._cold2_solver.solve_into = lambda p2, **limits: False
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # (ControllerDegraded)
         own.step(0.0, x0)

@@ -165,7 +165,7 @@ def run(args: argparse.Namespace) -> int:
     env = common.environment()
     sc = specs[0].build_scenario()
     summaries, timings = measure(specs, args.repeats, args.warmup, args.prime_steps, args.quiet, args.wait_idle)
-    fresh = getattr(args, "fresh", 0)
+    fresh = args.fresh
     for spec, summary in zip(specs, summaries, strict=True):
         if fresh:
             if not args.quiet:

@@ -292,6 +292,18 @@ def _riccati_factor(A, B, Hxx, Hxu, Huu, P, Kf, Lq, QuxS, T66, T63, T33, Tb):
 
 
 @jit
+def _copy_iterate(x, uu, s, u, z, lam, to_x, to_uu, to_s, to_u, to_z, to_lam):
+    """The iterate (steps, slacks, the constraints' slacks and multipliers, the dynamics'
+    multipliers) copied into the ``to_*`` arrays: the best one kept, or restored."""
+    to_x[:] = x
+    to_uu[:] = uu
+    to_s[:] = s
+    to_u[:] = u
+    to_z[:] = z
+    to_lam[:] = lam
+
+
+@jit
 def _objective(Z, V, x, uu, s, Q, R, Qf, dt, l2k):
     """The QP's objective at the step ``(x, uu)`` and the slacks ``s``."""
     N = V.shape[0]
@@ -502,12 +514,7 @@ def cone_qp_solve(
             kkt = np.inf
         if kkt < best:
             best = kkt
-            bx[:] = x
-            bu[:] = uu
-            bs[:] = s
-            bU[:] = u
-            bZ[:] = z
-            bl[:] = lam
+            _copy_iterate(x, uu, s, u, z, lam, bx, bu, bs, bU, bZ, bl)
             binfo[0], binfo[1], binfo[2] = mu, rpn, rdn
         if rpn <= tol and rdn <= tol and mu <= tol:
             status = 0
@@ -718,12 +725,7 @@ def cone_qp_solve(
             z[i] += alpha * dzc[i]
         it += 1
     if status != 0 or best < max(rpn, rdn, mu):  # (the best iterate, not the last)
-        x[:] = bx
-        uu[:] = bu
-        s[:] = bs
-        u[:] = bU
-        z[:] = bZ
-        lam[:] = bl
+        _copy_iterate(bx, bu, bs, bU, bZ, bl, x, uu, s, u, z, lam)
         mu, rpn, rdn = binfo[0], binfo[1], binfo[2]
     f = _objective(Z, V, x, uu, s, Q, R, Qf, dt, l2k)
     info[0] = status
