@@ -603,6 +603,7 @@ class ColdStartSteps:
         rec.p1_fallback = False
         if p2.timing.usable:
             self._cold2 = False
+            self._p2_plan_left = p2.N
             self._w2, self._y2 = p2.prepare_again()
         else:
             p2.reset_warm_start()
@@ -727,6 +728,7 @@ class ColdStartSteps:
         if done:  # take the plan up at this instant
             self._cold1 = False
             self._took_up_now = True
+            self._p2_plan_left = 0  # (Problem 2's plans so far tracked the iterates)
             self._p1_yields = 0  # (set by a cold step's Problem 2 cut short: not for the approach)
             solver.t0 = None
             self._begin_handover()

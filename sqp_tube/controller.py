@@ -375,7 +375,10 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         self.nominal_state: np.ndarray | None = None
         self.tube_size = self.config.initial_tube()
         self._cold1 = self._cold2 = True
-        self._p2_failures = 0  # consecutive failed Problem 2 solves
+        # the steps Problem 2's last plan can still give a fallback its thrust (shifted): none
+        # before its first usable solve (nor after a budgeted cold start's take-up: its plans
+        # tracked the cold start's iterates), N after each
+        self._p2_plan_left = 0
         self._p1_yields = 0  # budgeted steps left whose Problem 1 leaves the budget to Problem 2
         self._took_up_now = False  # this step took the budgeted cold start's plan up
         self._cold_phase = False  # a budgeted cold start still running across steps
@@ -673,16 +676,17 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             s_next = p2.next_tube_size()
             rec.p2_fallback = False
             self._cold2 = False
-            self._p2_failures = 0
-        else:  # shifted previous plan, re-saturated; warm start reset
-            self._p2_failures += 1
+            self._p2_plan_left = p2.N
+        else:  # shifted previous plan (if it has one), re-saturated; warm start reset
             # Problem 2 first in the next steps — not after the cold start's steps or its take-up:
             # they begin the approach, where Problem 1 must solve (P1_YIELD_STEPS)
             if deadline is not None and timing2.cut_short and not (self._took_up_now or self._cold_reanchors()):
                 self._p1_yields = P1_YIELD_STEPS
-            if self._p2_failures <= p2.N and not self._cold_reanchors():
+            if self._p2_plan_left > 0 and not self._cold_reanchors():
                 u0 = p2.first_input(w2)
-            else:  # the plan is used up (or a cold start's iterate, no plan of Problem 2's yet):
+                self._p2_plan_left -= 1
+            else:  # the plan is used up, or Problem 2 has none of this nominal plan's (a cold
+                # start's iterate, the first solves, a plan just taken up from the cold start):
                 # local feedback around the nominal, U = V̄_0 + K (X̃ − Z̄_0)
                 z_bar0, v_bar0 = p1.first_stage()
                 u0 = v_bar0 + cfg.local_gain @ (x_err - z_bar0)

@@ -633,3 +633,45 @@ def test_problem1_does_not_yield_for_a_problem2_cut_short_at_the_cold_starts_tak
             assert all(r.p1_yielded and r.p1_status == "unsolved" for r in after), k
         else:
             assert not any(r.p1_yielded for r in after) and all(r.p1_status == "solved" for r in after), k
+
+
+@pytest.mark.parametrize("name", ["paper-w1", "paper-w2"])
+def test_problem2_failing_at_the_take_up_falls_back_to_the_local_law_around_the_new_plan(name):
+    """A budgeted cold start whose Problem 2 fails at the step that takes the plan up: the
+    thrust is the local law around the plan just taken up, ``U = V̄_0 + K (X̃ − Z̄_0)``, not
+    the first input of Problem 2's shifted plan — that plan tracked the cold start's
+    iterates. Measured before: on paper-w2 with Clarabel at 4 ms, a Problem 2 cut short at
+    the take-up step applied the stale plan (its thrust 20 % of the range from the
+    converged run's) and the closed-loop cost rose by 66–122 %, in about 1 run of 8."""
+    from sqp_tube import model
+    from sqp_tube.scenarios import get
+
+    sc = get(name)
+    cfg = sc.controller_config().replace(norm_mode="linearized", step_budget=BUDGET)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="osqp")
+    ctrl._cold_solver.per_step = 1
+    p2, solve_from = ctrl.p2, ctrl.p2.solve_from
+    seen: dict = {}
+
+    def failing_at_take_up(*args, **kwargs):
+        info = solve_from(*args, **kwargs)
+        if ctrl._took_up_now:  # (every Problem 2 solve of that step: as a budget would cut them)
+            z0, v0 = ctrl.p1.first_stage()
+            seen.setdefault("plan", (z0.copy(), v0.copy(), p2.first_input(args[0]).copy()))
+            t = p2.timing
+            t.usable, t.cut_short, t.status = False, True, "time_limit"
+        return info
+
+    p2.solve_from = failing_at_take_up
+    recs, _ = run_steps(ctrl, sc, 12, quiet=True)
+    k = next(i for i, r in enumerate(recs) if r.p1_fallback is False and r.p2_fallback)
+    rec, (z0, v0, stale) = recs[k], seen["plan"]
+    assert "P2 budget" in rec.fallback_reason and recs[k - 1].p1_fallback  # (a cold step before it)
+    x_err = rec.error_state
+    ref = sc.path.reference(rec.t)
+    p = ctrl.params
+    local = np.clip(model.thrust(x_err, v0 + cfg.local_gain @ (x_err - z0), ref, p), p.tau_min, p.tau_max)
+    stale_tau = np.clip(model.thrust(x_err, stale, ref, p), p.tau_min, p.tau_max)
+    span = p.tau_max - p.tau_min
+    assert np.max(np.abs(rec.tau - local) / span) < 1e-9
+    assert np.max(np.abs(stale_tau - local) / span) > 1e-2  # (measured: 7.8 / 8.9 % of the range)
