@@ -40,7 +40,7 @@ RICCATI_START_BACKEND = "osqp"
 
 def converge_by_lq(
     prob: AncillaryProblem, w: np.ndarray, y: np.ndarray | None, deadline_ns: int | None = None,
-    reserve_s: float = 0.0,
+    reserve_s: float = 0.0, min_iterations: int | None = None,
 ) -> bool:  # fmt: skip
     """Problem 2, prepared with its measurement, solved by its lq solver alone
     (:meth:`~sqp_tube.ocp.problem.ShootingProblem.solve_from` with ``lq_only``).
@@ -56,20 +56,29 @@ def converge_by_lq(
         ``perf_counter_ns`` time by which the solve ends (none by default) …
     reserve_s : float, optional
         … this long before it.
+    min_iterations : int, optional
+        With a deadline: a solve that the deadline cut short after at least this many SQP
+        iterations counts as well, with its last accepted iterate (``timing.cut_short``
+        says so). None (default): only a converged solve counts.
 
     Returns
     -------
     bool
-        Whether it converged: usable, fewer than :data:`P2_LQ_FIRST_ITERATIONS` SQP
-        iterations, none cut short by the deadline. ``prob.timing`` holds the solve's
-        outcome either way (``lq_s``: the Riccati solves' time).
+        Whether it converged (usable, fewer than :data:`P2_LQ_FIRST_ITERATIONS` SQP
+        iterations, none cut short by the deadline), or was cut short after
+        ``min_iterations``. ``prob.timing`` holds the solve's outcome either way (``lq_s``:
+        the Riccati solves' time).
     """
     info = prob.solve_from(
         w, y, linearized=True, iterations=P2_LQ_FIRST_ITERATIONS, deadline_ns=deadline_ns, reserve_s=reserve_s,
         lq_only=True,
     )  # fmt: skip
     timing = prob.timing
-    return bool(info.usable) and timing.sqp_iterations < P2_LQ_FIRST_ITERATIONS and not timing.cut_short
+    if not info.usable or timing.sqp_iterations >= P2_LQ_FIRST_ITERATIONS:
+        return False
+    if timing.cut_short:
+        return min_iterations is not None and timing.sqp_iterations >= min_iterations
+    return True
 
 
 class OwnProblem2:
@@ -148,8 +157,9 @@ class AncillaryRiccatiStart(OwnProblem2):
         self.prob.reset_warm_start()
 
     def solve_into(
-        self, p2: AncillaryProblem, deadline_ns: int | None = None, reserve_s: float = 0.0
-    ) -> tuple[bool, float]:
+        self, p2: AncillaryProblem, deadline_ns: int | None = None, reserve_s: float = 0.0,
+        min_iterations: int | None = None,
+    ) -> tuple[bool, float]:  # fmt: skip
         """Solve the instant ``p2`` was prepared for from the cold guess
         (:func:`converge_by_lq`); if it converged, ``p2`` takes the solution up (without
         multipliers: they belong to the cut + box rows) with this solve's timing.
@@ -163,6 +173,9 @@ class AncillaryRiccatiStart(OwnProblem2):
             ``perf_counter_ns`` time by which the solve ends (none by default) …
         reserve_s : float, optional
             … this long before it.
+        min_iterations : int, optional
+            With a deadline: a solve it cut short after this many SQP iterations is taken
+            up too (:func:`converge_by_lq`).
 
         Returns
         -------
@@ -172,7 +185,7 @@ class AncillaryRiccatiStart(OwnProblem2):
             The Riccati solves' time (s).
         """
         w, y = self._pose(p2)
-        converged = converge_by_lq(self.prob, w, y, deadline_ns, reserve_s)
+        converged = converge_by_lq(self.prob, w, y, deadline_ns, reserve_s, min_iterations)
         lq_s = self.prob.timing.lq_s
         self._hand_over(p2, converged)
         return converged, lq_s

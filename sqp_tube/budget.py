@@ -31,8 +31,9 @@ from collections.abc import Callable
 import numpy as np
 
 __all__ = [
-    "StepBudget", "RollingMax", "freeze_heap", "time_left", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE", "TAIL_SHARE",
-]
+    "StepBudget", "RollingMax", "freeze_heap", "time_left", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE",
+    "TAIL_SHARE", "FIRST_TAIL_S",
+]  # fmt: skip
 
 #: Steps over which a reserve's largest duration is kept.
 WINDOW = 32
@@ -43,6 +44,11 @@ P2_SHARE = 0.6
 #: The largest share of the budget that Problem 2's QP leaves for the tail (thrust,
 #: record, nominal update: typically 30–60 µs, so the cap only ever clips outliers).
 TAIL_SHARE = 0.2
+#: Before the tail is measured (the first call), at most this long (s) is reserved for it:
+#: measured 0.04–0.08 ms on the first step of a fresh process (paper-w1 / paper-w2, OSQP
+#: at 2 ms and Clarabel at 4 ms), where the share alone reserved 0.8 ms at 4 ms and 1.6 ms
+#: at 8 ms — time a first Problem 2 then did not have.
+FIRST_TAIL_S = 0.4e-3
 
 
 def time_left(deadline_ns: int, reserve_s: float = 0.0, now_ns: int | None = None) -> float:
@@ -98,16 +104,18 @@ class StepBudget:
     Notes
     -----
     What follows the last QP (thrust, record, nominal update) is not guessed: the first
-    call reserves the cap, :data:`TAIL_SHARE` of the budget, and its measurement replaces
-    it. A fixed first guess (50 µs) was 0.18–0.23 ms short in the machine's slow phases, and
-    the first step of a budgeted cold start then ended 0.26–0.62 ms past a 20 ms budget.
+    call reserves the cap, :data:`TAIL_SHARE` of the budget but at most
+    :data:`FIRST_TAIL_S`, and its measurement replaces it. A fixed first guess (50 µs) was
+    0.18–0.23 ms short in the machine's slow phases (before the step's kernels and record
+    rows were loaded at construction), and the first step of a budgeted cold start then
+    ended 0.26–0.62 ms past a 20 ms budget.
     """
 
     def __init__(self, budget: float, p2_initial: float) -> None:
         self.budget = float(budget)
         self.budget_ns = int(round(self.budget * 1e9))
         self.p2 = RollingMax(p2_initial)
-        self.tail = RollingMax(TAIL_SHARE * self.budget / SAFETY, provisional=True)
+        self.tail = RollingMax(min(TAIL_SHARE * self.budget, FIRST_TAIL_S) / SAFETY, provisional=True)
         self._gc_was_enabled = False
         #: Called at the start of every budgeted call (the controller's held-back warnings).
         self.on_enter: Callable[[], None] | None = None

@@ -105,6 +105,12 @@ REITERATE_MIN_ITERATIONS = 2
 #: take this many of its real-time iterations' time (``rti_s``) until one is measured: the
 #: 4–7 SQP iterations measured on the paper's first instants, rounded up.
 P2_COLD_ITERATIONS = 8
+#: A budgeted first Problem 2 by the Riccati start (exact-cone controllers) cut short after
+#: this many SQP iterations is taken up: its first thrust was then within 1.4e-5 / 9.6e-4
+#: of the actuator range of the converged solve's (paper-w1 / paper-w2; after 3: 4.9e-3 /
+#: 1.0e-2), where the solve converges in 8. It runs only where this many of its measured
+#: iterations fit (:data:`~sqp_tube.budget.SAFETY` times).
+P2_FIRST_MIN_ITERATIONS = 4
 #: Under a step budget, Problem 1 of a controller with the linearised norms is handed over to
 #: the cold start's problem (exact cones, interior point) after a plan taken up from it,
 #: until this many of its real-time iterations in a row were usable (measured:
@@ -540,24 +546,63 @@ class ColdStartSteps:
 
     def _p2_cold_within(self, w2: np.ndarray, y2: np.ndarray | None, deadline_ns: int, reserve_s: float) -> bool:
         """The first Problem 2 of a budgeted run, prepared and with its measurement
-        (``(w2, y2)``), solved as the step without a budget solves it
-        (:meth:`_p2_first_converged`) if :data:`~sqp_tube.budget.SAFETY` times its expected
-        time (the exact cones', or the Riccati start's where there are no others) is left
-        before ``reserve_s`` and Problem 2's own measured time (so that the own back-end's
-        solve still fits if it fails); taken up if usable. Returns whether it was (if not,
-        the caller solves on the own back-end in the time left)."""
-        solver = self._cold2_solver_for(self._ref)
-        first = solver if solver is not None else self._p2_riccati_for(self._ref)
-        if first is None:
+        (``(w2, y2)``), before the own back-end's solve, if what it needs
+        (:meth:`_p2_first_need`) is left before ``reserve_s``; taken up if usable. Returns
+        whether it was (if not, the caller solves on the own back-end in the time left).
+
+        * A controller with exact cones: the Riccati start
+          (:class:`~sqp_tube.ancillary_start.AncillaryRiccatiStart`), converged or cut short
+          by the deadline after :data:`P2_FIRST_MIN_ITERATIONS` SQP iterations (its last
+          iterate, flagged ``cut_short``). The own back-end's SQP iteration with exact cones
+          took 0.8–1.2 ms and left the first thrust 3–11 % of the range from the converged
+          one's (a +6.87 % closed-loop cost on paper-w1 at 4 ms).
+        * With the linearised norms: solved as the step without a budget solves it
+          (:meth:`_p2_first_converged`), Problem 2's own measured time kept (so that the own
+          back-end's solve still fits if it fails). That solve is the same Riccati solve,
+          each QP it declines sent to the back-end."""
+        need = self._p2_first_need()
+        if need is None or time_left(deadline_ns, reserve_s) < need:
             return False
-        keep = reserve_s + self._budget.p2.value()
+        riccati = self._p2_riccati_for(self._ref)
+        if riccati is not None:
+            usable, _ = riccati.solve_into(self.p2, deadline_ns, reserve_s, P2_FIRST_MIN_ITERATIONS)
+            return usable
         t_start = time.perf_counter_ns()
-        expected = max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * first.rti_s)
-        if time_left(deadline_ns, keep, t_start) < SAFETY * expected:
-            return False
-        usable, _ = self._p2_first_converged(w2, y2, deadline_ns, keep)
+        usable, _ = self._p2_first_converged(w2, y2, deadline_ns, reserve_s + self._budget.p2.value())
         self._p2_cold_s.add((time.perf_counter_ns() - t_start) * 1e-9)
         return usable
+
+    def _p2_first_need(self) -> float | None:
+        """The time (s) :meth:`_p2_cold_within` needs before its reserve, None if the
+        controller has no such solve: :data:`~sqp_tube.budget.SAFETY` times
+        :data:`P2_FIRST_MIN_ITERATIONS` of the Riccati start's SQP iterations as timed at
+        construction (exact-cone controllers); else Problem 2's own measured time and SAFETY
+        times the exact cones' expected time (:data:`P2_COLD_ITERATIONS` of their real-time
+        iterations as timed at construction, or the longest budgeted solve since, if more)."""
+        riccati = self._p2_riccati_for(self._ref)
+        if riccati is not None:
+            return SAFETY * P2_FIRST_MIN_ITERATIONS * riccati.rti_s
+        solver = self._cold2_solver_for(self._ref)
+        if solver is None:
+            return None
+        return self._budget.p2.value() + SAFETY * max(self._p2_cold_s.value(), P2_COLD_ITERATIONS * solver.rti_s)
+
+    def _lookahead_reserve(self, reserve_s: float) -> float:
+        """What the budgeted cold start's look-ahead keeps before the deadline (s): its
+        caller's ``reserve_s`` — and, in the step whose first Problem 2 the Riccati start
+        solves (exact-cone controllers, :meth:`_p2_cold_within`), the tail's reserve and
+        :data:`~sqp_tube.budget.SAFETY` times Problem 2's preparation and
+        :data:`P2_COLD_ITERATIONS` of the Riccati start's SQP iterations (as measured): the
+        instants ahead run only in the time beyond the first Problem 2's converged solve.
+        Without it the look-ahead took that time, and the first Problem 2 was one exact-cone
+        SQP iteration of the own back-end (measured: Clarabel at 8 ms on paper-w1, +6.87 %
+        closed-loop cost against the NLP's where 6 ms gave −0.02 %)."""
+        riccati = self._p2_riccati_for(self._ref) if self._cold2 else None
+        if riccati is None:
+            return reserve_s
+        prep = max(self._p2_prep_s.value(), self._p2_prep_first_s)
+        need = self._budget.reserve_for_tail() + SAFETY * (prep + P2_COLD_ITERATIONS * riccati.rti_s)
+        return max(reserve_s, need)
 
     def initialize(self, t0: float, x0) -> None:
         """Cold start before the loop, outside any budget, for a first step at ``t0`` from the

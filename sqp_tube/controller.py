@@ -346,6 +346,9 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         start = time.perf_counter_ns()
         self.p2._linearize(z2)
         self.p2._push()
+        #: Problem 2's preparation as timed here: the first estimate of the budgeted cold
+        #: start's look-ahead (:meth:`_lookahead_reserve`)
+        self._p2_prep_first_s = (time.perf_counter_ns() - start) * 1e-9
         self.p2.ws.warm_start(z2, None)
         cpu = time.thread_time_ns()
         info = self.p2.ws.solve()
@@ -455,7 +458,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
                 # the cold start looks ahead as initialize() does: the re-iterations of the
                 # approach are this step's, not the next ones' (under a budget, those that fit)
                 t_ahead = time.perf_counter_ns()
-                self._run_ahead(t, self.config.initialize_lookahead, deadline_ns, reserve_s)
+                keep = reserve_s if deadline_ns is None else self._lookahead_reserve(reserve_s)
+                self._run_ahead(t, self.config.initialize_lookahead, deadline_ns, keep)  # (the first P2 first)
                 rec.p1_feedback_s += (time.perf_counter_ns() - t_ahead) * 1e-9
         if ahead or yields:
             self._p1_yields = max(self._p1_yields - 1, 0)

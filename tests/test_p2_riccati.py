@@ -12,6 +12,7 @@ OSQP's to within its tolerance's effect.
 
 from __future__ import annotations
 
+import time
 import warnings
 
 import numpy as np
@@ -437,3 +438,82 @@ def test_without_p2_lq_solve_the_exact_cone_controller_has_no_riccati_start():
     assert ctrl._p2_riccati is None
     rec = _run(ctrl, sc, 1)[0]
     assert not rec.p2_lq and rec.p2_iterations > 0 and rec.p2_qp_wall_s > 0.0
+
+
+def _cut_after(prob, k: int) -> None:
+    """``prob``'s solves under a deadline end after ``k`` SQP iterations, as a deadline that
+    leaves no time for the next would end them (whatever the machine's speed)."""
+    limit, started = prob._qp_time_limit, [0]
+
+    def limited(deadline_ns, reserve_s, post_qp_s, *need):
+        if need:  # (the test at the top of each SQP iteration)
+            started[0] += 1
+            if started[0] > k:
+                return None
+        return limit(deadline_ns, reserve_s, post_qp_s, *need)
+
+    prob._qp_time_limit = limited
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_a_first_problem_2_cut_short_after_enough_iterations_is_taken(scenario):
+    """Under a deadline, the Riccati solve of the first Problem 2 cut short after
+    ``min_iterations`` SQP iterations counts, with its last iterate and ``cut_short`` set: its
+    first thrust is within 2e-3 of the actuator range of the converged solve's after
+    P2_FIRST_MIN_ITERATIONS (measured: 1.4e-5 / 9.6e-4 on paper-w1 / paper-w2). Cut short
+    before, or without ``min_iterations``, it does not count."""
+    from sqp_tube import model
+    from sqp_tube.cold_start import P2_FIRST_MIN_ITERATIONS
+
+    sc = scenario()
+    ctrl = _controller(sc)
+    rec = _run(ctrl, sc, 1)[0]  # (the converged first Problem 2: its thrust)
+    p1, p2 = ctrl.p1, ctrl.p2
+    z_bar, v_bar = p1.unpack(p1.z)
+    ref, span = ctrl._ref, ctrl.params.tau_max - ctrl.params.tau_min
+    r0 = sc.path.reference(0.0)
+
+    def attempt(k: int, min_iterations):
+        p2.reset_warm_start()
+        w, y = p2.prepare(ref, z_bar, v_bar, ctrl.config.initial_tube(), True)
+        p2.insert_measurement(w, rec.error_state)
+        _cut_after(p2, k)
+        try:
+            deadline = time.perf_counter_ns() + int(10e9)
+            return ancillary_start.converge_by_lq(p2, w, y, deadline, 0.0, min_iterations)
+        finally:
+            del p2._qp_time_limit  # (the class's method again)
+
+    k = P2_FIRST_MIN_ITERATIONS
+    assert attempt(k, k) and p2.timing.cut_short and p2.timing.sqp_iterations == k and p2.timing.usable
+    tau = np.clip(model.thrust(rec.error_state, p2.first_input(), r0, ctrl.params), ctrl.params.tau_min,
+                  ctrl.params.tau_max)  # fmt: skip
+    assert np.max(np.abs(tau - rec.tau) / span) < 2e-3
+    assert not attempt(k, None) and p2.timing.cut_short
+    assert not attempt(k - 1, k) and p2.timing.sqp_iterations == k - 1
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=IDS)
+def test_the_budgeted_look_ahead_leaves_the_first_problem_2_its_time(scenario):
+    """In the budgeted cold start's take-up step of an exact-cone controller, the look-ahead
+    keeps the tail's reserve and SAFETY times Problem 2's preparation and
+    P2_COLD_ITERATIONS of the Riccati start's iterations; without a first Problem 2 to come
+    (or without a Riccati start) it keeps only what it is given. With a budget that does not
+    bind, the first step is the unbudgeted one: its Problem 2 converged by the Riccati start,
+    the same first thrust."""
+    from sqp_tube.budget import SAFETY
+    from sqp_tube.cold_start import P2_COLD_ITERATIONS
+
+    sc = scenario()
+    cfg = sc.controller_config().replace(norm_mode="soc", step_budget=0.05)
+    ctrl = TubeMPC(sc.path, config=cfg, backend="clarabel")
+    ric, budget = ctrl._p2_riccati, ctrl._budget
+    need = budget.reserve_for_tail() + SAFETY * (ctrl._p2_prep_first_s + P2_COLD_ITERATIONS * ric.rti_s)
+    assert ctrl._p2_prep_first_s > 0.0 and need < 0.05
+    assert ctrl._lookahead_reserve(1e-6) == pytest.approx(need) and ctrl._lookahead_reserve(0.04) == 0.04
+    rec = _run(ctrl, sc, 1)[0]
+    assert rec.p2_lq and not rec.cut_short and not rec.fallback and rec.p2_sqp_iterations > 1
+    assert ctrl._lookahead_reserve(1e-6) == 1e-6  # (Problem 2 has had its first solve)
+    free = _run(_controller(sc, mode="soc", backend="clarabel"), sc, 1)[0]
+    span = ctrl.params.tau_max - ctrl.params.tau_min
+    assert np.max(np.abs(rec.tau - free.tau) / span) < 1e-9

@@ -675,3 +675,15 @@ def test_problem2_failing_at_the_take_up_falls_back_to_the_local_law_around_the_
     span = p.tau_max - p.tau_min
     assert np.max(np.abs(rec.tau - local) / span) < 1e-9
     assert np.max(np.abs(stale_tau - local) / span) > 1e-2  # (measured: 7.8 / 8.9 % of the range)
+
+
+@pytest.mark.parametrize("budget", [0.001, 0.004, BUDGET])
+def test_the_first_tail_reserve_is_capped_and_then_measured(budget):
+    """Before the first step the tail's reserve is TAIL_SHARE of the budget, at most
+    FIRST_TAIL_S; the first step's measured tail replaces it."""
+    from sqp_tube.budget import FIRST_TAIL_S, SAFETY, TAIL_SHARE, StepBudget
+
+    b = StepBudget(budget, p2_initial=1e-4)
+    assert b.reserve_for_tail() == pytest.approx(min(TAIL_SHARE * budget, FIRST_TAIL_S))
+    b.tail.add(3e-5)
+    assert b.reserve_for_tail() == pytest.approx(SAFETY * 3e-5)
