@@ -630,7 +630,15 @@ class ShootingProblem:
     ) -> float:
         """Backtracking on the exact L1 merit ``f + ν·viol`` (Armijo, Nocedal & Wright 18.3);
         ``viol0``, if given, is the constraint violation at ``w`` (the last search's at its
-        accepted step: an SQP iteration does not evaluate it twice)."""
+        accepted step: an SQP iteration does not evaluate it twice).
+
+        A search the step budget ends (``timing.cut_short``) returns the trial step with the
+        lowest merit below ``w``'s among those it evaluated, else 0 (``w`` kept): never a step
+        it has not evaluated. Before, it returned the step it was about to try — the full
+        step where the deadline fell before the first trial — and on paper-w2 under a 2 ms
+        budget that full step (its thrust rows violated by 40, against 0.7 at ``w``) became
+        the cold start's iterate in 2 runs of 12, whose closed-loop cost was then +105 %
+        against the NLP's instead of −12.5 %."""
         if y_cone is not None and y_cone.size:
             self._merit_nu = max(self._merit_nu, 1.1 * float(np.max(np.abs(y_cone))))
         if y_qp is not None and self.nonlinear_rows.size:
@@ -646,15 +654,20 @@ class ShootingProblem:
         step = 1.0
         deadline = self._deadline_ns
         self.accepted_violation = None
+        best_step, best_merit, best_viol = 0.0, phi0, viol0
         for _ in range(30):
             if deadline is not None and time.perf_counter_ns() > deadline:
-                self.timing.cut_short = True  # the budget ends the search: the last trial stands
-                return step
+                self.timing.cut_short = True  # the budget ends the search: its best trial, or w
+                self.accepted_violation = best_viol
+                return best_step
             trial = w + step * dw
             viol = self.constraint_violation(trial)
-            if self.cost(trial) + nu * viol <= phi0 + 1e-4 * step * min(slope, 0.0):
+            merit = self.cost(trial) + nu * viol
+            if merit <= phi0 + 1e-4 * step * min(slope, 0.0):
                 self.accepted_violation = viol  # the constraint violation at the new iterate
                 return step
+            if merit < best_merit:
+                best_step, best_merit, best_viol = step, merit, viol
             step *= 0.5
         return step
 
