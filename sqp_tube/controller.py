@@ -246,6 +246,7 @@ class TubeMPC(ColdStartSteps, ControllerBase):
             self._cold_solver_for(ref0, measure=True)  # (its setup is not the first step's)
             self._cold2_solver_for(ref0)  # (Problem 2 with exact cones: the rescue, the hand-over)
             self._p2_riccati_for(ref0)  # (an exact-cone Problem 2's first instant)
+        self._p2_prep_first_s = 0.0  # (timed by _make_budget under a budget)
         self._use_budget(None if config.step_budget is None else self._make_budget(config.step_budget))
         self.reset()
 
@@ -346,8 +347,8 @@ class TubeMPC(ColdStartSteps, ControllerBase):
         start = time.perf_counter_ns()
         self.p2._linearize(z2)
         self.p2._push()
-        #: Problem 2's preparation as timed here: the first estimate of the budgeted cold
-        #: start's look-ahead (:meth:`_lookahead_reserve`)
+        # Problem 2's preparation as timed here: the first estimate of the budgeted cold
+        # start's look-ahead (:meth:`_lookahead_reserve`)
         self._p2_prep_first_s = (time.perf_counter_ns() - start) * 1e-9
         self.p2.ws.warm_start(z2, None)
         cpu = time.thread_time_ns()
