@@ -388,11 +388,10 @@ class AncillaryColdStart(_start.OwnProblem2):
     p2 : AncillaryProblem
         The controller's Problem 2, set up (its configuration with ``norm_mode="soc"`` and
         :data:`COLD_OPTIONS`).
-    ref0 : HorizonReference
-        A reference to set the problem up with (construction only).
-    z_bar, v_bar : ndarray
-        A nominal plan to set it up with, and to solve it once on, so that its kernels are
-        loaded at construction.
+    ref0, z_bar, v_bar : HorizonReference, ndarray
+        As for :class:`~sqp_tube.ancillary_start.OwnProblem2`; the problem is also solved
+        once on them (twice, timed: :attr:`rti_s`), so that its QPs' code paths are loaded at
+        construction.
     """
 
     def __init__(self, p2: AncillaryProblem, ref0: HorizonReference, z_bar: np.ndarray, v_bar: np.ndarray) -> None:

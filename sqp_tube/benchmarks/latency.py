@@ -99,7 +99,7 @@ def report(payload: dict, timings, out: FilePath, plot: bool) -> list[FilePath]:
         tables.latency_table(runs),
         "",
     ]
-    fresh = fresh_table(runs)
+    fresh = tables.fresh_first_step_table(runs)
     if fresh is not None:
         md += [
             "## The first step of a fresh process",
@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
     }
     files = report(payload, timings, FilePath(args.out), not args.no_plot)
     print(tables.latency_table(summaries))
-    fresh_md = fresh_table(summaries)
+    fresh_md = tables.fresh_first_step_table(summaries)
     if fresh_md is not None:
         print(fresh_md)
     if args.step_budget is not None:
@@ -221,36 +221,6 @@ def run(args: argparse.Namespace) -> int:
     print(common.targets_markdown(payload["targets"]))
     print("wrote: " + ", ".join(str(f) for f in files))
     return 0
-
-
-def fresh_table(runs: Sequence[dict]) -> str | None:
-    """The runs' fresh-process first steps (:mod:`sqp_tube.benchmarks.first_step`) as a
-    Markdown table, or None if no run has them.
-
-    Parameters
-    ----------
-    runs : sequence of dict
-        The runs' summaries (``fresh_first_step`` where measured).
-    """
-    rows = [r for r in runs if r.get("fresh_first_step")]
-    if not rows:
-        return None
-    out = [
-        "| run | processes | import s (median) | construction s (median) | initialize() s (median) "
-        "| first step ms: median / max | over the budget | cut short | fallbacks |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        f = r["fresh_first_step"]
-        budget = r.get("step_budget_s")
-        over = "—" if budget is None else str(sum(ms > 1e3 * budget for ms in f["first_step_ms"]))
-        init = f"{f['initialize_s']:.3f}" if f["initialize_s"] > 0 else "—"
-        out.append(
-            f"| {r['label']} | {f['processes']} | {f['import_s']:.2f} | {f['construct_s']:.3f} | {init} "
-            f"| {f['first_step_ms_median']:.3f} / {f['first_step_ms_max']:.3f} | {over} | {f['cut_short']} "
-            f"| {f['fallbacks']} |"
-        )
-    return "\n".join(out)
 
 
 def _default_backend() -> str:

@@ -7,7 +7,9 @@ from typing import Any
 
 from sqp_tube.benchmarks.common import MISS_CAUSES, fmt, md_table
 
-__all__ = ["latency_table", "phase_table", "backend_table", "budget_table", "budget_miss_table"]
+__all__ = [
+    "latency_table", "phase_table", "backend_table", "budget_table", "budget_miss_table", "fresh_first_step_table",
+]  # fmt: skip
 
 _PCT = ("median", "p90", "p99", "p99.9", "max")
 
@@ -83,6 +85,32 @@ def budget_miss_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
             "slowest part, ms over its median", "CPU ms", "not running ms", "fixed-size work × its median",
             "involuntary switches", "cause",
             "fallback reason", "others' CPU (cores, the run's)",
+        ],
+        rows,
+    )  # fmt: skip
+
+
+def fresh_first_step_table(runs: Sequence[Mapping[str, Any]]) -> str | None:
+    """The runs' first steps of fresh processes (:mod:`sqp_tube.benchmarks.first_step`,
+    ``fresh_first_step`` in a summary); None if no run has them."""
+    rows = []
+    for r in runs:
+        f = r.get("fresh_first_step")
+        if not f:
+            continue
+        budget = r.get("step_budget_s")
+        over = "—" if budget is None else str(sum(ms > 1e3 * budget for ms in f["first_step_ms"]))
+        init = f"{f['initialize_s']:.3f}" if f["initialize_s"] > 0 else "—"
+        rows.append([
+            r["label"], f["processes"], f"{f['import_s']:.2f}", f"{f['construct_s']:.3f}", init,
+            f"{f['first_step_ms_median']:.3f} / {f['first_step_ms_max']:.3f}", over, f["cut_short"], f["fallbacks"],
+        ])  # fmt: skip
+    if not rows:
+        return None
+    return md_table(
+        [
+            "run", "processes", "import s (median)", "construction s (median)", "initialize() s (median)",
+            "first step ms: median / max", "over the budget", "cut short", "fallbacks",
         ],
         rows,
     )  # fmt: skip
