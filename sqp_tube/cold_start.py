@@ -532,7 +532,7 @@ class ColdStartSteps:
         active set (the next preparation guesses the equality rows, as after the exact
         cones)."""
         p2 = self.p2
-        if p2.lq is None:
+        if p2.lq is None or p2.interior_point is not None:  # (exact cones: the Riccati start's)
             aux = self._p2_riccati_for(self._ref)
             return (False, 0.0) if aux is None else aux.solve_into(p2, deadline_ns, reserve_s)
         z, y = p2.z, p2.y

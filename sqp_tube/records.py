@@ -161,6 +161,11 @@ class StepRecord:
         Problem 2's QP of this instant was solved the same way (``TubeMPCConfig.p2_lq_solve``),
         its last stage's multipliers the least-norm ones. ``p2_iterations`` is 0 and the QP
         times are 0.
+    p1_ipm, p2_ipm : bool
+        Problem 1's / 2's QP of this instant (exact cones) was solved without the back-end, by
+        the compiled stage-structured interior point (:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`,
+        :class:`sqp_tube.ocp.tube_ipm.TubeInteriorPoint`). Its iterations and time are those of
+        a QP solver's (``p1_iterations``, ``p1_qp_wall_s`` …).
     p1_ahead : bool
         Problem 1 of this instant was solved ahead, by :meth:`TubeMPC.initialize`
         (``TubeMPCConfig.initialize_lookahead``): the step took its plan up. ``p1_status``,
@@ -248,6 +253,8 @@ class StepRecord:
     p1_yielded: bool = False
     p1_lq: bool = False
     p2_lq: bool = False
+    p1_ipm: bool = False
+    p2_ipm: bool = False
     p2_handed_over: bool = False
     tube_resized: bool = False
     p2_rescued: bool = False
@@ -282,12 +289,12 @@ class StepRecord:
             self.p1_qp_wall_s, self.p1_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p1_status, self.p1_iterations = timing.status, timing.iterations
             self.p1_sqp_iterations = timing.sqp_iterations
-            self.p1_lq, self.p1_lq_s = timing.lq, timing.lq_s
+            self.p1_lq, self.p1_lq_s, self.p1_ipm = timing.lq, timing.lq_s, timing.ipm
         else:
             self.p2_qp_wall_s, self.p2_qp_solver_s = timing.qp_wall_s, timing.qp_solver_s
             self.p2_status, self.p2_iterations = timing.status, timing.iterations
             self.p2_sqp_iterations = timing.sqp_iterations
-            self.p2_lq, self.p2_lq_s = timing.lq, timing.lq_s
+            self.p2_lq, self.p2_lq_s, self.p2_ipm = timing.lq, timing.lq_s, timing.ipm
 
 
 _DTYPES = {"float": np.float64, "int": np.int64, "bool": np.bool_}

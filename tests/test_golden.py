@@ -31,7 +31,12 @@ the cold start's QPs began to be solved by the compiled interior point
 (:class:`sqp_tube.ocp.cone_ipm.ConeInteriorPoint`, 2026-12-25: its QPs end at μ ≤ 1e-6, Clarabel's
 at its own tolerances, and the cold start stops where its plan is usable: thrusts within 1.4e-4
 of the range in the first steps and 2.3e-8 after 10 s, tube sizes within 1.3e-5, error states
-within 3.2e-4, no fallback added). Each case is a 20 s paper scenario
+within 3.2e-4, no fallback added); the ``clarabel-soc`` cases when Problem 2's QPs with exact
+cones began to be solved by the compiled interior point
+(:class:`sqp_tube.ocp.tube_ipm.TubeInteriorPoint`, 2026-12-25: its QPs end at 1e-8, Clarabel's
+at its own tolerances: thrusts within 1.0e-6 of the range in the first steps and 1.0e-9 after
+10 s, tube sizes within 1.2e-5, error states within 2.0e-6, no fallback added), the former
+runs kept as the ``clarabel-soc-p2-backend`` cases. Each case is a 20 s paper scenario
 (ω1 or ω2) with one back-end and norm treatment and one prediction hold, without
 a QP time limit (so that the run does not depend on how busy the machine is).
 
@@ -59,19 +64,25 @@ GOLDEN_DIR = Path(__file__).parent / "golden"
 SCENARIOS = {"paper-w1": paper_w1, "paper-w2": paper_w2}
 #: name -> (back-end, norm treatment, where Problem 2's QP starts: ``p2_qp_start``, whether
 #: Problem 1's and Problem 2's QPs are first solved by the Riccati recursion with a small active
-#: set: ``p1_lq_solve``, ``p2_lq_solve``). The ``osqp-lin-shifted`` cases pin the shifted
+#: set: ``p1_lq_solve``, ``p2_lq_solve``, and whether Problem 2 keeps its compiled interior point
+#: with exact cones: ``AncillaryProblem.use_interior_point``). The ``osqp-lin-shifted`` cases pin the shifted
 #: start, the default before ``"solver"``; they and the ``-p1-backend`` cases (the runs
 #: recorded before the LQ solve, which their files are) pin the back-end solving every QP of
 #: Problem 1; the ``-p2-backend`` cases (the ``osqp-lin`` runs before Problem 2's Riccati
 #: solve, their files renamed) OSQP solving every QP of Problem 2. With exact cones Problem 2
-#: has no Riccati solve (``p2_lq_solve`` applies to the linearised norms only).
+#: has no Riccati solve (the first step's, :mod:`sqp_tube.ancillary_start`, excepted); its QPs go
+#: to the compiled interior point first (:class:`sqp_tube.ocp.tube_ipm.TubeInteriorPoint`), and
+#: the ``clarabel-soc-p2-backend`` and ``clarabel-soc-p1-backend`` cases, without it, pin
+#: Clarabel solving them (the former are the ``clarabel-soc`` runs recorded before it, their
+#: files copied).
 BACKENDS = {
-    "osqp-lin": ("osqp", "linearized", "solver", True, True),
-    "osqp-lin-p2-backend": ("osqp", "linearized", "solver", True, False),
-    "osqp-lin-p1-backend": ("osqp", "linearized", "solver", False, False),
-    "osqp-lin-shifted": ("osqp", "linearized", "shifted", False, False),
-    "clarabel-soc": ("clarabel", "soc", "solver", True, True),
-    "clarabel-soc-p1-backend": ("clarabel", "soc", "solver", False, True),
+    "osqp-lin": ("osqp", "linearized", "solver", True, True, True),
+    "osqp-lin-p2-backend": ("osqp", "linearized", "solver", True, False, True),
+    "osqp-lin-p1-backend": ("osqp", "linearized", "solver", False, False, True),
+    "osqp-lin-shifted": ("osqp", "linearized", "shifted", False, False, True),
+    "clarabel-soc": ("clarabel", "soc", "solver", True, True, True),
+    "clarabel-soc-p2-backend": ("clarabel", "soc", "solver", True, True, False),
+    "clarabel-soc-p1-backend": ("clarabel", "soc", "solver", False, True, False),
 }
 HOLDS = ("error_input", "thrust")
 CASES = [(s, b, h) for s in SCENARIOS for b in BACKENDS for h in HOLDS]
@@ -88,12 +99,14 @@ def case_name(scenario: str, backend: str, hold: str) -> str:
 def run_case(scenario: str, backend: str, hold: str) -> dict[str, np.ndarray]:
     """One closed-loop run of a golden case; the per-step values the test compares."""
     sc = SCENARIOS[scenario]()
-    name, mode, start, lq1, lq2 = BACKENDS[backend]
+    name, mode, start, lq1, lq2, ipm2 = BACKENDS[backend]
     # no wall-clock limit: a QP cut short by a busy machine must not change the run
     cfg = sc.controller_config().replace(
         norm_mode=mode, prediction_hold=hold, qp_time_limit=None, p2_qp_start=start, p1_lq_solve=lq1, p2_lq_solve=lq2
     )
     ctrl = TubeMPC(sc.path, config=cfg, backend=name)
+    if not ipm2:
+        ctrl.p2.use_interior_point(False)
     res = simulate(ctrl, sc)
     col = res.columns
     return {

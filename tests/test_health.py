@@ -140,6 +140,7 @@ def test_fault_bursts_warn_once_at_each_onset_and_once_at_the_threshold():
 
     cfg = TubeMPCConfig(degraded_after=7)
     ctrl = TubeMPC(paths.Sinusoid(), PARAMS, cfg, backend=factory)
+    ctrl.p2.use_interior_point(False)  # (so that Problem 2's QPs reach the faulty back-end)
     plant = Plant(PARAMS, scenarios.paper_w1().disturbance, substeps=10)
     x = model.vehicle_state(np.array([0.8, 0.8, 0, 0, 0, 0]), ctrl.path.reference(0.0))
     bursts = [(20, 120), (160, 260)]
@@ -200,18 +201,21 @@ def test_cli_summary_report_and_campaign_flag_degraded_runs():
 
 def test_cli_simulate_of_a_degraded_run_warns_in_one_line_and_says_degraded(monkeypatch, capsys, tmp_path):
     """``sqp-tube simulate`` with a controller whose back-end always fails (every QP a
-    max_iter fault; Problem 1 without its own solves, ``p1_lq_solve=False``, so that its
-    QPs reach it): exit 0, one ``sqp-tube: warning:`` line per warning, and the summary
-    says DEGRADED. The first step's Problem 2 converges without the back-end (the Riccati
-    solve of :mod:`sqp_tube.ancillary_start`), so the fallbacks start at t = 0.1 s: 9 of
-    the 10 steps."""
+    max_iter fault; Problem 1 without its own solves, ``p1_lq_solve=False``, and Problem 2
+    without its interior point, so that their QPs reach it): exit 0, one
+    ``sqp-tube: warning:`` line per warning, and the summary says DEGRADED. The first step's
+    Problem 2 converges without the back-end (the Riccati solve of
+    :mod:`sqp_tube.ancillary_start`), so the fallbacks start at t = 0.1 s: 9 of the 10
+    steps."""
     from sqp_tube import cli, registry
 
     def faulty(path, params, config, backend):
         def factory():
             return FaultInjectingBackend(solvers.get(backend), rate=1.0, seed=0, modes=("max_iter",))
 
-        return TubeMPC(path, params, config.replace(p1_lq_solve=False), backend=factory)
+        ctrl = TubeMPC(path, params, config.replace(p1_lq_solve=False), backend=factory)
+        ctrl.p2.use_interior_point(False)
+        return ctrl
 
     monkeypatch.setitem(registry.CONTROLLERS, "faulty", faulty)
     code = cli.main(["simulate", "--controller", "faulty", "--duration", "1", "--out", str(tmp_path), "--quiet"])

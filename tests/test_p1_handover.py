@@ -242,7 +242,8 @@ def test_the_handed_over_problem2_is_the_exact_cone_rti_solve(monkeypatch, tight
     monkeypatch.setattr(ColdStartSteps, "_p2_handed_over", spy)
     ctrl, _ = _out_of_tube_run(monkeypatch, steps=14)
     assert len(seen) >= 3
-    soc = cfg.replace(norm_mode="soc", qp_options=dict(COLD_OPTIONS))
+    # (the hand-over's QP is Clarabel's: so is the independent solve, not the interior point's)
+    soc = cfg.replace(norm_mode="soc", qp_options=dict(COLD_OPTIONS), p2_lq_solve=False)
     own = AncillaryProblem(ctrl.params, soc, COLD_BACKEND, path=paper_w1().path)
     for t0, table, z_bar, v_bar, s0, x0, w2, z_taken in seen:
         ref = HorizonReference(t0, table)

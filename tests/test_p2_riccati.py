@@ -24,6 +24,7 @@ from helpers.riccati import tight_solution, workspace_matrices
 from sqp_tube import TubeMPC, ancillary_start
 from sqp_tube.kernels import lq as _klq
 from sqp_tube.ocp.active_lq import AT_BOUND, MAX_ACTIVE
+from sqp_tube.ocp.tube_ipm import TubeInteriorPoint
 from sqp_tube.scenarios import paper_w1, paper_w2
 from sqp_tube.simulation import simulate
 
@@ -335,11 +336,15 @@ def test_a_row_that_makes_the_active_rows_dependent_is_exchanged(scenario):
 
 
 def test_problem_2_without_the_riccati_solve():
-    """``p2_lq_solve=False``, and with exact cones (the tube's cone at the last stage is the
-    back-end's), Problem 2 has no Riccati solver: every QP is the back-end's."""
+    """``p2_lq_solve=False``: every QP is the back-end's. With exact cones (the tube's cone
+    at the last stage is active) Problem 2 has no Riccati solver: its QPs go to the compiled
+    interior point first (:class:`~sqp_tube.ocp.tube_ipm.TubeInteriorPoint`), none with
+    ``p2_lq_solve=False``."""
     sc = paper_w1()
     assert _controller(sc, lq=False).p2.lq is None
-    assert _controller(sc, mode="soc", backend="clarabel").p2.lq is None
+    soc = _controller(sc, mode="soc", backend="clarabel").p2
+    assert isinstance(soc.lq, TubeInteriorPoint) and soc.lq is soc.interior_point and not soc.lq.prepares
+    assert _controller(sc, mode="soc", backend="clarabel", lq=False).p2.lq is None
     ctrl = _controller(sc)
     assert ctrl.p2.lq is not None and ctrl.p2.lq.prepares
     with pytest.raises(ValueError, match="p2_lq_solve"):

@@ -81,8 +81,16 @@ def config(scenario):
     these tests are about (the rescue under faults: ``tests/test_p1_rescue.py``); and
     without Problem 1's own solves (``p1_lq_solve``: the Riccati solve and, with exact
     cones, the interior point, which take its QPs in and after the approach), so that its
-    QPs reach the faulty back-end."""
+    QPs reach the faulty back-end; the controllers then go without Problem 2's interior
+    point too (:func:`own_solves_off`)."""
     return scenario.controller_config().replace(qp_time_limit=None, p1_rescue=False, p1_lq_solve=False)
+
+
+def own_solves_off(ctrl: TubeMPC) -> TubeMPC:
+    """``ctrl`` with Problem 2's compiled interior point detached (exact cones: it solves
+    every QP of Problem 2 before the back-end), so that its QPs reach the faulty back-end."""
+    ctrl.p2.use_interior_point(False)
+    return ctrl
 
 
 def position_error(err):
@@ -101,7 +109,7 @@ def test_random_faults_in_both_problems(name, rate):
         made.append(b)
         return b
 
-    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    ctrl = own_solves_off(TubeMPC(sc.path, config=cfg, backend=factory))
     err, taus, p1_fb, p2_fb, stale_y = closed_loop(sc, ctrl, made)  # no exception escapes
 
     # the thrust: finite and inside the actuator limits at every step
@@ -154,7 +162,7 @@ def test_failed_cold_start_of_problem2_goes_warm(monkeypatch):
         made.append(b)
         return b
 
-    ctrl = TubeMPC(sc.path, config=cfg, backend=factory)
+    ctrl = own_solves_off(TubeMPC(sc.path, config=cfg, backend=factory))
     x = sc.initial_state()
     ctrl.step(0.0, x)
     assert ctrl.last.p2_fallback and not ctrl.last.p1_fallback

@@ -29,11 +29,12 @@ def fd_jacobian(fun, w, h=1e-6):
 
 def _converged(norm_mode):
     """Six closed-loop steps of full SQP (40 iterations, tight tolerances) under ω1. With
-    exact cones every QP is Clarabel's at those tolerances (``p1_lq_solve=False``: the
-    interior point that would take Problem 1's QPs with an active cone stops at 1e-6)."""
+    exact cones every QP is Clarabel's at those tolerances (``p1_lq_solve=False``,
+    ``p2_lq_solve=False``: the interior points that would take the QPs with an active cone
+    stop at 1e-6 and 1e-8, and the test reads the back-end's last cone multipliers)."""
     cfg = TubeMPCConfig(
         sqp_iterations=40, sqp_tol=1e-11, qp_eps_abs=1e-10, qp_eps_rel=1e-10, qp_time_limit=None,
-        norm_mode=norm_mode, p1_lq_solve=norm_mode != "soc",
+        norm_mode=norm_mode, p1_lq_solve=norm_mode != "soc", p2_lq_solve=norm_mode != "soc",
         initialize_lookahead=0,  # (Problem 1's QP data must be its last step's, whose rows are checked)
     )
     path = paths.Sinusoid()

@@ -133,6 +133,7 @@ def test_fallback_flags_step_keeps_thrust_safe_and_recovers():
         return b
 
     ctrl = TubeMPC(paths.Sinusoid(), PARAMS, TubeMPCConfig(), backend=factory)
+    ctrl.p2.use_interior_point(False)  # (so that Problem 2's QPs reach the faulty back-end)
 
     def schedule(k, _ctrl):
         for b in made:
@@ -222,6 +223,7 @@ def test_long_fault_burst_falls_back_to_local_feedback_and_stays_bounded():
         return b
 
     ctrl = TubeMPC(paths.Sinusoid(), PARAMS, TubeMPCConfig(), backend=factory)
+    ctrl.p2.use_interior_point(False)  # (so that Problem 2's QPs reach the faulty back-end)
 
     def schedule(k, _ctrl):
         made[1].enabled = 30 <= k < 90  # Problem 2 only
@@ -239,7 +241,7 @@ def test_long_fault_burst_falls_back_to_local_feedback_and_stays_bounded():
 def test_the_record_times_the_back_ends_data_updates(backend):
     """``qp_update_s`` is the increase of the back-ends' ``update_wall_s`` over the step
     (positive where a back-end solved: its new matrices are sent; zero where the Riccati
-    solves took both problems: nothing is sent), part of the step's time; the updates of
+    solves or the compiled interior points took both problems: nothing is sent), part of the step's time; the updates of
     ``initialize()`` are not the first step's."""
     ctrl = TubeMPC(paths.Sinusoid(), config=TubeMPCConfig(), backend=backend)
     # Problem 1's and 2's and the cold start's solvers' (a step may re-iterate with them)
@@ -253,7 +255,8 @@ def test_the_record_times_the_back_ends_data_updates(backend):
         tau = ctrl.step(k * 0.1, x)
         rec = ctrl.last
         assert rec.qp_update_s == pytest.approx(sum(b.update_wall_s for b in backends) - before, abs=1e-12)
-        if rec.p2_lq and (rec.p1_lq or rec.p1_ahead or k == 0):  # (k = 0: Problem 1 is initialize()'s)
+        # (k = 0: Problem 1 is initialize()'s; the interior points send nothing either)
+        if (rec.p2_lq or rec.p2_ipm) and (rec.p1_lq or rec.p1_ipm or rec.p1_ahead or k == 0):
             assert rec.qp_update_s == 0.0
         else:
             assert rec.qp_update_s > 0.0

@@ -66,6 +66,10 @@ class PhaseTiming:
     #: wall time (s) of this call's Riccati solves, taken or not, with their preparation
     #: where it was split off (:meth:`ActiveSetLQ.prepare`): our own QP solver's time
     lq_s: float = 0.0
+    #: the last QP was solved without the back-end, by the compiled stage-structured interior
+    #: point (exact cones: :class:`~sqp_tube.ocp.cone_ipm.ConeInteriorPoint`,
+    #: :class:`~sqp_tube.ocp.tube_ipm.TubeInteriorPoint`); its time is a QP solver's
+    ipm: bool = False
 
     def skipped(self, usable: bool) -> None:
         """No QP ran in this call, for the step budget's sake (``cut_short``, status
@@ -73,6 +77,7 @@ class PhaseTiming:
         self.qp_wall_s = self.qp_solver_s = self.lq_s = 0.0
         self.iterations = self.sqp_iterations = 0
         self.status, self.usable, self.cut_short, self.lq = "unsolved", usable, True, False
+        self.ipm = False
 
     def copy_from(self, other: PhaseTiming) -> None:
         """Every field of ``other`` (in place: the records and budgets hold this object)."""
@@ -602,9 +607,10 @@ class ShootingProblem:
         timing.qp_overrun_s, timing.iterations = overrun_s, iterations
         if info is None:
             timing.status, timing.lq, timing.usable, timing.error = "unsolved", False, False, ""
+            timing.ipm = False
         else:
             timing.status, timing.error = info.status, info.error
-            timing.lq, timing.usable = bool(info.lq), bool(info.usable)
+            timing.lq, timing.usable, timing.ipm = bool(info.lq), bool(info.usable), bool(info.ipm)
 
     def _qp_time_limit(self, deadline_ns: int, reserve_s: float, post_qp_s: float, need_s: float = 0.0) -> float | None:
         """The time limit of a QP started now under the deadline ``deadline_ns``, ``reserve_s``

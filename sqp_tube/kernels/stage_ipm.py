@@ -1,0 +1,571 @@
+"""A shooting QP with second-order cones by a primal-dual interior point on its stages.
+
+The QP in step form around an iterate: per stage ``k = 0 … N`` a vector
+``v_k = [x_k, u_k, s_k]`` of the state's step (``nx``), the input's (``nu``; none at
+``k = N``) and the stage's own slack variables (``ns[k]``), with
+
+    min   Σ_k ½ v_kᵀ H0_k v_k + g0_kᵀ v_k
+    s.t.  x_0 = 0,   x_{k+1} = A_k x_k + B_k u_k + d_k,
+          c0r_k + R_k v_k ≥ 0              (``nr[k]`` scalar rows of stage k)
+          c0c_kj + C_kj v_k ∈ 𝒦₇           (``nc[k]`` cones of dimension 7 of stage k)
+
+Every inequality touches one stage. So each Newton system of the interior point, after the
+Nesterov–Todd scaling, is an LQ problem whose stage Hessians hold the scaled constraints;
+the stage's slack variables are eliminated in it (a Cholesky factor of their block), and the
+LQ problem is solved by one Riccati recursion, factorised once per iteration for the
+predictor (affine) and the corrector (Mehrotra) directions. The cone arithmetic (Jordan
+products, scaling, step lengths, the start) is :mod:`sqp_tube.kernels.cone_qp`'s.
+
+Layouts: the constraints' slacks ``u`` and multipliers ``z`` hold the scalar rows stage by
+stage, then the cones stage by stage (7 entries each); ``lam`` (N+1, nx) the dynamics'
+multipliers (``lam[k]`` of the row that defines ``x_k``, in the convention
+``∇f − Σ zᵀ∇c + Σ λ_kᵀ ∇(x_k − A x − B u) = 0``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sqp_tube.kernels._jit import jit
+from sqp_tube.kernels.cone_qp import _C, _cone_divide, _cone_product, _max_step, _nt_scaling, _start
+from sqp_tube.kernels.lq import _cholesky, _cholesky_solve
+
+__all__ = ["stage_qp_solve", "STAGE_QP_SOLVED", "STAGE_QP_ITERATIONS", "STAGE_QP_FAILED"]
+
+#: :func:`stage_qp_solve`'s outcomes: the tolerance met (or, where the iteration stalled,
+#: within 100 times of it at its best iterate) …
+STAGE_QP_SOLVED = 0
+#: … its iterations used up first …
+STAGE_QP_ITERATIONS = 1
+#: … or a breakdown (a block not positive definite, no step left) far from it.
+STAGE_QP_FAILED = 2
+
+
+@jit
+def _riccati(A, B, Hxx, Hxu, Huu, P, Kf, Lq, Qux, T1, T2, T3, Tb):
+    """The backward Riccati factorisation of the LQ problem with stage Hessians ``Hxx``,
+    ``Hxu``, ``Huu`` and dynamics ``A``, ``B``: the cost-to-go ``P``, the gains ``Kf``, the
+    lower Cholesky factors of ``Q_uu`` (``Lq``) and ``Q_ux`` (``Qux``); ``T*``: work. False
+    if a ``Q_uu`` is not positive definite."""
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    P[N] = Hxx[N]
+    for k in range(N - 1, -1, -1):
+        for a in range(nx):  # T1 = P_{k+1} A_k, T2 = P_{k+1} B_k
+            for b in range(nx):
+                acc = 0.0
+                for l in range(nx):
+                    acc += P[k + 1, a, l] * A[k, l, b]
+                T1[a, b] = acc
+            for b in range(nu):
+                acc = 0.0
+                for l in range(nx):
+                    acc += P[k + 1, a, l] * B[k, l, b]
+                T2[a, b] = acc
+        for a in range(nu):
+            for b in range(nu):
+                acc = Huu[k, a, b]
+                for l in range(nx):
+                    acc += B[k, l, a] * T2[l, b]
+                Lq[k, a, b] = acc
+            for b in range(nx):
+                acc = Hxu[k, b, a]
+                for l in range(nx):
+                    acc += B[k, l, a] * T1[l, b]
+                Qux[k, a, b] = acc
+        if not _cholesky(Lq[k], T3, nu):
+            return False
+        for a in range(nu):
+            for b in range(nx):
+                Tb[a, b] = Qux[k, a, b]
+        for b in range(nx):  # K_k = −Q_uu⁻¹ Q_ux, by columns
+            _cholesky_solve(T3, nu, Tb[:, b], Tb[:, b])
+        for a in range(nu):
+            for b in range(a + 1):
+                Lq[k, a, b] = T3[a, b]
+            for b in range(nx):
+                Kf[k, a, b] = -Tb[a, b]
+        if k == 0:
+            break
+        for a in range(nx):
+            for b in range(nx):
+                acc = Hxx[k, a, b]
+                for l in range(nx):
+                    acc += A[k, l, a] * T1[l, b]
+                for l in range(nu):
+                    acc += Qux[k, l, a] * Kf[k, l, b]
+                P[k, a, b] = acc
+        for a in range(nx):
+            for b in range(a):
+                v = 0.5 * (P[k, a, b] + P[k, b, a])
+                P[k, a, b] = v
+                P[k, b, a] = v
+    return True
+
+
+@jit
+def _nonzeros(R, nr, C, nc, rj, rn, cj, cn):
+    """The columns of each row's and each cone entry's non-zero coefficients (``rj``, ``cj``)
+    and their counts (``rn``, ``cn``): the rows touch few of a stage's variables."""
+    nv = R.shape[2]
+    for k in range(R.shape[0]):
+        for i in range(nr[k]):
+            n = 0
+            for j in range(nv):
+                if R[k, i, j] != 0.0:
+                    rj[k, i, n] = j
+                    n += 1
+            rn[k, i] = n
+        for i in range(nc[k]):
+            for a in range(_C):
+                n = 0
+                for j in range(nv):
+                    if C[k, i, a, j] != 0.0:
+                        cj[k, i, a, n] = j
+                        n += 1
+                cn[k, i, a] = n
+
+
+@jit
+def _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, out):
+    """``out`` = the rows and cones at the steps ``v`` (``c0 + R v``, ``c0 + C v``), or with
+    ``c0r``/``c0c`` zero-sized arrays ``R v`` and ``C v`` alone."""
+    with_c0 = c0r.shape[0] > 0
+    for k in range(v.shape[0]):
+        for i in range(nr[k]):
+            acc = c0r[k, i] if with_c0 else 0.0
+            for n in range(rn[k, i]):
+                j = rj[k, i, n]
+                acc += R[k, i, j] * v[k, j]
+            out[roff[k] + i] = acc
+        for i in range(nc[k]):
+            o = nL + _C * (coff[k] + i)
+            for a in range(_C):
+                acc = c0c[k, i, a] if with_c0 else 0.0
+                for n in range(cn[k, i, a]):
+                    j = cj[k, i, a, n]
+                    acc += C[k, i, a, j] * v[k, j]
+                out[o + a] = acc
+
+
+@jit
+def _minus_transpose(gv, y, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, out):
+    """``out = gv − Rᵀ y_rows − Cᵀ y_cones``, stage by stage."""
+    nv = gv.shape[1]
+    for k in range(gv.shape[0]):
+        for j in range(nv):
+            out[k, j] = gv[k, j]
+        for i in range(nr[k]):
+            yi = y[roff[k] + i]
+            for n in range(rn[k, i]):
+                j = rj[k, i, n]
+                out[k, j] -= yi * R[k, i, j]
+        for i in range(nc[k]):
+            o = nL + _C * (coff[k] + i)
+            for a in range(_C):
+                ya = y[o + a]
+                for n in range(cn[k, i, a]):
+                    j = cj[k, i, a, n]
+                    out[k, j] -= ya * C[k, i, a, j]
+
+
+@jit
+def _objective(H0, g0, v):
+    """``Σ_k ½ v_kᵀ H0_k v_k + g0_kᵀ v_k``."""
+    f = 0.0
+    nv = v.shape[1]
+    for k in range(v.shape[0]):
+        for a in range(nv):
+            acc = 0.5 * H0[k, a, a] * v[k, a]
+            for b in range(a + 1, nv):
+                acc += H0[k, a, b] * v[k, b]
+            f += v[k, a] * (acc + g0[k, a])
+    return f
+
+
+@jit
+def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v, lam, u, z, info, warm, delta):
+    """Interior-point iterations on the QP of the module's form; the solution in ``v``
+    (N+1, nx + nu + max ns: ``[x_k, u_k, s_k]``, ``x_0 = 0``, ``u_N`` unused and zero), the
+    dynamics' multipliers in ``lam`` (N+1, nx), the constraints' slacks and multipliers in
+    ``u`` and ``z`` (the module's layout).
+
+    ``warm``: start from the ``u``, ``z`` and ``lam`` passed in (the last solve's), each slack
+    and multiplier at least ``delta`` (a cone's first entry ``delta`` beyond the norm of the
+    others); else from the rows' values at ``v = 0`` pushed inside and the identity.
+    ``info``: [status (:data:`STAGE_QP_SOLVED` …), iterations, μ, primal residual, dual
+    residual, objective (of the steps, ``Σ ½ vᵀH0v + g0ᵀv``)]. Returns the status."""
+    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    nv = v.shape[1]
+    nxu = nx + nu
+    NS = nv - nxu
+    NR = R.shape[1]
+    NC = C.shape[1]
+    rj = np.empty((N + 1, NR, nv), dtype=np.int64)
+    rn = np.zeros((N + 1, NR), dtype=np.int64)
+    cj = np.empty((N + 1, NC, _C, nv), dtype=np.int64)
+    cn = np.zeros((N + 1, NC, _C), dtype=np.int64)
+    _nonzeros(R, nr, C, nc, rj, rn, cj, cn)
+    roff = np.zeros(N + 2, dtype=np.int64)
+    coff = np.zeros(N + 2, dtype=np.int64)
+    for k in range(N + 1):
+        roff[k + 1] = roff[k] + nr[k]
+        coff[k + 1] = coff[k] + nc[k]
+    nL = roff[N + 1]
+    nk = coff[N + 1]
+    m = nL + _C * nk
+    nmu = nL + nk
+    # work
+    c0 = np.empty(m)
+    c = np.empty(m)
+    rp = np.empty(m)
+    W = np.empty((nk, _C, _C))
+    Wi = np.empty((nk, _C, _C))
+    Mc = np.empty((nk, _C, _C))
+    lmb = np.empty(m)
+    dd = np.empty(m)
+    tt = np.empty(m)
+    ee = np.empty(m)
+    We = np.empty(m)
+    Jd = np.empty(m)
+    duc = np.empty(m)
+    dzc = np.empty(m)
+    duc_a = np.empty(m)
+    dzc_a = np.empty(m)
+    a_ = np.empty(m)
+    b_ = np.empty(m)
+    ab = np.empty(m)
+    gv = np.empty((N + 1, nv))
+    rv = np.empty((N + 1, nv))
+    qv = np.empty((N + 1, nv))
+    dv = np.zeros((N + 1, nv))
+    req = np.zeros((N + 1, nx))
+    H = np.empty((N + 1, nv, nv))
+    Ls = np.zeros((N + 1, max(NS, 1), max(NS, 1)))
+    Y = np.zeros((N + 1, max(NS, 1), nxu))  # Hss⁻¹ H_s,xu
+    ys = np.empty(max(NS, 1))
+    Hs = np.empty((max(NS, 1), max(NS, 1)))
+    Hxx = np.zeros((N + 1, nx, nx))
+    Hxu = np.zeros((N, nx, nu))
+    Huu = np.zeros((N, nu, nu))
+    P = np.zeros((N + 1, nx, nx))
+    Kf = np.zeros((N, nu, nx))
+    Lq = np.zeros((N, nu, nu))
+    Qux = np.zeros((N, nu, nx))
+    kf = np.zeros((N, nu))
+    p = np.zeros((N + 1, nx))
+    dl = np.zeros((N + 1, nx))
+    T1 = np.empty((nx, nx))
+    T2 = np.empty((nx, nu))
+    T3 = np.empty((nu, nu))
+    Tb = np.empty((nu, nx))
+    vx = np.empty(nx)
+    wv = np.empty((2, _C))
+    no_s = np.empty(0)
+    empty2 = np.empty((0, 0))
+    empty3 = np.empty((0, 0, 0))
+    v[:] = 0.0
+    _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, c0)
+    _start(u, z, no_s, lam, c0, nL, nk, warm, delta)
+    status = 1
+    it = 0
+    mu = rpn = rdn = sig = 0.0
+    best = np.inf
+    bv, bl, bU, bZ = v.copy(), lam.copy(), u.copy(), z.copy()
+    binfo = np.zeros(3)
+    while True:
+        _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, c)
+        for k in range(N + 1):  # the cost's gradient at v
+            for a in range(nv):
+                acc = g0[k, a]
+                for b in range(nv):
+                    acc += H0[k, a, b] * v[k, b]
+                gv[k, a] = acc
+        _minus_transpose(gv, z, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, rv)
+        for k in range(N):  # the dynamics' terms, and their residuals (row k+1)
+            for a in range(nx):
+                acc = 0.0
+                for b in range(nx):
+                    acc += A[k, b, a] * lam[k + 1, b]
+                rv[k, a] -= acc
+                rv[k + 1, a] += lam[k + 1, a]
+            for a in range(nu):
+                acc = 0.0
+                for b in range(nx):
+                    acc += B[k, b, a] * lam[k + 1, b]
+                rv[k, nx + a] -= acc
+            for a in range(nx):
+                acc = d[k, a] - v[k + 1, a]
+                for b in range(nx):
+                    acc += A[k, a, b] * v[k, b]
+                for b in range(nu):
+                    acc += B[k, a, b] * v[k, nx + b]
+                req[k + 1, a] = acc
+        rdn = 0.0  # (over the free variables: not x_0, which is data, nor u_N)
+        for k in range(N + 1):
+            for a in range(nx if k == 0 else 0, nx if k == N else nxu):
+                rdn = max(rdn, abs(rv[k, a]))
+            for a in range(nxu, nxu + ns[k]):
+                rdn = max(rdn, abs(rv[k, a]))
+        rpn = 0.0
+        mu = 0.0
+        for i in range(m):
+            rp[i] = c[i] - u[i]
+            rpn = max(rpn, abs(rp[i]))
+            mu += u[i] * z[i]
+        for k in range(1, N + 1):
+            for a in range(nx):
+                rpn = max(rpn, abs(req[k, a]))
+        mu /= nmu
+        kkt = max(rpn, rdn, mu)
+        if not kkt == kkt:  # (NaN)
+            kkt = np.inf
+        if kkt < best:
+            best = kkt
+            bv[:] = v
+            bl[:] = lam
+            bU[:] = u
+            bZ[:] = z
+            binfo[0], binfo[1], binfo[2] = mu, rpn, rdn
+        if rpn <= tol and rdn <= tol and mu <= tol:
+            status = 0
+            break
+        if it >= max_iter or kkt > 1e2 * best:
+            status = 0 if best <= 1e2 * tol else 1
+            break
+        # scaling
+        for i in range(nL):
+            lmb[i] = np.sqrt(u[i] * z[i])
+        for i in range(nk):
+            _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
+            for a in range(_C):
+                for b in range(_C):
+                    acc = 0.0
+                    for l in range(_C):
+                        acc += Wi[i, a, l] * Wi[i, l, b]
+                    Mc[i, a, b] = acc
+        # stage Hessians H0 + Rᵀ (z/u) R + Cᵀ W⁻² C, the slacks eliminated
+        ok = True
+        for k in range(N + 1):
+            for a in range(nv):
+                for b in range(nv):
+                    H[k, a, b] = H0[k, a, b]
+            for i in range(nr[k]):
+                r = roff[k] + i
+                w = z[r] / u[r]
+                for n1 in range(rn[k, i]):
+                    a = rj[k, i, n1]
+                    wa = w * R[k, i, a]
+                    for n2 in range(rn[k, i]):
+                        b = rj[k, i, n2]
+                        H[k, a, b] += wa * R[k, i, b]
+            for i in range(nc[k]):
+                M_ = Mc[coff[k] + i]
+                for e1 in range(_C):
+                    for n1 in range(cn[k, i, e1]):
+                        a = cj[k, i, e1, n1]
+                        ca = C[k, i, e1, a]
+                        for e2 in range(_C):
+                            wm = M_[e1, e2] * ca
+                            for n2 in range(cn[k, i, e2]):
+                                b = cj[k, i, e2, n2]
+                                H[k, a, b] += wm * C[k, i, e2, b]
+            n_s = ns[k]
+            nxu_k = nxu if k < N else nx
+            if n_s > 0:
+                for a in range(n_s):
+                    for b in range(n_s):
+                        Hs[a, b] = H[k, nxu + a, nxu + b]
+                if not _cholesky(Hs, Ls[k], n_s):
+                    ok = False
+                    break
+                for b in range(nxu_k):
+                    for a in range(n_s):
+                        ys[a] = H[k, nxu + a, b]
+                    _cholesky_solve(Ls[k], n_s, ys, ys)
+                    for a in range(n_s):
+                        Y[k, a, b] = ys[a]
+                for a in range(nxu_k):
+                    for b in range(nxu_k):
+                        acc = 0.0
+                        for l in range(n_s):
+                            acc += H[k, a, nxu + l] * Y[k, l, b]
+                        H[k, a, b] -= acc
+            for a in range(nx):
+                for b in range(nx):
+                    Hxx[k, a, b] = H[k, a, b]
+            if k < N:
+                for a in range(nx):
+                    for b in range(nu):
+                        Hxu[k, a, b] = H[k, a, nx + b]
+                for a in range(nu):
+                    for b in range(nu):
+                        Huu[k, a, b] = H[k, nx + a, nx + b]
+        if ok:
+            ok = _riccati(A, B, Hxx, Hxu, Huu, P, Kf, Lq, Qux, T1, T2, T3, Tb)
+        if not ok:
+            status = 0 if best <= 1e2 * tol else 2
+            break
+        for phase in range(2):
+            if phase == 0:  # predictor: d = −λ∘λ
+                for i in range(nL):
+                    dd[i] = -u[i] * z[i]
+                for i in range(nk):
+                    o = nL + _C * i
+                    _cone_product(lmb, lmb, o, dd)
+                    for b in range(_C):
+                        dd[o + b] = -dd[o + b]
+            else:  # corrector
+                for i in range(nL):
+                    dd[i] = -u[i] * z[i] - duc_a[i] * dzc_a[i] + sig * mu
+                for i in range(nk):
+                    o = nL + _C * i
+                    for a in range(_C):
+                        acc1 = 0.0
+                        acc2 = 0.0
+                        for b in range(_C):
+                            acc1 += Wi[i, a, b] * duc_a[o + b]
+                            acc2 += W[i, a, b] * dzc_a[o + b]
+                        a_[o + a] = acc1
+                        b_[o + a] = acc2
+                    _cone_product(a_, b_, o, ab)
+                    _cone_product(lmb, lmb, o, dd)
+                    for b in range(_C):
+                        dd[o + b] = -dd[o + b] - ab[o + b]
+                    dd[o] += sig * mu
+            # t = W⁻²(−r_p + W e), e = λ⁻¹∘d; the LQ's linear terms q = r − Jᵀ t
+            for i in range(nL):
+                tt[i] = (-z[i] * rp[i] + dd[i]) / u[i]
+            for i in range(nk):
+                o = nL + _C * i
+                _cone_divide(lmb, dd, o, ee)
+                for a in range(_C):
+                    acc = 0.0
+                    for b in range(_C):
+                        acc += W[i, a, b] * ee[o + b]
+                    We[o + a] = acc
+                for a in range(_C):
+                    acc = 0.0
+                    for b in range(_C):
+                        acc += Mc[i, a, b] * (-rp[o + b] + We[o + b])
+                    tt[o + a] = acc
+            _minus_transpose(rv, tt, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, qv)
+            for k in range(N + 1):  # the slacks eliminated from the linear terms: q_xu − Yᵀ q_s
+                n_s = ns[k]
+                nxu_k = nxu if k < N else nx
+                for b in range(nxu_k):
+                    acc = 0.0
+                    for l in range(n_s):
+                        acc += Y[k, l, b] * qv[k, nxu + l]
+                    qv[k, b] -= acc
+            # backward: p_N = q_N; p_k = q_x + Aᵀ(P req + p) + Q_uxᵀ k_ff
+            for a in range(nx):
+                p[N, a] = qv[N, a]
+            for k in range(N - 1, -1, -1):
+                for a in range(nx):
+                    acc = p[k + 1, a]
+                    for b in range(nx):
+                        acc += P[k + 1, a, b] * req[k + 1, b]
+                    vx[a] = acc
+                for a in range(nu):
+                    acc = qv[k, nx + a]
+                    for b in range(nx):
+                        acc += B[k, b, a] * vx[b]
+                    kf[k, a] = acc
+                _cholesky_solve(Lq[k], nu, kf[k], kf[k])
+                for a in range(nu):
+                    kf[k, a] = -kf[k, a]
+                if k == 0:
+                    break
+                for a in range(nx):
+                    acc = qv[k, a]
+                    for b in range(nx):
+                        acc += A[k, b, a] * vx[b]
+                    for l in range(nu):
+                        acc += Qux[k, l, a] * kf[k, l]
+                    p[k, a] = acc
+            # forward
+            for a in range(nx):
+                dv[0, a] = 0.0
+            for k in range(N):
+                for a in range(nu):
+                    acc = kf[k, a]
+                    for b in range(nx):
+                        acc += Kf[k, a, b] * dv[k, b]
+                    dv[k, nx + a] = acc
+                for a in range(nx):
+                    acc = req[k + 1, a]
+                    for b in range(nx):
+                        acc += A[k, a, b] * dv[k, b]
+                    for b in range(nu):
+                        acc += B[k, a, b] * dv[k, nx + b]
+                    dv[k + 1, a] = acc
+            for a in range(nu):
+                dv[N, nx + a] = 0.0
+            for k in range(1, N + 1):  # the dynamics' multipliers' steps
+                for a in range(nx):
+                    acc = p[k, a]
+                    for b in range(nx):
+                        acc += P[k, a, b] * dv[k, b]
+                    dl[k, a] = -acc
+            for k in range(N + 1):  # the slacks: Δs = −Hss⁻¹ q_s − Y Δxu
+                n_s = ns[k]
+                nxu_k = nxu if k < N else nx
+                for a in range(n_s):
+                    ys[a] = qv[k, nxu + a]
+                _cholesky_solve(Ls[k], n_s, ys, ys)
+                for a in range(n_s):
+                    acc = -ys[a]
+                    for b in range(nxu_k):
+                        acc -= Y[k, a, b] * dv[k, b]
+                    dv[k, nxu + a] = acc
+                for a in range(n_s, NS):
+                    dv[k, nxu + a] = 0.0
+            # the constraints' steps: Δu = J Δv + r_p, Δz = t − W⁻² J Δv
+            _constraint_values(dv, nr, R, rj, rn, empty2, nc, C, cj, cn, empty3, roff, coff, nL, Jd)
+            for i in range(m):
+                duc[i] = Jd[i] + rp[i]
+            for i in range(nL):
+                dzc[i] = tt[i] - z[i] / u[i] * Jd[i]
+            for i in range(nk):
+                o = nL + _C * i
+                for a in range(_C):
+                    acc = 0.0
+                    for b in range(_C):
+                        acc += Mc[i, a, b] * Jd[o + b]
+                    dzc[o + a] = tt[o + a] - acc
+            if phase == 0:
+                alpha = min(1.0, _max_step(u, z, duc, dzc, nL, nk))
+                mu_a = 0.0
+                for i in range(m):
+                    mu_a += (u[i] + alpha * duc[i]) * (z[i] + alpha * dzc[i])
+                mu_a /= nmu
+                sig = min(1.0, (mu_a / mu) ** 3)
+                for i in range(m):
+                    duc_a[i] = duc[i]
+                    dzc_a[i] = dzc[i]
+        alpha = min(1.0, 0.99 * _max_step(u, z, duc, dzc, nL, nk))
+        if not alpha > 1e-10:
+            status = 0 if best <= 1e2 * tol else 2
+            break
+        for k in range(N + 1):
+            for a in range(nv):
+                v[k, a] += alpha * dv[k, a]
+            for a in range(nx):
+                lam[k, a] += alpha * dl[k, a]
+        for i in range(m):
+            u[i] += alpha * duc[i]
+            z[i] += alpha * dzc[i]
+        it += 1
+    if status != 0 or best < max(rpn, rdn, mu):
+        v[:] = bv
+        lam[:] = bl
+        u[:] = bU
+        z[:] = bZ
+        mu, rpn, rdn = binfo[0], binfo[1], binfo[2]
+    info[0] = status
+    info[1] = it
+    info[2] = mu
+    info[3] = rpn
+    info[4] = rdn
+    info[5] = _objective(H0, g0, v)
+    return status
