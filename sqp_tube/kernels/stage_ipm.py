@@ -30,7 +30,13 @@ from sqp_tube.kernels._jit import jit
 from sqp_tube.kernels.cone_qp import _C, _cone_divide, _cone_product, _max_step, _nt_scaling, _start
 from sqp_tube.kernels.lq import _cholesky, _cholesky_solve
 
-__all__ = ["stage_qp_solve", "STAGE_QP_SOLVED", "STAGE_QP_ITERATIONS", "STAGE_QP_FAILED"]
+__all__ = ["stage_qp_solve", "STAGE_QP_SOLVED", "STAGE_QP_ITERATIONS", "STAGE_QP_FAILED", "NX", "NU", "NS"]
+
+#: The stage dimensions the kernel is compiled for (Problem 2's: ``[X, S]``, ``[U, γ]``, at most
+#: 8 slack variables a stage, :mod:`sqp_tube.kernels.tube_qp`): as constants, the compiler
+#: unrolls the small products (the Riccati factorisation took 15.5 µs with the dimensions
+#: read from the arrays, 4.3 µs for Problem 1's hand-sized 6 × 3 one).
+NX, NU, NS = 7, 4, 8
 
 #: :func:`stage_qp_solve`'s outcomes: the tolerance met (or, where the iteration stalled,
 #: within 100 times of it at its best iterate) …
@@ -47,7 +53,7 @@ def _riccati(A, B, Hxx, Hxu, Huu, P, Kf, Lq, Qux, T1, T2, T3, Tb):
     ``Hxu``, ``Huu`` and dynamics ``A``, ``B``: the cost-to-go ``P``, the gains ``Kf``, the
     lower Cholesky factors of ``Q_uu`` (``Lq``) and ``Q_ux`` (``Qux``); ``T*``: work. False
     if a ``Q_uu`` is not positive definite."""
-    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
+    N, nx, nu = B.shape[0], NX, NU
     P[N] = Hxx[N]
     for k in range(N - 1, -1, -1):
         for a in range(nx):  # T1 = P_{k+1} A_k, T2 = P_{k+1} B_k
@@ -106,7 +112,7 @@ def _riccati(A, B, Hxx, Hxu, Huu, P, Kf, Lq, Qux, T1, T2, T3, Tb):
 def _nonzeros(R, nr, C, nc, rj, rn, cj, cn):
     """The columns of each row's and each cone entry's non-zero coefficients (``rj``, ``cj``)
     and their counts (``rn``, ``cn``): the rows touch few of a stage's variables."""
-    nv = R.shape[2]
+    nv = NX + NU + NS
     for k in range(R.shape[0]):
         for i in range(nr[k]):
             n = 0
@@ -150,7 +156,7 @@ def _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL
 @jit
 def _minus_transpose(gv, y, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, out):
     """``out = gv − Rᵀ y_rows − Cᵀ y_cones``, stage by stage."""
-    nv = gv.shape[1]
+    nv = NX + NU + NS
     for k in range(gv.shape[0]):
         for j in range(nv):
             out[k, j] = gv[k, j]
@@ -169,10 +175,31 @@ def _minus_transpose(gv, y, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, out):
 
 
 @jit
+def _inverse_square(W, v, out):
+    """``out = W⁻²`` of the Nesterov–Todd scaling ``W = η (2 v vᵀ − J)`` (``J = diag(1, −1,
+    …)``, ``v`` as :func:`~sqp_tube.kernels.cone_qp._nt_scaling` leaves it):
+    ``W⁻² = (4 ‖v‖² Jv (Jv)ᵀ − 2 Jv vᵀ − 2 v (Jv)ᵀ + I) / η²``, where ``W⁻¹ W⁻¹`` would
+    take 343 products a cone."""
+    eta = W[0, 0] / (2.0 * v[0] * v[0] - 1.0)
+    s = 1.0 / (eta * eta)
+    n2 = 0.0
+    for i in range(_C):
+        n2 += v[i] * v[i]
+    for i in range(_C):
+        ji = v[i] if i == 0 else -v[i]
+        for j in range(_C):
+            jj = v[j] if j == 0 else -v[j]
+            acc = 4.0 * n2 * ji * jj - 2.0 * (ji * v[j] + v[i] * jj)
+            if i == j:
+                acc += 1.0
+            out[i, j] = s * acc
+
+
+@jit
 def _objective(H0, g0, v):
     """``Σ_k ½ v_kᵀ H0_k v_k + g0_kᵀ v_k``."""
     f = 0.0
-    nv = v.shape[1]
+    nv = NX + NU + NS
     for k in range(v.shape[0]):
         for a in range(nv):
             acc = 0.5 * H0[k, a, a] * v[k, a]
@@ -194,10 +221,11 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
     others); else from the rows' values at ``v = 0`` pushed inside and the identity.
     ``info``: [status (:data:`STAGE_QP_SOLVED` …), iterations, μ, primal residual, dual
     residual, objective (of the steps, ``Σ ½ vᵀH0v + g0ᵀv``)]. Returns the status."""
-    N, nx, nu = B.shape[0], B.shape[1], B.shape[2]
-    nv = v.shape[1]
+    N, nx, nu = B.shape[0], NX, NU
     nxu = nx + nu
-    NS = nv - nxu
+    nv = nxu + NS
+    if B.shape[1] != NX or B.shape[2] != NU or v.shape[1] != nv:
+        raise ValueError("stage_qp_solve: the stages are not NX, NU, NS's")
     NR = R.shape[1]
     NC = C.shape[1]
     rj = np.empty((N + 1, NR, nv), dtype=np.int64)
@@ -205,6 +233,15 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
     cj = np.empty((N + 1, NC, _C, nv), dtype=np.int64)
     cn = np.zeros((N + 1, NC, _C), dtype=np.int64)
     _nonzeros(R, nr, C, nc, rj, rn, cj, cn)
+    hj = np.empty((N + 1, nv * nv, 2), dtype=np.int64)  # the cost Hessian's non-zeros
+    hn = np.zeros(N + 1, dtype=np.int64)
+    for k in range(N + 1):
+        for a in range(nv):
+            for b in range(nv):
+                if H0[k, a, b] != 0.0:
+                    hj[k, hn[k], 0] = a
+                    hj[k, hn[k], 1] = b
+                    hn[k] += 1
     roff = np.zeros(N + 2, dtype=np.int64)
     coff = np.zeros(N + 2, dtype=np.int64)
     for k in range(N + 1):
@@ -276,10 +313,10 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
         _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, c)
         for k in range(N + 1):  # the cost's gradient at v
             for a in range(nv):
-                acc = g0[k, a]
-                for b in range(nv):
-                    acc += H0[k, a, b] * v[k, b]
-                gv[k, a] = acc
+                gv[k, a] = g0[k, a]
+            for n in range(hn[k]):
+                a, b = hj[k, n, 0], hj[k, n, 1]
+                gv[k, a] += H0[k, a, b] * v[k, b]
         _minus_transpose(gv, z, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, rv)
         for k in range(N):  # the dynamics' terms, and their residuals (row k+1)
             for a in range(nx):
@@ -337,18 +374,14 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
             lmb[i] = np.sqrt(u[i] * z[i])
         for i in range(nk):
             _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
-            for a in range(_C):
-                for b in range(_C):
-                    acc = 0.0
-                    for l in range(_C):
-                        acc += Wi[i, a, l] * Wi[i, l, b]
-                    Mc[i, a, b] = acc
+            _inverse_square(W[i], wv[1], Mc[i])
         # stage Hessians H0 + Rᵀ (z/u) R + Cᵀ W⁻² C, the slacks eliminated
         ok = True
+        H[:] = 0.0
         for k in range(N + 1):
-            for a in range(nv):
-                for b in range(nv):
-                    H[k, a, b] = H0[k, a, b]
+            for n in range(hn[k]):
+                a, b = hj[k, n, 0], hj[k, n, 1]
+                H[k, a, b] = H0[k, a, b]
             for i in range(nr[k]):
                 r = roff[k] + i
                 w = z[r] / u[r]

@@ -27,12 +27,12 @@ Cones of a stage (k ≥ 1): ``(S_k − μ_k + s_tube/κ, X_k − Z̄_k)`` and
 from __future__ import annotations
 
 from sqp_tube.kernels._jit import jit
+from sqp_tube.kernels.stage_ipm import NS, NU, NX
 
 __all__ = ["NX", "NU", "NV", "X_SLOT", "S_SLOT", "U_SLOT", "G_SLOT", "TUBE_SLOT", "SET_SLOT", "T_SLOT",
            "tube_qp_data", "tube_qp_constant"]  # fmt: skip
 
-NX, NU = 7, 4
-NV = NX + NU + 8
+NV = NX + NU + NS
 X_SLOT, S_SLOT, U_SLOT, G_SLOT = 0, 6, 7, 10
 TUBE_SLOT, SET_SLOT, T_SLOT = 11, 12, 13
 
