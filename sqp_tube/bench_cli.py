@@ -178,7 +178,8 @@ def _qp_start(p: argparse.ArgumentParser) -> None:
         "--p2-backend",
         action="store_true",
         help="every Problem 2 QP to the back-end (TubeMPCConfig.p2_lq_solve=False; default: the Riccati "
-        "solve first, with the linearised norms): to compare back-ends on Problem 2",
+        "solve first with the linearised norms, the compiled interior point first with exact cones): to "
+        "compare back-ends on Problem 2",
     )
 
 

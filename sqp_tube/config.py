@@ -291,12 +291,15 @@ class TubeMPCConfig:
         QP.
     p2_lq_solve : bool
         Problem 2's QP is first solved the same way, with the linearised norms (cut + box
-        rows; with exact cones the QP is the back-end's: the Riccati solution, which cannot
-        hold a cone, left the tube's cones on all 200 steps of paper-w1 and paper-w2 — except
-        the first instant's, converged with the linearised norms by a Problem 2 of its own,
-        :mod:`sqp_tube.ancillary_start`, whose solution the exact cones' then go on from). Its
-        terminal equality pins ``X_N``, and the tube's rows there then all bound ``S_N``
-        alone: their multipliers are not unique.
+        rows). With exact cones (the Riccati solution, which cannot hold a cone, left the
+        tube's cones on all 200 steps of paper-w1 and paper-w2) the first instant's is
+        converged with the linearised norms by a Problem 2 of its own
+        (:mod:`sqp_tube.ancillary_start`), whose solution the exact cones' then go on from,
+        and every later QP goes first to the compiled stage-structured interior point
+        (:class:`sqp_tube.ocp.tube_ipm.TubeInteriorPoint`, ``Q̄ = I``; ``StepRecord.p2_ipm``),
+        then to the back-end where it does not end at the optimum; its solves count as a QP
+        solver's. With the linearised norms, the terminal equality pins ``X_N``, and the
+        tube's rows there then all bound ``S_N`` alone: their multipliers are not unique.
         The recursion's are replaced by the least-norm ones
         (:func:`sqp_tube.kernels.lq.last_stage_min_norm`), which the next linearisation's
         curvature reads, as an interior-point or ADMM solver spreads them (the recursion's
