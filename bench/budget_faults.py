@@ -15,7 +15,8 @@ budget and over budget + 0.2 ms, the steps flagged ``budget``, whether every thr
 was finite and inside the limits, and the tracking (sum of RMS x_e + y_e + ψ_e over the
 last 5 s) against the same run without faults. The faults are the back-ends': a QP that
 Problem 2's Riccati solve takes (``TubeMPCConfig.p2_lq_solve``, the default with the
-linearised norms; all but a few) never reaches them. ``--p2-backend`` gives every Problem 2
+linearised norms; all but a few), or with exact cones its compiled interior point (all but
+the first step's), never reaches them. ``--p2-backend`` gives every Problem 2
 QP to the faulty back-end (``p2_lq_solve=False``): the faults then hit every step's. Writes
 ``budget_faults.json`` and ``budget_faults.md`` with the machine's load and the CPU other
 programs used.
