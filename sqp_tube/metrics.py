@@ -461,6 +461,9 @@ def summarize(
     # Problem 1's QPs solved by the Riccati recursion and active set, without the back-end
     out["p1_lq"] = int(np.sum(np.asarray(columns.get("p1_lq", []), dtype=bool)))
     out["p2_lq"] = int(np.sum(np.asarray(columns.get("p2_lq", []), dtype=bool)))
+    # … and those solved by the compiled interior points (exact cones), without it too
+    out["p1_ipm"] = int(np.sum(np.asarray(columns.get("p1_ipm", []), dtype=bool)))
+    out["p2_ipm"] = int(np.sum(np.asarray(columns.get("p2_ipm", []), dtype=bool)))
     # Problem 1 left the budget to Problem 2 (no QP, its shifted plan; not fallbacks)
     out["p1_yields"] = int(np.sum(np.asarray(columns.get("p1_yielded", []), dtype=bool)))
     out["p2_handovers"] = int(np.sum(np.asarray(columns.get("p2_handed_over", []), dtype=bool)))

@@ -86,6 +86,8 @@ METRIC_ROWS: tuple[tuple[str, str, Callable[[Any], str]], ...] = (
     ("Problem 1 solved ahead by initialize() (steps)", "p1_ahead", _num),
     ("Problem 1's QP solved by the Riccati recursion, without the back-end (steps)", "p1_lq", _num),
     ("Problem 2's QP solved by the Riccati recursion, without the back-end (steps)", "p2_lq", _num),
+    ("Problem 1's QP solved by the compiled interior point, without the back-end (steps)", "p1_ipm", _num),
+    ("Problem 2's QP solved by the compiled interior point, without the back-end (steps)", "p2_ipm", _num),
     ("Problem 1 left the budget to Problem 2 (steps)", "p1_yields", _num),
     ("Problem 1 handed over to exact cones under the budget (steps)", "p1_handovers", _num),
     ("Problem 2 handed over to exact cones under the budget (steps)", "p2_handovers", _num),

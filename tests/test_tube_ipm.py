@@ -140,6 +140,7 @@ def test_the_closed_loop_solves_problem_2_without_the_back_end(name):
     its = col["p2_iterations"][1:]
     assert np.all(its >= 1) and np.all(its <= ctrl.p2.interior_point.max_iter)
     assert np.all(col["p2_qp_wall_s"][1:] > 0.0)
+    assert res.metrics()["p2_ipm"] == len(ipm) - 1  # (the report's count)
 
 
 def test_a_qp_it_does_not_solve_goes_to_clarabel():
