@@ -189,3 +189,30 @@ def test_only_exact_cones_with_the_identity_shape_get_it():
     assert shaped.interior_point is None
     with pytest.raises(ValueError, match="identity"):
         TubeInteriorPoint(shaped)
+
+
+def test_a_non_finite_iterate_is_never_a_solution(last_qp):
+    """Data that make the iterates NaN (a NaN in the dynamics' offset): the kernel does not
+    report it solved (``max()`` drops a NaN residual: each is checked), and the attempt hands
+    the QP to the back-end."""
+    p2 = last_qp
+    ipm = p2.interior_point
+    ipm.reset()
+    assert ipm.attempt(p2.ws.q)
+    d = ipm._d.copy()
+    d[3, 0] = np.nan
+    args = (ipm._A, ipm._B, d, ipm._H0, ipm._g0, ipm._nr, ipm._R, ipm._c0r, ipm._nc, ipm._C, ipm._c0c, ipm._ns)
+    for warm in (False, True):
+        status = _ksi.stage_qp_solve(
+            *args, ipm.max_iter, ipm.tol, ipm._v, ipm._lam.copy(), ipm._u.copy(), ipm._z.copy(), ipm._info, warm, 1e-2
+        )
+        assert status != _ksi.STAGE_QP_SOLVED
+    # through the problem: a NaN in its linearisation, the attempt declines
+    saved = p2.lin.Xn[3, 0]
+    p2.lin.Xn[3, 0] = np.nan
+    try:
+        assert not ipm.attempt(p2.ws.q)
+        assert ipm.last_status != _ksi.STAGE_QP_SOLVED
+    finally:  # (the fixture's problem is shared by the module's tests)
+        p2.lin.Xn[3, 0] = saved
+        ipm.reset()

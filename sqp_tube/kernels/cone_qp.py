@@ -510,7 +510,7 @@ def cone_qp_solve(
                 rpn = max(rpn, abs(req[k, a]))
         mu /= nu
         kkt = max(rpn, rdn, mu)
-        if not kkt == kkt:  # (NaN)
+        if not (rpn == rpn and rdn == rdn and mu == mu):  # (NaN, which max() can drop)
             kkt = np.inf
         if kkt < best:
             best = kkt
@@ -724,7 +724,7 @@ def cone_qp_solve(
             u[i] += alpha * duc[i]
             z[i] += alpha * dzc[i]
         it += 1
-    if status != 0 or best < max(rpn, rdn, mu):  # (the best iterate, not the last)
+    if status != 0 or not max(rpn, rdn, mu) <= best:  # (the best iterate, not the last or a NaN one)
         _copy_iterate(bx, bu, bs, bU, bZ, bl, x, uu, s, u, z, lam)
         mu, rpn, rdn = binfo[0], binfo[1], binfo[2]
     f = _objective(Z, V, x, uu, s, Q, R, Qf, dt, l2k)

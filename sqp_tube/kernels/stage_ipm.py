@@ -175,27 +175,6 @@ def _minus_transpose(gv, y, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, out):
 
 
 @jit
-def _inverse_square(W, v, out):
-    """``out = W⁻²`` of the Nesterov–Todd scaling ``W = η (2 v vᵀ − J)`` (``J = diag(1, −1,
-    …)``, ``v`` as :func:`~sqp_tube.kernels.cone_qp._nt_scaling` leaves it):
-    ``W⁻² = (4 ‖v‖² Jv (Jv)ᵀ − 2 Jv vᵀ − 2 v (Jv)ᵀ + I) / η²``, where ``W⁻¹ W⁻¹`` would
-    take 343 products a cone."""
-    eta = W[0, 0] / (2.0 * v[0] * v[0] - 1.0)
-    s = 1.0 / (eta * eta)
-    n2 = 0.0
-    for i in range(_C):
-        n2 += v[i] * v[i]
-    for i in range(_C):
-        ji = v[i] if i == 0 else -v[i]
-        for j in range(_C):
-            jj = v[j] if j == 0 else -v[j]
-            acc = 4.0 * n2 * ji * jj - 2.0 * (ji * v[j] + v[i] * jj)
-            if i == j:
-                acc += 1.0
-            out[i, j] = s * acc
-
-
-@jit
 def _objective(H0, g0, v):
     """``Σ_k ½ v_kᵀ H0_k v_k + g0_kᵀ v_k``."""
     f = 0.0
@@ -354,8 +333,9 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
                 rpn = max(rpn, abs(req[k, a]))
         mu /= nmu
         kkt = max(rpn, rdn, mu)
-        if not kkt == kkt:  # (NaN)
-            kkt = np.inf
+        if not (rpn == rpn and rdn == rdn and mu == mu):  # (NaN, which max() can drop: the
+            status = 0 if best <= 1e2 * tol else 2  # iterate is lost, the best one is the outcome)
+            break
         if kkt < best:
             best = kkt
             bv[:] = v
@@ -374,7 +354,12 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
             lmb[i] = np.sqrt(u[i] * z[i])
         for i in range(nk):
             _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
-            _inverse_square(W[i], wv[1], Mc[i])
+            for a in range(_C):  # W⁻² = W⁻¹ W⁻¹ (a closed form in v cancels ‖v‖⁴-sized terms)
+                for b in range(_C):
+                    acc = 0.0
+                    for l in range(_C):
+                        acc += Wi[i, a, l] * Wi[i, l, b]
+                    Mc[i, a, b] = acc
         # stage Hessians H0 + Rᵀ (z/u) R + Cᵀ W⁻² C, the slacks eliminated
         ok = True
         H[:] = 0.0
@@ -589,7 +574,7 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
             u[i] += alpha * duc[i]
             z[i] += alpha * dzc[i]
         it += 1
-    if status != 0 or best < max(rpn, rdn, mu):
+    if status != 0 or not max(rpn, rdn, mu) <= best:  # (the best iterate, not the last or a NaN one)
         v[:] = bv
         lam[:] = bl
         u[:] = bU
@@ -601,4 +586,7 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
     info[3] = rpn
     info[4] = rdn
     info[5] = _objective(H0, g0, v)
+    if status == 0 and not info[5] == info[5]:  # (never a non-finite solution as solved)
+        status = 2
+        info[0] = status
     return status
