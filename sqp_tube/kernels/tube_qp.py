@@ -29,10 +29,12 @@ from __future__ import annotations
 from sqp_tube.kernels._jit import jit
 from sqp_tube.kernels.stage_ipm import NS, NU, NX
 
-__all__ = ["NX", "NU", "NV", "X_SLOT", "S_SLOT", "U_SLOT", "G_SLOT", "TUBE_SLOT", "SET_SLOT", "T_SLOT",
+__all__ = ["NX", "NU", "NV", "NR", "NC", "X_SLOT", "S_SLOT", "U_SLOT", "G_SLOT", "TUBE_SLOT", "SET_SLOT", "T_SLOT",
            "tube_qp_data", "tube_qp_constant"]  # fmt: skip
 
 NV = NX + NU + NS
+#: The most scalar rows (stage N2's) and cones (stages 1 … N2) of a stage.
+NR, NC = 22, 2
 X_SLOT, S_SLOT, U_SLOT, G_SLOT = 0, 6, 7, 10
 TUBE_SLOT, SET_SLOT, T_SLOT = 11, 12, 13
 

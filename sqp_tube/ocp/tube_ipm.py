@@ -28,7 +28,7 @@ from sqp_tube.kernels import tube_qp as _ktq
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.ocp.qp import SolveInfo
 
-__all__ = ["TubeInteriorPoint", "TUBE_QP_TOL", "TUBE_QP_MAX_ITER", "FIRST_ITERATION_S", "RECENT_SOLVES"]
+__all__ = ["TubeInteriorPoint", "TUBE_QP_TOL", "TUBE_QP_MAX_ITER", "FIRST_ITERATION_S", "RECENT_SOLVES", "WARM_DELTA"]
 
 #: The interior point's tolerance on its primal and dual residuals and on μ (absolute; the
 #: problem is scaled: thrust rows by their half-range, slacks by κ).
@@ -110,15 +110,15 @@ class TubeInteriorPoint:
             if off:
                 H0[stage[r], slot[c_], slot[r]] += val
         self._H0 = H0
-        NR = 22
+        NR, NC = _ktq.NR, _ktq.NC
         self._nr = np.zeros(N + 1, dtype=np.int64)
         self._ns = np.zeros(N + 1, dtype=np.int64)
         self._nc = np.zeros(N + 1, dtype=np.int64)
         self._R = np.zeros((N + 1, NR, nv))
-        self._C = np.zeros((N + 1, 2, 7, nv))
+        self._C = np.zeros((N + 1, NC, 7, nv))
         _ktq.tube_qp_constant(N, self._md, self._rho, self._kappa, self._nr, self._ns, self._nc, self._R, self._C)
         self._c0r = np.zeros((N + 1, NR))
-        self._c0c = np.zeros((N + 1, 2, 7))
+        self._c0c = np.zeros((N + 1, NC, 7))
         self._A, self._B, self._d = np.zeros((N, nx, nx)), np.zeros((N, nx, nu)), np.zeros((N, nx))
         self._g0, self._vhat, self._v = np.zeros((N + 1, nv)), np.zeros((N + 1, nv)), np.zeros((N + 1, nv))
         self._lam = np.zeros((N + 1, nx))
