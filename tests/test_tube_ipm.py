@@ -204,8 +204,9 @@ def test_a_non_finite_iterate_is_never_a_solution(last_qp):
     args = (ipm._A, ipm._B, d, ipm._H0, ipm._g0, ipm._nr, ipm._R, ipm._c0r, ipm._nc, ipm._C, ipm._c0c, ipm._ns)
     for warm in (False, True):
         status = _ksi.stage_qp_solve(
-            *args, ipm.max_iter, ipm.tol, ipm._v, ipm._lam.copy(), ipm._u.copy(), ipm._z.copy(), ipm._info, warm, 1e-2
-        )
+            *args, ipm.max_iter, ipm.tol, ipm._v, ipm._lam.copy(), ipm._u.copy(), ipm._z.copy(), ipm._info, warm, 1e-2,
+            ipm._fw, ipm._iw,
+        )  # fmt: skip
         assert status != _ksi.STAGE_QP_SOLVED
     # through the problem: a NaN in its linearisation, the attempt declines
     saved = p2.lin.Xn[3, 0]
@@ -216,3 +217,42 @@ def test_a_non_finite_iterate_is_never_a_solution(last_qp):
     finally:  # (the fixture's problem is shared by the module's tests)
         p2.lin.Xn[3, 0] = saved
         ipm.reset()
+
+
+_ALLOCATIONS = """
+import numpy as np
+from numba.core.runtime import rtsys
+from sqp_tube import TubeMPC
+from sqp_tube.kernels import stage_ipm as S
+from sqp_tube.scenarios import get
+from sqp_tube.simulation import simulate
+sc = get("paper-w1").replace(duration=0.5)
+ctrl = TubeMPC(sc.path, config=sc.controller_config().replace(norm_mode="soc", qp_time_limit=None), backend="clarabel")
+simulate(ctrl, sc)
+ip = ctrl.p2.interior_point
+counts = []
+for max_iter in (0, 1, 8):
+    args = (ip._A, ip._B, ip._d, ip._H0, ip._g0, ip._nr, ip._R, ip._c0r, ip._nc, ip._C, ip._c0c, ip._ns, max_iter,
+            ip.tol, ip._v, ip._lam, ip._u, ip._z, ip._info, False, 1e-2, ip._fw, ip._iw)
+    S.stage_qp_solve(*args)
+    before = rtsys.get_allocation_stats().alloc
+    S.stage_qp_solve(*args)
+    counts.append(rtsys.get_allocation_stats().alloc - before)
+print(*counts, sum(isinstance(a, np.ndarray) for a in args), int(ip._info[1]))
+"""
+
+
+def test_a_solve_allocates_nothing_but_its_arguments_boxing():
+    """numba's allocation counter (``NUMBA_NRT_STATS``, in a subprocess: it is read at start)
+    over one kernel call: the same count for 0, 1 and 8 interior-point iterations, equal to the
+    number of array arguments (the call's boxing of each): the work arrays are views of the
+    buffers passed in, and an iteration allocates nothing."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", _ALLOCATIONS], capture_output=True, text=True, env=env, check=True)
+    c0, c1, c8, n_arrays, its = map(int, out.stdout.split())
+    assert its >= 4  # (the 8-iteration call iterated)
+    assert c0 == c1 == c8 == n_arrays

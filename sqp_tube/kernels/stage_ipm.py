@@ -28,9 +28,11 @@ import numpy as np
 
 from sqp_tube.kernels._jit import jit
 from sqp_tube.kernels.cone_qp import _C, _cone_divide, _cone_product, _max_step, _nt_scaling, _start
-from sqp_tube.kernels.lq import _cholesky, _cholesky_solve
+from sqp_tube.kernels.lq import _cholesky, _cholesky_solve, _take1, _take2, _take3
 
-__all__ = ["stage_qp_solve", "STAGE_QP_SOLVED", "STAGE_QP_ITERATIONS", "STAGE_QP_FAILED", "NX", "NU", "NS"]
+__all__ = [
+    "stage_qp_solve", "stage_work_size", "STAGE_QP_SOLVED", "STAGE_QP_ITERATIONS", "STAGE_QP_FAILED", "NX", "NU", "NS",
+]  # fmt: skip
 
 #: The stage dimensions the kernel is compiled for (Problem 2's: ``[X, S]``, ``[U, γ]``, at most
 #: 8 slack variables a stage, :mod:`sqp_tube.kernels.tube_qp`): as constants, the compiler
@@ -45,6 +47,30 @@ STAGE_QP_SOLVED = 0
 STAGE_QP_ITERATIONS = 1
 #: … or a breakdown (a block not positive definite, no step left) far from it.
 STAGE_QP_FAILED = 2
+
+
+@jit
+def _take4(f, o, n0, n1, n2, n3):
+    """The next ``n0 × n1 × n2 × n3`` of ``f`` from ``o`` as a 4-D view, and the offset after it."""
+    n = n0 * n1 * n2 * n3
+    return f[o : o + n].reshape((n0, n1, n2, n3)), o + n
+
+
+@jit
+def stage_work_size(N, NR, NC, m, nk):
+    """The lengths of the float and int work buffers :func:`stage_qp_solve` needs for ``N``
+    stages of at most ``NR`` rows and ``NC`` cones, ``m`` constraint entries and ``nk`` cones."""
+    nx, nu, nv, S1 = NX, NU, NX + NU + NS, max(NS, 1)
+    nxu = nx + nu
+    zeros = (
+        (N + 1) * (nv + 3 * nx + S1 * S1 + S1 * nxu + 2 * nx * nx) + N * (nx * nu + 2 * nu * nu + 2 * nu * nx + nu) + 3
+    )
+    rest = (
+        18 * m + 3 * nk * _C * _C + (N + 1) * (4 * nv + nx + nv * nv) + S1 + S1 * S1 + nx * nx + 2 * nx * nu
+        + nu * nu + nx + 2 * _C
+    )  # fmt: skip
+    ints = (N + 1) * (NR * nv + NR + NC * _C * nv + NC * _C + 2 * nv * nv + 1) + 2 * (N + 2)
+    return zeros + rest, ints
 
 
 @jit
@@ -189,7 +215,9 @@ def _objective(H0, g0, v):
 
 
 @jit
-def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v, lam, u, z, info, warm, delta):
+def stage_qp_solve(
+    A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v, lam, u, z, info, warm, delta, fw, iw,
+):  # fmt: skip
     """Interior-point iterations on the QP of the module's form; the solution in ``v``
     (N+1, nx + nu + max ns: ``[x_k, u_k, s_k]``, ``x_0 = 0``, ``u_N`` unused and zero), the
     dynamics' multipliers in ``lam`` (N+1, nx), the constraints' slacks and multipliers in
@@ -199,7 +227,9 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
     and multiplier at least ``delta`` (a cone's first entry ``delta`` beyond the norm of the
     others); else from the rows' values at ``v = 0`` pushed inside and the identity.
     ``info``: [status (:data:`STAGE_QP_SOLVED` …), iterations, μ, primal residual, dual
-    residual, objective (of the steps, ``Σ ½ vᵀH0v + g0ᵀv``)]. Returns the status."""
+    residual, objective (of the steps, ``Σ ½ vᵀH0v + g0ᵀv``)]. ``fw``, ``iw``: the work
+    buffers (float, int) of at least :func:`stage_work_size`'s lengths; every work array is a
+    view of them, so that a solve allocates nothing. Returns the status."""
     N, nx, nu = B.shape[0], NX, NU
     nxu = nx + nu
     nv = nxu + NS
@@ -207,13 +237,85 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
         raise ValueError("stage_qp_solve: the stages are not NX, NU, NS's")
     NR = R.shape[1]
     NC = C.shape[1]
-    rj = np.empty((N + 1, NR, nv), dtype=np.int64)
-    rn = np.zeros((N + 1, NR), dtype=np.int64)
-    cj = np.empty((N + 1, NC, _C, nv), dtype=np.int64)
-    cn = np.zeros((N + 1, NC, _C), dtype=np.int64)
+    nL = 0
+    nk = 0
+    for k in range(N + 1):
+        nL += nr[k]
+        nk += nc[k]
+    m = nL + _C * nk
+    nmu = nL + nk
+    nf, ni = stage_work_size(N, NR, NC, m, nk)
+    if fw.shape[0] < nf or iw.shape[0] < ni:
+        raise ValueError("stage_qp_solve: work buffers smaller than stage_work_size's")
+    S1 = max(NS, 1)
+    # work, carved from the buffers (no allocation): first what starts at zero
+    o = 0
+    dv, o = _take2(fw, o, N + 1, nv)
+    req, o = _take2(fw, o, N + 1, nx)
+    Ls, o = _take3(fw, o, N + 1, S1, S1)
+    Y, o = _take3(fw, o, N + 1, S1, nxu)  # Hss⁻¹ H_s,xu
+    Hxx, o = _take3(fw, o, N + 1, nx, nx)
+    Hxu, o = _take3(fw, o, N, nx, nu)
+    Huu, o = _take3(fw, o, N, nu, nu)
+    P, o = _take3(fw, o, N + 1, nx, nx)
+    Kf, o = _take3(fw, o, N, nu, nx)
+    Lq, o = _take3(fw, o, N, nu, nu)
+    Qux, o = _take3(fw, o, N, nu, nx)
+    kf, o = _take2(fw, o, N, nu)
+    p, o = _take2(fw, o, N + 1, nx)
+    dl, o = _take2(fw, o, N + 1, nx)
+    binfo, o = _take1(fw, o, 3)
+    fw[:o] = 0.0
+    c0, o = _take1(fw, o, m)
+    c, o = _take1(fw, o, m)
+    rp, o = _take1(fw, o, m)
+    lmb, o = _take1(fw, o, m)
+    dd, o = _take1(fw, o, m)
+    tt, o = _take1(fw, o, m)
+    ee, o = _take1(fw, o, m)
+    We, o = _take1(fw, o, m)
+    Jd, o = _take1(fw, o, m)
+    duc, o = _take1(fw, o, m)
+    dzc, o = _take1(fw, o, m)
+    duc_a, o = _take1(fw, o, m)
+    dzc_a, o = _take1(fw, o, m)
+    a_, o = _take1(fw, o, m)
+    b_, o = _take1(fw, o, m)
+    ab, o = _take1(fw, o, m)
+    bU, o = _take1(fw, o, m)
+    bZ, o = _take1(fw, o, m)
+    W, o = _take3(fw, o, nk, _C, _C)
+    Wi, o = _take3(fw, o, nk, _C, _C)
+    Mc, o = _take3(fw, o, nk, _C, _C)
+    gv, o = _take2(fw, o, N + 1, nv)
+    rv, o = _take2(fw, o, N + 1, nv)
+    qv, o = _take2(fw, o, N + 1, nv)
+    bv, o = _take2(fw, o, N + 1, nv)
+    bl, o = _take2(fw, o, N + 1, nx)
+    H, o = _take3(fw, o, N + 1, nv, nv)
+    ys, o = _take1(fw, o, S1)
+    Hs, o = _take2(fw, o, S1, S1)
+    T1, o = _take2(fw, o, nx, nx)
+    T2, o = _take2(fw, o, nx, nu)
+    T3, o = _take2(fw, o, nu, nu)
+    Tb, o = _take2(fw, o, nu, nx)
+    vx, o = _take1(fw, o, nx)
+    wv, o = _take2(fw, o, 2, _C)
+    no_s, o = _take1(fw, o, 0)
+    empty2, o = _take2(fw, o, 0, 0)
+    empty3, o = _take3(fw, o, 0, 0, 0)
+    rj, o = _take3(iw, 0, N + 1, NR, nv)
+    rn, o = _take2(iw, o, N + 1, NR)
+    cj, o = _take4(iw, o, N + 1, NC, _C, nv)
+    cn, o = _take3(iw, o, N + 1, NC, _C)
+    hj, o = _take3(iw, o, N + 1, nv * nv, 2)  # the cost Hessian's non-zeros
+    hn, o = _take1(iw, o, N + 1)
+    roff, o = _take1(iw, o, N + 2)
+    coff, o = _take1(iw, o, N + 2)
+    rn[:] = 0
+    cn[:] = 0
+    hn[:] = 0
     _nonzeros(R, nr, C, nc, rj, rn, cj, cn)
-    hj = np.empty((N + 1, nv * nv, 2), dtype=np.int64)  # the cost Hessian's non-zeros
-    hn = np.zeros(N + 1, dtype=np.int64)
     for k in range(N + 1):
         for a in range(nv):
             for b in range(nv):
@@ -221,64 +323,10 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
                     hj[k, hn[k], 0] = a
                     hj[k, hn[k], 1] = b
                     hn[k] += 1
-    roff = np.zeros(N + 2, dtype=np.int64)
-    coff = np.zeros(N + 2, dtype=np.int64)
+    roff[0] = coff[0] = 0
     for k in range(N + 1):
         roff[k + 1] = roff[k] + nr[k]
         coff[k + 1] = coff[k] + nc[k]
-    nL = roff[N + 1]
-    nk = coff[N + 1]
-    m = nL + _C * nk
-    nmu = nL + nk
-    # work
-    c0 = np.empty(m)
-    c = np.empty(m)
-    rp = np.empty(m)
-    W = np.empty((nk, _C, _C))
-    Wi = np.empty((nk, _C, _C))
-    Mc = np.empty((nk, _C, _C))
-    lmb = np.empty(m)
-    dd = np.empty(m)
-    tt = np.empty(m)
-    ee = np.empty(m)
-    We = np.empty(m)
-    Jd = np.empty(m)
-    duc = np.empty(m)
-    dzc = np.empty(m)
-    duc_a = np.empty(m)
-    dzc_a = np.empty(m)
-    a_ = np.empty(m)
-    b_ = np.empty(m)
-    ab = np.empty(m)
-    gv = np.empty((N + 1, nv))
-    rv = np.empty((N + 1, nv))
-    qv = np.empty((N + 1, nv))
-    dv = np.zeros((N + 1, nv))
-    req = np.zeros((N + 1, nx))
-    H = np.empty((N + 1, nv, nv))
-    Ls = np.zeros((N + 1, max(NS, 1), max(NS, 1)))
-    Y = np.zeros((N + 1, max(NS, 1), nxu))  # Hss⁻¹ H_s,xu
-    ys = np.empty(max(NS, 1))
-    Hs = np.empty((max(NS, 1), max(NS, 1)))
-    Hxx = np.zeros((N + 1, nx, nx))
-    Hxu = np.zeros((N, nx, nu))
-    Huu = np.zeros((N, nu, nu))
-    P = np.zeros((N + 1, nx, nx))
-    Kf = np.zeros((N, nu, nx))
-    Lq = np.zeros((N, nu, nu))
-    Qux = np.zeros((N, nu, nx))
-    kf = np.zeros((N, nu))
-    p = np.zeros((N + 1, nx))
-    dl = np.zeros((N + 1, nx))
-    T1 = np.empty((nx, nx))
-    T2 = np.empty((nx, nu))
-    T3 = np.empty((nu, nu))
-    Tb = np.empty((nu, nx))
-    vx = np.empty(nx)
-    wv = np.empty((2, _C))
-    no_s = np.empty(0)
-    empty2 = np.empty((0, 0))
-    empty3 = np.empty((0, 0, 0))
     v[:] = 0.0
     _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, c0)
     _start(u, z, no_s, lam, c0, nL, nk, warm, delta)
@@ -286,8 +334,6 @@ def stage_qp_solve(A, B, d, H0, g0, nr, R, c0r, nc, C, c0c, ns, max_iter, tol, v
     it = 0
     mu = rpn = rdn = sig = 0.0
     best = np.inf
-    bv, bl, bU, bZ = v.copy(), lam.copy(), u.copy(), z.copy()
-    binfo = np.zeros(3)
     while True:
         _constraint_values(v, nr, R, rj, rn, c0r, nc, C, cj, cn, c0c, roff, coff, nL, c)
         for k in range(N + 1):  # the cost's gradient at v

@@ -124,6 +124,8 @@ class TubeInteriorPoint:
         self._lam = np.zeros((N + 1, nx))
         m = int(self._nr.sum()) + 7 * int(self._nc.sum())
         self._u, self._z, self._info = np.zeros(m), np.zeros(m), np.zeros(6)
+        nf, ni = _ksi.stage_work_size(N, NR, NC, m, int(self._nc.sum()))
+        self._fw, self._iw = np.zeros(nf), np.zeros(ni, dtype=np.int64)  # (the kernel's work arrays)
         self._consts = (
             float(cfg.dt), float(cfg.S_max), float(cfg.gamma_max), np.ascontiguousarray(p.mu, dtype=float),
             float(cfg.c), self._kappa,
@@ -209,7 +211,7 @@ class TubeInteriorPoint:
         status = _ksi.stage_qp_solve(
             self._A, self._B, self._d, self._H0, self._g0, self._nr, self._R, self._c0r, self._nc, self._C,
             self._c0c, self._ns, max_iter, self.tol, self._v, self._lam, self._u, self._z, self._info, self._warm,
-            WARM_DELTA,
+            WARM_DELTA, self._fw, self._iw,
         )  # fmt: skip
         its = int(self._info[1])
         if its:
