@@ -190,6 +190,112 @@ def _max_step(u, z, du, dz, nL, nk):
 
 
 @jit
+def _scaling(u, z, nL, nk, W, Wi, Mc, lmb, wv):
+    """The scaled point ``λ`` (a scalar row's ``√(u z)``; a cone's ``W z``) and each cone's
+    Nesterov–Todd ``W``, ``W⁻¹`` and ``W⁻² = W⁻¹ W⁻¹`` (``nL`` scalar rows, then ``nk``
+    cones; ``wv``: work). (A closed form of ``W⁻²`` in the scaling's ``v`` cancels terms of
+    the size of ``‖v‖⁴``: it reached NaN on a QP where this product does not.)"""
+    for i in range(nL):
+        lmb[i] = math.sqrt(u[i] * z[i])
+    for i in range(nk):
+        _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
+        for a in range(_C):
+            for b in range(_C):
+                acc = 0.0
+                for l in range(_C):
+                    acc += Wi[i, a, l] * Wi[i, l, b]
+                Mc[i, a, b] = acc
+
+
+@jit
+def _complementarity_target(corrector, u, z, lmb, W, Wi, du_a, dz_a, sig, mu, nL, nk, dd, a_, b_, ab):
+    """``dd``, the right-hand side of the linearised complementarity: the predictor's
+    ``−λ∘λ``, or the corrector's ``−λ∘λ − (W⁻¹Δu_a)∘(WΔz_a) + σμe`` (Mehrotra) from the
+    predictor's steps ``du_a``, ``dz_a`` (``a_``, ``b_``, ``ab``: work)."""
+    if not corrector:
+        for i in range(nL):
+            dd[i] = -u[i] * z[i]
+        for i in range(nk):
+            o = nL + _C * i
+            _cone_product(lmb, lmb, o, dd)
+            for b in range(_C):
+                dd[o + b] = -dd[o + b]
+        return
+    for i in range(nL):
+        dd[i] = -u[i] * z[i] - du_a[i] * dz_a[i] + sig * mu
+    for i in range(nk):
+        o = nL + _C * i
+        for a in range(_C):
+            acc1 = 0.0
+            acc2 = 0.0
+            for b in range(_C):
+                acc1 += Wi[i, a, b] * du_a[o + b]
+                acc2 += W[i, a, b] * dz_a[o + b]
+            a_[o + a] = acc1
+            b_[o + a] = acc2
+        _cone_product(a_, b_, o, ab)
+        _cone_product(lmb, lmb, o, dd)
+        for b in range(_C):
+            dd[o + b] = -dd[o + b] - ab[o + b]
+        dd[o] += sig * mu
+
+
+@jit
+def _scaled_target(u, z, rp, dd, lmb, W, Mc, nL, nk, ee, We, tt):
+    """``tt = W⁻²(−r_p + W e)``, ``e = λ⁻¹∘d`` (a scalar row's ``(−z r_p + d)/u``): the
+    Newton system's linear terms are ``r − Jᵀ tt`` (``ee``, ``We``: work)."""
+    for i in range(nL):
+        tt[i] = (-z[i] * rp[i] + dd[i]) / u[i]
+    for i in range(nk):
+        o = nL + _C * i
+        _cone_divide(lmb, dd, o, ee)
+        for a in range(_C):
+            acc = 0.0
+            for b in range(_C):
+                acc += W[i, a, b] * ee[o + b]
+            We[o + a] = acc
+        for a in range(_C):
+            acc = 0.0
+            for b in range(_C):
+                acc += Mc[i, a, b] * (-rp[o + b] + We[o + b])
+            tt[o + a] = acc
+
+
+@jit
+def _constraint_steps(Jd, rp, tt, u, z, Mc, m, nL, nk, duc, dzc):
+    """The constraints' slack and multiplier steps from ``Jd = J Δw``: ``Δu = J Δw + r_p``,
+    ``Δz = tt − W⁻² J Δw``. (Δu from the linearised rows: with weights z/u up to 1e8 near the
+    solution, Δu from the complementarity loses the rows' consistency, measured.)"""
+    for i in range(m):
+        duc[i] = Jd[i] + rp[i]
+    for i in range(nL):
+        dzc[i] = tt[i] - z[i] / u[i] * Jd[i]
+    for i in range(nk):
+        o = nL + _C * i
+        for a in range(_C):
+            acc = 0.0
+            for b in range(_C):
+                acc += Mc[i, a, b] * Jd[o + b]
+            dzc[o + a] = tt[o + a] - acc
+
+
+@jit
+def _centering(u, z, duc, dzc, mu, m, nL, nk, nmu, duc_a, dzc_a):
+    """After the predictor: Mehrotra's centring ``σ = (μ_a/μ)³`` (at most 1), ``μ_a`` at the
+    predictor's longest step (``m`` entries: ``nL`` scalar rows, then ``nk`` cones, ``nmu``
+    complementarity pairs); the predictor's steps kept in ``duc_a``, ``dzc_a``."""
+    alpha = min(1.0, _max_step(u, z, duc, dzc, nL, nk))
+    mu_a = 0.0
+    for i in range(m):
+        mu_a += (u[i] + alpha * duc[i]) * (z[i] + alpha * dzc[i])
+    mu_a /= nmu
+    for i in range(m):
+        duc_a[i] = duc[i]
+        dzc_a[i] = dzc[i]
+    return min(1.0, (mu_a / mu) ** 3)
+
+
+@jit
 def _start(u, z, s, lam, c0, nL, nk, warm, delta):
     """The starting slacks and multipliers: with ``warm`` the last solve's (``s``, ``u``, ``z``,
     ``lam`` as passed in), each at least ``delta`` (a cone's first entry ``delta`` beyond the
@@ -522,17 +628,7 @@ def cone_qp_solve(
         if it >= max_iter or kkt > 1e2 * best:  # (used up, or it went back a long way)
             status = 0 if best <= 1e2 * tol else 1
             break
-        # scaling
-        for i in range(nL):
-            lmb[i] = math.sqrt(u[i] * z[i])
-        for i in range(nk):
-            _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
-            for a in range(_C):
-                for b in range(_C):
-                    acc = 0.0
-                    for l in range(_C):
-                        acc += Wi[i, a, l] * Wi[i, l, b]
-                    Mc[i, a, b] = acc
+        _scaling(u, z, nL, nk, W, Wi, Mc, lmb, wv)
         # the stage Hessians H + Jᵀ W⁻² J, the slacks eliminated
         Hxx[:] = 0.0
         Hxu[:] = 0.0
@@ -569,48 +665,9 @@ def cone_qp_solve(
             status = 0 if best <= 1e2 * tol else 2
             break
         for phase in range(2):
-            if phase == 0:  # predictor: d = −λ∘λ
-                for i in range(nL):
-                    dd[i] = -u[i] * z[i]
-                for i in range(nk):
-                    o = nL + _C * i
-                    _cone_product(lmb, lmb, o, dd)
-                    for b in range(_C):
-                        dd[o + b] = -dd[o + b]
-            else:  # corrector
-                for i in range(nL):
-                    dd[i] = -u[i] * z[i] - duc_a[i] * dzc_a[i] + sig * mu
-                for i in range(nk):
-                    o = nL + _C * i
-                    for a in range(_C):
-                        acc1 = 0.0
-                        acc2 = 0.0
-                        for b in range(_C):
-                            acc1 += Wi[i, a, b] * duc_a[o + b]
-                            acc2 += W[i, a, b] * dzc_a[o + b]
-                        a_[o + a] = acc1
-                        b_[o + a] = acc2
-                    _cone_product(a_, b_, o, ab)
-                    _cone_product(lmb, lmb, o, dd)
-                    for b in range(_C):
-                        dd[o + b] = -dd[o + b] - ab[o + b]
-                    dd[o] += sig * mu
-            # t = W⁻²(−r_p + W e), e = λ⁻¹∘d; the LQ's linear terms ĝ = r − Jᵀ t
-            for i in range(nL):
-                tt[i] = (-z[i] * rp[i] + dd[i]) / u[i]
-            for i in range(nk):
-                o = nL + _C * i
-                _cone_divide(lmb, dd, o, ee)
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += W[i, a, b] * ee[o + b]
-                    We[o + a] = acc
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += Mc[i, a, b] * (-rp[o + b] + We[o + b])
-                    tt[o + a] = acc
+            _complementarity_target(phase == 1, u, z, lmb, W, Wi, duc_a, dzc_a, sig, mu, nL, nk, dd, a_, b_, ab)
+            # the LQ's linear terms ĝ = r − Jᵀ t
+            _scaled_target(u, z, rp, dd, lmb, W, Mc, nL, nk, ee, We, tt)
             _minus_jt(rx, ru, rs, tt, Jt, Mt, kappa, nL, hs_a, hs_b, True, qx, qu, qs)
             # backward: p_N = q_N; p_k = q_x + Aᵀ(P d̂ + p) + Q_uxᵀ k_ff, with d̂ = r_eq (the
             # step's dynamics: Δx_{k+1} = A Δx + B Δu + req)
@@ -684,29 +741,9 @@ def cone_qp_solve(
                 Jd[o] = ds[i] / kappa
                 for b in range(6):
                     Jd[o + 1 + b] = dx[kk, b]
-            # (Δu from the linearised rows: with weights z/u up to 1e8 near the solution,
-            # Δu from the complementarity loses the rows' consistency, measured)
-            for i in range(m):
-                duc[i] = Jd[i] + rp[i]
-            for i in range(nL):
-                dzc[i] = tt[i] - z[i] / u[i] * Jd[i]
-            for i in range(nk):
-                o = nL + _C * i
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += Mc[i, a, b] * Jd[o + b]
-                    dzc[o + a] = tt[o + a] - acc
+            _constraint_steps(Jd, rp, tt, u, z, Mc, m, nL, nk, duc, dzc)
             if phase == 0:
-                alpha = min(1.0, _max_step(u, z, duc, dzc, nL, nk))
-                mu_a = 0.0
-                for i in range(m):
-                    mu_a += (u[i] + alpha * duc[i]) * (z[i] + alpha * dzc[i])
-                mu_a /= nu
-                sig = min(1.0, (mu_a / mu) ** 3)
-                for i in range(m):
-                    duc_a[i] = duc[i]
-                    dzc_a[i] = dzc[i]
+                sig = _centering(u, z, duc, dzc, mu, m, nL, nk, nu, duc_a, dzc_a)
         alpha = min(1.0, 0.99 * _max_step(u, z, duc, dzc, nL, nk))
         if not alpha > 1e-10:  # (no progress left, or NaN)
             status = 0 if best <= 1e2 * tol else 2

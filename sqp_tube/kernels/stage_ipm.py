@@ -27,7 +27,16 @@ from __future__ import annotations
 import numpy as np
 
 from sqp_tube.kernels._jit import jit
-from sqp_tube.kernels.cone_qp import _C, _cone_divide, _cone_product, _max_step, _nt_scaling, _start
+from sqp_tube.kernels.cone_qp import (
+    _C,
+    _centering,
+    _complementarity_target,
+    _constraint_steps,
+    _max_step,
+    _scaled_target,
+    _scaling,
+    _start,
+)  # fmt: skip
 from sqp_tube.kernels.lq import _cholesky, _cholesky_solve, _take1, _take2, _take3
 
 __all__ = [
@@ -395,17 +404,7 @@ def stage_qp_solve(
         if it >= max_iter or kkt > 1e2 * best:
             status = 0 if best <= 1e2 * tol else 1
             break
-        # scaling
-        for i in range(nL):
-            lmb[i] = np.sqrt(u[i] * z[i])
-        for i in range(nk):
-            _nt_scaling(u, z, nL + _C * i, W[i], Wi[i], lmb, wv)
-            for a in range(_C):  # W⁻² = W⁻¹ W⁻¹ (a closed form in v cancels ‖v‖⁴-sized terms)
-                for b in range(_C):
-                    acc = 0.0
-                    for l in range(_C):
-                        acc += Wi[i, a, l] * Wi[i, l, b]
-                    Mc[i, a, b] = acc
+        _scaling(u, z, nL, nk, W, Wi, Mc, lmb, wv)
         # stage Hessians H0 + Rᵀ (z/u) R + Cᵀ W⁻² C, the slacks eliminated
         ok = True
         H[:] = 0.0
@@ -470,48 +469,9 @@ def stage_qp_solve(
             status = 0 if best <= 1e2 * tol else 2
             break
         for phase in range(2):
-            if phase == 0:  # predictor: d = −λ∘λ
-                for i in range(nL):
-                    dd[i] = -u[i] * z[i]
-                for i in range(nk):
-                    o = nL + _C * i
-                    _cone_product(lmb, lmb, o, dd)
-                    for b in range(_C):
-                        dd[o + b] = -dd[o + b]
-            else:  # corrector
-                for i in range(nL):
-                    dd[i] = -u[i] * z[i] - duc_a[i] * dzc_a[i] + sig * mu
-                for i in range(nk):
-                    o = nL + _C * i
-                    for a in range(_C):
-                        acc1 = 0.0
-                        acc2 = 0.0
-                        for b in range(_C):
-                            acc1 += Wi[i, a, b] * duc_a[o + b]
-                            acc2 += W[i, a, b] * dzc_a[o + b]
-                        a_[o + a] = acc1
-                        b_[o + a] = acc2
-                    _cone_product(a_, b_, o, ab)
-                    _cone_product(lmb, lmb, o, dd)
-                    for b in range(_C):
-                        dd[o + b] = -dd[o + b] - ab[o + b]
-                    dd[o] += sig * mu
-            # t = W⁻²(−r_p + W e), e = λ⁻¹∘d; the LQ's linear terms q = r − Jᵀ t
-            for i in range(nL):
-                tt[i] = (-z[i] * rp[i] + dd[i]) / u[i]
-            for i in range(nk):
-                o = nL + _C * i
-                _cone_divide(lmb, dd, o, ee)
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += W[i, a, b] * ee[o + b]
-                    We[o + a] = acc
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += Mc[i, a, b] * (-rp[o + b] + We[o + b])
-                    tt[o + a] = acc
+            _complementarity_target(phase == 1, u, z, lmb, W, Wi, duc_a, dzc_a, sig, mu, nL, nk, dd, a_, b_, ab)
+            # the LQ's linear terms q = r − Jᵀ t
+            _scaled_target(u, z, rp, dd, lmb, W, Mc, nL, nk, ee, We, tt)
             _minus_transpose(rv, tt, nr, R, rj, rn, nc, C, cj, cn, roff, coff, nL, qv)
             for k in range(N + 1):  # the slacks eliminated from the linear terms: q_xu − Yᵀ q_s
                 n_s = ns[k]
@@ -586,27 +546,9 @@ def stage_qp_solve(
                     dv[k, nxu + a] = 0.0
             # the constraints' steps: Δu = J Δv + r_p, Δz = t − W⁻² J Δv
             _constraint_values(dv, nr, R, rj, rn, empty2, nc, C, cj, cn, empty3, roff, coff, nL, Jd)
-            for i in range(m):
-                duc[i] = Jd[i] + rp[i]
-            for i in range(nL):
-                dzc[i] = tt[i] - z[i] / u[i] * Jd[i]
-            for i in range(nk):
-                o = nL + _C * i
-                for a in range(_C):
-                    acc = 0.0
-                    for b in range(_C):
-                        acc += Mc[i, a, b] * Jd[o + b]
-                    dzc[o + a] = tt[o + a] - acc
+            _constraint_steps(Jd, rp, tt, u, z, Mc, m, nL, nk, duc, dzc)
             if phase == 0:
-                alpha = min(1.0, _max_step(u, z, duc, dzc, nL, nk))
-                mu_a = 0.0
-                for i in range(m):
-                    mu_a += (u[i] + alpha * duc[i]) * (z[i] + alpha * dzc[i])
-                mu_a /= nmu
-                sig = min(1.0, (mu_a / mu) ** 3)
-                for i in range(m):
-                    duc_a[i] = duc[i]
-                    dzc_a[i] = dzc[i]
+                sig = _centering(u, z, duc, dzc, mu, m, nL, nk, nmu, duc_a, dzc_a)
         alpha = min(1.0, 0.99 * _max_step(u, z, duc, dzc, nL, nk))
         if not alpha > 1e-10:
             status = 0 if best <= 1e2 * tol else 2
