@@ -79,6 +79,7 @@ class AncillaryProblem(ShootingProblem):
     """Problem 2 on a fixed-structure QP."""
 
     OSQP_OPTIONS = P2_OSQP_OPTIONS
+    INTERIOR_POINT = TubeInteriorPoint  # (attached with p2_lq_solve, exact cones and Q̄ = I)
     CLARABEL_OPTIONS = P2_CLARABEL_OPTIONS
     OSQP_RHO_RESTORE = True  # (ρ back to its setting before each linearisation's QP)
 
@@ -112,7 +113,6 @@ class AncillaryProblem(ShootingProblem):
                 np.concatenate([self.dyn.rows, self.sdyn_rows[:, None]], axis=1), self.init_rows, self.slacks,
                 self.slack_rows, min_norm_last_stage=True, row_shift=self.row_shift,
             )  # fmt: skip
-        self._cone_qp: TubeInteriorPoint | None = None
         if config.p2_lq_solve and mode is NormMode.SOC and np.array_equal(config.Qbar, np.eye(6)):
             self.use_interior_point()
         self.ref: HorizonReference | None = None
@@ -269,32 +269,6 @@ class AncillaryProblem(ShootingProblem):
         self._init_vals[:6] = self.x0
         self._init_vals[6] = self.s0
         self._write_linearization(w, R, self._init_vals)
-        if self._cone_qp is not None:
-            self._cone_qp.linearized_at(w)
-
-    @property
-    def interior_point(self) -> TubeInteriorPoint | None:
-        """The compiled interior point that solves this problem's QPs (exact cones, ``Q̄ = I``;
-        attached with ``p2_lq_solve``) before the back-end, or None."""
-        return self._cone_qp
-
-    def use_interior_point(self, enabled: bool = True) -> TubeInteriorPoint | None:
-        """Solve this problem's QPs (exact cones) by the compiled stage-structured interior
-        point before the back-end (:class:`~sqp_tube.ocp.tube_ipm.TubeInteriorPoint`);
-        returns it. ``enabled=False``: by the back-end alone (returns None).
-
-        Parameters
-        ----------
-        enabled : bool, optional
-            Attach the interior point (default) or detach it.
-        """
-        if not enabled:
-            if self._cone_qp is not None:
-                self.lq = self._cone_qp = None
-            return None
-        if self._cone_qp is None:
-            self._cone_qp = self.lq = TubeInteriorPoint(self)
-        return self._cone_qp
 
     def _fine_table(self) -> np.ndarray:
         """The reference table on the substep grid of the thrust hold (once per instant)."""

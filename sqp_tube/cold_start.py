@@ -56,6 +56,7 @@ from sqp_tube.kernels import model as _km
 from sqp_tube.kernels import step as _kstep
 from sqp_tube.model import error_state
 from sqp_tube.nominal import NominalProblem
+from sqp_tube.ocp.active_lq import ActiveSetLQ
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.records import StepRecord
 from sqp_tube.steptime import HorizonReference
@@ -532,7 +533,7 @@ class ColdStartSteps:
         active set (the next preparation guesses the equality rows, as after the exact
         cones)."""
         p2 = self.p2
-        if p2.lq is None or p2.interior_point is not None:  # (exact cones: the Riccati start's)
+        if not isinstance(p2.lq, ActiveSetLQ):  # (no Riccati solve of its own: exact cones, or none)
             aux = self._p2_riccati_for(self._ref)
             return (False, 0.0) if aux is None else aux.solve_into(p2, deadline_ns, reserve_s)
         z, y = p2.z, p2.y

@@ -55,6 +55,7 @@ class NominalProblem(ShootingProblem):
     """
 
     OSQP_OPTIONS = P1_OSQP_OPTIONS
+    INTERIOR_POINT = ConeInteriorPoint  # (use_interior_point: exact cones, after the active-set solve)
 
     def __init__(self, params: AUVParams, config: TubeMPCConfig, backend) -> None:
         config = with_resolved_norm_mode(config, [backend])
@@ -71,7 +72,6 @@ class NominalProblem(ShootingProblem):
         self.z_nom0 = np.zeros(6)
         self._P = params.kernel_vector
         self._setup_violation()
-        self._cone_qp: ConeInteriorPoint | None = None  # (use_interior_point)
         if config.p1_lq_solve:  # (its QPs without the back-end while no inequality is active)
             self.lq = ActiveSetLQ(self.ws, self.Z, self.V, self.dyn.rows, self.init_rows, self.slacks, self.slack_rows)
 
@@ -207,33 +207,6 @@ class NominalProblem(ShootingProblem):
 
     def _linearize(self, w: np.ndarray) -> None:
         self._write_linearization(w, self.ref.table, self.z_nom0)
-        if self._cone_qp is not None:
-            self._cone_qp.linearized_at(w)
-
-    @property
-    def interior_point(self) -> ConeInteriorPoint | None:
-        """The compiled interior point solving this problem's QPs (:meth:`use_interior_point`),
-        or None."""
-        return self._cone_qp
-
-    def use_interior_point(self, enabled: bool = True) -> ConeInteriorPoint | None:
-        """Solve this problem's QPs (exact cones) by the compiled stage-structured interior
-        point, after the active-set solve if there is one, before the back-end
-        (:class:`~sqp_tube.ocp.cone_ipm.ConeInteriorPoint`); returns it. ``enabled=False``:
-        by the active-set solve and the back-end again (returns None).
-
-        Parameters
-        ----------
-        enabled : bool, optional
-            Attach the interior point (default) or detach it.
-        """
-        if not enabled:
-            if self._cone_qp is not None:
-                self.lq, self._cone_qp = self._cone_qp.first, None
-            return None
-        if self._cone_qp is None:
-            self._cone_qp = self.lq = ConeInteriorPoint(self)
-        return self._cone_qp
 
     def _nonlinear_row_blocks(self):
         blocks = [self.dyn.rows, self.thrust.rows]

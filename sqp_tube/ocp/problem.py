@@ -119,6 +119,9 @@ class ShootingProblem:
     #: This problem's Clarabel options under the configuration's, for a back-end built from
     #: the name ``"clarabel"`` (:data:`solvers.clarabel_.MPC_DEFAULTS` under both).
     CLARABEL_OPTIONS: ClassVar[dict] = {}
+    #: The compiled interior point for this problem's QPs with exact cones
+    #: (:meth:`use_interior_point`; its constructor takes the problem), None if it has none.
+    INTERIOR_POINT: ClassVar[type | None] = None
 
     @classmethod
     def osqp_backend(cls, settings: dict, extra: dict | None = None) -> QPBackend:
@@ -167,6 +170,7 @@ class ShootingProblem:
         #: the QP solved as its LQ subproblem while no inequality is active (a subclass sets
         #: it, :class:`~sqp_tube.ocp.active_lq.ActiveSetLQ`); None: always by the back-end
         self.lq: ActiveSetLQ | None = None
+        self._cone_qp = None  # (the attached interior point, :meth:`use_interior_point`; the lq solver then)
         self._lq_y: np.ndarray | None = None  # (the multipliers of the lq solver's last solution)
         self._push_pending = False  # a _push() whose data the back-end has not had yet
         self._write_constant()
@@ -252,6 +256,35 @@ class ShootingProblem:
         self._q_curv_active = False
         if self.lin.write(w, R, init_vals, self.y_lin):
             self.ws.P_curved = self.ws.P_dirty = self._q_curv_active = True
+        if self._cone_qp is not None:  # (it reads the linearisation point)
+            self._cone_qp.linearized_at(w)
+
+    @property
+    def interior_point(self):
+        """The compiled interior point solving this problem's QPs (:meth:`use_interior_point`),
+        or None."""
+        return self._cone_qp
+
+    def use_interior_point(self, enabled: bool = True):
+        """Solve this problem's QPs (exact cones) by its compiled stage-structured interior
+        point (:attr:`INTERIOR_POINT`), after the solver it takes the place of as :attr:`lq`
+        (its ``first``: the active-set solve, if there is one), before the back-end; returns
+        it. ``enabled=False``: by that solver and the back-end again (returns None).
+
+        Parameters
+        ----------
+        enabled : bool, optional
+            Attach the interior point (default) or detach it.
+        """
+        if not enabled:
+            if self._cone_qp is not None:
+                self.lq, self._cone_qp = self._cone_qp.first, None
+            return None
+        if self.INTERIOR_POINT is None:
+            raise ValueError(f"{type(self).__name__} has no compiled interior point")
+        if self._cone_qp is None:
+            self._cone_qp = self.lq = self.INTERIOR_POINT(self)
+        return self._cone_qp
 
     def _push(self, shift: bool = False) -> None:
         """Send this linearisation's QP data, with the curvature's linear term in ``q``

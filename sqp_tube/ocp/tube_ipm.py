@@ -55,6 +55,7 @@ class TubeInteriorPoint:
     """
 
     prepares = False  # (nothing to do in the preparation phase: the solve poses the QP)
+    first = None  # (no solver before it: detached, the problem's QPs are the back-end's)
 
     def __init__(self, problem) -> None:
         if problem.tube.mode is not NormMode.SOC:
