@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from helpers.conic import assert_cones_kkt, workspace_A_G
 
 from sqp_tube import TubeMPC
 from sqp_tube.cold_start import COLD_BACKEND, COLD_OPTIONS, ColdStartSolver
@@ -37,12 +37,6 @@ def _first_qp(name: str, interior_point: bool = True):
     return solver
 
 
-def _matrices(ws):
-    A = sp.csc_matrix((ws.A_data, ws.A_pattern.indices, ws.A_pattern.indptr), shape=ws.A_pattern.shape)
-    G = sp.csc_matrix((ws.G_data, ws.G_pattern.indices, ws.G_pattern.indptr), shape=ws.G_pattern.shape)
-    return A, G
-
-
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_the_solution_meets_the_qps_kkt_conditions(name):
     """Stationarity ``P z + q + Aᵀy − Gᵀy_cone = 0`` with the problem's own A and G (so the
@@ -57,7 +51,7 @@ def test_the_solution_meets_the_qps_kkt_conditions(name):
     assert info is not None and info.usable and info.ipm and not info.lq
     assert ipm.last_status == _kcq.CONE_QP_SOLVED and 5 <= ipm.last_iterations <= 40
     ws = prob.ws
-    A, G = _matrices(ws)
+    A, G = workspace_A_G(ws)
     z, y, yc = info.z, info.y, info.y_cone
     stationarity = prob.cost_gradient(z) + A.T @ y - G.T @ yc
     assert np.max(np.abs(stationarity)) < 1e-6
@@ -67,14 +61,7 @@ def test_the_solution_meets_the_qps_kkt_conditions(name):
     assert np.all(y[np.isinf(ws.u)] <= 1e-9)
     gap = np.where(y > 0, ws.u - Az, np.where(y < 0, Az - ws.l, 0.0))
     assert np.max(np.abs(y * np.nan_to_num(gap))) < 1e-4
-    wc = G @ z + ws.g
-    off = 0
-    for size in ws.cone_sizes:
-        primal, dual = wc[off : off + size], yc[off : off + size]
-        assert np.linalg.norm(primal[1:]) <= primal[0] + 1e-7
-        assert np.linalg.norm(dual[1:]) <= dual[0] + 1e-7
-        assert abs(primal @ dual) < 1e-4
-        off += size
+    assert_cones_kkt(ws, G, z, yc, 1e-4)
 
 
 @pytest.mark.parametrize("name", SCENARIOS)

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from helpers.conic import assert_cones_kkt, workspace_A_G
 
 from sqp_tube import TubeMPC
 from sqp_tube.ancillary import AncillaryProblem
@@ -39,12 +39,6 @@ def _after(name: str, seconds: float, **changes) -> tuple[TubeMPC, object]:
     return ctrl, res
 
 
-def _matrices(ws):
-    A = sp.csc_matrix((ws.A_data, ws.A_pattern.indices, ws.A_pattern.indptr), shape=ws.A_pattern.shape)
-    G = sp.csc_matrix((ws.G_data, ws.G_pattern.indices, ws.G_pattern.indptr), shape=ws.G_pattern.shape)
-    return A, G
-
-
 @pytest.fixture(scope="module", params=[(n, s) for n in SCENARIOS for s in (0.5, 3.0)], ids=lambda p: f"{p[0]}-{p[1]}s")
 def last_qp(request):
     """The last step's Problem 2 QP (linearised, measurement inserted) after 0.5 s (the
@@ -66,7 +60,7 @@ def test_the_solution_meets_the_qps_kkt_conditions(last_qp):
     assert info is not None and info.usable and info.ipm and not info.lq
     assert ipm.last_status == _ksi.STAGE_QP_SOLVED and 4 <= ipm.last_iterations <= ipm.max_iter
     ws = p2.ws
-    A, G = _matrices(ws)
+    A, G = workspace_A_G(ws)
     z, y, yc = info.z, info.y, info.y_cone
     stationarity = p2.cost_gradient(z) + A.T @ y - G.T @ yc
     assert np.max(np.abs(stationarity)) < 1e-6
@@ -75,14 +69,7 @@ def test_the_solution_meets_the_qps_kkt_conditions(last_qp):
     assert np.all(y[np.isinf(ws.u)] <= 1e-9) and np.all(y[np.isinf(ws.l)] >= -1e-9)
     gap = np.where(y > 0, ws.u - Az, np.where(y < 0, Az - ws.l, 0.0))
     assert np.max(np.abs(y * np.nan_to_num(gap, posinf=0.0, neginf=0.0))) < 1e-5
-    wc = G @ z + ws.g
-    off = 0
-    for size in ws.cone_sizes:
-        primal, dual = wc[off : off + size], yc[off : off + size]
-        assert np.linalg.norm(primal[1:]) <= primal[0] + 1e-7
-        assert np.linalg.norm(dual[1:]) <= dual[0] + 1e-7
-        assert abs(primal @ dual) < 1e-5
-        off += size
+    assert_cones_kkt(ws, G, z, yc, 1e-5)
     # the terminal equality X_N − Z̄_N = (p − n)/κ holds with p, n ≥ 0
     p, n = z[p2.s_term[0]], z[p2.s_term[1]]
     assert np.min(np.minimum(p, n)) >= -1e-9
