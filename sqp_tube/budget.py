@@ -25,14 +25,15 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import math
 import time
 from collections.abc import Callable
 
 import numpy as np
 
 __all__ = [
-    "StepBudget", "RollingMax", "freeze_heap", "time_left", "NO_BUDGET", "WINDOW", "SAFETY", "P2_SHARE",
-    "TAIL_SHARE", "FIRST_TAIL_S",
+    "StepBudget", "RollingMax", "IterationTime", "freeze_heap", "time_left", "NO_BUDGET", "WINDOW", "SAFETY",
+    "P2_SHARE", "TAIL_SHARE", "FIRST_TAIL_S",
 ]  # fmt: skip
 
 #: Steps over which a reserve's largest duration is kept.
@@ -88,6 +89,43 @@ class RollingMax:
 
     def value(self) -> float:
         return float(self._values.max())
+
+
+class IterationTime(RollingMax):
+    """A compiled solver's CPU time per iteration (s): the largest of its last ``window``
+    solves' (the thread's CPU time: a solve preempted by another task does not inflate it,
+    where wall time over a decaying maximum let one preempted solve hold the cap below the
+    iterations a QP needs for dozens of solves), ``first`` until one is measured; and the
+    iterations a time limit leaves it.
+
+    Parameters
+    ----------
+    first : float
+        The guess before the first measurement (replaced by it).
+    window : int
+        Solves kept.
+    """
+
+    def __init__(self, first: float, window: int) -> None:
+        super().__init__(first, window, provisional=True)
+        self._first, self._window = float(first), int(window)
+
+    def cap(self, max_iter: int, time_limit: float) -> int:
+        """The iterations that fit in ``time_limit`` (s; ``inf``: ``max_iter``), at most
+        ``max_iter``."""
+        if time_limit == math.inf:
+            return max_iter
+        return min(max_iter, int(time_limit / self.value()))
+
+    def took(self, cpu0_ns: int, iterations: int) -> None:
+        """A solve of ``iterations`` iterations that started at the thread's CPU time
+        ``cpu0_ns`` (``time.thread_time_ns``) ended now."""
+        if iterations:
+            self.add((time.thread_time_ns() - cpu0_ns) * 1e-9 / iterations)
+
+    def forget(self) -> None:
+        """Back to the first guess, nothing measured (after the solves that load the code)."""
+        RollingMax.__init__(self, self._first, self._window, provisional=True)
 
 
 class StepBudget:

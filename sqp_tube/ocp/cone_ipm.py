@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from sqp_tube.budget import RollingMax
+from sqp_tube.budget import IterationTime
 from sqp_tube.kernels import cone_qp as _kcq
 from sqp_tube.ocp.norms import NormMode
 from sqp_tube.ocp.qp import SolveInfo
@@ -47,9 +47,8 @@ WARM_DELTA = 1.0
 #: First estimate (s) of one interior-point iteration, until one is measured: a budget
 #: caps the iterations by the time left over it …
 FIRST_ITERATION_S = 30e-6
-#: … the largest of the last this many solves' CPU time per iteration (the thread's: a solve
-#: preempted by another task does not inflate it, where wall time over a decaying maximum let
-#: one preempted solve hold the cap below the iterations a QP needs for dozens of solves).
+#: … the largest of the last this many solves' CPU time per iteration
+#: (:class:`sqp_tube.budget.IterationTime`).
 RECENT_SOLVES = 3
 
 
@@ -104,7 +103,7 @@ class ConeInteriorPoint:
         #: the interior point solved a QP of this solve: its later QPs skip the active-set
         #: attempt (in the cold start it fails on an active cone, 20-30 µs a QP)
         self._cones_active = False
-        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
+        self._iteration_s = IterationTime(FIRST_ITERATION_S, RECENT_SOLVES)
         self._solution: SolveInfo | None = None
         self._from_first = False
         # the problem's rows and variables in the kernel's order
@@ -181,7 +180,7 @@ class ConeInteriorPoint:
         if self.first is not None:
             self.first.warm_up(q)
         self._interior_point(math.inf)  # (numba compiles or loads it: not an iteration's time)
-        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
+        self._iteration_s.forget()
         self._interior_point(math.inf)
         self.reset()
 
@@ -195,12 +194,10 @@ class ConeInteriorPoint:
         if not np.array_equal(Z[0], p.z_nom0):  # (the kernel's first state is the iterate's)
             self.last_status, self.last_iterations = _kcq.CONE_QP_FAILED, 0
             return False
-        max_iter = self.max_iter
-        if time_limit < math.inf:
-            max_iter = min(max_iter, int(time_limit / self._iteration_s.value()))
-            if max_iter < 1:
-                self.last_status, self.last_iterations = _kcq.CONE_QP_ITERATIONS, 0
-                return False
+        max_iter = self._iteration_s.cap(self.max_iter, time_limit)
+        if max_iter < 1:
+            self.last_status, self.last_iterations = _kcq.CONE_QP_ITERATIONS, 0
+            return False
         lin = p.lin
         np.subtract(lin.Xn, Z[1:], out=self._d)
         t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
@@ -209,8 +206,7 @@ class ConeInteriorPoint:
             self._x, self._uu, self._s, self._u, self._z, self._lam, self._info, self._warm, WARM_DELTA,
         )  # fmt: skip
         its = int(self._info[1])
-        if its:
-            self._iteration_s.add((time.thread_time_ns() - cpu0) * 1e-9 / its)
+        self._iteration_s.took(cpu0, its)
         self.last_status, self.last_iterations = status, its
         self._warm = status == _kcq.CONE_QP_SOLVED
         if status != _kcq.CONE_QP_SOLVED:

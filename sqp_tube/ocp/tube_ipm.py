@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from sqp_tube.budget import RollingMax
+from sqp_tube.budget import IterationTime
 from sqp_tube.kernels import stage_ipm as _ksi
 from sqp_tube.kernels import tube_qp as _ktq
 from sqp_tube.ocp.norms import NormMode
@@ -38,7 +38,8 @@ TUBE_QP_MAX_ITER = 40
 #: First estimate (s) of one interior-point iteration, until one is measured (a budget caps
 #: the iterations by the time left over it) …
 FIRST_ITERATION_S = 40e-6
-#: … the largest of the last this many solves' CPU time per iteration.
+#: … the largest of the last this many solves' CPU time per iteration
+#: (:class:`sqp_tube.budget.IterationTime`).
 RECENT_SOLVES = 3
 #: A warm start's floor on the last solve's slacks and multipliers (the last instant's QP's,
 #: in its stage layout, unshifted).
@@ -132,7 +133,7 @@ class TubeInteriorPoint:
             float(cfg.c), self._kappa,
         )  # fmt: skip
         self._w = np.zeros(p.n)  # the linearisation point
-        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
+        self._iteration_s = IterationTime(FIRST_ITERATION_S, RECENT_SOLVES)
         self._solution: SolveInfo | None = None
         self._warm = False
         # the problem's rows in the kernel's order
@@ -189,19 +190,17 @@ class TubeInteriorPoint:
         """Compile (or load) the kernels on the problem's current data and time one solve's
         iterations (the first estimate of a budget's cap), then forget the outcome."""
         self._interior_point(q, math.inf)
-        self._iteration_s = RollingMax(FIRST_ITERATION_S, RECENT_SOLVES, provisional=True)
+        self._iteration_s.forget()
         self._interior_point(q, math.inf)
         self.reset()
 
     # -- the interior point --------------------------------------------------------------
     def _interior_point(self, q: np.ndarray, time_limit: float) -> bool:
         p = self.problem
-        max_iter = self.max_iter
-        if time_limit < math.inf:
-            max_iter = min(max_iter, int(time_limit / self._iteration_s.value()))
-            if max_iter < 1:
-                self.last_status, self.last_iterations = _ksi.STAGE_QP_ITERATIONS, 0
-                return False
+        max_iter = self._iteration_s.cap(self.max_iter, time_limit)
+        if max_iter < 1:
+            self.last_status, self.last_iterations = _ksi.STAGE_QP_ITERATIONS, 0
+            return False
         t0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
         lin = p.lin
         _ktq.tube_qp_data(
@@ -215,8 +214,7 @@ class TubeInteriorPoint:
             WARM_DELTA, self._fw, self._iw,
         )  # fmt: skip
         its = int(self._info[1])
-        if its:
-            self._iteration_s.add((time.thread_time_ns() - cpu0) * 1e-9 / its)
+        self._iteration_s.took(cpu0, its)
         self.last_status, self.last_iterations = status, its
         self._warm = status == _ksi.STAGE_QP_SOLVED
         if status != _ksi.STAGE_QP_SOLVED:
